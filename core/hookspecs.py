@@ -1,0 +1,67 @@
+"""Every hook drapecell calls, in one module; each docstring is the contract.
+
+Hooks are keyword-only and an implementation takes only the arguments it names, so a hook can
+gain arguments without breaking existing plugins. Registration hooks return what a plugin
+offers (a list); event hooks let recorders and dashboards follow a run and must not block.
+Safety is not a hook: the runtime starts and watches the safety monitor itself.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pluggy
+
+PROJECT = "drapecell"
+ENTRY_POINT_GROUP = "drapecell"
+
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+# ---------------------------------------------------------------------------------------------
+# registration: what a plugin offers
+# ---------------------------------------------------------------------------------------------
+
+
+@hookspec
+def drapecell_register_skills() -> list[Any]:
+    """Return skill objects (see ``drapecell.core.skill.Skill``).
+
+    Each has a unique ``name`` (what a recipe's ``skill:`` names), a pydantic ``Params`` model,
+    ``plan(ctx, params)`` and ``execute(plan, cell, control)``. Two plugins offering the same
+    skill name is an error reported against the second.
+    """
+
+
+@hookspec
+def drapecell_register_driver_backends() -> list[Any]:
+    """Return ``drapecell.core.driver_api.DriverBackend`` entries: a device kind (``cobot``,
+    ``grid``, ``camera``), a backend name (``sim``, ``ur_rtde``…) and a factory.
+
+    ``drapecell driver KIND --backend NAME`` looks the pair up here.
+    """
+
+
+# ---------------------------------------------------------------------------------------------
+# events: following a run (implementations must return quickly and never raise on purpose)
+# ---------------------------------------------------------------------------------------------
+
+
+@hookspec
+def drapecell_run_started(run_id: str, recipe: Any, run_dir: str) -> None:
+    """A run has connected to its cell and is about to plan."""
+
+
+@hookspec
+def drapecell_step_started(run_id: str, index: int, skill: str) -> None:
+    """Step ``index`` (0-based) starts executing."""
+
+
+@hookspec
+def drapecell_step_finished(run_id: str, index: int, skill: str, result: Any) -> None:
+    """Step ``index`` ended; ``result`` is its ``StepResult``."""
+
+
+@hookspec
+def drapecell_run_finished(run_id: str, status: str, run_dir: str) -> None:
+    """The run ended with ``status`` (``succeeded``, ``failed`` or ``aborted``); the cell is stopped."""
