@@ -1,1 +1,1 @@
-"""x"""
+"""Motion: geometry first, timing second (ARCHITECTURE section 5)."""

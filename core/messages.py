@@ -1,0 +1,267 @@
+"""The wire contract, version 1: key expressions and messages, in this one module.
+
+PROTOCOL.md is the specification; ``docs/protocol.md`` is generated from this module
+(``python -m drapecell.core.messages > docs/protocol.md``) and a test keeps the two in step.
+Messages are JSON (UTF-8); every message carries ``v`` and ``t`` (sender clock, UNIX seconds),
+streams carry ``seq``. Decoding checks the version first so an old or new sender gets a clear
+reason, then the fields, and reports the first bad field by its path (``q[3][2]``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import MessageError
+
+PROTOCOL_VERSION = 1
+DEFAULT_CELL = "sim"
+
+
+# ---------------------------------------------------------------------------------------------
+# key expressions
+# ---------------------------------------------------------------------------------------------
+
+
+def key(cell: str, *parts: str) -> str:
+    """``drapecell/<cell>/<parts…>``; cell and names must be single, wildcard-free chunks."""
+    for chunk in (cell, *parts):
+        if not chunk or any(c in chunk for c in "/*$?#"):
+            raise MessageError(f"invalid key chunk {chunk!r}: names may not be empty or contain / * $ ? #")
+    return "/".join(("drapecell", cell, *parts))
+
+
+def alive_key(cell: str, kind: str, name: str) -> str:
+    return key(cell, "alive", kind, name)
+
+
+def alive_prefix(cell: str) -> str:
+    return f"drapecell/{cell}/alive/**"
+
+
+def device_key(cell: str, kind: str, name: str, leaf: str) -> str:
+    """``drapecell/<cell>/<kind>/<name>/<leaf>`` for kind cobot|grid|camera and leaf state|execute|…"""
+    return key(cell, kind, name, leaf)
+
+
+def safety_state_key(cell: str) -> str:
+    return key(cell, "safety", "state")
+
+
+def humans_key(cell: str) -> str:
+    return key(cell, "perception", "humans")
+
+
+# ---------------------------------------------------------------------------------------------
+# messages
+# ---------------------------------------------------------------------------------------------
+
+Mode = Literal["idle", "running", "paused", "stopping", "protective_stop", "fault"]
+ProgressStatus = Literal["running", "paused", "succeeded", "aborted", "failed"]
+
+
+class Message(BaseModel):
+    """Common header. Unknown fields are rejected: a typo must not pass as an ignored field."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=True)
+
+    v: int = PROTOCOL_VERSION
+    t: float = Field(default_factory=time.time, description="sender clock, seconds since the UNIX epoch")
+
+
+class ToolAction(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    at: int = Field(ge=0, description="sample index at which the action happens")
+    tool: str
+    command: str
+    value: Any = None
+
+
+class JointTrajectory(Message):
+    """runtime → cobot driver on ``…/cobot/<name>/execute``; answered by an ``Ack``."""
+
+    id: str = Field(min_length=1)
+    joint_names: list[str]
+    dt: float = Field(description="sample period [s]")
+    q: list[list[float]] = Field(description="[rad], K × dof")
+    dq: list[list[float]] = Field(description="[rad/s], K × dof")
+    ddq: list[list[float]] = Field(description="[rad/s²], K × dof")
+    max_dq: list[float] = Field(description="velocity limits it was planned for [rad/s]")
+    max_ddq: list[float] = Field(description="acceleration limits it was planned for [rad/s²]")
+    max_dddq: list[float] = Field(description="jerk limits it was planned for [rad/s³]")
+    actions: list[ToolAction] = Field(default_factory=list)
+
+
+class CobotState(Message):
+    """cobot driver → all on ``…/cobot/<name>/state`` at ≥ 100 Hz."""
+
+    seq: int
+    joint_names: list[str]
+    q: list[float] = Field(description="[rad]")
+    dq: list[float] = Field(description="[rad/s]")
+    tcp: list[float] = Field(description="[x, y, z, qx, qy, qz, qw] in base [m]")
+    mode: Mode
+    speed_scale: float = Field(description="as applied, 0..1")
+    trajectory_id: str | None = None
+    reason: str = ""
+
+
+class GridState(Message):
+    """grid-tool driver → all on ``…/grid/<name>/state`` at ≥ 50 Hz."""
+
+    seq: int
+    rows: int
+    cols: int
+    stroke: list[float] = Field(description="[m], row-major rows × cols")
+    velocity: list[float] = Field(description="[m/s]")
+    suction: list[bool]
+    mode: Mode
+    speed_scale: float
+    trajectory_id: str | None = None
+    reason: str = ""
+
+
+class SuctionEvent(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    at: int = Field(ge=0)
+    cups: list[int]
+    on: bool
+
+
+class GridTrajectory(Message):
+    """runtime → grid driver on ``…/grid/<name>/execute``; answered by an ``Ack``."""
+
+    id: str = Field(min_length=1)
+    rows: int
+    cols: int
+    dt: float
+    stroke: list[list[float]] = Field(description="[m] per sample, row-major")
+    suction: list[SuctionEvent] = Field(default_factory=list)
+    max_dq: list[float]
+    max_ddq: list[float]
+    max_dddq: list[float]
+
+
+class Command(Message):
+    """The payload of ``stop``, ``reset``, ``pause`` and ``resume`` queries (the header only)."""
+
+    reason: str = ""
+
+
+class Ack(Message):
+    accepted: bool
+    id: str = ""
+    reason: str = ""
+
+
+class Progress(Message):
+    seq: int = 0
+    id: str
+    index: int
+    total: int
+    status: ProgressStatus
+    reason: str = ""
+
+
+class Person(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    id: str
+    points: list[list[float]] = Field(description="[[x, y, z]…] in world [m], the points nearest the robot")
+
+
+class Humans(Message):
+    seq: int = 0
+    frame: Literal["world"] = "world"
+    people: list[Person]
+    sensor: str
+
+
+class SafetyState(Message):
+    """safety monitor → drivers and runtime on ``…/safety/state`` at ≥ 100 Hz: the heartbeat."""
+
+    seq: int
+    speed_scale: float = Field(ge=0.0, le=1.0)
+    stop: bool
+    zone: Literal["clear", "reduced", "protective"]
+    min_distance: float | None = Field(default=None, description="[m], null when nobody is seen")
+    separation_required: float = Field(description="[m]")
+    reason: str = ""
+
+
+M = TypeVar("M", bound=Message)
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    JointTrajectory, CobotState, GridTrajectory, GridState, Command, Ack, Progress, Humans, SafetyState,
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# codec
+# ---------------------------------------------------------------------------------------------
+
+
+def encode(message: Message) -> bytes:
+    """JSON bytes; NaN and infinities are written as JSON5-style tokens so a receiver can reject them."""
+    return json.dumps(message.model_dump(mode="python"), allow_nan=True, separators=(",", ":")).encode()
+
+
+def _path(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "(message)"
+
+
+def decode(kind: type[M], payload: bytes | str | None) -> M:
+    """Parse ``payload`` as ``kind``; raises MessageError naming the type and the first bad field."""
+    name = kind.__name__
+    if payload is None or len(payload) == 0:
+        raise MessageError(f"{name}: empty payload")
+    try:
+        raw = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MessageError(f"{name}: not JSON ({exc})") from exc
+    if not isinstance(raw, dict):
+        raise MessageError(f"{name}: expected a JSON object, got {type(raw).__name__}")
+    version = raw.get("v")
+    if version != PROTOCOL_VERSION:
+        raise MessageError(f"{name}: unsupported message version {version!r} (this side speaks v{PROTOCOL_VERSION})")
+    try:
+        return kind.model_validate(raw)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+        raise MessageError(f"{name}.{_path(first['loc'])}: {first['msg']}{more}") from exc
+
+
+def describe() -> str:
+    """The protocol's messages as markdown, generated from the models above (docs/protocol.md)."""
+    lines = [
+        "# drapecell wire protocol, version 1 — messages",
+        "",
+        "Generated from `drapecell.core.messages` (`python -m drapecell.core.messages > docs/protocol.md`);",
+        "key expressions, sessions and rules are in the design's PROTOCOL.md and in the module docstring.",
+        "",
+        "Extensions to PROTOCOL.md: `…/cobot/<name>/pause` and `…/resume` queryables (payload `Command`, reply",
+        "`Ack`) carry the skill contract's physical pause (a jerk-limited stop along the path, then hold) and",
+        "resume from the stop point; `stop`, `reset`, `pause` and `resume` all take a `Command` payload.",
+        "",
+    ]
+    for kind in MESSAGE_TYPES:
+        lines += [f"## {kind.__name__}", "", (kind.__doc__ or "").strip(), "", "| field | type | description |", "| --- | --- | --- |"]
+        for field_name, info in kind.model_fields.items():
+            annotation = info.annotation.__name__ if isinstance(info.annotation, type) else str(info.annotation)
+            annotation = annotation.replace("typing.", "").replace("drapecell.core.messages.", "")
+            lines.append(f"| `{field_name}` | `{annotation}` | {info.description or ''} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(describe())

@@ -1,0 +1,148 @@
+"""The robot arm's kinematic model: URDF from example-robot-data, forward kinematics, limits.
+
+Planning, the sim driver and validation share this one model so that "the TCP pose" means the
+same thing everywhere. Poses are 4 × 4 homogeneous matrices; the TCP is reported in the robot's
+``base`` frame (UR convention), the frame a real UR controller reports too.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DrapecellError
+from .limits import UR_MAX_ACCELERATION_RAD_S2, UR_MAX_JERK_RAD_S3, UR_VELOCITY_CAP_RAD_S, JointLimits
+
+KNOWN_ROBOTS = {"ur3": "ur3_robot.urdf", "ur5": "ur5_robot.urdf", "ur10": "ur10_robot.urdf"}
+BASE_FRAME = "base"
+FLANGE_FRAME = "tool0"
+
+
+def robots_share_dir() -> Path:
+    """The cmeel prefix's share folder (example-robot-data installs its robots there)."""
+    for root in map(Path, sys.path):
+        candidate = root / "cmeel.prefix" / "share"
+        if (candidate / "example-robot-data").is_dir():
+            return candidate
+    raise DrapecellError("example-robot-data is not installed (pip install example-robot-data==6.0.0)")
+
+
+def robot_urdf(name: str) -> Path:
+    """URDF path of a named robot; an unknown name lists the known ones."""
+    if name not in KNOWN_ROBOTS:
+        raise DrapecellError(f"unknown robot {name!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
+    path = robots_share_dir() / "example-robot-data" / "robots" / "ur_description" / "urdf" / KNOWN_ROBOTS[name]
+    if not path.is_file():
+        raise DrapecellError(f"robot {name!r}: URDF not found at {path}")
+    # placo resolves package:// mesh paths through ROS_PACKAGE_PATH.
+    share = str(path.parents[4])
+    paths = os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)
+    if share not in paths:
+        os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join([share, *[p for p in paths if p]])
+    return path
+
+
+@dataclass
+class RobotModel:
+    """A fixed-base serial arm: joint names, limits and forward kinematics of the TCP.
+
+    ``T_flange_tcp`` is the tool's TCP relative to the flange (identity: the bare flange).
+    """
+
+    name: str
+    urdf: Path
+    T_flange_tcp: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def __post_init__(self) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = pin.buildModelFromUrdf(str(self.urdf))
+        self.data = self.model.createData()
+        self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
+        self._flange_id = self.model.getFrameId(FLANGE_FRAME)
+        self._base_id = self.model.getFrameId(BASE_FRAME)
+        pin.framesForwardKinematics(self.model, self.data, np.zeros(self.model.nq))
+        self.T_world_base = self.data.oMf[self._base_id].homogeneous.copy()
+        self._T_base_world = np.linalg.inv(self.T_world_base)
+        n = len(self.joint_names)
+        velocity = np.minimum(self.model.velocityLimit, UR_VELOCITY_CAP_RAD_S[:n])
+        self.limits = JointLimits(
+            self.joint_names,
+            self.model.lowerPositionLimit.copy(),
+            self.model.upperPositionLimit.copy(),
+            velocity,
+            UR_MAX_ACCELERATION_RAD_S2[:n].copy(),
+            UR_MAX_JERK_RAD_S3[:n].copy(),
+        )
+
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tcp for joint positions ``q`` [rad]."""
+        pin = self._pin
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return self._T_base_world @ self.data.oMf[self._flange_id].homogeneous @ self.T_flange_tcp
+
+    def fk_many(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tcp for each row of ``q`` (K × dof) → K × 4 × 4."""
+        q = np.atleast_2d(q)
+        return np.stack([self.fk(row) for row in q])
+
+    def tcp_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6 × dof Jacobian of the TCP (linear then angular) expressed in ``base``, for speed checks
+        and the singularity margin."""
+        pin = self._pin
+        q = np.asarray(q, dtype=float)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        placement = self.data.oMf[self._flange_id]
+        offset = placement.rotation @ self.T_flange_tcp[:3, 3]
+        J = pin.getFrameJacobian(self.model, self.data, self._flange_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        J = J.copy()
+        J[:3] += np.cross(J[3:].T, offset).T  # v_tcp = v_flange + ω × r
+        R_base_world = self._T_base_world[:3, :3]
+        J[:3] = R_base_world @ J[:3]
+        J[3:] = R_base_world @ J[3:]
+        return J
+
+
+@lru_cache(maxsize=8)
+def load_robot(name: str) -> RobotModel:
+    """The bare-flange model of a named robot (cached: the URDF parse costs ~20 ms)."""
+    return RobotModel(name, robot_urdf(name))
+
+
+def pose_to_wire(T: np.ndarray) -> list[float]:
+    """4 × 4 pose → [x, y, z, qx, qy, qz, qw] as the wire protocol carries it."""
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_quat()  # x, y, z, w
+    return [float(v) for v in (*np.asarray(T)[:3, 3], *q)]
+
+
+def pose_from_wire(values: list[float]) -> np.ndarray:
+    """[x, y, z, qx, qy, qz, qw] → 4 × 4 pose."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, 3] = values[:3]
+    T[:3, :3] = Rotation.from_quat(values[3:7]).as_matrix()
+    return T
+
+
+def pose_from_xyz_rpy(position: list[float], rpy_rad: list[float]) -> np.ndarray:
+    """Position [m] and roll-pitch-yaw [rad] (fixed axes x, y, z) → 4 × 4 pose."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, 3] = position
+    T[:3, :3] = Rotation.from_euler("xyz", rpy_rad).as_matrix()
+    return T
