@@ -74,3 +74,12 @@ class JointLimits:
 UR_VELOCITY_CAP_RAD_S = np.radians([120.0, 120.0, 180.0, 180.0, 180.0, 180.0])
 UR_MAX_ACCELERATION_RAD_S2 = np.array([4.0, 4.0, 6.0, 8.0, 8.0, 8.0])
 UR_MAX_JERK_RAD_S3 = np.array([40.0, 40.0, 60.0, 80.0, 80.0, 80.0])
+
+# --- motion planning (core/motion) --------------------------------------------------------
+PATH_SPACING_M = 0.002  # default distance between neighbouring TCP path points
+APPROACH_CLEARANCE_M = 0.05  # approach and retract distance along the surface normal
+APPROACH_TCP_SPEED_M_S = 0.1  # TCP speed cap while landing on or leaving the surface
+PATH_DEVIATION_TOLERANCE_M = 5e-4  # planned TCP position off the geometric path (a fraction of ±2 mm contour)
+PATH_ORIENTATION_TOLERANCE_RAD = np.radians(0.5)  # planned tool orientation off the geometric path
+SINGULARITY_MARGIN = 0.02  # smallest singular value allowed for the flange Jacobian [m/rad and rad/rad mixed]
+IK_MAX_JOINT_STEP_RAD = 0.2  # a larger joint step between neighbouring path points is a branch flip

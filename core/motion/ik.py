@@ -7,11 +7,23 @@ sequence of poses stays on one IK branch (no elbow or wrist flips between neighb
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 
 from ..errors import PlanningError
 from ..robot import FLANGE_FRAME, RobotModel
+
+
+def kinematic_urdf(path: Path) -> str:
+    """The URDF's text without its visual and collision geometry (the kinematic tree only)."""
+    tree = ElementTree.parse(path)
+    for link in tree.getroot().iter("link"):
+        for tag in ("visual", "collision"):
+            for element in link.findall(tag):
+                link.remove(element)
+    return ElementTree.tostring(tree.getroot(), encoding="unicode")
 
 
 @dataclass
@@ -29,7 +41,8 @@ class IkSolver:
 
         self.robot = robot
         self.settings = settings or IkSettings()
-        self._wrapper = placo.RobotWrapper(str(robot.urdf), placo.Flags.ignore_collisions)
+        # geometry is not needed for kinematics; loading the meshes would cost ~0.4 s per solver
+        self._wrapper = placo.RobotWrapper("", placo.Flags.ignore_collisions, kinematic_urdf(robot.urdf))
         self._solver = placo.KinematicsSolver(self._wrapper)
         self._solver.mask_fbase(True)
         self._solver.enable_joint_limits(True)
