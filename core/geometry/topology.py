@@ -1,0 +1,87 @@
+"""Edge topology of a triangle mesh, from sorted edge arrays (no loops over triangles).
+
+Every later step (manifold checks, dihedral angles, region growing) works on the unique
+undirected edges and the one or two faces beside each, so they are computed once here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass
+class Topology:
+    """Unique edges (E, 2) with their faces (E, 2; -1 where an edge is on the boundary)."""
+
+    edges: np.ndarray
+    edge_faces: np.ndarray
+    face_edges: np.ndarray  # (F, 3): edge index of each face's side (v0v1, v1v2, v2v0)
+    n_vertices: int
+    n_nonmanifold_edges: int
+    nonmanifold_example: tuple[int, int]
+    n_inconsistent_edges: int
+    inconsistent_example: tuple[int, int]
+
+    @property
+    def is_closed(self) -> bool:
+        return bool(len(self.edges)) and bool((self.edge_faces[:, 1] >= 0).all())
+
+    @property
+    def interior(self) -> np.ndarray:
+        """Indices of edges with two faces."""
+        return np.flatnonzero(self.edge_faces[:, 1] >= 0)
+
+    def vertex_adjacency(self) -> sp.csr_matrix:
+        """Symmetric vertex-vertex adjacency (V, V) with ones on mesh edges."""
+        e = self.edges
+        n = self.n_vertices
+        data = np.ones(2 * len(e))
+        return sp.csr_matrix((data, (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+
+
+def topology(faces: np.ndarray, n_vertices: int) -> Topology:
+    """Edges, edge-face incidence, and counts of non-manifold and inconsistently wound edges."""
+    n_faces = len(faces)
+    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)  # (3F, 2)
+    lo = directed.min(axis=1)
+    hi = directed.max(axis=1)
+    key = lo * np.int64(n_vertices) + hi
+    uniq, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    edges = np.c_[uniq // n_vertices, uniq % n_vertices]
+    face_of = np.repeat(np.arange(n_faces), 3)
+    order = np.argsort(inverse, kind="stable")
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    edge_faces = np.full((len(uniq), 2), -1, dtype=np.int64)
+    edge_faces[:, 0] = face_of[order[starts]]
+    two = counts >= 2
+    edge_faces[two, 1] = face_of[order[starts[two] + 1]]
+    nonmanifold = np.flatnonzero(counts > 2)
+    # consistent winding: the two faces of an interior edge traverse it in opposite directions
+    forward = directed[:, 0] < directed[:, 1]
+    fwd_a = forward[order[starts[two]]]
+    fwd_b = forward[order[starts[two] + 1]]
+    inconsistent = np.flatnonzero(two & (counts == 2))[fwd_a[counts[two] == 2] == fwd_b[counts[two] == 2]]
+    return Topology(
+        edges=edges,
+        edge_faces=edge_faces,
+        face_edges=inverse.reshape(n_faces, 3),
+        n_vertices=n_vertices,
+        n_nonmanifold_edges=int(len(nonmanifold)),
+        nonmanifold_example=tuple(int(x) for x in edges[nonmanifold[0]]) if len(nonmanifold) else (-1, -1),
+        n_inconsistent_edges=int(len(inconsistent)),
+        inconsistent_example=tuple(int(x) for x in edges[inconsistent[0]]) if len(inconsistent) else (-1, -1),
+    )
+
+
+def face_adjacency(topo: Topology, n_faces: int, keep: np.ndarray | None = None) -> sp.csr_matrix:
+    """Face-face adjacency across interior edges (optionally only edges where ``keep`` is true)."""
+    idx = topo.interior
+    if keep is not None:
+        idx = idx[keep[idx]]
+        # keep is indexed by edge
+    a, b = topo.edge_faces[idx, 0], topo.edge_faces[idx, 1]
+    data = np.ones(2 * len(idx))
+    return sp.csr_matrix((data, (np.r_[a, b], np.r_[b, a])), shape=(n_faces, n_faces))
