@@ -75,6 +75,11 @@ UR_VELOCITY_CAP_RAD_S = np.radians([120.0, 120.0, 180.0, 180.0, 180.0, 180.0])
 UR_MAX_ACCELERATION_RAD_S2 = np.array([4.0, 4.0, 6.0, 8.0, 8.0, 8.0])
 UR_MAX_JERK_RAD_S3 = np.array([40.0, 40.0, 60.0, 80.0, 80.0, 80.0])
 
+# --- the simulated arm's actuators --------------------------------------------------------
+SIM_ACTUATOR_MARGIN = 2.0  # the sim's hard actuator limits are this multiple of the collaborative ones
+SIM_SERVO_BANDWIDTH_HZ = 20.0  # the sim's joint servo (critically damped PD plus feed-forward)
+SIM_TRACKING_FAULT_RAD = 0.05  # a joint this far from its reference faults the sim (a real arm's following error)
+
 # --- motion planning (core/motion) --------------------------------------------------------
 PATH_SPACING_M = 0.002  # default distance between neighbouring TCP path points
 APPROACH_CLEARANCE_M = 0.05  # approach and retract distance along the surface normal

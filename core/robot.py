@@ -14,6 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation  # imported here, not on first use: a 0.2 s first import stalls a control loop
 
 from .errors import DrapecellError
 from .limits import UR_MAX_ACCELERATION_RAD_S2, UR_MAX_JERK_RAD_S3, UR_VELOCITY_CAP_RAD_S, JointLimits
@@ -122,16 +123,12 @@ def load_robot(name: str) -> RobotModel:
 
 def pose_to_wire(T: np.ndarray) -> list[float]:
     """4 × 4 pose → [x, y, z, qx, qy, qz, qw] as the wire protocol carries it."""
-    from scipy.spatial.transform import Rotation
-
     q = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_quat()  # x, y, z, w
     return [float(v) for v in (*np.asarray(T)[:3, 3], *q)]
 
 
 def pose_from_wire(values: list[float]) -> np.ndarray:
     """[x, y, z, qx, qy, qz, qw] → 4 × 4 pose."""
-    from scipy.spatial.transform import Rotation
-
     T = np.eye(4)
     T[:3, 3] = values[:3]
     T[:3, :3] = Rotation.from_quat(values[3:7]).as_matrix()
@@ -140,8 +137,6 @@ def pose_from_wire(values: list[float]) -> np.ndarray:
 
 def pose_from_xyz_rpy(position: list[float], rpy_rad: list[float]) -> np.ndarray:
     """Position [m] and roll-pitch-yaw [rad] (fixed axes x, y, z) → 4 × 4 pose."""
-    from scipy.spatial.transform import Rotation
-
     T = np.eye(4)
     T[:3, 3] = position
     T[:3, :3] = Rotation.from_euler("xyz", rpy_rad).as_matrix()

@@ -1,1 +1,1 @@
-"""x"""
+"""Driver processes and their backends; they speak only the wire protocol (core.messages, core.bus)."""

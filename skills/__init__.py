@@ -1,1 +1,1 @@
-"""x"""
+"""Built-in skills; each module registers through the `drapecell` entry-point group."""

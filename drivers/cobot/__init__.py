@@ -1,1 +1,1 @@
-"""x"""
+"""The cobot driver: protocol node (node.py), command acceptance (acceptance.py), backends (sim.py)."""

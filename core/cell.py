@@ -1,0 +1,278 @@
+"""Cell proxies: how the runtime and skills talk to drivers without knowing zenoh or processes.
+
+A proxy sends a command, insists on its Ack, then follows the driver's Progress until the
+trajectory ends, while honouring ``control`` (pause → the driver's path stop, abort → stop)
+and noticing a driver that vanishes (its liveliness token goes, or it falls silent).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from .bus import Bus
+from .errors import DriverError, MessageError
+from .limits import COMMAND_ACK_TIMEOUT_S, SAFETY_TIMEOUT_S
+from .messages import (
+    CobotState, Command, JointTrajectory, Progress, SafetyState, alive_key, alive_prefix, decode, device_key,
+    safety_state_key,
+)
+from .motion.trajectory import Trajectory
+from .skill import Control, Status
+
+SILENCE_LIMIT_S = 2.0  # a driver that publishes nothing for this long while executing has failed
+WAIT_SLICE_S = 0.02  # how often a waiting proxy re-checks control requests
+
+
+@dataclass
+class Outcome:
+    status: Status
+    reason: str = ""
+    index: int = 0
+    total: int = 0
+
+
+def to_message(traj: Trajectory) -> JointTrajectory:
+    return JointTrajectory(
+        id=traj.id, joint_names=list(traj.joint_names), dt=traj.dt,
+        q=traj.q.tolist(), dq=traj.dq.tolist(), ddq=traj.ddq.tolist(),
+        max_dq=traj.limits.max_velocity.tolist(), max_ddq=traj.limits.max_acceleration.tolist(),
+        max_dddq=traj.limits.max_jerk.tolist(), actions=traj.actions,
+    )
+
+
+class Cell:
+    """The live view of a cell: liveliness of every device, the safety heartbeat, device proxies."""
+
+    def __init__(self, bus: Bus, cell_id: str) -> None:
+        self.bus, self.id = bus, cell_id
+        self._changed = threading.Condition()
+        self._alive: set[str] = set()
+        self._lost: dict[str, str] = {}
+        self._heartbeat: SafetyState | None = None
+        self._heartbeat_at: float | None = None
+        self._cobots: dict[str, CobotProxy] = {}
+        self._handles = [
+            bus.watch_alive(alive_prefix(cell_id), self._on_alive),
+            bus.subscribe(safety_state_key(cell_id), self._on_safety),
+        ]
+
+    # --- liveliness ------------------------------------------------------------------------
+    def _on_alive(self, key: str, alive: bool) -> None:
+        with self._changed:
+            if alive:
+                self._alive.add(key)
+                self._lost.pop(key, None)
+            elif key in self._alive:
+                self._alive.discard(key)
+                self._lost[key] = f"{key.split('/alive/', 1)[-1]} vanished (its liveliness token was withdrawn or its lease expired)"
+            self._changed.notify_all()
+
+    def wait_alive(self, keys: list[str], timeout_s: float, is_failed: Callable[[], str] = lambda: "") -> None:
+        """Block until every key in ``keys`` has a liveliness token; DriverError on timeout."""
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while True:
+                missing = [k for k in keys if k not in self._alive]
+                if not missing:
+                    return
+                failure = is_failed()
+                if failure:
+                    raise DriverError(failure)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise DriverError(f"no liveliness from {', '.join(missing)} within {timeout_s:.0f} s")
+                self._changed.wait(min(left, 0.1))
+
+    def lost(self) -> str:
+        """Why some device vanished ('' while all are there)."""
+        with self._changed:
+            return next(iter(self._lost.values()), "")
+
+    # --- safety heartbeat ------------------------------------------------------------------
+    def _on_safety(self, _key: str, payload: bytes) -> None:
+        try:
+            state = decode(SafetyState, payload)
+        except MessageError:
+            return
+        with self._changed:
+            self._heartbeat, self._heartbeat_at = state, time.monotonic()
+            self._changed.notify_all()
+
+    def safety_problem(self, timeout_s: float = SAFETY_TIMEOUT_S) -> str:
+        """'' when the monitor is alive and its heartbeat fresh and not stopping; else why not."""
+        with self._changed:
+            if alive_key(self.id, "safety", "monitor") not in self._alive:
+                return "the safety monitor is not alive"
+            if self._heartbeat_at is None:
+                return "no safety heartbeat yet"
+            age = time.monotonic() - self._heartbeat_at
+            if age > timeout_s:
+                return f"the safety heartbeat is {age:.3f} s old"
+            if self._heartbeat.stop:
+                return f"the safety monitor says stop: {self._heartbeat.reason}"
+            return ""
+
+    def wait_safety(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while (problem := self.safety_problem()) and time.monotonic() < deadline:
+                self._changed.wait(0.05)
+        if problem:
+            raise DriverError(f"motion refused: {problem}")
+
+    # --- devices ---------------------------------------------------------------------------
+    def cobot(self, name: str) -> "CobotProxy":
+        if name not in self._cobots:
+            self._cobots[name] = CobotProxy(self, name)
+        return self._cobots[name]
+
+    def stop_all(self, reason: str) -> list[str]:
+        """Send ``stop`` to every known arm; returns the ones that did not acknowledge."""
+        failed = []
+        for proxy in self._cobots.values():
+            try:
+                proxy.stop(reason)
+            except DriverError as exc:
+                failed.append(f"{proxy.name}: {exc}")
+        return failed
+
+    def close(self) -> None:
+        for proxy in self._cobots.values():
+            proxy.close()
+        for handle in self._handles:
+            handle.close()
+
+
+class CobotProxy:
+    def __init__(self, cell: Cell, name: str) -> None:
+        self.cell, self.name = cell, name
+        self._changed = cell._changed
+        self.state: CobotState | None = None
+        self._state_at = 0.0
+        self._progress: dict[str, Progress] = {}
+        self._listeners: list[Callable[[CobotState], None]] = []
+        bus = cell.bus
+        self._handles = [
+            bus.subscribe(self._key("state"), self._on_state),
+            bus.subscribe(self._key("progress"), self._on_progress),
+        ]
+
+    def _key(self, leaf: str) -> str:
+        return device_key(self.cell.id, "cobot", self.name, leaf)
+
+    @property
+    def alive_key(self) -> str:
+        return alive_key(self.cell.id, "cobot", self.name)
+
+    def add_state_listener(self, listener: Callable[[CobotState], None]) -> None:
+        self._listeners.append(listener)
+
+    def _on_state(self, _key: str, payload: bytes) -> None:
+        try:
+            state = decode(CobotState, payload)
+        except MessageError:
+            return
+        for listener in self._listeners:
+            listener(state)
+        with self._changed:
+            self.state, self._state_at = state, time.monotonic()
+            self._changed.notify_all()
+
+    def _on_progress(self, _key: str, payload: bytes) -> None:
+        try:
+            progress = decode(Progress, payload)
+        except MessageError:
+            return
+        with self._changed:
+            self._progress[progress.id] = progress
+            self._changed.notify_all()
+
+    def wait_state(self, timeout_s: float = 5.0) -> CobotState:
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while self.state is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise DriverError(f"cobot {self.name!r}: no state within {timeout_s:.0f} s")
+                self._changed.wait(left)
+            return self.state
+
+    # --- commands --------------------------------------------------------------------------
+    def _command(self, leaf: str, reason: str = "") -> None:
+        try:
+            ack = self.cell.bus.command(self._key(leaf), Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
+        except Exception as exc:  # BusError or zenoh's own: the command did not get through
+            raise DriverError(f"cobot {self.name!r} {leaf}: {exc}") from exc
+        if not ack.accepted:
+            raise DriverError(f"cobot {self.name!r} refused {leaf}: {ack.reason}")
+
+    def stop(self, reason: str) -> None:
+        self._command("stop", reason)
+
+    def reset(self) -> None:
+        self._command("reset")
+
+    def execute(self, traj: Trajectory, control: Control, on_status: Callable[[Status], None] = lambda s: None) -> Outcome:
+        """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused."""
+        try:
+            ack = self.cell.bus.command(self._key("execute"), to_message(traj), COMMAND_ACK_TIMEOUT_S)
+        except Exception as exc:
+            raise DriverError(f"cobot {self.name!r} execute: {exc}") from exc
+        if not ack.accepted:
+            raise DriverError(f"cobot {self.name!r} rejected trajectory {traj.id}: {ack.reason}")
+        stop_sent = paused = False
+        last_heard = time.monotonic()
+        while True:
+            with self._changed:
+                progress = self._progress.get(traj.id)
+                heard = max(self._state_at, last_heard)
+            if progress is not None and progress.status in ("succeeded", "aborted", "failed"):
+                status = {"succeeded": Status.SUCCEEDED, "aborted": Status.ABORTED, "failed": Status.FAILED}[progress.status]
+                return Outcome(status, progress.reason, progress.index, progress.total)
+            lost = self.cell.lost()
+            if lost:
+                return Outcome(Status.FAILED, lost)
+            if time.monotonic() - heard > SILENCE_LIMIT_S:
+                return Outcome(Status.FAILED, f"cobot {self.name!r} fell silent for {SILENCE_LIMIT_S:.0f} s")
+            if control.abort_reason and not stop_sent:
+                self.stop(control.abort_reason)
+                stop_sent = True
+            elif not stop_sent and control.pause_requested and not paused:
+                self._command("pause", "pause requested")
+                paused = True
+                on_status(Status.PAUSED)
+            elif not stop_sent and paused and not control.pause_requested:
+                self._command("resume")
+                paused = False
+                on_status(Status.RUNNING)
+            with self._changed:
+                self._changed.wait(WAIT_SLICE_S)
+
+    def close(self) -> None:
+        for handle in self._handles:
+            handle.close()
+
+
+def execute_trajectories(plan, cell: Cell, control: Control):
+    """Run a plan's trajectories in order on its arm: the ``execute`` most skills need.
+
+    Returns a ``StepResult``; the arm is left standing still on every path (a refusal happens
+    before motion, an abort or failure ends in the driver's own stop).
+    """
+    from .skill import StepResult
+
+    arm = cell.cobot(plan.device)
+    started = time.monotonic()
+    done = 0
+    for traj in plan.trajectories:
+        if control.abort_reason:
+            return StepResult(Status.ABORTED, control.abort_reason, done, time.monotonic() - started)
+        outcome = arm.execute(traj, control, control.status_listener)
+        if outcome.status is not Status.SUCCEEDED:
+            return StepResult(outcome.status, outcome.reason, done, time.monotonic() - started,
+                              {"stopped_at_sample": outcome.index, "of_samples": outcome.total})
+        done += 1
+    return StepResult(Status.SUCCEEDED, "", done, time.monotonic() - started)

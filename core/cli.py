@@ -1,0 +1,186 @@
+"""The `drapecell` command line.
+
+Every user error is one line on stderr and exit code 2 — never a traceback. Heavy imports
+(open3d, torch, placo) happen inside the commands that need them, so `drapecell driver` and
+`drapecell validate` start quickly.
+"""
+
+from __future__ import annotations
+
+import functools
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from .errors import DrapecellError, RecipeError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="drapecell: skills for human-robot collaborative draping of composite plies.")
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+ZenohOption = Annotated[Optional[Path], typer.Option("--zenoh", help="zenoh JSON5 config of a real cell (default: embedded loopback)")]
+
+
+def user_errors(func):
+    """DrapecellError → its message, one line per problem, exit 2."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except RecipeError as exc:
+            for problem in exc.problems:
+                err.print(str(problem), markup=False, soft_wrap=True)
+            err.print(f"{len(exc.problems)} problem(s)", markup=False)
+            raise typer.Exit(2) from None
+        except DrapecellError as exc:
+            err.print(f"error: {exc}", markup=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+@app.command()
+@user_errors
+def validate(recipes: Annotated[list[Path], typer.Argument(help="recipe files")]) -> None:
+    """Check recipes without running anything; every problem is printed as FILE:LINE:COL: message."""
+    from .recipe import load_recipe
+    from .runtime import plugin_host_for
+
+    problems = []
+    for path in recipes:
+        try:
+            load_recipe(path, plugin_host_for(path).skills())
+            out.print(f"{path}: ok")
+        except RecipeError as exc:
+            problems += exc.problems
+    if problems:
+        raise RecipeError(problems)
+
+
+@app.command()
+@user_errors
+def plugins() -> None:
+    """List every plugin: what it offers, its distribution and version, and whether it loaded."""
+    from .plugins import load_plugins
+
+    host = load_plugins()
+    table = Table("plugin", "kind", "offers", "distribution", "version", "status")
+    for r in host.records:
+        status = r.status if r.status == "loaded" else f"{r.status}: {r.error}"
+        table.add_row(r.name, ", ".join(r.kinds) or "-", ", ".join(o.split(":", 1)[1] for o in r.offers) or "-",
+                      r.distribution, r.version, status)
+    out.print(table)
+
+
+@app.command()
+@user_errors
+def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: ZenohOption = None,
+        runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs")) -> None:
+    """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
+    from .runtime import Runtime
+    from .skill import Control
+
+    control = Control()
+    interrupts = {"count": 0}
+
+    def on_interrupt(signum, _frame):
+        interrupts["count"] += 1
+        if interrupts["count"] > 1:
+            raise KeyboardInterrupt
+        control.abort("interrupted (Ctrl-C)" if signum == signal.SIGINT else "terminated (SIGTERM)")
+
+    signal.signal(signal.SIGINT, on_interrupt)
+    signal.signal(signal.SIGTERM, on_interrupt)
+    signal.signal(signal.SIGUSR1, lambda *_: control.pause())
+    signal.signal(signal.SIGUSR2, lambda *_: control.resume())
+    runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control, say=lambda m: out.print(m, markup=False))
+    outcome = runtime.run()
+    table = Table("step", "skill", "status", "planned [s]", "executed [s]", "notes")
+    for s in outcome.steps:
+        table.add_row(str(s.index), s.skill, s.status.value, f"{s.planned_s:.2f}", f"{s.executed_s:.2f}", s.reason or s.summary)
+    out.print(table)
+    out.print(f"run {outcome.status}{': ' + outcome.reason if outcome.reason else ''}", markup=False)
+    out.print(f"run record: {outcome.run_dir}", markup=False)
+    if outcome.status != "succeeded":
+        raise typer.Exit(130 if control.abort_reason and "interrupted" in control.abort_reason else 1)
+
+
+def _bus_settings(zenoh: Optional[Path], connect: Optional[str]):
+    from .bus import BusSettings
+
+    if zenoh is not None:
+        return BusSettings(config_file=zenoh)
+    return BusSettings.loopback(connect=[connect] if connect else [])
+
+
+def _serve_until_signalled(serve) -> None:
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    serve(stop)
+
+
+@app.command()
+@user_errors
+def driver(
+    kind: Annotated[str, typer.Argument(help="cobot | grid | camera")],
+    backend: Annotated[str, typer.Option(help="backend plugin, e.g. sim")] = "sim",
+    name: Annotated[str, typer.Option(help="device name in key expressions")] = "arm",
+    cell: Annotated[str, typer.Option(help="cell id")] = "sim",
+    zenoh: ZenohOption = None,
+    connect: Annotated[Optional[str], typer.Option(help="loopback endpoint to dial (the sim cell uses this)")] = None,
+    robot: Annotated[str, typer.Option(help="robot model for a cobot")] = "ur10",
+    initial_joints_deg: Annotated[Optional[str], typer.Option(help="sim start pose, comma-separated degrees")] = None,
+    safety_timeout: Annotated[Optional[float], typer.Option(help="stop when no heartbeat for this long [s]")] = None,
+) -> None:
+    """Run one driver process until SIGINT or SIGTERM (it stops its device first)."""
+    from .bus import Bus
+    from .driver_api import DriverOptions
+    from .plugins import load_plugins
+    from .units import deg_to_rad
+
+    host = load_plugins()
+    backends = host.driver_backends()
+    entry = backends.get(f"{kind}/{backend}")
+    if entry is None:
+        known = ", ".join(backends) or "none"
+        raise DrapecellError(f"no driver backend {kind}/{backend}; installed: {known}")
+    joints = None
+    if initial_joints_deg:
+        try:
+            joints = [float(v) for v in deg_to_rad([float(x) for x in initial_joints_deg.split(",")])]
+        except ValueError as exc:
+            raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
+    options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout)
+    with Bus.open(_bus_settings(zenoh, connect)) as bus:
+        err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id})", markup=False)
+        _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))
+
+
+@app.command("standin-heartbeat")
+@user_errors
+def standin_heartbeat(cell: Annotated[str, typer.Option(help="cell id")] = "sim", zenoh: ZenohOption = None,
+                      connect: Annotated[Optional[str], typer.Option(help="loopback endpoint to dial")] = None) -> None:
+    """STAND-IN safety heartbeat (detects nothing) until the safety monitor exists."""
+    from .bus import Bus
+    from .heartbeat import serve_stand_in
+
+    with Bus.open(_bus_settings(zenoh, connect)) as bus:
+        err.print(f"stand-in heartbeat on cell {cell!r}: publishes 'clear' at 100 Hz and detects nothing", markup=False)
+        _serve_until_signalled(lambda stop: serve_stand_in(bus, cell, stop))
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""The simulated cell's processes: drivers and the stand-in heartbeat, each a real OS process.
+
+They are started with the same Python, connect to the runtime's loopback session, log to the
+run record, and are ended with SIGTERM (each stops its device first) then SIGKILL if they hang.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+    log: Path
+
+    def tail(self, lines: int = 5) -> str:
+        try:
+            text = self.log.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+
+class Processes:
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.children: list[Child] = []
+
+    def start(self, name: str, cli_args: list[str]) -> Child:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = self.log_dir / f"{name}.log"
+        handle = open(log, "w", encoding="utf-8")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", *cli_args], stdout=handle,
+                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        handle.close()
+        child = Child(name, process, log)
+        self.children.append(child)
+        return child
+
+    def first_dead(self) -> str:
+        """'' while every child runs; else which one exited, with the end of its log."""
+        for child in self.children:
+            code = child.process.poll()
+            if code is not None:
+                return f"{child.name} exited with code {code}: {child.tail()}"
+        return ""
+
+    def stop_all(self, timeout_s: float = 8.0) -> None:
+        """Newest first, one at a time: drivers stop their devices while the heartbeat still runs."""
+        for child in reversed(self.children):
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGTERM)
+            try:
+                child.process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait(timeout=2.0)

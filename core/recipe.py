@@ -1,0 +1,355 @@
+"""Recipes: the YAML schema of a cell, its mould, the ply, safety settings and the steps.
+
+Loading reports every problem at once as ``FILE:LINE:COL: message`` (editors jump to it): YAML
+syntax, schema violations with the offending key's or value's position, misspelled keys with
+a suggestion, unknown skills with the known ones, and each skill's own parameter checks.
+Paths in a recipe are relative to the recipe file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from ruamel.yaml import YAML
+from ruamel.yaml.comments import CommentedMap, CommentedSeq
+from ruamel.yaml.error import MarkedYAMLError
+
+from .errors import Problem, RecipeError
+from .limits import COLLABORATIVE_TCP_SPEED_M_S, FREE_MOVE_TCP_SPEED_M_S, SAFETY_TIMEOUT_S
+from .robot import KNOWN_ROBOTS
+
+Loc = tuple[Any, ...]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class DriverSpec(Strict):
+    kind: Literal["cobot", "grid", "camera"]
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    backend: str = "sim"
+
+
+class PoseSpec(Strict):
+    """A named pose: joint positions, or a TCP pose in the robot's ``base`` frame."""
+
+    joints_deg: list[float] | None = None
+    position: list[float] | None = Field(default=None, description="TCP position in base [m]", min_length=3, max_length=3)
+    rpy_deg: list[float] | None = Field(default=None, description="TCP roll, pitch, yaw about fixed x, y, z", min_length=3, max_length=3)
+
+    @model_validator(mode="after")
+    def one_kind(self) -> "PoseSpec":
+        cartesian = self.position is not None or self.rpy_deg is not None
+        if (self.joints_deg is None) == (not cartesian):
+            raise ValueError("a pose needs either joints_deg, or position and rpy_deg")
+        if cartesian and (self.position is None or self.rpy_deg is None):
+            raise ValueError("a Cartesian pose needs both position and rpy_deg")
+        return self
+
+
+class CellSpec(Strict):
+    id: str = Field(default="sim", pattern=r"^[A-Za-z0-9_.-]+$")
+    robot: str = "ur10"
+    drivers: list[DriverSpec] = Field(min_length=1)
+    initial_joints_deg: list[float] | None = Field(default=None, description="where the sim arm starts")
+    poses: dict[str, PoseSpec] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def known_robot_and_unique_drivers(self) -> "CellSpec":
+        if self.robot not in KNOWN_ROBOTS:
+            raise ValueError(f"unknown robot {self.robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
+        seen = set()
+        for d in self.drivers:
+            if (d.kind, d.name) in seen:
+                raise ValueError(f"two {d.kind} drivers are named {d.name!r}")
+            seen.add((d.kind, d.name))
+        return self
+
+
+class Placement(Strict):
+    position: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+    rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3, max_length=3)
+
+
+class MouldSpec(Strict):
+    mesh: Path = Field(description="STL, OBJ or PLY, relative to the recipe")
+    units: Literal["m", "mm"] = "m"
+    pose: Placement = Field(default_factory=Placement, description="the mould frame in the robot's base frame")
+
+
+class MaterialSpec(Strict):
+    name: str
+    locking_angle_deg: float = Field(gt=0.0, lt=90.0, description="shear angle past which the fabric wrinkles")
+
+
+class PlySpec(Strict):
+    outline: list[list[float]] = Field(min_length=3, description="polygon in the ply plane [m]")
+    fibre_angle_deg: float = Field(ge=-90.0, le=90.0)
+    material: MaterialSpec
+
+
+class SafetySpec(Strict):
+    """Safety tuning a recipe may do: only tighter than the defaults, never looser."""
+
+    heartbeat_timeout_s: float = Field(default=SAFETY_TIMEOUT_S, gt=0.0, le=SAFETY_TIMEOUT_S)
+    free_move_tcp_speed_m_s: float = Field(default=FREE_MOVE_TCP_SPEED_M_S, gt=0.0, le=FREE_MOVE_TCP_SPEED_M_S)
+    contact_tcp_speed_m_s: float = Field(default=COLLABORATIVE_TCP_SPEED_M_S, gt=0.0, le=COLLABORATIVE_TCP_SPEED_M_S)
+
+
+class PluginsSpec(Strict):
+    autoload: bool = True
+    allow: list[str] = Field(default_factory=list)
+
+
+class StepSpec(Strict):
+    skill: str
+    name: str | None = None
+    cobot: str | None = Field(default=None, description="which arm; may be left out when the cell has one")
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class RecipeModel(Strict):
+    version: Literal[1] = 1
+    name: str
+    cell: CellSpec
+    mould: MouldSpec | None = None
+    ply: PlySpec | None = None
+    safety: SafetySpec = Field(default_factory=SafetySpec)
+    plugins: PluginsSpec = Field(default_factory=PluginsSpec)
+    steps: list[StepSpec] = Field(min_length=1)
+
+
+@dataclass
+class Recipe:
+    """A validated recipe: the model, its file, its text hash and each step's parsed params."""
+
+    path: Path
+    text: str
+    model: RecipeModel
+    step_params: list[BaseModel]
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent
+
+    def resolve(self, relative: Path) -> Path:
+        return (self.base_dir / relative).resolve()
+
+    def cobot_for(self, index: int) -> str:
+        step = self.model.steps[index]
+        if step.cobot:
+            return step.cobot
+        return next(d.name for d in self.model.cell.drivers if d.kind == "cobot")
+
+
+# ---------------------------------------------------------------------------------------------
+# positions: loc tuples → (line, col) of keys and values, from ruamel's round-trip nodes
+# ---------------------------------------------------------------------------------------------
+
+
+def _positions(node: Any, loc: Loc, keys: dict[Loc, tuple[int, int]], values: dict[Loc, tuple[int, int]]) -> Any:
+    """Plain Python data from ``node``, recording 0-based positions of every key and value."""
+    if isinstance(node, CommentedMap):
+        out = {}
+        for k in node:
+            here = (*loc, k)
+            keys[here] = tuple(node.lc.key(k))
+            values[here] = tuple(node.lc.value(k))
+            out[k] = _positions(node[k], here, keys, values)
+        return out
+    if isinstance(node, CommentedSeq):
+        out = []
+        for i, item in enumerate(node):
+            here = (*loc, i)
+            keys[here] = values[here] = tuple(node.lc.item(i))
+            out.append(_positions(item, here, keys, values))
+        return out
+    return node
+
+
+class _Locator:
+    def __init__(self, file: str, keys: dict, values: dict) -> None:
+        self.file, self.keys, self.values = file, keys, values
+
+    def problem(self, loc: Loc, message: str, *, at_key: bool = False) -> Problem:
+        table = self.keys if at_key else self.values
+        probe = tuple(loc)
+        while probe and probe not in table:  # missing fields: point at the nearest parent that exists
+            probe = probe[:-1]
+        line, col = table.get(probe, (0, 0))
+        return Problem(self.file, line + 1, col + 1, message)
+
+
+def _unwrap(annotation: Any) -> list[Any]:
+    """The member types of an Optional/Union annotation (or the annotation itself)."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return [a for a in typing.get_args(annotation) if a is not type(None)]
+    return [annotation]
+
+
+def _model_at(model: type[BaseModel], loc: Loc) -> type[BaseModel] | None:
+    """The pydantic model that owns the mapping at ``loc`` (to suggest its field names)."""
+    current: Any = model
+    for part in loc:
+        nxt = None
+        for candidate in _unwrap(current):
+            origin = typing.get_origin(candidate)
+            if isinstance(candidate, type) and issubclass(candidate, BaseModel) and isinstance(part, str):
+                field = candidate.model_fields.get(part)
+                nxt = field.annotation if field else None
+            elif origin is list and isinstance(part, int):
+                nxt = typing.get_args(candidate)[0]
+            elif origin is dict and isinstance(part, str):
+                nxt = typing.get_args(candidate)[1]
+            if nxt is not None:
+                break
+        if nxt is None:
+            return None
+        current = nxt
+    for candidate in _unwrap(current):
+        if isinstance(candidate, type) and issubclass(candidate, BaseModel):
+            return candidate
+    return None
+
+
+def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Locator, prefix: Loc = ()) -> list[Problem]:
+    """Turn pydantic's errors into located, human problems (unknown keys get a suggestion)."""
+    problems = []
+    for item in error.errors():
+        loc = tuple(p for p in item["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        full = (*prefix, *loc)
+        if item["type"] == "extra_forbidden":
+            owner = _model_at(model, loc[:-1])
+            known = sorted(owner.model_fields) if owner else []
+            hint = difflib.get_close_matches(str(loc[-1]), known, n=1)
+            suggestion = f" (did you mean {hint[0]!r}?)" if hint else (f"; known keys: {', '.join(known)}" if known else "")
+            problems.append(locator.problem(full, f"unknown key {loc[-1]!r}{suggestion}", at_key=True))
+        elif item["type"] == "missing":
+            problems.append(locator.problem(full[:-1], f"missing required key {loc[-1]!r}" + (
+                f" in {'.'.join(map(str, full[:-1]))}" if full[:-1] else "")))
+        else:
+            message = item["msg"].removeprefix("Value error, ")
+            field = ".".join(str(p) for p in full) or "recipe"
+            problems.append(locator.problem(full, f"{field}: {message}"))
+    return problems
+
+
+# ---------------------------------------------------------------------------------------------
+# loading
+# ---------------------------------------------------------------------------------------------
+
+
+def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recipe:
+    """Parse and validate a recipe file; raises RecipeError with every problem found.
+
+    ``skills`` maps skill names to skill objects (from the plugin host); when given, each step's
+    skill must exist and its params must validate against the skill's ``Params``.
+    """
+    path = Path(path)
+    shown = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecipeError([Problem(shown, 1, 1, f"cannot read recipe: {exc.strerror if isinstance(exc, OSError) else exc}")]) from exc
+    try:
+        tree = YAML(typ="rt").load(text)
+    except MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line, col = (mark.line + 1, mark.column + 1) if mark else (1, 1)
+        raise RecipeError([Problem(shown, line, col, f"YAML: {exc.problem or exc.context}")]) from exc
+    if not isinstance(tree, CommentedMap):
+        raise RecipeError([Problem(shown, 1, 1, "a recipe must be a YAML mapping (name, cell, steps, …)")])
+    keys: dict[Loc, tuple[int, int]] = {}
+    values: dict[Loc, tuple[int, int]] = {}
+    data = _positions(tree, (), keys, values)
+    locator = _Locator(shown, keys, values)
+    problems: list[Problem] = []
+    try:
+        model = RecipeModel.model_validate(data)
+    except ValidationError as exc:
+        problems += schema_problems(exc, RecipeModel, locator)
+        model = None
+    if model is None:
+        # still check the steps' skills and params, so one run reports everything
+        problems += _step_problems(data.get("steps") if isinstance(data.get("steps"), list) else [], skills, locator, None, shown)
+        raise RecipeError(problems)
+    problems += _semantic_problems(model, path, locator)
+    step_params: list[BaseModel] = []
+    problems += _step_problems(data["steps"], skills, locator, model, shown, step_params)
+    if problems:
+        raise RecipeError(problems)
+    return Recipe(path.resolve(), text, model, step_params)
+
+
+def _semantic_problems(model: RecipeModel, path: Path, locator: _Locator) -> list[Problem]:
+    problems = []
+    dof = 6
+    if model.cell.initial_joints_deg is not None and len(model.cell.initial_joints_deg) != dof:
+        problems.append(locator.problem(("cell", "initial_joints_deg"),
+                                        f"cell.initial_joints_deg: {model.cell.robot} has {dof} joints, got {len(model.cell.initial_joints_deg)} values"))
+    for pose_name, pose in model.cell.poses.items():
+        if pose.joints_deg is not None and len(pose.joints_deg) != dof:
+            problems.append(locator.problem(("cell", "poses", pose_name, "joints_deg"),
+                                            f"pose {pose_name!r}: {model.cell.robot} has {dof} joints, got {len(pose.joints_deg)} values"))
+    if model.mould is not None:
+        mesh = (path.parent / model.mould.mesh)
+        if not mesh.is_file():
+            problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: no file {mesh} (paths are relative to the recipe)"))
+        elif mesh.suffix.lower() not in {".stl", ".obj", ".ply"}:
+            problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: {mesh.name} is not STL, OBJ or PLY"))
+    cobots = [d.name for d in model.cell.drivers if d.kind == "cobot"]
+    for i, step in enumerate(model.steps):
+        if step.cobot is not None and step.cobot not in cobots:
+            problems.append(locator.problem(("steps", i, "cobot"), f"steps[{i}].cobot: no cobot driver named {step.cobot!r}; cobots: {', '.join(cobots) or 'none'}"))
+        elif step.cobot is None and len(cobots) != 1:
+            problems.append(locator.problem(("steps", i), f"steps[{i}]: the cell has {len(cobots)} cobots; say which one with 'cobot:'"))
+    if model.ply is not None:
+        for j, point in enumerate(model.ply.outline):
+            if len(point) != 2:
+                problems.append(locator.problem(("ply", "outline", j), f"ply.outline[{j}]: a point is [x, y] in metres, got {point}"))
+    return problems
+
+
+def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator, model: RecipeModel | None,
+                   shown: str, out_params: list | None = None) -> list[Problem]:
+    if skills is None:
+        return []
+    problems = []
+    for i, step in enumerate(steps):
+        if not isinstance(step, dict) or not isinstance(step.get("skill"), str):
+            continue
+        name = step["skill"]
+        skill = skills.get(name)
+        if skill is None:
+            hint = difflib.get_close_matches(name, list(skills), n=1)
+            problems.append(locator.problem(("steps", i, "skill"),
+                                            f"unknown skill {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                                            + f"; known skills: {', '.join(sorted(skills)) or 'none'}"))
+            continue
+        raw = step.get("params") or {}
+        if not isinstance(raw, dict):
+            continue  # the schema already reported it
+        try:
+            params = skill.Params.model_validate(raw)
+        except ValidationError as exc:
+            problems += schema_problems(exc, skill.Params, locator, prefix=("steps", i, "params"))
+            continue
+        check = getattr(skill, "check", None)
+        if model is not None and check is not None:
+            for loc, message in check(params, model):
+                problems.append(locator.problem(("steps", i, "params", *loc), f"steps[{i}].params.{'.'.join(map(str, loc))}: {message}"))
+        if out_params is not None:
+            out_params.append(params)
+    return problems

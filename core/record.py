@@ -1,0 +1,90 @@
+"""Run records: ``runs/<id>/`` with the recipe and its hash, plugin versions, the event log,
+planned and executed trajectories, and plots.
+
+The event log is appended and flushed line by line so a crash leaves a readable log; every
+other file is written to a temporary name and renamed, so none is ever half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .messages import CobotState
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+class RunRecord:
+    def __init__(self, root: Path, recipe_name: str) -> None:
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+        slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", recipe_name).strip("-")[:40] or "run"
+        self.id = f"{stamp}-{slug}-{secrets.token_hex(2)}"
+        self.dir = Path(root) / self.id
+        self.dir.mkdir(parents=True, exist_ok=False)
+        self._events = open(self.dir / "events.jsonl", "a", encoding="utf-8", buffering=1)
+        self._lock = threading.Lock()
+        self._states: dict[str, list[tuple]] = {}
+
+    def event(self, name: str, /, **fields: Any) -> None:
+        line = json.dumps({"t": time.time(), "event": name, **fields}, default=str)
+        with self._lock:
+            if not self._events.closed:
+                self._events.write(line + "\n")
+                self._events.flush()
+
+    def write_text(self, name: str, text: str) -> Path:
+        path = self.dir / name
+        _atomic_write(path, text.encode())
+        return path
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        return self.write_text(name, json.dumps(obj, indent=2, default=str) + "\n")
+
+    def save_arrays(self, name: str, **arrays: np.ndarray) -> Path:
+        path = self.dir / name
+        tmp = path.with_name(f".{path.stem}.tmp.npz")
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+        return path
+
+    # --- the executed motion, from the drivers' state streams ------------------------------
+    def state_listener(self, device: str):
+        samples = self._states.setdefault(device, [])
+
+        def listen(state: CobotState) -> None:
+            samples.append((state.t, state.seq, state.q, state.dq, state.mode, state.speed_scale, state.trajectory_id or ""))
+
+        return listen
+
+    def executed(self, device: str) -> dict[str, np.ndarray] | None:
+        samples = list(self._states.get(device, []))
+        if len(samples) < 2:
+            return None
+        samples.sort(key=lambda s: s[1])
+        return {
+            "t": np.array([s[0] for s in samples]),
+            "seq": np.array([s[1] for s in samples]),
+            "q": np.array([s[2] for s in samples]),
+            "dq": np.array([s[3] for s in samples]),
+            "mode": np.array([s[4] for s in samples]),
+            "speed_scale": np.array([s[5] for s in samples]),
+            "trajectory_id": np.array([s[6] for s in samples]),
+        }
+
+    def close(self) -> None:
+        with self._lock:
+            self._events.close()

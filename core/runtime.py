@@ -1,0 +1,299 @@
+"""The runtime: connect the cell, plan every step, execute them, and leave a run record.
+
+With no zenoh config it starts the simulated cell itself (driver processes and the stand-in
+heartbeat on an embedded loopback session) and shuts it down afterwards. Planning is complete
+before anything moves. Motion starts only with the safety monitor alive and its heartbeat
+fresh. On Ctrl-C, a dead driver or any error the arm is stopped and the record closed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bus import Bus, BusSettings
+from .cell import Cell
+from .errors import DrapecellError, DriverError, PlanningError
+from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
+from .messages import alive_key
+from .plugins import PluginHost, load_plugins
+from .processes import Processes
+from .recipe import Recipe, load_recipe
+from .record import RunRecord
+from .robot import load_robot
+from .skill import TERMINAL, Control, Plan, PlanContext, Status, StepResult, StepStatus
+from .units import deg_to_rad
+
+CONTROL_DT_S = 0.002  # trajectories are sampled at the driver's 500 Hz
+
+
+@dataclass
+class StepReport:
+    index: int
+    skill: str
+    status: Status
+    reason: str = ""
+    planned_s: float = 0.0
+    executed_s: float = 0.0
+    summary: str = ""
+
+
+@dataclass
+class RunOutcome:
+    run_id: str
+    run_dir: Path
+    status: str  # succeeded | failed | aborted
+    reason: str
+    steps: list[StepReport] = field(default_factory=list)
+
+
+def plugin_host_for(path: Path) -> PluginHost:
+    """Plugins as the recipe's ``plugins`` section asks (read leniently: the full validation needs
+    the skills these plugins offer, so it comes after)."""
+    from ruamel.yaml import YAML
+
+    try:
+        raw = YAML(typ="safe").load(Path(path).read_text(encoding="utf-8"))
+    except Exception:  # the full load reports syntax errors with their place
+        raw = None
+    section = raw.get("plugins") if isinstance(raw, dict) else None
+    if isinstance(section, dict) and isinstance(section.get("autoload", True), bool):
+        allow = section.get("allow") if isinstance(section.get("allow"), list) else None
+        if section.get("autoload", True) is False:
+            return load_plugins(autoload=False, allow=[str(a) for a in allow or []])
+    return load_plugins()
+
+
+def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost, progress=lambda i, s: None) -> list[Plan]:
+    """Plan every step in order; each arm's next step starts where its previous plan ended."""
+    skills = host.skills()
+    robot = load_robot(recipe.model.cell.robot)
+    q_now = {name: np.asarray(q, dtype=float) for name, q in q_starts.items()}
+    plans = []
+    for i, (step, params) in enumerate(zip(recipe.model.steps, recipe.step_params)):
+        progress(i, step.skill)
+        arm = recipe.cobot_for(i)
+        ctx = PlanContext(recipe=recipe, robot=robot, q_start=q_now[arm], named_poses=recipe.model.cell.poses,
+                          dt=CONTROL_DT_S, step_index=i, cobot=arm)
+        try:
+            plan = skills[step.skill].plan(ctx, params)
+        except DrapecellError as exc:
+            raise PlanningError(f"step {i} ({step.skill}): {exc}") from exc
+        if plan.q_end is not None:
+            q_now[arm] = plan.q_end
+        plans.append(plan)
+    return plans
+
+
+def sim_initial_joints(recipe: Recipe) -> list[float] | None:
+    joints = recipe.model.cell.initial_joints_deg
+    return None if joints is None else [float(v) for v in deg_to_rad(joints)]
+
+
+class Runtime:
+    """One run of one recipe. ``control`` lets another thread (a signal handler) pause or abort."""
+
+    def __init__(self, recipe_path: Path, *, zenoh_config: Path | None = None, runs_dir: Path = Path("runs"),
+                 control: Control | None = None, say=print) -> None:
+        self.recipe_path = Path(recipe_path)
+        self.zenoh_config = zenoh_config
+        self.runs_dir = Path(runs_dir)
+        self.control = control or Control()
+        self.say = say
+
+    def run(self) -> RunOutcome:
+        host = plugin_host_for(self.recipe_path)
+        recipe = load_recipe(self.recipe_path, host.skills())
+        cell_id = recipe.model.cell.id
+        record = RunRecord(self.runs_dir, recipe.model.name)
+        record.write_text("recipe.yaml", recipe.text)
+        record.write_text("recipe.sha256", f"{recipe.sha256}  {recipe.path.name}\n")
+        record.write_json("plugins.json", [r.as_dict() for r in host.records])
+        record.event("run_created", run_id=record.id, recipe=str(recipe.path), sha256=recipe.sha256,
+                     cell=cell_id, zenoh=str(self.zenoh_config) if self.zenoh_config else "embedded loopback")
+        for failure in host.failures():
+            record.event("plugin_failed", plugin=failure.name, error=failure.error)
+        outcome = RunOutcome(record.id, record.dir, "failed", "")
+        processes = Processes(record.dir / "processes")
+        bus = cell = None
+        try:
+            if self.zenoh_config is None:
+                bus = Bus.open(BusSettings.loopback())
+                self._start_sim_cell(recipe, bus, processes, record)
+            else:
+                bus = Bus.open(BusSettings(config_file=self.zenoh_config))
+                self._start_safety(recipe, processes, ["--zenoh", str(self.zenoh_config)], record)
+            cell = Cell(bus, cell_id)
+            self._connect(recipe, cell, processes, record)
+            for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
+                record.event("plugin_error", message=message)
+            outcome.steps, outcome.status, outcome.reason = self._plan_and_execute(recipe, host, cell, processes, record)
+        except DrapecellError as exc:
+            outcome.steps = getattr(self, "_reports", [])
+            outcome.status = "aborted" if self.control.abort_reason else "failed"
+            outcome.reason = str(exc)
+            record.event("run_error", error=str(exc), error_type=type(exc).__name__)
+        finally:
+            if cell is not None:
+                unacknowledged = cell.stop_all(outcome.reason or "run finished") if outcome.status != "succeeded" else []
+                for line in unacknowledged:
+                    record.event("stop_not_acknowledged", detail=line)
+            processes.stop_all()
+            if cell is not None:
+                cell.close()
+            if bus is not None:
+                bus.close()
+            self._write_results(recipe, record, outcome)
+            for message in host.notify("drapecell_run_finished", run_id=record.id, status=outcome.status, run_dir=str(record.dir)):
+                record.event("plugin_error", message=message)
+            record.event("run_finished", status=outcome.status, reason=outcome.reason)
+            record.close()
+        return outcome
+
+    # --- cell ------------------------------------------------------------------------------
+    def _start_safety(self, recipe: Recipe, processes: Processes, link: list[str], record: RunRecord) -> None:
+        processes.start("safety-standin", ["standin-heartbeat", "--cell", recipe.model.cell.id, *link])
+        record.event("safety_started", kind="stand-in heartbeat (no detection; the safety monitor is not built yet)")
+
+    def _start_sim_cell(self, recipe: Recipe, bus: Bus, processes: Processes, record: RunRecord) -> None:
+        link = ["--connect", bus.listen_endpoints()[0]]
+        self._start_safety(recipe, processes, link, record)
+        cell = recipe.model.cell
+        for driver in cell.drivers:
+            args = ["driver", driver.kind, "--backend", driver.backend, "--name", driver.name, "--cell", cell.id, *link,
+                    "--safety-timeout", str(recipe.model.safety.heartbeat_timeout_s)]
+            if driver.kind == "cobot":
+                args += ["--robot", cell.robot]
+                if cell.initial_joints_deg is not None:
+                    args += ["--initial-joints-deg", ",".join(str(v) for v in cell.initial_joints_deg)]
+            processes.start(f"{driver.kind}-{driver.name}", args)
+            record.event("driver_started", kind=driver.kind, name=driver.name, backend=driver.backend)
+
+    def _connect(self, recipe: Recipe, cell: Cell, processes: Processes, record: RunRecord) -> None:
+        keys = [alive_key(cell.id, d.kind, d.name) for d in recipe.model.cell.drivers]
+        keys.append(alive_key(cell.id, "safety", "monitor"))
+        self.say(f"waiting for {len(keys)} devices on cell {cell.id!r} …")
+        cell.wait_alive(keys, DRIVER_START_TIMEOUT_S, processes.first_dead)
+        cell.wait_safety(timeout_s=5.0)
+        for driver in recipe.model.cell.drivers:
+            if driver.kind == "cobot":
+                arm = cell.cobot(driver.name)
+                arm.add_state_listener(record.state_listener(driver.name))
+                state = arm.wait_state()
+                if state.mode in ("protective_stop", "fault"):
+                    # A stop latched before this run moved anything (e.g. a heartbeat gap while the
+                    # cell started) is cleared once, explicitly, and recorded; during the run a
+                    # latch ends the run instead.
+                    record.event("reset_before_motion", device=driver.name, mode=state.mode, reason=state.reason)
+                    arm.reset()
+        record.event("cell_ready", devices=keys)
+
+    # --- steps -----------------------------------------------------------------------------
+    def _plan_and_execute(self, recipe: Recipe, host: PluginHost, cell: Cell, processes: Processes,
+                          record: RunRecord) -> tuple[list[StepReport], str, str]:
+        steps = recipe.model.steps
+        statuses = [StepStatus() for _ in steps]
+        reports = [StepReport(i, s.skill, Status.PENDING) for i, s in enumerate(steps)]
+        self._reports = reports
+        arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
+        q_starts = {name: np.asarray(cell.cobot(name).wait_state().q) for name in arms}
+
+        def planning(i: int, skill: str) -> None:
+            if i > 0:
+                statuses[i - 1].to(Status.READY)
+            statuses[i].to(Status.PLANNING)
+            record.event("step_planning", index=i, skill=skill)
+
+        self.say(f"planning {len(steps)} step(s) …")
+        try:
+            plans = plan_steps(recipe, q_starts, host, planning)
+        except PlanningError as exc:
+            for i, status in enumerate(statuses):
+                status.to(Status.FAILED if status.value is Status.PLANNING else Status.ABORTED)
+                reports[i].status = status.value
+                reports[i].reason = str(exc) if status.value is Status.FAILED else "not run: planning failed"
+            raise
+        statuses[-1].to(Status.READY)
+        for i, plan in enumerate(plans):
+            reports[i].planned_s, reports[i].summary = plan.duration, plan.summary
+            record.save_arrays(f"planned_step{i}.npz", **_trajectory_arrays(plan))
+            record.event("step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary)
+        self._plans = plans
+
+        for i, plan in enumerate(plans):
+            reason = self.control.abort_reason or cell.lost() or processes.first_dead()
+            if not reason:
+                try:
+                    cell.wait_safety(timeout_s=2.0)
+                except DriverError as exc:
+                    reason = str(exc)
+            if reason:
+                for j in range(i, len(plans)):
+                    statuses[j].to(Status.ABORTED)
+                    reports[j].status = Status.ABORTED
+                    reports[j].reason = reason
+                return reports, "aborted" if self.control.abort_reason else "failed", reason
+            status = statuses[i]
+            status.to(Status.RUNNING)
+            record.event("step_started", index=i, skill=plan.skill)
+            host.notify("drapecell_step_started", run_id=record.id, index=i, skill=plan.skill)
+
+            def follow(new: Status, status=status, i=i) -> None:
+                if new is not status.value:
+                    status.to(new)
+                    record.event("step_" + new.value, index=i)
+
+            self.control.status_listener = follow
+            skill = host.skills()[plan.skill]
+            try:
+                result: StepResult = skill.execute(plan, cell, self.control)
+            except DriverError as exc:
+                result = StepResult(Status.FAILED, str(exc))
+            status.to(result.status)
+            reports[i].status, reports[i].reason, reports[i].executed_s = result.status, result.reason, result.duration_s
+            record.event("step_finished", index=i, skill=plan.skill, status=result.status.value, reason=result.reason,
+                         duration_s=result.duration_s, metrics=result.metrics)
+            for message in host.notify("drapecell_step_finished", run_id=record.id, index=i, skill=plan.skill, result=result):
+                record.event("plugin_error", message=message)
+            if result.status is not Status.SUCCEEDED:
+                for j in range(i + 1, len(plans)):
+                    statuses[j].to(Status.ABORTED)
+                    reports[j].status, reports[j].reason = Status.ABORTED, f"step {i} {result.status.value}"
+                return reports, "aborted" if result.status is Status.ABORTED else "failed", f"step {i} ({plan.skill}): {result.reason}"
+        assert all(s.value in TERMINAL for s in statuses)
+        return reports, "succeeded", ""
+
+    # --- results ---------------------------------------------------------------------------
+    def _write_results(self, recipe: Recipe, record: RunRecord, outcome: RunOutcome) -> None:
+        from .plots import plot_joint_motion
+        from .robot import load_robot
+
+        joint_names = load_robot(recipe.model.cell.robot).joint_names
+        plans = getattr(self, "_plans", [])
+        for driver in recipe.model.cell.drivers:
+            if driver.kind != "cobot":
+                continue
+            executed = record.executed(driver.name)
+            if executed is not None:
+                record.save_arrays(f"executed_{driver.name}.npz", **executed)
+            planned = [t for p in plans if p.device == driver.name for t in p.trajectories]
+            if executed is not None or planned:
+                plot_joint_motion(record.dir / f"joints_{driver.name}.png", joint_names, planned, executed,
+                                  f"{recipe.model.name}: arm {driver.name!r} ({outcome.status})", 1.0 / COBOT_STATE_RATE_HZ)
+        record.write_json("summary.json", {
+            "run_id": outcome.run_id, "status": outcome.status, "reason": outcome.reason,
+            "recipe": str(recipe.path), "recipe_sha256": recipe.sha256,
+            "steps": [{**r.__dict__, "status": r.status.value} for r in outcome.steps],
+        })
+
+
+def _trajectory_arrays(plan: Plan) -> dict[str, Any]:
+    arrays: dict[str, Any] = {}
+    for k, traj in enumerate(plan.trajectories):
+        arrays[f"q{k}"], arrays[f"dq{k}"], arrays[f"ddq{k}"] = traj.q, traj.dq, traj.ddq
+        arrays[f"dt{k}"] = np.array(traj.dt)
+    return arrays

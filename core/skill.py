@@ -1,0 +1,159 @@
+"""The skill contract: Params, plan (pure), execute (through the cell), status and control.
+
+A skill plans completely before anything moves: ``plan(ctx, params)`` reads only ``ctx`` and
+returns a :class:`Plan`; ``execute(plan, cell, control)`` sends it and must leave the cell
+stopped and consistent on every exit path. The lifecycle is enforced by :class:`StepStatus`, so
+a skill cannot, say, report success for a step it never started.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from enum import Enum
+from collections.abc import Callable
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from .motion.trajectory import Trajectory
+
+
+class Status(str, Enum):
+    PENDING = "pending"
+    PLANNING = "planning"
+    READY = "ready"
+    RUNNING = "running"
+    PAUSED = "paused"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    ABORTED = "aborted"
+
+
+TERMINAL = {Status.SUCCEEDED, Status.FAILED, Status.ABORTED}
+_ALLOWED = {
+    Status.PENDING: {Status.PLANNING, Status.ABORTED},
+    Status.PLANNING: {Status.READY, Status.FAILED, Status.ABORTED},
+    Status.READY: {Status.RUNNING, Status.ABORTED},
+    Status.RUNNING: {Status.PAUSED, Status.SUCCEEDED, Status.FAILED, Status.ABORTED},
+    Status.PAUSED: {Status.RUNNING, Status.FAILED, Status.ABORTED},
+}
+
+
+class StepStatus:
+    """pending → planning → ready → running ⇄ paused → succeeded | failed | aborted."""
+
+    def __init__(self) -> None:
+        self.value = Status.PENDING
+        self.history: list[Status] = [Status.PENDING]
+
+    def to(self, new: Status) -> None:
+        if new not in _ALLOWED.get(self.value, set()):
+            raise ValueError(f"illegal step transition {self.value.value} → {new.value}")
+        self.value = new
+        self.history.append(new)
+
+
+class Params(BaseModel):
+    """Base of every skill's parameters: unknown keys are errors (a typo must not be ignored)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Control:
+    """Pause / resume / abort requests for the running step, safe to call from any thread."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._paused = False
+        self._abort_reason: str | None = None
+        self.status_listener: Callable[[Status], None] = lambda status: None  # the runtime follows running ⇄ paused
+
+    def pause(self) -> None:
+        with self._lock:
+            self._paused = True
+            self._changed.notify_all()
+
+    def resume(self) -> None:
+        with self._lock:
+            self._paused = False
+            self._changed.notify_all()
+
+    def abort(self, reason: str) -> None:
+        with self._lock:
+            if self._abort_reason is None:
+                self._abort_reason = reason
+            self._changed.notify_all()
+
+    @property
+    def pause_requested(self) -> bool:
+        return self._paused
+
+    @property
+    def abort_reason(self) -> str | None:
+        return self._abort_reason
+
+    def wait_for_change(self, timeout_s: float) -> None:
+        """Block until pause/resume/abort is called or ``timeout_s`` passes."""
+        with self._lock:
+            self._changed.wait(timeout_s)
+
+
+@dataclass
+class PlanContext:
+    """Everything ``plan`` may read; it does no I/O.
+
+    ``q_start`` is the arm's joint state when the step begins: the live state for the first
+    step, the previous plan's end state for the others (all steps are planned before motion).
+    """
+
+    recipe: Any
+    robot: Any  # RobotModel
+    q_start: np.ndarray
+    named_poses: dict[str, Any]
+    dt: float
+    step_index: int
+    cobot: str  # the name of the arm driver this step drives
+
+
+@dataclass
+class Plan:
+    skill: str
+    device: str  # the arm (cobot driver name) the trajectories are for
+    trajectories: list[Trajectory]
+    summary: str = ""
+    tool_paths: list[np.ndarray] = field(default_factory=list)
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def q_end(self) -> np.ndarray | None:
+        return self.trajectories[-1].q[-1].copy() if self.trajectories else None
+
+    @property
+    def duration(self) -> float:
+        return float(sum(t.duration for t in self.trajectories))
+
+
+@dataclass
+class StepResult:
+    status: Status
+    reason: str = ""
+    trajectories_done: int = 0
+    duration_s: float = 0.0
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Skill(Protocol):
+    """What a skill plugin offers. Optionally also ``check(params, recipe_model)`` returning
+    ``[(loc_within_params, message)]`` for cross-references (e.g. named poses), so
+    ``drapecell validate`` can locate them."""
+
+    name: ClassVar[str]
+    Params: ClassVar[type[Params]]
+
+    def plan(self, ctx: PlanContext, params: Params) -> Plan: ...
+
+    def execute(self, plan: Plan, cell: Any, control: Control) -> StepResult: ...

@@ -1,0 +1,293 @@
+"""The cobot driver's protocol side: commands, acceptance, the control loop, fail-safe stops.
+
+Backend-independent: it drives any object with ``joint_names``, ``read()``, ``servo(q, dq, ddq)``,
+``fault`` and ``clear_fault()`` (the sim arm, or a real arm's servo interface). One control
+thread owns the motion; zenoh callbacks only change requests under a lock and answer at once.
+
+Fail-safe rules (PROTOCOL.md): a missing heartbeat (past ``safety_timeout_s``), a safety stop
+or a ``stop`` command latch a protective stop — the arm decelerates along its path with a
+jerk-limited ramp of the path clock and holds; only ``reset`` clears the latch, and only when
+the cause is gone.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from drapecell.core.bus import Bus
+from drapecell.core.errors import MessageError
+from drapecell.core.limits import COBOT_CONTROL_RATE_HZ, COBOT_STATE_RATE_HZ, PROGRESS_RATE_HZ, SAFETY_TIMEOUT_S
+from drapecell.core.messages import (
+    Ack, CobotState, Command, JointTrajectory, Progress, SafetyState, alive_key, decode, device_key, safety_state_key,
+)
+from drapecell.core.motion.trajectory import Trajectory
+from drapecell.core.robot import RobotModel, pose_to_wire
+
+from ..time_scaling import PathClock, clock_limits, sample_at
+from . import acceptance
+
+
+class CobotNode:
+    def __init__(self, bus: Bus, cell: str, name: str, arm, robot: RobotModel,
+                 *, safety_timeout_s: float = SAFETY_TIMEOUT_S, rate_hz: float = COBOT_CONTROL_RATE_HZ) -> None:
+        self.bus, self.cell, self.name, self.arm, self.robot = bus, cell, name, arm, robot
+        self.safety_timeout_s = safety_timeout_s
+        self.cycle_s = 1.0 / rate_hz
+        self._lock = threading.RLock()
+        self._latched = ""  # why a protective stop is latched ('' = not latched)
+        self._pause_requested = False
+        self._active: Trajectory | None = None
+        self._clock: PathClock | None = None
+        self._paused_reported = False
+        q, _ = arm.read()
+        self._hold = q
+        self._ref = (q.copy(), np.zeros_like(q), np.zeros_like(q))
+        self._heartbeat_at: float | None = None  # monotonic arrival time of the last SafetyState
+        self._heartbeat: SafetyState | None = None
+        self._state_seq = 0
+        self._progress_seq = 0
+        self._running = False
+        self._thread: threading.Thread | None = None
+        self.tick_lateness_s: deque[float] = deque(maxlen=100_000)  # for the benchmark
+        self._handles: list = []
+
+    # --- keys ------------------------------------------------------------------------------
+    def _key(self, leaf: str) -> str:
+        return device_key(self.cell, "cobot", self.name, leaf)
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        # Warm every code path the loop uses before the loop runs: a first call that imports or
+        # builds something must not stall a 500 Hz loop past the heartbeat timeout.
+        pose_to_wire(self.robot.fk(self._hold))
+        decode(SafetyState, SafetyState(seq=0, speed_scale=1.0, stop=False, zone="clear",
+                                        separation_required=0.0).model_dump_json().encode())
+        self._state_pub = self.bus.publisher(self._key("state"))
+        self._progress_pub = self.bus.publisher(self._key("progress"))
+        self._handles = [
+            self.bus.subscribe(safety_state_key(self.cell), self._on_safety),
+            self.bus.serve(self._key("execute"), self._on_execute),
+            self.bus.serve(self._key("stop"), self._on_stop),
+            self.bus.serve(self._key("reset"), self._on_reset),
+            self.bus.serve(self._key("pause"), self._on_pause),
+            self.bus.serve(self._key("resume"), self._on_resume),
+        ]
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, name=f"cobot-{self.name}", daemon=True)
+        self._thread.start()
+        self._handles.append(self.bus.token(alive_key(self.cell, "cobot", self.name)))
+
+    def shutdown(self, timeout_s: float = 5.0) -> None:
+        """Stop any motion (jerk-limited), then end the loop and withdraw from the bus."""
+        with self._lock:
+            self._latch("driver shutting down")
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._active is None:
+                    break
+            time.sleep(self.cycle_s)
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for handle in reversed(self._handles):
+            handle.close()
+
+    # --- safety heartbeat ------------------------------------------------------------------
+    def _on_safety(self, _key: str, payload: bytes) -> None:
+        try:
+            state = decode(SafetyState, payload)
+        except MessageError:
+            return  # a malformed heartbeat is no heartbeat: the timeout will stop us
+        with self._lock:
+            self._heartbeat, self._heartbeat_at = state, time.monotonic()
+
+    def _heartbeat_problem(self, now: float) -> str:
+        if self._heartbeat_at is None:
+            return "no safety heartbeat received yet"
+        age = now - self._heartbeat_at
+        if age > self.safety_timeout_s:
+            return f"safety heartbeat missing for {age:.3f} s (timeout {self.safety_timeout_s:.3f} s)"
+        if self._heartbeat.stop:
+            return f"safety stop: {self._heartbeat.reason or self._heartbeat.zone}"
+        return ""
+
+    # --- commands (zenoh threads) -----------------------------------------------------------
+    def _on_execute(self, payload: bytes) -> Ack:
+        try:
+            message = decode(JointTrajectory, payload)
+        except MessageError as exc:
+            return Ack(accepted=False, reason=str(exc))
+        with self._lock:
+            refusal = self._busy_reason()
+            if refusal:
+                return Ack(accepted=False, id=message.id, reason=refusal)
+            q_now, dq_now = self.arm.read()
+            reason, traj = acceptance.check(message, self.robot.limits, q_now, dq_now)
+            if reason:
+                return Ack(accepted=False, id=message.id, reason=reason)
+            limits = clock_limits(np.max(np.abs(traj.dq), axis=0), traj.limits.max_acceleration, traj.limits.max_jerk)
+            self._clock = PathClock(traj.dt, limits, rate=self._heartbeat.speed_scale)
+            self._active = traj
+            self._pause_requested = False
+            self._paused_reported = False
+            self._publish_progress("running")
+        return Ack(accepted=True, id=message.id)
+
+    def _busy_reason(self) -> str:
+        if self.arm.fault:
+            return f"fault: {self.arm.fault}; reset first"
+        if self._latched:
+            return f"protective stop latched ({self._latched}); reset first"
+        if self._active is not None:
+            return f"busy: trajectory {self._active.id} is executing"
+        return self._heartbeat_problem(time.monotonic())
+
+    def _on_stop(self, payload: bytes) -> Ack:
+        command = self._command(payload)
+        with self._lock:
+            self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}")
+        return Ack(accepted=True)
+
+    def _on_reset(self, payload: bytes) -> Ack:
+        if self._command(payload) is None:
+            return Ack(accepted=False, reason="malformed reset command")
+        with self._lock:
+            if self._active is not None:
+                return Ack(accepted=False, reason="still stopping; reset when the arm stands still")
+            cause = self._heartbeat_problem(time.monotonic())
+            if cause:
+                return Ack(accepted=False, reason=f"cause persists: {cause}")
+            self._latched = ""
+            self.arm.clear_fault()
+        return Ack(accepted=True)
+
+    def _on_pause(self, payload: bytes) -> Ack:
+        with self._lock:
+            if self._active is None:
+                return Ack(accepted=False, reason="nothing is executing")
+            self._pause_requested = True
+            return Ack(accepted=True, id=self._active.id)
+
+    def _on_resume(self, payload: bytes) -> Ack:
+        with self._lock:
+            if self._active is None or not self._pause_requested:
+                return Ack(accepted=False, reason="not paused")
+            if self._latched:
+                return Ack(accepted=False, reason=f"protective stop latched ({self._latched})")
+            self._pause_requested = False
+            self._paused_reported = False
+            self._publish_progress("running")
+            return Ack(accepted=True, id=self._active.id)
+
+    @staticmethod
+    def _command(payload: bytes) -> Command | None:
+        if not payload:
+            return Command()
+        try:
+            return decode(Command, payload)
+        except MessageError:
+            return None
+
+    def _latch(self, reason: str) -> None:
+        if not self._latched:
+            self._latched = reason
+
+    # --- the control loop ------------------------------------------------------------------
+    def _loop(self) -> None:
+        period = self.cycle_s
+        state_every = max(1, round(COBOT_CONTROL_RATE_HZ / COBOT_STATE_RATE_HZ))
+        progress_every = max(1, round(COBOT_CONTROL_RATE_HZ / PROGRESS_RATE_HZ))
+        tick = 0
+        next_at = time.perf_counter()
+        while self._running:
+            started = time.perf_counter()
+            self.tick_lateness_s.append(started - next_at)
+            with self._lock:
+                self._step()
+                if tick % state_every == 0:
+                    self._publish_state()
+                if tick % progress_every == 0 and self._active is not None:
+                    self._publish_progress("paused" if self._paused_reported else "running")
+            tick += 1
+            next_at += period
+            delay = next_at - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -20 * period:  # far behind (suspended): do not try to catch up in a burst
+                next_at = time.perf_counter()
+
+    def _step(self) -> None:
+        """One control cycle (lock held)."""
+        cause = self._heartbeat_problem(time.monotonic())
+        if cause and self._heartbeat_at is not None:
+            self._latch(cause)
+        if self._active is None:
+            self.arm.servo(self._hold, np.zeros_like(self._hold), np.zeros_like(self._hold))
+            return
+        traj, clock = self._active, self._clock
+        halt = bool(self._latched) or self._pause_requested or bool(self.arm.fault)
+        scale = 0.0 if halt or self._heartbeat is None else self._heartbeat.speed_scale
+        clock.tick(scale)
+        q, d1, d2 = sample_at(traj.dt, traj.q, traj.dq, traj.ddq, clock.s)
+        self._ref = (q, d1 * clock.rate, d2 * clock.rate**2 + d1 * clock.rate_dot)
+        self.arm.servo(*self._ref)
+        if self.arm.fault:
+            self._finish("failed", f"fault: {self.arm.fault}")
+        elif clock.s >= traj.duration - 1e-9:
+            self._hold = traj.q[-1].copy()
+            self._finish("succeeded", "")
+        elif clock.stopped and self._latched:
+            self._hold = q
+            self._finish("aborted", self._latched)
+        elif clock.stopped and self._pause_requested and not self._paused_reported:
+            self._paused_reported = True
+            self._publish_progress("paused")
+
+    def _finish(self, status: str, reason: str) -> None:
+        self._publish_progress(status, reason)
+        self._active, self._clock = None, None
+
+    def _mode(self) -> str:
+        if self.arm.fault:
+            return "fault"
+        if self._active is not None:
+            if self._latched:
+                return "stopping"
+            return "paused" if self._paused_reported else "running"
+        return "protective_stop" if self._latched else "idle"
+
+    def _state_reason(self, mode: str) -> str:
+        if mode == "fault":
+            return self.arm.fault
+        if mode in ("stopping", "protective_stop"):
+            return self._latched
+        if mode == "paused":
+            return "paused on request"
+        if self._heartbeat_at is None:
+            return "waiting for the safety heartbeat"
+        return ""
+
+    def _publish_state(self) -> None:
+        q, dq = self.arm.read()
+        self._state_seq += 1
+        mode = self._mode()
+        self._state_pub.put(CobotState(
+            seq=self._state_seq, joint_names=list(self.arm.joint_names), q=q.tolist(), dq=dq.tolist(),
+            tcp=pose_to_wire(self.robot.fk(q)), mode=mode,
+            speed_scale=float(self._clock.rate if self._clock is not None else 0.0),
+            trajectory_id=self._active.id if self._active is not None else None, reason=self._state_reason(mode),
+        ))
+
+    def _publish_progress(self, status: str, reason: str = "") -> None:
+        traj = self._active
+        if traj is None:
+            return
+        index = traj.samples if status == "succeeded" else min(int(self._clock.s / traj.dt) if self._clock else 0, traj.samples)
+        self._progress_seq += 1
+        self._progress_pub.put(Progress(seq=self._progress_seq, id=traj.id, index=index, total=traj.samples,
+                                        status=status, reason=reason))
