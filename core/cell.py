@@ -205,7 +205,7 @@ class CobotProxy:
         try:
             ack = self.cell.bus.command(self._key(leaf), Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
         except Exception as exc:  # BusError or zenoh's own: the command did not get through
-            raise DriverError(f"cobot {self.name!r} {leaf}: {exc}") from exc
+            raise DriverError(self.cell.lost() or f"cobot {self.name!r} {leaf}: {exc}") from exc
         if not ack.accepted:
             raise DriverError(f"cobot {self.name!r} refused {leaf}: {ack.reason}")
 
@@ -220,7 +220,7 @@ class CobotProxy:
         try:
             ack = self.cell.bus.command(self._key("execute"), to_message(traj), COMMAND_ACK_TIMEOUT_S)
         except Exception as exc:
-            raise DriverError(f"cobot {self.name!r} execute: {exc}") from exc
+            raise DriverError(self.cell.lost() or f"cobot {self.name!r} execute: {exc}") from exc
         if not ack.accepted:
             raise DriverError(f"cobot {self.name!r} rejected trajectory {traj.id}: {ack.reason}")
         stop_sent = paused = False

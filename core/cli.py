@@ -101,14 +101,14 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     signal.signal(signal.SIGTERM, on_interrupt)
     signal.signal(signal.SIGUSR1, lambda *_: control.pause())
     signal.signal(signal.SIGUSR2, lambda *_: control.resume())
-    runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control, say=lambda m: out.print(m, markup=False))
+    runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control, say=lambda m: out.print(m, markup=False, soft_wrap=True))
     outcome = runtime.run()
     table = Table("step", "skill", "status", "planned [s]", "executed [s]", "notes")
     for s in outcome.steps:
         table.add_row(str(s.index), s.skill, s.status.value, f"{s.planned_s:.2f}", f"{s.executed_s:.2f}", s.reason or s.summary)
     out.print(table)
-    out.print(f"run {outcome.status}{': ' + outcome.reason if outcome.reason else ''}", markup=False)
-    out.print(f"run record: {outcome.run_dir}", markup=False)
+    out.print(f"run {outcome.status}{': ' + outcome.reason if outcome.reason else ''}", markup=False, soft_wrap=True)
+    out.print(f"run record: {outcome.run_dir}", markup=False, soft_wrap=True)
     if outcome.status != "succeeded":
         raise typer.Exit(130 if control.abort_reason and "interrupted" in control.abort_reason else 1)
 

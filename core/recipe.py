@@ -16,7 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from types import SimpleNamespace
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
 from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedMap, CommentedSeq
 from ruamel.yaml.error import MarkedYAMLError
@@ -41,7 +43,7 @@ class DriverSpec(Strict):
 class PoseSpec(Strict):
     """A named pose: joint positions, or a TCP pose in the robot's ``base`` frame."""
 
-    joints_deg: list[float] | None = None
+    joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="one per joint (six-axis arms)")
     position: list[float] | None = Field(default=None, description="TCP position in base [m]", min_length=3, max_length=3)
     rpy_deg: list[float] | None = Field(default=None, description="TCP roll, pitch, yaw about fixed x, y, z", min_length=3, max_length=3)
 
@@ -59,19 +61,25 @@ class CellSpec(Strict):
     id: str = Field(default="sim", pattern=r"^[A-Za-z0-9_.-]+$")
     robot: str = "ur10"
     drivers: list[DriverSpec] = Field(min_length=1)
-    initial_joints_deg: list[float] | None = Field(default=None, description="where the sim arm starts")
+    initial_joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="where the sim arm starts")
     poses: dict[str, PoseSpec] = Field(default_factory=dict)
 
-    @model_validator(mode="after")
-    def known_robot_and_unique_drivers(self) -> "CellSpec":
-        if self.robot not in KNOWN_ROBOTS:
-            raise ValueError(f"unknown robot {self.robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
+    @field_validator("robot")
+    @classmethod
+    def known_robot(cls, robot: str) -> str:
+        if robot not in KNOWN_ROBOTS:
+            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
+        return robot
+
+    @field_validator("drivers")
+    @classmethod
+    def unique_drivers(cls, drivers: list[DriverSpec]) -> list[DriverSpec]:
         seen = set()
-        for d in self.drivers:
+        for d in drivers:
             if (d.kind, d.name) in seen:
                 raise ValueError(f"two {d.kind} drivers are named {d.name!r}")
             seen.add((d.kind, d.name))
-        return self
+        return drivers
 
 
 class Placement(Strict):
@@ -278,52 +286,71 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recip
     problems: list[Problem] = []
     try:
         model = RecipeModel.model_validate(data)
+        sections: Any = model
     except ValidationError as exc:
         problems += schema_problems(exc, RecipeModel, locator)
         model = None
-    if model is None:
-        # still check the steps' skills and params, so one run reports everything
-        problems += _step_problems(data.get("steps") if isinstance(data.get("steps"), list) else [], skills, locator, None, shown)
-        raise RecipeError(problems)
-    problems += _semantic_problems(model, path, locator)
+        sections = _valid_sections(data)  # so the checks below still report what they can
+    problems += _semantic_problems(sections, path, locator)
     step_params: list[BaseModel] = []
-    problems += _step_problems(data["steps"], skills, locator, model, shown, step_params)
+    raw_steps = data.get("steps") if isinstance(data.get("steps"), list) else []
+    problems += _step_problems(raw_steps, skills, locator, sections, step_params)
     if problems:
         raise RecipeError(problems)
     return Recipe(path.resolve(), text, model, step_params)
 
 
-def _semantic_problems(model: RecipeModel, path: Path, locator: _Locator) -> list[Problem]:
+def _valid_sections(data: dict) -> SimpleNamespace:
+    """Each top-level section that validates on its own (None for the others)."""
+    out = {}
+    for name, field in RecipeModel.model_fields.items():
+        value = None
+        if name in data and name != "steps":
+            try:
+                value = TypeAdapter(field.annotation).validate_python(data[name])
+            except ValidationError:
+                value = None
+        out[name] = value
+    steps = []
+    for raw in data.get("steps") or []:
+        try:
+            steps.append(StepSpec.model_validate(raw))
+        except ValidationError:
+            steps.append(None)
+    out["steps"] = steps
+    return SimpleNamespace(**out)
+
+
+def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Problem]:
+    """Cross-field checks; ``recipe`` is the model or the sections that validated (others None)."""
     problems = []
-    dof = 6
-    if model.cell.initial_joints_deg is not None and len(model.cell.initial_joints_deg) != dof:
-        problems.append(locator.problem(("cell", "initial_joints_deg"),
-                                        f"cell.initial_joints_deg: {model.cell.robot} has {dof} joints, got {len(model.cell.initial_joints_deg)} values"))
-    for pose_name, pose in model.cell.poses.items():
-        if pose.joints_deg is not None and len(pose.joints_deg) != dof:
-            problems.append(locator.problem(("cell", "poses", pose_name, "joints_deg"),
-                                            f"pose {pose_name!r}: {model.cell.robot} has {dof} joints, got {len(pose.joints_deg)} values"))
-    if model.mould is not None:
-        mesh = (path.parent / model.mould.mesh)
+    cell = recipe.cell
+    if recipe.mould is not None:
+        mesh = (path.parent / recipe.mould.mesh)
         if not mesh.is_file():
             problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: no file {mesh} (paths are relative to the recipe)"))
         elif mesh.suffix.lower() not in {".stl", ".obj", ".ply"}:
             problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: {mesh.name} is not STL, OBJ or PLY"))
-    cobots = [d.name for d in model.cell.drivers if d.kind == "cobot"]
-    for i, step in enumerate(model.steps):
-        if step.cobot is not None and step.cobot not in cobots:
-            problems.append(locator.problem(("steps", i, "cobot"), f"steps[{i}].cobot: no cobot driver named {step.cobot!r}; cobots: {', '.join(cobots) or 'none'}"))
-        elif step.cobot is None and len(cobots) != 1:
-            problems.append(locator.problem(("steps", i), f"steps[{i}]: the cell has {len(cobots)} cobots; say which one with 'cobot:'"))
-    if model.ply is not None:
-        for j, point in enumerate(model.ply.outline):
+    if cell is not None:
+        cobots = [d.name for d in cell.drivers if d.kind == "cobot"]
+        for i, step in enumerate(recipe.steps):
+            if step is None:
+                continue
+            if step.cobot is not None and step.cobot not in cobots:
+                problems.append(locator.problem(("steps", i, "cobot"), f"steps[{i}].cobot: no cobot driver named {step.cobot!r}; cobots: {', '.join(cobots) or 'none'}"))
+            elif step.cobot is None and len(cobots) != 1:
+                problems.append(locator.problem(("steps", i), f"steps[{i}]: the cell has {len(cobots)} cobots; say which one with 'cobot:'"))
+    if recipe.ply is not None:
+        for j, point in enumerate(recipe.ply.outline):
             if len(point) != 2:
                 problems.append(locator.problem(("ply", "outline", j), f"ply.outline[{j}]: a point is [x, y] in metres, got {point}"))
     return problems
 
 
-def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator, model: RecipeModel | None,
-                   shown: str, out_params: list | None = None) -> list[Problem]:
+def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator, recipe: Any,
+                   out_params: list | None = None) -> list[Problem]:
+    """Each step's skill must exist and its params validate; then the skill's own ``check`` runs
+    (given the recipe, or the sections of it that validated) when the cell section is valid."""
     if skills is None:
         return []
     problems = []
@@ -347,8 +374,8 @@ def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator
             problems += schema_problems(exc, skill.Params, locator, prefix=("steps", i, "params"))
             continue
         check = getattr(skill, "check", None)
-        if model is not None and check is not None:
-            for loc, message in check(params, model):
+        if check is not None and recipe.cell is not None:
+            for loc, message in check(params, recipe):
                 problems.append(locator.problem(("steps", i, "params", *loc), f"steps[{i}].params.{'.'.join(map(str, loc))}: {message}"))
         if out_params is not None:
             out_params.append(params)

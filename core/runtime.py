@@ -110,6 +110,7 @@ class Runtime:
         recipe = load_recipe(self.recipe_path, host.skills())
         cell_id = recipe.model.cell.id
         record = RunRecord(self.runs_dir, recipe.model.name)
+        self.say(f"run {record.id}: recording to {record.dir}")
         record.write_text("recipe.yaml", recipe.text)
         record.write_text("recipe.sha256", f"{recipe.sha256}  {recipe.path.name}\n")
         record.write_json("plugins.json", [r.as_dict() for r in host.records])
@@ -156,8 +157,9 @@ class Runtime:
 
     # --- cell ------------------------------------------------------------------------------
     def _start_safety(self, recipe: Recipe, processes: Processes, link: list[str], record: RunRecord) -> None:
-        processes.start("safety-standin", ["standin-heartbeat", "--cell", recipe.model.cell.id, *link])
-        record.event("safety_started", kind="stand-in heartbeat (no detection; the safety monitor is not built yet)")
+        child = processes.start("safety-standin", ["standin-heartbeat", "--cell", recipe.model.cell.id, *link])
+        record.event("safety_started", what="stand-in heartbeat (no detection; the safety monitor is not built yet)",
+                      pid=child.process.pid)
 
     def _start_sim_cell(self, recipe: Recipe, bus: Bus, processes: Processes, record: RunRecord) -> None:
         link = ["--connect", bus.listen_endpoints()[0]]
@@ -170,8 +172,8 @@ class Runtime:
                 args += ["--robot", cell.robot]
                 if cell.initial_joints_deg is not None:
                     args += ["--initial-joints-deg", ",".join(str(v) for v in cell.initial_joints_deg)]
-            processes.start(f"{driver.kind}-{driver.name}", args)
-            record.event("driver_started", kind=driver.kind, name=driver.name, backend=driver.backend)
+            child = processes.start(f"{driver.kind}-{driver.name}", args)
+            record.event("driver_started", kind=driver.kind, name=driver.name, backend=driver.backend, pid=child.process.pid)
 
     def _connect(self, recipe: Recipe, cell: Cell, processes: Processes, record: RunRecord) -> None:
         keys = [alive_key(cell.id, d.kind, d.name) for d in recipe.model.cell.drivers]
@@ -240,6 +242,7 @@ class Runtime:
             status = statuses[i]
             status.to(Status.RUNNING)
             record.event("step_started", index=i, skill=plan.skill)
+            self.say(f"step {i} ({plan.skill}): running{' — ' + plan.summary if plan.summary else ''}")
             host.notify("drapecell_step_started", run_id=record.id, index=i, skill=plan.skill)
 
             def follow(new: Status, status=status, i=i) -> None:
