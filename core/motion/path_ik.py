@@ -110,6 +110,18 @@ def solve_path_ik(
     def fail(i: int, why: str) -> PlanningError:
         return PlanningError(f"IK along the {_where(path, i)}: {why}", index=i, position=tuple(path.T[i, :3, 3]))
 
+    def singular(upto: int) -> PlanningError | None:
+        """The first point up to ``upto`` inside the singularity margin (the likely cause of a failure)."""
+        if upto <= 0:
+            return None
+        sigma = np.linalg.svd(jacobians[:upto], compute_uv=False)[:, -1]
+        close = np.flatnonzero(sigma < settings.singularity_margin)
+        if not close.size:
+            return None
+        i = int(close[0])
+        return fail(i, f"too close to a singularity (smallest Jacobian singular value {sigma[i]:.4f} "
+                       f"< margin {settings.singularity_margin})")
+
     for i in range(N):
         if i == 0:
             guess = np.asarray(q_seed, dtype=float)
@@ -123,9 +135,9 @@ def solve_path_ik(
             try:
                 solution = newton(i, ik.solve(path.T[i], start))
             except PlanningError as error:
-                raise fail(i, f"out of reach ({error})") from None
+                raise singular(i) or fail(i, f"out of reach ({error})") from None
             if solution is None:
-                raise fail(i, "Newton steps did not converge (out of reach or at a singularity)")
+                raise singular(i) or fail(i, "Newton steps did not converge (out of reach or at a singularity)")
         q[i] = solution
         outside = np.flatnonzero((solution < limits.lower) | (solution > limits.upper))
         if outside.size:
@@ -136,13 +148,11 @@ def solve_path_ik(
             jump = np.abs(solution - q[i - 1])
             j = int(np.argmax(jump))
             if jump[j] > settings.max_joint_step:
-                raise fail(i, f"{limits.names[j]} would jump by {jump[j]:.3f} rad between neighbouring points "
+                raise singular(i + 1) or fail(i, f"{limits.names[j]} would jump by {jump[j]:.3f} rad between neighbouring points "
                               f"(more than {settings.max_joint_step} rad: a branch flip or a singularity)")
 
+    error = singular(N)
+    if error is not None:
+        raise error
     sigma = np.linalg.svd(jacobians, compute_uv=False)[:, -1]
-    close = np.flatnonzero(sigma < settings.singularity_margin)
-    if close.size:
-        i = int(close[0])
-        raise fail(i, f"too close to a singularity (smallest Jacobian singular value {sigma[i]:.4f} "
-                      f"< margin {settings.singularity_margin})")
     return JointPath(tuple(robot.joint_names), q, path.s.copy(), path.stops.copy(), path.kind.copy(), sigma)

@@ -93,17 +93,21 @@ def _clean_input(points: np.ndarray, normals: np.ndarray, T_world_mould: np.ndar
 
 
 def _fit(points: np.ndarray, normals: np.ndarray, smoothing: float):
-    """Splines p(u), n(u) over chord length u: C2 for four or more points, exact unless smoothing > 0."""
+    """Splines p(u), n(u) over chord length u; exact through the points unless smoothing > 0.
+
+    Positions are quintic (C4) because the stroke direction is their derivative: the joints then
+    stay C3 in the orientation they follow, and their jerk along the path stays bounded. Normals
+    enter the orientation directly, so cubic (C2) suffices. Fewer points lower the degree.
+    """
     u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-    k = min(3, len(u) - 1)
-    if smoothing > 0.0 and len(u) > 3:
+    k_p = 5 if len(u) >= 6 else (3 if len(u) >= 4 else 1)
+    k_n = 3 if len(u) >= 4 else 1
+    if smoothing > 0.0 and k_p == 5:
         # make_splprep's s bounds the sum of squared distances to the input points
-        spline_p, u = make_splprep(points.T, u=u, k=3, s=len(u) * smoothing**2)
-        spline_n = make_interp_spline(u, normals, k=3)
+        spline_p, u = make_splprep(points.T, u=u, k=k_p, s=len(u) * smoothing**2)
+        spline_n = make_interp_spline(u, normals, k=k_n)
         return (lambda x, nu=0: spline_p(x, nu).T), spline_n, u
-    spline_p = make_interp_spline(u, points, k=k)
-    spline_n = make_interp_spline(u, normals, k=k)
-    return spline_p, spline_n, u
+    return make_interp_spline(u, points, k=k_p), make_interp_spline(u, normals, k=k_n), u
 
 
 def _frames(tangent: np.ndarray, normal: np.ndarray, yaw_rad: float, tilt_rad: float, positions: np.ndarray) -> np.ndarray:
@@ -123,7 +127,8 @@ def _frames(tangent: np.ndarray, normal: np.ndarray, yaw_rad: float, tilt_rad: f
     R = np.stack([x, y, z], axis=2)  # columns x, y, z
     cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
     ct, st = np.cos(tilt_rad), np.sin(tilt_rad)
-    R_yaw = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    # positive yaw is counter-clockwise about the outward normal, i.e. clockwise about the tool z
+    R_yaw = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]])
     # positive tilt turns z towards -x: the flange leads the contact point along the stroke
     R_tilt = np.array([[ct, 0.0, -st], [0.0, 1.0, 0.0], [st, 0.0, ct]])
     return R @ (R_yaw @ R_tilt)
@@ -154,12 +159,13 @@ def surface_path(
         normals: N × 3 outward surface normals at those points (any length > 0).
         T_world_mould: the mould's pose; the path comes out in the same frame (identity: mould frame).
         depth: how far the TCP is pressed into the surface along the inward normal [m].
-        yaw_rad: tool rotation about the normal from "x along the stroke".
+        yaw_rad: tool rotation from "x along the stroke", counter-clockwise about the outward
+            normal as seen from outside the surface (π/2 puts x across the stroke, to the left).
         tilt_rad: lean about the tool's y axis; positive puts the flange ahead of the contact
             point along the stroke (a pulled squeegee), negative behind it (pushed).
         clearance: approach and retract length along the normal [m]; 0 leaves them out.
         spacing: distance between neighbouring path points [m].
-        smoothing: 0 passes exactly through the points (a cubic spline); > 0 lets the curve miss
+        smoothing: 0 passes exactly through the points (a quintic spline); > 0 lets the curve miss
             them by about this much RMS [m] to smooth out a jagged mesh polyline.
 
     Raises:

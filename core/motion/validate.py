@@ -1,4 +1,4 @@
-"""One validation for every trajectory, planned or recorded: limits, continuity, TCP speed.
+"""One validation for every trajectory, planned or recorded: limits, continuity, TCP speed, path.
 
 `drapecell plan`, the drivers (before accepting a command) and the tests all call
 :func:`validate_trajectory`, so "valid" means one thing. Each check reports its worst sample,
@@ -11,7 +11,14 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..limits import SAMPLE_CONSISTENCY_TOLERANCE, JointLimits
+from ..limits import (
+    PATH_DEVIATION_TOLERANCE_M,
+    PATH_ORIENTATION_TOLERANCE_RAD,
+    SAMPLE_CONSISTENCY_TOLERANCE,
+    JointLimits,
+)
+from .deviation import path_deviation
+from .kinematics import BatchKinematics
 from .trajectory import Trajectory
 
 LIMIT_SLACK = 1e-6  # relative slack for round-off on limits that a planner aimed at exactly
@@ -94,13 +101,28 @@ def validate_trajectory(
     limits: JointLimits,
     *,
     robot=None,
-    tcp_speed_limit: float | None = None,
+    tcp_speed_limit: float | np.ndarray | None = None,
+    reference_path: np.ndarray | None = None,
+    path_tolerance: float = PATH_DEVIATION_TOLERANCE_M,
+    orientation_tolerance: float = PATH_ORIENTATION_TOLERANCE_RAD,
+    reference_samples: slice | None = None,
 ) -> ValidationReport:
-    """Check ``traj`` against ``limits`` (and the TCP speed cap when a robot model is given).
+    """Check ``traj`` against ``limits``; with a robot model also TCP speed and path deviation.
 
     Assumes :func:`structure_problem` returned ''. Jerk is the finite difference of ``ddq``;
     continuity compares each step of ``q`` (and ``dq``) with what the sampled derivatives imply,
     which is what catches a jump between two samples.
+
+    Args:
+        robot: the arm model (with its tool's ``T_flange_tcp``); needed for the TCP checks.
+        tcp_speed_limit: TCP speed cap [m/s], one number or one per sample (a step between two
+            samples is held to the larger of its two ends' caps).
+        reference_path: the geometric path the TCP should follow, in the robot's ``base`` frame:
+            M × 3 positions, or M × 4 × 4 poses to check orientation too.
+        path_tolerance: largest allowed distance from the reference path [m].
+        orientation_tolerance: largest allowed angle from the reference orientation [rad].
+        reference_samples: the samples that should follow the reference (default: all), e.g. the
+            stroke inside a trajectory that starts with a free move.
     """
     names = tuple(traj.joint_names)
     report = ValidationReport()
@@ -128,12 +150,52 @@ def validate_trajectory(
         tolerance = np.maximum(SAMPLE_CONSISTENCY_TOLERANCE * limits.max_acceleration * dt, 1e-7)
         report.checks.append(_worst(velocity_error, tolerance, names, "velocity continuity", "rad/s", offset=1))
 
-    if robot is not None and tcp_speed_limit is not None and traj.samples > 1:
-        positions = np.array([robot.fk(row)[:3, 3] for row in q])
-        speed = np.linalg.norm(np.diff(positions, axis=0), axis=1) / dt
-        k = int(np.argmax(speed))
+    if robot is None:
+        return report
+    need_tcp = (tcp_speed_limit is not None and traj.samples > 1) or reference_path is not None
+    if need_tcp:
+        poses = _tcp_poses(robot, q)
+    if tcp_speed_limit is not None and traj.samples > 1:
+        speed = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1) / dt
+        cap = np.broadcast_to(np.asarray(tcp_speed_limit, dtype=float), (traj.samples,))
+        cap = np.maximum(cap[:-1], cap[1:])
+        k = int(np.argmax(speed / cap))
         report.checks.append(
-            Check("TCP speed", bool(speed[k] <= tcp_speed_limit * (1 + 1e-3)), float(speed[k]),
-                  float(tcp_speed_limit), "m/s", k + 1)
+            Check("TCP speed", bool(speed[k] <= cap[k] * (1 + 1e-3)), float(speed[k]), float(cap[k]), "m/s", k + 1)
+        )
+    if reference_path is not None:
+        report.checks.extend(
+            _deviation_checks(poses, np.asarray(reference_path, dtype=float), path_tolerance,
+                              orientation_tolerance, reference_samples)
         )
     return report
+
+
+def _tcp_poses(robot, q: np.ndarray) -> np.ndarray:
+    """TCP poses of every sample: batched for serial revolute arms, else one FK per sample."""
+    try:
+        return BatchKinematics(robot).tcp_poses(q)
+    except (ValueError, AttributeError):
+        return np.array([robot.fk(row) for row in q])
+
+
+def _deviation_checks(poses, reference, tolerance, angle_tolerance, samples) -> list[Check]:
+    selected = np.arange(len(poses))[samples if samples is not None else slice(None)]
+    if selected.size == 0:
+        return []
+    with_rotations = reference.ndim == 3
+    ref_positions = reference[:, :3, 3] if with_rotations else reference
+    dev = path_deviation(
+        poses[selected, :3, 3],
+        ref_positions,
+        rotations=poses[selected, :3, :3] if with_rotations else None,
+        reference_rotations=reference[:, :3, :3] if with_rotations else None,
+    )
+    k = int(np.argmax(dev.distance))
+    checks = [Check("path deviation", bool(dev.distance[k] <= tolerance), float(dev.distance[k]),
+                    float(tolerance), "m", int(selected[k]))]
+    if dev.angle is not None:
+        k = int(np.argmax(dev.angle))
+        checks.append(Check("path orientation", bool(dev.angle[k] <= angle_tolerance), float(dev.angle[k]),
+                            float(angle_tolerance), "rad", int(selected[k])))
+    return checks
