@@ -86,5 +86,5 @@ APPROACH_CLEARANCE_M = 0.05  # approach and retract distance along the surface n
 APPROACH_TCP_SPEED_M_S = 0.1  # TCP speed cap while landing on or leaving the surface
 PATH_DEVIATION_TOLERANCE_M = 5e-4  # planned TCP position off the geometric path (a fraction of ±2 mm contour)
 PATH_ORIENTATION_TOLERANCE_RAD = np.radians(0.5)  # planned tool orientation off the geometric path
-SINGULARITY_MARGIN = 0.02  # smallest singular value allowed for the flange Jacobian [m/rad and rad/rad mixed]
+SINGULARITY_MARGIN = 0.05  # smallest singular value of the flange Jacobian (UR10: wrist 2 about 7°, elbow about 12° from singular)
 IK_MAX_JOINT_STEP_RAD = 0.2  # a larger joint step between neighbouring path points is a branch flip
