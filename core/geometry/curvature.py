@@ -1,0 +1,165 @@
+"""Bends across mesh edges and local surface fits: the measurements feature extraction reads.
+
+Face normals are denoised by a bilateral filter over edge neighbours before any angle is read:
+plain averaging would round a sharp crease into a fake fillet, while the bilateral weight
+(which ignores neighbours whose normal differs a lot) keeps creases and removes scan noise.
+Curvature across an edge is its dihedral angle over the distance between the two face centroids,
+so fillets read as 1 / radius at any resolution. Areas are characterised by quadric fits over a
+metric neighbourhood, which average thousands of points and so hold up under noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .mesh import Mesh
+from .topology import Topology
+
+
+@dataclass
+class EdgeBends:
+    """Per interior edge: the two faces, signed dihedral [rad] (positive = convex, the surface
+    turns away from its normals), centroid distance across the edge [m], edge length [m]."""
+
+    index: np.ndarray  # indices into Topology.edges
+    faces: np.ndarray  # (n, 2)
+    angle: np.ndarray
+    across: np.ndarray
+    length: np.ndarray
+
+    @property
+    def curvature(self) -> np.ndarray:
+        """Signed curvature across each edge [1/m]."""
+        return self.angle / np.maximum(self.across, 1e-12)
+
+
+def bilateral_normals(
+    topo: Topology, normals: np.ndarray, areas: np.ndarray, iterations: int, sigma_rad: float
+) -> np.ndarray:
+    """Face normals after ``iterations`` passes of area- and similarity-weighted averaging with
+    edge neighbours; neighbours across a bend much larger than ``sigma_rad`` barely count."""
+    inner = topo.interior
+    a = np.r_[topo.edge_faces[inner, 0], topo.edge_faces[inner, 1]]
+    b = np.r_[topo.edge_faces[inner, 1], topo.edge_faces[inner, 0]]
+    n = normals.copy()
+    nf = len(n)
+    for _ in range(iterations):
+        cos = np.einsum("ij,ij->i", n[a], n[b])
+        # 1 - cos ≈ θ²/2, so this is a Gaussian in the angle between the two normals
+        w = areas[b] * np.exp(-(1.0 - cos) / (sigma_rad**2))
+        acc = n * areas[:, None]
+        for k in range(3):
+            acc[:, k] += np.bincount(a, weights=w * n[b, k], minlength=nf)
+        n = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
+    return n
+
+
+def edge_bends(mesh: Mesh, topo: Topology, normals: np.ndarray) -> EdgeBends:
+    """Signed dihedral angles and centroid distances of every interior edge."""
+    idx = topo.interior
+    fa, fb = topo.edge_faces[idx, 0], topo.edge_faces[idx, 1]
+    v = mesh.vertices
+    e = v[topo.edges[idx, 1]] - v[topo.edges[idx, 0]]
+    length = np.linalg.norm(e, axis=1)
+    t = e / np.maximum(length, 1e-300)[:, None]
+    c = v[mesh.faces].mean(axis=1)
+    dc = c[fb] - c[fa]
+    across_vec = dc - np.einsum("ij,ij->i", dc, t)[:, None] * t
+    across = np.linalg.norm(across_vec, axis=1)
+    na, nb = normals[fa], normals[fb]
+    angle = np.arctan2(np.linalg.norm(np.cross(na, nb), axis=1), np.einsum("ij,ij->i", na, nb))
+    convex = np.einsum("ij,ij->i", nb - na, dc) >= 0
+    return EdgeBends(idx, np.c_[fa, fb], np.where(convex, angle, -angle), across, length)
+
+
+def vertex_normals(mesh: Mesh, face_normals: np.ndarray, face_areas: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals from (filtered) face normals."""
+    nv = len(mesh.vertices)
+    acc = np.zeros((nv, 3))
+    for k in range(3):
+        w = face_normals[:, k] * face_areas
+        for j in range(3):
+            acc[:, k] += np.bincount(mesh.faces[:, j], weights=w, minlength=nv)
+    return acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
+
+
+@dataclass
+class QuadricFits:
+    """Principal curvatures at sample points [1/m], signed like the dihedrals (convex positive)."""
+
+    points: np.ndarray  # (S, 3)
+    k1: np.ndarray  # larger signed principal curvature
+    k2: np.ndarray
+    ok: np.ndarray  # the fit had enough well-spread neighbours
+    k_error: np.ndarray  # standard error of the curvatures from the fit residuals [1/m]
+
+    @property
+    def gaussian(self) -> np.ndarray:
+        return self.k1 * self.k2
+
+    @property
+    def max_abs(self) -> np.ndarray:
+        return np.maximum(np.abs(self.k1), np.abs(self.k2))
+
+    @property
+    def min_abs(self) -> np.ndarray:
+        return np.minimum(np.abs(self.k1), np.abs(self.k2))
+
+
+def quadric_fits(
+    centres: np.ndarray,
+    centre_normals: np.ndarray,
+    points: np.ndarray,
+    radius: float,
+    min_neighbours: int = 12,
+) -> QuadricFits:
+    """Fit z = a x² + b xy + c y² + d x + e y + f around each centre (z along its normal) to the
+    ``points`` within ``radius``, and read the principal curvatures of the fitted surface."""
+    tree = cKDTree(points)
+    nbrs = tree.query_ball_point(centres, radius, workers=-1)
+    counts = np.fromiter((len(x) for x in nbrs), dtype=np.int64, count=len(nbrs))
+    owner = np.repeat(np.arange(len(centres)), counts)
+    flat = np.fromiter((j for x in nbrs for j in x), dtype=np.int64, count=int(counts.sum()))
+    n = centre_normals / np.linalg.norm(centre_normals, axis=1)[:, None]
+    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(n, e1)
+    rel = (points[flat] - centres[owner]) / radius  # scaled for conditioning
+    x = np.einsum("ij,ij->i", rel, e1[owner])
+    y = np.einsum("ij,ij->i", rel, e2[owner])
+    z = np.einsum("ij,ij->i", rel, n[owner])
+    design = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=1)  # (P, 6)
+    s = len(centres)
+    ata = np.zeros((s, 6, 6))
+    atz = np.zeros((s, 6))
+    zz = np.bincount(owner, weights=z * z, minlength=s)
+    for i in range(6):
+        atz[:, i] = np.bincount(owner, weights=design[:, i] * z, minlength=s)
+        for j in range(i, 6):
+            ata[:, i, j] = ata[:, j, i] = np.bincount(owner, weights=design[:, i] * design[:, j], minlength=s)
+    # a light ridge on the quadratic terms: a strip too narrow to show curvature reads as flat
+    ridge = 1e-3 * np.maximum(counts, 1)
+    for i in range(3):
+        ata[:, i, i] += ridge
+    ok = counts >= min_neighbours
+    ata[~ok] = np.eye(6)
+    coef = np.linalg.solve(ata, atz[..., None])[..., 0]
+    a, b, c, d, e = (coef[:, i] for i in range(5))
+    rss = np.maximum(zz - 2 * np.einsum("si,si->s", coef, atz) + np.einsum("si,sij,sj->s", coef, ata, coef), 0.0)
+    var = rss / np.maximum(counts - 6, 1)
+    inv_diag = np.diagonal(np.linalg.inv(ata), axis1=1, axis2=2)
+    k_error = 2.0 * np.sqrt(var * np.maximum(inv_diag[:, 0], inv_diag[:, 2])) / radius
+    # the fit was in units of radius: second derivatives scale by 1 / radius
+    hxx, hxy, hyy = 2 * a / radius, b / radius, 2 * c / radius
+    w2 = 1.0 + d * d + e * e
+    det_i = w2
+    k_gauss = (hxx * hyy - hxy * hxy) / (w2 * det_i)
+    mean = ((1 + e * e) * hxx - 2 * d * e * hxy + (1 + d * d) * hyy) / (2 * w2**1.5)
+    disc = np.sqrt(np.maximum(mean * mean - k_gauss, 0.0))
+    # z along the normal: a convex surface curves to negative z, so flip to make convex positive
+    k1, k2 = -(mean - disc), -(mean + disc)
+    return QuadricFits(centres, np.where(ok, k1, 0.0), np.where(ok, k2, 0.0), ok, np.where(ok, k_error, np.inf))

@@ -1,0 +1,494 @@
+"""Segmenting a mould into the features a draping tool is chosen for.
+
+Outside (convex) and inside (concave) edges are bands where the surface bends tighter than
+``edge_radius_max_m``: a sharp crease is one line of strongly bent mesh edges, a fillet a strip of
+faces between lines of moderately bent ones. What the bands cut apart are areas, each classified
+flat, single-curved or double-curved from quadric fits over ``fit_radius_m``. All lengths are
+metric, so the same parameters hold at any mesh resolution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from ..units import DEG
+from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
+from .mesh import Mesh
+from .polyline import min_turn_radius, polyline_length, trace_polylines
+from .topology import face_adjacency, topology
+
+EDGE_KINDS = ("outside", "inside")
+AREA_KINDS = ("flat", "single_curved", "double_curved")
+
+
+@dataclass(frozen=True)
+class FeatureParams:
+    """Thresholds of feature extraction (SI; ``*_deg`` in degrees, as a person types them)."""
+
+    edge_radius_max_m: float = 0.05  # bends tighter than this are edges; gentler ones are curved areas
+    min_dihedral_deg: float = 2.0  # a smaller bend between two faces is noise
+    noise_factor: float = 5.0  # ... and so is one below this many times the median bend of the mesh
+    min_edge_length_m: float = 0.03
+    min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
+    min_area_m2: float = 0.002
+    min_area_width_m: float = 0.012  # narrower strips between edge lines belong to the edge
+    flat_radius_m: float = 5.0  # a principal radius above this counts as straight
+    fit_radius_m: float = 0.03  # neighbourhood of the area curvature fits (at least) ...
+    fit_radius_max_m: float = 0.1  # ... growing with the area's width up to this
+    max_fit_points: int = 60000  # vertices used for the area fits (a random subset beyond this)
+    filter_iterations: int = 6
+    filter_sigma_deg: float = 15.0
+    sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
+    seed: int = 0
+
+
+@dataclass
+class EdgeFeature:
+    """An outside or inside edge: centre line(s), length, bend, and fillet radius."""
+
+    id: str
+    kind: str  # outside | inside
+    polylines: list[np.ndarray]
+    length_m: float
+    bend_angle_rad: float
+    width_m: float  # width of the bent band (0 for a sharp edge)
+    radius_m: float  # fillet radius; 0 when sharp (below what the mesh resolves)
+    resolution_m: float  # the smallest fillet radius this mesh can show
+    line_radius_m: float  # tightest radius of the edge's course
+    faces: np.ndarray = field(repr=False)  # faces of the band (empty for a sharp edge)
+    vertices: np.ndarray = field(repr=False)
+
+    @property
+    def sharp(self) -> bool:
+        return self.radius_m == 0.0
+
+    def as_dict(self) -> dict:
+        return {
+            "id": self.id,
+            "kind": self.kind,
+            "length_m": self.length_m,
+            "bend_angle_deg": math.degrees(self.bend_angle_rad),
+            "width_m": self.width_m,
+            "radius_m": self.radius_m,
+            "sharp": self.sharp,
+            "resolution_m": self.resolution_m,
+            "line_radius_m": None if math.isinf(self.line_radius_m) else self.line_radius_m,
+            "polylines": [np.round(p, 5).tolist() for p in self.polylines],
+        }
+
+
+@dataclass
+class AreaFeature:
+    """A flat, single-curved or double-curved patch between edges."""
+
+    id: str
+    kind: str  # flat | single_curved | double_curved
+    area_m2: float
+    centroid: np.ndarray
+    normal: np.ndarray  # of the best-fit plane, towards the ply
+    axes: np.ndarray  # (2, 3) in-plane principal directions
+    extent_m: tuple[float, float]  # developed length and width along the axes
+    inscribed_width_m: float  # twice the largest distance inside it to its border
+    max_curvature_per_m: float  # 95th percentile of the larger principal |curvature|
+    min_curvature_per_m: float  # 95th percentile of the smaller one
+    gaussian_integral: float  # ∫K dA [sr]
+    quadrant_gaussian: tuple[float, float, float, float]  # ∫K dA over the four quadrants about the centroid
+    height_range_m: float  # spread normal to the best-fit plane
+    max_normal_tilt_rad: float  # 95th percentile of the angle of its normals to the plane normal
+    fractions: dict[str, float]  # share of the area that is flat / single / double curved
+    faces: np.ndarray = field(repr=False)
+
+    @property
+    def family(self) -> str:
+        """The issue's two families: ``flat_or_single_curved`` or ``double_curved``."""
+        return "double_curved" if self.kind == "double_curved" else "flat_or_single_curved"
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in asdict(self).items() if k not in ("faces", "centroid", "normal", "axes")}
+        d["centroid"] = np.round(self.centroid, 5).tolist()
+        d["normal"] = np.round(self.normal, 5).tolist()
+        d["axes"] = np.round(self.axes, 5).tolist()
+        d["family"] = self.family
+        d["min_radius_m"] = None if self.max_curvature_per_m <= 0 else 1.0 / self.max_curvature_per_m
+        return d
+
+
+@dataclass
+class Features:
+    """Everything found on one mesh; ``face_label`` is the feature index of each face (edges
+    first, then areas; -1 for faces in no feature)."""
+
+    mesh_name: str
+    n_faces: int
+    edges: list[EdgeFeature]
+    areas: list[AreaFeature]
+    face_label: np.ndarray = field(repr=False)
+    mean_edge_length_m: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def all(self) -> list[EdgeFeature | AreaFeature]:
+        return [*self.edges, *self.areas]
+
+    def as_dict(self) -> dict:
+        return {
+            "mesh": self.mesh_name,
+            "triangles": self.n_faces,
+            "mean_edge_length_m": self.mean_edge_length_m,
+            "edges": [e.as_dict() for e in self.edges],
+            "areas": [a.as_dict() for a in self.areas],
+            "notes": self.notes,
+        }
+
+
+def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Features:
+    """Segment ``mesh`` (metres, normals towards the ply) into edges and areas."""
+    topo = topology(mesh.faces, len(mesh.vertices))
+    normals, face_area = mesh.face_normals()
+    nf = mesh.n_faces
+    filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
+    bends = edge_bends(mesh, topo, filtered)
+    raw_curvature = edge_bends(mesh, topo, normals).curvature  # unfiltered: the filter flattens fillets
+    edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
+    h = float(edge_len.mean())
+    abs_angle = np.abs(bends.angle)
+    min_angle = max(params.min_dihedral_deg * DEG, params.noise_factor * float(np.median(abs_angle)))
+    strong = (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m) & (abs_angle >= min_angle)
+    is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
+    is_feature_edge[bends.index[strong]] = True
+
+    # pieces of surface joined across edges that do not bend
+    adjacency = face_adjacency(topo, nf, keep=~is_feature_edge)
+    n_comp, comp = connected_components(adjacency, directed=False)
+    comp_area = np.bincount(comp, weights=face_area, minlength=n_comp)
+    border = _component_border_length(topo, comp, edge_len)
+    width = 2.0 * comp_area / np.maximum(border, 1e-12)
+    is_area_comp = (comp_area >= params.min_area_m2) & (width >= params.min_area_width_m)
+    band_face = ~is_area_comp[comp]
+
+    edges, claimed = _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params)
+    _refit_bands(mesh, edges, band_face, claimed)
+    face_label = np.full(nf, -1, dtype=np.int64)
+    for i, e in enumerate(edges):
+        face_label[e.faces] = i
+    area_comps = np.flatnonzero(is_area_comp)
+    comp_to_area = np.full(n_comp, -1, dtype=np.int64)
+    comp_to_area[area_comps] = np.arange(len(area_comps))
+    area_of_face = comp_to_area[comp]
+    area_of_face[claimed] = -1
+    # faces of rejected bands (noise specks, short bends) and released by refits go back to the areas
+    loose = (area_of_face < 0) & ~claimed
+    area_of_face = _absorb(topo, area_of_face, loose)
+    vnormals = vertex_normals(mesh, filtered, face_area)
+    areas = _areas(mesh, topo, area_of_face, len(area_comps), filtered, face_area, vnormals, params)
+    keep = [i for i, a in enumerate(areas) if a is not None]
+    areas = [areas[i] for i in keep]
+    for j, a in enumerate(areas):
+        a.id = f"area-{j}"
+        face_label[a.faces] = len(edges) + j
+    notes = list(mesh.notes)
+    notes.append(f"bends below {math.degrees(min_angle):.1f} deg between faces read as noise")
+    return Features(mesh.name, nf, edges, areas, face_label, h, notes)
+
+
+def _component_border_length(topo, comp: np.ndarray, edge_len: np.ndarray) -> np.ndarray:
+    """Length of each component's border: mesh boundary edges and edges to other components."""
+    fa, fb = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
+    ca = comp[fa]
+    cb = np.where(fb >= 0, comp[np.maximum(fb, 0)], -1)
+    cut = ca != cb
+    n = int(comp.max()) + 1
+    out = np.bincount(ca[cut], weights=edge_len[cut], minlength=n)
+    inner = cut & (cb >= 0)
+    out += np.bincount(cb[inner], weights=edge_len[inner], minlength=n)
+    return out
+
+
+def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params):
+    """Group strongly bent mesh edges and band faces into outside and inside edge features.
+
+    Bands are grouped regardless of sign and take the sign of their net bend: in a narrow
+    noisy fillet single faces can bend the wrong way, and the net sum cancels them (an outside
+    and an inside fillet with no area at all between them would merge; areas separate real ones).
+    """
+    nv, nf = len(mesh.vertices), mesh.n_faces
+    ev = topo.edges[bends.index[strong]]
+    bf = np.flatnonzero(band_face)
+    fv = mesh.faces[bf]
+    rows = np.r_[ev[:, 0], fv[:, 0], fv[:, 1], fv[:, 2]]
+    cols = np.r_[ev[:, 1], fv[:, 1], fv[:, 2], fv[:, 0]]
+    edges: list[EdgeFeature] = []
+    claimed = np.zeros(nf, dtype=bool)
+    if len(rows) == 0:
+        return edges, claimed
+    g = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(nv, nv))
+    _, lab = connected_components(g, directed=False)
+    touched = np.zeros(nv, dtype=bool)
+    touched[rows] = touched[cols] = True
+    e_lab = lab[ev[:, 0]]
+    f_lab = lab[fv[:, 0]]
+    signed = bends.angle[strong] * bends.length[strong]
+    net = np.bincount(e_lab, weights=signed, minlength=nv)
+    # raw bends inside each band: the radius is read from these
+    raw_k = np.abs(raw_curvature)
+    raw_sel = raw_k >= 1.0 / params.edge_radius_max_m
+    rv = topo.edges[bends.index[raw_sel]]
+    raw_in = touched[rv[:, 0]] & touched[rv[:, 1]] & (lab[rv[:, 0]] == lab[rv[:, 1]])
+    raw_lab = lab[rv[raw_in, 0]]
+    raw_kappa = raw_k[raw_sel][raw_in]
+    for c in np.unique(lab[touched]):
+        verts = np.flatnonzero(touched & (lab == c))
+        faces = bf[f_lab == c]
+        band_area = float(face_area[faces].sum())
+        pts = mesh.vertices[verts]
+        step = max(2.0 * h, 0.004)
+        radius = max(3.0 * h, step)
+        lines = trace_polylines(pts, step, radius)
+        length = sum(polyline_length(p) for p in lines)
+        if length > 0 and band_area / length > 1.2 * radius:
+            radius = 0.6 * band_area / length + h
+            lines = trace_polylines(pts, step, radius)
+            length = sum(polyline_length(p) for p in lines)
+        if length < params.min_edge_length_m:
+            continue
+        bend = abs(float(net[c])) / length
+        if bend < params.min_bend_deg * DEG:
+            continue
+        width = band_area / length
+        sharp = width < params.sharp_width_faces * h
+        # inside a fillet every face-to-face bend reads 1 / radius whatever the triangulation;
+        # the band's own width is blurred by the normal filter, so the radius comes from these
+        mine = raw_kappa[raw_lab == c]
+        if not sharp and len(mine) == 0:
+            sharp = True
+        radius_m = 0.0
+        if not sharp:
+            # both reads err low (the filter narrows bands, tangent-line bends are half-bends), so
+            # the larger of the two is taken; chord = 4 r sin(bend / 4) from tangent line to tangent line
+            chord = 4.0 * math.sin(bend / 4.0)
+            radius_m = max(float(1.0 / np.median(mine)), width / chord)
+            width = radius_m * chord
+        edges.append(
+            EdgeFeature(
+                id=f"edge-{len(edges)}",
+                kind="outside" if net[c] > 0 else "inside",
+                polylines=lines,
+                length_m=float(length),
+                bend_angle_rad=float(bend),
+                width_m=0.0 if sharp else float(width),
+                radius_m=radius_m,
+                resolution_m=float(h / bend),
+                line_radius_m=min((min_turn_radius(p, 0.02) for p in lines), default=float("inf")),
+                faces=faces,
+                vertices=verts,
+            )
+        )
+        claimed[faces] = True
+    return edges, claimed
+
+
+def _refit_bands(mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, claimed: np.ndarray) -> None:
+    """Make each fillet band the faces within half its width of its centre line.
+
+    The bent-edge band found first is narrowed or widened by the normal filter and by faces that
+    straddle a tangent line; radius and bend are robust, and they fix where the tangent lines are.
+    Faces the refit releases go back to the areas, faces it takes leave them.
+    """
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    tree = cKDTree(centroids)
+    for e in edges:
+        if e.sharp:
+            continue
+        half = 0.5 * e.width_m
+        pts = np.vstack([_resample(p, max(half / 4, 1e-4)) for p in e.polylines])
+        near = tree.query_ball_point(pts, half)
+        faces = np.unique(np.fromiter((j for x in near for j in x), dtype=np.int64))
+        released = e.faces[~np.isin(e.faces, faces)]
+        band_face[released] = False
+        claimed[released] = False
+        band_face[faces] = True
+        claimed[faces] = True
+        e.faces = faces
+
+
+def _resample(line: np.ndarray, spacing: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    if s[-1] <= 0:
+        return line[:1]
+    q = np.linspace(0.0, s[-1], max(2, int(math.ceil(s[-1] / spacing)) + 1))
+    return np.stack([np.interp(q, s, line[:, k]) for k in range(3)], axis=1)
+
+
+def _absorb(topo, area_of_face: np.ndarray, loose: np.ndarray) -> np.ndarray:
+    """Give faces of rejected bands to a neighbouring area, growing across edges until none is left."""
+    out = area_of_face.copy()
+    out[loose] = -1
+    todo = loose.copy()
+    inner = topo.interior
+    fa, fb = topo.edge_faces[inner, 0], topo.edge_faces[inner, 1]
+    for _ in range(200):
+        if not todo.any():
+            break
+        give = (out[fa] >= 0) & todo[fb]
+        take = (out[fb] >= 0) & todo[fa]
+        if not (give.any() or take.any()):
+            break
+        out[fb[give]] = out[fa[give]]
+        out[fa[take]] = out[fb[take]]
+        todo = todo & (out < 0)
+    return out
+
+
+def _areas(mesh, topo, area_of_face, n_areas, normals, face_area, vnormals, params) -> list[AreaFeature | None]:
+    """Geometry and kind of each area."""
+    if n_areas == 0:
+        return []
+    nv = len(mesh.vertices)
+    # vertex ownership: a vertex belongs to an area when all its faces do (its interior)
+    f = mesh.faces
+    vert_area = np.zeros(nv)
+    for j in range(3):
+        vert_area += np.bincount(f[:, j], weights=face_area / 3.0, minlength=nv)
+    owner = np.full(nv, -1, dtype=np.int64)
+    lab3 = np.repeat(area_of_face, 3)
+    vmin = np.full(nv, np.iinfo(np.int64).max)
+    vmax = np.full(nv, -2, dtype=np.int64)
+    np.minimum.at(vmin, f.ravel(), lab3)
+    np.maximum.at(vmax, f.ravel(), lab3)
+    interior_v = (vmin == vmax) & (vmin >= 0)
+    owner[interior_v] = vmin[interior_v]
+    # one fit per sample point, fitted to the area's own vertices only
+    rng = np.random.default_rng(params.seed)
+    fit_idx = np.flatnonzero(owner >= 0)
+    if len(fit_idx) > params.max_fit_points:
+        fit_idx = np.sort(rng.choice(fit_idx, params.max_fit_points, replace=False))
+    out: list[AreaFeature | None] = []
+    edge_graph = _vertex_graph(mesh, topo)
+    for a in range(n_areas):
+        faces = np.flatnonzero(area_of_face == a)
+        area = float(face_area[faces].sum())
+        if area < params.min_area_m2:
+            out.append(None)
+            continue
+        verts = np.unique(f[faces])
+        pts_all = mesh.vertices[verts]
+        w_all = vert_area[verts]
+        centroid = (pts_all * w_all[:, None]).sum(axis=0) / w_all.sum()
+        mean_n = (normals[faces] * face_area[faces, None]).sum(axis=0)
+        mean_n /= np.linalg.norm(mean_n)
+        rel = pts_all - centroid
+        cov = (rel * w_all[:, None]).T @ rel
+        evals, evecs = np.linalg.eigh(cov)
+        plane_n = evecs[:, 0] * (1.0 if evecs[:, 0] @ mean_n >= 0 else -1.0)
+        ax1 = evecs[:, 2]
+        ax2 = np.cross(plane_n, ax1)
+        u, v, wz = rel @ ax1, rel @ ax2, rel @ plane_n
+        proj_area = float((face_area[faces] * np.abs(normals[faces] @ plane_n)).sum())
+        stretch = math.sqrt(area / max(proj_area, 1e-12))
+        extent = (float(np.ptp(u)) * stretch, float(np.ptp(v)) * stretch)
+        tilt = np.arccos(np.clip(normals[faces] @ plane_n, -1.0, 1.0))
+        # samples on a grid of half the fit radius, each fitted to nearby vertices of this area
+        own = fit_idx[owner[fit_idx] == a]
+        if len(own) < 12:
+            own = verts
+        inscribed = _inscribed_width(edge_graph, verts, faces, mesh, topo, area_of_face, a)
+        fit_radius = float(np.clip(0.3 * inscribed, params.fit_radius_m, params.fit_radius_max_m))
+        fits = _area_fits(mesh.vertices[own], vnormals[own], fit_radius)
+        tree = cKDTree(fits.points)
+        _, nearest = tree.query(pts_all)
+        sw = np.bincount(nearest, weights=w_all, minlength=len(fits.points))
+        sw[~fits.ok] = 0.0
+        total = max(float(sw.sum()), 1e-300)
+        # a curvature counts only when it is above the straight threshold and clear of fit noise
+        k0 = np.maximum(1.0 / params.flat_radius_m, 3.0 * fits.k_error)
+        flat = fits.max_abs < k0
+        double = fits.min_abs >= k0
+        single = ~flat & ~double
+        fractions = {
+            "flat": float(sw[flat].sum() / total),
+            "single_curved": float(sw[single].sum() / total),
+            "double_curved": float(sw[double].sum() / total),
+        }
+        if fractions["double_curved"] >= 0.5:
+            kind = "double_curved"
+        elif fractions["flat"] >= fractions["single_curved"]:
+            kind = "flat"
+        else:
+            kind = "single_curved"
+        K = fits.gaussian
+        su = (fits.points - centroid) @ ax1
+        sv = (fits.points - centroid) @ ax2
+        quad = tuple(
+            float((K * sw)[m].sum() * area / total)
+            for m in ((su >= 0) & (sv >= 0), (su < 0) & (sv >= 0), (su < 0) & (sv < 0), (su >= 0) & (sv < 0))
+        )
+        out.append(
+            AreaFeature(
+                id="",
+                kind=kind,
+                area_m2=area,
+                centroid=centroid,
+                normal=plane_n,
+                axes=np.stack([ax1, ax2]),
+                extent_m=extent,
+                inscribed_width_m=inscribed,
+                max_curvature_per_m=_weighted_quantile(fits.max_abs, sw, 0.95),
+                min_curvature_per_m=_weighted_quantile(fits.min_abs, sw, 0.95),
+                gaussian_integral=float((K * sw).sum() * area / total),
+                quadrant_gaussian=quad,
+                height_range_m=float(np.ptp(wz)),
+                max_normal_tilt_rad=_weighted_quantile(tilt, face_area[faces], 0.95),
+                fractions=fractions,
+                faces=faces,
+            )
+        )
+    return out
+
+
+def _area_fits(points: np.ndarray, normals: np.ndarray, fit_radius: float) -> QuadricFits:
+    cell = fit_radius / 2
+    keys = np.floor(points / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    centres = points[np.sort(first)]
+    cnorm = normals[np.sort(first)]
+    return quadric_fits(centres, cnorm, points, fit_radius)
+
+
+def _weighted_quantile(x: np.ndarray, w: np.ndarray, q: float) -> float:
+    if len(x) == 0 or w.sum() <= 0:
+        return 0.0
+    order = np.argsort(x)
+    cw = np.cumsum(w[order])
+    return float(x[order][np.searchsorted(cw, q * cw[-1])])
+
+
+def _vertex_graph(mesh, topo) -> sp.csr_matrix:
+    e = topo.edges
+    length = np.linalg.norm(mesh.vertices[e[:, 1]] - mesh.vertices[e[:, 0]], axis=1)
+    n = len(mesh.vertices)
+    return sp.csr_matrix((np.r_[length, length], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n))
+
+
+def _inscribed_width(graph, verts, faces, mesh, topo, area_of_face, a) -> float:
+    """Twice the largest distance, along the mesh inside the area, from any point to its border."""
+    fa, fb = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
+    in_a = area_of_face[fa] == a
+    in_b = np.where(fb >= 0, area_of_face[np.maximum(fb, 0)] == a, False)
+    border_edges = in_a != in_b
+    border_v = np.unique(topo.edges[border_edges])
+    local = np.full(len(mesh.vertices), -1, dtype=np.int64)
+    local[verts] = np.arange(len(verts))
+    sub = graph[verts][:, verts]
+    src = local[border_v]
+    src = src[src >= 0]
+    if len(src) == 0:
+        return float("inf")
+    dist = dijkstra(sub, directed=False, indices=src, min_only=True)
+    finite = dist[np.isfinite(dist)]
+    return float(2.0 * finite.max()) if len(finite) else 0.0

@@ -1,0 +1,128 @@
+"""Centre lines of edge bands: a band of mesh vertices traced into one or more polylines.
+
+Tracing walks along the band, re-centring on the mean of the band points near each step, so the
+line runs down the middle of a fillet whatever the triangulation; a branch or a gap starts a new
+polyline. The walk is a loop over steps along the line (hundreds), never over triangles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: int = 16) -> list[np.ndarray]:
+    """Polylines (each (n, 3), closed loops repeat their first point at the end) through ``points``."""
+    if len(points) < 2:
+        return []
+    tree = cKDTree(points)
+    covered = np.zeros(len(points), dtype=bool)
+    lines: list[np.ndarray] = []
+    for _ in range(max_lines):
+        left = np.flatnonzero(~covered)
+        if len(left) < 3:
+            break
+        seed = left[0]
+        start = _centre(points, tree, points[seed], radius)
+        idx = tree.query_ball_point(start, radius)
+        t = _principal(points[idx])
+        forward, closed = _walk(points, tree, start, t, step, radius, covered)
+        if closed:
+            line = np.vstack([start, forward, start])
+        else:
+            backward, _ = _walk(points, tree, start, -t, step, radius, covered)
+            line = np.vstack([backward[::-1], start, forward])
+        near = tree.query_ball_point(line, radius * 1.5)
+        hit = np.unique(np.fromiter((j for x in near for j in x), dtype=np.int64))
+        newly = hit[~covered[hit]]
+        covered[hit] = True
+        if len(newly) < 3:
+            break
+        if polyline_length(line) > 2 * radius or (not lines and polyline_length(line) > 0):
+            lines.append(line)
+    return lines
+
+
+def _centre(points: np.ndarray, tree: cKDTree, q: np.ndarray, radius: float) -> np.ndarray:
+    idx = tree.query_ball_point(q, radius)
+    return points[idx].mean(axis=0) if idx else q
+
+
+def _principal(pts: np.ndarray) -> np.ndarray:
+    if len(pts) < 2:
+        return np.array([1.0, 0.0, 0.0])
+    c = pts - pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    return vt[0]
+
+
+def _walk(points, tree, start, t, step, radius, covered, max_steps: int = 100000) -> tuple[np.ndarray, bool]:
+    """Steps from ``start`` along ``t``; returns the points after the start, and whether the walk
+    came back to the start (a loop). A walk that only meets points it has already passed ends."""
+    out = []
+    p = start
+    travelled = 0.0
+    seen = covered.copy()  # points of earlier lines count as passed, so no line is traced twice
+    seen[tree.query_ball_point(start, radius)] = True
+    stale = 0
+    for _ in range(max_steps):
+        q = p + step * t
+        idx = tree.query_ball_point(q, radius)
+        if len(idx) < 2:
+            break
+        fresh = not seen[idx].all()
+        seen[idx] = True
+        p_new = points[idx].mean(axis=0)
+        adv = float((p_new - p) @ t)
+        if adv < 0.25 * step:
+            break
+        # back at the start (a loop): the walk may run beside its first pass within the band
+        if travelled > 4 * radius and np.linalg.norm(p_new - start) < 2 * radius:
+            return np.array(out).reshape(-1, 3), True
+        stale = 0 if fresh else stale + 1
+        if stale >= 3:
+            break
+        t = (p_new - p) / np.linalg.norm(p_new - p)
+        p = p_new
+        travelled += adv
+        out.append(p)
+    # the band goes on past the last centre by up to the ball radius: extend to its far end
+    idx = tree.query_ball_point(p, radius)
+    if idx and not (stale >= 3):
+        ahead = float(((points[idx] - p) @ t).max())
+        if ahead > 0.1 * step:
+            out.append(p + ahead * t)
+    if stale >= 3:
+        out = out[: max(len(out) - 2, 0)]
+    return np.array(out).reshape(-1, 3), False
+
+
+def polyline_length(line: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum()) if len(line) > 1 else 0.0
+
+
+def min_turn_radius(line: np.ndarray, window: float) -> float:
+    """The smallest radius of the line's course, measured over chords of about ``window``
+    (how tightly a tool of that width must follow it) [m]; inf for a straight line."""
+    if len(line) < 3:
+        return float("inf")
+    seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    if s[-1] < 2 * window:
+        return float("inf")
+    mids = np.arange(window, s[-1] - window, window / 2)
+    p0 = _at(line, s, mids - window)
+    p1 = _at(line, s, mids)
+    p2 = _at(line, s, mids + window)
+    a = np.linalg.norm(p1 - p0, axis=1)
+    b = np.linalg.norm(p2 - p1, axis=1)
+    c = np.linalg.norm(p2 - p0, axis=1)
+    area2 = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = a * b * c / (2 * area2)  # circumradius
+    r = r[np.isfinite(r)]
+    return float(r.min()) if len(r) else float("inf")
+
+
+def _at(line: np.ndarray, s: np.ndarray, q: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(q, s, line[:, k]) for k in range(3)], axis=1)
