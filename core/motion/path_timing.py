@@ -15,7 +15,9 @@ Ruckig's ``intermediate_positions`` (a cloud service) is never used.
 
 The sampled trajectory is then checked against the joint limits and the TCP speed cap; zones
 where any limit is exceeded are slowed (time scaling: velocity × f, acceleration × f², jerk × f³)
-and the profile is recomputed until every sample holds.
+and the profile is recomputed until every sample holds. Because the split of each limit between
+the terms above is conservative, zones left far below every joint limit are then sped up the same
+way (never past the TCP cap) for a few rounds, and the fastest timing that held is returned.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from .trajectory import Trajectory
 
 DEFAULT_DT = 1.0 / COBOT_CONTROL_RATE_HZ  # [s] the driver's control period
 TCP_SPEED_MARGIN = 0.995  # ṡ is the reference TCP speed; the spline's TCP differs by round-off
+SLACK = 1.0 + 1e-9  # ratios to a limit up to this count as within it
 
 
 @dataclass
@@ -42,8 +45,10 @@ class TimingSettings:
     zone_ratio: float = 0.8  # speed bounds inside one zone stay within this ratio of each other
     min_zone_intervals: int = 8  # a zone spans at least this many path intervals
     reach_margin: float = 0.9  # boundary speeds must be reachable within this fraction of a zone
-    max_slowdowns: int = 30  # check-and-slow rounds before giving up
-    slowdown_margin: float = 0.97  # a slowed zone gets this much below the exact factor
+    max_rounds: int = 12  # check-and-adjust rounds (sample, then slow or speed up zones)
+    slowdown_margin: float = 0.97  # an adjusted zone aims this much below the exact factor
+    speedup_below: float = 0.9  # zones whose worst joint ratio is below this are sped up
+    max_speedup: float = 2.0  # largest time-scaling factor per round
 
 
 @dataclass
@@ -54,7 +59,7 @@ class TimedPath:
     s: np.ndarray  # K path parameter at each sample [m] (arc length along the whole path)
     s_dot: np.ndarray  # K path speed [m/s]
     lower_bound: float  # [s] path length over the TCP speed cap alone: no timing can be faster
-    slowdowns: int  # how many check-and-slow rounds were needed
+    rounds: int  # check-and-adjust rounds used
 
 
 @dataclass
@@ -82,6 +87,7 @@ class _Zone:
     d2: np.ndarray
     d3: np.ndarray
     tcp_cap: float
+    v_hard: float  # ṡ above this breaks the TCP cap or a joint velocity limit outright
 
 
 def _segments(path: JointPath, tcp_cap: np.ndarray) -> list[_Segment]:
@@ -115,9 +121,9 @@ def _segments(path: JointPath, tcp_cap: np.ndarray) -> list[_Segment]:
 def _zones(seg_index: int, seg: _Segment, limits: JointLimits, settings: TimingSettings) -> list[_Zone]:
     vmax, amax, jmax = limits.max_velocity, limits.max_acceleration, limits.max_jerk
     tiny = 1e-12
+    v_hard = np.minimum(seg.tcp_cap * TCP_SPEED_MARGIN, np.min(vmax / np.maximum(seg.d1, tiny), axis=1))
     v_interval = np.minimum.reduce([
-        seg.tcp_cap * TCP_SPEED_MARGIN,
-        np.min(vmax / np.maximum(seg.d1, tiny), axis=1),
+        v_hard,
         np.min(np.sqrt(0.5 * amax / np.maximum(seg.d2, tiny)), axis=1),
         np.min(np.cbrt(jmax / (3.0 * np.maximum(seg.d3, tiny))), axis=1),
     ])
@@ -137,7 +143,7 @@ def _zones(seg_index: int, seg: _Segment, limits: JointLimits, settings: TimingS
         a = float(np.min(np.minimum(0.5 * amax / np.maximum(d1, tiny), jmax / (9.0 * v * np.maximum(d2, tiny)))))
         j = float(np.min(jmax / (3.0 * np.maximum(d1, tiny))))
         zones.append(_Zone(seg_index, float(seg.s[start]), float(seg.s[stop] - seg.s[start]), v, a, j,
-                           d1, d2, d3, float(seg.tcp_cap[start:stop].min())))
+                           d1, d2, d3, float(seg.tcp_cap[start:stop].min()), float(v_hard[start:stop].min())))
         start = stop
     return zones
 
@@ -257,35 +263,60 @@ def time_joint_path(
     segments = _segments(path, cap)
     zones = [z for g, seg in enumerate(segments) for z in _zones(g, seg, limits, settings)]
     lower_bound = float(sum(np.sum(np.diff(seg.s) / seg.tcp_cap) for seg in segments))
-    vmax, amax, jmax = limits.max_velocity, limits.max_acceleration, limits.max_jerk
-    slack = 1.0 + 1e-9
-    for round_ in range(settings.max_slowdowns + 1):
+    best = None
+    rounds = 0
+    for rounds in range(1, settings.max_rounds + 1):
         v = _boundary_speeds(zones, settings.reach_margin)
         profiles = _profiles(zones, v)
-        q, dq, ddq, s, sd, zone_of = _sample(segments, zones, profiles, dt)
-        tcp_cap = np.array([z.tcp_cap for z in zones])[zone_of]
-        ratio = np.maximum.reduce([
-            np.max(np.abs(dq) / vmax, axis=1),
-            np.sqrt(np.max(np.abs(ddq) / amax, axis=1)),
-            sd / tcp_cap,
-        ])
-        jerk = np.cbrt(np.max(np.abs(np.diff(ddq, axis=0)) / dt / jmax, axis=1))
-        ratio[1:] = np.maximum(ratio[1:], jerk)
-        ratio[:-1] = np.maximum(ratio[:-1], jerk)
-        if np.all(ratio <= slack):
+        sampled = _sample(segments, zones, profiles, dt)
+        joint_ratio, tcp_ratio = _zone_ratios(sampled, zones, limits, dt)
+        ratio = np.maximum(joint_ratio, tcp_ratio)
+        feasible = bool(np.all(ratio <= SLACK))
+        duration = (len(sampled[0]) - 1) * dt
+        if feasible and (best is None or duration < best[0]):
+            best = (duration, sampled)
+        # slow the zones over a limit; once feasible, speed up the ones far below every joint limit
+        grow = feasible and best is not None and duration <= best[0]
+        changed = False
+        for k, z in enumerate(zones):
+            if ratio[k] > SLACK:
+                _scale(z, settings.slowdown_margin / ratio[k])
+                changed = True
+            elif grow and joint_ratio[k] < settings.speedup_below:
+                _scale(z, min(settings.max_speedup, settings.slowdown_margin / max(joint_ratio[k], 1e-9)))
+                changed = True
+        if not changed or (feasible and not grow):
             break
-        if round_ == settings.max_slowdowns:
-            k = int(np.argmax(ratio))
-            raise PlanningError(
-                f"the path could not be timed within the joint limits after {round_} slowdowns "
-                f"(sample {k} still at {ratio[k]:.3f} of its limit)"
-            )
-        worst = np.zeros(len(zones))
-        np.maximum.at(worst, zone_of, ratio)
-        for k in np.flatnonzero(worst > slack):
-            f = settings.slowdown_margin / worst[k]
-            zones[k].v *= f
-            zones[k].a *= f * f
-            zones[k].j *= f * f * f
+    if best is None:
+        raise PlanningError(
+            f"the path could not be timed within the joint limits after {rounds} rounds "
+            f"(zone {int(np.argmax(ratio))} still at {float(np.max(ratio)):.3f} of its limit)"
+        )
+    q, dq, ddq, s, sd, _ = best[1]
     trajectory = Trajectory(tuple(path.joint_names), dt, q, dq, ddq, limits)
-    return TimedPath(trajectory, s, sd, lower_bound, round_)
+    return TimedPath(trajectory, s, sd, lower_bound, rounds)
+
+
+def _scale(z: _Zone, f: float) -> None:
+    """Time scaling of one zone by ``f``: speed × f, acceleration × f², jerk × f³ (speed within its hard cap)."""
+    z.v = min(z.v * f, z.v_hard)
+    z.a *= f * f
+    z.j *= f * f * f
+
+
+def _zone_ratios(sampled, zones, limits: JointLimits, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per zone, the worst joint-limit ratio in time-scaling units (v, √a, ∛j) and the TCP ratio."""
+    _, dq, ddq, _, sd, zone_of = sampled
+    joint = np.maximum(
+        np.max(np.abs(dq) / limits.max_velocity, axis=1),
+        np.sqrt(np.max(np.abs(ddq) / limits.max_acceleration, axis=1)),
+    )
+    jerk = np.cbrt(np.max(np.abs(np.diff(ddq, axis=0)) / dt / limits.max_jerk, axis=1))
+    joint[1:] = np.maximum(joint[1:], jerk)
+    joint[:-1] = np.maximum(joint[:-1], jerk)
+    tcp = sd / np.array([z.tcp_cap for z in zones])[zone_of]
+    joint_zone = np.zeros(len(zones))
+    tcp_zone = np.zeros(len(zones))
+    np.maximum.at(joint_zone, zone_of, joint)
+    np.maximum.at(tcp_zone, zone_of, tcp)
+    return joint_zone, tcp_zone
