@@ -72,7 +72,9 @@ def plugins() -> None:
     from .plugins import load_plugins
 
     host = load_plugins()
-    table = Table("plugin", "kind", "offers", "distribution", "version", "status")
+    table = Table()
+    for column in ("plugin", "kind", "offers", "distribution", "version", "status"):
+        table.add_column(column, overflow="fold")
     for r in host.records:
         status = r.status if r.status == "loaded" else f"{r.status}: {r.error}"
         table.add_row(r.name, ", ".join(r.kinds) or "-", ", ".join(o.split(":", 1)[1] for o in r.offers) or "-",
@@ -83,7 +85,8 @@ def plugins() -> None:
 @app.command()
 @user_errors
 def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: ZenohOption = None,
-        runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs")) -> None:
+        runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
+        connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0) -> None:
     """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
     from .runtime import Runtime
     from .skill import Control
@@ -101,7 +104,8 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     signal.signal(signal.SIGTERM, on_interrupt)
     signal.signal(signal.SIGUSR1, lambda *_: control.pause())
     signal.signal(signal.SIGUSR2, lambda *_: control.resume())
-    runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control, say=lambda m: out.print(m, markup=False, soft_wrap=True))
+    runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control,
+                      say=lambda m: out.print(m, markup=False, soft_wrap=True), connect_timeout_s=connect_timeout)
     outcome = runtime.run()
     table = Table("step", "skill", "status", "planned [s]", "executed [s]", "notes")
     for s in outcome.steps:

@@ -10,6 +10,7 @@ reason, then the fields, and reports the first bad field by its path (``q[3][2]`
 from __future__ import annotations
 
 import json
+import re
 import time
 from typing import Any, Literal, TypeVar
 
@@ -257,7 +258,7 @@ def describe() -> str:
         lines += [f"## {kind.__name__}", "", (kind.__doc__ or "").strip(), "", "| field | type | description |", "| --- | --- | --- |"]
         for field_name, info in kind.model_fields.items():
             annotation = info.annotation.__name__ if isinstance(info.annotation, type) else str(info.annotation)
-            annotation = annotation.replace("typing.", "").replace("drapecell.core.messages.", "")
+            annotation = re.sub(r"\b[\w.]+\.(\w+)", r"\1", annotation)  # typing.X, module.Class → X, Class
             lines.append(f"| `{field_name}` | `{annotation}` | {info.description or ''} |")
         lines.append("")
     return "\n".join(lines)

@@ -98,7 +98,8 @@ class Runtime:
     """One run of one recipe. ``control`` lets another thread (a signal handler) pause or abort."""
 
     def __init__(self, recipe_path: Path, *, zenoh_config: Path | None = None, runs_dir: Path = Path("runs"),
-                 control: Control | None = None, say=print) -> None:
+                 control: Control | None = None, say=print, connect_timeout_s: float = DRIVER_START_TIMEOUT_S) -> None:
+        self.connect_timeout_s = connect_timeout_s
         self.recipe_path = Path(recipe_path)
         self.zenoh_config = zenoh_config
         self.runs_dir = Path(runs_dir)
@@ -126,8 +127,9 @@ class Runtime:
                 bus = Bus.open(BusSettings.loopback())
                 self._start_sim_cell(recipe, bus, processes, record)
             else:
+                # A real cell: drivers and the (stand-in) safety heartbeat run elsewhere; motion
+                # waits for all of them.
                 bus = Bus.open(BusSettings(config_file=self.zenoh_config))
-                self._start_safety(recipe, processes, ["--zenoh", str(self.zenoh_config)], record)
             cell = Cell(bus, cell_id)
             self._connect(recipe, cell, processes, record)
             for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
@@ -179,7 +181,7 @@ class Runtime:
         keys = [alive_key(cell.id, d.kind, d.name) for d in recipe.model.cell.drivers]
         keys.append(alive_key(cell.id, "safety", "monitor"))
         self.say(f"waiting for {len(keys)} devices on cell {cell.id!r} …")
-        cell.wait_alive(keys, DRIVER_START_TIMEOUT_S, processes.first_dead)
+        cell.wait_alive(keys, self.connect_timeout_s, processes.first_dead)
         cell.wait_safety(timeout_s=5.0)
         for driver in recipe.model.cell.drivers:
             if driver.kind == "cobot":

@@ -52,7 +52,8 @@ class SimArm:
         return self.q.copy(), self.dq.copy()
 
     def servo(self, q_ref: np.ndarray, dq_ref: np.ndarray, ddq_ref: np.ndarray) -> None:
-        """One control cycle toward the reference; a fault freezes the arm (brakes on)."""
+        """One control cycle: the reference is where the arm should be at the cycle's end (as
+        with a UR's servoj). A fault freezes the arm (brakes on)."""
         if self.fault:
             self.dq[:] = 0.0
             self.ddq[:] = 0.0
@@ -62,16 +63,20 @@ class SimArm:
         if abs(error[worst]) > SIM_TRACKING_FAULT_RAD:
             self._brake(f"following error {abs(error[worst]):.3f} rad on {self.joint_names[worst]}")
             return
-        acceleration = ddq_ref + self._kp * error + self._kd * (dq_ref - self.dq)
+        dt = self.cycle_s
+        # feed-forward, then PD on what the feed-forward alone would leave at the cycle's end
+        q_pred = self.q + self.dq * dt + 0.5 * ddq_ref * dt * dt
+        dq_pred = self.dq + ddq_ref * dt
+        acceleration = ddq_ref + self._kp * (q_ref - q_pred) + self._kd * (dq_ref - dq_pred)
         acceleration = np.clip(acceleration, -self._max_acceleration, self._max_acceleration)
-        dq_next = np.clip(self.dq + acceleration * self.cycle_s, -self._max_velocity, self._max_velocity)
-        q_next = self.q + 0.5 * (self.dq + dq_next) * self.cycle_s
+        dq_next = np.clip(self.dq + acceleration * dt, -self._max_velocity, self._max_velocity)
+        q_next = self.q + 0.5 * (self.dq + dq_next) * dt
         limits = self.robot.limits
         outside = np.flatnonzero((q_next < limits.lower) | (q_next > limits.upper))
         if outside.size:
             self._brake(f"{self.joint_names[outside[0]]} reached its position limit")
             return
-        self.ddq = (dq_next - self.dq) / self.cycle_s
+        self.ddq = (dq_next - self.dq) / dt
         self.q, self.dq = q_next, dq_next
 
     def _brake(self, reason: str) -> None:

@@ -1,0 +1,1 @@
+"""An example third-party drapecell plugin (see README, "Write your own skill")."""

@@ -1,0 +1,101 @@
+"""The cobot driver's pieces without processes: path clock, sim arm physics, acceptance checks."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drapecell.core.cell import to_message
+from drapecell.core.messages import ToolAction
+from drapecell.core.motion.joint_moves import rest_to_rest
+from drapecell.core.robot import load_robot
+from drapecell.drivers.cobot import acceptance
+from drapecell.drivers.cobot.sim import HOME, SimArm
+from drapecell.drivers.time_scaling import ClockLimits, PathClock, clock_limits, sample_at
+
+ROBOT = load_robot("ur10")
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.floats(0.05, 1.0), st.floats(0.0, 1.0), st.floats(0.5, 20.0), st.floats(5.0, 400.0))
+def test_path_clock_reaches_its_target_rate_within_its_limits(start, target, max_acc, max_jerk):
+    clock = PathClock(0.002, ClockLimits(max_acc, max_jerk), rate=start)
+    rates, accs = [clock.rate], [clock.rate_dot]
+    for _ in range(20000):
+        clock.tick(target)
+        rates.append(clock.rate)
+        accs.append(clock.rate_dot)
+        if abs(clock.rate - target) < 1e-9 and abs(clock.rate_dot) < 1e-9:
+            break
+    assert abs(clock.rate - target) < 1e-6
+    assert max(abs(a) for a in accs) <= max_acc * (1 + 1e-6)
+    jerk = np.diff(accs) / 0.002
+    assert np.max(np.abs(jerk)) <= max_jerk * (1 + 1e-6) + 1e-6
+    assert min(rates) >= 0.0
+
+
+def test_clock_limits_use_half_of_each_joint_budget():
+    limits = clock_limits(np.array([2.0, 0.5]), np.array([4.0, 4.0]), np.array([40.0, 40.0]))
+    assert limits.max_acceleration == pytest.approx(1.0)  # 0.5 · 4 / 2
+    assert limits.max_jerk == pytest.approx(10.0)
+
+
+def test_sample_at_hits_samples_exactly_and_interpolates_between():
+    traj = rest_to_rest(HOME, HOME + 0.3, ROBOT.limits.scaled(0.5), 0.002)
+    q, dq, ddq = sample_at(traj.dt, traj.q, traj.dq, traj.ddq, 37 * traj.dt)
+    assert np.allclose(q, traj.q[37]) and np.allclose(dq, traj.dq[37]) and np.allclose(ddq, traj.ddq[37])
+    q_mid, _, _ = sample_at(traj.dt, traj.q, traj.dq, traj.ddq, 37.5 * traj.dt)
+    assert np.all((q_mid - traj.q[37]) * (traj.q[38] - q_mid) >= -1e-12)
+
+
+def test_sim_arm_follows_a_valid_reference_closely():
+    traj = rest_to_rest(HOME, HOME + np.array([0.5, -0.3, 0.4, 0.2, -0.2, 0.6]), ROBOT.limits.scaled(0.8), 0.002)
+    arm = SimArm(ROBOT, HOME, 0.002)
+    worst = 0.0
+    for q, dq, ddq in zip(traj.q, traj.dq, traj.ddq):
+        arm.servo(q, dq, ddq)
+        worst = max(worst, float(np.max(np.abs(arm.q - q))))
+    assert not arm.fault
+    assert worst < 1e-4
+
+
+def test_sim_arm_faults_instead_of_teleporting():
+    arm = SimArm(ROBOT, HOME, 0.002)
+    target = HOME.copy()
+    target[1] += 0.2
+    arm.servo(target, np.zeros(6), np.zeros(6))
+    assert "following error" in arm.fault
+    assert np.allclose(arm.q, HOME)
+    arm.clear_fault()
+    near_limit = HOME.copy()
+    near_limit[2] = ROBOT.limits.upper[2] - 1e-4
+    arm = SimArm(ROBOT, near_limit, 0.002)
+    for _ in range(200):
+        push = arm.q.copy()
+        push[2] += 0.01
+        arm.servo(push, np.full(6, 0.0), np.zeros(6))
+        if arm.fault:
+            break
+    assert "elbow_joint reached its position limit" in arm.fault
+    assert arm.q[2] <= ROBOT.limits.upper[2]
+
+
+def test_acceptance_of_a_good_trajectory_and_reasons_for_bad_ones():
+    traj = rest_to_rest(HOME, HOME + 0.2, ROBOT.limits.scaled(0.5), 0.002)
+    message = to_message(traj)
+    reason, accepted = acceptance.check(message, ROBOT.limits, HOME, np.zeros(6))
+    assert reason == "" and accepted.samples == traj.samples
+    moving = acceptance.check(message, ROBOT.limits, HOME, np.full(6, 0.1))[0]
+    assert "dq[0]" in moving
+    not_at_rest = message.model_copy(update={"dq": message.dq[:-1] + [[0.2] * 6]})
+    assert "continuity" in acceptance.check(not_at_rest, ROBOT.limits, HOME, np.zeros(6))[0]
+    old = message.model_copy(update={"t": time.time() - 10})
+    assert acceptance.check(old, ROBOT.limits, HOME, np.zeros(6))[0].startswith("stale")
+    with_action = message.model_copy(update={"actions": [ToolAction(at=3, tool="gripper", command="close")]})
+    assert "no tool 'gripper'" in acceptance.check(with_action, ROBOT.limits, HOME, np.zeros(6))[0]
+    bad_dt = message.model_copy(update={"dt": 0.0})
+    assert "dt must be a positive" in acceptance.check(bad_dt, ROBOT.limits, HOME, np.zeros(6))[0]
