@@ -182,6 +182,19 @@ def standin_heartbeat(cell: Annotated[str, typer.Option(help="cell id")] = "sim"
         _serve_until_signalled(lambda stop: serve_stand_in(bus, cell, stop))
 
 
+@app.command()
+@user_errors
+def analyze(mesh: Annotated[Path, typer.Argument(help="mould mesh (STL, OBJ or PLY)")],
+            json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
+            out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
+            units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m") -> None:
+    """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
+    from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
+
+    doc = run_analysis(mesh, units=units, out_dir=out_dir)
+    out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
+
+
 def main() -> None:
     app()
 

@@ -42,6 +42,27 @@ def drapecell_register_driver_backends() -> list[Any]:
     """
 
 
+@hookspec
+def drapecell_register_tools() -> list[Any]:
+    """Return tool specifications (``drapecell.core.tools.ToolSpec``: squeegee, roller, stamp,
+    combined, suction grid), each with a unique ``name``.
+
+    A spec is plain data: geometry, the TCP frame as a 4 × 4 pose in the flange frame, and its
+    limits; contact tools are refused at construction if their limits exceed the collaborative
+    caps in ``drapecell.core.limits``. Two plugins offering the same tool name is an error.
+    """
+
+
+@hookspec
+def drapecell_register_tool_selectors() -> list[Any]:
+    """Return tool selectors (``drapecell.core.selection.ToolSelector``), each with a unique ``name``
+    and ``select(features, tools, material) -> Selection``.
+
+    ``select`` must be deterministic and do no I/O; it assigns a tool or ``human`` to every
+    feature it is given and gives a reason (and the checks behind it) for every decision.
+    """
+
+
 # ---------------------------------------------------------------------------------------------
 # events: following a run (implementations must return quickly and never raise on purpose)
 # ---------------------------------------------------------------------------------------------

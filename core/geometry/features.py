@@ -283,7 +283,7 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
                 width_m=0.0 if sharp else float(width),
                 radius_m=radius_m,
                 resolution_m=float(h / bend),
-                line_radius_m=min((min_turn_radius(p, 0.02) for p in lines), default=float("inf")),
+                line_radius_m=min((min_turn_radius(p, 0.04) for p in lines), default=float("inf")),
                 faces=faces,
                 vertices=verts,
             )

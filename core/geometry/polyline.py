@@ -101,27 +101,34 @@ def polyline_length(line: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum()) if len(line) > 1 else 0.0
 
 
-def min_turn_radius(line: np.ndarray, window: float) -> float:
-    """The smallest radius of the line's course, measured over chords of about ``window``
-    (how tightly a tool of that width must follow it) [m]; inf for a straight line."""
+def course_sag(line: np.ndarray, chord: float) -> float:
+    """How far a straight tool ``chord`` long, laid along the line, leaves it at its middle [m]
+    (the line is smoothed over half the chord first, so tracing wobble does not count)."""
     if len(line) < 3:
-        return float("inf")
+        return 0.0
     seg = np.linalg.norm(np.diff(line, axis=0), axis=1)
     s = np.r_[0.0, np.cumsum(seg)]
-    if s[-1] < 2 * window:
-        return float("inf")
-    mids = np.arange(window, s[-1] - window, window / 2)
-    p0 = _at(line, s, mids - window)
-    p1 = _at(line, s, mids)
-    p2 = _at(line, s, mids + window)
-    a = np.linalg.norm(p1 - p0, axis=1)
-    b = np.linalg.norm(p2 - p1, axis=1)
-    c = np.linalg.norm(p2 - p0, axis=1)
-    area2 = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = a * b * c / (2 * area2)  # circumradius
-    r = r[np.isfinite(r)]
-    return float(r.min()) if len(r) else float("inf")
+    if s[-1] < chord:
+        return 0.0
+    step = chord / 8
+    q = np.arange(0.0, s[-1] + 1e-12, step)
+    pts = _at(line, s, q)
+    k = 4  # moving average over half the chord
+    if len(pts) > 2 * k + 1:
+        kernel = np.ones(k + 1) / (k + 1)
+        pts = np.stack([np.convolve(np.pad(pts[:, j], (k // 2, k // 2), mode="edge"), kernel, mode="valid") for j in range(3)], axis=1)
+    n = int(round(chord / step))
+    if len(pts) <= n:
+        return 0.0
+    a, m, b = pts[:-n], pts[n // 2 : len(pts) - n + n // 2], pts[n:]
+    return float(np.linalg.norm(m - 0.5 * (a + b), axis=1).max())
+
+
+def min_turn_radius(line: np.ndarray, window: float) -> float:
+    """The radius a circle would need to give the line's worst sag over chords of ``window``:
+    r = window² / (8 sag) [m]; inf for a straight line."""
+    sag = course_sag(line, window)
+    return float("inf") if sag <= 1e-6 * window else window * window / (8.0 * sag)
 
 
 def _at(line: np.ndarray, s: np.ndarray, q: np.ndarray) -> np.ndarray:
