@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-NEAREST_VERTICES = 8  # segments next to this many nearest vertices are searched per sample
+NEAREST_VERTICES = 4  # segments next to this many nearest vertices are searched per sample
 
 
 @dataclass
