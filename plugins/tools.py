@@ -33,7 +33,7 @@ def roller() -> RollerSpec:
 
 
 def stamp() -> StampSpec:
-    return StampSpec("stamp", length_m=0.08, width_m=0.06, rolloff_radius_m=0.10,
+    return StampSpec("stamp", length_m=0.10, width_m=0.07, rolloff_radius_m=0.10,
                      tcp_from_flange=tcp_offset(0.14), limits=STAMP_LIMITS)
 
 

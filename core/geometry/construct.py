@@ -178,5 +178,9 @@ def jittered_grid(lo: np.ndarray, hi: np.ndarray, spacing: float, rng: np.random
 
 def mesh_from_height(xy: np.ndarray, z: np.ndarray, name: str) -> Mesh:
     """Lift plan points to a height field mesh with normals up (+z)."""
+    # rows of neighbouring contours can meet (a contour shrunk to its medial line): one point each
+    _, keep = np.unique(np.round(xy / 1e-7).astype(np.int64), axis=0, return_index=True)
+    keep = np.sort(keep)
+    xy, z = xy[keep], z[keep]
     faces = triangulate_plan(xy)
     return Mesh(np.c_[xy, z], faces, name=name)

@@ -169,10 +169,10 @@ def omega_stringer(spacing: float = DEFAULT_SPACING_M, *, conforming: bool = Tru
 
 def tray(spacing: float = DEFAULT_SPACING_M, *, conforming: bool = True, seed: int = 0) -> Example:
     """A tray (female) mould: a 500 × 300 mm floor with R 100 mm plan corners, walls at 60° and
-    60 mm deep, a 60 mm flange; the floor-to-wall inside edge filleted R 15 mm, the wall-to-flange
+    60 mm deep, an 80 mm flange; the floor-to-wall inside edge filleted R 15 mm, the wall-to-flange
     outside edge sharp."""
     a, b, rc = 0.25, 0.15, 0.1
-    depth, wall_deg, flange = 0.06, 60.0, 0.06
+    depth, wall_deg, flange = 0.06, 60.0, 0.08
     run = depth / math.tan(math.radians(wall_deg))
     r_fillet = 0.015
     d_floor = -0.04  # the profile starts on the floor; the rest of the floor is filled inward
