@@ -223,7 +223,8 @@ class CobotProxy:
             raise DriverError(self.cell.lost() or f"cobot {self.name!r} execute: {exc}") from exc
         if not ack.accepted:
             raise DriverError(f"cobot {self.name!r} rejected trajectory {traj.id}: {ack.reason}")
-        stop_sent = paused = False
+        on_status(Status.RUNNING)  # accepted: the arm is moving it now
+        stop_sent = pause_sent = paused = False
         last_heard = time.monotonic()
         while True:
             with self._changed:
@@ -240,14 +241,18 @@ class CobotProxy:
             if control.abort_reason and not stop_sent:
                 self.stop(control.abort_reason)
                 stop_sent = True
-            elif not stop_sent and control.pause_requested and not paused:
+            elif not stop_sent and control.pause_requested and not pause_sent:
                 self._command("pause", "pause requested")
-                paused = True
-                on_status(Status.PAUSED)
-            elif not stop_sent and paused and not control.pause_requested:
+                pause_sent = True
+            elif not stop_sent and pause_sent and not control.pause_requested:
                 self._command("resume")
-                paused = False
-                on_status(Status.RUNNING)
+                pause_sent = False
+                if paused:
+                    paused = False
+                    on_status(Status.RUNNING)
+            if pause_sent and not paused and progress is not None and progress.status == "paused":
+                paused = True  # the arm really stands still on its path now
+                on_status(Status.PAUSED)
             with self._changed:
                 self._changed.wait(WAIT_SLICE_S)
 

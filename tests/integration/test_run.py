@@ -80,7 +80,8 @@ def _run_dir(lines: list[str]) -> Path:
 
 def test_ctrl_c_stops_the_arm_and_closes_the_record(tmp_path):
     process = _start_run(tmp_path)
-    run_dir = _run_dir(_wait_for_line(process, "step 0 (move): running"))
+    lines = _wait_for_line(process, "step 0 (move): moving")
+    run_dir = _run_dir(lines)
     process.send_signal(signal.SIGINT)
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 130, output
@@ -96,8 +97,7 @@ def test_ctrl_c_stops_the_arm_and_closes_the_record(tmp_path):
 
 def test_a_driver_killed_mid_run_aborts_the_run_with_the_reason(tmp_path):
     process = _start_run(tmp_path)
-    lines = _wait_for_line(process, "step 0 (move): running")
-    lines += _wait_for_line(process, "step 1 (move): running")
+    lines = _wait_for_line(process, "step 1 (move): moving")
     run_dir = _run_dir(lines)
     pid_line = next(e["pid"] for e in events(run_dir) if e["event"] == "driver_started")
     os.kill(pid_line, signal.SIGKILL)
@@ -106,3 +106,19 @@ def test_a_driver_killed_mid_run_aborts_the_run_with_the_reason(tmp_path):
     log = events(run_dir)
     assert log[-1]["event"] == "run_finished" and log[-1]["status"] == "failed"
     assert "cobot/arm vanished" in log[-1]["reason"] or "fell silent" in log[-1]["reason"], log[-1]["reason"]
+
+
+def test_sigusr1_pauses_the_step_on_its_path_and_sigusr2_resumes_it(tmp_path):
+    process = _start_run(tmp_path)
+    lines = _wait_for_line(process, "step 1 (move): moving")
+    process.send_signal(signal.SIGUSR1)
+    lines += _wait_for_line(process, "step 1 (move): paused")
+    process.send_signal(signal.SIGUSR2)
+    lines += _wait_for_line(process, "step 1 (move): running")
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 0, "".join(lines) + output
+    run_dir = _run_dir(lines)
+    kinds = [e["event"] for e in events(run_dir)]
+    assert kinds.index("step_paused") < kinds.index("step_running")
+    executed = np.load(run_dir / "executed_arm.npz")
+    assert "paused" in set(executed["mode"].tolist())
