@@ -122,8 +122,9 @@ def main() -> None:
     print(f"  timing (ruckig 1-DoF) {timing_ms:8.2f} ms   ({timed.rounds} check-and-adjust rounds, {traj.samples} samples)")
     print(f"  validation            {validate_ms:8.2f} ms   ({'ok' if report.ok else 'FAILED: ' + report.first_failure()})")
     print(f"  whole plan            {total_ms:8.2f} ms   (goal < 100 ms)")
-    print(f"  for comparison: placo, one solve per point: {placo_ms / 100:.3f} ms per point "
-          f"-> {placo_ms * path.points / 100:.0f} ms for the path")
+    print(f"  for comparison: placo, one warm-started solve per point (to its 1e-5 m / 1e-4 rad tolerance; "
+          f"path IK solves to 1e-9): {placo_ms / 100:.3f} ms per point -> {placo_ms * path.points / 100:.0f} ms "
+          f"for the path")
     print(f"trajectory duration {traj.duration:.3f} s; lower bound from the TCP caps alone "
           f"{timed.lower_bound:.3f} s (contact {COLLABORATIVE_TCP_SPEED_M_S} m/s, approach/retract "
           f"{APPROACH_TCP_SPEED_M_S} m/s) = {traj.duration / timed.lower_bound:.2f}x; "

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from drapecell.core.errors import PlanningError
-from drapecell.core.motion.ik import IkSolver
 from drapecell.core.motion.kinematics import BatchKinematics
 from drapecell.core.motion.path_ik import PathIkSettings, solve_path_ik
 from drapecell.core.motion.surface_path import line_path, surface_path

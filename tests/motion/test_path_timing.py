@@ -162,7 +162,7 @@ def table_arcs(draw):
 
 
 tool_pose = st.tuples(st.floats(-0.3, 0.3), st.floats(0.0, 0.003))  # tilt [rad], depth [m]
-property_settings = settings(max_examples=25, derandomize=True, deadline=None,
+property_settings = settings(max_examples=40, derandomize=True, deadline=None,
                              suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
@@ -200,3 +200,15 @@ def test_a_tool_path_in_a_moved_cell(ur10, ur10_ik):
     check_plan(ur10, plan)
     expected: ToolPath = world_path.transformed(np.linalg.inv(T_world_base))
     np.testing.assert_allclose(ur10.fk(plan.trajectory.q[-1]), expected.T[-1], atol=1e-8)
+
+
+def test_ur5_stroke(ur5):
+    path = line_path([0.45, -0.15, 0.02], [0.5, 0.15, 0.02], [0.0, 0.0, 1.0], tilt_rad=-0.2)
+    plan = plan_tool_path(ur5, path, seed_facing(path.positions[0]))
+    check_plan(ur5, plan)
+
+
+def test_a_plan_that_fails_validation_says_which_check(ur10, ur10_ik):
+    path = line_path([0.7, -0.05, 0.0], [0.7, 0.05, 0.0], [0.0, 0.0, 1.0])
+    with pytest.raises(PlanningError, match="fails validation: path deviation"):
+        plan_tool_path(ur10, path, seed_facing(path.positions[0]), ik=ur10_ik, path_tolerance=1e-12)
