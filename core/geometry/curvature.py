@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .mesh import Mesh
@@ -44,21 +45,29 @@ def bilateral_normals(
     inner = topo.interior
     a = np.r_[topo.edge_faces[inner, 0], topo.edge_faces[inner, 1]]
     b = np.r_[topo.edge_faces[inner, 1], topo.edge_faces[inner, 0]]
-    n = normals.copy()
-    nf = len(n)
+    nf = len(normals)
+    # one sparse matrix whose values are refreshed each pass: a product is cheaper than bincounts
+    order = np.lexsort((b, a))
+    a, b = a[order], b[order]
+    W = sp.csr_matrix((np.ones(len(a), dtype=np.float32), (a, b)), shape=(nf, nf))
+    W.sort_indices()
+    # single precision is ample for a smoothing weight and halves the memory traffic
+    n = normals.astype(np.float32)
+    areas = areas.astype(np.float32)
+    area_b = areas[b]
+    inv_s2 = np.float32(1.0 / sigma_rad**2)
     for _ in range(iterations):
         cos = np.einsum("ij,ij->i", n[a], n[b])
         # 1 - cos ≈ θ²/2, so this is a Gaussian in the angle between the two normals
-        w = areas[b] * np.exp(-(1.0 - cos) / (sigma_rad**2))
-        acc = n * areas[:, None]
-        for k in range(3):
-            acc[:, k] += np.bincount(a, weights=w * n[b, k], minlength=nf)
-        n = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
-    return n
+        W.data = area_b * np.exp((cos - np.float32(1.0)) * inv_s2)
+        acc = n * areas[:, None] + W @ n
+        n = acc / np.maximum(np.linalg.norm(acc, axis=1), np.float32(1e-30))[:, None]
+    return n.astype(np.float64)
 
 
-def edge_bends(mesh: Mesh, topo: Topology, normals: np.ndarray) -> EdgeBends:
-    """Signed dihedral angles and centroid distances of every interior edge."""
+def edge_bends(mesh: Mesh, topo: Topology, normals: np.ndarray, raw_normals: np.ndarray | None = None) -> tuple[EdgeBends, np.ndarray | None]:
+    """Signed dihedral angles and centroid distances of every interior edge (and, given
+    ``raw_normals``, the signed curvature the same edges show with those normals)."""
     idx = topo.interior
     fa, fb = topo.edge_faces[idx, 0], topo.edge_faces[idx, 1]
     v = mesh.vertices
@@ -69,10 +78,14 @@ def edge_bends(mesh: Mesh, topo: Topology, normals: np.ndarray) -> EdgeBends:
     dc = c[fb] - c[fa]
     across_vec = dc - np.einsum("ij,ij->i", dc, t)[:, None] * t
     across = np.linalg.norm(across_vec, axis=1)
-    na, nb = normals[fa], normals[fb]
-    angle = np.arctan2(np.linalg.norm(np.cross(na, nb), axis=1), np.einsum("ij,ij->i", na, nb))
-    convex = np.einsum("ij,ij->i", nb - na, dc) >= 0
-    return EdgeBends(idx, np.c_[fa, fb], np.where(convex, angle, -angle), across, length)
+    def signed(nrm: np.ndarray) -> np.ndarray:
+        na, nb = nrm[fa], nrm[fb]
+        angle = np.arctan2(np.linalg.norm(np.cross(na, nb), axis=1), np.einsum("ij,ij->i", na, nb))
+        return np.where(np.einsum("ij,ij->i", nb - na, dc) >= 0, angle, -angle)
+
+    bends = EdgeBends(idx, np.c_[fa, fb], signed(normals), across, length)
+    raw = None if raw_normals is None else signed(raw_normals) / np.maximum(across, 1e-12)
+    return bends, raw
 
 
 def vertex_normals(mesh: Mesh, face_normals: np.ndarray, face_areas: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ class FeatureParams:
     flat_radius_m: float = 5.0  # a principal radius above this counts as straight
     fit_radius_m: float = 0.03  # neighbourhood of the area curvature fits (at least) ...
     fit_radius_max_m: float = 0.1  # ... growing with the area's width up to this
-    max_fit_points: int = 60000  # vertices used for the area fits (a random subset beyond this)
+    max_fit_points: int = 20000  # vertices used for the area fits (a random subset beyond this)
     filter_iterations: int = 6
     filter_sigma_deg: float = 15.0
     sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
@@ -152,8 +152,8 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
-    bends = edge_bends(mesh, topo, filtered)
-    raw_curvature = edge_bends(mesh, topo, normals).curvature  # unfiltered: the filter flattens fillets
+    # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
+    bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
     edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
     h = float(edge_len.mean())
     abs_angle = np.abs(bends.angle)
