@@ -19,11 +19,12 @@ from rich.console import Console
 from rich.table import Table
 
 from .errors import DrapecellError, RecipeError
+from .realtime import claim_realtime
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="drapecell: skills for human-robot collaborative draping of composite plies.")
-out = Console(highlight=False)
-err = Console(stderr=True, highlight=False)
+out = Console(highlight=False, soft_wrap=True)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 ZenohOption = Annotated[Optional[Path], typer.Option("--zenoh", help="zenoh JSON5 config of a real cell (default: embedded loopback)")]
 
@@ -164,8 +165,9 @@ def driver(
         except ValueError as exc:
             raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
     options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout)
+    scheduling = claim_realtime()  # before the session opens, so zenoh's threads inherit it
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
-        err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id})", markup=False)
+        err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id}), {scheduling}", markup=False)
         _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))
 
 
@@ -177,8 +179,10 @@ def standin_heartbeat(cell: Annotated[str, typer.Option(help="cell id")] = "sim"
     from .bus import Bus
     from .heartbeat import serve_stand_in
 
+    scheduling = claim_realtime()
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
-        err.print(f"stand-in heartbeat on cell {cell!r}: publishes 'clear' at 100 Hz and detects nothing", markup=False)
+        err.print(f"stand-in heartbeat on cell {cell!r}: publishes 'clear' at 100 Hz and detects nothing; {scheduling}",
+                  markup=False)
         _serve_until_signalled(lambda stop: serve_stand_in(bus, cell, stop))
 
 

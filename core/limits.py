@@ -88,3 +88,6 @@ PATH_DEVIATION_TOLERANCE_M = 5e-4  # planned TCP position off the geometric path
 PATH_ORIENTATION_TOLERANCE_RAD = np.radians(0.5)  # planned tool orientation off the geometric path
 SINGULARITY_MARGIN = 0.05  # smallest singular value of the flange Jacobian (UR10: wrist 2 about 7°, elbow about 12° from singular)
 IK_MAX_JOINT_STEP_RAD = 0.2  # a larger joint step between neighbouring path points is a branch flip
+
+# --- scheduling of the cell's time-critical processes ----------------------------------------
+REALTIME_PRIORITY = 20  # SCHED_RR priority for drivers and the safety heartbeat (1..99)

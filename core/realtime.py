@@ -1,0 +1,32 @@
+"""Real-time scheduling for the processes whose timing is a safety matter (drivers, heartbeat).
+
+A 100 ms heartbeat timeout means a driver or the heartbeat must never be off the CPU that long,
+which an ordinary process on a loaded two-core machine can be. Claiming SCHED_RR before the zenoh
+session is opened makes every thread created later (zenoh's and the control loop) inherit it.
+The loops sleep between cycles, so they cannot starve the machine. Without the permission
+(CAP_SYS_NICE) it falls back to a lower nice value, and says what it got.
+"""
+
+from __future__ import annotations
+
+import os
+
+from .limits import REALTIME_PRIORITY
+
+OPT_OUT_ENV = "DRAPECELL_NO_REALTIME"
+
+
+def claim_realtime(priority: int = REALTIME_PRIORITY) -> str:
+    """Raise this process's scheduling class; returns what it got, for the log."""
+    if os.environ.get(OPT_OUT_ENV, "").strip() in {"1", "true", "yes"}:
+        return f"normal priority ({OPT_OUT_ENV} is set)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(priority))
+        return f"real-time scheduling (SCHED_RR, priority {priority})"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10 (no permission for real-time scheduling)"
+    except OSError:
+        return "normal priority (no permission for real-time scheduling or nice): expect heartbeat gaps under load"
