@@ -154,6 +154,7 @@ class CobotProxy:
         self._state_at = 0.0
         self._progress: dict[str, Progress] = {}
         self._listeners: list[Callable[[CobotState], None]] = []
+        self._by_trajectory: dict[str, list[CobotState]] = {}  # what the arm reported while executing each
         bus = cell.bus
         self._handles = [
             bus.subscribe(self._key("state"), self._on_state),
@@ -178,6 +179,8 @@ class CobotProxy:
         for listener in self._listeners:
             listener(state)
         with self._changed:
+            if state.trajectory_id:
+                self._by_trajectory.setdefault(state.trajectory_id, []).append(state)
             self.state, self._state_at = state, time.monotonic()
             self._changed.notify_all()
 
@@ -189,6 +192,11 @@ class CobotProxy:
         with self._changed:
             self._progress[progress.id] = progress
             self._changed.notify_all()
+
+    def states_of(self, trajectory_id: str) -> list[CobotState]:
+        """The states received while the arm executed ``trajectory_id`` (what it really did)."""
+        with self._changed:
+            return list(self._by_trajectory.get(trajectory_id, []))
 
     def wait_state(self, timeout_s: float = 5.0) -> CobotState:
         deadline = time.monotonic() + timeout_s

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 import signal
-import sys
 import threading
 from pathlib import Path
 from typing import Annotated, Optional
@@ -116,6 +115,24 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     out.print(f"run record: {outcome.run_dir}", markup=False, soft_wrap=True)
     if outcome.status != "succeeded":
         raise typer.Exit(130 if control.abort_reason and "interrupted" in control.abort_reason else 1)
+
+
+@app.command()
+@user_errors
+def plan(recipe: Annotated[Path, typer.Argument(help="recipe file")],
+         out_dir: Annotated[Path, typer.Option("--out", help="where trajectories, reports and pictures go")] = Path("plan")) -> None:
+    """Plan every step without a cell: trajectories, a validation report and pictures per step."""
+    from .dry_run import dry_run
+
+    previews = dry_run(recipe, out_dir)
+    table = Table("step", "skill", "trajectories", "duration [s]", "valid", "notes")
+    for p in previews:
+        table.add_row(str(p.index), p.skill, str(p.trajectories), f"{p.duration_s:.2f}", "yes" if p.ok else "NO",
+                      p.worst or p.summary)
+    out.print(table)
+    out.print(f"plan written to {out_dir}", markup=False)
+    if not all(p.ok for p in previews):
+        raise typer.Exit(1)
 
 
 def _bus_settings(zenoh: Optional[Path], connect: Optional[str]):

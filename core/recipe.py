@@ -62,6 +62,7 @@ class CellSpec(Strict):
     robot: str = "ur10"
     drivers: list[DriverSpec] = Field(min_length=1)
     initial_joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="where the sim arm starts")
+    tool: str | None = Field(default=None, description="the tool mounted on the arm: a tool plugin's name (drapecell plugins)")
     poses: dict[str, PoseSpec] = Field(default_factory=dict)
 
     @field_validator("robot")
@@ -89,7 +90,7 @@ class Placement(Strict):
 
 class MouldSpec(Strict):
     mesh: Path = Field(description="STL, OBJ or PLY, relative to the recipe")
-    units: Literal["m", "mm"] = "m"
+    units: Literal["m", "cm", "mm", "in"] = "m"
     pose: Placement = Field(default_factory=Placement, description="the mould frame in the robot's base frame")
 
 

@@ -20,6 +20,7 @@ from .errors import DrapecellError
 from .limits import UR_MAX_ACCELERATION_RAD_S2, UR_MAX_JERK_RAD_S3, UR_VELOCITY_CAP_RAD_S, JointLimits
 
 KNOWN_ROBOTS = {"ur3": "ur3_robot.urdf", "ur5": "ur5_robot.urdf", "ur10": "ur10_robot.urdf"}
+HOME_JOINTS_RAD = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])  # UR "home": folded up, tool down
 BASE_FRAME = "base"
 FLANGE_FRAME = "tool0"
 

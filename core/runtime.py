@@ -8,7 +8,6 @@ fresh. On Ctrl-C, a dead driver or any error the arm is stopped and the record c
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,16 +19,13 @@ from .cell import Cell
 from .errors import DrapecellError, DriverError, PlanningError
 from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
 from .messages import alive_key
+from .planning import plan_steps
 from .plugins import PluginHost, load_plugins
 from .processes import Processes
 from .recipe import Recipe, load_recipe
 from .record import RunRecord
 from .robot import load_robot
-from .skill import TERMINAL, Control, Plan, PlanContext, Status, StepResult, StepStatus
-from .units import deg_to_rad
-
-CONTROL_DT_S = 0.002  # trajectories are sampled at the driver's 500 Hz
-
+from .skill import TERMINAL, Control, Plan, Status, StepResult, StepStatus
 
 @dataclass
 class StepReport:
@@ -66,32 +62,6 @@ def plugin_host_for(path: Path) -> PluginHost:
         if section.get("autoload", True) is False:
             return load_plugins(autoload=False, allow=[str(a) for a in allow or []])
     return load_plugins()
-
-
-def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost, progress=lambda i, s: None) -> list[Plan]:
-    """Plan every step in order; each arm's next step starts where its previous plan ended."""
-    skills = host.skills()
-    robot = load_robot(recipe.model.cell.robot)
-    q_now = {name: np.asarray(q, dtype=float) for name, q in q_starts.items()}
-    plans = []
-    for i, (step, params) in enumerate(zip(recipe.model.steps, recipe.step_params)):
-        progress(i, step.skill)
-        arm = recipe.cobot_for(i)
-        ctx = PlanContext(recipe=recipe, robot=robot, q_start=q_now[arm], named_poses=recipe.model.cell.poses,
-                          dt=CONTROL_DT_S, step_index=i, cobot=arm)
-        try:
-            plan = skills[step.skill].plan(ctx, params)
-        except DrapecellError as exc:
-            raise PlanningError(f"step {i} ({step.skill}): {exc}") from exc
-        if plan.q_end is not None:
-            q_now[arm] = plan.q_end
-        plans.append(plan)
-    return plans
-
-
-def sim_initial_joints(recipe: Recipe) -> list[float] | None:
-    joints = recipe.model.cell.initial_joints_deg
-    return None if joints is None else [float(v) for v in deg_to_rad(joints)]
 
 
 class Runtime:
@@ -279,8 +249,7 @@ class Runtime:
     # --- results ---------------------------------------------------------------------------
     def _write_results(self, recipe: Recipe, record: RunRecord, outcome: RunOutcome) -> None:
         from .plots import plot_joint_motion
-        from .robot import load_robot
-
+        
         joint_names = load_robot(recipe.model.cell.robot).joint_names
         plans = getattr(self, "_plans", [])
         for driver in recipe.model.cell.drivers:

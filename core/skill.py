@@ -116,6 +116,10 @@ class PlanContext:
     dt: float
     step_index: int
     cobot: str  # the name of the arm driver this step drives
+    mould: Any = None  # planning.MouldContext: mesh in the base frame, features() on demand; None without a mould
+    tools: dict[str, Any] = field(default_factory=dict)  # tool specs offered by plugins, by name
+    selectors: dict[str, Any] = field(default_factory=dict)  # tool selectors offered by plugins, by name
+    material: Any = None  # materials.Material of the recipe's ply (a default fabric without one)
 
 
 @dataclass
@@ -124,8 +128,12 @@ class Plan:
     device: str  # the arm (cobot driver name) the trajectories are for
     trajectories: list[Trajectory]
     summary: str = ""
-    tool_paths: list[np.ndarray] = field(default_factory=list)
+    tool_paths: list[np.ndarray] = field(default_factory=list)  # TCP reference paths in base (M × 3 or M × 4 × 4)
     metrics: dict[str, Any] = field(default_factory=dict)
+    tool: str | None = None  # the tool whose TCP the trajectories carry (None: the bare flange)
+    # per trajectory, the extra keyword arguments of validate_trajectory it must pass
+    # (tcp_speed_limit, reference_path, path_tolerance, reference_samples …); [] = limits only
+    validation: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def q_end(self) -> np.ndarray | None:

@@ -63,7 +63,7 @@ class MoveSkill:
             report = validate_trajectory(traj, robot.limits, robot=robot, tcp_speed_limit=cap)
             speed = next(c for c in report.checks if c.name == "TCP speed")
             if report.ok:
-                return Plan(self.name, ctx.cobot, [traj],
+                return Plan(self.name, ctx.cobot, [traj], validation=[{"tcp_speed_limit": cap}],
                             summary=f"through {', '.join(params.through)} in {traj.duration:.2f} s "
                                     f"(peak TCP speed {speed.worst:.2f} m/s, cap {cap:.2f})",
                             metrics={"speed_fraction": fraction, "peak_tcp_speed_m_s": speed.worst,

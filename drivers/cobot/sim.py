@@ -19,9 +19,8 @@ from drapecell.core.hookspecs import hookimpl
 from drapecell.core.limits import (
     COBOT_CONTROL_RATE_HZ, SAFETY_TIMEOUT_S, SIM_ACTUATOR_MARGIN, SIM_SERVO_BANDWIDTH_HZ, SIM_TRACKING_FAULT_RAD,
 )
+from drapecell.core.robot import HOME_JOINTS_RAD as HOME
 from drapecell.core.robot import RobotModel, load_robot
-
-HOME = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])  # UR "home": arm folded up, tool pointing down
 
 
 class SimArm:

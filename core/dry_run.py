@@ -1,0 +1,70 @@
+"""`drapecell plan`: plan every step of a recipe without a cell, validate, and draw it.
+
+It plans exactly as `drapecell run` does (core.planning), from the recipe's start pose, then
+checks every trajectory with the one validation function and writes, per step, the
+trajectories, the validation report and pictures — so a recipe is reviewed before it moves.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .motion.validate import validate_trajectory
+from .planning import initial_joints, load_mould, plan_steps
+from .recipe import load_recipe
+from .robot import RobotModel, load_robot
+from .runtime import plugin_host_for
+
+
+@dataclass
+class StepPreview:
+    index: int
+    skill: str
+    trajectories: int
+    duration_s: float
+    ok: bool
+    worst: str
+    summary: str
+
+
+def dry_run(recipe_path: Path, out_dir: Path) -> list[StepPreview]:
+    host = plugin_host_for(recipe_path)
+    recipe = load_recipe(recipe_path, host.skills())
+    arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
+    start = initial_joints(recipe)
+    plans = plan_steps(recipe, {name: start for name in arms}, host)
+    bare = load_robot(recipe.model.cell.robot)
+    tools = host.offered("tool")
+    mould = load_mould(recipe)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    previews = []
+    from .motion.plots import write_motion_plots
+
+    for i, plan in enumerate(plans):
+        robot = bare
+        if plan.tool is not None:
+            robot = RobotModel(bare.name, bare.urdf, T_flange_tcp=np.asarray(tools[plan.tool].tcp_from_flange))
+        step_dir = out_dir / f"step{i}_{plan.skill}"
+        step_dir.mkdir(exist_ok=True)
+        reports = []
+        for k, traj in enumerate(plan.trajectories):
+            extra = plan.validation[k] if k < len(plan.validation) else {}
+            report = validate_trajectory(traj, robot.limits, robot=robot, **extra)
+            reports.append({"trajectory": k, "id": traj.id, "duration_s": traj.duration, **report.as_dict()})
+            np.savez_compressed(step_dir / f"trajectory{k}.npz", q=traj.q, dq=traj.dq, ddq=traj.ddq, dt=traj.dt,
+                                joint_names=np.array(traj.joint_names))
+            reference = extra.get("reference_path")
+            write_motion_plots(step_dir, traj, robot=robot, tcp_speed_limit=extra.get("tcp_speed_limit"),
+                               reference_path=reference,
+                               mould_vertices=mould.mesh.vertices if mould is not None else None,
+                               mould_triangles=mould.mesh.faces if mould is not None else None, prefix=f"trajectory{k}_")
+        (step_dir / "validation.json").write_text(json.dumps(reports, indent=2, default=float) + "\n")
+        failures = [c for r in reports for c in r["checks"] if not c["ok"]]
+        worst = "" if not failures else f"{failures[0]['name']}: {failures[0]['worst']:.4g} > {failures[0]['limit']:.4g} at sample {failures[0]['sample']}"
+        previews.append(StepPreview(i, plan.skill, len(plan.trajectories), plan.duration, not failures, worst, plan.summary))
+    (out_dir / "plan.json").write_text(json.dumps([p.__dict__ for p in previews], indent=2) + "\n")
+    return previews
