@@ -17,7 +17,7 @@ from drapecell.core.geometry.features import AreaFeature, EdgeFeature, Features
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.materials import Material
 from drapecell.core.selection import HUMAN, Check, Decision, Selection
-from drapecell.core.tools import CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec, SuctionGridSpec
+from drapecell.core.tools import RollerSpec, SqueegeeSpec, StampSpec, SuctionGridSpec
 
 
 @dataclass(frozen=True)

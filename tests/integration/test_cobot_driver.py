@@ -11,7 +11,7 @@ import pytest
 
 from drapecell.core.cell import to_message
 from drapecell.core.errors import DriverError
-from drapecell.core.messages import Ack, Command, Progress, decode, device_key, encode
+from drapecell.core.messages import Ack, Command, decode, device_key, encode
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.robot import load_robot
 from drapecell.core.skill import Control, Status
