@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from .bus import Bus
 from .errors import DriverError, MessageError
-from .limits import COMMAND_ACK_TIMEOUT_S, SAFETY_TIMEOUT_S
+from .limits import COMMAND_ACK_TIMEOUT_S, RESUME_AFTER_CLEAR_S, SAFETY_TIMEOUT_S
 from .messages import (
     CobotState, Command, JointTrajectory, Progress, SafetyState, alive_key, alive_prefix, decode, device_key,
     safety_state_key,
@@ -155,6 +155,7 @@ class CobotProxy:
         self._progress: dict[str, Progress] = {}
         self._listeners: list[Callable[[CobotState], None]] = []
         self._by_trajectory: dict[str, list[CobotState]] = {}  # what the arm reported while executing each
+        self.held_reason = ""  # why the last safety stop held a trajectory
         bus = cell.bus
         self._handles = [
             bus.subscribe(self._key("state"), self._on_state),
@@ -232,7 +233,8 @@ class CobotProxy:
         if not ack.accepted:
             raise DriverError(f"cobot {self.name!r} rejected trajectory {traj.id}: {ack.reason}")
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
-        stop_sent = pause_sent = paused = False
+        stop_sent = pause_sent = paused = held = False
+        clear_since: float | None = None
         last_heard = time.monotonic()
         while True:
             with self._changed:
@@ -249,20 +251,47 @@ class CobotProxy:
             if control.abort_reason and not stop_sent:
                 self.stop(control.abort_reason)
                 stop_sent = True
-            elif not stop_sent and control.pause_requested and not pause_sent:
+            elif stop_sent:
+                pass  # waiting for the driver to report the abort
+            elif held:
+                # held by a safety stop: reset and resume once the monitor has said "go" for a while
+                if self.cell.safety_problem():
+                    clear_since = None
+                elif clear_since is None:
+                    clear_since = time.monotonic()
+                elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S and self._try_reset_and_resume():
+                    held = False
+                    on_status(Status.RUNNING)
+            elif control.pause_requested and not pause_sent:
                 self._command("pause", "pause requested")
                 pause_sent = True
-            elif not stop_sent and pause_sent and not control.pause_requested:
+            elif pause_sent and not control.pause_requested:
                 self._command("resume")
                 pause_sent = False
                 if paused:
                     paused = False
                     on_status(Status.RUNNING)
-            if pause_sent and not paused and progress is not None and progress.status == "paused":
-                paused = True  # the arm really stands still on its path now
-                on_status(Status.PAUSED)
+            if progress is not None and progress.status == "paused" and not stop_sent:
+                if pause_sent and not paused:
+                    paused = True  # the arm really stands still on its path now
+                    on_status(Status.PAUSED)
+                elif not pause_sent and not held and progress.reason != "paused on request":
+                    held, clear_since = True, None  # a safety stop interrupted the trajectory
+                    self.held_reason = progress.reason
+                    on_status(Status.PAUSED)
             with self._changed:
                 self._changed.wait(WAIT_SLICE_S)
+
+    def _try_reset_and_resume(self) -> bool:
+        """Reset the latch and resume the held trajectory; False if the driver still sees a cause."""
+        try:
+            self._command("reset")
+            self._command("resume")
+        except DriverError as exc:
+            if "cause persists" in str(exc) or "safety" in str(exc):
+                return False
+            raise
+        return True
 
     def close(self) -> None:
         for handle in self._handles:

@@ -23,6 +23,15 @@ COMMAND_ACK_TIMEOUT_S = 3.0  # how long the runtime waits for an Ack
 DRIVER_START_TIMEOUT_S = 30.0  # how long the runtime waits for a driver's liveliness token
 ZENOH_LEASE_S = 1.0  # link lease: a hung peer is noticed within about this long
 
+# --- stopping -----------------------------------------------------------------------------
+# Every driver stops along its path within this time from full speed (the path clock's
+# deceleration is at least 2 / STOP_TIME_S, see core.motion.time_scaling); speed and separation
+# monitoring uses it as the robot's stopping time T_s.
+STOP_TIME_S = 0.5
+# After a safety stop the runtime resets and resumes only once the safety state has said "no
+# stop" continuously for this long (a person who just stepped back may step in again).
+RESUME_AFTER_CLEAR_S = 1.0
+
 # --- continuity a command must have with the robot's present state ----------------------
 START_POSITION_TOLERANCE_RAD = 2e-3  # |q[0] - q_now| per joint
 START_VELOCITY_TOLERANCE_RAD_S = 1e-2  # |dq[0] - dq_now| per joint
@@ -91,3 +100,23 @@ IK_MAX_JOINT_STEP_RAD = 0.2  # a larger joint step between neighbouring path poi
 
 # --- scheduling of the cell's time-critical processes ----------------------------------------
 REALTIME_PRIORITY = 20  # SCHED_RR priority for drivers and the safety heartbeat (1..99)
+
+# --- suction grid (FlexDraper's drape tool; drivers/grid, core/draping) ----------------------
+GRID_ROWS = 10  # cups along the tool's y axis
+GRID_COLS = 12  # cups along the tool's x axis (12 × 10 cups, the paper's largest tool)
+GRID_PITCH_M = 0.110  # centre-to-centre distance of neighbouring cups
+GRID_STROKE_M = 0.150  # actuator stroke (FESTO EPCO-16-150)
+GRID_ACTUATOR_SPEED_M_S = 0.10  # actuator speed cap (planned)
+GRID_ACTUATOR_ACCELERATION_M_S2 = 0.50  # actuator acceleration cap (planned)
+GRID_ACTUATOR_JERK_M_S3 = 5.0  # actuator jerk cap (planned)
+GRID_PIVOT_LENGTH_M = 0.25  # universal joint to cup face with the actuator retracted
+GRID_MAX_TILT_RAD = np.radians(10.0)  # how far the universal joints let an actuator swing
+GRID_INTERLINK_LENGTH_M = 0.130  # neighbouring cups may be at most this far apart
+GRID_CONTROL_RATE_HZ = 250.0  # the sim grid integrates at this rate
+GRID_STATE_RATE_HZ = 62.5  # GridState publications (contract: >= 50 Hz)
+GRID_TRAJECTORY_DT_S = 0.01  # planned grid samples (the driver interpolates between them)
+GRID_START_TOLERANCE_M = 1e-3  # |stroke[0] - stroke_now| per actuator
+GRID_START_VELOCITY_TOLERANCE_M_S = 5e-3  # the first and last samples must be at rest within this
+GRID_SIM_TRACKING_FAULT_M = 0.01  # an actuator this far from its reference faults the sim
+GRID_START_AT_HORIZON_S = 5.0  # a start_at further ahead than this is refused
+GRID_CLEARANCE_M = 0.020  # preshape: the ply this far above the mould (FlexDraper: 20 mm)

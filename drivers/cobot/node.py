@@ -7,7 +7,9 @@ thread owns the motion; zenoh callbacks only change requests under a lock and an
 Fail-safe rules (PROTOCOL.md): a missing heartbeat (past ``safety_timeout_s``), a safety stop
 or a ``stop`` command latch a protective stop — the arm decelerates along its path with a
 jerk-limited ramp of the path clock and holds; only ``reset`` clears the latch, and only when
-the cause is gone.
+the cause is gone. After a *safety* stop the interrupted trajectory is kept, held at its stop
+point: once reset, ``resume`` continues it from there (``stop`` or a new ``execute`` after
+``stop`` discards it). A ``stop`` command ends the trajectory (aborted).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from drapecell.core.messages import (
 from drapecell.core.motion.trajectory import Trajectory
 from drapecell.core.robot import RobotModel, pose_to_wire
 
-from ..time_scaling import PathClock, clock_limits, sample_at
+from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
 from . import acceptance
 
 
@@ -39,6 +41,7 @@ class CobotNode:
         self.cycle_s = 1.0 / rate_hz
         self._lock = threading.RLock()
         self._latched = ""  # why a protective stop is latched ('' = not latched)
+        self._latched_by_command = False  # a stop command discards the trajectory; a safety stop holds it
         self._pause_requested = False
         self._active: Trajectory | None = None
         self._clock: PathClock | None = None
@@ -84,7 +87,7 @@ class CobotNode:
     def shutdown(self, timeout_s: float = 5.0) -> None:
         """Stop any motion (jerk-limited), then end the loop and withdraw from the bus."""
         with self._lock:
-            self._latch("driver shutting down")
+            self._latch("driver shutting down", by_command=True)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self._lock:
@@ -105,6 +108,10 @@ class CobotNode:
             return  # a malformed heartbeat is no heartbeat: the timeout will stop us
         with self._lock:
             self._heartbeat, self._heartbeat_at = state, time.monotonic()
+            if state.stop and not self._latched:
+                # react now, not at the next cycle, and tell everyone at once
+                self._latch(f"safety stop: {state.reason or state.zone}")
+                self._publish_state()
 
     def _heartbeat_problem(self, now: float) -> str:
         if self._heartbeat_at is None:
@@ -144,26 +151,31 @@ class CobotNode:
         if self._latched:
             return f"protective stop latched ({self._latched}); reset first"
         if self._active is not None:
-            return f"busy: trajectory {self._active.id} is executing"
+            held = " is held at a stop; resume it or stop it" if self._pause_requested else " is executing"
+            return f"busy: trajectory {self._active.id}{held}"
         return self._heartbeat_problem(time.monotonic())
 
     def _on_stop(self, payload: bytes) -> Ack:
         command = self._command(payload)
         with self._lock:
-            self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}")
+            self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
+            self._publish_state()
         return Ack(accepted=True)
 
     def _on_reset(self, payload: bytes) -> Ack:
         if self._command(payload) is None:
             return Ack(accepted=False, reason="malformed reset command")
         with self._lock:
-            if self._active is not None:
+            if self._active is not None and not self._clock.stopped:
                 return Ack(accepted=False, reason="still stopping; reset when the arm stands still")
             cause = self._heartbeat_problem(time.monotonic())
             if cause:
                 return Ack(accepted=False, reason=f"cause persists: {cause}")
             self._latched = ""
+            self._latched_by_command = False
             self.arm.clear_fault()
+            if self._active is not None:  # a held trajectory waits for resume
+                self._pause_requested = True
         return Ack(accepted=True)
 
     def _on_pause(self, payload: bytes) -> Ack:
@@ -175,10 +187,13 @@ class CobotNode:
 
     def _on_resume(self, payload: bytes) -> Ack:
         with self._lock:
+            if self._latched:
+                return Ack(accepted=False, reason=f"protective stop latched ({self._latched}); reset first")
             if self._active is None or not self._pause_requested:
                 return Ack(accepted=False, reason="not paused")
-            if self._latched:
-                return Ack(accepted=False, reason=f"protective stop latched ({self._latched})")
+            cause = self._heartbeat_problem(time.monotonic())
+            if cause:
+                return Ack(accepted=False, reason=cause)
             self._pause_requested = False
             self._paused_reported = False
             self._publish_progress("running")
@@ -193,9 +208,10 @@ class CobotNode:
         except MessageError:
             return None
 
-    def _latch(self, reason: str) -> None:
+    def _latch(self, reason: str, by_command: bool = False) -> None:
         if not self._latched:
             self._latched = reason
+        self._latched_by_command = self._latched_by_command or by_command
 
     # --- the control loop ------------------------------------------------------------------
     def _loop(self) -> None:
@@ -212,7 +228,8 @@ class CobotNode:
                 if tick % state_every == 0:
                     self._publish_state()
                 if tick % progress_every == 0 and self._active is not None:
-                    self._publish_progress("paused" if self._paused_reported else "running")
+                    held = self._latched or ("paused on request" if self._paused_reported else "")
+                    self._publish_progress("paused" if self._paused_reported else "running", held)
             tick += 1
             next_at += period
             delay = next_at - time.perf_counter()
@@ -241,12 +258,12 @@ class CobotNode:
         elif clock.s >= traj.duration - 1e-9:
             self._hold = traj.q[-1].copy()
             self._finish("succeeded", "")
-        elif clock.stopped and self._latched:
+        elif clock.stopped and self._latched and self._latched_by_command:
             self._hold = q
             self._finish("aborted", self._latched)
-        elif clock.stopped and self._pause_requested and not self._paused_reported:
-            self._paused_reported = True
-            self._publish_progress("paused")
+        elif clock.stopped and (self._latched or self._pause_requested) and not self._paused_reported:
+            self._paused_reported = True  # held on the path: resumable after reset (safety) or resume (pause)
+            self._publish_progress("paused", self._latched or "paused on request")
 
     def _finish(self, status: str, reason: str) -> None:
         self._publish_progress(status, reason)
@@ -257,7 +274,7 @@ class CobotNode:
             return "fault"
         if self._active is not None:
             if self._latched:
-                return "stopping"
+                return "protective_stop" if self._clock.stopped else "stopping"
             return "paused" if self._paused_reported else "running"
         return "protective_stop" if self._latched else "idle"
 

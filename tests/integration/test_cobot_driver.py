@@ -135,8 +135,13 @@ def test_missing_heartbeat_stops_a_moving_arm_smoothly_and_latches(sim_arm):
     heartbeat.resume()
     watch.wait(lambda s: s.seq > stopped.seq + 5, what="states after the heartbeat is back")
     assert watch.latest().mode == "protective_stop", "the latch does not clear by itself"
+    assert watch.latest().trajectory_id == traj.id, "a safety stop holds the trajectory"
     reset_once_clear(cell.cobot("arm"), watch)
-    watch.wait(lambda s: s.mode == "idle", what="idle after reset")
+    held = watch.wait(lambda s: s.mode == "paused", what="held after reset, waiting for resume")
+    assert np.allclose(held.q, stopped.q, atol=1e-4)
+    assert cell.bus.command(device_key("sim", "cobot", "arm", "resume"), Command()).accepted
+    done = watch.wait(lambda s: s.mode == "idle", timeout_s=15.0, what="the held trajectory finished")
+    assert np.allclose(done.q, traj.q[-1], atol=1e-3), "resumed from the stop point to the goal"
 
 
 def test_speed_scale_slows_the_arm_smoothly(sim_arm):

@@ -15,7 +15,8 @@ from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.robot import load_robot
 from drapecell.drivers.cobot import acceptance
 from drapecell.drivers.cobot.sim import HOME, SimArm
-from drapecell.drivers.time_scaling import ClockLimits, PathClock, clock_limits, sample_at
+from drapecell.core.limits import STOP_TIME_S
+from drapecell.core.motion.time_scaling import MIN_STOP_ACCELERATION, ClockLimits, PathClock, clock_limits, sample_at
 
 ROBOT = load_robot("ur10")
 
@@ -38,10 +39,18 @@ def test_path_clock_reaches_its_target_rate_within_its_limits(start, target, max
     assert min(rates) >= 0.0
 
 
-def test_clock_limits_use_half_of_each_joint_budget():
-    limits = clock_limits(np.array([2.0, 0.5]), np.array([4.0, 4.0]), np.array([40.0, 40.0]))
-    assert limits.max_acceleration == pytest.approx(1.0)  # 0.5 · 4 / 2
-    assert limits.max_jerk == pytest.approx(10.0)
+def test_clock_limits_use_half_of_each_joint_budget_but_stop_within_the_stop_time():
+    slow = clock_limits(np.array([0.2, 0.1]), np.array([4.0, 4.0]), np.array([40.0, 40.0]))
+    assert slow.max_acceleration == pytest.approx(10.0)  # 0.5 · 4 / 0.2
+    assert slow.max_jerk == pytest.approx(100.0)
+    fast = clock_limits(np.array([2.0, 0.5]), np.array([4.0, 4.0]), np.array([40.0, 40.0]))
+    assert fast.max_acceleration == pytest.approx(MIN_STOP_ACCELERATION)  # the budget alone (1.0) stops too slowly
+    clock = PathClock(0.002, fast, rate=1.0)
+    ticks = 0
+    while not clock.stopped:
+        clock.tick(0.0)
+        ticks += 1
+    assert ticks * 0.002 <= STOP_TIME_S
 
 
 def test_sample_at_hits_samples_exactly_and_interpolates_between():

@@ -14,9 +14,15 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
 
+from ..limits import STOP_TIME_S
+
 MAX_CLOCK_ACCELERATION = 20.0  # [1/s]: cap for a trajectory that barely moves
 MAX_CLOCK_JERK = 400.0  # [1/s²]
 CLOCK_BUDGET_SHARE = 0.5  # share of each joint's acceleration (jerk) limit a clock change may use
+# A stop from rate 1 takes 1/a + a/j; with a ≥ 2/STOP_TIME_S and j ≥ 10·a it ends within about
+# 0.55·STOP_TIME_S. Fast trajectories may then decelerate harder than their planned collaborative
+# limits (up to the actuators'): a stop is allowed to be firmer than the planned motion.
+MIN_STOP_ACCELERATION = 2.0 / STOP_TIME_S
 
 
 @dataclass(frozen=True)
@@ -27,10 +33,11 @@ class ClockLimits:
 
 def clock_limits(peak_velocity: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray) -> ClockLimits:
     """Bounds on s̈ and s⃛ such that the term q'(s)·s̈ (resp. q'(s)·s⃛) uses at most half of each
-    joint's acceleration (jerk) limit at the trajectory's peak joint speeds."""
+    joint's acceleration (jerk) limit at the trajectory's peak joint speeds — but never so low that
+    a stop would take longer than STOP_TIME_S."""
     peak = np.maximum(np.abs(peak_velocity), 1e-9)
-    acc = float(min(MAX_CLOCK_ACCELERATION, np.min(CLOCK_BUDGET_SHARE * max_acceleration / peak)))
-    jerk = float(min(MAX_CLOCK_JERK, np.min(CLOCK_BUDGET_SHARE * max_jerk / peak)))
+    acc = float(np.clip(np.min(CLOCK_BUDGET_SHARE * max_acceleration / peak), MIN_STOP_ACCELERATION, MAX_CLOCK_ACCELERATION))
+    jerk = float(np.clip(np.min(CLOCK_BUDGET_SHARE * max_jerk / peak), 10.0 * acc, MAX_CLOCK_JERK))
     return ClockLimits(acc, jerk)
 
 
