@@ -195,10 +195,51 @@ class SafetyState(Message):
     reason: str = ""
 
 
+class Intrinsics(BaseModel):
+    """Pinhole intrinsics [px] of an image (no distortion: the sim and RealSense's rectified streams)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+
+
+class CameraInfo(Message):
+    """camera driver's reply on ``…/camera/<name>/info``: what its ``rgbd`` frames will carry."""
+
+    name: str
+    model: str = Field(description="e.g. 'sim D455'")
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    fps: float = Field(gt=0, description="nominal frame rate [1/s]")
+    depth_scale: float = Field(gt=0, description="[m] per depth unit")
+    intrinsics: Intrinsics
+    T_world_camera: list[list[float]] = Field(description="4 × 4, row-major; camera frame x right, y down, z forward")
+    depth_noise: str = Field(default="", description="the depth noise model, in words")
+
+
+class RgbdFrame(Message):
+    """The JSON header line of a binary ``…/camera/<name>/rgbd`` payload (``encode_rgbd``): after it
+    and a newline come the colour bytes (H × W × 3, rgb8) and the depth bytes (H × W, uint16 LE).
+    Colour is aligned to depth: pixel (u, v) of both images is the same ray."""
+
+    seq: int
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    depth_scale: float = Field(gt=0, description="[m] per depth unit; 0 means no depth")
+    intrinsics: Intrinsics
+    T_world_camera: list[list[float]] = Field(description="4 × 4, row-major")
+    color: Literal["rgb8"] = "rgb8"
+    depth: Literal["u16"] = "u16"
+
+
 M = TypeVar("M", bound=Message)
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     JointTrajectory, CobotState, GridTrajectory, GridState, Command, Ack, Progress, Humans, SafetyState,
+    CameraInfo, RgbdFrame,
 )
 
 
@@ -239,6 +280,37 @@ def decode(kind: type[M], payload: bytes | str | None) -> M:
         first = exc.errors()[0]
         more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
         raise MessageError(f"{name}.{_path(first['loc'])}: {first['msg']}{more}") from exc
+
+
+def encode_rgbd(header: RgbdFrame, color, depth) -> bytes:
+    """One binary ``rgbd`` payload: the header as a JSON line, then colour (H × W × 3 uint8) and
+    depth (H × W little-endian uint16) bytes. Arrays are numpy (imported here only)."""
+    import numpy as np
+
+    h, w = header.height, header.width
+    color = np.ascontiguousarray(color, dtype=np.uint8)
+    depth = np.ascontiguousarray(depth, dtype="<u2")
+    if color.shape != (h, w, 3) or depth.shape != (h, w):
+        raise MessageError(f"RgbdFrame: colour {color.shape} / depth {depth.shape} do not match {h} × {w}")
+    return encode(header) + b"\n" + color.tobytes() + depth.tobytes()
+
+
+def decode_rgbd(payload: bytes):
+    """(header, colour H × W × 3 uint8, depth H × W uint16) from one ``rgbd`` payload; MessageError
+    when the header is bad or the byte count does not match it."""
+    import numpy as np
+
+    cut = payload.find(b"\n") if payload else -1
+    if cut < 0:
+        raise MessageError("RgbdFrame: no header line")
+    header = decode(RgbdFrame, payload[:cut])
+    h, w = header.height, header.width
+    body = memoryview(payload)[cut + 1:]
+    if len(body) != h * w * 5:
+        raise MessageError(f"RgbdFrame: {len(body)} bytes after the header, expected {h * w * 5} for {w} × {h}")
+    color = np.frombuffer(body[: h * w * 3], dtype=np.uint8).reshape(h, w, 3)
+    depth = np.frombuffer(body[h * w * 3:], dtype="<u2").reshape(h, w)
+    return header, color, depth
 
 
 def describe() -> str:

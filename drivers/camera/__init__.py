@@ -1,0 +1,1 @@
+"""The camera driver: protocol node (node.py) and the ray-casting sim backend (sim.py)."""
