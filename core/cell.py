@@ -129,6 +129,12 @@ class Cell:
             self._cobots[name] = CobotProxy(self, name)
         return self._cobots[name]
 
+    def grid(self, name: str):
+        """The proxy of grid-tool driver ``name`` (``core.cell_grid.GridProxy``)."""
+        from .cell_grid import grid_proxy
+
+        return grid_proxy(self, name)
+
     def stop_all(self, reason: str) -> list[str]:
         """Send ``stop`` to every known arm; returns the ones that did not acknowledge."""
         failed = []

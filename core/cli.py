@@ -162,6 +162,8 @@ def driver(
     robot: Annotated[str, typer.Option(help="robot model for a cobot")] = "ur10",
     initial_joints_deg: Annotated[Optional[str], typer.Option(help="sim start pose, comma-separated degrees")] = None,
     safety_timeout: Annotated[Optional[float], typer.Option(help="stop when no heartbeat for this long [s]")] = None,
+    rows: Annotated[Optional[int], typer.Option(help="grid tool: rows of cups (default 10)")] = None,
+    cols: Annotated[Optional[int], typer.Option(help="grid tool: columns of cups (default 12)")] = None,
 ) -> None:
     """Run one driver process until SIGINT or SIGTERM (it stops its device first)."""
     from .bus import Bus
@@ -181,7 +183,8 @@ def driver(
             joints = [float(v) for v in deg_to_rad([float(x) for x in initial_joints_deg.split(",")])]
         except ValueError as exc:
             raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
-    options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout)
+    options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout,
+                            rows=rows, cols=cols)
     scheduling = claim_realtime()  # before the session opens, so zenoh's threads inherit it
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id}), {scheduling}", markup=False)

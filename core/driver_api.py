@@ -21,6 +21,8 @@ class DriverOptions:
     robot: str = "ur10"
     initial_joints: list[float] | None = None  # [rad]
     safety_timeout_s: float | None = None
+    rows: int | None = None  # grid tools: cups along y (None: the backend's default)
+    cols: int | None = None  # grid tools: cups along x
 
 
 @dataclass(frozen=True)

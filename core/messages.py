@@ -146,6 +146,8 @@ class GridTrajectory(Message):
     max_dq: list[float]
     max_ddq: list[float]
     max_dddq: list[float]
+    start_at: float | None = Field(default=None, description="UNIX time [s] to start at (null: at once), so "
+                                   "the grid and the arm can start together")
 
 
 class Command(Message):

@@ -1,0 +1,1 @@
+"""The suction-grid driver: FlexDraper's drape tool (rows × cols cups on linear actuators)."""

@@ -1,0 +1,143 @@
+"""The sim grid driver as a real process on real zenoh sessions: it executes what is valid
+(strokes and valves), rejects what is not with a reason (and does not move), and stops along
+its profiles and latches when the heartbeat goes or a stop comes."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from drapecell.core.cell_grid import grid_message
+from drapecell.core.errors import DriverError
+from drapecell.core.messages import Ack, decode, device_key, encode
+from drapecell.core.skill import Control, Status
+
+from .conftest import strokes_between
+
+pytestmark = pytest.mark.integration
+
+
+def message_for(model, stroke, suction=(), start_at=None, dt=0.01):
+    limits = model.limits()
+    return grid_message(f"g{time.monotonic_ns()}", model.rows, model.cols, dt, stroke, list(suction),
+                        limits.max_velocity, limits.max_acceleration, limits.max_jerk, start_at=start_at)
+
+
+def send(cell, payload: bytes) -> Ack:
+    return decode(Ack, cell.bus.request(device_key("sim", "grid", "grid", "execute"), payload))
+
+
+def test_a_wave_executes_with_its_suction_events_and_streams_state(sim_grid, grid_model):
+    cell, watch, _, _ = sim_grid
+    start = np.asarray(watch.latest().stroke)
+    goal = np.linspace(0.02, 0.05, grid_model.size)
+    stroke = strokes_between(grid_model, start, goal)
+    message = message_for(grid_model, stroke, [(0, list(range(grid_model.size)), True), (len(stroke) - 1, [0, 5], False)])
+    outcome = cell.grid("grid").execute(message, Control())
+    assert outcome.status is Status.SUCCEEDED, outcome.reason
+    final = watch.wait(lambda s: s.mode == "idle" and s.seq > 0, what="idle after the move")
+    assert np.allclose(final.stroke, goal, atol=2e-4)
+    suction = np.array(final.suction)
+    assert not suction[[0, 5]].any() and suction[[1, 2, 3, 4, 6]].all()
+    moving = [s for s in watch.states if s.trajectory_id == message.id]
+    assert max(np.max(np.abs(s.velocity)) for s in moving) > 0.02
+    span = watch.states[-1].t - watch.states[0].t
+    assert (len(watch.states) - 1) / span >= 50.0  # the contract: >= 50 Hz
+
+
+def _bad(model, start):
+    good = message_for(model, strokes_between(model, start, start + 0.03))
+    raw = json.loads(encode(good))
+
+    def variant(**changes) -> bytes:
+        return json.dumps({**raw, **changes}).encode()
+
+    nan = [row[:] for row in raw["stroke"]]
+    nan[3][2] = float("nan")
+    jump = [row[:] for row in raw["stroke"]]
+    for row in jump[10:]:
+        row[1] += 0.02
+    stretched = strokes_between(model, start, start + np.where(np.arange(model.size) == 5, 0.14, 0.0))
+    return {
+        "not json": (b"{nope", "not JSON"),
+        "version": (variant(v=2), "unsupported message version"),
+        "shape": (variant(rows=model.rows + 1), "do not match this grid"),
+        "ragged": (variant(stroke=[raw["stroke"][0], raw["stroke"][1][:-1]]), "rectangular"),
+        "nan": (variant(stroke=nan), "not finite"),
+        "stale": (variant(t=time.time() - 10.0), "stale"),
+        "outside stroke": (variant(stroke=[[0.2] * model.size] * 3), "outside the stroke"),
+        "limits above the grid's": (variant(max_dq=[1.0] * model.size), "exceeds this grid's actuator limit"),
+        "too fast for its limits": (variant(stroke=jump), "exceeds the stated limit"),
+        "interlink": (encode(message_for(model, stretched)), "and cup 5 (row 1, col 1) would stretch"),
+        "discontinuous": (encode(message_for(model, strokes_between(model, start + 0.01, start + 0.03))), "discontinuous"),
+        "suction cup index": (variant(suction=[{"at": 0, "cups": [99], "on": True}]), "cup indices"),
+        "start_at far ahead": (variant(start_at=time.time() + 60.0), "start_at"),
+    }
+
+
+def test_every_bad_command_is_refused_with_its_reason_and_nothing_moves(sim_grid, grid_model):
+    cell, watch, _, process = sim_grid
+    before = watch.latest()
+    for label, (payload, expected) in _bad(grid_model, np.asarray(before.stroke)).items():
+        ack = send(cell, payload)
+        assert not ack.accepted, label
+        assert expected in ack.reason, f"{label}: {ack.reason}"
+    after = watch.wait(lambda s: s.seq > before.seq + 2, what="more states")
+    assert after.mode == "idle" and np.allclose(after.stroke, before.stroke) and process.poll() is None
+
+
+def test_heartbeat_loss_stops_along_the_profiles_latches_and_resets_only_when_it_is_back(sim_grid, grid_model):
+    cell, watch, heartbeat, _ = sim_grid
+    grid = cell.grid("grid")
+    start = np.asarray(watch.latest().stroke)
+    stroke = strokes_between(grid_model, start, start + 0.1)
+    message = message_for(grid_model, stroke)
+    grid.send(message)
+    watch.wait(lambda s: s.trajectory_id == message.id and max(s.velocity) > 0.05, what="moving fast")
+    heartbeat.go_silent()
+    stopped = watch.wait(lambda s: s.mode == "protective_stop", what="latched stop")
+    assert "heartbeat missing" in stopped.reason
+    outcome = grid.follow(message.id, Control())
+    assert outcome.status is Status.ABORTED and "heartbeat" in outcome.reason
+    assert np.all(np.asarray(stopped.stroke) < start + 0.1 - 1e-3)  # it did not finish
+    # the stop is jerk-limited along the profiles: velocities change smoothly, all actuators together
+    run = [s for s in watch.states if s.trajectory_id == message.id]
+    v = np.array([s.velocity for s in run])
+    t = np.array([s.t for s in run])
+    accel = np.abs(np.diff(v, axis=0)) / np.diff(t)[:, None]
+    assert accel.max() < 2 * 2 * grid_model.max_acceleration_m_s2  # within the sim's hard actuator limits
+    with pytest.raises(DriverError, match="cause persists|latched"):
+        grid.reset()
+    with pytest.raises(DriverError, match="latched"):
+        grid.send(message_for(grid_model, strokes_between(grid_model, np.asarray(stopped.stroke), start)))
+    heartbeat.resume()
+    for _ in range(20):
+        try:
+            grid.reset()
+            break
+        except DriverError as exc:
+            assert "cause persists" in str(exc)
+            seq = watch.latest().seq
+            watch.wait(lambda s: s.seq >= seq + 2, what="more states")
+    watch.wait(lambda s: s.mode == "idle", what="idle after reset")
+
+
+def test_stop_command_aborts_and_start_at_delays_the_start(sim_grid, grid_model):
+    cell, watch, _, _ = sim_grid
+    grid = cell.grid("grid")
+    start = np.asarray(watch.latest().stroke)
+    start_at = time.time() + 0.3
+    message = message_for(grid_model, strokes_between(grid_model, start, start + 0.08), start_at=start_at)
+    grid.send(message)
+    first = watch.wait(lambda s: s.trajectory_id == message.id and max(s.velocity) > 1e-4, what="moving")
+    assert first.t >= start_at - 0.01
+    waiting = [s for s in watch.states if s.trajectory_id == message.id and s.t < start_at - 0.02]
+    assert waiting and all("waiting to start" in s.reason for s in waiting)
+    control = Control()
+    control.abort("operator stop")
+    outcome = grid.follow(message.id, control)
+    assert outcome.status is Status.ABORTED and "operator stop" in outcome.reason
+    assert watch.wait(lambda s: s.mode == "protective_stop", what="latched").reason.startswith("stop requested")
