@@ -51,9 +51,15 @@ class BusSettings:
     def zenoh_config(self) -> "zenoh.Config":
         if self.config_file is not None:
             try:
-                return zenoh.Config.from_file(str(self.config_file))
+                config = zenoh.Config.from_file(str(self.config_file))
             except Exception as exc:  # zenoh raises its own error type with the parse message
                 raise BusError(f"{self.config_file}: not a usable zenoh config: {exc}") from exc
+            if self.connect:
+                # a helper process beside the session that owns this config (the safety monitor
+                # beside the runtime): same identity settings, but it dials and listens as told
+                config.insert_json5("connect/endpoints", json.dumps(self.connect))
+                config.insert_json5("listen/endpoints", json.dumps(self.listen))
+            return config
         for endpoint in self.listen + self.connect:
             host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0]
             if not host.startswith("127."):
@@ -100,22 +106,22 @@ class Publisher:
 class Bus:
     """One zenoh session and the handful of patterns the cell uses."""
 
-    def __init__(self, session, settings: BusSettings) -> None:
+    def __init__(self, session, settings: BusSettings, config=None) -> None:
         self._session = session
         self.settings = settings
+        self._config = config
         self._closed = False
         self._lock = threading.Lock()
 
     @classmethod
     def open(cls, settings: BusSettings) -> "Bus":
+        config = settings.zenoh_config()
         try:
-            session = zenoh.open(settings.zenoh_config())
-        except BusError:
-            raise
+            session = zenoh.open(config)
         except Exception as exc:
             where = settings.config_file or ", ".join(settings.listen + settings.connect)
             raise BusError(f"cannot open zenoh session ({where}): {exc}") from exc
-        return cls(session, settings)
+        return cls(session, settings, config)
 
     # --- identity and links ------------------------------------------------------------------
     @property
@@ -123,8 +129,22 @@ class Bus:
         return str(self._session.info.zid())
 
     def listen_endpoints(self) -> list[str]:
-        """Where this session listens (what a driver process should be told to connect to)."""
-        return self.settings.listen
+        """Where this session listens (what a co-located process should be told to connect to)."""
+        if self.settings.config_file is None or self._config is None:
+            return self.settings.listen
+        endpoints = json.loads(self._config.get_json("listen/endpoints") or "[]")
+        if isinstance(endpoints, dict):  # zenoh's default: one list per mode
+            endpoints = endpoints.get(json.loads(self._config.get_json("mode") or '"peer"'), [])
+        usable = []
+        for endpoint in endpoints:
+            locator, _, port = endpoint.rpartition(":")
+            if port in ("0", ""):
+                continue  # a port the OS picks cannot be dialled from outside
+            proto, _, host = locator.partition("/")
+            if host in ("[::]", "0.0.0.0"):
+                host = LOOPBACK  # a wildcard listener is reachable on loopback from this machine
+            usable.append(f"{proto}/{host}:{port}")
+        return usable
 
     def peers(self) -> list[str]:
         return [str(z) for z in self._session.info.peers_zid()] + [str(z) for z in self._session.info.routers_zid()]

@@ -54,6 +54,7 @@ class Cell:
         self._heartbeat: SafetyState | None = None
         self._heartbeat_at: float | None = None
         self._cobots: dict[str, CobotProxy] = {}
+        self.safety_listeners: list[Callable[[SafetyState], None]] = []
         self._handles = [
             bus.watch_alive(alive_prefix(cell_id), self._on_alive),
             bus.subscribe(safety_state_key(cell_id), self._on_safety),
@@ -97,6 +98,8 @@ class Cell:
             state = decode(SafetyState, payload)
         except MessageError:
             return
+        for listener in self.safety_listeners:
+            listener(state)
         with self._changed:
             self._heartbeat, self._heartbeat_at = state, time.monotonic()
             self._changed.notify_all()
@@ -241,6 +244,7 @@ class CobotProxy:
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
         stop_sent = pause_sent = paused = held = False
         clear_since: float | None = None
+        seen_seq = -1
         last_heard = time.monotonic()
         while True:
             with self._changed:
@@ -267,6 +271,7 @@ class CobotProxy:
                     clear_since = time.monotonic()
                 elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S and self._try_reset_and_resume():
                     held = False
+                    seen_seq = progress.seq if progress is not None else seen_seq
                     on_status(Status.RUNNING)
             elif control.pause_requested and not pause_sent:
                 self._command("pause", "pause requested")
@@ -274,10 +279,12 @@ class CobotProxy:
             elif pause_sent and not control.pause_requested:
                 self._command("resume")
                 pause_sent = False
+                seen_seq = progress.seq if progress is not None else seen_seq
                 if paused:
                     paused = False
                     on_status(Status.RUNNING)
-            if progress is not None and progress.status == "paused" and not stop_sent:
+            fresh = progress is not None and progress.seq > seen_seq  # not the report from before a resume
+            if fresh and progress.status == "paused" and not stop_sent:
                 if pause_sent and not paused:
                     paused = True  # the arm really stands still on its path now
                     on_status(Status.PAUSED)
@@ -294,8 +301,8 @@ class CobotProxy:
             self._command("reset")
             self._command("resume")
         except DriverError as exc:
-            if "cause persists" in str(exc) or "safety" in str(exc):
-                return False
+            if any(word in str(exc) for word in ("cause persists", "safety", "still stopping")):
+                return False  # the driver has not yet seen what the monitor says; try again later
             raise
         return True
 

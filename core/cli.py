@@ -191,32 +191,21 @@ def driver(
         _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))
 
 
-@app.command("standin-heartbeat")
+@app.command("scripted-person", hidden=True)
 @user_errors
-def standin_heartbeat(cell: Annotated[str, typer.Option(help="cell id")] = "sim", zenoh: ZenohOption = None,
-                      connect: Annotated[Optional[str], typer.Option(help="loopback endpoint to dial")] = None) -> None:
-    """STAND-IN safety heartbeat (detects nothing) until the safety monitor exists."""
+def scripted_person(cell: Annotated[str, typer.Option()] = "sim", path_json: Annotated[str, typer.Option()] = "[]",
+                    speed: Annotated[float, typer.Option()] = 1.0, start_after: Annotated[float, typer.Option()] = 1.0,
+                    dwell: Annotated[float, typer.Option()] = 2.0, leave: Annotated[bool, typer.Option()] = True,
+                    zenoh: ZenohOption = None, connect: Annotated[Optional[str], typer.Option()] = None) -> None:
+    """Simulated person + perfect detector publishing Humans (the runtime starts it for sim recipes)."""
+    import json
+
     from .bus import Bus
-    from .heartbeat import serve_stand_in
+    from .safety.scripted_person import serve_scripted_person
 
-    scheduling = claim_realtime()
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
-        err.print(f"stand-in heartbeat on cell {cell!r}: publishes 'clear' at 100 Hz and detects nothing; {scheduling}",
-                  markup=False)
-        _serve_until_signalled(lambda stop: serve_stand_in(bus, cell, stop))
-
-
-@app.command()
-@user_errors
-def analyze(mesh: Annotated[Path, typer.Argument(help="mould mesh (STL, OBJ or PLY)")],
-            json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
-            out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
-            units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m") -> None:
-    """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
-    from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
-
-    doc = run_analysis(mesh, units=units, out_dir=out_dir)
-    out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
+        _serve_until_signalled(lambda stop: serve_scripted_person(bus, cell, json.loads(path_json), speed, start_after,
+                                                                  dwell, leave, stop))
 
 
 def main() -> None:

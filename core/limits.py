@@ -120,3 +120,16 @@ GRID_START_VELOCITY_TOLERANCE_M_S = 5e-3  # the first and last samples must be a
 GRID_SIM_TRACKING_FAULT_M = 0.01  # an actuator this far from its reference faults the sim
 GRID_START_AT_HORIZON_S = 5.0  # a start_at further ahead than this is refused
 GRID_CLEARANCE_M = 0.020  # preshape: the ply this far above the mould (FlexDraper: 20 mm)
+ROBOT_BODY_RADIUS_M = 0.10  # capsule radius around the arm's skeleton for separation checks (UR10 links ≈ 0.075 m)
+PERSON_SOURCE_TIMEOUT_S = 0.3  # a configured person detector silent for this long makes the monitor stop the cell
+
+# --- contact: pressing force of draping tools (core/contact.py) ---------------------------
+# A tool presses the ply through springs in series per unit contact area (a Winkler layer):
+# its silicone (E / thickness) and the ply stack (compaction modulus / thickness).
+SILICONE_MODULUS_PA = 1.0e6  # Shore 30A silicone, low strain (about 1 MPa)
+SILICONE_LAYER_M = 0.005  # silicone over the roller's core and under the stamp's block
+SQUEEGEE_MODULUS_PA = 2.0e7  # a polyurethane squeegee blade, about 20 MPa (far stiffer than the ply)
+PLY_STACK_COMPACTION_MODULUS_PA = 0.5e6  # transverse compaction of a few dry/prepreg plies at low pressure
+PLY_STACK_THICKNESS_M = 0.001  # the stack being draped
+PRESSING_TOLERANCE_M = 5e-4  # a mould point counts as pressed when the working face came this close
+MAX_PRESSING_DEPTH_M = 0.004  # no skill presses a tool further into the mould than this

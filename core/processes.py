@@ -1,4 +1,4 @@
-"""The simulated cell's processes: drivers and the stand-in heartbeat, each a real OS process.
+"""The cell's local processes: sim drivers, the safety monitor, a scripted person; each a real OS process.
 
 They are started with the same Python, connect to the runtime's loopback session, log to the
 run record, and are ended with SIGTERM (each stops its device first) then SIGKILL if they hang.
@@ -34,11 +34,16 @@ class Processes:
         self.children: list[Child] = []
 
     def start(self, name: str, cli_args: list[str]) -> Child:
+        """A `drapecell …` command as a child process."""
+        return self.start_module(name, "drapecell.core.cli", cli_args)
+
+    def start_module(self, name: str, module: str, args: list[str]) -> Child:
+        """``python -m module args…`` as a child process (e.g. the safety monitor skill)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = self.log_dir / f"{name}.log"
         handle = open(log, "w", encoding="utf-8")
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", *cli_args], stdout=handle,
+        process = subprocess.Popen([sys.executable, "-m", module, *args], stdout=handle,
                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         handle.close()
         child = Child(name, process, log)

@@ -26,6 +26,7 @@ from ruamel.yaml.error import MarkedYAMLError
 from .errors import Problem, RecipeError
 from .limits import COLLABORATIVE_TCP_SPEED_M_S, FREE_MOVE_TCP_SPEED_M_S, SAFETY_TIMEOUT_S
 from .robot import KNOWN_ROBOTS
+from .safety.ssm import FLOORS as SSM_FLOORS
 
 Loc = tuple[Any, ...]
 
@@ -105,12 +106,35 @@ class PlySpec(Strict):
     material: MaterialSpec
 
 
+class ScriptedPersonSpec(Strict):
+    """A simulated person (and the detector that sees them) for trying the safety chain in sim."""
+
+    path: list[list[float]] = Field(min_length=2, description="[[x, y], …] in world [m]: walked in, then back out")
+    speed_m_s: float = Field(default=1.0, gt=0.0, le=2.5)
+    start_after_s: float = Field(default=1.0, ge=0.0, description="after the arm first moves")
+    dwell_s: float = Field(default=2.0, ge=0.0, description="how long they stand at the path's end")
+    leave: bool = True
+
+
 class SafetySpec(Strict):
-    """Safety tuning a recipe may do: only tighter than the defaults, never looser."""
+    """Safety tuning a recipe may do: only tighter than the defaults, never looser (the floors
+    are the defaults of core.safety.ssm.SsmParams and core.limits)."""
 
     heartbeat_timeout_s: float = Field(default=SAFETY_TIMEOUT_S, gt=0.0, le=SAFETY_TIMEOUT_S)
     free_move_tcp_speed_m_s: float = Field(default=FREE_MOVE_TCP_SPEED_M_S, gt=0.0, le=FREE_MOVE_TCP_SPEED_M_S)
     contact_tcp_speed_m_s: float = Field(default=COLLABORATIVE_TCP_SPEED_M_S, gt=0.0, le=COLLABORATIVE_TCP_SPEED_M_S)
+    human_speed_m_s: float = Field(default=SSM_FLOORS.human_speed_m_s, ge=SSM_FLOORS.human_speed_m_s)
+    reaction_time_s: float = Field(default=SSM_FLOORS.reaction_time_s, ge=SSM_FLOORS.reaction_time_s)
+    intrusion_distance_m: float = Field(default=SSM_FLOORS.intrusion_distance_m, ge=SSM_FLOORS.intrusion_distance_m)
+    sensor_uncertainty_m: float = Field(default=SSM_FLOORS.sensor_uncertainty_m, ge=SSM_FLOORS.sensor_uncertainty_m)
+    robot_uncertainty_m: float = Field(default=SSM_FLOORS.robot_uncertainty_m, ge=SSM_FLOORS.robot_uncertainty_m)
+    reduced_zone_margin_m: float = Field(default=SSM_FLOORS.reduced_zone_margin_m, ge=SSM_FLOORS.reduced_zone_margin_m)
+    person_sources: list[str] = Field(default_factory=list, description="detector names (Humans.sensor) that must keep reporting")
+    scripted_person: ScriptedPersonSpec | None = None
+
+    def ssm_overrides(self) -> dict[str, float]:
+        return {name: getattr(self, name) for name in ("human_speed_m_s", "reaction_time_s", "intrusion_distance_m",
+                                                        "sensor_uncertainty_m", "robot_uncertainty_m", "reduced_zone_margin_m")}
 
 
 class PluginsSpec(Strict):

@@ -70,6 +70,24 @@ class RunRecord:
 
         return listen
 
+    def safety_listener(self):
+        samples = self._states.setdefault("__safety__", [])
+
+        def listen(state) -> None:
+            samples.append((state.t, state.seq, state.zone, state.speed_scale, state.stop,
+                            np.nan if state.min_distance is None else state.min_distance, state.separation_required))
+
+        return listen
+
+    def safety(self) -> dict[str, np.ndarray] | None:
+        samples = sorted(self._states.get("__safety__", []), key=lambda s: s[0])
+        if not samples:
+            return None
+        columns = list(zip(*samples))
+        return {"t": np.array(columns[0]), "seq": np.array(columns[1]), "zone": np.array(columns[2]),
+                "speed_scale": np.array(columns[3]), "stop": np.array(columns[4]),
+                "min_distance": np.array(columns[5], dtype=float), "separation_required": np.array(columns[6])}
+
     def executed(self, device: str) -> dict[str, np.ndarray] | None:
         samples = list(self._states.get(device, []))
         if len(samples) < 2:

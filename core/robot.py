@@ -98,6 +98,16 @@ class RobotModel:
         q = np.atleast_2d(q)
         return np.stack([self.fk(row) for row in q])
 
+    def body_points_world(self, q: np.ndarray) -> np.ndarray:
+        """The arm's skeleton in the URDF ``world`` frame: each joint's origin, then the flange and
+        the TCP (J + 2 × 3). Consecutive points bound the links, for distance checks to people."""
+        pin = self._pin
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        joints = [self.data.oMi[i].translation.copy() for i in range(1, self.model.njoints)]
+        flange = self.data.oMf[self._flange_id].homogeneous
+        tcp = (flange @ self.T_flange_tcp)[:3, 3]
+        return np.vstack([self.T_world_base[:3, 3], *joints, flange[:3, 3], tcp])
+
     def tcp_jacobian(self, q: np.ndarray) -> np.ndarray:
         """6 × dof Jacobian of the TCP (linear then angular) expressed in ``base``, for speed checks
         and the singularity margin."""

@@ -1,6 +1,6 @@
 """The runtime: connect the cell, plan every step, execute them, and leave a run record.
 
-With no zenoh config it starts the simulated cell itself (driver processes and the stand-in
+With no zenoh config it starts the simulated cell itself (driver processes and the safety
 heartbeat on an embedded loopback session) and shuts it down afterwards. Planning is complete
 before anything moves. Motion starts only with the safety monitor alive and its heartbeat
 fresh. On Ctrl-C, a dead driver or any error the arm is stopped and the record closed.
@@ -80,6 +80,7 @@ class Runtime:
         host = plugin_host_for(self.recipe_path)
         recipe = load_recipe(self.recipe_path, host.skills())
         cell_id = recipe.model.cell.id
+        remote_bus, remote_link = self._open_remote() if self.zenoh_config is not None else (None, [])
         record = RunRecord(self.runs_dir, recipe.model.name)
         self.say(f"run {record.id}: recording to {record.dir}")
         record.write_text("recipe.yaml", recipe.text)
@@ -95,11 +96,10 @@ class Runtime:
         try:
             if self.zenoh_config is None:
                 bus = Bus.open(BusSettings.loopback())
-                self._start_sim_cell(recipe, bus, processes, record)
+                self._start_sim_cell(recipe, host, bus, processes, record)
             else:
-                # A real cell: drivers and the (stand-in) safety heartbeat run elsewhere; motion
-                # waits for all of them.
-                bus = Bus.open(BusSettings(config_file=self.zenoh_config))
+                bus = remote_bus
+                self._start_safety(recipe, host, processes, remote_link, record)
             cell = Cell(bus, cell_id)
             self._connect(recipe, cell, processes, record)
             for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
@@ -128,14 +128,54 @@ class Runtime:
         return outcome
 
     # --- cell ------------------------------------------------------------------------------
-    def _start_safety(self, recipe: Recipe, processes: Processes, link: list[str], record: RunRecord) -> None:
-        child = processes.start("safety-standin", ["standin-heartbeat", "--cell", recipe.model.cell.id, *link])
-        record.event("safety_started", what="stand-in heartbeat (no detection; the safety monitor is not built yet)",
-                      pid=child.process.pid)
+    def _open_remote(self) -> tuple[Bus, list[str]]:
+        """A real cell: the drivers run elsewhere; the safety monitor runs here, beside the runtime,
+        dialling the runtime's own session. Checked before a run record exists (a config error is
+        the user's, exit 2)."""
+        bus = Bus.open(BusSettings(config_file=self.zenoh_config))
+        endpoints = bus.listen_endpoints()
+        if not endpoints:
+            bus.close()
+            raise DrapecellError(f"{self.zenoh_config}: the runtime's session must listen on a fixed endpoint "
+                                 "(listen/endpoints, not port 0) so the safety monitor beside it can connect")
+        return bus, ["--zenoh", str(self.zenoh_config)] + [a for e in endpoints for a in ("--connect", e)]
 
-    def _start_sim_cell(self, recipe: Recipe, bus: Bus, processes: Processes, record: RunRecord) -> None:
+    def _start_safety(self, recipe: Recipe, host: PluginHost, processes: Processes, link: list[str],
+                      record: RunRecord) -> None:
+        """The safety monitor: started here, by the runtime itself, for every run — not a plugin."""
+        import json
+
+
+        safety = recipe.model.safety
+        cell = recipe.model.cell
+        T_flange_tcp, contact = np.eye(4), False
+        if cell.tool is not None:
+            tools = host.offered("tool")
+            if cell.tool not in tools:
+                raise DrapecellError(f"cell.tool {cell.tool!r} is not an installed tool; tools: {', '.join(tools) or 'none'}")
+            spec = tools[cell.tool]
+            T_flange_tcp = np.asarray(getattr(spec, "tcp_from_flange", np.eye(4)))
+            contact = bool(getattr(spec, "contact", False))
+        sources = list(safety.person_sources)
+        if safety.scripted_person is not None and "scripted" not in sources:
+            sources.append("scripted")
+        config = {"cell": cell.id, "robot": cell.robot, "T_flange_tcp": T_flange_tcp.ravel().tolist(),
+                  "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s,
+                  "ssm": safety.ssm_overrides(), "person_sources": sources}
+        path = record.write_json("safety_monitor.json", config)
+        child = processes.start_module("safety-monitor", "drapecell.skills.safety_monitor", ["--config", str(path), *link])
+        record.event("safety_started", pid=child.process.pid, person_sources=sources, contact_tool=contact)
+        if safety.scripted_person is not None:
+            person = safety.scripted_person
+            args = ["scripted-person", "--cell", cell.id, "--path-json", json.dumps(person.path), "--speed",
+                    str(person.speed_m_s), "--start-after", str(person.start_after_s), "--dwell", str(person.dwell_s),
+                    "--leave" if person.leave else "--no-leave", *link]
+            child = processes.start("scripted-person", args)
+            record.event("scripted_person_started", pid=child.process.pid, path=person.path)
+
+    def _start_sim_cell(self, recipe: Recipe, host: PluginHost, bus: Bus, processes: Processes, record: RunRecord) -> None:
         link = ["--connect", bus.listen_endpoints()[0]]
-        self._start_safety(recipe, processes, link, record)
+        self._start_safety(recipe, host, processes, link, record)
         cell = recipe.model.cell
         for driver in cell.drivers:
             args = ["driver", driver.kind, "--backend", driver.backend, "--name", driver.name, "--cell", cell.id, *link,
@@ -150,6 +190,7 @@ class Runtime:
     def _connect(self, recipe: Recipe, cell: Cell, processes: Processes, record: RunRecord) -> None:
         keys = [alive_key(cell.id, d.kind, d.name) for d in recipe.model.cell.drivers]
         keys.append(alive_key(cell.id, "safety", "monitor"))
+        cell.safety_listeners.append(record.safety_listener())
         self.say(f"waiting for {len(keys)} devices on cell {cell.id!r} …")
         cell.wait_alive(keys, self.connect_timeout_s, processes.first_dead)
         cell.wait_safety(timeout_s=5.0)
@@ -251,6 +292,9 @@ class Runtime:
         from .plots import plot_joint_motion
         
         joint_names = load_robot(recipe.model.cell.robot).joint_names
+        safety = record.safety()
+        if safety is not None:
+            record.save_arrays("safety.npz", **safety)
         plans = getattr(self, "_plans", [])
         for driver in recipe.model.cell.drivers:
             if driver.kind != "cobot":

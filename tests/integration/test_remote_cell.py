@@ -1,5 +1,5 @@
 """`drapecell run --zenoh CONFIG` connects to drivers that were started elsewhere (here: separate
-processes with their own config files), and refuses motion while no safety heartbeat exists."""
+processes with their own config files) and starts the safety monitor beside itself."""
 
 from __future__ import annotations
 
@@ -35,24 +35,20 @@ def test_run_against_separately_started_drivers(tmp_path):
     runtime, driver = configs(tmp_path, free_port())
     arm = start_process(["driver", "cobot", "--backend", "sim", "--name", "arm", "--cell", "sim", "--zenoh", str(driver),
                          "--initial-joints-deg", "0,-90,90,-90,-90,0"], tmp_path / "arm.log")
-    heartbeat = start_process(["standin-heartbeat", "--cell", "sim", "--zenoh", str(driver)], tmp_path / "hb.log")
     try:
         result = run(tmp_path, runtime)
         assert result.returncode == 0, result.stdout + result.stderr
         assert "run succeeded" in result.stdout
         assert arm.poll() is None, "the runtime does not own drivers it did not start"
+        run_dir = next((tmp_path / "runs").iterdir())
+        assert "safety monitor on cell 'sim'" in (run_dir / "processes" / "safety-monitor.log").read_text()
     finally:
-        stop_process(heartbeat)
         stop_process(arm)
 
 
-def test_no_motion_without_the_safety_heartbeat(tmp_path):
-    runtime, driver = configs(tmp_path, free_port())
-    arm = start_process(["driver", "cobot", "--backend", "sim", "--name", "arm", "--cell", "sim", "--zenoh", str(driver)],
-                        tmp_path / "arm.log")
-    try:
-        result = run(tmp_path, runtime, "--connect-timeout", "4")
-        assert result.returncode == 1
-        assert "no liveliness from drapecell/sim/alive/safety/monitor" in result.stdout.replace("\n", "")
-    finally:
-        stop_process(arm)
+def test_a_runtime_config_without_a_listen_endpoint_is_refused_clearly(tmp_path):
+    runtime, _ = configs(tmp_path, free_port())
+    runtime.write_text(runtime.read_text().replace('listen: { endpoints: ["tcp/127.0.0.1:', 'connect: { endpoints: ["tcp/127.0.0.1:'))
+    result = run(tmp_path, runtime, "--connect-timeout", "2")
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "must listen on a fixed endpoint" in result.stderr and "Traceback" not in result.stderr

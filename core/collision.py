@@ -1,0 +1,297 @@
+"""Tool bodies as sampled surfaces, and their distance to the mould along a motion.
+
+A contact tool touches the mould with its working face only; everything else of it (blade
+flanks, a roller's fork, a stamp's block, the holder up to the flange, the other faces of a
+combined tool) must stay clear. Both are sampled as points on the tool's surface in the working
+face's TCP frame (z into the surface, x along the stroke, TCP at the face's lowest point), each
+with the surface area it stands for, so the contact model can integrate pressure over them and
+the collision check can find the nearest body point. Sizes not in a tool spec (blade height,
+fork, holder) are the plausible hand-tool sizes below.
+
+Mould distances come from an open3d ``RaycastingScene``: the moulds are open sheets, so the
+sign comes from the closest face's normal (negative: behind the surface, i.e. inside the mould).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .tools import CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec
+
+SAMPLE_SPACING_M = 0.0015  # surface sampling of working faces (resolves a 1 mm blade tip's contact)
+BODY_SPACING_M = 0.004  # sampling of the rest of the body
+BLADE_HEIGHT_M = 0.035  # squeegee blade from its tip to the holder
+BLADE_WORKING_HEIGHT_M = 0.003  # the blade's flanks this close to the tip are part of its working edge
+FORK_GAP_M = 0.002  # roller fork arms stand this far beyond the roller's ends
+FORK_ARM_HALF_M = 0.004  # half width of a fork arm around the axle
+STAMP_BLOCK_HEIGHT_M = 0.03  # silicone block above the stamp's face
+HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
+
+
+@dataclass
+class ToolGeometry:
+    """Surface samples of one tool, in the working face's TCP frame [m, m²]."""
+
+    name: str
+    points: np.ndarray  # N × 3
+    area: np.ndarray  # N, the surface area each point stands for
+    working: np.ndarray  # N bool: part of the working face (may press into the ply)
+
+    @property
+    def body(self) -> np.ndarray:
+        return self.points[~self.working]
+
+    @property
+    def face(self) -> np.ndarray:
+        return self.points[self.working]
+
+    def moved(self, T: np.ndarray, name: str | None = None) -> "ToolGeometry":
+        """The same samples expressed in another frame: ``T`` maps this TCP frame into it."""
+        return ToolGeometry(name or self.name, self.points @ T[:3, :3].T + T[:3, 3], self.area.copy(), self.working.copy())
+
+
+def _grid(a_len: float, b_len: float, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
+    na, nb = max(int(np.ceil(a_len / spacing)), 1), max(int(np.ceil(b_len / spacing)), 1)
+    a = (np.arange(na) + 0.5) / na * a_len - a_len / 2
+    b = (np.arange(nb) + 0.5) / nb * b_len - b_len / 2
+    A, B = np.meshgrid(a, b, indexing="ij")
+    return A.ravel(), B.ravel(), (a_len / na) * (b_len / nb)
+
+
+def _box(center: np.ndarray, size: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points on the six faces of an axis-aligned box, with their areas."""
+    pts, areas = [], []
+    for axis in range(3):
+        u, v = [k for k in range(3) if k != axis]
+        A, B, dA = _grid(size[u], size[v], spacing)
+        for side in (-0.5, 0.5):
+            p = np.zeros((A.size, 3))
+            p[:, axis] = side * size[axis]
+            p[:, u], p[:, v] = A, B
+            pts.append(p + center)
+            areas.append(np.full(A.size, dA))
+    return np.vstack(pts), np.concatenate(areas)
+
+
+def _holder(bottom_z: float, flange_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """The holder from the top of the tool body (z = bottom_z) up to the flange (z = flange_z < bottom_z)."""
+    height = bottom_z - flange_z
+    if height <= 1e-6:
+        return np.zeros((0, 3)), np.zeros(0)
+    size = np.array([2 * HOLDER_HALF_M, 2 * HOLDER_HALF_M, height])
+    return _box(np.array([0.0, 0.0, flange_z + height / 2]), size, BODY_SPACING_M)
+
+
+def _flange_z(spec) -> float:
+    """Where the flange lies on the TCP's z axis (the holder runs up to it)."""
+    T_tcp_flange = np.linalg.inv(np.asarray(spec.tcp_from_flange, dtype=float))
+    return float(T_tcp_flange[2, 3])
+
+
+def squeegee_geometry(spec: SqueegeeSpec) -> ToolGeometry:
+    """Blade: width along y, thickness along x, a rounded tip at the TCP; its flanks near the tip work."""
+    r, t, w = spec.tip_radius_m, spec.blade_thickness_m, spec.blade_width_m
+    pts, areas, work = [], [], []
+    # rounded tip: half-cylinder about y, of radius r, lowest at z = 0 (a blade thicker than 2r has a flat between)
+    n_arc = max(int(np.ceil(np.pi * r / (SAMPLE_SPACING_M / 3))), 6)
+    ang = (np.arange(n_arc) + 0.5) / n_arc * np.pi - np.pi / 2  # -90°..90° from straight down
+    ys = (np.arange(max(int(np.ceil(w / SAMPLE_SPACING_M)), 1)) + 0.5) / max(int(np.ceil(w / SAMPLE_SPACING_M)), 1) * w - w / 2
+    flat = max(t - 2 * r, 0.0)
+    for a in ang:
+        x = r * np.sin(a) + np.sign(a) * flat / 2
+        z = -r + r * np.cos(a)
+        pts.append(np.c_[np.full(ys.size, x), ys, np.full(ys.size, z)])
+        areas.append(np.full(ys.size, (np.pi * r / n_arc) * (w / ys.size)))
+        work.append(np.ones(ys.size, bool))
+    # flanks from the tip up to the holder
+    zs = np.arange(r + SAMPLE_SPACING_M / 2, BLADE_HEIGHT_M, SAMPLE_SPACING_M)
+    for side in (-1.0, 1.0):
+        Z, Y = np.meshgrid(zs, ys, indexing="ij")
+        p = np.c_[np.full(Z.size, side * max(t / 2, r)), Y.ravel(), -Z.ravel()]
+        pts.append(p)
+        areas.append(np.full(Z.size, SAMPLE_SPACING_M * w / ys.size))
+        work.append(Z.ravel() <= BLADE_WORKING_HEIGHT_M)
+    hp, ha = _holder(-BLADE_HEIGHT_M, _flange_z(spec))
+    return ToolGeometry(spec.name, np.vstack([*pts, hp]), np.concatenate([*areas, ha]),
+                        np.concatenate([*work, np.zeros(len(hp), bool)]))
+
+
+def roller_geometry(spec: RollerSpec) -> ToolGeometry:
+    """Silicone cylinder with its axis along the TCP's y (yaw π/2 puts it along an edge), held by a fork."""
+    r, w = spec.radius_m, spec.width_m
+    n_arc = max(int(np.ceil(2 * np.pi * r / SAMPLE_SPACING_M)), 12)
+    ang = np.arange(n_arc) / n_arc * 2 * np.pi
+    ys = (np.arange(max(int(np.ceil(w / SAMPLE_SPACING_M)), 1)) + 0.5) / max(int(np.ceil(w / SAMPLE_SPACING_M)), 1) * w - w / 2
+    A, Y = np.meshgrid(ang, ys, indexing="ij")
+    cyl = np.c_[r * np.sin(A.ravel()), Y.ravel(), -r + r * np.cos(A.ravel())]
+    cyl_area = np.full(len(cyl), (2 * np.pi * r / n_arc) * (w / ys.size))
+    # fork: an arm beside each end, from the axle up to a yoke above the roller
+    yoke_z = -(2 * r + 0.006)
+    arms = []
+    for side in (-1.0, 1.0):
+        y = side * (w / 2 + FORK_GAP_M)
+        center = np.array([0.0, y, (-r + yoke_z) / 2])
+        arms.append(_box(center, np.array([2 * FORK_ARM_HALF_M, 0.002, (-r) - yoke_z + 2 * FORK_ARM_HALF_M]), SAMPLE_SPACING_M))
+    yoke = _box(np.array([0.0, 0.0, yoke_z - 0.002]), np.array([2 * FORK_ARM_HALF_M, w + 2 * FORK_GAP_M + 0.002, 0.004]), BODY_SPACING_M)
+    hp, ha = _holder(yoke_z - 0.004, _flange_z(spec))
+    body = [arms[0], arms[1], yoke, (hp, ha)]
+    pts = np.vstack([cyl, *[b[0] for b in body]])
+    areas = np.concatenate([cyl_area, *[b[1] for b in body]])
+    working = np.concatenate([np.ones(len(cyl), bool), np.zeros(len(pts) - len(cyl), bool)])
+    return ToolGeometry(spec.name, pts, areas, working)
+
+
+def stamp_face(spec: StampSpec, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points and outward normals of the stamp's curved face at arc position ``sigma`` along x (y = 0).
+
+    The face is a cylinder of radius ``rolloff_radius_m`` about an axis parallel to y through
+    (0, 0, -R): its centre line lies at the TCP and it curves up towards the flange.
+    """
+    R = spec.rolloff_radius_m
+    a = np.asarray(sigma, dtype=float) / R
+    points = np.stack([R * np.sin(a), np.zeros_like(a), -R + R * np.cos(a)], axis=-1)
+    normals = np.stack([np.sin(a), np.zeros_like(a), np.cos(a)], axis=-1)
+    return points, normals
+
+
+def stamp_geometry(spec: StampSpec) -> ToolGeometry:
+    """Curved silicone face (length along x, the roll direction), block sides and top, holder."""
+    L, W = spec.length_m, spec.width_m
+    S, Y, dA = _grid(L, W, SAMPLE_SPACING_M)
+    face, _ = stamp_face(spec, S)
+    face[:, 1] = Y
+    edge_z = float(stamp_face(spec, np.array([L / 2]))[0][0, 2])
+    top_z = edge_z - STAMP_BLOCK_HEIGHT_M
+    body_p, body_a = [], []
+    # the block's four sides from the face's rim up to its top
+    xs_end = float(stamp_face(spec, np.array([L / 2]))[0][0, 0])
+    for side in (-1.0, 1.0):
+        # ends (normal ±x): from the face's end line up to the top
+        Zs, Ys, dA2 = _grid(edge_z - top_z, W, BODY_SPACING_M)
+        body_p.append(np.c_[np.full(Zs.size, side * xs_end), Ys, (edge_z + top_z) / 2 + Zs])
+        body_a.append(np.full(Zs.size, dA2))
+        # sides (normal ±y): above the curved face's rim
+        Xs, Zs2, dA3 = _grid(2 * xs_end, edge_z - top_z + 0.0, BODY_SPACING_M)
+        rim_z = -spec.rolloff_radius_m + np.sqrt(np.maximum(spec.rolloff_radius_m**2 - Xs**2, 0.0))
+        frac = (Zs2 + (edge_z - top_z) / 2) / (edge_z - top_z)  # 0..1 from the top down to the rim
+        z = top_z + frac * (rim_z - top_z)
+        keep = z < rim_z - SAMPLE_SPACING_M  # the face rim itself is the working face
+        body_p.append(np.c_[Xs[keep], np.full(keep.sum(), side * W / 2), z[keep]])
+        body_a.append(np.full(keep.sum(), dA3))
+    Xt, Yt, dAt = _grid(2 * xs_end, W, BODY_SPACING_M)
+    body_p.append(np.c_[Xt, Yt, np.full(Xt.size, top_z)])
+    body_a.append(np.full(Xt.size, dAt))
+    hp, ha = _holder(top_z, _flange_z(spec))
+    body_p.append(hp)
+    body_a.append(ha)
+    body = np.vstack(body_p)
+    return ToolGeometry(spec.name, np.vstack([face, body]), np.concatenate([np.full(len(face), dA), *body_a]),
+                        np.concatenate([np.ones(len(face), bool), np.zeros(len(body), bool)]))
+
+
+def face_geometry(spec) -> ToolGeometry:
+    """The sampled geometry of one contact tool (or face), in its own TCP frame."""
+    if isinstance(spec, SqueegeeSpec):
+        return squeegee_geometry(spec)
+    if isinstance(spec, RollerSpec):
+        return roller_geometry(spec)
+    if isinstance(spec, StampSpec):
+        return stamp_geometry(spec)
+    raise TypeError(f"tool {getattr(spec, 'name', spec)!r} is not a contact tool face")
+
+
+def tool_geometry(tool, face) -> ToolGeometry:
+    """The whole tool's geometry in ``face``'s TCP frame: that face works, everything else is body.
+
+    For a combined tool every other face (and its holder) is body, placed by the faces' flange poses.
+    """
+    own = face_geometry(face)
+    if not isinstance(tool, CombinedToolSpec):
+        return own
+    T_tcp_flange = np.linalg.inv(np.asarray(face.tcp_from_flange, dtype=float))
+    parts = [own]
+    for other in tool.faces:
+        if other.name == face.name:
+            continue
+        g = face_geometry(other)
+        g = g.moved(T_tcp_flange @ np.asarray(other.tcp_from_flange, dtype=float))
+        parts.append(ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool)))
+    return ToolGeometry(tool.name + ":" + face.name, np.vstack([p.points for p in parts]),
+                        np.concatenate([p.area for p in parts]), np.concatenate([p.working for p in parts]))
+
+
+class MouldDistance:
+    """Signed distance to an open mould sheet (negative behind it) and the closest surface points."""
+
+    def __init__(self, mesh) -> None:
+        import open3d as o3d
+
+        self._o3d = o3d
+        tmesh = o3d.t.geometry.TriangleMesh()
+        tmesh.vertex.positions = o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32))
+        tmesh.triangle.indices = o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.int32))
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(tmesh)
+        v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        self.face_normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-18)
+
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(signed distance [m], closest points, closest face ids) for N × 3 points."""
+        p = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+        ans = self.scene.compute_closest_points(self._o3d.core.Tensor(p))
+        closest = ans["points"].numpy().astype(float)
+        faces = ans["primitive_ids"].numpy().astype(np.int64)
+        delta = np.asarray(points, dtype=float).reshape(-1, 3) - closest
+        dist = np.linalg.norm(delta, axis=1)
+        sign = np.where(np.einsum("ij,ij->i", delta, self.face_normals[faces]) < 0.0, -1.0, 1.0)
+        return sign * dist, closest, faces
+
+    def cast_down(self, origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ray hits from ``origins`` along ``direction``: (hit points (nan where none), face ids (-1))."""
+        o = np.asarray(origins, dtype=np.float32).reshape(-1, 3)
+        d = np.broadcast_to(np.asarray(direction, dtype=np.float32), o.shape)
+        rays = self._o3d.core.Tensor(np.ascontiguousarray(np.hstack([o, d])))
+        ans = self.scene.cast_rays(rays)
+        t = ans["t_hit"].numpy().astype(float)
+        ids = ans["primitive_ids"].numpy().astype(np.int64)
+        hit = np.isfinite(t)
+        pts = np.full(o.shape, np.nan)
+        pts[hit] = o[hit] + t[hit, None] * d[hit]
+        ids[~hit] = -1
+        return pts, ids
+
+
+@dataclass
+class Clearance:
+    """The tool body's closest approach to the mould along a motion."""
+
+    min_distance_m: float  # smallest signed distance of any body point (negative: inside the mould)
+    pose_index: int
+    point: np.ndarray  # that body point, in base
+
+    @property
+    def ok(self) -> bool:
+        return self.min_distance_m >= 0.0
+
+
+def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000) -> Clearance:
+    """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base)."""
+    body = geometry.body
+    poses = np.asarray(poses, dtype=float)
+    per_pose = np.full(len(poses), np.inf)
+    best_point = np.zeros(3)
+    step = max(chunk // max(len(body), 1), 1)
+    for start in range(0, len(poses), step):
+        P = poses[start:start + step]
+        world = np.einsum("kij,nj->kni", P[:, :3, :3], body) + P[:, None, :3, 3]
+        d, _, _ = mould.query(world.reshape(-1, 3))
+        d = d.reshape(len(P), len(body))
+        per_pose[start:start + len(P)] = d.min(axis=1)
+        k = int(np.argmin(d.min(axis=1)))
+        if d[k].min() <= per_pose.min():
+            best_point = world[k, int(np.argmin(d[k]))]
+    k = int(np.argmin(per_pose)) if len(poses) else 0
+    return Clearance(float(per_pose[k]) if len(poses) else np.inf, k, best_point)

@@ -1,0 +1,115 @@
+"""Contact in simulation: the pressing force of a tool from its interpenetration with the mould.
+
+The sim cobot is position-controlled and knows nothing of the tool, so contact is modelled beside
+it, for any sequence of TCP poses (planned, or executed: from the joint states the arm reported).
+The working face is sampled (:mod:`core.collision`); each sample that lies a depth δ behind the
+mould surface presses with pressure k·δ, where k [N/m³] is the face's silicone (or blade) and the
+ply stack as springs in series per unit area (a Winkler layer)::
+
+    1/k = t_silicone / E_silicone + t_ply / E_ply
+
+and the force is the sum of k·δ·dA over the face (constants in :mod:`core.limits`). This makes a
+line contact (squeegee tip, roller) stiffen as its contact strip widens and a stamp's force grow
+with its rolled contact patch, as a real compliant tool's does. The same evaluation gives the mould
+points the face touched within the pressing tolerance, which is what coverage counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .collision import MouldDistance, ToolGeometry
+from .limits import (
+    COLLABORATIVE_MAX_FORCE_N,
+    MAX_PRESSING_DEPTH_M,
+    PLY_STACK_COMPACTION_MODULUS_PA,
+    PLY_STACK_THICKNESS_M,
+    PRESSING_TOLERANCE_M,
+    SILICONE_LAYER_M,
+    SILICONE_MODULUS_PA,
+    SQUEEGEE_MODULUS_PA,
+)
+from .collision import BLADE_WORKING_HEIGHT_M
+from .tools import SqueegeeSpec
+
+
+def area_stiffness(face) -> float:
+    """Pressing stiffness per unit contact area of a face on the ply stack [N/m³]."""
+    if isinstance(face, SqueegeeSpec):
+        tool = BLADE_WORKING_HEIGHT_M / SQUEEGEE_MODULUS_PA
+    else:
+        tool = SILICONE_LAYER_M / SILICONE_MODULUS_PA
+    return 1.0 / (tool + PLY_STACK_THICKNESS_M / PLY_STACK_COMPACTION_MODULUS_PA)
+
+
+def force_cap(face) -> float:
+    """The largest pressing force a face may apply: its own limit and the collaborative cap [N]."""
+    return float(min(face.limits.max_force_n, COLLABORATIVE_MAX_FORCE_N))
+
+
+@dataclass
+class ContactProfile:
+    """Contact of the working face at each of K poses."""
+
+    force_n: np.ndarray  # K
+    penetration_m: np.ndarray  # K, deepest face sample behind the mould surface (0: not touching)
+    touched: list[np.ndarray] = field(repr=False)  # per pose, the mould points within the pressing tolerance
+
+    @property
+    def peak_force_n(self) -> float:
+        return float(self.force_n.max()) if self.force_n.size else 0.0
+
+    def touched_points(self) -> np.ndarray:
+        return np.vstack(self.touched) if self.touched else np.zeros((0, 3))
+
+
+def face_contact(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, stiffness: float,
+                 tolerance: float = PRESSING_TOLERANCE_M, chunk: int = 300_000) -> ContactProfile:
+    """Force, penetration and touched mould points of the working face at TCP ``poses`` (K × 4 × 4, base)."""
+    face = geometry.face
+    area = geometry.area[geometry.working]
+    poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
+    forces = np.zeros(len(poses))
+    depth = np.zeros(len(poses))
+    touched: list[np.ndarray] = []
+    step = max(chunk // max(len(face), 1), 1)
+    for start in range(0, len(poses), step):
+        P = poses[start:start + step]
+        world = np.einsum("kij,nj->kni", P[:, :3, :3], face) + P[:, None, :3, 3]
+        d, closest, _ = mould.query(world.reshape(-1, 3))
+        d = d.reshape(len(P), len(face))
+        closest = closest.reshape(len(P), len(face), 3)
+        pen = np.maximum(-d, 0.0)
+        forces[start:start + len(P)] = stiffness * (pen * area).sum(axis=1)
+        depth[start:start + len(P)] = pen.max(axis=1)
+        near = d <= tolerance
+        touched.extend(closest[k][near[k]] for k in range(len(P)))
+    return ContactProfile(forces, depth, touched)
+
+
+def depth_for_force(geometry: ToolGeometry, pose_at_surface: np.ndarray, pressing_direction: np.ndarray,
+                    mould: MouldDistance, stiffness: float, force_n: float,
+                    max_depth: float = MAX_PRESSING_DEPTH_M) -> float:
+    """How far to press the face along ``pressing_direction`` (unit, into the mould) for ``force_n``.
+
+    ``pose_at_surface`` is the TCP pose with the face just touching (depth 0). The force grows
+    monotonically with depth, so bisection finds it to 1 µm. Raises ValueError when even
+    ``max_depth`` gives less than ``force_n`` (the face does not reach the mould there).
+    """
+    direction = np.asarray(pressing_direction, dtype=float)
+
+    def force(depth: float) -> float:
+        T = np.array(pose_at_surface, dtype=float)
+        T[:3, 3] += depth * direction
+        return float(face_contact(geometry, T[None], mould, stiffness).force_n[0])
+
+    if force(max_depth) < force_n:
+        raise ValueError(f"pressing {max_depth * 1000:.1f} mm deep gives only {force(max_depth):.1f} N "
+                         f"of the {force_n:.1f} N asked for")
+    lo, hi = 0.0, max_depth
+    while hi - lo > 1e-6:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if force(mid) < force_n else (lo, mid)
+    return hi

@@ -1,0 +1,1 @@
+"""Learning: demonstrations, point-cloud datasets, motion predictors, training and evaluation."""
