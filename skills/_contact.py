@@ -1,0 +1,356 @@
+"""What the contact skills share: the mounted tool's face, strokes planned with contact and
+collision checks, the plan they make, and an ``execute`` that reports force and coverage.
+
+Every stroke is: a free joint move (lifted clear of the mould when the direct one would touch it)
+to the stroke's approach point, then approach, contact and retract along the TCP path. Before a
+stroke is accepted its whole motion is checked against the mould with the tool body's geometry
+(only the working face may touch) and its predicted pressing force against the caps. Skills ask
+for a force in newtons; the pressing depth that gives it comes from the contact model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drapecell.core.cell import execute_trajectories
+from drapecell.core.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
+from drapecell.core.contact import area_stiffness, depth_for_force, face_contact, force_cap
+from drapecell.core.coverage import FeatureSamples, coverage, feature_samples
+from drapecell.core.errors import PlanningError
+from drapecell.core.limits import APPROACH_CLEARANCE_M, APPROACH_TCP_SPEED_M_S, COLLABORATIVE_TCP_SPEED_M_S
+from drapecell.core.motion.ik import IkSolver
+from drapecell.core.motion.joint_moves import rest_to_rest
+from drapecell.core.motion.kinematics import BatchKinematics
+from drapecell.core.motion.plan import plan_tool_path
+from drapecell.core.motion.surface_path import CONTACT, ToolPath
+from drapecell.core.motion.trajectory import Trajectory
+from drapecell.core.motion.validate import validate_trajectory
+from drapecell.core.robot import RobotModel
+from drapecell.core.skill import Plan, PlanContext, Status, StepResult
+from drapecell.core.tools import CombinedToolSpec
+
+LIFT_M = 0.06  # a free move that would touch the mould goes up this far first (base z)
+FREE_SPEED_FRACTION = 0.6  # of the collaborative joint limits, for free moves near the mould
+CLEARANCE_SAMPLE_M = 0.002  # the collision check looks at the TCP at least this often along a motion
+FORCE_PROFILE_HZ = 25.0  # the executed force profile in the step's metrics is resampled to this
+
+
+# --- the mounted tool --------------------------------------------------------------------
+def mounted_face(ctx: PlanContext, kind: str, skill: str):
+    """(tool, face) for ``kind`` on the tool in ``cell.tool``; a PlanningError says what to mount."""
+    name = ctx.recipe.model.cell.tool
+    if name is None:
+        raise PlanningError(f"{skill}: no tool is mounted (set cell.tool to a {kind} or the combined tool)")
+    tool = ctx.tools.get(name)
+    if tool is None:
+        raise PlanningError(f"{skill}: cell.tool {name!r} is not offered by any tool plugin; known: {', '.join(sorted(ctx.tools))}")
+    face = tool.face(kind) if isinstance(tool, CombinedToolSpec) else (tool if tool.kind == kind else None)
+    if face is None:
+        raise PlanningError(f"{skill}: the mounted tool {name!r} has no {kind} face; mount a {kind} or a combined tool with one")
+    return tool, face
+
+
+@dataclass
+class Face:
+    """One working face with everything planning and evaluation need, in its TCP frame."""
+
+    tool: Any  # the mounted tool (single or combined)
+    spec: Any  # the face's spec
+    geometry: ToolGeometry
+    robot: RobotModel  # the arm with this face's TCP
+    ik: IkSolver
+    stiffness: float
+    T_tcp_plan: np.ndarray  # the planning TCP in the face TCP frame (identity but for the stamp's roll axis)
+    plan_robot: RobotModel
+    plan_ik: IkSolver
+
+
+def make_face(ctx: PlanContext, tool, spec, T_tcp_plan: np.ndarray | None = None) -> Face:
+    bare = ctx.robot
+    T_flange_tcp = np.asarray(spec.tcp_from_flange, dtype=float)
+    robot = RobotModel(bare.name, bare.urdf, T_flange_tcp=T_flange_tcp)
+    T_tcp_plan = np.eye(4) if T_tcp_plan is None else np.asarray(T_tcp_plan, dtype=float)
+    plan_robot = robot if np.allclose(T_tcp_plan, np.eye(4)) else RobotModel(bare.name, bare.urdf, T_flange_tcp=T_flange_tcp @ T_tcp_plan)
+    ik = IkSolver(robot)
+    return Face(tool, spec, tool_geometry(tool, spec), robot, ik, area_stiffness(spec), T_tcp_plan, plan_robot,
+                ik if plan_robot is robot else IkSolver(plan_robot))
+
+
+@dataclass
+class Workspace:
+    """The mould as the contact skills see it: distances, features, and the free-move cap."""
+
+    ctx: PlanContext
+    mould: MouldDistance
+    features: Any
+    free_cap: float
+
+    @classmethod
+    def of(cls, ctx: PlanContext, skill: str) -> "Workspace":
+        if ctx.mould is None:
+            raise PlanningError(f"{skill}: the recipe has no mould")
+        return cls(ctx, MouldDistance(ctx.mould.mesh), ctx.mould.features(),
+                   float(ctx.recipe.model.safety.free_move_tcp_speed_m_s))
+
+    def feature(self, feature_id: str, skill: str):
+        for f in self.features.all():
+            if f.id == feature_id:
+                return f
+        known = ", ".join(f.id for f in self.features.all())
+        raise PlanningError(f"{skill}: the mould has no feature {feature_id!r}; its features: {known}")
+
+    def samples(self, feature) -> FeatureSamples:
+        return feature_samples(feature, self.ctx.mould.mesh)
+
+    def surface_normals(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest mould points and their face normals (outward, towards the ply)."""
+        _, closest, faces = self.mould.query(points)
+        return closest, self.mould.face_normals[faces]
+
+
+# --- strokes -----------------------------------------------------------------------------
+@dataclass
+class Stroke:
+    """One planned stroke: a trajectory (free move + approach, contact, retract) on one face."""
+
+    feature_id: str
+    face: Face
+    trajectory: Trajectory
+    contact: slice  # the samples of ``trajectory`` that follow ``path``
+    path: ToolPath  # planning-TCP poses in base
+    depth_m: float
+    planned_force_n: np.ndarray  # at the contact points of ``path``
+    clearance_m: float
+    validation: dict = field(default_factory=dict)
+    label: str = ""
+
+    @property
+    def face_poses(self) -> np.ndarray:
+        """Face-TCP poses of the path."""
+        return self.path.T @ np.linalg.inv(self.face.T_tcp_plan)
+
+
+def _subsample(q: np.ndarray, robot: RobotModel) -> np.ndarray:
+    """Indices of samples no more than CLEARANCE_SAMPLE_M of TCP travel apart (ends included)."""
+    p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    marks = np.searchsorted(s, np.arange(0.0, s[-1], CLEARANCE_SAMPLE_M))
+    return np.unique(np.concatenate([marks, [len(q) - 1]]))
+
+
+def motion_clearance(face: Face, q: np.ndarray, mould: MouldDistance):
+    """The body's clearance along joint samples ``q`` (face TCP from FK)."""
+    idx = _subsample(q, face.robot)
+    return body_clearance(face.geometry, BatchKinematics(face.robot).tcp_poses(q[idx]), mould), idx
+
+
+def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Trajectory:
+    """A jerk-limited joint move that keeps the whole tool off the mould (lifting first if needed)."""
+    limits = face.robot.limits.scaled(FREE_SPEED_FRACTION)
+    dt = ws.ctx.dt
+    direct = rest_to_rest(q_from, q_to, limits, dt)
+    if motion_clearance(face, direct.q, ws.mould)[0].ok:
+        return direct
+    legs = [q_from]
+    for q in (q_from, q_to):
+        T = face.robot.fk(q)
+        T[2, 3] += LIFT_M
+        try:
+            legs.append(face.ik.solve(T, q))
+        except PlanningError as exc:
+            raise PlanningError(f"{label}: no lifted pose above the mould for the free move: {exc}") from exc
+    legs.append(q_to)
+    traj = rest_to_rest(legs[0], legs[1], limits, dt)
+    for a, b in zip(legs[1:-1], legs[2:]):
+        traj = traj.then(rest_to_rest(a, b, limits, dt))
+    clearance, idx = motion_clearance(face, traj.q, ws.mould)
+    if not clearance.ok:
+        raise PlanningError(f"{label}: the free move touches the mould with the tool body even lifted "
+                            f"{LIFT_M * 1000:.0f} mm ({clearance.min_distance_m * 1000:.1f} mm at "
+                            f"{np.round(clearance.point, 3).tolist()})")
+    return traj
+
+
+def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *, feature_id: str, label: str,
+                depth_m: float, contact_speed: float) -> Stroke:
+    """IK, timing and validation of ``path`` (planning-TCP poses in base, pressed already), the free move
+    to it from ``q_now``, the collision check of the tool body along both and the force check of the face."""
+    cap_speed = min(contact_speed, face.spec.limits.max_speed_m_s, COLLABORATIVE_TCP_SPEED_M_S)
+    face_poses = path.T @ np.linalg.inv(face.T_tcp_plan)
+    contact = path.kind == CONTACT
+    prediction = face_contact(face.geometry, face_poses[contact], ws.mould, face.stiffness)
+    cap_force = force_cap(face.spec)
+    if prediction.peak_force_n > cap_force:
+        k = int(np.argmax(prediction.force_n))
+        raise PlanningError(f"{label}: predicted pressing force {prediction.peak_force_n:.1f} N exceeds the cap "
+                            f"{cap_force:.0f} N of {face.spec.name}", index=int(np.flatnonzero(contact)[k]),
+                            position=tuple(face_poses[contact][k][:3, 3]))
+    clearance = body_clearance(face.geometry, face_poses, ws.mould)
+    if not clearance.ok:
+        raise PlanningError(f"{label}: the tool body ({face.geometry.name}) would enter the mould by "
+                            f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
+                            index=clearance.pose_index)
+    try:
+        planned = plan_tool_path(face.plan_robot, path, ws.ctx.q_start, contact_speed=cap_speed,
+                                 approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
+    except PlanningError as exc:
+        raise PlanningError(f"{label}: {exc}") from exc
+    # IK is seeded from the step's start pose, not the previous stroke's end, so every stroke is on
+    # the same arm configuration and the wrist does not wind up over many strokes
+    stroke_traj = planned.trajectory
+    move = free_move(ws, face, q_now, stroke_traj.q[0], label)
+    traj = move.then(stroke_traj)
+    start = move.samples - 1
+    caps = np.concatenate([np.full(start, ws.free_cap), planned.tcp_speed_limit])
+    validation = {"tcp_speed_limit": caps, "reference_path": path.T, "reference_samples": slice(start, traj.samples),
+                  "T_flange_tcp": face.plan_robot.T_flange_tcp}
+    report = validate_trajectory(traj, face.plan_robot.limits, robot=face.plan_robot,
+                                 **{k: v for k, v in validation.items() if k != "T_flange_tcp"})
+    if not report.ok:
+        raise PlanningError(f"{label}: the stroke with its free move fails validation: {report.first_failure()}")
+    return Stroke(feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n,
+                  clearance.min_distance_m, validation, label)
+
+
+def pressing_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, force_n: float, label: str) -> float:
+    """The depth that gives ``force_n`` at the middle contact point of an unpressed path (bounded by the caps)."""
+    cap = force_cap(face.spec)
+    if force_n > cap:
+        raise PlanningError(f"{label}: asked for {force_n:.0f} N, more than the {cap:.0f} N cap of {face.spec.name}")
+    if force_n < face.spec.limits.min_force_n:
+        raise PlanningError(f"{label}: asked for {force_n:.0f} N, less than the {face.spec.limits.min_force_n:.0f} N "
+                            f"{face.spec.name} needs to consolidate the ply")
+    contact = np.flatnonzero(path_at_surface.kind == CONTACT)
+    T = path_at_surface.T[contact[len(contact) // 2]] @ np.linalg.inv(face.T_tcp_plan)
+    try:
+        return depth_for_force(face.geometry, T, T[:3, 2], ws.mould, face.stiffness, force_n)
+    except ValueError as exc:
+        raise PlanningError(f"{label}: {exc}", position=tuple(T[:3, 3])) from exc
+
+
+def regulate_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, depth: float, force_n: float,
+                   iterations: int = 4, smoothing_points: int = 5) -> ToolPath:
+    """The unpressed path pressed in point by point so the predicted force stays near ``force_n``.
+
+    A constant depth presses harder where the surface bulges under the face (over a crest) and
+    less in a hollow; a force-controlled tool would follow. Starting from ``depth`` everywhere,
+    each contact point's depth is scaled by (F_target / F)^(2/3) (a line contact's force grows
+    about as depth^1.5) a few times and smoothed, within [0, MAX_PRESSING_DEPTH_M].
+    """
+    from drapecell.core.limits import MAX_PRESSING_DEPTH_M
+
+    contact = np.flatnonzero(path_at_surface.kind == CONTACT)
+    T0 = path_at_surface.T[contact] @ np.linalg.inv(face.T_tcp_plan)
+    d = np.full(len(contact), depth)
+    kernel = np.ones(smoothing_points) / smoothing_points
+    for _ in range(iterations):
+        T = T0.copy()
+        T[:, :3, 3] += d[:, None] * T0[:, :3, 2]
+        f = face_contact(face.geometry, T, ws.mould, face.stiffness).force_n
+        scale = np.where(f > 1e-6, (force_n / np.maximum(f, 1e-6)) ** (2.0 / 3.0), 1.5)
+        d = np.clip(d * np.clip(scale, 0.5, 1.5), 0.0, MAX_PRESSING_DEPTH_M)
+        d = np.convolve(np.pad(d, smoothing_points // 2, mode="edge"), kernel, mode="valid")
+    T = path_at_surface.T.copy()
+    T[contact, :3, 3] += d[:, None] * path_at_surface.T[contact, :3, 2]
+    positions = T[:, :3, 3]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
+    return ToolPath(T, s, path_at_surface.stops.copy(), path_at_surface.kind.copy())
+
+
+# --- the plan and its execution ---------------------------------------------------------
+@dataclass
+class ContactPlan(Plan):
+    """A Plan whose trajectories are strokes; it keeps what execute needs to judge them."""
+
+    strokes: list[Stroke] = field(default_factory=list)
+    workspace: Any = None
+    targets: dict[str, FeatureSamples] = field(default_factory=dict)  # the features this plan must cover
+    assignments: dict[str, str] = field(default_factory=dict)  # feature id → face name
+
+
+def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[str, FeatureSamples],
+              summary: str, metrics: dict | None = None) -> ContactPlan:
+    """The plan of ``strokes``, with the planned coverage of every target in its metrics."""
+    tool = strokes[0].face.tool if strokes else None
+    planned = {}
+    for fid, samples in targets.items():
+        touched = [face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points()
+                   for s in strokes if s.feature_id == fid]
+        planned[fid] = coverage(samples, np.vstack(touched) if touched else np.zeros((0, 3))).fraction
+    forces = [float(s.planned_force_n.max()) for s in strokes if s.planned_force_n.size]
+    plan_metrics = {
+        "strokes": len(strokes),
+        "planned_coverage": planned,
+        "planned_peak_force_n": max(forces) if forces else 0.0,
+        "min_body_clearance_m": min((s.clearance_m for s in strokes), default=None),
+        "faces": sorted({s.face.spec.name for s in strokes}),
+        **(metrics or {}),
+    }
+    single = tool is not None and not isinstance(tool, CombinedToolSpec)
+    return ContactPlan(skill, ws.ctx.cobot, [s.trajectory for s in strokes], summary,
+                       tool_paths=[s.face_poses for s in strokes], metrics=plan_metrics,
+                       tool=tool.name if single else None, validation=[s.validation for s in strokes],
+                       strokes=strokes, workspace=ws, targets=targets,
+                       assignments={s.feature_id: s.face.spec.name for s in strokes})
+
+
+def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
+    if len(t) < 2:
+        return [round(float(v), 2) for v in values]
+    grid = np.arange(t[0], t[-1], 1.0 / rate)
+    return [round(float(v), 2) for v in np.interp(grid, t, values)]
+
+
+def evaluate_executed(plan: ContactPlan, states_of) -> dict:
+    """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``)."""
+    ws = plan.workspace
+    touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
+    per_stroke = []
+    for stroke in plan.strokes:
+        states = states_of(stroke.trajectory.id)
+        if not states:
+            per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "executed_states": 0})
+            continue
+        q = np.array([s.q for s in states], dtype=float)
+        t = np.arange(len(q)) / 125.0
+        poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
+        profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
+        clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
+        touched.setdefault(stroke.feature_id, []).append(profile.touched_points())
+        pressing = profile.force_n > 0
+        per_stroke.append({
+            "label": stroke.label, "feature": stroke.feature_id, "face": stroke.face.spec.name,
+            "executed_states": len(states), "depth_m": stroke.depth_m,
+            "planned_peak_force_n": round(float(stroke.planned_force_n.max()), 2),
+            "peak_force_n": round(profile.peak_force_n, 2),
+            "mean_contact_force_n": round(float(profile.force_n[pressing].mean()), 2) if pressing.any() else 0.0,
+            "min_body_clearance_m": round(clearance.min_distance_m, 5),
+            "force_profile_n": _resample(t, profile.force_n, FORCE_PROFILE_HZ),
+        })
+    features = []
+    for fid, samples in plan.targets.items():
+        pts = touched.get(fid, [])
+        cov = coverage(samples, np.vstack(pts) if pts else np.zeros((0, 3)))
+        features.append({**cov.as_dict(), "tool": plan.assignments.get(fid)})
+    peaks = [s["peak_force_n"] for s in per_stroke if "peak_force_n" in s]
+    clear = [s["min_body_clearance_m"] for s in per_stroke if "min_body_clearance_m" in s]
+    return {"coverage": {f["feature"]: f["fraction"] for f in features}, "features": features,
+            "peak_force_n": max(peaks) if peaks else 0.0, "min_body_clearance_m": min(clear) if clear else None,
+            "strokes": per_stroke}
+
+
+def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
+    """Run the strokes; then judge what the arm really did: force profile, body clearance, coverage."""
+    result = execute_trajectories(plan, cell, control)
+    arm = cell.cobot(plan.device)
+    metrics = evaluate_executed(plan, arm.states_of)
+    metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
+    result.metrics.update(metrics)
+    if result.status is Status.SUCCEEDED:
+        short = {f: c for f, c in metrics["coverage"].items() if c < 1.0}
+        if short:
+            result.reason = "coverage below 100 %: " + ", ".join(f"{f} {c:.1%}" for f, c in short.items())
+    return result
