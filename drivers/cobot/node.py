@@ -97,6 +97,8 @@ class CobotNode:
         self._running = False
         if self._thread is not None:
             self._thread.join(timeout=1.0)
+        with self._lock:
+            self._publish_state()  # the last word: where the arm came to rest
         for handle in reversed(self._handles):
             handle.close()
 
