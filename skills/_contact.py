@@ -193,11 +193,16 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
         raise PlanningError(f"{label}: the tool body ({face.geometry.name}) would enter the mould by "
                             f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
                             index=clearance.pose_index)
-    try:
-        planned = plan_tool_path(face.plan_robot, path, ws.ctx.q_start, contact_speed=cap_speed,
-                                 approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
-    except PlanningError as exc:
-        raise PlanningError(f"{label}: {exc}") from exc
+    planned = None
+    for seed in (ws.ctx.q_start, q_now):
+        try:
+            planned = plan_tool_path(face.plan_robot, path, seed, contact_speed=cap_speed,
+                                     approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
+            break
+        except PlanningError as exc:
+            error = exc
+    if planned is None:
+        raise PlanningError(f"{label}: {error}") from error
     # IK is seeded from the step's start pose, not the previous stroke's end, so every stroke is on
     # the same arm configuration and the wrist does not wind up over many strokes
     stroke_traj = planned.trajectory
@@ -232,7 +237,7 @@ def pressing_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, force_n
 
 
 def regulate_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, depth: float, force_n: float,
-                   iterations: int = 4, smoothing_points: int = 5) -> ToolPath:
+                   iterations: int = 6, smoothing_points: int = 3) -> ToolPath:
     """The unpressed path pressed in point by point so the predicted force stays near ``force_n``.
 
     A constant depth presses harder where the surface bulges under the face (over a crest) and
@@ -251,7 +256,9 @@ def regulate_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, depth: 
         T[:, :3, 3] += d[:, None] * T0[:, :3, 2]
         f = face_contact(face.geometry, T, ws.mould, face.stiffness).force_n
         scale = np.where(f > 1e-6, (force_n / np.maximum(f, 1e-6)) ** (2.0 / 3.0), 1.5)
-        d = np.clip(d * np.clip(scale, 0.5, 1.5), 0.0, MAX_PRESSING_DEPTH_M)
+        # scaled about a floor below zero, so a point pressing too hard even at zero depth is lifted
+        floor = -0.5 * depth
+        d = np.clip(floor + (d - floor) * np.clip(scale, 0.3, 1.5), floor, MAX_PRESSING_DEPTH_M)
         d = np.convolve(np.pad(d, smoothing_points // 2, mode="edge"), kernel, mode="valid")
     T = path_at_surface.T.copy()
     T[contact, :3, 3] += d[:, None] * path_at_surface.T[contact, :3, 2]
