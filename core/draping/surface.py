@@ -1,10 +1,12 @@
-"""Closest points and normals on a mould mesh, continued past its rim along its tangent planes.
+"""Closest points and normals on a mould mesh, continued smoothly past its rim.
 
 Kinematic draping places fibre-net nodes one by one on the surface. A ±45° net over a narrow
 part needs nodes beyond the part's rim (outside the ply, but on the way to its corners), so a
-point whose closest mesh point lies on a rim triangle is projected onto that triangle's plane:
-the surface continued with its edge tangent (a C1 extension, as drape tools do). Such nodes are
-counted so a caller can tell how much of a result leant on the extension.
+point whose closest mesh point lies on a rim triangle goes onto the mould's best-fit quadric,
+shifted to meet the rim: the surface continued with its overall curvature, as drape tools
+extend a part's surface. (A tangent-plane or ruled continuation has zero or negative Gaussian
+curvature and folds a fine ±45° net within a few centimetres.) Nodes placed there are flagged
+so a caller can tell how much of a result leant on the extension.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ class MeshSurface:
         for k in range(3):
             np.add.at(vertex_normals, self.mesh.faces[:, k], normals * areas[:, None])
         self.vertex_normals = vertex_normals / np.maximum(np.linalg.norm(vertex_normals, axis=1, keepdims=True), 1e-300)
+        self._quadric = None
 
     def project(self, points: np.ndarray) -> Projection:
         """Closest points (on the rim extension beyond the rim) and their unit normals."""
@@ -67,21 +70,41 @@ class MeshSurface:
         return Projection(closest.reshape(shape), n.reshape(shape), beyond.reshape(shape[:-1]))
 
     def _extend(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Points beyond the rim onto the ruled continuation of the surface: through the nearest
-        rim point, in the tangent plane of the rim's (interpolated) vertex normal there, so the
-        extension is continuous all along the rim and around its corners."""
+        """Points beyond the rim onto the mould's best-fit quadric (in the frame of its mean
+        normal), shifted by the mesh's offset from the quadric at the nearest rim vertex so the
+        continuation meets the rim; projected along the mean normal."""
+        if self._quadric is None:
+            self._fit_quadric()
+        frame, coef, tree, offsets = self._quadric
+        local = (points - self._origin) @ frame.T
+        x, y = local[:, 0], local[:, 1]
+        _, nearest = tree.query(local[:, :2])
+        z = coef @ np.array([x * x, x * y, y * y, x, y, np.ones_like(x)]) + offsets[nearest]
+        gx = 2 * coef[0] * x + coef[1] * y + coef[3]
+        gy = coef[1] * x + 2 * coef[2] * y + coef[4]
+        n_local = np.c_[-gx, -gy, np.ones_like(x)]
+        n_local /= np.linalg.norm(n_local, axis=1, keepdims=True)
+        return np.c_[x, y, z] @ frame + self._origin, n_local @ frame
+
+    def _fit_quadric(self) -> None:
+        from scipy.spatial import cKDTree
+
         v = self.mesh.vertices
-        a, b = v[self.rim_edges[:, 0]], v[self.rim_edges[:, 1]]
-        ab = b - a
-        t = np.clip(np.einsum("pej,ej->pe", points[:, None, :] - a[None], ab) / np.einsum("ej,ej->e", ab, ab), 0.0, 1.0)
-        foot = a[None] + t[..., None] * ab[None]
-        k = np.argmin(np.einsum("pej,pej->pe", points[:, None] - foot, points[:, None] - foot), axis=1)
-        rows = np.arange(len(points))
-        q, tk = foot[rows, k], t[rows, k][:, None]
-        n = (1 - tk) * self.vertex_normals[self.rim_edges[k, 0]] + tk * self.vertex_normals[self.rim_edges[k, 1]]
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        offset = points - q
-        return points - np.einsum("ij,ij->i", offset, n)[:, None] * n, n
+        normals, areas = self.mesh.face_normals()
+        up = (normals * areas[:, None]).sum(axis=0)
+        up /= np.linalg.norm(up)
+        helper = np.array([1.0, 0, 0]) if abs(up[0]) < 0.9 else np.array([0, 1.0, 0])
+        e1 = np.cross(up, helper)
+        e1 /= np.linalg.norm(e1)
+        frame = np.array([e1, np.cross(up, e1), up])
+        self._origin = v.mean(axis=0)
+        local = (v - self._origin) @ frame.T
+        x, y, z = local.T
+        A = np.c_[x * x, x * y, y * y, x, y, np.ones_like(x)]
+        coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+        rim = np.unique(self.rim_edges)
+        offsets = z[rim] - A[rim] @ coef
+        self._quadric = (frame, coef, cKDTree(local[rim, :2]), offsets)
 
     def height_along(self, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """Distance along ``direction`` from each origin to the mesh (inf where the ray misses) [m]."""
@@ -92,8 +115,11 @@ class MeshSurface:
 
 
 def _rim(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Faces with at least one edge that no other face shares, and those rim edges (E, 2)."""
+    """Faces that touch the rim (by an edge or only a corner: a closest point on the rim may be
+    reported on either), and the rim edges (E, 2): edges that no other face shares."""
     edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    unique, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
-    boundary = counts[inverse.ravel()] == 1
-    return boundary.reshape(3, -1).any(axis=0), unique[counts == 1]
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    rim_edges = unique[counts == 1]
+    on_rim = np.zeros(int(faces.max()) + 1, dtype=bool)
+    on_rim[rim_edges.ravel()] = True
+    return on_rim[faces].any(axis=1), rim_edges
