@@ -54,6 +54,7 @@ class BusSettings:
                 config = zenoh.Config.from_file(str(self.config_file))
             except Exception as exc:  # zenoh raises its own error type with the parse message
                 raise BusError(f"{self.config_file}: not a usable zenoh config: {exc}") from exc
+            _resolve_files(config, Path(self.config_file).parent)
             if self.connect:
                 # a helper process beside the session that owns this config (the safety monitor
                 # beside the runtime): same identity settings, but it dials and listens as told
@@ -72,6 +73,28 @@ class BusSettings:
         config.insert_json5("transport/link/tx/lease", str(int(self.lease_s * 1000)))
         config.insert_json5("transport/link/tx/keep_alive", "4")
         return config
+
+
+# Config entries naming files; zenoh reads them relative to the working directory, a cell's
+# operators expect them relative to the config file that names them.
+FILE_KEYS = (
+    "transport/auth/usrpwd/dictionary_file",
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+)
+
+
+def _resolve_files(config: "zenoh.Config", base: Path) -> None:
+    for key in FILE_KEYS:
+        try:
+            value = json.loads(config.get_json(key))
+        except Exception:  # noqa: BLE001 - the key is not set in this config
+            continue
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            config.insert_json5(key, json.dumps(str((base / value).resolve())))
 
 
 class Subscription:

@@ -86,7 +86,9 @@ def plugins() -> None:
 @user_errors
 def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: ZenohOption = None,
         runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
-        connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0) -> None:
+        connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0,
+        monitor_zenoh: Annotated[Optional[Path], typer.Option(
+            help="the safety monitor's own zenoh config (its identity in a cell with access control)")] = None) -> None:
     """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
     from .runtime import Runtime
     from .skill import Control
@@ -105,7 +107,8 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     signal.signal(signal.SIGUSR1, lambda *_: control.pause())
     signal.signal(signal.SIGUSR2, lambda *_: control.resume())
     runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control,
-                      say=lambda m: out.print(m, markup=False, soft_wrap=True), connect_timeout_s=connect_timeout)
+                      say=lambda m: out.print(m, markup=False, soft_wrap=True), connect_timeout_s=connect_timeout,
+                      monitor_zenoh=monitor_zenoh)
     outcome = runtime.run()
     table = Table("step", "skill", "status", "planned [s]", "executed [s]", "notes")
     for s in outcome.steps:
@@ -189,6 +192,18 @@ def driver(
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id}), {scheduling}", markup=False)
         _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))
+
+
+@app.command()
+@user_errors
+def router(zenoh: Annotated[Path, typer.Option("--zenoh", help="the router's zenoh config (mode: router)")]) -> None:
+    """Run a zenoh router for a cell (authentication and access control come from its config)."""
+    from .bus import Bus, BusSettings
+
+    with Bus.open(BusSettings(config_file=zenoh)) as bus:
+        err.print(f"zenoh router {bus.id} from {zenoh}, listening on {', '.join(bus.listen_endpoints()) or 'nothing'}",
+                  markup=False)
+        _serve_until_signalled(lambda stop: stop.wait())
 
 
 @app.command("scripted-person", hidden=True)

@@ -68,8 +68,10 @@ class Runtime:
     """One run of one recipe. ``control`` lets another thread (a signal handler) pause or abort."""
 
     def __init__(self, recipe_path: Path, *, zenoh_config: Path | None = None, runs_dir: Path = Path("runs"),
-                 control: Control | None = None, say=print, connect_timeout_s: float = DRIVER_START_TIMEOUT_S) -> None:
+                 control: Control | None = None, say=print, connect_timeout_s: float = DRIVER_START_TIMEOUT_S,
+                 monitor_zenoh: Path | None = None) -> None:
         self.connect_timeout_s = connect_timeout_s
+        self.monitor_zenoh = monitor_zenoh
         self.recipe_path = Path(recipe_path)
         self.zenoh_config = zenoh_config
         self.runs_dir = Path(runs_dir)
@@ -133,11 +135,14 @@ class Runtime:
         dialling the runtime's own session. Checked before a run record exists (a config error is
         the user's, exit 2)."""
         bus = Bus.open(BusSettings(config_file=self.zenoh_config))
+        if self.monitor_zenoh is not None:  # the monitor signs in with its own identity
+            return bus, ["--zenoh", str(self.monitor_zenoh)]
         endpoints = bus.listen_endpoints()
         if not endpoints:
             bus.close()
             raise DrapecellError(f"{self.zenoh_config}: the runtime's session must listen on a fixed endpoint "
-                                 "(listen/endpoints, not port 0) so the safety monitor beside it can connect")
+                                 "(listen/endpoints, not port 0) so the safety monitor beside it can connect, "
+                                 "or give the monitor its own config with --monitor-zenoh")
         return bus, ["--zenoh", str(self.zenoh_config)] + [a for e in endpoints for a in ("--connect", e)]
 
     def _start_safety(self, recipe: Recipe, host: PluginHost, processes: Processes, link: list[str],
