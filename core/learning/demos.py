@@ -141,7 +141,7 @@ def stroke_path(feature: Feature, surface: Surface, tool: ToolModel, length_m: f
         angle = rng.uniform(0.0, np.pi)
         u, v = np.array([np.cos(angle), np.sin(angle)]), np.array([-np.sin(angle), np.cos(angle)])
         rows = []
-        for k, off in enumerate(np.arange(-radius, radius + 1e-9, lane)):
+        for k, off in enumerate(np.arange(-radius + lane / 2, radius, lane)):
             half = np.sqrt(max(radius * radius - off * off, 0.0))
             a = np.arange(-half, half + 1e-9, spacing)
             a = a if k % 2 == 0 else a[::-1]
@@ -154,6 +154,8 @@ def stroke_path(feature: Feature, surface: Surface, tool: ToolModel, length_m: f
         path = path[: max(2, int(length_m / spacing))]
     if reverse:
         path = path[::-1]
+    if len(path) > 2:  # even spacing across lane changes, then back onto the surface
+        path = _resample(path, spacing, False)
     on, _ = surface.closest(path)
     return on
 
