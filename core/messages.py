@@ -2,7 +2,8 @@
 
 PROTOCOL.md is the specification; ``docs/protocol.md`` is generated from this module
 (``python -m drapecell.core.messages > docs/protocol.md``) and a test keeps the two in step.
-Messages are JSON (UTF-8); every message carries ``v`` and ``t`` (sender clock, UNIX seconds),
+Frames: ``world`` is the cell frame, which drapecell takes to be the ``base`` frame of the cell's
+arm (UR convention: at the home pose the arm reaches toward −x). Messages are JSON (UTF-8); every message carries ``v`` and ``t`` (sender clock, UNIX seconds),
 streams carry ``seq``. Decoding checks the version first so an old or new sender gets a clear
 reason, then the fields, and reports the first bad field by its path (``q[3][2]``).
 """

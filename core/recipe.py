@@ -109,7 +109,7 @@ class PlySpec(Strict):
 class ScriptedPersonSpec(Strict):
     """A simulated person (and the detector that sees them) for trying the safety chain in sim."""
 
-    path: list[list[float]] = Field(min_length=2, description="[[x, y], …] in world [m]: walked in, then back out")
+    path: list[list[float]] = Field(min_length=2, description="[[x, y], …] in the cell frame (the arm's base) [m]: walked in, then back out")
     speed_m_s: float = Field(default=1.0, gt=0.0, le=2.5)
     start_after_s: float = Field(default=1.0, ge=0.0, description="after the arm first moves")
     dwell_s: float = Field(default=2.0, ge=0.0, description="how long they stand at the path's end")

@@ -98,15 +98,17 @@ class RobotModel:
         q = np.atleast_2d(q)
         return np.stack([self.fk(row) for row in q])
 
-    def body_points_world(self, q: np.ndarray) -> np.ndarray:
-        """The arm's skeleton in the URDF ``world`` frame: each joint's origin, then the flange and
-        the TCP (J + 2 × 3). Consecutive points bound the links, for distance checks to people."""
+    def body_points(self, q: np.ndarray) -> np.ndarray:
+        """The arm's skeleton in its ``base`` frame — the cell's world frame (PROTOCOL ``world``):
+        the base, each joint's origin, the flange and the TCP (J + 3 × 3). Consecutive points bound
+        the links, for distance checks to people."""
         pin = self._pin
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         joints = [self.data.oMi[i].translation.copy() for i in range(1, self.model.njoints)]
         flange = self.data.oMf[self._flange_id].homogeneous
         tcp = (flange @ self.T_flange_tcp)[:3, 3]
-        return np.vstack([self.T_world_base[:3, 3], *joints, flange[:3, 3], tcp])
+        points = np.vstack([self.T_world_base[:3, 3], *joints, flange[:3, 3], tcp])
+        return points @ self._T_base_world[:3, :3].T + self._T_base_world[:3, 3]
 
     def tcp_jacobian(self, q: np.ndarray) -> np.ndarray:
         """6 × dof Jacobian of the TCP (linear then angular) expressed in ``base``, for speed checks

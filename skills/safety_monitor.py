@@ -113,8 +113,8 @@ class SafetyMonitor:
         distance, speed, tcp_speed, applied = None, 0.0, 0.0, 1.0
         for arm in self._arms.values():
             q, dq = np.asarray(arm.q), np.asarray(arm.dq)
-            now_skeleton = self.robot.body_points_world(q)
-            later = self.robot.body_points_world(q + dq * SPEED_PROBE_S)
+            now_skeleton = self.robot.body_points(q)
+            later = self.robot.body_points(q + dq * SPEED_PROBE_S)
             speed = max(speed, skeleton_speed(now_skeleton, later, SPEED_PROBE_S))
             tcp_speed = max(tcp_speed, float(np.linalg.norm(later[-1] - now_skeleton[-1]) / SPEED_PROBE_S))
             applied = min(applied, arm.speed_scale) if arm.mode == "running" else applied

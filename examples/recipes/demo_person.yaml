@@ -16,7 +16,7 @@ cell:
     right: {position: [-0.75,  0.30, 0.35], rpy_deg: [180, 0, 90]}
 safety:
   scripted_person:
-    path: [[5.0, 0.4], [1.5, 0.4]]   # world x, y [m]; the arm works around x = 0.75
+    path: [[-5.0, 0.4], [-1.5, 0.4]]   # cell (= robot base) frame x, y [m]; the arm works around x = -0.75
     speed_m_s: 1.2
     start_after_s: 0.5
     dwell_s: 2.0

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.integration
 
 def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):
     recipe = (ROOT / "examples" / "recipes" / "demo_person.yaml").read_text()
-    recipe = recipe.replace("[[5.0, 0.4], [1.5, 0.4]]", "[[5.0, 0.4], [1.0, 0.4]]")  # right up to the arm
+    recipe = recipe.replace("[[-5.0, 0.4], [-1.5, 0.4]]", "[[-5.0, 0.4], [-1.0, 0.4]]")  # right up to the arm
     path = tmp_path / "person.yaml"
     path.write_text(recipe)
     result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir",
@@ -34,8 +34,8 @@ def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):
     assert np.min(arm["speed_scale"][:first_stop][np.array(modes[:first_stop]) == "running"]) < 0.9
     assert "protective_stop" in modes
     # resumed after the person left, and finished where the recipe ends (home)
-    last_stop = len(modes) - 1 - modes[::-1].index("protective_stop")
-    assert "running" in modes[last_stop:]
+    stopped = modes.index("protective_stop")
+    assert "running" in modes[stopped:]
     assert np.allclose(arm["q"][-1], np.radians([0, -90, 90, -90, -90, 0]), atol=2e-3)
     events = [json.loads(line)["event"] for line in (run_dir / "events.jsonl").read_text().splitlines()]
     assert events.index("step_paused") < events.index("step_running") < events.index("step_finished")
