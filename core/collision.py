@@ -27,6 +27,7 @@ BLADE_WORKING_HEIGHT_M = 0.003  # the blade's flanks this close to the tip are p
 FORK_GAP_M = 0.002  # roller fork arms stand this far beyond the roller's ends
 FORK_ARM_HALF_M = 0.004  # half width of a fork arm around the axle
 STAMP_BLOCK_HEIGHT_M = 0.03  # silicone block above the stamp's face
+STAMP_RIM_M = 0.002  # rounded silicone rim of the stamp's block, counted with its face
 HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
 
 
@@ -169,15 +170,16 @@ def stamp_geometry(spec: StampSpec) -> ToolGeometry:
     xs_end = float(stamp_face(spec, np.array([L / 2]))[0][0, 0])
     for side in (-1.0, 1.0):
         # ends (normal ±x): from the face's end line up to the top
-        Zs, Ys, dA2 = _grid(edge_z - top_z, W, BODY_SPACING_M)
-        body_p.append(np.c_[np.full(Zs.size, side * xs_end), Ys, (edge_z + top_z) / 2 + Zs])
+        # (the lowest STAMP_RIM_M of the block is its rounded silicone rim: part of the face)
+        Zs, Ys, dA2 = _grid(edge_z - STAMP_RIM_M - top_z, W, BODY_SPACING_M)
+        body_p.append(np.c_[np.full(Zs.size, side * xs_end), Ys, (edge_z - STAMP_RIM_M + top_z) / 2 + Zs])
         body_a.append(np.full(Zs.size, dA2))
         # sides (normal ±y): above the curved face's rim
         Xs, Zs2, dA3 = _grid(2 * xs_end, edge_z - top_z + 0.0, BODY_SPACING_M)
         rim_z = -spec.rolloff_radius_m + np.sqrt(np.maximum(spec.rolloff_radius_m**2 - Xs**2, 0.0))
         frac = (Zs2 + (edge_z - top_z) / 2) / (edge_z - top_z)  # 0..1 from the top down to the rim
         z = top_z + frac * (rim_z - top_z)
-        keep = z < rim_z - SAMPLE_SPACING_M  # the face rim itself is the working face
+        keep = z < rim_z - STAMP_RIM_M  # the rounded rim is part of the working face
         body_p.append(np.c_[Xs[keep], np.full(keep.sum(), side * W / 2), z[keep]])
         body_a.append(np.full(keep.sum(), dA3))
     Xt, Yt, dAt = _grid(2 * xs_end, W, BODY_SPACING_M)

@@ -10,6 +10,7 @@ for a force in newtons; the pressing depth that gives it comes from the contact 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -207,15 +208,25 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
     # the same arm configuration and the wrist does not wind up over many strokes
     stroke_traj = planned.trajectory
     move = free_move(ws, face, q_now, stroke_traj.q[0], label)
-    traj = move.then(stroke_traj)
+    # the free move is slower than the limits, the stroke keeps within them: the joined trajectory
+    # declares the arm's limits, which both parts hold (the driver checks against what it declares)
+    traj = dataclasses.replace(move.then(stroke_traj), limits=stroke_traj.limits)
     start = move.samples - 1
     caps = np.concatenate([np.full(start, ws.free_cap), planned.tcp_speed_limit])
-    validation = {"tcp_speed_limit": caps, "reference_path": path.T, "reference_samples": slice(start, traj.samples),
-                  "T_flange_tcp": face.plan_robot.T_flange_tcp}
-    report = validate_trajectory(traj, face.plan_robot.limits, robot=face.plan_robot,
-                                 **{k: v for k, v in validation.items() if k != "T_flange_tcp"})
+    checks = {"tcp_speed_limit": caps, "reference_path": path.T, "reference_samples": slice(start, traj.samples)}
+    report = validate_trajectory(traj, face.plan_robot.limits, robot=face.plan_robot, **checks)
     if not report.ok:
         raise PlanningError(f"{label}: the stroke with its free move fails validation: {report.first_failure()}")
+    # what `drapecell plan` re-checks: it validates with the face's own TCP (the mounted tool's), so a
+    # path planned for another point (the stamp's roll axis) is given as face poses, and its speed cap
+    # as the bound for the face centre: a point no farther than R from a rolling axis moves at most
+    # twice as fast as the axis
+    validation = dict(checks)
+    if not np.allclose(face.T_tcp_plan, np.eye(4)):
+        validation["reference_path"] = face_poses
+        validation["tcp_speed_limit"] = np.concatenate([np.full(start, ws.free_cap), 2.0 * planned.tcp_speed_limit])
+    if not validate_trajectory(traj, face.robot.limits, robot=face.robot, **validation).ok:
+        raise PlanningError(f"{label}: the stroke fails validation at the face's own TCP")
     return Stroke(feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n,
                   clearance.min_distance_m, validation, label)
 

@@ -1,0 +1,169 @@
+"""``stamp``: the silicone stamp's roll-off over an area, tiled with overlap until it is covered.
+
+One tile: the stamp touches down along one end of its curved face (tilted so that end is lowest),
+rolls about the contact line while translating — without slipping, so the contact advances on
+the surface exactly as far as on the face — and lifts off at the other end. The contact line runs
+along the surface (found by casting rays onto it), so a single-curved area is rolled as well as
+a flat one. Motion is planned for a TCP on the roll axis (the face's centre of curvature): that
+point moves smoothly, while the face centre would stop dead at mid-roll (a cycloid's cusp).
+Tiles are laid in rows over the area, ordered from its centre outwards.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from drapecell.core.errors import PlanningError
+from drapecell.core.geometry.features import AreaFeature
+from drapecell.core.hookspecs import hookimpl
+from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolPath
+from drapecell.core.skill import Params, PlanContext
+
+from ._contact import Face, Stroke, Workspace, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
+from .squeegee import stations
+
+ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps the contact off the face's rim)
+STEP_M = 0.002
+RAY_HEIGHT_M = 0.08
+APPROACH_M = 0.03
+
+
+class StampParams(Params):
+    feature: str = Field(description="a flat or single-curved area of the mould, e.g. 'area-0'")
+    force_n: float = Field(40.0, gt=0.0, description="pressing force [N], within the tool's limits")
+    speed_m_s: float = Field(0.05, gt=0.0, le=0.25, description="speed of the roll axis in contact [m/s]")
+    overlap: float = Field(0.15, ge=0.0, lt=0.9, description="share of a tile neighbouring tiles overlap")
+
+
+def rolloff_poses(spec, points: np.ndarray, normals: np.ndarray, depth: float) -> np.ndarray:
+    """Roll-axis poses (K × 4 × 4) rolling the face along surface ``points`` (arc-length spaced, centred).
+
+    At contact arc u (from the line's middle) the face point at arc u touches the surface, tilted by
+    a = u / R about the roll axis; the axis sits R above the pressed contact point, along the normal.
+    """
+    R = spec.rolloff_radius_m
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    u = s - s[-1] / 2
+    t = np.gradient(points, axis=0)
+    z = -normals
+    x = t - np.einsum("ij,ij->i", t, z)[:, None] * z
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    R_surf = np.stack([x, y, z], axis=2)
+    a = u / R
+    ca, sa = np.cos(-a), np.sin(-a)
+    R_y = np.zeros((len(a), 3, 3))
+    R_y[:, 0, 0], R_y[:, 0, 2], R_y[:, 1, 1], R_y[:, 2, 0], R_y[:, 2, 2] = ca, sa, 1.0, -sa, ca
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, :3, :3] = R_surf @ R_y
+    T[:, :3, 3] = points - depth * normals + R * normals
+    return T
+
+
+def tile_path(poses: np.ndarray, normals: np.ndarray, clearance: float = APPROACH_M) -> ToolPath:
+    """Approach along the first normal, the roll, retract along the last normal."""
+    def straight(T, n, outward):
+        k = max(int(math.ceil(clearance / STEP_M)), 1)
+        f = np.linspace(1.0, 0.0, k + 1)[:-1] if not outward else np.linspace(0.0, 1.0, k + 1)[1:]
+        out = np.repeat(T[None], len(f), axis=0)
+        out[:, :3, 3] = T[:3, 3] + f[:, None] * clearance * n
+        return out
+
+    a = straight(poses[0], normals[0], False)
+    r = straight(poses[-1], normals[-1], True)
+    T = np.concatenate([a, poses, r])
+    kind = np.concatenate([np.full(len(a), APPROACH), np.full(len(poses), CONTACT), np.full(len(r), RETRACT)])
+    p = T[:, :3, 3]
+    s = np.concatenate([[0.0], np.cumsum(np.maximum(np.linalg.norm(np.diff(p, axis=0), axis=1), 1e-9))])
+    return ToolPath(T, s, np.array([0, len(a), len(a) + len(poses) - 1, len(T) - 1]), kind)
+
+
+def tiles(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
+    """(roll direction, centre (u, v) in the area's plane) of every tile, centre first, and the roll half-length."""
+    spec = face.spec
+    half_roll = ROLL_SHARE * spec.length_m / 2
+    samples = ws.samples(area).points - area.centroid
+    best = None
+    for roll, across in ((area.axes[0], area.axes[1]), (area.axes[1], area.axes[0])):
+        u, v = samples @ roll, samples @ across
+        us = stations(u.max() - u.min(), 2 * half_roll, overlap) + u.min()
+        vs = stations(v.max() - v.min(), spec.width_m, overlap) + v.min()
+        if best is None or len(us) * len(vs) < len(best[1]) * len(best[2]):
+            best = (roll, across, us, vs)
+    roll, across, us, vs = best
+    centres = sorted(((a, b) for a in us for b in vs), key=lambda c: math.hypot(*c))
+    return roll, across, centres, half_roll
+
+
+def roll_line(ws: Workspace, area: AreaFeature, roll, across, centre, half_roll: float):
+    """Surface points and normals under a tile's roll line, or None when it leaves the area."""
+    u = np.arange(-half_roll, half_roll + 1e-9, STEP_M)
+    origins = area.centroid + (centre[0] + u)[:, None] * roll + centre[1] * across + RAY_HEIGHT_M * area.normal
+    hits, ids = ws.mould.cast_down(origins, -area.normal)
+    faces = set(np.asarray(area.faces).tolist())
+    if np.any(ids < 0) or not all(i in faces for i in ids):
+        return None
+    if area.kind == "flat":  # one plane: its fitted normal, not the facets' (which tilt where it meets a fillet)
+        return hits, np.repeat(area.normal[None], len(hits), axis=0)
+    normals = ws.mould.face_normals[ids]
+    kernel = np.ones(9) / 9
+    normals = np.stack([np.convolve(np.pad(normals[:, j], 4, mode="edge"), kernel, mode="valid") for j in range(3)], axis=1)
+    return hits, normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now: np.ndarray,
+                 skill: str = "stamp") -> list[Stroke]:
+    if not isinstance(feature, AreaFeature) or feature.family != "flat_or_single_curved":
+        raise PlanningError(f"{skill}: {feature.id} is not a flat or single-curved area; the stamp rolls off only on those")
+    roll, across, centres, half_roll = tiles(ws, face, feature, params.overlap)
+    strokes: list[Stroke] = []
+    q = q_now
+    for k, centre in enumerate(centres):
+        label = f"{skill}: {feature.id} tile {k + 1}/{len(centres)}"
+        line = roll_line(ws, feature, roll, across, centre, half_roll)
+        if line is None:
+            continue  # the roll would leave the area (a hole or its border): coverage reports what is missed
+        points, normals = line
+        flat = tile_path(rolloff_poses(face.spec, points, normals, 0.0), normals)
+        depth = pressing_depth(ws, face, flat, params.force_n, label)
+        path = tile_path(rolloff_poses(face.spec, points, normals, depth), normals)
+        stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
+                             contact_speed=params.speed_m_s)
+        strokes.append(stroke)
+        q = stroke.trajectory.q[-1]
+    if not strokes:
+        raise PlanningError(f"{skill}: no tile's roll line lies on {feature.id}")
+    return strokes
+
+
+def roll_axis(spec) -> np.ndarray:
+    """The roll axis point in the face's TCP frame (R towards the flange)."""
+    T = np.eye(4)
+    T[2, 3] = -spec.rolloff_radius_m
+    return T
+
+
+class StampSkill:
+    name: ClassVar[str] = "stamp"
+    Params: ClassVar[type[StampParams]] = StampParams
+
+    def plan(self, ctx: PlanContext, params: StampParams):
+        ws = Workspace.of(ctx, self.name)
+        tool, spec = mounted_face(ctx, "stamp", self.name)
+        feature = ws.feature(params.feature, self.name)
+        face = make_face(ctx, tool, spec, roll_axis(spec))
+        strokes = plan_feature(ws, face, feature, params, ctx.q_start, self.name)
+        return make_plan(self.name, ws, strokes, {feature.id: ws.samples(feature)},
+                         f"{len(strokes)} roll-off tiles on {feature.id} with {spec.name} at {params.force_n:.0f} N")
+
+    def execute(self, plan, cell, control):
+        return execute_contact(plan, cell, control)
+
+
+@hookimpl
+def drapecell_register_skills() -> list:
+    return [StampSkill()]

@@ -1,0 +1,152 @@
+"""Contact skills' geometry against the feature, without a cell: stroke stations, roller passes,
+stamp roll-off, the contact force model and the tool body check."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from drapecell.core.collision import MouldDistance, body_clearance, face_geometry, stamp_face, tool_geometry
+from drapecell.core.contact import area_stiffness, depth_for_force, face_contact
+from drapecell.core.geometry.mesh import Mesh
+from drapecell.plugins.tools import combined, roller, squeegee, stamp
+from drapecell.skills.roller import pass_angles
+from drapecell.skills.squeegee import stations
+from drapecell.skills.stamp import rolloff_poses
+
+
+def plane(half: float = 0.2, n: int = 41) -> Mesh:
+    x = np.linspace(-half, half, n)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    v = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return Mesh(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "plane")
+
+
+def down(p) -> np.ndarray:
+    """A TCP pose at ``p`` with z pointing down into the plane z = 0."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = p
+    return T
+
+
+@settings(max_examples=40, deadline=None)
+@given(length=st.floats(0.05, 2.0), width=st.floats(0.01, 0.08), overlap=st.floats(0.0, 0.8))
+def test_stations_cover_the_line_with_the_overlap_middle_first(length, width, overlap):
+    s = stations(length, width, overlap)
+    ordered = np.sort(s)
+    if length > width:
+        assert ordered[0] == pytest.approx(width / 2) and ordered[-1] == pytest.approx(length - width / 2)
+        gaps = np.diff(ordered)
+        assert np.all(gaps <= width * (1 - overlap) + 1e-9)  # neighbours overlap by at least the share asked
+    else:
+        assert s.tolist() == [pytest.approx(length / 2)]
+    assert abs(s[0] - length / 2) <= abs(s[-1] - length / 2) + 1e-12  # from the middle outwards
+
+
+def test_closed_line_stations_go_round_once():
+    s = stations(1.0, 0.04, 0.25, closed=True)
+    assert len(s) == math.ceil(1.0 / 0.03) and np.allclose(np.diff(np.sort(s)), 1.0 / len(s))
+
+
+def test_roller_passes_press_the_whole_fillet_arc():
+    tol = 5e-4
+    for R, bend in ((0.0104, math.radians(60)), (0.0154, math.radians(77)), (0.03, math.radians(90))):
+        angles = pass_angles(R, 0.008, bend, 0.2, tol)
+        half_cover = math.acos(1 - tol / (R - 0.008))
+        grid = np.linspace(-bend / 2, bend / 2, 400)
+        covered = np.min(np.abs(grid[:, None] - angles[None]), axis=1) <= half_cover + 1e-9
+        assert covered.all()
+        assert abs(angles[0]) == min(abs(angles))  # the fillet's middle first
+    assert len(pass_angles(0.0081, 0.008, math.radians(60), 0.2, tol)) == 1  # a snug roller: one pass
+
+
+def test_roller_refuses_a_fillet_smaller_than_its_radius():
+    from types import SimpleNamespace
+
+    from drapecell.core.errors import PlanningError
+    from drapecell.core.geometry.features import EdgeFeature
+    from drapecell.skills.roller import RollerParams, plan_feature
+
+    edge = EdgeFeature("edge-7", "inside", [np.zeros((2, 3))], 0.1, math.radians(90), 0.005, 0.005, 0.001, math.inf,
+                       np.zeros(0, int), np.zeros(0, int))
+    face = SimpleNamespace(spec=roller())
+    with pytest.raises(PlanningError, match=r"edge-7 has radius 5.0 mm, smaller than the roller's 8.0 mm"):
+        plan_feature(None, face, edge, RollerParams(feature="edge-7"), np.zeros(6))
+
+
+@pytest.mark.parametrize("tool", [squeegee(), roller(), stamp()], ids=lambda t: t.name)
+def test_force_grows_with_depth_and_depth_for_force_inverts_it(tool):
+    mould = MouldDistance(plane())
+    g, k = face_geometry(tool), area_stiffness(tool)
+    forces = [face_contact(g, down([0, 0, -d])[None], mould, k).force_n[0] for d in (0.0, 2e-4, 5e-4, 1e-3)]
+    assert forces[0] == 0.0 and np.all(np.diff(forces) > 0)
+    d = depth_for_force(g, down([0, 0, 0]), np.array([0, 0, -1.0]), mould, k, 30.0)
+    assert face_contact(g, down([0, 0, -d])[None], mould, k).force_n[0] == pytest.approx(30.0, rel=0.01)
+
+
+def test_stamp_force_on_a_plane_matches_the_winkler_integral():
+    tool = stamp()
+    mould, g, k = MouldDistance(plane()), face_geometry(stamp()), area_stiffness(stamp())
+    d = 5e-4
+    R, W = tool.rolloff_radius_m, tool.width_m
+    # the face's gap at arc x is about x² / 2R: pressed strip half-width a = sqrt(2 R d)
+    a = math.sqrt(2 * R * d)
+    expected = k * W * (2 * d * a - 2 * a**3 / (6 * R))
+    got = face_contact(g, down([0, 0, -d])[None], mould, k).force_n[0]
+    assert got == pytest.approx(expected, rel=0.05)
+
+
+def test_stamp_rolloff_touches_each_line_point_with_the_face_arc_and_rolls_by_length_over_radius():
+    spec = stamp()
+    u = np.linspace(-0.045, 0.045, 46)
+    points = np.c_[u, np.zeros_like(u), np.zeros_like(u)]
+    normals = np.tile([0.0, 0.0, 1.0], (len(u), 1))
+    T_axis = rolloff_poses(spec, points, normals, depth=0.0)
+    T_face = T_axis.copy()
+    T_face[:, :3, 3] += T_axis[:, :3, 2] * spec.rolloff_radius_m  # back from the roll axis to the face centre
+    for k in (0, 23, 45):
+        F, m = stamp_face(spec, np.array([u[k]]))
+        assert np.allclose(T_face[k, :3, :3] @ F[0] + T_face[k, :3, 3], points[k], atol=1e-9)
+        assert np.allclose(T_face[k, :3, :3] @ m[0], -normals[k], atol=1e-9)
+    tilt = [math.atan2(T[0, 2], -T[2, 2]) for T in T_face[[0, -1]]]
+    assert abs(tilt[0] - tilt[1]) == pytest.approx(0.09 / spec.rolloff_radius_m, rel=1e-6)  # roll-off angle
+    # the roll axis moves straight, the length of the line: rolling without slipping
+    assert np.allclose(T_axis[:, 2, 3], spec.rolloff_radius_m) and T_axis[-1, 0, 3] - T_axis[0, 0, 3] == pytest.approx(0.09)
+
+
+def test_body_check_finds_the_combined_tools_other_faces_in_a_flat_surface():
+    mould = MouldDistance(plane())
+    tool = combined()
+    alone = body_clearance(face_geometry(stamp()), down([0, 0, -3e-4])[None], mould)
+    assert alone.ok
+    # the combined tool's squeegee and roller reach 20 and 10 mm beyond its stamp face (same orientation)
+    c = body_clearance(tool_geometry(tool, tool.face("stamp")), down([0, 0, -3e-4])[None], mould)
+    assert not c.ok and c.min_distance_m == pytest.approx(-0.02, abs=2e-3)
+
+
+def test_roller_plan_on_the_omega_stringer_presses_into_the_fillet_and_covers_it(tmp_path):
+    from helpers import context
+
+    from drapecell.core.motion.surface_path import CONTACT
+
+    skills, recipe, ctx = context(tmp_path, "omega_stringer", "roller", "  - skill: roller\n    params: {feature: edge-0}\n")
+    plan = skills["roller"].plan(ctx, recipe.step_params[0])
+    edge = ctx.mould.features().edges[0]
+    assert plan.metrics["planned_coverage"] == {"edge-0": 1.0}
+    assert 10.0 <= plan.metrics["planned_peak_force_n"] <= 60.0
+    assert plan.metrics["min_body_clearance_m"] >= 0.0
+    for stroke in plan.strokes:
+        # the roller's axis runs along the edge and its contact line sits in the fillet, pressed in
+        contact = stroke.face_poses[stroke.path.kind == CONTACT]
+        line = np.vstack(edge.polylines)
+        tangent = line[-1] - line[0]
+        tangent /= np.linalg.norm(tangent)
+        assert np.all(np.abs(contact[:, :3, 1] @ tangent) > 0.99)
+        d, _, _ = MouldDistance(ctx.mould.mesh).query(contact[:, :3, 3])
+        assert np.all(d < 0.0) and np.all(d > -0.002)  # behind the surface by the pressing depth
