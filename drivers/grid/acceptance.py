@@ -18,7 +18,7 @@ from drapecell.core.limits import (
 )
 from drapecell.core.messages import GridTrajectory
 
-from drapecell.core.draping.grid_model import GridModel
+from drapecell.core.draping.grid_model import GridModel, stroke_problem
 
 LIMIT_SLACK = 1e-6  # relative, for round-off on limits a planner aimed at exactly
 
@@ -58,17 +58,6 @@ def _derivatives(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return v, a
 
 
-def _over(values: np.ndarray, bound: np.ndarray, what: str, unit: str, model: GridModel, scale: float = 1.0) -> str:
-    if values.size == 0:
-        return ""
-    ratio = np.abs(values) / bound
-    k, i = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    if ratio[k, i] > 1 + LIMIT_SLACK:
-        return (f"{what} {abs(values[k, i]) * scale:.4g} {unit} at sample {k} on {model.label(int(i))} exceeds "
-                f"the stated limit {bound[i] * scale:.4g} {unit}")
-    return ""
-
-
 def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: np.ndarray,
           now: float | None = None) -> tuple[str, Accepted | None]:
     """('' and the trajectory) if the grid can run ``message`` from its present state, else (reason, None)."""
@@ -106,18 +95,8 @@ def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: 
     if bad.size:
         k, i = bad[0]
         return f"stroke[{k}][{i}] ({model.label(int(i))}) is not finite: {s[k, i]}", None
-    outside = np.argwhere((s < 0.0) | (s > model.stroke_m))
-    if outside.size:
-        k, i = outside[0]
-        return f"stroke[{k}][{i}] = {s[k, i] * 1000:.1f} mm is outside the stroke 0..{model.stroke_m * 1000:.0f} mm ({model.label(int(i))})", None
     dt = message.dt
-    for order, (field, what, unit, scale) in enumerate(
-            (("max_dq", "speed", "mm/s", 1e3), ("max_ddq", "acceleration", "mm/s²", 1e3), ("max_dddq", "jerk", "mm/s³", 1e3)), 1):
-        if s.shape[0] > order:
-            problem = _over(np.diff(s, n=order, axis=0) / dt**order, stated[field], what, unit, model, scale)
-            if problem:
-                return problem, None
-    problem = model.interlink_problem(s)
+    problem = stroke_problem(s, dt, model, stated["max_dq"], stated["max_ddq"], stated["max_dddq"], LIMIT_SLACK)
     if problem:
         return problem, None
     start_error = np.abs(s[0] - s_now)
