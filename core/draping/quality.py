@@ -6,8 +6,11 @@ ended (from the drivers' state streams). Each cup's error is split into its in-p
 its cups (FlexDraper's fast model interpolates from the nearest cups), so the in-plane error
 field is interpolated from the cups over the ply: at the outline it is the contour offset, and
 its derivative along the fibres turns the fibres — added to the net's own fibre direction, it
-gives the draped fibre angle at each checkpoint, compared with the nominal orientation (the
-mould's reference direction on the surface, rotated by the design fibre angle).
+gives the draped fibre angle at each checkpoint. That is judged against the design: the fibre
+directions the kinematic drape predicts (what a ply book's drape simulation specifies on a
+double-curved part). How far the design itself drifts from the nominal orientation (the
+mould's reference direction on the surface, turned by the fibre angle) — the shear the surface
+forces — is reported beside it, with its own flag, and is not an execution error.
 """
 
 from __future__ import annotations
@@ -30,8 +33,9 @@ class QualityReport:
     contour_offset_rms_mm: float
     cup_error_max_mm: float
     cup_gap_max_mm: float  # largest distance along the normal between a cup and its target
-    fibre_angle_error_max_deg: float  # draped vs nominal, over the checkpoints
-    fibre_angle_error_design_deg: float  # the same for the design net alone (shear-induced drift)
+    fibre_angle_error_max_deg: float  # draped vs design, over the checkpoints
+    nominal_drift_max_deg: float  # design vs nominal orientation (shear-induced; information)
+    nominal_drift_ok: bool
     max_shear_deg: float
     locking_angle_deg: float
     cells_over_locking: int
@@ -125,14 +129,15 @@ def assess(net: FibreNet, surface, outline: np.ndarray, reference: np.ndarray, c
     at = net.map(points, surface)
     n_at = surface.project(at).normals
     nominal = nominal_direction(np.asarray(reference, dtype=float), n_at, theta)
-    draped_error = np.abs(_signed_angle(nominal, draped_dir, n_at))
+    draped_error = np.abs(_signed_angle(design_dir, draped_dir, n_at))
     design_error = np.abs(_signed_angle(nominal, design_dir, n_at))
     shear = np.abs(ply_cell_shear(net, outline))
     return QualityReport(
         contour_offset_max_mm=float(offsets.max() * 1000), contour_offset_rms_mm=float(np.sqrt(np.mean(offsets**2)) * 1000),
         cup_error_max_mm=float(np.linalg.norm(error, axis=1).max() * 1000), cup_gap_max_mm=float(np.abs(gap).max() * 1000),
         fibre_angle_error_max_deg=float(np.degrees(draped_error.max())),
-        fibre_angle_error_design_deg=float(np.degrees(design_error.max())),
+        nominal_drift_max_deg=float(np.degrees(design_error.max())),
+        nominal_drift_ok=bool(design_error.max() <= FIBRE_ANGLE_TOLERANCE_RAD),
         max_shear_deg=float(np.degrees(shear.max())), locking_angle_deg=float(np.degrees(locking_angle_rad)),
         cells_over_locking=int((shear > locking_angle_rad).sum()), checkpoints=len(points),
         contour_ok=bool(offsets.max() <= CONTOUR_TOLERANCE_M),
