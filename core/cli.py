@@ -20,6 +20,8 @@ from rich.table import Table
 from .errors import DrapecellError, RecipeError
 from .realtime import claim_realtime
 
+REALTIME_KINDS = ("cobot", "grid")
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="drapecell: skills for human-robot collaborative draping of composite plies.")
 out = Console(highlight=False, soft_wrap=True)
@@ -188,7 +190,9 @@ def driver(
             raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
     options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout,
                             rows=rows, cols=cols)
-    scheduling = claim_realtime()  # before the session opens, so zenoh's threads inherit it
+    # motion drivers sleep between short cycles and must never miss the heartbeat: real-time; a
+    # camera renders or encodes for tens of ms a frame and would starve the others at that class
+    scheduling = claim_realtime() if kind in REALTIME_KINDS else "normal priority (compute-heavy device)"
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id}), {scheduling}", markup=False)
         _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))

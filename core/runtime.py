@@ -257,6 +257,7 @@ class Runtime:
                     reports[j].status = Status.ABORTED
                     reports[j].reason = reason
                 return reports, "aborted" if self.control.abort_reason else "failed", reason
+            self._reset_idle_latches(recipe, cell, record)
             status = statuses[i]
             status.to(Status.RUNNING)
             record.event("step_started", index=i, skill=plan.skill)
@@ -291,6 +292,23 @@ class Runtime:
                 return reports, "aborted" if result.status is Status.ABORTED else "failed", f"step {i} ({plan.skill}): {result.reason}"
         assert all(s.value in TERMINAL for s in statuses)
         return reports, "succeeded", ""
+
+    def _reset_idle_latches(self, recipe: Recipe, cell: Cell, record: RunRecord) -> None:
+        """An arm that latched while standing idle between steps (a heartbeat gap while the next
+        step was planned, say) is reset once, explicitly and on the record, before the step moves
+        it — only while the monitor is alive and says go, so the driver's own rule (the cause must
+        be gone) still decides."""
+        for driver in recipe.model.cell.drivers:
+            if driver.kind != "cobot":
+                continue
+            arm = cell.cobot(driver.name)
+            state = arm.wait_state()
+            if state.mode == "protective_stop" and state.trajectory_id is None and not cell.safety_problem():
+                record.event("reset_idle_latch", device=driver.name, reason=state.reason)
+                try:
+                    arm.reset()
+                except DriverError as exc:
+                    record.event("reset_refused", device=driver.name, reason=str(exc))
 
     # --- results ---------------------------------------------------------------------------
     def _write_results(self, recipe: Recipe, record: RunRecord, outcome: RunOutcome) -> None:

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.integration
 
 def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):
     recipe = (ROOT / "examples" / "recipes" / "demo_person.yaml").read_text()
-    recipe = recipe.replace("[[-5.0, 0.4], [-1.5, 0.4]]", "[[-5.0, 0.4], [-1.0, 0.4]]")  # right up to the arm
+    recipe = recipe.replace("[[-5.0, 0.4], [-1.5, 0.4]]", "[[-5.0, 0.6], [-0.45, 0.35]]")  # right up to the arm
     path = tmp_path / "person.yaml"
     path.write_text(recipe)
     result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir",
