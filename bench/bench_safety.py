@@ -124,7 +124,7 @@ def main() -> None:
         r, b = np.asarray(reactions) * 1e3, np.asarray(bare) * 1e3
         print(f"reaction: person in the protective zone → cobot state shows the stop, {len(r)} trials (arm idle):")
         print(f"    p50 {np.percentile(r, 50):6.2f} ms   p99 {np.percentile(r, 99):6.2f} ms   max {r.max():6.2f} ms")
-        print(f"bare zenoh publish → echo process → receive, same run:")
+        print("bare zenoh publish → echo process → receive, same run:")
         print(f"    p50 {np.percentile(b, 50):6.2f} ms   p99 {np.percentile(b, 99):6.2f} ms   max {b.max():6.2f} ms"
               f"   (reaction/bare median ratio {np.median(r) / np.median(b):.1f}×)")
         print(f"separation that latency costs at {HUMAN_SPEED_M_S} m/s: p50 {np.percentile(r, 50) * HUMAN_SPEED_M_S:.1f} mm, "

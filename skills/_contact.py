@@ -21,7 +21,7 @@ from drapecell.core.collision import MouldDistance, ToolGeometry, body_clearance
 from drapecell.core.contact import area_stiffness, depth_for_force, face_contact, force_cap
 from drapecell.core.coverage import FeatureSamples, coverage, feature_samples
 from drapecell.core.errors import PlanningError
-from drapecell.core.limits import APPROACH_CLEARANCE_M, APPROACH_TCP_SPEED_M_S, COLLABORATIVE_TCP_SPEED_M_S
+from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COLLABORATIVE_TCP_SPEED_M_S
 from drapecell.core.motion.ik import IkSolver
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.motion.kinematics import BatchKinematics

@@ -4,10 +4,8 @@ streams decodable, aligned RGB-D frames of its scene — a scripted person inclu
 from __future__ import annotations
 
 import json
-import os
 import threading
 
-import numpy as np
 import pytest
 
 from conftest import start_process, stop_process

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
 from drapecell.core.planning import CONTROL_DT_S, initial_joints, load_mould, material_of
 from drapecell.core.plugins import load_plugins
