@@ -200,6 +200,19 @@ def driver(
 
 @app.command()
 @user_errors
+def analyze(mesh: Annotated[Path, typer.Argument(help="mould mesh (STL, OBJ or PLY)")],
+            json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
+            out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
+            units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m") -> None:
+    """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
+    from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
+
+    doc = run_analysis(mesh, units=units, out_dir=out_dir)
+    out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
+
+
+@app.command()
+@user_errors
 def router(zenoh: Annotated[Path, typer.Option("--zenoh", help="the router's zenoh config (mode: router)")]) -> None:
     """Run a zenoh router for a cell (authentication and access control come from its config)."""
     from .bus import Bus, BusSettings
