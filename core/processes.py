@@ -33,16 +33,16 @@ class Processes:
         self.log_dir = log_dir
         self.children: list[Child] = []
 
-    def start(self, name: str, cli_args: list[str]) -> Child:
+    def start(self, name: str, cli_args: list[str], env: dict[str, str] | None = None) -> Child:
         """A `drapecell …` command as a child process."""
-        return self.start_module(name, "drapecell.core.cli", cli_args)
+        return self.start_module(name, "drapecell.core.cli", cli_args, env)
 
-    def start_module(self, name: str, module: str, args: list[str]) -> Child:
+    def start_module(self, name: str, module: str, args: list[str], extra_env: dict[str, str] | None = None) -> Child:
         """``python -m module args…`` as a child process (e.g. the safety monitor skill)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = self.log_dir / f"{name}.log"
         handle = open(log, "w", encoding="utf-8")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(extra_env or {})}
         process = subprocess.Popen([sys.executable, "-m", module, *args], stdout=handle,
                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         handle.close()

@@ -162,15 +162,19 @@ class Runtime:
             T_flange_tcp = np.asarray(getattr(spec, "tcp_from_flange", np.eye(4)))
             contact = bool(getattr(spec, "contact", False))
         sources = list(safety.person_sources)
-        if safety.scripted_person is not None and "scripted" not in sources:
+        cameras = [d.name for d in cell.drivers if d.kind == "camera" and d.backend == "sim"]
+        person_by_camera = safety.scripted_person is not None and bool(cameras) and self.zenoh_config is None
+        if safety.scripted_person is not None and not person_by_camera and "scripted" not in sources:
             sources.append("scripted")
+        if person_by_camera and not sources:
+            sources = [f"camera:{name}" for name in cameras]
         config = {"cell": cell.id, "robot": cell.robot, "T_flange_tcp": T_flange_tcp.ravel().tolist(),
                   "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s,
                   "ssm": safety.ssm_overrides(), "person_sources": sources}
         path = record.write_json("safety_monitor.json", config)
         child = processes.start_module("safety-monitor", "drapecell.skills.safety_monitor", ["--config", str(path), *link])
         record.event("safety_started", pid=child.process.pid, person_sources=sources, contact_tool=contact)
-        if safety.scripted_person is not None:
+        if safety.scripted_person is not None and not person_by_camera:
             person = safety.scripted_person
             args = ["scripted-person", "--cell", cell.id, "--path-json", json.dumps(person.path), "--speed",
                     str(person.speed_m_s), "--start-after", str(person.start_after_s), "--dwell", str(person.dwell_s),
@@ -185,12 +189,36 @@ class Runtime:
         for driver in cell.drivers:
             args = ["driver", driver.kind, "--backend", driver.backend, "--name", driver.name, "--cell", cell.id, *link,
                     "--safety-timeout", str(recipe.model.safety.heartbeat_timeout_s)]
+            env = None
             if driver.kind == "cobot":
                 args += ["--robot", cell.robot]
                 if cell.initial_joints_deg is not None:
                     args += ["--initial-joints-deg", ",".join(str(v) for v in cell.initial_joints_deg)]
-            child = processes.start(f"{driver.kind}-{driver.name}", args)
+            if driver.kind == "camera" and driver.backend == "sim":
+                env = {"DRAPECELL_CAMERA_SCENE": str(self._camera_scene(recipe, record, driver.name))}
+            child = processes.start(f"{driver.kind}-{driver.name}", args, env)
             record.event("driver_started", kind=driver.kind, name=driver.name, backend=driver.backend, pid=child.process.pid)
+
+    def _camera_scene(self, recipe: Recipe, record: RunRecord, name: str) -> Path:
+        """The sim camera's scene for this recipe: its mould where the recipe puts it, the arm, and
+        the recipe's scripted person (walking from when the arm first moves), seen from the side."""
+        from .safety.scripted_person import timeline
+
+        model = recipe.model
+        centre = list(model.mould.pose.position) if model.mould is not None else [-0.75, 0.0, 0.0]
+        scene: dict[str, Any] = {
+            "mould": str(recipe.resolve(model.mould.mesh)) if model.mould is not None else "tray",
+            "mould_xyz": centre, "mould_rpy_deg": list(model.mould.pose.rpy_deg) if model.mould is not None else [0, 0, 0],
+            "camera_eye": [centre[0] - 0.4, centre[1] + 1.8, centre[2] + 1.8],
+            "camera_target": [centre[0] - 0.1, centre[1], centre[2] - 0.3],
+            "resolution_scale": 0.5, "fps": 15.0, "robot": model.cell.robot,
+            "robot_name": next(d.name for d in model.cell.drivers if d.kind == "cobot"),
+        }
+        person = model.safety.scripted_person
+        if person is not None:
+            scene["person"] = timeline(person.path, person.speed_m_s, person.start_after_s, person.dwell_s, person.leave)
+            scene["person_clock_from_motion"] = True
+        return record.write_json(f"camera_{name}_scene.json", scene)
 
     def _connect(self, recipe: Recipe, cell: Cell, processes: Processes, record: RunRecord) -> None:
         keys = [alive_key(cell.id, d.kind, d.name) for d in recipe.model.cell.drivers]

@@ -6,7 +6,6 @@ timed grid and arm motions, every one validated. Pure: no I/O; the skill calls i
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -28,13 +28,15 @@ class CellScene:
 
     mould: str = "tray"  # an example mould's name or a mesh path
     mould_xyz: tuple[float, float, float] = (-0.75, 0.0, 0.0)
+    mould_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     camera_eye: tuple[float, float, float] = (-0.75, -0.05, 1.1)
     camera_target: tuple[float, float, float] = (-0.75, 0.0, 0.0)
     resolution_scale: float = 1.0  # 1.0 = 848 × 480
     fps: float = 30.0
     robot: str | None = "ur10"  # render this arm from the cobot driver's state …
     robot_name: str = "arm"  # … on drapecell/<cell>/cobot/<robot_name>/state
-    person: list[list[float]] | None = None  # (t, x, y) waypoints of a scripted person, t from start
+    person: list[list[float]] | None = None  # (t, x, y) waypoints of a scripted person, t from start …
+    person_clock_from_motion: bool = False  # … or from the moment the arm first moves (recipe runs)
     person_reach: float = 0.5
     seed: int = 0
     extra: dict = field(default_factory=dict)
@@ -48,9 +50,9 @@ class CellScene:
             raise DrapecellError(f"{path}: not a usable camera scene: {exc}") from exc
 
     def T_world_mould(self) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, 3] = self.mould_xyz
-        return T
+        from ..robot import pose_from_xyz_rpy
+
+        return pose_from_xyz_rpy(list(self.mould_xyz), list(np.radians(self.mould_rpy_deg)))
 
     def mould_mesh(self):
         from ..geometry.mesh import load_mesh

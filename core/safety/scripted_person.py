@@ -48,6 +48,27 @@ def position_at(path: np.ndarray, speed: float, dwell_s: float, leave: bool, t: 
     return path[k] + u * (path[k + 1] - path[k])
 
 
+def timeline(path: list[list[float]], speed_m_s: float, start_after_s: float, dwell_s: float,
+             leave: bool) -> list[list[float]]:
+    """The same walk as (t, x, y) rows — for a camera that renders the person instead."""
+    points = np.asarray(path, dtype=float)[:, :2]
+    rows, t = [], 0.0
+    if start_after_s > 0:
+        rows.append([0.0, *points[0]])
+    t = start_after_s
+    rows.append([t, *points[0]])
+    for a, b in zip(points[:-1], points[1:]):
+        t += float(np.linalg.norm(b - a)) / speed_m_s
+        rows.append([t, *b])
+    if leave:
+        t += max(dwell_s, 1e-3)
+        rows.append([t, *points[-1]])
+        for a, b in zip(points[::-1][:-1], points[::-1][1:]):
+            t += float(np.linalg.norm(b - a)) / speed_m_s
+            rows.append([t, *b])
+    return rows
+
+
 def serve_scripted_person(bus: Bus, cell: str, path: list[list[float]], speed_m_s: float, start_after_s: float,
                           dwell_s: float, leave: bool, stop: threading.Event) -> None:
     waypoints = np.asarray(path, dtype=float)[:, :2]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 
 import numpy as np
 
@@ -36,6 +37,7 @@ class SimCamera:
 
             self.robot = load_robot(scene.robot)
         self._q: np.ndarray | None = None
+        self._moving_since: float | None = None  # monotonic time the arm first ran
         self._lock = threading.Lock()
 
     def on_cobot_state(self, _key: str, payload: bytes) -> None:
@@ -45,6 +47,8 @@ class SimCamera:
             return
         with self._lock:
             self._q = np.asarray(state.q, dtype=float)
+            if state.mode == "running" and self._moving_since is None:
+                self._moving_since = time.monotonic()
 
     def info(self) -> CameraInfo:
         r = self.renderer
@@ -61,7 +65,11 @@ class SimCamera:
         if self.robot is not None and q is not None and q.shape == (self.robot.dof,):
             moving.append(robot_mesh(self.robot, q))
         if self.person is not None:
-            moving.append(self.person.mesh(t))
+            t_person = t
+            if self.scene.person_clock_from_motion:  # the person's script starts when the arm does
+                since = self._moving_since
+                t_person = -1.0 if since is None else time.monotonic() - since
+            moving.append(self.person.mesh(t_person))
         frame = self.renderer.render(moving, t)
         r = self.renderer
         points = deproject(frame.depth, r.depth_intrinsics, r.depth_scale)

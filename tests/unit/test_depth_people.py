@@ -48,3 +48,17 @@ def test_finds_a_person_and_not_the_moving_arm(renderer):
     centre = found[0].mean(axis=0)
     assert np.linalg.norm(centre[:2] - truth_xy) < 0.3, (centre, truth_xy)
     assert found[0][:, 2].max() > 0.3  # a standing body, not a floor speck
+
+
+def test_the_cameras_person_walks_the_same_timeline_as_the_scripted_detectors():
+    from drapecell.core.safety.scripted_person import position_at, timeline
+
+    path = [[-4.0, -1.6], [-2.0, -1.2], [-0.9, -0.8]]
+    rows = np.asarray(timeline(path, 1.2, 1.0, 2.0, True))
+    person = ScriptedPerson(rows, floor_z=-0.75)
+    waypoints = np.asarray(path)
+    for t in np.linspace(0.0, rows[-1, 0], 40):
+        expected = position_at(waypoints, 1.2, 2.0, True, t - 1.0) if t >= 1.0 else waypoints[0]
+        if expected is None:
+            expected = waypoints[0]
+        assert np.allclose(person.position(t)[0], expected, atol=1e-9)
