@@ -169,6 +169,7 @@ def driver(
     safety_timeout: Annotated[Optional[float], typer.Option(help="stop when no heartbeat for this long [s]")] = None,
     rows: Annotated[Optional[int], typer.Option(help="grid tool: rows of cups (default 10)")] = None,
     cols: Annotated[Optional[int], typer.Option(help="grid tool: columns of cups (default 12)")] = None,
+    sim_speed: Annotated[int, typer.Option(min=1, max=20, help="sim backends: run this many times faster than real time")] = 1,
 ) -> None:
     """Run one driver process until SIGINT or SIGTERM (it stops its device first)."""
     from .bus import Bus
@@ -189,7 +190,7 @@ def driver(
         except ValueError as exc:
             raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
     options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout,
-                            rows=rows, cols=cols)
+                            rows=rows, cols=cols, sim_speed=sim_speed)
     # motion drivers sleep between short cycles and must never miss the heartbeat: real-time; a
     # camera renders or encodes for tens of ms a frame and would starve the others at that class
     scheduling = claim_realtime() if kind in REALTIME_KINDS else "normal priority (compute-heavy device)"

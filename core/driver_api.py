@@ -23,6 +23,7 @@ class DriverOptions:
     safety_timeout_s: float | None = None
     rows: int | None = None  # grid tools: cups along y (None: the backend's default)
     cols: int | None = None  # grid tools: cups along x
+    sim_speed: int = 1  # sim backends: simulated seconds per wall-clock second (control ticks per cycle)
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,7 @@ class CellSpec(Strict):
     drivers: list[DriverSpec] = Field(min_length=1)
     initial_joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="where the sim arm starts")
     tool: str | None = Field(default=None, description="the tool mounted on the arm: a tool plugin's name (drapecell plugins)")
+    sim_speed: int = Field(default=1, ge=1, le=20, description="simulated cell only: run the sim arm this many times faster than real time")
     poses: dict[str, PoseSpec] = Field(default_factory=dict)
 
     @field_validator("robot")

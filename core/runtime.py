@@ -191,7 +191,7 @@ class Runtime:
                     "--safety-timeout", str(recipe.model.safety.heartbeat_timeout_s)]
             env = None
             if driver.kind == "cobot":
-                args += ["--robot", cell.robot]
+                args += ["--robot", cell.robot, "--sim-speed", str(cell.sim_speed)]
                 if cell.initial_joints_deg is not None:
                     args += ["--initial-joints-deg", ",".join(str(v) for v in cell.initial_joints_deg)]
             if driver.kind == "camera" and driver.backend == "sim":
@@ -356,7 +356,8 @@ class Runtime:
             planned = [t for p in plans if p.device == driver.name for t in p.trajectories]
             if executed is not None or planned:
                 plot_joint_motion(record.dir / f"joints_{driver.name}.png", joint_names, planned, executed,
-                                  f"{recipe.model.name}: arm {driver.name!r} ({outcome.status})", 1.0 / COBOT_STATE_RATE_HZ)
+                                  f"{recipe.model.name}: arm {driver.name!r} ({outcome.status})",
+                                  (recipe.model.cell.sim_speed if self.zenoh_config is None else 1) / COBOT_STATE_RATE_HZ)
         record.write_json("summary.json", {
             "run_id": outcome.run_id, "status": outcome.status, "reason": outcome.reason,
             "recipe": str(recipe.path), "recipe_sha256": recipe.sha256,

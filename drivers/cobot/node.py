@@ -35,8 +35,12 @@ from . import acceptance
 
 class CobotNode:
     def __init__(self, bus: Bus, cell: str, name: str, arm, robot: RobotModel,
-                 *, safety_timeout_s: float = SAFETY_TIMEOUT_S, rate_hz: float = COBOT_CONTROL_RATE_HZ) -> None:
+                 *, safety_timeout_s: float = SAFETY_TIMEOUT_S, rate_hz: float = COBOT_CONTROL_RATE_HZ,
+                 sim_speed: int = 1) -> None:
         self.bus, self.cell, self.name, self.arm, self.robot = bus, cell, name, arm, robot
+        # a simulated arm may run faster than real time: this many control cycles per wall cycle
+        # (safety timing — heartbeat age, stale commands — stays in wall-clock time)
+        self.sim_speed = max(1, int(sim_speed))
         self.safety_timeout_s = safety_timeout_s
         self.cycle_s = 1.0 / rate_hz
         self._lock = threading.RLock()
@@ -226,7 +230,8 @@ class CobotNode:
             started = time.perf_counter()
             self.tick_lateness_s.append(started - next_at)
             with self._lock:
-                self._step()
+                for _ in range(self.sim_speed):
+                    self._step()
                 if tick % state_every == 0:
                     self._publish_state()
                 if tick % progress_every == 0 and self._active is not None:

@@ -101,7 +101,7 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
     except ValueError as exc:
         raise DrapecellError(f"--initial-joints-deg: {exc}") from exc
     timeout = options.safety_timeout_s if options.safety_timeout_s is not None else SAFETY_TIMEOUT_S
-    node = CobotNode(bus, options.cell, options.name, arm, model, safety_timeout_s=timeout)
+    node = CobotNode(bus, options.cell, options.name, arm, model, safety_timeout_s=timeout, sim_speed=options.sim_speed)
     node.start()
     try:
         stop.wait()

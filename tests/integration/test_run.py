@@ -122,3 +122,20 @@ def test_sigusr1_pauses_the_step_on_its_path_and_sigusr2_resumes_it(tmp_path):
     assert kinds.index("step_paused") < kinds.index("step_running")
     executed = np.load(run_dir / "executed_arm.npz")
     assert "paused" in set(executed["mode"].tolist())
+
+
+def test_a_faster_than_real_time_sim_runs_the_same_motion(tmp_path):
+    recipe = tmp_path / "fast.yaml"
+    recipe.write_text(DEMO.read_text().replace("  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n",
+                                               "  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n  sim_speed: 5\n"))
+    result = run_cli("run", str(recipe), "--runs-dir", str(tmp_path / "runs"), cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    run_dir = only_run_dir(tmp_path / "runs")
+    executed = np.load(run_dir / "executed_arm.npz")
+    planned = np.load(run_dir / "planned_step1.npz")
+    moving = executed["trajectory_id"] != ""
+    # five control cycles per state message period: about a fifth of the state messages of a 1× run
+    planned_s = sum(float(np.load(run_dir / f"planned_step{i}.npz")["q0"].shape[0]) * 0.002 for i in range(3))
+    assert moving.sum() < planned_s / 0.008 / 5 * 1.5
+    assert np.allclose(executed["q"][-1], np.radians([0, -90, 90, -90, -90, 0]), atol=2e-3)
+    assert planned["q0"].shape[0] > 100
