@@ -7,6 +7,10 @@ plausible hand-tool sizes); a cell with other tools registers its own specs the 
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.tools import (
     CombinedToolSpec,
@@ -37,13 +41,32 @@ def stamp() -> StampSpec:
                      tcp_from_flange=tcp_offset(0.14), limits=STAMP_LIMITS)
 
 
+FACE_TURN_RAD = math.radians(60.0)  # the combined tool's squeegee and roller faces, turned from the stamp's
+
+
+def turned(T_tcp: np.ndarray, angle_rad: float) -> np.ndarray:
+    """``T_tcp`` (a face's TCP in the flange frame) turned by ``angle_rad`` about the flange's y axis."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    R = np.eye(4)
+    R[0, 0], R[0, 2], R[2, 0], R[2, 2] = c, s, -s, c
+    return R @ T_tcp
+
+
 def combined() -> CombinedToolSpec:
-    """Three faces on one body, each on its own side of the flange axis."""
+    """Three faces on one body, pointing apart: the stamp along the flange axis, the squeegee and the
+    roller turned 60° to either side of it about the flange's y axis (a three-sided head like RWTH's).
+
+    With all faces along the flange axis the squeegee and roller stood 20 and 10 mm proud of the
+    stamp and entered a flat area whenever the stamp pressed it; turned apart, the face at work is
+    the lowest point of the head and the others stand well clear of the surface it works on.
+    """
     return CombinedToolSpec(
         "combined",
         faces=(
-            SqueegeeSpec("combined.squeegee", 0.03, 0.004, 0.001, tcp_from_flange=tcp_offset(0.17, 0.05), limits=CONTACT_LIMITS),
-            RollerSpec("combined.roller", 0.008, 0.025, tcp_from_flange=tcp_offset(0.16, -0.05), limits=CONTACT_LIMITS),
+            SqueegeeSpec("combined.squeegee", 0.03, 0.004, 0.001, tcp_from_flange=turned(tcp_offset(0.17), FACE_TURN_RAD),
+                         limits=CONTACT_LIMITS),
+            RollerSpec("combined.roller", 0.008, 0.025, tcp_from_flange=turned(tcp_offset(0.16), -FACE_TURN_RAD),
+                       limits=CONTACT_LIMITS),
             StampSpec("combined.stamp", 0.06, 0.05, 0.10, tcp_from_flange=tcp_offset(0.15), limits=STAMP_LIMITS),
         ),
     )

@@ -120,14 +120,31 @@ def test_stamp_rolloff_touches_each_line_point_with_the_face_arc_and_rolls_by_le
     assert np.allclose(T_axis[:, 2, 3], spec.rolloff_radius_m) and T_axis[-1, 0, 3] - T_axis[0, 0, 3] == pytest.approx(0.09)
 
 
-def test_body_check_finds_the_combined_tools_other_faces_in_a_flat_surface():
+@pytest.mark.parametrize("kind", ["squeegee", "roller", "stamp"])
+def test_each_combined_face_presses_a_flat_surface_with_the_other_faces_clear(kind):
     mould = MouldDistance(plane())
     tool = combined()
-    alone = body_clearance(face_geometry(stamp()), down([0, 0, -3e-4])[None], mould)
-    assert alone.ok
-    # the combined tool's squeegee and roller reach 20 and 10 mm beyond its stamp face (same orientation)
-    c = body_clearance(tool_geometry(tool, tool.face("stamp")), down([0, 0, -3e-4])[None], mould)
-    assert not c.ok and c.min_distance_m == pytest.approx(-0.02, abs=2e-3)
+    face = tool.face(kind)
+    geometry = tool_geometry(tool, face)
+    # the other faces are in the body, placed by their own flange poses
+    assert len(geometry.body) > len(face_geometry(face).body)
+    assert body_clearance(geometry, down([0, 0, -3e-4])[None], mould).ok
+    own = len(face_geometry(face).points)
+    others = geometry.points[own:] @ down([0, 0, -3e-4])[:3, :3].T + down([0, 0, -3e-4])[:3, 3]
+    assert others[:, 2].min() > 0.02  # the other faces stand well above the surface
+    # tipping the head 60° about the flange y axis turns a neighbouring face down; lowered onto the
+    # surface, the check finds that face in it
+    turn = np.eye(4)
+    turn[:3, :3] = np.array([[0.5, 0, math.sqrt(3) / 2], [0, 1, 0], [-math.sqrt(3) / 2, 0, 0.5]])
+    for t in (turn, np.linalg.inv(turn)):
+        tipped = down([0, 0, 0.0]) @ np.linalg.inv(face.tcp_from_flange) @ t @ face.tcp_from_flange
+        c = body_clearance(geometry, tipped[None], mould)
+        if c.min_distance_m < 0.05:  # this turn brought a face down (the other turns it up)
+            tipped[2, 3] -= c.min_distance_m + 0.001
+            assert not body_clearance(geometry, tipped[None], mould).ok
+            break
+    else:
+        pytest.fail("no turn of the head brought another face down")
 
 
 def test_roller_plan_on_the_omega_stringer_presses_into_the_fillet_and_covers_it(tmp_path):
