@@ -54,6 +54,7 @@ class Cell:
         self._heartbeat: SafetyState | None = None
         self._heartbeat_at: float | None = None
         self._cobots: dict[str, CobotProxy] = {}
+        self._grids: dict[str, object] = {}  # core.cell_grid.GridProxy by name
         self.safety_listeners: list[Callable[[SafetyState], None]] = []
         self._handles = [
             bus.watch_alive(alive_prefix(cell_id), self._on_alive),
@@ -134,14 +135,16 @@ class Cell:
 
     def grid(self, name: str):
         """The proxy of grid-tool driver ``name`` (``core.cell_grid.GridProxy``)."""
-        from .cell_grid import grid_proxy
+        if name not in self._grids:
+            from .cell_grid import GridProxy
 
-        return grid_proxy(self, name)
+            self._grids[name] = GridProxy(self, name)
+        return self._grids[name]
 
     def stop_all(self, reason: str) -> list[str]:
-        """Send ``stop`` to every known arm; returns the ones that did not acknowledge."""
+        """Send ``stop`` to every known arm and grid tool; returns the ones that did not acknowledge."""
         failed = []
-        for proxy in self._cobots.values():
+        for proxy in [*self._cobots.values(), *self._grids.values()]:
             try:
                 proxy.stop(reason)
             except DriverError as exc:
@@ -149,7 +152,7 @@ class Cell:
         return failed
 
     def close(self) -> None:
-        for proxy in self._cobots.values():
+        for proxy in [*self._cobots.values(), *self._grids.values()]:
             proxy.close()
         for handle in self._handles:
             handle.close()

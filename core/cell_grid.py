@@ -162,11 +162,3 @@ def grid_message(trajectory_id: str, rows: int, cols: int, dt: float, stroke: np
         start_at=start_at,
     )
 
-
-def grid_proxy(cell, name: str) -> GridProxy:
-    """The cell's proxy for grid ``name`` (created once; closed when the cell closes)."""
-    proxies = cell.__dict__.setdefault("_grids", {})
-    if name not in proxies:
-        proxies[name] = GridProxy(cell, name)
-        cell._handles.append(proxies[name])  # Cell.close() closes every handle
-    return proxies[name]

@@ -228,6 +228,8 @@ class Runtime:
         cell.wait_alive(keys, self.connect_timeout_s, processes.first_dead)
         cell.wait_safety(timeout_s=5.0)
         for driver in recipe.model.cell.drivers:
+            if driver.kind == "grid":
+                cell.grid(driver.name)  # known to the cell, so a stop reaches it too
             if driver.kind == "cobot":
                 arm = cell.cobot(driver.name)
                 arm.add_state_listener(record.state_listener(driver.name))
