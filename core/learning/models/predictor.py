@@ -1,0 +1,116 @@
+"""The motion predictor: per-frame features, FlowNet3D-style flow embedding over a pairwise tree of
+the last 4 frames, a refinement head giving an M × 3 motion [m] for every point of the last frame,
+and autoregressive rollout for longer horizons (RWTH section 3.2, Deng & Zakhor's structure).
+
+The head's last layer is zero-initialised, so an untrained model predicts zero motion: it starts
+exactly at the identity baseline, which the paper's models never beat (their Table 2).
+With ``mould=True`` (the paper's "M" variants) the mould's CAD cloud is a fifth, static input,
+embedded against the last frame like another frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from .common import gather, knn, mlp
+from .extractors import EXTRACTORS
+
+FRAMES = 4
+
+
+class FlowEmbedding(nn.Module):
+    """FlowNet3D flow embedding: for each point i of the later frame, its k neighbours j in the earlier
+    frame — looked up in feature space (Deng & Zakhor, k = 24) — give act(W₁f_i + W₂g_j + W₃(x_j − x_i));
+    max over j, then an MLP. The first layer is linear, so each point is projected once."""
+
+    def __init__(self, c_a: int, c_b: int, out: int, k: int = 24) -> None:
+        super().__init__()
+        self.k = k
+        self.w_b = nn.Linear(c_b, out)
+        self.w_a = nn.Linear(c_a, out, bias=False)
+        self.w_x = nn.Linear(3, out, bias=False)
+        self.act = nn.LeakyReLU(0.2)
+        self.post = mlp([out, out])
+
+    def forward(self, xyz_a: torch.Tensor, f_a: torch.Tensor, xyz_b: torch.Tensor, f_b: torch.Tensor) -> torch.Tensor:
+        """Earlier frame a, later frame b → B × N_b × out at b's points."""
+        idx = knn(f_b, f_a, self.k) if f_a.shape[-1] == f_b.shape[-1] else knn(xyz_b, xyz_a, self.k)
+        pa = self.w_a(f_a) + self.w_x(xyz_a)
+        return self.post(self.act(self.w_b(f_b) - self.w_x(xyz_b) + gather(pa, idx).amax(dim=2)))
+
+
+@dataclass
+class ModelConfig:
+    extractor: str = "edgeconv"  # edgeconv | pointnet2 | convpoint
+    mould: bool = False  # the "M" variant: the mould's CAD cloud as an extra input
+    width: int = 64
+    k: int = 16
+    k_flow: int = 24
+    motion_scale_m: float = 0.01  # the head's output unit: 1 cm, so its outputs are order one
+
+    @property
+    def name(self) -> str:
+        return self.extractor + ("-M" if self.mould else "")
+
+
+class MotionPredictor(nn.Module):
+    """4 frames B × 4 × N × 6 (XYZ [m] + RGB) (+ mould B × K × 6) → motion B × N × 3 [m] of frame 3's points."""
+
+    def __init__(self, cfg: ModelConfig = ModelConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        w = cfg.width
+        self.extract = EXTRACTORS[cfg.extractor](3, out=w, k=cfg.k)
+        self.flow01 = FlowEmbedding(w, w, w, cfg.k_flow)
+        self.flow23 = FlowEmbedding(w, w, w, cfg.k_flow)
+        self.flow_top = FlowEmbedding(w, w, w, cfg.k_flow)
+        self.flow_mould = FlowEmbedding(w, w, w, cfg.k_flow) if cfg.mould else None
+        head_in = 3 * w + (w if cfg.mould else 0) + 3
+        self.head = mlp([head_in, 128, 64], last_act=True)
+        self.last = nn.Linear(64, 3)
+        nn.init.zeros_(self.last.weight)
+        nn.init.zeros_(self.last.bias)
+
+    def forward(self, frames: torch.Tensor, mould: torch.Tensor | None = None) -> torch.Tensor:
+        if frames.shape[1] != FRAMES:
+            raise ValueError(f"the predictor takes {FRAMES} frames, got {frames.shape[1]}")
+        xyz = [frames[:, t, :, :3] for t in range(FRAMES)]
+        # One extractor for all frames (shared weights): a batch of 4B clouds.
+        b, _, n, c = frames.shape
+        feats = self.extract(frames[..., :3].reshape(b * FRAMES, n, 3), frames[..., 3:].reshape(b * FRAMES, n, c - 3))
+        f = list(feats.reshape(b, FRAMES, n, -1).unbind(1))
+        e01 = self.flow01(xyz[0], f[0], xyz[1], f[1])
+        e23 = self.flow23(xyz[2], f[2], xyz[3], f[3])
+        top = self.flow_top(xyz[1], e01, xyz[3], e23)
+        parts = [f[3], e23, top, xyz[3]]
+        if self.flow_mould is not None:
+            if mould is None:
+                raise ValueError(f"{self.cfg.name} needs the mould's CAD cloud")
+            fm = self.extract(mould[..., :3], mould[..., 3:])
+            parts.insert(3, self.flow_mould(mould[..., :3], fm, xyz[3], f[3]))
+        return self.cfg.motion_scale_m * self.last(self.head(torch.cat(parts, -1)))
+
+
+def rollout(model: nn.Module, frames: torch.Tensor, horizon: int, mould: torch.Tensor | None = None) -> list[torch.Tensor]:
+    """Autoregressive prediction: move the last frame's points by the predicted motion, append the
+    result as the newest frame, repeat. Returns ``horizon`` clouds B × N × 6; point i of each is the
+    same physical point as point i of the last input frame (for end-point errors)."""
+    window, out = frames, []
+    for _ in range(horizon):
+        nxt = window[:, -1].clone()
+        nxt[..., :3] = nxt[..., :3] + model(window, mould)
+        out.append(nxt)
+        window = torch.cat([window[:, 1:], nxt.unsqueeze(1)], 1)
+    return out
+
+
+def build_model(cfg: ModelConfig, seed: int = 0) -> MotionPredictor:
+    torch.manual_seed(seed)
+    return MotionPredictor(cfg)
+
+
+def config_dict(cfg: ModelConfig) -> dict:
+    return asdict(cfg)
