@@ -34,8 +34,8 @@ class Outcome:
     total: int = 0
 
 
-def to_message(traj: Trajectory) -> JointTrajectory:
-    return JointTrajectory(
+def to_message(traj: Trajectory, start_at: float | None = None) -> JointTrajectory:
+    return JointTrajectory(start_at=start_at,
         id=traj.id, joint_names=list(traj.joint_names), dt=traj.dt,
         q=traj.q.tolist(), dq=traj.dq.tolist(), ddq=traj.ddq.tolist(),
         max_dq=traj.limits.max_velocity.tolist(), max_ddq=traj.limits.max_acceleration.tolist(),
@@ -236,10 +236,12 @@ class CobotProxy:
     def reset(self) -> None:
         self._command("reset")
 
-    def execute(self, traj: Trajectory, control: Control, on_status: Callable[[Status], None] = lambda s: None) -> Outcome:
-        """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused."""
+    def execute(self, traj: Trajectory, control: Control, on_status: Callable[[Status], None] = lambda s: None,
+                start_at: float | None = None) -> Outcome:
+        """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
+        With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""
         try:
-            ack = self.cell.bus.command(self._key("execute"), to_message(traj), COMMAND_ACK_TIMEOUT_S)
+            ack = self.cell.bus.command(self._key("execute"), to_message(traj, start_at), COMMAND_ACK_TIMEOUT_S)
         except Exception as exc:
             raise DriverError(self.cell.lost() or f"cobot {self.name!r} execute: {exc}") from exc
         if not ack.accepted:

@@ -96,6 +96,8 @@ class JointTrajectory(Message):
     max_ddq: list[float] = Field(description="acceleration limits it was planned for [rad/s²]")
     max_dddq: list[float] = Field(description="jerk limits it was planned for [rad/s³]")
     actions: list[ToolAction] = Field(default_factory=list)
+    start_at: float | None = Field(default=None, description="UNIX time [s] to start at (null: at once), so "
+                                   "several devices can start together")
 
 
 class CobotState(Message):

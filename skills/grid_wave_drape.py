@@ -26,11 +26,10 @@ from drapecell.core.draping.planner import DrapeDesign, DrapeRequest, design_dra
 from drapecell.core.draping.quality import assess
 from drapecell.core.draping.surface import MeshSurface
 from drapecell.core.draping.tool_kinematics import CupLayout, cup_positions
-from drapecell.core.errors import DriverError, PlanningError
+from drapecell.core.errors import PlanningError
 from drapecell.core.hookspecs import hookimpl
-from drapecell.core.robot import RobotModel, pose_from_xyz_rpy
+from drapecell.core.robot import RobotModel
 from drapecell.core.skill import Control, Params, Plan, PlanContext, Status, StepResult
-from drapecell.core.units import deg_to_rad
 
 START_LEAD_S = 0.2  # the grid starts this long after its trajectory is sent; the arm's goes at that instant
 
@@ -153,8 +152,7 @@ class GridWaveDrapeSkill:
         results: dict[str, Any] = {}
         follower = threading.Thread(target=lambda: results.setdefault("grid", grid.follow(first.id, control)), daemon=True)
         follower.start()
-        time.sleep(max(0.0, first.start_at - time.time()))
-        outcome = arm.execute(design.arm[0], control, control.status_listener)
+        outcome = arm.execute(design.arm[0], control, control.status_listener, start_at=first.start_at)
         follower.join()
         for o in (outcome, results["grid"]):
             if o.status is not Status.SUCCEEDED:

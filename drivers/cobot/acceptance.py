@@ -12,6 +12,7 @@ import numpy as np
 
 from drapecell.core.limits import (
     COMMAND_STALE_S,
+    START_AT_HORIZON_S,
     START_POSITION_TOLERANCE_RAD,
     START_VELOCITY_TOLERANCE_RAD_S,
     JointLimits,
@@ -40,6 +41,10 @@ def check(message: JointTrajectory, arm_limits: JointLimits, q_now: np.ndarray, 
     age = now - message.t
     if not np.isfinite(message.t) or age > COMMAND_STALE_S:
         return f"stale: sent {age:.2f} s ago (limit {COMMAND_STALE_S:.1f} s)", None
+    if message.start_at is not None:
+        ahead = message.start_at - now
+        if not np.isfinite(message.start_at) or ahead > START_AT_HORIZON_S or ahead < -COMMAND_STALE_S:
+            return f"start_at is {ahead:.2f} s from now (allowed: -{COMMAND_STALE_S:.1f} to {START_AT_HORIZON_S:.1f} s)", None
     if tuple(message.joint_names) != tuple(arm_limits.names):
         return f"joint_names {message.joint_names} do not match this arm's {list(arm_limits.names)}", None
     dof = len(arm_limits.names)

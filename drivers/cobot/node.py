@@ -48,6 +48,7 @@ class CobotNode:
         self._latched_by_command = False  # a stop command discards the trajectory; a safety stop holds it
         self._pause_requested = False
         self._active: Trajectory | None = None
+        self._start_at: float | None = None  # UNIX time the active trajectory starts (None: at once)
         self._clock: PathClock | None = None
         self._paused_reported = False
         q, _ = arm.read()
@@ -146,6 +147,7 @@ class CobotNode:
             limits = clock_limits(np.max(np.abs(traj.dq), axis=0), traj.limits.max_acceleration, traj.limits.max_jerk)
             self._clock = PathClock(traj.dt, limits, rate=self._heartbeat.speed_scale)
             self._active = traj
+            self._start_at = message.start_at
             self._pause_requested = False
             self._paused_reported = False
             self._publish_progress("running")
@@ -254,6 +256,9 @@ class CobotNode:
             self.arm.servo(self._hold, np.zeros_like(self._hold), np.zeros_like(self._hold))
             return
         traj, clock = self._active, self._clock
+        if self._start_at is not None and time.time() < self._start_at and not self._latched:
+            self.arm.servo(traj.q[0], np.zeros_like(self._hold), np.zeros_like(self._hold))  # waiting for the common start
+            return
         halt = bool(self._latched) or self._pause_requested or bool(self.arm.fault)
         scale = 0.0 if halt or self._heartbeat is None else self._heartbeat.speed_scale
         clock.tick(scale)

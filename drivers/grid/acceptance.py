@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drapecell.core.limits import (
-    COMMAND_STALE_S, GRID_START_AT_HORIZON_S, GRID_START_TOLERANCE_M, GRID_START_VELOCITY_TOLERANCE_M_S,
+    COMMAND_STALE_S, START_AT_HORIZON_S, GRID_START_TOLERANCE_M, GRID_START_VELOCITY_TOLERANCE_M_S,
 )
 from drapecell.core.messages import GridTrajectory
 
@@ -69,8 +69,8 @@ def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: 
         return f"rows × cols {message.rows} × {message.cols} do not match this grid's {model.rows} × {model.cols}", None
     if message.start_at is not None:
         ahead = message.start_at - now
-        if not np.isfinite(message.start_at) or ahead > GRID_START_AT_HORIZON_S or ahead < -COMMAND_STALE_S:
-            return f"start_at is {ahead:.2f} s from now (allowed: -{COMMAND_STALE_S:.1f} to {GRID_START_AT_HORIZON_S:.1f} s)", None
+        if not np.isfinite(message.start_at) or ahead > START_AT_HORIZON_S or ahead < -COMMAND_STALE_S:
+            return f"start_at is {ahead:.2f} s from now (allowed: -{COMMAND_STALE_S:.1f} to {START_AT_HORIZON_S:.1f} s)", None
     if not (np.isfinite(message.dt) and message.dt > 0):
         return f"dt must be a positive number of seconds, got {message.dt}", None
     n = model.size

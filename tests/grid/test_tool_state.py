@@ -4,7 +4,6 @@ clean scans, degrading gracefully (no cup lost, errors growing with the noise) o
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from drapecell.core.perception.grid_state import Camera, errors, estimate_cups, random_tool_state, simulate_scan
 from drapecell.core.tools import SuctionGridSpec

@@ -125,7 +125,8 @@ def test_missing_heartbeat_stops_a_moving_arm_smoothly_and_latches(sim_arm):
     # jerk-limited ramp: velocity changes at most by the stop's acceleration budget per state period
     during = [s for s in watch.states if s.seq >= stopping.seq - 1 and s.seq <= stopped.seq]
     dq0 = np.array([s.dq[0] for s in during])
-    assert np.max(np.abs(np.diff(dq0))) < ROBOT.limits.max_acceleration[0] * 2.0 * 0.008 + 1e-6
+    periods = np.diff([s.seq for s in during])  # a state message lost under load spans two periods
+    assert np.max(np.abs(np.diff(dq0)) / periods) < ROBOT.limits.max_acceleration[0] * 2.0 * 0.008 + 1e-6
     # the stop latches: a reset is refused while the heartbeat is still missing …
     ack = cell.bus.command(device_key("sim", "cobot", "arm", "reset"), Command())
     assert not ack.accepted and "cause persists" in ack.reason

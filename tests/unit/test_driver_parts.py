@@ -108,3 +108,12 @@ def test_acceptance_of_a_good_trajectory_and_reasons_for_bad_ones():
     assert "no tool 'gripper'" in acceptance.check(with_action, ROBOT.limits, HOME, np.zeros(6))[0]
     bad_dt = message.model_copy(update={"dt": 0.0})
     assert "dt must be a positive" in acceptance.check(bad_dt, ROBOT.limits, HOME, np.zeros(6))[0]
+
+
+def test_start_at_is_accepted_within_its_window_only():
+    traj = rest_to_rest(HOME, HOME + 0.2, ROBOT.limits.scaled(0.5), 0.002)
+    now = time.time()
+    ok = to_message(traj, start_at=now + 1.0)
+    assert acceptance.check(ok, ROBOT.limits, HOME, np.zeros(6), now=now)[0] == ""
+    far = to_message(traj, start_at=now + 60.0)
+    assert "start_at is 60.00 s from now" in acceptance.check(far, ROBOT.limits, HOME, np.zeros(6), now=now)[0]
