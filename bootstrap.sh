@@ -19,8 +19,12 @@ if [ ! -x .venv/bin/python ]; then
     "$PYTHON" -m venv .venv
     .venv/bin/python -m pip install -q --upgrade pip
 fi
-echo "bootstrap: installing drapecell and its pinned dependencies into .venv"
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]" 2>&1 | grep -v -E "^WARNING: Location 'file:" || true
+echo "bootstrap: installing drapecell and its pinned dependencies into .venv (log: .venv/bootstrap-pip.log)"
+if ! .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]" > .venv/bootstrap-pip.log 2>&1; then
+    tail -n 30 .venv/bootstrap-pip.log >&2
+    echo "bootstrap: pip install failed; the whole log is .venv/bootstrap-pip.log" >&2
+    exit 1
+fi
 .venv/bin/python -c "import drapecell.core, open3d, placo, ruckig, zenoh, torch" \
     || { echo "bootstrap: the environment does not import; see the messages above" >&2; exit 1; }
 echo "bootstrap: ready (.venv)"
