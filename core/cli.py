@@ -247,3 +247,11 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+# --- learning (issue 7): dataset build / train / evaluate; the commands live in core/learning/cli.py ---
+from .learning.cli import dataset_app, evaluate_command, train_command  # noqa: E402
+
+app.add_typer(dataset_app, name="dataset")
+app.command("train")(user_errors(train_command))
+app.command("evaluate")(user_errors(evaluate_command))

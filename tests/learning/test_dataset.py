@@ -5,9 +5,14 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-
 from drapecell.core.learning.augment import AugmentParams
-from drapecell.core.learning.dataset import BuildConfig, build_dataset, load_recordings, mould_clouds, split_of
+from drapecell.core.learning.dataset import (
+    BuildConfig,
+    build_dataset,
+    load_recordings,
+    mould_clouds,
+    split_of,
+)
 
 
 @pytest.fixture(scope="module")

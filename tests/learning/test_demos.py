@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from drapecell.core.learning.demos import (
-    EXPERT_TOOL, FPS, Surface, default_tools, load_mould, mould_features, plan_demonstration,
+    EXPERT_TOOL,
+    FPS,
+    Surface,
+    default_tools,
+    load_mould,
+    mould_features,
+    plan_demonstration,
 )
 
 

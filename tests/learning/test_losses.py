@@ -6,7 +6,6 @@ import itertools
 
 import numpy as np
 import torch
-
 from drapecell.core.learning.losses import chamfer, emd_exact, emd_subset, motion_loss
 
 

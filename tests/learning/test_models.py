@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-
 from drapecell.core.learning.losses import chamfer, motion_loss
 from drapecell.core.learning.models import ModelConfig, build_model, rollout
 
@@ -75,4 +74,5 @@ def test_one_training_step_reduces_the_loss_on_a_fixed_batch():
     opt.step()
     after = loss()
     assert after.item() < before.item()
-    assert float(chamfer(frames[:, -1, :, :3] + model(frames), target).mean()) < float(chamfer(frames[:, -1, :, :3], target).mean())
+    with torch.no_grad():
+        assert chamfer(frames[:, -1, :, :3] + model(frames), target).mean() < chamfer(frames[:, -1, :, :3], target).mean()

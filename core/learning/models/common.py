@@ -6,6 +6,8 @@ autograd only sees the gathers (FIELD_NOTES "Learning": the cheap way on 2 cores
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import torch
 
 
@@ -42,7 +44,7 @@ def farthest_points(xyz: torch.Tensor, m: int) -> torch.Tensor:
 def mlp(sizes: list[int], last_act: bool = True) -> torch.nn.Sequential:
     """Point-wise MLP (Linear + LeakyReLU), GroupNorm-free so a batch of one behaves like any other."""
     layers: list[torch.nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+    for i, (a, b) in enumerate(pairwise(sizes)):
         layers.append(torch.nn.Linear(a, b))
         if last_act or i < len(sizes) - 2:
             layers.append(torch.nn.LeakyReLU(0.2))

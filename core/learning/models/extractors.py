@@ -6,6 +6,8 @@ permutation-equivariant: reordering a frame's points reorders its outputs the sa
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import torch
 from torch import nn
 
@@ -40,7 +42,7 @@ class EdgeConvNet(nn.Module):
     def __init__(self, c_in: int, widths: tuple[int, ...] = (32, 64), out: int = 64, k: int = 16) -> None:
         super().__init__()
         sizes = (c_in + 3,) + widths
-        self.layers = nn.ModuleList(EdgeConv(a, b, k) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.layers = nn.ModuleList(EdgeConv(a, b, k) for a, b in pairwise(sizes))
         self.out = mlp([sum(widths), out])
         self.out_dim = out
 
@@ -124,7 +126,7 @@ class ConvPointNet(nn.Module):
     def __init__(self, c_in: int, widths: tuple[int, ...] = (32, 64), out: int = 64, k: int = 16) -> None:
         super().__init__()
         sizes = (c_in + 3,) + widths
-        self.layers = nn.ModuleList(ConvPointLayer(a, b, k=k, seed=i) for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])))
+        self.layers = nn.ModuleList(ConvPointLayer(a, b, k=k, seed=i) for i, (a, b) in enumerate(pairwise(sizes)))
         self.out = mlp([sum(widths), out])
         self.out_dim = out
 

@@ -59,9 +59,9 @@ class ModelConfig:
 class MotionPredictor(nn.Module):
     """4 frames B × 4 × N × 6 (XYZ [m] + RGB) (+ mould B × K × 6) → motion B × N × 3 [m] of frame 3's points."""
 
-    def __init__(self, cfg: ModelConfig = ModelConfig()) -> None:
+    def __init__(self, cfg: ModelConfig | None = None) -> None:
         super().__init__()
-        self.cfg = cfg
+        self.cfg = cfg = cfg or ModelConfig()
         w = cfg.width
         self.extract = EXTRACTORS[cfg.extractor](3, out=w, k=cfg.k)
         self.flow01 = FlowEmbedding(w, w, w, cfg.k_flow)

@@ -1,0 +1,141 @@
+"""Evaluation on the held-out mould, per horizon: Chamfer and EMD of each model's rollout against
+the recorded frame, beside the identity and constant-velocity baselines and the resampling floor,
+and the tool points' end-point error from the simulator's correspondences.
+
+Methods (each predicts where frame t's points are at t + h):
+- identity: nothing moves (the paper's Table 2 best).
+- constant velocity: each point's displacement from its nearest neighbour in frame t − 1, times h
+  (no correspondences exist between independently sampled frames, so the nearest one stands in).
+- oracle (floor): the tool's points moved by the true tool motion, the rest still: a perfect
+  predictor; its CD/EMD to frame t + h is what independent resampling and occlusion alone cost.
+- each model: autoregressive rollout (``models.rollout``).
+CD and EMD are in mm² (the losses' m² × 10⁶), end-point error (EPE) in mm, means over windows.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .dataset import load_recordings, mould_clouds
+from .losses import chamfer, emd_exact
+from .models import MotionPredictor, rollout
+from .windows import Window, cut, window_starts
+
+HORIZONS = (1, 5, 10)
+MM2 = 1e6
+
+
+@dataclass
+class EvalConfig:
+    horizons: tuple[int, ...] = HORIZONS
+    stride: int = 4  # frames between window starts
+    split: str = "heldout"
+    batch: int = 8
+
+
+@dataclass
+class EvalResult:
+    windows: int
+    # metric → method → horizon → value
+    cd_mm2: dict[str, dict[int, float]] = field(default_factory=dict)
+    emd_mm2: dict[str, dict[int, float]] = field(default_factory=dict)
+    epe_mm: dict[str, dict[int, float]] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def constant_velocity(frames: torch.Tensor, horizon: int) -> list[torch.Tensor]:
+    """B × 4 × N × 6 → per h, frame t's xyz + h · (x_t − nearest point of frame t − 1)."""
+    last, prev = frames[:, -1, :, :3], frames[:, -2, :, :3]
+    idx = torch.cdist(last, prev).argmin(-1)
+    v = last - torch.gather(prev, 1, idx.unsqueeze(-1).expand(-1, -1, 3))
+    return [last + h * v for h in range(1, horizon + 1)]
+
+
+def _predictions(ws: list[Window], models: dict[str, MotionPredictor], moulds: dict[str, np.ndarray], horizon: int):
+    frames = torch.from_numpy(np.stack([w.frames for w in ws]))
+    last = frames[:, -1, :, :3]
+    oracle = torch.from_numpy(np.stack([w.tool_future for w in ws]))
+    preds = {"identity": [last] * horizon, "constant velocity": constant_velocity(frames, horizon),
+             "oracle (floor)": list(oracle.unbind(1))}
+    with torch.no_grad():
+        for name, model in models.items():
+            cad = torch.from_numpy(np.stack([moulds[w.mould] for w in ws])) if model.cfg.mould else None
+            preds[name] = [p[..., :3] for p in rollout(model, frames, horizon, cad)]
+    return preds, oracle
+
+
+def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalConfig | None = None,
+             progress: Callable[[int, int], None] = lambda done, total: None) -> EvalResult:
+    cfg = cfg or EvalConfig()
+    started = time.perf_counter()
+    recs = load_recordings(dataset, (cfg.split,))
+    if not recs:
+        raise ValueError(f"{dataset} has no '{cfg.split}' recordings")
+    moulds = mould_clouds(dataset)
+    H = max(cfg.horizons)
+    windows = [cut(r, t, H) for r in recs for t in window_starts(len(r.points), H, cfg.stride)]
+    sums: dict[str, dict[str, dict[int, float]]] = {"cd": {}, "emd": {}, "epe": {}}
+    for i in range(0, len(windows), cfg.batch):
+        ws = windows[i:i + cfg.batch]
+        preds, oracle = _predictions(ws, models, moulds, H)
+        tool = torch.from_numpy(np.stack([w.tool for w in ws]))
+        for h in cfg.horizons:
+            target = torch.from_numpy(np.stack([w.future[h - 1, :, :3] for w in ws]))
+            for name, p in preds.items():
+                p_h = p[h - 1]
+                err = (p_h - oracle[:, h - 1]).norm(dim=-1)
+                # per window: mean over its tool points (windows without tool points count 0 tool points)
+                n_tool = tool.sum(-1).clamp(min=1)
+                epe = ((err * tool).sum(-1) / n_tool)[tool.any(-1)]
+                for key, val in (("cd", chamfer(p_h, target).sum()), ("emd", emd_exact(p_h, target).sum()),
+                                 ("epe", epe.sum())):
+                    sums[key].setdefault(name, {}).setdefault(h, 0.0)
+                    sums[key][name][h] += float(val)
+        progress(min(i + cfg.batch, len(windows)), len(windows))
+    n = len(windows)
+    n_tool = sum(int(w.tool.any()) for w in windows)
+    res = EvalResult(n, seconds=0.0)
+    res.cd_mm2 = {m: {h: v / n * MM2 for h, v in d.items()} for m, d in sums["cd"].items()}
+    res.emd_mm2 = {m: {h: v / n * MM2 for h, v in d.items()} for m, d in sums["emd"].items()}
+    res.epe_mm = {m: {h: v / max(n_tool, 1) * 1e3 for h, v in d.items()} for m, d in sums["epe"].items()}
+    res.seconds = time.perf_counter() - started
+    return res
+
+
+def markdown(res: EvalResult, title: str = "Held-out mould") -> str:
+    hs = sorted(next(iter(res.cd_mm2.values())))
+    head = "| method | " + " | ".join(f"CD h={h} [mm²]" for h in hs) + " | " + " | ".join(
+        f"EMD h={h} [mm²]" for h in hs) + " | " + " | ".join(f"tool EPE h={h} [mm]" for h in hs) + " |"
+    rows = [f"### {title} ({res.windows} windows)", "", head, "|" + "---|" * (1 + 3 * len(hs))]
+    for m in res.cd_mm2:
+        cells = [f"{res.cd_mm2[m][h]:.2f}" for h in hs] + [f"{res.emd_mm2[m][h]:.2f}" for h in hs] + [
+            f"{res.epe_mm[m][h]:.2f}" for h in hs]
+        rows.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def plot(res: EvalResult, path: str | Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for ax, (metric, unit, data) in zip(axes, (("Chamfer", "mm²", res.cd_mm2), ("EMD", "mm²", res.emd_mm2),
+                                              ("tool end-point error", "mm", res.epe_mm))):
+        for m, d in data.items():
+            hs = sorted(d)
+            ax.plot(hs, [d[h] for h in hs], marker="o", label=m, linestyle="--" if m == "oracle (floor)" else "-")
+        ax.set_xlabel("horizon [frames, 30 fps]")
+        ax.set_ylabel(f"{metric} [{unit}]")
+        ax.set_title(metric)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
