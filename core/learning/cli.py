@@ -17,7 +17,14 @@ dataset_app = typer.Typer(no_args_is_help=True, help="The learning dataset (RWTH
 
 
 def _bar(description: str):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     return Progress(TextColumn(description), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
                     TimeElapsedColumn(), TimeRemainingColumn())
@@ -44,7 +51,10 @@ def train_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] 
                   out: Annotated[Path, typer.Option(help="checkpoint to write")] = Path("runs/learning/edgeconv.pt"),
                   extractor: Annotated[str, typer.Option(help="edgeconv | pointnet2 | convpoint")] = "edgeconv",
                   mould: Annotated[bool, typer.Option(help="the 'M' variant: the mould's CAD cloud as input")] = False,
-                  steps: int = 150, batch: int = 4, lr: float = 1e-3, seed: int = 0, threads: int = 1) -> None:
+                  steps: int = 150, batch: int = 4, lr: float = 1e-3, seed: int = 0, threads: int = 1,
+                  correspondence: Annotated[float, typer.Option(
+                      help="weight of a per-point loss on the simulator's true tool motion (0: the paper's loss)")] = 0.0,
+                  ) -> None:
     """Train a motion predictor (one-step-ahead, α·CD + β·EMD); default about 2 min on 2 cores."""
     import torch
 
@@ -55,7 +65,8 @@ def train_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] 
     if extractor not in EXTRACTORS:
         raise typer.BadParameter(f"extractor must be one of {sorted(EXTRACTORS)}, got {extractor!r}")
     torch.set_num_threads(threads)
-    cfg = TrainConfig(ModelConfig(extractor, mould), steps=steps, batch=batch, lr=lr, seed=seed)
+    cfg = TrainConfig(ModelConfig(extractor, mould), steps=steps, batch=batch, lr=lr, seed=seed,
+                      correspondence=correspondence)
     with _bar("training") as bar:
         task = bar.add_task("", total=steps)
         report = train(dataset, out, cfg, lambda s, t, loss: bar.update(task, completed=s, description=f"loss {loss:.3g} m²"))

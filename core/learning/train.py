@@ -35,6 +35,9 @@ class TrainConfig:
     weight_decay: float = 1e-4
     alpha: float = 1.0  # Chamfer weight
     beta: float = 0.02  # EMD weight
+    # Weight of a per-point squared error against the simulator's correspondences (tool points
+    # moved rigidly, the rest still). 0 = the paper's unsupervised loss; the paper had no such truth.
+    correspondence: float = 0.0
     augment: bool = True
     val_every: int = 50
     val_windows: int = 24
@@ -55,10 +58,11 @@ class TrainReport:
 def _stack(windows: list, moulds: dict[str, np.ndarray], params: list[AugmentParams | None], use_mould: bool):
     frames = torch.from_numpy(np.stack([w.frames for w in windows]))
     target = torch.from_numpy(np.stack([w.future[0, :, :3] for w in windows]))
+    true_next = torch.from_numpy(np.stack([w.tool_future[0] for w in windows]))
     cad = None
     if use_mould:
         cad = torch.from_numpy(np.stack([(p.apply(moulds[w.mould]) if p else moulds[w.mould]) for w, p in zip(windows, params)]))
-    return frames, target, cad
+    return frames, target, true_next, cad
 
 
 def validation_chamfer(model: MotionPredictor, recs: list[Recording], moulds: dict[str, np.ndarray], n: int, seed: int) -> float:
@@ -70,7 +74,7 @@ def validation_chamfer(model: MotionPredictor, recs: list[Recording], moulds: di
     with torch.no_grad():
         for i in range(0, len(chosen), 8):
             ws = [cut(r, t, 1) for r, t in chosen[i:i + 8]]
-            frames, target, cad = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
+            frames, target, _, cad = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
             total += float(chamfer(frames[:, -1, :, :3] + model(frames, cad), target).sum())
     return total / len(chosen)
 
@@ -98,9 +102,12 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
             t = int(rng.integers(3, len(rec.points) - 1))
             windows.append(cut(rec, t, 1, p))
             params.append(p)
-        frames, target, cad = _stack(windows, moulds, params, cfg.model.mould)
+        frames, target, true_next, cad = _stack(windows, moulds, params, cfg.model.mould)
         model.train()
-        loss = motion_loss(frames[:, -1, :, :3] + model(frames, cad), target, cfg.alpha, cfg.beta, generator=gen)
+        pred = frames[:, -1, :, :3] + model(frames, cad)
+        loss = motion_loss(pred, target, cfg.alpha, cfg.beta, generator=gen)
+        if cfg.correspondence:
+            loss = loss + cfg.correspondence * (pred - true_next).pow(2).sum(-1).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()

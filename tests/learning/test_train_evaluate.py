@@ -5,14 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from typer.testing import CliRunner
-
 from drapecell.core.cli import app
 from drapecell.core.learning.dataset import BuildConfig, build_dataset, load_recordings
-from drapecell.core.learning.evaluate import EvalConfig, constant_velocity, evaluate, markdown
+from drapecell.core.learning.evaluate import (
+    EvalConfig,
+    constant_velocity,
+    evaluate,
+    markdown,
+)
 from drapecell.core.learning.models import ModelConfig, build_model
 from drapecell.core.learning.train import TrainConfig, load_model, train
 from drapecell.core.learning.windows import cut
+from typer.testing import CliRunner
 
 SMALL = ModelConfig("edgeconv", width=16, k=8, k_flow=8)
 
@@ -57,7 +61,7 @@ def test_an_untrained_model_scores_exactly_as_the_identity_and_the_oracle_has_no
 
 def test_training_writes_a_checkpoint_that_reloads_to_the_same_model(tiny, tmp_path):
     out = tmp_path / "m.pt"
-    report = train(tiny, out, TrainConfig(SMALL, steps=3, batch=2, val_every=3, val_windows=4))
+    report = train(tiny, out, TrainConfig(SMALL, steps=3, batch=2, val_every=3, val_windows=4, correspondence=1.0))
     assert len(report.train_loss) == 3 and [s for s, _ in report.val_chamfer] == [0, 3]
     model = load_model(out)
     frames = torch.from_numpy(cut(load_recordings(tiny, ("train",))[0], 5, 1).frames[None])
