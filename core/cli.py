@@ -18,9 +18,11 @@ from rich.console import Console
 from rich.table import Table
 
 from .errors import DrapecellError, RecipeError
+from .limits import SAFETY_TIMEOUT_S
 from .realtime import claim_realtime
 
 REALTIME_KINDS = ("cobot", "grid")
+MAX_SAFETY_TIMEOUT_S = 0.5  # a driver that trusts a silent monitor longer than this is not fail-safe
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="drapecell: skills for human-robot collaborative draping of composite plies.")
@@ -189,6 +191,9 @@ def driver(
             joints = [float(v) for v in deg_to_rad([float(x) for x in initial_joints_deg.split(",")])]
         except ValueError as exc:
             raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
+    if safety_timeout is not None and not 0.0 < safety_timeout <= MAX_SAFETY_TIMEOUT_S:
+        raise DrapecellError(f"--safety-timeout {safety_timeout}: must be in (0, {MAX_SAFETY_TIMEOUT_S}] s "
+                             f"(PROTOCOL default {SAFETY_TIMEOUT_S} s)")
     options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout,
                             rows=rows, cols=cols, sim_speed=sim_speed)
     # motion drivers sleep between short cycles and must never miss the heartbeat: real-time; a

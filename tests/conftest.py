@@ -18,6 +18,10 @@ from drapecell.core.cell import Cell
 from drapecell.core.messages import CobotState, SafetyState, alive_key, decode, device_key, safety_state_key
 
 ROOT = Path(__file__).resolve().parents[1]
+# The test's own heartbeat is a Python thread in the pytest process, which a loaded machine can
+# hold off the CPU for ~0.1 s; drivers started by fixtures allow it this long instead of 0.1 s
+# (runs started by the runtime keep the recipe's timeout, and the monitor is real-time).
+TEST_SAFETY_TIMEOUT_S = 0.3
 
 
 @pytest.fixture
@@ -117,6 +121,7 @@ def sim_arm(bus: Bus, tmp_path: Path):
     """A real sim cobot driver process on the test's loopback session, with a test heartbeat."""
     heartbeat = Heartbeat(bus)
     process = start_process(["driver", "cobot", "--backend", "sim", "--name", "arm", "--cell", "sim",
+                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S),
                              "--connect", bus.listen_endpoints()[0]], tmp_path / "driver.log")
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")

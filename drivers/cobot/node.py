@@ -24,12 +24,13 @@ from drapecell.core.bus import Bus
 from drapecell.core.errors import MessageError
 from drapecell.core.limits import COBOT_CONTROL_RATE_HZ, COBOT_STATE_RATE_HZ, PROGRESS_RATE_HZ, SAFETY_TIMEOUT_S
 from drapecell.core.messages import (
-    Ack, CobotState, Command, JointTrajectory, Progress, SafetyState, alive_key, decode, device_key, safety_state_key,
+    Ack, CobotState, JointTrajectory, Progress, SafetyState, alive_key, decode, device_key, safety_state_key,
 )
 from drapecell.core.motion.trajectory import Trajectory
 from drapecell.core.robot import RobotModel, pose_to_wire
 
 from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
+from ..protocol_parts import HeartbeatWatch, decode_command, run_paced
 from . import acceptance
 
 
@@ -54,8 +55,7 @@ class CobotNode:
         q, _ = arm.read()
         self._hold = q
         self._ref = (q.copy(), np.zeros_like(q), np.zeros_like(q))
-        self._heartbeat_at: float | None = None  # monotonic arrival time of the last SafetyState
-        self._heartbeat: SafetyState | None = None
+        self.heartbeat = HeartbeatWatch(safety_timeout_s)
         self._state_seq = 0
         self._progress_seq = 0
         self._running = False
@@ -109,26 +109,12 @@ class CobotNode:
 
     # --- safety heartbeat ------------------------------------------------------------------
     def _on_safety(self, _key: str, payload: bytes) -> None:
-        try:
-            state = decode(SafetyState, payload)
-        except MessageError:
-            return  # a malformed heartbeat is no heartbeat: the timeout will stop us
         with self._lock:
-            self._heartbeat, self._heartbeat_at = state, time.monotonic()
-            if state.stop and not self._latched:
+            state = self.heartbeat.receive(payload)
+            if state is not None and state.stop and not self._latched:
                 # react now, not at the next cycle, and tell everyone at once
                 self._latch(f"safety stop: {state.reason or state.zone}")
                 self._publish_state()
-
-    def _heartbeat_problem(self, now: float) -> str:
-        if self._heartbeat_at is None:
-            return "no safety heartbeat received yet"
-        age = now - self._heartbeat_at
-        if age > self.safety_timeout_s:
-            return f"safety heartbeat missing for {age:.3f} s (timeout {self.safety_timeout_s:.3f} s)"
-        if self._heartbeat.stop:
-            return f"safety stop: {self._heartbeat.reason or self._heartbeat.zone}"
-        return ""
 
     # --- commands (zenoh threads) -----------------------------------------------------------
     def _on_execute(self, payload: bytes) -> Ack:
@@ -145,7 +131,7 @@ class CobotNode:
             if reason:
                 return Ack(accepted=False, id=message.id, reason=reason)
             limits = clock_limits(np.max(np.abs(traj.dq), axis=0), traj.limits.max_acceleration, traj.limits.max_jerk)
-            self._clock = PathClock(traj.dt, limits, rate=self._heartbeat.speed_scale)
+            self._clock = PathClock(traj.dt, limits, rate=self.heartbeat.speed_scale)
             self._active = traj
             self._start_at = message.start_at
             self._pause_requested = False
@@ -161,22 +147,22 @@ class CobotNode:
         if self._active is not None:
             held = " is held at a stop; resume it or stop it" if self._pause_requested else " is executing"
             return f"busy: trajectory {self._active.id}{held}"
-        return self._heartbeat_problem(time.monotonic())
+        return self.heartbeat.problem(time.monotonic())
 
     def _on_stop(self, payload: bytes) -> Ack:
-        command = self._command(payload)
+        command = decode_command(payload)
         with self._lock:
             self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
             self._publish_state()
         return Ack(accepted=True)
 
     def _on_reset(self, payload: bytes) -> Ack:
-        if self._command(payload) is None:
+        if decode_command(payload) is None:
             return Ack(accepted=False, reason="malformed reset command")
         with self._lock:
             if self._active is not None and not self._clock.stopped:
                 return Ack(accepted=False, reason="still stopping; reset when the arm stands still")
-            cause = self._heartbeat_problem(time.monotonic())
+            cause = self.heartbeat.problem(time.monotonic())
             if cause:
                 return Ack(accepted=False, reason=f"cause persists: {cause}")
             self._latched = ""
@@ -199,22 +185,13 @@ class CobotNode:
                 return Ack(accepted=False, reason=f"protective stop latched ({self._latched}); reset first")
             if self._active is None or not self._pause_requested:
                 return Ack(accepted=False, reason="not paused")
-            cause = self._heartbeat_problem(time.monotonic())
+            cause = self.heartbeat.problem(time.monotonic())
             if cause:
                 return Ack(accepted=False, reason=cause)
             self._pause_requested = False
             self._paused_reported = False
             self._publish_progress("running")
             return Ack(accepted=True, id=self._active.id)
-
-    @staticmethod
-    def _command(payload: bytes) -> Command | None:
-        if not payload:
-            return Command()
-        try:
-            return decode(Command, payload)
-        except MessageError:
-            return None
 
     def _latch(self, reason: str, by_command: bool = False) -> None:
         if not self._latched:
@@ -223,14 +200,10 @@ class CobotNode:
 
     # --- the control loop ------------------------------------------------------------------
     def _loop(self) -> None:
-        period = self.cycle_s
         state_every = max(1, round(COBOT_CONTROL_RATE_HZ / COBOT_STATE_RATE_HZ))
         progress_every = max(1, round(COBOT_CONTROL_RATE_HZ / PROGRESS_RATE_HZ))
-        tick = 0
-        next_at = time.perf_counter()
-        while self._running:
-            started = time.perf_counter()
-            self.tick_lateness_s.append(started - next_at)
+
+        def cycle(tick: int) -> None:
             with self._lock:
                 for _ in range(self.sim_speed):
                     self._step()
@@ -239,18 +212,13 @@ class CobotNode:
                 if tick % progress_every == 0 and self._active is not None:
                     held = self._latched or ("paused on request" if self._paused_reported else "")
                     self._publish_progress("paused" if self._paused_reported else "running", held)
-            tick += 1
-            next_at += period
-            delay = next_at - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -20 * period:  # far behind (suspended): do not try to catch up in a burst
-                next_at = time.perf_counter()
+
+        run_paced(self.cycle_s, cycle, lambda: self._running, self.tick_lateness_s.append)
 
     def _step(self) -> None:
         """One control cycle (lock held)."""
-        cause = self._heartbeat_problem(time.monotonic())
-        if cause and self._heartbeat_at is not None:
+        cause = self.heartbeat.problem(time.monotonic())
+        if cause and self.heartbeat.seen:
             self._latch(cause)
         if self._active is None:
             self.arm.servo(self._hold, np.zeros_like(self._hold), np.zeros_like(self._hold))
@@ -260,7 +228,7 @@ class CobotNode:
             self.arm.servo(traj.q[0], np.zeros_like(self._hold), np.zeros_like(self._hold))  # waiting for the common start
             return
         halt = bool(self._latched) or self._pause_requested or bool(self.arm.fault)
-        scale = 0.0 if halt or self._heartbeat is None else self._heartbeat.speed_scale
+        scale = 0.0 if halt else self.heartbeat.speed_scale
         clock.tick(scale)
         q, d1, d2 = sample_at(traj.dt, traj.q, traj.dq, traj.ddq, clock.s)
         self._ref = (q, d1 * clock.rate, d2 * clock.rate**2 + d1 * clock.rate_dot)
@@ -297,7 +265,7 @@ class CobotNode:
             return self._latched
         if mode == "paused":
             return "paused on request"
-        if self._heartbeat_at is None:
+        if not self.heartbeat.seen:
             return "waiting for the safety heartbeat"
         return ""
 

@@ -24,12 +24,13 @@ from drapecell.core.bus import Bus
 from drapecell.core.errors import MessageError
 from drapecell.core.limits import GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, PROGRESS_RATE_HZ, SAFETY_TIMEOUT_S
 from drapecell.core.messages import (
-    Ack, Command, GridState, GridTrajectory, Progress, SafetyState, alive_key, decode, device_key, safety_state_key,
+    Ack, GridState, GridTrajectory, Progress, SafetyState, alive_key, decode, device_key, safety_state_key,
 )
+from drapecell.core.draping.grid_model import GridModel
 from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
 
+from ..protocol_parts import HeartbeatWatch, decode_command, run_paced
 from . import acceptance
-from drapecell.core.draping.grid_model import GridModel
 
 
 class GridNode:
@@ -48,8 +49,7 @@ class GridNode:
         self._next_event = 0
         s, _ = grid.read()
         self._hold = s
-        self._heartbeat_at: float | None = None
-        self._heartbeat: SafetyState | None = None
+        self.heartbeat = HeartbeatWatch(safety_timeout_s)
         self._state_seq = 0
         self._progress_seq = 0
         self._running = False
@@ -96,24 +96,10 @@ class GridNode:
 
     # --- safety heartbeat ------------------------------------------------------------------
     def _on_safety(self, _key: str, payload: bytes) -> None:
-        try:
-            state = decode(SafetyState, payload)
-        except MessageError:
-            return  # a malformed heartbeat is no heartbeat: the timeout will stop us
         with self._lock:
-            self._heartbeat, self._heartbeat_at = state, time.monotonic()
-            if state.stop and not self._latched:
+            state = self.heartbeat.receive(payload)
+            if state is not None and state.stop and not self._latched:
                 self._latch(f"safety stop: {state.reason or state.zone}")
-
-    def _heartbeat_problem(self, now: float) -> str:
-        if self._heartbeat_at is None:
-            return "no safety heartbeat received yet"
-        age = now - self._heartbeat_at
-        if age > self.safety_timeout_s:
-            return f"safety heartbeat missing for {age:.3f} s (timeout {self.safety_timeout_s:.3f} s)"
-        if self._heartbeat.stop:
-            return f"safety stop: {self._heartbeat.reason or self._heartbeat.zone}"
-        return ""
 
     # --- commands (zenoh threads) -----------------------------------------------------------
     def _on_execute(self, payload: bytes) -> Ack:
@@ -130,7 +116,7 @@ class GridNode:
             if reason:
                 return Ack(accepted=False, id=message.id, reason=reason)
             limits = clock_limits(traj.peak_velocity, traj.max_acceleration, traj.max_jerk)
-            self._clock = PathClock(self.cycle_s, limits, rate=self._heartbeat.speed_scale)
+            self._clock = PathClock(self.cycle_s, limits, rate=self.heartbeat.speed_scale)
             self._active = traj
             self._next_event = 0
             self._pause_requested = self._paused_reported = False
@@ -144,21 +130,21 @@ class GridNode:
             return f"protective stop latched ({self._latched}); reset first"
         if self._active is not None:
             return f"busy: trajectory {self._active.id} is executing"
-        return self._heartbeat_problem(time.monotonic())
+        return self.heartbeat.problem(time.monotonic())
 
     def _on_stop(self, payload: bytes) -> Ack:
-        command = self._command(payload)
+        command = decode_command(payload)
         with self._lock:
             self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}")
         return Ack(accepted=True)
 
     def _on_reset(self, payload: bytes) -> Ack:
-        if self._command(payload) is None:
+        if decode_command(payload) is None:
             return Ack(accepted=False, reason="malformed reset command")
         with self._lock:
             if self._active is not None:
                 return Ack(accepted=False, reason="still stopping; reset when the grid stands still")
-            cause = self._heartbeat_problem(time.monotonic())
+            cause = self.heartbeat.problem(time.monotonic())
             if cause:
                 return Ack(accepted=False, reason=f"cause persists: {cause}")
             self._latched = ""
@@ -182,45 +168,29 @@ class GridNode:
             self._publish_progress("running")
             return Ack(accepted=True, id=self._active.id)
 
-    @staticmethod
-    def _command(payload: bytes) -> Command | None:
-        if not payload:
-            return Command()
-        try:
-            return decode(Command, payload)
-        except MessageError:
-            return None
-
     def _latch(self, reason: str) -> None:
         if not self._latched:
             self._latched = reason
 
     # --- the control loop ------------------------------------------------------------------
     def _loop(self) -> None:
-        period = self.cycle_s
         state_every = max(1, round(self.rate_hz / GRID_STATE_RATE_HZ))
         progress_every = max(1, round(self.rate_hz / PROGRESS_RATE_HZ))
-        tick = 0
-        next_at = time.perf_counter()
-        while self._running:
+
+        def cycle(tick: int) -> None:
             with self._lock:
                 self._step()
                 if tick % state_every == 0:
                     self._publish_state()
                 if tick % progress_every == 0 and self._active is not None:
                     self._publish_progress("paused" if self._paused_reported else "running")
-            tick += 1
-            next_at += period
-            delay = next_at - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -20 * period:  # far behind (suspended): do not catch up in a burst
-                next_at = time.perf_counter()
+
+        run_paced(self.cycle_s, cycle, lambda: self._running)
 
     def _step(self) -> None:
         """One control cycle (lock held)."""
-        cause = self._heartbeat_problem(time.monotonic())
-        if cause and self._heartbeat_at is not None:
+        cause = self.heartbeat.problem(time.monotonic())
+        if cause and self.heartbeat.seen:
             self._latch(cause)
         traj, clock = self._active, self._clock
         zeros = np.zeros_like(self._hold)
@@ -231,7 +201,7 @@ class GridNode:
             self.grid.servo(traj.stroke[0], zeros, zeros)  # accepted, waiting for the common start
             return
         halt = bool(self._latched) or self._pause_requested or bool(self.grid.fault)
-        clock.tick(0.0 if halt or self._heartbeat is None else self._heartbeat.speed_scale)
+        clock.tick(0.0 if halt else self.heartbeat.speed_scale)
         s, d1, d2 = sample_at(traj.dt, traj.stroke, traj.velocity, traj.acceleration, clock.s)
         self.grid.servo(s, d1 * clock.rate, d2 * clock.rate**2 + d1 * clock.rate_dot)
         while self._next_event < len(traj.suction) and traj.suction[self._next_event][0] * traj.dt <= clock.s + 1e-9:
@@ -273,7 +243,7 @@ class GridNode:
             return "paused on request"
         if mode == "running" and self._active.start_at is not None and time.time() < self._active.start_at:
             return f"waiting to start at {self._active.start_at:.3f}"
-        if self._heartbeat_at is None:
+        if not self.heartbeat.seen:
             return "waiting for the safety heartbeat"
         return ""
 

@@ -15,7 +15,7 @@ from drapecell.core.cell import Cell
 from drapecell.core.draping.grid_model import GridModel
 from drapecell.core.messages import GridState, alive_key, decode, device_key
 
-from conftest import Heartbeat, start_process, stop_process
+from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, start_process, stop_process
 
 ROWS, COLS = 3, 4  # a small grid keeps the messages short; the model is the same at 12 × 10
 
@@ -64,7 +64,8 @@ def grid_model() -> GridModel:
 def sim_grid(bus: Bus, tmp_path: Path):
     heartbeat = Heartbeat(bus)
     log = tmp_path / "grid.log"
-    process = start_process(["driver", "grid", "--backend", "sim", "--name", "grid", "--cell", "sim", "--rows", str(ROWS),
+    process = start_process(["driver", "grid", "--backend", "sim", "--name", "grid", "--cell", "sim",
+                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--rows", str(ROWS),
                              "--cols", str(COLS), "--connect", bus.listen_endpoints()[0]], log)
     cell = Cell(bus, "sim")
     watch = GridWatch(bus, "sim", "grid")

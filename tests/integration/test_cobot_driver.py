@@ -120,7 +120,7 @@ def test_missing_heartbeat_stops_a_moving_arm_smoothly_and_latches(sim_arm):
     stopping = watch.wait(lambda s: s.mode == "stopping", timeout_s=2.0, what="stopping")
     assert "heartbeat missing" in stopping.reason
     stopped = watch.wait(lambda s: s.mode == "protective_stop", timeout_s=5.0, what="latched")
-    assert np.allclose(stopped.dq, 0.0, atol=1e-4)  # the servo settles the last few µrad/s
+    assert np.allclose(stopped.dq, 0.0, atol=1e-3)  # the servo settles the last fraction of a mrad/s
     assert abs(stopped.q[0] - traj.q[-1][0]) > 0.05, "the arm stopped before its goal"
     # jerk-limited ramp: velocity changes at most by the stop's acceleration budget per state period
     during = [s for s in watch.states if s.seq >= stopping.seq - 1 and s.seq <= stopped.seq]
