@@ -11,6 +11,7 @@ metric neighbourhood, which average thousands of points and so hold up under noi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 import scipy.sparse as sp
@@ -133,9 +134,9 @@ def quadric_fits(
     ``points`` within ``radius``, and read the principal curvatures of the fitted surface."""
     tree = cKDTree(points)
     nbrs = tree.query_ball_point(centres, radius, workers=-1)
-    counts = np.fromiter((len(x) for x in nbrs), dtype=np.int64, count=len(nbrs))
+    counts = np.fromiter(map(len, nbrs), dtype=np.int64, count=len(nbrs))
     owner = np.repeat(np.arange(len(centres)), counts)
-    flat = np.fromiter((j for x in nbrs for j in x), dtype=np.int64, count=int(counts.sum()))
+    flat = np.fromiter(chain.from_iterable(nbrs), dtype=np.int64, count=int(counts.sum()))  # C-level flattening
     n = centre_normals / np.linalg.norm(centre_normals, axis=1)[:, None]
     helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
     e1 = np.cross(n, helper)
