@@ -133,3 +133,16 @@ def test_a_wrong_password_is_refused_at_once(tmp_path, secure_cell):
     with pytest.raises(BusError, match="cannot open zenoh session"):
         Bus.open(BusSettings(config_file=bad))
 
+
+
+def test_a_whole_run_through_the_secure_router(secure_cell):
+    """The README's secure-cell commands: the runtime and its monitor sign in with their own
+    identities (the fixture's monitor is stopped first so only the run's monitor beats)."""
+    tmp_path, _, _, _, watch, processes = secure_cell
+    stop_process(processes[-1])
+    recipe = ROOT / "examples" / "recipes" / "demo_move.yaml"
+    result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--zenoh",
+                             str(tmp_path / "runtime.json5"), "--monitor-zenoh", str(tmp_path / "monitor.json5"),
+                             "--runs-dir", str(tmp_path / "runs")], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "run succeeded" in result.stdout
