@@ -93,3 +93,31 @@ def _alive(pid: int) -> bool:
         return True
     except OSError:
         return False
+
+
+@pytest.mark.parametrize("recipe_name,kind", [("edge_panel_0_90.yaml", "grid"), ("demo_camera_person.yaml", "camera")])
+def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, recipe_name, kind):
+    """The grid tool or the person-detecting camera dies while the arm moves: the arm is stopping
+    within a fraction of a second (the runtime stops it; for the camera the monitor does too)."""
+    process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(ROOT / "examples" / "recipes" / recipe_name),
+                                "--runs-dir", str(tmp_path / "runs")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines = read_until(process, "): moving")
+    run_dir = Path(next(l for l in lines if "recording to" in l).split("recording to", 1)[1].strip())
+    events = [json.loads(l) for l in (run_dir / "events.jsonl").read_text().splitlines()]
+    pid = next(e["pid"] for e in events if e["event"] == "driver_started" and e["kind"] == kind)
+    time.sleep(0.3)  # into the motion: the scenario, not synchronisation
+    hit_at = time.time()
+    os.kill(pid, signal.SIGKILL)
+    output, _ = process.communicate(timeout=90)
+    assert process.returncode == 1, output
+    finished = [json.loads(l) for l in (run_dir / "events.jsonl").read_text().splitlines()][-1]
+    assert finished["status"] == "failed" and "vanished" in finished["reason"], finished
+    arm = np.load(run_dir / "executed_arm.npz")
+    after = arm["t"] > hit_at
+    stop = np.isin(arm["mode"], ["stopping", "protective_stop"]) & after
+    assert stop.any(), "the arm was not stopped"
+    first = int(np.argmax(stop))
+    print(f"\n{kind} kill -9: arm stopping {(arm['t'][first] - hit_at) * 1000:.0f} ms after the fault")
+    assert arm["t"][first] - hit_at < 0.5
+    assert np.all(np.diff(arm["speed_scale"][first:]) <= 1e-9) and arm["speed_scale"][-1] == 0.0
