@@ -63,6 +63,15 @@ def drapecell_register_tool_selectors() -> list[Any]:
     """
 
 
+@hookspec
+def drapecell_register_predictors() -> list[Any]:
+    """Return trained point-cloud motion predictors (``drapecell.core.learning.predictors.PredictorEntry``),
+    each with a unique ``name``, a checkpoint and a JSON card saying how it was trained.
+
+    Registering must not load the model (no torch import): ``entry.load()`` does that on demand.
+    """
+
+
 # ---------------------------------------------------------------------------------------------
 # events: following a run (implementations must return quickly and never raise on purpose)
 # ---------------------------------------------------------------------------------------------

@@ -97,5 +97,6 @@ def evaluate_command(checkpoints: Annotated[list[Path], typer.Argument(help="tra
     out.mkdir(parents=True, exist_ok=True)
     table = markdown(res)
     (out / "results.md").write_text(table)
+    (out / "results.json").write_text(json.dumps(asdict(res), indent=2) + "\n")
     plot(res, out / "results.png")
     typer.echo(table + f"\n{res.seconds:.0f} s; written to {out}/results.md and results.png")
