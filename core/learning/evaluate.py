@@ -120,22 +120,37 @@ def markdown(res: EvalResult, title: str = "Held-out mould") -> str:
     return "\n".join(rows) + "\n"
 
 
-def plot(res: EvalResult, path: str | Path) -> None:
+def plot(res: EvalResult, path: str | Path, ratio_limits: tuple[float, float] = (0.8, 1.15)) -> None:
+    """CD and EMD as ratios to the identity (the differences are a few per cent, a constant-velocity
+    curve would flatten them; methods beyond ``ratio_limits`` are named in the panel), EPE in mm."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    for ax, (metric, unit, data) in zip(axes, (("Chamfer", "mm²", res.cd_mm2), ("EMD", "mm²", res.emd_mm2),
-                                              ("tool end-point error", "mm", res.epe_mm))):
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    colour = {m: f"C{i}" for i, m in enumerate(res.cd_mm2)}  # one colour per method in every panel
+    for ax, (metric, data) in zip(axes[:2], (("Chamfer", res.cd_mm2), ("EMD", res.emd_mm2))):
+        ident, off = data["identity"], []
         for m, d in data.items():
             hs = sorted(d)
-            ax.plot(hs, [d[h] for h in hs], marker="o", label=m, linestyle="--" if m == "oracle (floor)" else "-")
+            r = [d[h] / ident[h] for h in hs]
+            if max(r) > ratio_limits[1] or min(r) < ratio_limits[0]:
+                off.append(f"{m}: up to ×{max(r):.1f}")
+                continue
+            ax.plot(hs, r, marker="o", label=m, color=colour[m], linestyle="--" if m == "oracle (floor)" else "-")
+        ax.set_ylim(*ratio_limits)
         ax.set_xlabel("horizon [frames, 30 fps]")
-        ax.set_ylabel(f"{metric} [{unit}]")
-        ax.set_title(metric)
-    axes[0].legend(fontsize=8)
+        ax.set_ylabel(f"{metric} / identity's")
+        ax.set_title(metric + (f"\n(off scale: {'; '.join(off)})" if off else ""), fontsize=9)
+    for m, d in res.epe_mm.items():
+        hs = sorted(d)
+        axes[2].plot(hs, [d[h] for h in hs], marker="o", label=m, color=colour[m],
+                     linestyle="--" if m == "oracle (floor)" else "-")
+    axes[2].set_xlabel("horizon [frames, 30 fps]")
+    axes[2].set_ylabel("tool end-point error [mm]")
+    axes[2].set_title("tool end-point error", fontsize=9)
+    axes[2].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
