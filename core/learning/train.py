@@ -41,6 +41,7 @@ class TrainConfig:
     augment: bool = True
     val_every: int = 50
     val_windows: int = 24
+    val_seed: int = 0  # which val windows: fixed apart from the training seed, so runs compare
     seed: int = 0
 
 
@@ -93,7 +94,7 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
     moulds = mould_clouds(dataset)
     model = build_model(cfg.model, cfg.seed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    losses, val = [], [(0, validation_chamfer(model, val_recs, moulds, cfg.val_windows, cfg.seed))]
+    losses, val = [], [(0, validation_chamfer(model, val_recs, moulds, cfg.val_windows, cfg.val_seed))]
     for step in range(1, cfg.steps + 1):
         windows, params = [], []
         for _ in range(cfg.batch):
@@ -115,7 +116,7 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
         progress(step, cfg.steps, losses[-1])
         if step % cfg.val_every == 0 or step == cfg.steps:
             model.eval()
-            val.append((step, validation_chamfer(model, val_recs, moulds, cfg.val_windows, cfg.seed)))
+            val.append((step, validation_chamfer(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)))
     report = TrainReport(str(out), cfg.model.name, sum(p.numel() for p in model.parameters()), cfg.steps,
                          time.perf_counter() - started, losses, val)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
