@@ -246,17 +246,18 @@ def scripted_person(cell: Annotated[str, typer.Option()] = "sim", path_json: Ann
                                                                   dwell, leave, stop))
 
 
+# learning (dataset build / train / evaluate) lives in core/learning/cli.py; its heavy imports are
+# inside the commands, so registering them here costs nothing at start-up
+from .learning.cli import dataset_app, evaluate_command, train_command  # noqa: E402
+
+app.add_typer(dataset_app, name="dataset")
+app.command("train")(user_errors(train_command))
+app.command("evaluate")(user_errors(evaluate_command))
+
+
 def main() -> None:
     app()
 
 
 if __name__ == "__main__":
     main()
-
-
-# --- learning (issue 7): dataset build / train / evaluate; the commands live in core/learning/cli.py ---
-from .learning.cli import dataset_app, evaluate_command, train_command  # noqa: E402
-
-app.add_typer(dataset_app, name="dataset")
-app.command("train")(user_errors(train_command))
-app.command("evaluate")(user_errors(evaluate_command))
