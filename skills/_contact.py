@@ -308,11 +308,31 @@ def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[st
         **(metrics or {}),
     }
     single = tool is not None and not isinstance(tool, CombinedToolSpec)
+    validation = [s.validation if single else flange_validation(s) for s in strokes]
     return ContactPlan(skill, ws.ctx.cobot, [s.trajectory for s in strokes], summary,
                        tool_paths=[s.face_poses for s in strokes], metrics=plan_metrics,
-                       tool=tool.name if single else None, validation=[s.validation for s in strokes],
+                       tool=tool.name if single else None, validation=validation,
                        strokes=strokes, workspace=ws, targets=targets,
                        assignments={s.feature_id: s.face.spec.name for s in strokes})
+
+
+def flange_validation(stroke: Stroke) -> dict:
+    """What ``drapecell plan`` re-checks for a combined tool's stroke, at the flange.
+
+    A plan names one tool TCP for all its trajectories; a combined tool's strokes each carry their
+    own face's TCP, so the preview validates them at the flange: the face path mapped through the
+    face's rigid offset, with the tolerance grown by the offset times the orientation tolerance
+    (a face within both tolerances keeps its flange within that). The TCP speed caps hold at the
+    face and were checked there in ``plan_stroke``; the flange has no cap of its own, so none is given.
+    """
+    from drapecell.core.limits import PATH_DEVIATION_TOLERANCE_M, PATH_ORIENTATION_TOLERANCE_RAD
+
+    T_flange_tcp = np.asarray(stroke.face.spec.tcp_from_flange, dtype=float)
+    offset = float(np.linalg.norm(T_flange_tcp[:3, 3]))
+    checks = {k: v for k, v in stroke.validation.items() if k not in ("tcp_speed_limit", "reference_path")}
+    checks["reference_path"] = stroke.face_poses @ np.linalg.inv(T_flange_tcp)
+    checks["path_tolerance"] = PATH_DEVIATION_TOLERANCE_M + offset * PATH_ORIENTATION_TOLERANCE_RAD
+    return checks
 
 
 def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:

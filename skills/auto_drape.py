@@ -1,0 +1,204 @@
+"""``auto_drape``: the whole mould from its geometry — features, a tool for each, strokes in order.
+
+The rules selector gives every feature a tool kind (or the person). The arm carries one mounted
+tool (``cell.tool``): with the combined tool every contact feature whose combined face passes the
+selector's checks is done by switching faces, no tool change; with a single-purpose tool only the
+features that tool was chosen for are done, and the rest are reported (another tool, or the
+person). Areas are draped before edges, as a laminator fixes the ply's middle first and works it
+out over the edges; within each group the features nearest the mould's centre come first. Every
+feature is planned with its skill's own planner (squeegee, roller, stamp) from where the previous
+one ended, so the whole sequence is planned before the arm moves and ``drapecell plan`` previews it.
+A feature the robot was given but cannot plan is left for the person with the planner's reason.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from drapecell.core.errors import PlanningError
+from drapecell.core.geometry.features import AreaFeature
+from drapecell.core.hookspecs import hookimpl
+from drapecell.core.selection import HUMAN, Decision
+from drapecell.core.skill import Params, PlanContext, StepResult
+from drapecell.core.tools import CombinedToolSpec
+
+from . import roller, squeegee, stamp
+from ._contact import ContactPlan, Face, Stroke, Workspace, execute_contact, make_face, make_plan
+
+CONTACT_KINDS = ("squeegee", "roller", "stamp")
+
+
+class AutoDrapeParams(Params):
+    selector: str = Field("rules", description="the tool selector plugin that assigns a tool to each feature")
+    squeegee_force_n: float = Field(25.0, gt=0.0, description="squeegee pressing force [N]")
+    roller_force_n: float = Field(25.0, gt=0.0, description="roller pressing force [N]")
+    stamp_force_n: float = Field(40.0, gt=0.0, description="stamp pressing force [N]")
+    features: list[str] | None = Field(None, description="only these feature ids (default: every feature)")
+
+
+@dataclass
+class Job:
+    """One feature the mounted tool will drape: its decision, its face and its place in the order."""
+
+    feature: Any
+    decision: Decision
+    face_kind: str
+    face_name: str
+
+
+def feature_centre(feature) -> np.ndarray:
+    if isinstance(feature, AreaFeature):
+        return np.asarray(feature.centroid, dtype=float)
+    return np.vstack(feature.polylines).mean(axis=0)
+
+
+def drape_order(jobs: list[Job], centre: np.ndarray) -> list[Job]:
+    """Areas before edges; within each, centre outwards (ties: larger first)."""
+    def key(job: Job):
+        f = job.feature
+        size = f.area_m2 if isinstance(f, AreaFeature) else f.length_m
+        d = float(np.linalg.norm((feature_centre(f) - centre)[:2]))
+        return (0 if isinstance(f, AreaFeature) else 1, round(d, 3), -size, f.id)
+
+    return sorted(jobs, key=key)
+
+
+def assign(decisions: list[Decision], tool, features: dict) -> tuple[list[Job], list[dict], list[dict]]:
+    """(jobs for the mounted tool, features for another tool, features for the person), each with a reason."""
+    jobs, other, person = [], [], []
+    for d in decisions:
+        if d.tool == HUMAN:
+            person.append({"feature": d.feature_id, "reason": d.reason})
+            continue
+        if d.tool_kind not in CONTACT_KINDS:
+            other.append({"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.reason})"})
+            continue
+        if isinstance(tool, CombinedToolSpec):
+            face = tool.face(d.tool_kind)
+            if face is not None and d.alternative == face.name:
+                jobs.append(Job(features[d.feature_id], d, d.tool_kind, face.name))
+            else:
+                other.append({"feature": d.feature_id, "tool": d.tool,
+                              "reason": f"needs the {d.tool}: the {tool.name} tool's {d.tool_kind} face does not suit it"})
+        elif d.tool == tool.name:
+            jobs.append(Job(features[d.feature_id], d, d.tool_kind, tool.name))
+        else:
+            other.append({"feature": d.feature_id, "tool": d.tool,
+                          "reason": f"needs the {d.tool} ({d.tool_kind}); the mounted tool is {tool.name}"})
+    return jobs, other, person
+
+
+def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np.ndarray) -> list[Stroke]:
+    """The feature's strokes, planned by its own skill's planner."""
+    skill = f"auto_drape ({job.face_kind})"
+    if job.face_kind == "squeegee":
+        p = squeegee.SqueegeeParams(feature=job.feature.id, force_n=params.squeegee_force_n)
+        return squeegee.plan_feature(ws, face, job.feature, p, q, skill)
+    if job.face_kind == "roller":
+        p = roller.RollerParams(feature=job.feature.id, force_n=params.roller_force_n)
+        return roller.plan_feature(ws, face, job.feature, p, q, skill)
+    p = stamp.StampParams(feature=job.feature.id, force_n=params.stamp_force_n)
+    return stamp.plan_feature(ws, face, job.feature, p, q, skill)
+
+
+def mounted_tool(ctx: PlanContext):
+    name = ctx.recipe.model.cell.tool
+    if name is None:
+        raise PlanningError("auto_drape: no tool is mounted (set cell.tool to a contact tool or the combined tool)")
+    tool = ctx.tools.get(name)
+    if tool is None:
+        raise PlanningError(f"auto_drape: cell.tool {name!r} is not offered by any tool plugin; known: {', '.join(sorted(ctx.tools))}")
+    if not getattr(tool, "contact", False):
+        raise PlanningError(f"auto_drape: the mounted tool {name!r} is not a contact tool (squeegee, roller, stamp or combined)")
+    return tool
+
+
+def summary_lines(features: list[dict], other: list[dict], person: list[dict]) -> list[str]:
+    """One line per feature: what did it, how much of it, how hard; then what was left and why."""
+    lines = []
+    for f in features:
+        cov = f.get("coverage")
+        cov_txt = "not executed" if cov is None else f"{cov:.1%}"
+        lines.append(f"{f['feature']:<8} {f['face']:<18} {f['strokes']:>3} strokes  coverage {cov_txt:>8}"
+                     + (f"  force peak {f['peak_force_n']:.1f} N mean {f['mean_force_n']:.1f} N" if "peak_force_n" in f else ""))
+    for o in other:
+        lines.append(f"{o['feature']:<8} another tool: {o['reason']}")
+    for p in person:
+        lines.append(f"{p['feature']:<8} person: {p['reason']}")
+    return lines
+
+
+class AutoDrapeSkill:
+    name: ClassVar[str] = "auto_drape"
+    Params: ClassVar[type[AutoDrapeParams]] = AutoDrapeParams
+
+    def plan(self, ctx: PlanContext, params: AutoDrapeParams) -> ContactPlan:
+        ws = Workspace.of(ctx, self.name)
+        tool = mounted_tool(ctx)
+        selector = ctx.selectors.get(params.selector)
+        if selector is None:
+            raise PlanningError(f"auto_drape: no tool selector {params.selector!r}; known: {', '.join(sorted(ctx.selectors))}")
+        features = {f.id: f for f in ws.features.all()}
+        if params.features is not None:
+            unknown = [f for f in params.features if f not in features]
+            if unknown:
+                raise PlanningError(f"auto_drape: the mould has no feature {unknown[0]!r}; its features: {', '.join(features)}")
+        selection = selector.select(ws.features, ctx.tools, ctx.material)
+        decisions = [d for d in selection.decisions if params.features is None or d.feature_id in params.features]
+        jobs, other, person = assign(decisions, tool, features)
+        centre = 0.5 * (ctx.mould.mesh.vertices.min(axis=0) + ctx.mould.mesh.vertices.max(axis=0))
+        jobs = drape_order(jobs, centre)
+        faces: dict[str, Face] = {}
+        strokes: list[Stroke] = []
+        order = []
+        q = ctx.q_start
+        for job in jobs:
+            if job.face_kind not in faces:
+                spec = tool.face(job.face_kind) if isinstance(tool, CombinedToolSpec) else tool
+                faces[job.face_kind] = make_face(ctx, tool, spec, stamp.roll_axis(spec) if job.face_kind == "stamp" else None)
+            try:
+                planned = plan_job(ws, faces[job.face_kind], job, params, q)
+            except PlanningError as exc:
+                person.append({"feature": job.feature.id, "reason": f"the robot could not plan it with {job.face_name}: {exc}"})
+                continue
+            strokes += planned
+            q = planned[-1].trajectory.q[-1]
+            order.append({"feature": job.feature.id, "face": job.face_name, "strokes": len(planned),
+                          "reason": job.decision.reason})
+        if not strokes:
+            left = "; ".join(f"{x['feature']}: {x['reason']}" for x in other + person) or "the mould has no features"
+            raise PlanningError(f"auto_drape: nothing on this mould for the mounted {tool.name}: {left}")
+        targets = {o["feature"]: ws.samples(features[o["feature"]]) for o in order}
+        switches = sum(1 for a, b in zip(strokes, strokes[1:]) if a.face.spec.name != b.face.spec.name)
+        summary = (f"{len(order)} features with {tool.name} ({len(strokes)} strokes, {switches} face switches"
+                   f"{', no tool change' if isinstance(tool, CombinedToolSpec) else ''}); "
+                   f"{len(other)} for another tool, {len(person)} for the person")
+        return make_plan(self.name, ws, strokes, targets, summary,
+                         {"order": order, "other_tool": other, "human": person, "face_switches": switches,
+                          "mounted_tool": tool.name, "selection_notes": selection.notes})
+
+    def execute(self, plan: ContactPlan, cell, control) -> StepResult:
+        result = execute_contact(plan, cell, control)
+        m = result.metrics
+        per_feature = []
+        for o in plan.metrics["order"]:
+            fid = o["feature"]
+            strokes = [s for s in m.get("strokes", []) if s["feature"] == fid and s.get("executed_states")]
+            peaks = [s["peak_force_n"] for s in strokes]
+            means = [s["mean_contact_force_n"] for s in strokes if s["mean_contact_force_n"] > 0]
+            entry = {"feature": fid, "face": o["face"], "strokes": o["strokes"], "coverage": m.get("coverage", {}).get(fid)}
+            if peaks:
+                entry.update(peak_force_n=max(peaks), mean_force_n=round(float(np.mean(means)), 2) if means else 0.0)
+            per_feature.append(entry)
+        m["by_feature"] = per_feature
+        m["summary"] = summary_lines(per_feature, plan.metrics["other_tool"], plan.metrics["human"])
+        return result
+
+
+@hookimpl
+def drapecell_register_skills() -> list:
+    return [AutoDrapeSkill()]
