@@ -342,8 +342,9 @@ def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
     return [round(float(v), 2) for v in np.interp(grid, t, values)]
 
 
-def evaluate_executed(plan: ContactPlan, states_of) -> dict:
-    """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``)."""
+def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None) -> dict:
+    """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``);
+    ``coverages``, when given, receives each feature's Coverage (which samples were covered)."""
     ws = plan.workspace
     touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
     per_stroke = []
@@ -372,6 +373,8 @@ def evaluate_executed(plan: ContactPlan, states_of) -> dict:
     for fid, samples in plan.targets.items():
         pts = touched.get(fid, [])
         cov = coverage(samples, np.vstack(pts) if pts else np.zeros((0, 3)))
+        if coverages is not None:
+            coverages[fid] = cov
         features.append({**cov.as_dict(), "tool": plan.assignments.get(fid)})
     peaks = [s["peak_force_n"] for s in per_stroke if "peak_force_n" in s]
     clear = [s["min_body_clearance_m"] for s in per_stroke if "min_body_clearance_m" in s]
@@ -384,7 +387,9 @@ def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
     """Run the strokes; then judge what the arm really did: force profile, body clearance, coverage."""
     result = execute_trajectories(plan, cell, control)
     arm = cell.cobot(plan.device)
-    metrics = evaluate_executed(plan, arm.states_of)
+    coverages: dict = {}
+    metrics = evaluate_executed(plan, arm.states_of, coverages)
+    result.coverages = coverages  # per feature, which samples were covered (for recorders)
     metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
     result.metrics.update(metrics)
     if result.status is Status.SUCCEEDED:

@@ -1,0 +1,91 @@
+"""auto_drape on the omega stringer: which features the mounted tool gets, in which order, what is
+left and why (plan only), and the order and assignment rules on the selector's decisions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drapecell.core.selection import Decision
+from drapecell.plugins.tools import combined, roller
+from drapecell.skills.auto_drape import Job, assign, drape_order
+
+
+@pytest.fixture(scope="module")
+def omega_roller_plan(tmp_path_factory):
+    from helpers import context
+
+    skills, recipe, ctx = context(tmp_path_factory.mktemp("omega"), "omega_stringer", "roller")
+    return ctx, skills["auto_drape"].plan(ctx, recipe.step_params[0])
+
+
+def test_roller_mounted_does_the_inside_fillets_and_reports_the_rest(omega_roller_plan):
+    ctx, plan = omega_roller_plan
+    selection = ctx.selectors["rules"].select(ctx.mould.features(), ctx.tools, ctx.material)
+    for_roller = {d.feature_id for d in selection.decisions if d.tool == "roller"}
+    assert for_roller == {"edge-0", "edge-3"}
+    assert {o["feature"] for o in plan.metrics["order"]} == for_roller
+    assert set(plan.assignments.values()) == {"roller"}
+    # every other feature is reported, naming the tool it needs
+    other = {o["feature"]: o for o in plan.metrics["other_tool"]}
+    assert set(other) == {d.feature_id for d in selection.decisions} - for_roller
+    assert all(o["tool"] in o["reason"] and "roller" in o["reason"] for o in other.values())
+    assert plan.metrics["human"] == []
+    assert plan.metrics["planned_coverage"] == {"edge-0": 1.0, "edge-3": 1.0}
+    assert plan.metrics["min_body_clearance_m"] >= 0.0
+    assert 10.0 <= plan.metrics["planned_peak_force_n"] <= 60.0
+    # strokes are in the plan's order, each feature's strokes together, chained start to end
+    features = [s.feature_id for s in plan.strokes]
+    assert features == sorted(features, key=[o["feature"] for o in plan.metrics["order"]].index)
+    for a, b in zip(plan.trajectories, plan.trajectories[1:]):
+        assert np.allclose(a.q[-1], b.q[0], atol=1e-9)
+
+
+def test_every_trajectory_passes_the_preview_validation(omega_roller_plan):
+    from drapecell.core.motion.validate import validate_trajectory
+    from drapecell.core.robot import RobotModel
+
+    ctx, plan = omega_roller_plan
+    robot = RobotModel(ctx.robot.name, ctx.robot.urdf, T_flange_tcp=np.asarray(ctx.tools[plan.tool].tcp_from_flange))
+    for traj, extra in zip(plan.trajectories, plan.validation):
+        assert validate_trajectory(traj, robot.limits, robot=robot, **extra).ok
+
+
+class _F:
+    """A stand-in feature with what the order needs (an edge: polylines and a length)."""
+
+    def __init__(self, fid, centre):
+        self.id, self.length_m = fid, 0.1
+        self.polylines = [np.array([centre, centre])]
+
+
+def _decision(fid, kind, tool, alternative=None):
+    return Decision(fid, "x", tool, kind, f"{kind} fits", [], alternative)
+
+
+def test_order_is_areas_first_then_centre_outwards(omega_roller_plan):
+    ctx, _ = omega_roller_plan
+    feats = ctx.mould.features()
+    jobs = [Job(f, _decision(f.id, "stamp", "stamp"), "stamp", "stamp") for f in feats.all()]
+    ordered = drape_order(jobs, np.zeros(3))
+    kinds = ["area" if j.feature.id.startswith("area") else "edge" for j in ordered]
+    assert kinds == sorted(kinds)  # all areas before all edges
+    near = [_F("edge-b", [0.3, 0.0, 0.0]), _F("edge-a", [0.1, 0.0, 0.0]), _F("edge-c", [0.0, -0.5, 0.0])]
+    ordered = drape_order([Job(f, _decision(f.id, "roller", "roller"), "roller", "roller") for f in near], np.zeros(3))
+    assert [j.feature.id for j in ordered] == ["edge-a", "edge-b", "edge-c"]
+
+
+def test_assignment_with_combined_switches_faces_and_with_single_tool_reports_the_rest():
+    feats = {k: _F(k, [0, 0, 0]) for k in ("e0", "e1", "a0", "a1", "a2")}
+    decisions = [_decision("e0", "roller", "roller", "combined.roller"), _decision("e1", "squeegee", "squeegee", "combined.squeegee"),
+                 _decision("a0", "stamp", "stamp", "combined.stamp"), _decision("a1", "human", "human"),
+                 _decision("a2", "suction_grid", "suction_grid")]
+    jobs, other, person = assign(decisions, combined(), feats)
+    assert {j.feature.id: j.face_name for j in jobs} == {"e0": "combined.roller", "e1": "combined.squeegee", "a0": "combined.stamp"}
+    assert [o["feature"] for o in other] == ["a2"] and [p["feature"] for p in person] == ["a1"]
+    # a combined face that fails the selector's checks (no alternative) is not done with the combined tool
+    jobs, other, _ = assign([_decision("e0", "roller", "roller", None)], combined(), feats)
+    assert not jobs and other[0]["feature"] == "e0"
+    jobs, other, person = assign(decisions, roller(), feats)
+    assert [j.feature.id for j in jobs] == ["e0"]
+    assert {o["feature"] for o in other} == {"e1", "a0", "a2"} and [p["feature"] for p in person] == ["a1"]
