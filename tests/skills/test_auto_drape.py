@@ -89,3 +89,32 @@ def test_assignment_with_combined_switches_faces_and_with_single_tool_reports_th
     jobs, other, person = assign(decisions, roller(), feats)
     assert [j.feature.id for j in jobs] == ["e0"]
     assert {o["feature"] for o in other} == {"e1", "a0", "a2"} and [p["feature"] for p in person] == ["a1"]
+
+
+def test_omega_stringer_auto_drape_recipe_runs_end_to_end(tmp_path):
+    """`drapecell run` of the example recipe (sim 20× real time): succeeded, both fillets covered
+    100 % by the executed motion, forces near the asked 25 N, body clear, the picture recorded."""
+    import json
+    import subprocess
+    import sys
+
+    from helpers import MOULDS, ROOT
+
+    text = (ROOT / "examples" / "recipes" / "omega_stringer_auto_drape.yaml").read_text()
+    text = text.replace("sim_speed: 10", "sim_speed: 20").replace("../moulds/", f"{MOULDS}/")
+    recipe = tmp_path / "omega_auto.yaml"
+    recipe.write_text(text)
+    runs = tmp_path / "runs"
+    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    (run,) = runs.iterdir()
+    assert json.loads((run / "summary.json").read_text())["status"] == "succeeded"
+    metrics = next(m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines())
+                   if m and "by_feature" in m)
+    assert metrics["coverage"] == {"edge-0": 1.0, "edge-3": 1.0}
+    for f in metrics["by_feature"]:
+        assert f["face"] == "roller" and 20.0 <= f["mean_force_n"] <= 30.0 and f["peak_force_n"] <= 60.0
+    assert metrics["min_body_clearance_m"] >= 0.0
+    assert len(metrics["other_tool"]) == 7 and len(metrics["summary"]) == 9
+    assert (run / "step0_drape.png").stat().st_size > 10_000
