@@ -204,6 +204,15 @@ def face_geometry(spec) -> ToolGeometry:
     raise TypeError(f"tool {getattr(spec, 'name', spec)!r} is not a contact tool face")
 
 
+def coarse(geometry: ToolGeometry, spacing: float) -> ToolGeometry:
+    """One sample per ``spacing`` cube (areas summed into it): a face that is only body to the
+    collision check needs no contact-model resolution, and the check's cost grows with its points."""
+    keys = np.floor(geometry.points / spacing).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    area = np.bincount(inverse.ravel(), weights=geometry.area, minlength=len(first))
+    return ToolGeometry(geometry.name, geometry.points[first], area, geometry.working[first])
+
+
 def tool_geometry(tool, face) -> ToolGeometry:
     """The whole tool's geometry in ``face``'s TCP frame: that face works, everything else is body.
 
@@ -217,7 +226,7 @@ def tool_geometry(tool, face) -> ToolGeometry:
     for other in tool.faces:
         if other.name == face.name:
             continue
-        g = face_geometry(other)
+        g = coarse(face_geometry(other), BODY_SPACING_M)
         g = g.moved(T_tcp_flange @ np.asarray(other.tcp_from_flange, dtype=float))
         parts.append(ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool)))
     return ToolGeometry(tool.name + ":" + face.name, np.vstack([p.points for p in parts]),
