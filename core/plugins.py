@@ -87,6 +87,8 @@ class PluginHost:
                     table[key] = (name, item)
                     record.offers.append(f"{kind}:{key}")
                 record.kinds.append(kind)
+            if any(hasattr(module, h) for h in _known_hooks() if not h.startswith(REGISTER_PREFIX)):
+                record.kinds.append("recorder")  # follows runs through the event hooks
         except PluginError:
             self._forget(name)
             raise
