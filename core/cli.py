@@ -145,8 +145,8 @@ def plan(recipe: Annotated[Path, typer.Argument(help="recipe file")],
 def _bus_settings(zenoh: Optional[Path], connect: Optional[str]):
     from .bus import BusSettings
 
-    if zenoh is not None:
-        return BusSettings(config_file=zenoh)
+    if zenoh is not None:  # with --connect too: a helper beside the session that owns the config
+        return BusSettings(config_file=zenoh, connect=[connect] if connect else [], listen=[])
     return BusSettings.loopback(connect=[connect] if connect else [])
 
 
@@ -227,6 +227,19 @@ def router(zenoh: Annotated[Path, typer.Option("--zenoh", help="the router's zen
         err.print(f"zenoh router {bus.id} from {zenoh}, listening on {', '.join(bus.listen_endpoints()) or 'nothing'}",
                   markup=False)
         _serve_until_signalled(lambda stop: stop.wait())
+
+
+@app.command("person-detector", hidden=True)
+@user_errors
+def person_detector(camera: Annotated[str, typer.Option(help="camera driver name")] = "top",
+                    cell: Annotated[str, typer.Option()] = "sim", robot: Annotated[str, typer.Option()] = "ur10",
+                    zenoh: ZenohOption = None, connect: Annotated[Optional[str], typer.Option()] = None) -> None:
+    """People from a depth camera, published on perception/humans (the runtime starts it)."""
+    from .bus import Bus
+    from .safety.camera_detector import serve_camera_detector
+
+    with Bus.open(_bus_settings(zenoh, connect)) as bus:
+        _serve_until_signalled(lambda stop: serve_camera_detector(bus, cell, camera, robot, stop))
 
 
 @app.command("scripted-person", hidden=True)

@@ -174,6 +174,12 @@ class Runtime:
         path = record.write_json("safety_monitor.json", config)
         child = processes.start_module("safety-monitor", "drapecell.skills.safety_monitor", ["--config", str(path), *link])
         record.event("safety_started", pid=child.process.pid, person_sources=sources, contact_tool=contact)
+        for source in sources:
+            if source.startswith("camera:"):  # detection is heavy: its own process, reporting Humans
+                camera = source.split(":", 1)[1]
+                child = processes.start(f"person-detector-{camera}", ["person-detector", "--camera", camera, "--cell", cell.id,
+                                                                     "--robot", cell.robot, *link[:4]])
+                record.event("person_detector_started", camera=camera, pid=child.process.pid)
         if safety.scripted_person is not None and not person_by_camera:
             person = safety.scripted_person
             args = ["scripted-person", "--cell", cell.id, "--path-json", json.dumps(person.path), "--speed",

@@ -1,7 +1,8 @@
 """``safety_monitor``: the background skill that watches people and the robot for the whole run.
 
-Speed and separation monitoring (core.safety.ssm) on the distance between every person — reported
-on ``perception/humans``, or found here in a depth camera's frames (core.safety.depth_people) — and
+Speed and separation monitoring (core.safety.ssm) on the distance between every person reported on
+``perception/humans`` — by any detector, including the depth-camera detector the runtime starts
+beside the monitor for each ``camera:<name>`` source (core.safety.camera_detector) — and
 every arm's capsule skeleton (from the arms' own state streams),
 plus a TCP speed cap for contact tools when someone is close enough to be touched (power and
 force limiting). It publishes ``SafetyState`` at 100 Hz — the cell's heartbeat — and at once
@@ -30,16 +31,14 @@ from drapecell.core.bus import Bus, BusSettings
 from drapecell.core.errors import DrapecellError, MessageError
 from drapecell.core.limits import HEARTBEAT_RATE_HZ, PERSON_SOURCE_TIMEOUT_S
 from drapecell.core.messages import (
-    CobotState, Humans, SafetyState, alive_key, decode, decode_rgbd, device_key, humans_key, safety_state_key,
+    CobotState, Humans, SafetyState, alive_key, decode, humans_key, safety_state_key,
 )
 from drapecell.core.realtime import claim_realtime
 from drapecell.core.robot import RobotModel, load_robot
-from drapecell.core.safety.depth_people import DepthPeopleDetector
 from drapecell.core.safety.people import distance_to_robot, skeleton_speed
 from drapecell.core.safety.ssm import SsmParams, judge, tuned
 
 SPEED_PROBE_S = 1e-3  # skeleton velocity by a small step along the reported joint velocities
-CAMERA_PREFIX = "camera:"  # a person source "camera:<name>" is that depth camera, detected in here
 
 
 @dataclass
@@ -76,13 +75,6 @@ class SafetyMonitor:
             bus.subscribe(f"drapecell/{config.cell}/cobot/*/state", self._on_arm),
             bus.subscribe(humans_key(config.cell), self._on_humans),
         ]
-        self._detectors: dict[str, DepthPeopleDetector] = {}
-        for source in config.person_sources:
-            if source.startswith(CAMERA_PREFIX):  # people from a depth camera, detected here
-                camera = source[len(CAMERA_PREFIX):]
-                self._detectors[source] = DepthPeopleDetector()
-                self._handles.append(bus.subscribe(device_key(config.cell, "camera", camera, "rgbd"),
-                                                   lambda _k, payload, source=source: self._on_frame(source, payload)))
 
     def _on_arm(self, key: str, payload: bytes) -> None:
         try:
@@ -100,22 +92,6 @@ class SafetyMonitor:
         points = [p for person in humans.people for p in person.points]
         with self._lock:
             self._people[humans.sensor] = (time.monotonic(), np.asarray(points, dtype=float).reshape(-1, 3))
-            self._evaluate_and_publish(urgent=True)
-
-    def _on_frame(self, source: str, payload: bytes) -> None:
-        try:
-            header, _color, depth = decode_rgbd(payload)
-        except MessageError:
-            return  # a bad frame is no frame: the source's silence timeout covers it
-        with self._lock:
-            skeletons = [self.robot.body_points(np.asarray(arm.q)) for arm in self._arms.values()]
-        people = self._detectors[source].update(depth, header.depth_scale, header.intrinsics,
-                                                np.asarray(header.T_world_camera), skeletons)
-        if people is None:
-            return  # still learning the empty cell: not yet a working source
-        points = np.vstack(people) if people else np.zeros((0, 3))
-        with self._lock:
-            self._people[source] = (time.monotonic(), points)
             self._evaluate_and_publish(urgent=True)
 
     def _evaluate_and_publish(self, urgent: bool = False) -> None:

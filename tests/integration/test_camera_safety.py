@@ -1,6 +1,6 @@
 """Depth-camera person detection in the loop, all real processes: the sim camera renders a
-scripted person walking up to the arm; the safety monitor finds them in the depth frames (not
-the arm, which the camera also sees) and stops the cell."""
+scripted person walking up to the arm; the person detector finds them in the depth frames (not
+the arm, which the camera also sees) and the safety monitor stops the cell."""
 
 from __future__ import annotations
 
@@ -43,6 +43,7 @@ def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):
     monitor = subprocess.Popen([sys.executable, "-m", "drapecell.skills.safety_monitor", "--config",
                                 str(tmp_path / "monitor.json"), "--connect", endpoint],
                                stdout=open(tmp_path / "monitor.log", "w"), stderr=subprocess.STDOUT)
+    detector = start_process(["person-detector", "--camera", "top", "--connect", endpoint], tmp_path / "detector.log")
     cell = Cell(bus, "sim")
     try:
         cell.wait_alive([alive_key("sim", "camera", "top"), alive_key("sim", "cobot", "arm"),
@@ -64,5 +65,5 @@ def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):
         assert first_stop.min_distance > 0.3, first_stop
     finally:
         cell.close()
-        for process in (monitor, arm, camera):
+        for process in (monitor, detector, arm, camera):
             stop_process(process)
