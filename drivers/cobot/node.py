@@ -244,10 +244,12 @@ class CobotNode:
         elif clock.stopped and (self._latched or self._pause_requested) and not self._paused_reported:
             self._paused_reported = True  # held on the path: resumable after reset (safety) or resume (pause)
             self._publish_progress("paused", self._latched or "paused on request")
+            self._publish_state()  # a mode change is published at once, not at the next state period
 
     def _finish(self, status: str, reason: str) -> None:
         self._publish_progress(status, reason)
         self._active, self._clock = None, None
+        self._publish_state()
 
     def _mode(self) -> str:
         if self.arm.fault:
