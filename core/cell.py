@@ -43,6 +43,17 @@ def to_message(traj: Trajectory, start_at: float | None = None) -> JointTrajecto
     )
 
 
+def send_command(cell: "Cell", key: str, device: str, leaf: str, reason: str = "") -> None:
+    """A stop/reset/pause/resume query that must be acknowledged; DriverError names the device and,
+    when the device has vanished, says so rather than reporting a timeout."""
+    try:
+        ack = cell.bus.command(key, Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
+    except Exception as exc:  # BusError or zenoh's own: the command did not get through
+        raise DriverError(cell.lost() or f"{device} {leaf}: {exc}") from exc
+    if not ack.accepted:
+        raise DriverError(f"{device} refused {leaf}: {ack.reason}")
+
+
 class Cell:
     """The live view of a cell: liveliness of every device, the safety heartbeat, device proxies."""
 
@@ -223,12 +234,7 @@ class CobotProxy:
 
     # --- commands --------------------------------------------------------------------------
     def _command(self, leaf: str, reason: str = "") -> None:
-        try:
-            ack = self.cell.bus.command(self._key(leaf), Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
-        except Exception as exc:  # BusError or zenoh's own: the command did not get through
-            raise DriverError(self.cell.lost() or f"cobot {self.name!r} {leaf}: {exc}") from exc
-        if not ack.accepted:
-            raise DriverError(f"cobot {self.name!r} refused {leaf}: {ack.reason}")
+        send_command(self.cell, self._key(leaf), f"cobot {self.name!r}", leaf, reason)
 
     def stop(self, reason: str) -> None:
         self._command("stop", reason)

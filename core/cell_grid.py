@@ -14,9 +14,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .cell import send_command
 from .errors import DriverError, MessageError
 from .limits import COMMAND_ACK_TIMEOUT_S
-from .messages import Command, GridState, GridTrajectory, Progress, SuctionEvent, alive_key, decode, device_key
+from .messages import GridState, GridTrajectory, Progress, SuctionEvent, alive_key, decode, device_key
 from .skill import Control, Status
 
 SILENCE_LIMIT_S = 2.0  # a driver that publishes nothing for this long while executing has failed
@@ -83,12 +84,7 @@ class GridProxy:
 
     # --- commands --------------------------------------------------------------------------
     def _command(self, leaf: str, reason: str = "") -> None:
-        try:
-            ack = self.cell.bus.command(self._key(leaf), Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
-        except Exception as exc:  # BusError or zenoh's own: the command did not get through
-            raise DriverError(self.cell.lost() or f"grid {self.name!r} {leaf}: {exc}") from exc
-        if not ack.accepted:
-            raise DriverError(f"grid {self.name!r} refused {leaf}: {ack.reason}")
+        send_command(self.cell, self._key(leaf), f"grid {self.name!r}", leaf, reason)
 
     def stop(self, reason: str) -> None:
         self._command("stop", reason)
