@@ -209,11 +209,12 @@ def driver(
 def analyze(mesh: Annotated[Path, typer.Argument(help="mould mesh (STL, OBJ or PLY)")],
             json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
             out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
-            units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m") -> None:
+            units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m",
+            selector: Annotated[str, typer.Option(help="tool selector: rules, or rules+predictor (learned scores)")] = "rules") -> None:
     """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
     from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
 
-    doc = run_analysis(mesh, units=units, out_dir=out_dir)
+    doc = run_analysis(mesh, units=units, out_dir=out_dir, selector=selector)
     out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
 
 
@@ -266,6 +267,9 @@ from .learning.cli import dataset_app, evaluate_command, train_command  # noqa: 
 app.add_typer(dataset_app, name="dataset")
 app.command("train")(user_errors(train_command))
 app.command("evaluate")(user_errors(evaluate_command))
+from .learning.tool_cli import tools_app  # noqa: E402  (tool choice from the learned predictor)
+
+app.add_typer(tools_app, name="tools")
 
 
 def main() -> None:

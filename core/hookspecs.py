@@ -72,6 +72,17 @@ def drapecell_register_predictors() -> list[Any]:
     """
 
 
+@hookspec
+def drapecell_register_tool_scorers() -> list[Any]:
+    """Return learned tool scorers (``drapecell.core.learning.tool_scorer.ToolScorerEntry``), each
+    with a unique ``name``, offering ``tool_scores(region)`` (tool kind → score, summing to 1) and
+    ``propose_motion(region)`` (the predicted expert motion) for a ``learning.regions.Region``.
+
+    Selectors that weigh learning against the rules (``rules+predictor``) find them here. Like
+    predictors, registering must not load a model (no torch import).
+    """
+
+
 # ---------------------------------------------------------------------------------------------
 # events: following a run (implementations must return quickly and never raise on purpose)
 # ---------------------------------------------------------------------------------------------

@@ -34,9 +34,12 @@ class Decision:
     reason: str
     checks: list[Check] = field(default_factory=list)
     alternative: str | None = None  # e.g. the combined tool's face that could do it too
+    # A selector that weighs several sources says what each thought (e.g. {"rules": "stamp",
+    # "predictor": "squeegee", "agree": False, "scores": {...}}); None for single-source selectors.
+    opinions: dict[str, Any] | None = None
 
     def as_dict(self) -> dict:
-        return {
+        d = {
             "feature": self.feature_id,
             "feature_kind": self.feature_kind,
             "tool": self.tool,
@@ -45,6 +48,9 @@ class Decision:
             "alternative": self.alternative,
             "checks": [c.as_dict() for c in self.checks],
         }
+        if self.opinions is not None:
+            d["opinions"] = self.opinions
+        return d
 
 
 @dataclass

@@ -41,7 +41,9 @@ def analyze(
         raise PluginError(selector, f"no tool selector of that name is installed (have: {have}); install its plugin or name another")
     mesh = load_mesh(mesh_path, units=units)
     features = extract_features(mesh, params)
-    selection = selectors[selector].select(features, tools, material)
+    chooser = selectors[selector]
+    # a selector that cuts regions out of the surface (rules+predictor) is handed the mesh too
+    selection = chooser.select(features, tools, material, **({"mesh": mesh} if getattr(chooser, "needs_mesh", False) else {}))
     doc = {
         "mesh": str(mesh_path),
         "units_declared": units,
