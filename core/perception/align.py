@@ -2,7 +2,9 @@
 
 The colour of each depth pixel is looked up where that pixel's 3-D point projects into the
 colour image (colour aligned to depth), so every valid depth pixel gives one point; the paper's
-first two preprocessing steps. Vectorised numpy: about a millisecond per 848 × 480 frame.
+first two preprocessing steps. Vectorised numpy. The preprocessing keeps its points as 3 × N
+rows (``colors_at``): a 3 × 3 transform of contiguous rows is about three times faster than of
+N × 3 rows and, for a 3 × 3 matrix, rounds the same.
 """
 
 from __future__ import annotations
@@ -21,18 +23,30 @@ def deproject(depth: np.ndarray, intr: Intrinsics, depth_scale: float) -> np.nda
     return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
 
 
+def colors_at(points_depth_T: np.ndarray, color: np.ndarray, color_intr: Intrinsics,
+              T_depth_color: np.ndarray) -> np.ndarray:
+    """N × 3 uint8 colour of 3 × N depth-camera points [m] (0 where one projects outside the
+    colour image): each point is projected into the colour camera and its nearest pixel read."""
+    T_color_depth = np.linalg.inv(T_depth_color).astype(np.float32)
+    p = T_color_depth[:3, :3] @ points_depth_T + T_color_depth[:3, 3:4]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.rint(p[0] / p[2] * color_intr.fx + color_intr.cx)
+        v = np.rint(p[1] / p[2] * color_intr.fy + color_intr.cy)
+    inside = (u >= 0) & (u < color_intr.width) & (v >= 0) & (v < color_intr.height)  # NaN fails every test
+    flat = np.ascontiguousarray(color).reshape(-1, 3)
+    if inside.all():
+        return np.take(flat, v.astype(np.intp) * color_intr.width + u.astype(np.intp), axis=0)
+    out = np.zeros((points_depth_T.shape[1], 3), dtype=np.uint8)
+    out[inside] = np.take(flat, v[inside].astype(np.intp) * color_intr.width + u[inside].astype(np.intp), axis=0)
+    return out
+
+
 def align_color_to_depth(points_depth: np.ndarray, color: np.ndarray, color_intr: Intrinsics,
                          T_depth_color: np.ndarray) -> np.ndarray:
     """H × W × 3 uint8 colour for each depth pixel (0 where it projects outside the colour image)."""
-    T_color_depth = np.linalg.inv(T_depth_color).astype(np.float32)
-    p = points_depth @ T_color_depth[:3, :3].T + T_color_depth[:3, 3]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.rint(p[..., 0] / p[..., 2] * color_intr.fx + color_intr.cx)
-        v = np.rint(p[..., 1] / p[..., 2] * color_intr.fy + color_intr.cy)
-    inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < color_intr.width) & (v >= 0) & (v < color_intr.height)
-    out = np.zeros(points_depth.shape[:2] + (3,), dtype=np.uint8)
-    out[inside] = color[v[inside].astype(np.intp), u[inside].astype(np.intp)]
-    return out
+    pts = np.asarray(points_depth, dtype=np.float32)
+    rgb = colors_at(np.ascontiguousarray(pts.reshape(-1, 3).T), color, color_intr, T_depth_color)
+    return rgb.reshape(pts.shape[:-1] + (3,))
 
 
 def to_world(points_camera: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
