@@ -17,7 +17,8 @@ one the constraints allow (``human`` when they allow none). A feature the rules 
 grid keeps it: the demonstrations never used the grid, so the predictor has no opinion on it.
 Every decision says both opinions and whether they agree; the selection's notes list where they
 disagree. The selector needs the mould's surface (``select(..., mesh=...)``; ``drapecell analyze``
-passes it).
+passes it). Its first ``select`` loads the scorer's checkpoint (read once; the hook's "no I/O" holds
+from then on); for the same mesh and checkpoint its decisions are deterministic.
 """
 
 from __future__ import annotations
