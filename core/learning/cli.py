@@ -51,11 +51,17 @@ def train_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] 
                   out: Annotated[Path, typer.Option(help="checkpoint to write")] = Path("runs/learning/edgeconv.pt"),
                   extractor: Annotated[str, typer.Option(help="edgeconv | pointnet2 | convpoint")] = "edgeconv",
                   mould: Annotated[bool, typer.Option(help="the 'M' variant: the mould's CAD cloud as input")] = False,
-                  steps: int = 150, batch: int = 4, lr: float = 1e-3, seed: int = 0, threads: int = 1,
+                  steps: int = 150, batch: int = 4, lr: float = 1e-3,
+                  lr_schedule: Annotated[str, typer.Option(help="constant | cosine (warm-up, then cosine to 0)")] = "constant",
+                  warmup_steps: int = 0, seed: int = 0, threads: int = 1,
+                  alpha: Annotated[float, typer.Option(help="Chamfer weight")] = 1.0,
+                  beta: Annotated[float, typer.Option(help="EMD weight")] = 0.02,
                   correspondence: Annotated[float, typer.Option(
                       help="weight of a per-point loss on the simulator's true tool motion (0: the paper's loss)")] = 0.0,
+                  unroll: Annotated[int, typer.Option(
+                      help="frames rolled out per training window, the model's predictions fed back (1: one-step)")] = 1,
                   ) -> None:
-    """Train a motion predictor (one-step-ahead, α·CD + β·EMD); default about 2 min on 2 cores."""
+    """Train a motion predictor (α·CD + β·EMD [+ correspondence], rolled out ``unroll`` frames)."""
     import torch
 
     from .models import ModelConfig
@@ -65,20 +71,26 @@ def train_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] 
     if extractor not in EXTRACTORS:
         raise typer.BadParameter(f"extractor must be one of {sorted(EXTRACTORS)}, got {extractor!r}")
     torch.set_num_threads(threads)
-    cfg = TrainConfig(ModelConfig(extractor, mould), steps=steps, batch=batch, lr=lr, seed=seed,
-                      correspondence=correspondence)
+    cfg = TrainConfig(ModelConfig(extractor, mould), steps=steps, batch=batch, lr=lr, lr_schedule=lr_schedule,
+                      warmup_steps=warmup_steps, alpha=alpha, beta=beta, seed=seed, correspondence=correspondence,
+                      unroll=unroll)
     with _bar("training") as bar:
         task = bar.add_task("", total=steps)
         report = train(dataset, out, cfg, lambda s, t, loss: bar.update(task, completed=s, description=f"loss {loss:.3g} m²"))
     typer.echo(f"{report.model}: {report.parameters} parameters, {report.steps} steps in {report.seconds:.0f} s → {out}")
     typer.echo("val one-step CD [mm²] by step (step 0 = identity): "
                + ", ".join(f"{s}: {v * 1e6:.2f}" for s, v in report.val_chamfer))
+    typer.echo("val one-step tool end-point error [mm] by step: "
+               + ", ".join(f"{s}: {v * 1e3:.2f}" for s, v in report.val_epe))
 
 
 def evaluate_command(checkpoints: Annotated[list[Path], typer.Argument(help="trained checkpoints")],
                      dataset: Annotated[Path, typer.Option(help="HDF5 dataset")] = Path("runs/learning/dataset.h5"),
                      out: Annotated[Path, typer.Option(help="folder for results.md and results.png")] = Path("runs/learning/eval"),
-                     stride: int = 4, threads: int = 1) -> None:
+                     stride: int = 4, threads: int = 1,
+                     ship_to: Annotated[Path | None, typer.Option(
+                         help="ship the (single) checkpoint to this folder with its card: the commands that made it, "
+                              "configs, sha256, these figures and a rebuildable subset's")] = None) -> None:
     """CD, EMD and tool end-point error per horizon (1, 5, 10) on the held-out mould, beside the
     identity, constant-velocity and resampling-floor baselines; writes a markdown table and a PNG."""
     import torch
@@ -100,3 +112,33 @@ def evaluate_command(checkpoints: Annotated[list[Path], typer.Argument(help="tra
     (out / "results.json").write_text(json.dumps(asdict(res), indent=2) + "\n")
     plot(res, out / "results.png")
     typer.echo(table + f"\n{res.seconds:.0f} s; written to {out}/results.md and results.png")
+    if ship_to is not None:
+        if len(checkpoints) != 1:
+            raise typer.BadParameter("--ship-to ships one checkpoint; name exactly one")
+        _ship(checkpoints[0], dataset, ship_to, res, models, stride, threads, out)
+
+
+def _ship(checkpoint: Path, dataset: Path, dest: Path, res, models: dict, stride: int, threads: int, out: Path) -> None:
+    """Card + copy of ``checkpoint`` in ``dest``: the figures just measured, renamed "shipped", and
+    the first held-out recordings' own evaluation with their sha256 (a test rebuilds and re-checks)."""
+    import h5py
+    import torch
+
+    from .dataset import build_command
+    from .evaluate import EvalConfig, reproducible_subset
+    from .predictors import ship
+    from .train import load_config, train_command
+
+    (key, model), = models.items()
+    evaluation = {k: ({("shipped" if m == key else m): v for m, v in d.items()} if isinstance(d, dict) else d)
+                  for k, d in asdict(res).items()}
+    evaluation["eval_config"] = asdict(EvalConfig(stride=stride))
+    evaluation["reproduce"] = reproducible_subset(dataset, model, EvalConfig(stride=stride))
+    with h5py.File(dataset, "r") as f:
+        build_cfg = json.loads(f.attrs["config"])
+    trained_threads = torch.load(checkpoint, map_location="cpu", weights_only=True).get("threads", 1)
+    commands = [build_command(build_cfg, dataset), train_command(load_config(checkpoint), dataset, checkpoint, trained_threads),
+                f"drapecell evaluate {checkpoint} --dataset {dataset} --out {out} --stride {stride} --threads {threads} "
+                f"--ship-to {dest}"]
+    entry = ship(checkpoint, dataset, dest, checkpoint.stem, commands, evaluation)
+    typer.echo(f"shipped {entry.checkpoint} with its card {entry.card_path}")

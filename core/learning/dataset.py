@@ -13,11 +13,18 @@ Layout (one file)::
 
 Split: the held-out mould's recordings are ``heldout`` (never trained on); each training mould's
 recordings are shuffled and split 70 / 20 / 10 into ``train`` / ``val`` / ``test``.
+
+Reproducibility: every random choice is drawn from a generator seeded by (build seed, mould name,
+recording index, purpose), never from one stream shared across recordings, Python's ``hash`` or
+set/dict order. So a build is byte-identical to another with the same config, and recording r of a
+mould is the same whichever other moulds or how many recordings are built (a test rebuilds only the
+held-out mould's first recordings and re-evaluates the shipped model on exactly those).
 """
 
 from __future__ import annotations
 
 import json
+import zlib
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -61,6 +68,27 @@ class BuildReport:
     seconds: float = 0.0
 
 
+def seeded(seed: int, mould: str, *keys: int | str) -> np.random.Generator:
+    """A generator for one purpose of one mould (and recording): seeded by the build seed, a CRC of
+    the names (stable across processes, unlike ``hash``) and the indices, independent of every
+    other recording's draws."""
+    words = [int(seed), zlib.crc32(mould.encode())] + [k if isinstance(k, int) else zlib.crc32(k.encode()) for k in keys]
+    return np.random.default_rng(np.random.SeedSequence(words))
+
+
+def build_command(cfg: dict, out: str | Path) -> str:
+    """The ``drapecell dataset build`` command line that writes a dataset of build config ``cfg``
+    (a card records it, so the data behind a shipped model can be rebuilt)."""
+    defaults = BuildConfig()
+    fixed = {"train_moulds": list(defaults.train_moulds), "test_mould": defaults.test_mould, "voxel_m": defaults.voxel_m}
+    for key, value in fixed.items():
+        if (list(cfg[key]) if key == "train_moulds" else cfg[key]) != value:
+            raise ValueError(f"`drapecell dataset build` has no option for {key} (config has {cfg[key]!r})")
+    return (f"drapecell dataset build {out} --recordings-per-mould {cfg['recordings_per_mould']} "
+            f"--heldout-recordings {cfg['heldout_recordings']} --frames {cfg['frames']} --points {cfg['points']} "
+            f"--resolution-scale {cfg['resolution_scale']} --seed {cfg['seed']}")
+
+
 def split_of(index: int, count: int) -> str:
     """70/20/10 by position in a shuffled order of ``count`` recordings (at least one train)."""
     n_train = max(1, round(0.7 * count))
@@ -88,7 +116,6 @@ def build_dataset(path: str | Path, cfg: BuildConfig = BuildConfig(),
     import h5py
 
     started = time.perf_counter()
-    rng = np.random.default_rng(cfg.seed)
     tools = default_tools()
     by_marker = {t.marker_id: t for t in tools.values()}
     plan = [(m, cfg.recordings_per_mould) for m in cfg.train_moulds] + [(cfg.test_mould, cfg.heldout_recordings)]
@@ -102,14 +129,17 @@ def build_dataset(path: str | Path, cfg: BuildConfig = BuildConfig(),
         for mould, count in plan:
             mesh = load_mould(mould)
             surface = Surface(mesh)
-            renderer = demo_renderer(mesh, scale=cfg.resolution_scale, seed=int(rng.integers(1 << 31)))
+            renderer = demo_renderer(mesh, scale=cfg.resolution_scale, seed=cfg.seed)
             box = Box.around(mesh.vertices)
             g = f.create_group(f"moulds/{mould}")
             g["cad"] = mould_cad_cloud(mesh, cfg.points, cfg.seed)
             g["box"] = np.array([box.lo, box.hi])
             features = mould_features(mould)
-            order = rng.permutation(count)
+            order = seeded(cfg.seed, mould, "split").permutation(count)
             for r in range(count):
+                rng = seeded(cfg.seed, mould, r, "demonstration")
+                # the camera's noise restarts per recording, so it does not depend on the ones before
+                renderer.rng = seeded(cfg.seed, mould, r, "camera noise")
                 feature = features[(r + int(rng.integers(len(features)))) % len(features)]
                 demo = plan_demonstration(mould, feature, surface, tools, rng, cfg.frames)
                 clouds = np.zeros((cfg.frames, cfg.points, 6), np.float32)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,7 @@ class EvalConfig:
     stride: int = 4  # frames between window starts
     split: str = "heldout"
     batch: int = 8
+    recordings: tuple[str, ...] | None = None  # only these recording ids (None: all of the split)
 
 
 @dataclass
@@ -75,8 +76,10 @@ def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalC
     cfg = cfg or EvalConfig()
     started = time.perf_counter()
     recs = load_recordings(dataset, (cfg.split,))
+    if cfg.recordings is not None:
+        recs = [r for r in recs if r.id in cfg.recordings]
     if not recs:
-        raise ValueError(f"{dataset} has no '{cfg.split}' recordings")
+        raise ValueError(f"{dataset} has no '{cfg.split}' recordings" + (f" among {cfg.recordings}" if cfg.recordings else ""))
     moulds = mould_clouds(dataset)
     H = max(cfg.horizons)
     windows = [cut(r, t, H) for r in recs for t in window_starts(len(r.points), H, cfg.stride)]
@@ -106,6 +109,22 @@ def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalC
     res.epe_mm = {m: {h: v / max(n_tool, 1) * 1e3 for h, v in d.items()} for m, d in sums["epe"].items()}
     res.seconds = time.perf_counter() - started
     return res
+
+
+def reproducible_subset(dataset: str | Path, model: MotionPredictor, cfg: EvalConfig, count: int = 2) -> dict:
+    """The evaluation of the first ``count`` held-out recordings alone, with each one's points'
+    sha256: recording r of a mould does not depend on the others (``dataset.seeded``), so a test can
+    rebuild just these, check they are the same bytes, and re-evaluate the model to these figures."""
+    import hashlib
+
+    import h5py
+
+    with h5py.File(dataset, "r") as f:
+        ids = sorted(k for k, g in f["recordings"].items() if g.attrs["split"] == cfg.split)[:count]
+        sha = {k: hashlib.sha256(f["recordings"][k]["points"][()].tobytes()).hexdigest() for k in ids}
+    res = evaluate(dataset, {"shipped": model}, replace(cfg, recordings=tuple(ids)))
+    return {"recordings": ids, "points_sha256": sha, "eval_config": asdict(cfg) | {"recordings": ids},
+            **{k: v for k, v in asdict(res).items() if k != "seconds"}}
 
 
 def markdown(res: EvalResult, title: str = "Held-out mould") -> str:

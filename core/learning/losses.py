@@ -58,6 +58,16 @@ def emd_subset(a: torch.Tensor, b: torch.Tensor, subset: int = 256, generator: t
     return emd_exact(_gather(a, ia.to(a.device)), _gather(b, ib.to(b.device)))
 
 
+def correspondence_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+    """Batch mean of the per-point squared error [m²] against known correspondences (B × N × 3 each).
+
+    The paper had none (independently resampled frames), but the simulator knows where each point
+    of frame t truly is later (the tool's points moved rigidly with its flange, the rest still), so
+    this is ordinary supervised regression on labels the recordings carry, not a peek at test data.
+    """
+    return (pred - true).pow(2).sum(-1).mean()
+
+
 def motion_loss(pred: torch.Tensor, target: torch.Tensor, alpha: float = 1.0, beta: float = 0.02,
                 emd_points: int = 1024, generator: torch.Generator | None = None) -> torch.Tensor:
     """α·CD + β·EMD, batch mean [m²]; the weights are Deng & Zakhor's (1.0, 0.02)."""

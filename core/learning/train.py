@@ -1,11 +1,24 @@
-"""Training a motion predictor on the dataset's ``train`` split, one-step-ahead (h = 1).
+"""Training a motion predictor on the dataset's ``train`` split.
 
 Each step draws ``batch`` windows from random training recordings, each recording augmented with
-its own rotation/flip/scale (section 3.4), and minimises α·CD + β·EMD between the last frame moved
-by the predicted motion and the next frame. AdamW lr 1e-3, weight decay 1e-4 (Deng & Zakhor).
-The ``val`` split's one-step Chamfer is measured before training (the identity, as the head
-starts at zero) and every ``val_every`` steps, so a run shows whether it ever beat the identity.
-The default config trains in about 2–3 minutes on 2 CPU cores at M = 512.
+its own rotation/flip/scale (section 3.4), rolls the model out ``unroll`` frames (its own
+predictions fed back as the newest frame, exactly as ``evaluate`` does up to h = 10) and minimises,
+averaged over the unrolled steps,
+
+    α·CD + β·EMD  (the paper's loss, against the recorded frame t + k)
+    + γ·correspondence  (squared error against where frame t's points truly are at t + k).
+
+γ = 0 and ``unroll`` = 1 is the paper's one-step unsupervised training. The correspondence term
+uses the simulator's truth (the tool's points move rigidly with its known flange pose, the rest
+stay): legitimate supervision the recordings carry, which the RWTH data did not have. It matters
+because independent FPS per frame makes the CD/EMD target noisier than one frame's motion
+(FIELD_NOTES), so those gradients alone mostly teach the model to chase resampling noise. Unrolling
+matters because from the second rolled-out step on the model sees frames whose points are its own
+moved points, not freshly resampled ones; trained only one step ahead, it drifts by h = 10.
+
+AdamW 1e-3, weight decay 1e-4 (Deng & Zakhor), with a linear warm-up and cosine decay by default.
+The ``val`` split's one-step Chamfer and tool end-point error are measured before training (the
+identity, as the head starts at zero) and every ``val_every`` steps.
 """
 
 from __future__ import annotations
@@ -21,8 +34,8 @@ import torch
 
 from .augment import AugmentParams
 from .dataset import Recording, load_recordings, mould_clouds
-from .losses import chamfer, motion_loss
-from .models import ModelConfig, MotionPredictor, build_model
+from .losses import chamfer, correspondence_loss, motion_loss
+from .models import ModelConfig, MotionPredictor, build_model, rollout
 from .windows import cut, window_starts
 
 
@@ -32,12 +45,15 @@ class TrainConfig:
     steps: int = 150
     batch: int = 4
     lr: float = 1e-3
+    lr_schedule: str = "constant"  # constant | cosine (linear warm-up over warmup_steps, then cosine to 0)
+    warmup_steps: int = 0
     weight_decay: float = 1e-4
     alpha: float = 1.0  # Chamfer weight
     beta: float = 0.02  # EMD weight
-    # Weight of a per-point squared error against the simulator's correspondences (tool points
+    # Weight γ of a per-point squared error against the simulator's correspondences (tool points
     # moved rigidly, the rest still). 0 = the paper's unsupervised loss; the paper had no such truth.
     correspondence: float = 0.0
+    unroll: int = 1  # frames rolled out per training window (1 = one-step-ahead, the paper's)
     augment: bool = True
     val_every: int = 50
     val_windows: int = 24
@@ -54,30 +70,74 @@ class TrainReport:
     seconds: float
     train_loss: list[float]  # per step [m²]
     val_chamfer: list[tuple[int, float]]  # (step, mean one-step CD [m²]); step 0 = the identity
+    val_epe: list[tuple[int, float]] = field(default_factory=list)  # (step, one-step tool end-point error [m])
 
 
 def _stack(windows: list, moulds: dict[str, np.ndarray], params: list[AugmentParams | None], use_mould: bool):
+    """Batch tensors: frames B × 4 × N × 6, recorded futures B × U × N × 3, true futures of frame t's
+    points B × U × N × 3, tool mask B × N, the mould clouds (augmented like their windows) or None."""
     frames = torch.from_numpy(np.stack([w.frames for w in windows]))
-    target = torch.from_numpy(np.stack([w.future[0, :, :3] for w in windows]))
-    true_next = torch.from_numpy(np.stack([w.tool_future[0] for w in windows]))
+    target = torch.from_numpy(np.stack([w.future[..., :3] for w in windows]))
+    true_future = torch.from_numpy(np.stack([w.tool_future for w in windows]))
+    tool = torch.from_numpy(np.stack([w.tool for w in windows]))
     cad = None
     if use_mould:
         cad = torch.from_numpy(np.stack([(p.apply(moulds[w.mould]) if p else moulds[w.mould]) for w, p in zip(windows, params)]))
-    return frames, target, true_next, cad
+    return frames, target, true_future, tool, cad
 
 
-def validation_chamfer(model: MotionPredictor, recs: list[Recording], moulds: dict[str, np.ndarray], n: int, seed: int) -> float:
-    """Mean one-step CD [m²] over ``n`` fixed windows of ``recs`` (seeded: the same windows each time)."""
+def validation(model: MotionPredictor, recs: list[Recording], moulds: dict[str, np.ndarray], n: int,
+               seed: int) -> tuple[float, float]:
+    """(mean one-step CD [m²], mean one-step tool end-point error [m]) over ``n`` fixed windows of
+    ``recs`` (seeded: the same windows each time, whatever the training seed)."""
     rng = np.random.default_rng(seed)
     starts = [(r, t) for r in recs for t in window_starts(len(r.points), 1, 1)]
     chosen = [starts[i] for i in rng.choice(len(starts), size=min(n, len(starts)), replace=False)]
-    total = 0.0
+    cd, epe, n_tool = 0.0, 0.0, 0
     with torch.no_grad():
         for i in range(0, len(chosen), 8):
             ws = [cut(r, t, 1) for r, t in chosen[i:i + 8]]
-            frames, target, _, cad = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
-            total += float(chamfer(frames[:, -1, :, :3] + model(frames, cad), target).sum())
-    return total / len(chosen)
+            frames, target, true_future, tool, cad = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
+            pred = frames[:, -1, :, :3] + model(frames, cad)
+            cd += float(chamfer(pred, target[:, 0]).sum())
+            err = (pred - true_future[:, 0]).norm(dim=-1)
+            has = tool.any(-1)
+            epe += float(((err * tool).sum(-1) / tool.sum(-1).clamp(min=1))[has].sum())
+            n_tool += int(has.sum())
+    return cd / len(chosen), epe / max(n_tool, 1)
+
+
+def validation_chamfer(model: MotionPredictor, recs: list[Recording], moulds: dict[str, np.ndarray], n: int, seed: int) -> float:
+    """Mean one-step CD [m²] over ``n`` fixed windows of ``recs`` (see ``validation``)."""
+    return validation(model, recs, moulds, n, seed)[0]
+
+
+def learning_rate(cfg: TrainConfig, step: int) -> float:
+    """The rate for ``step`` (1-based): constant, or linear warm-up then cosine decay to zero, so
+    the last steps settle instead of hopping between noisy batches."""
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    if cfg.lr_schedule != "cosine":
+        raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {cfg.lr_schedule!r}")
+    if step <= cfg.warmup_steps:
+        return cfg.lr * step / max(cfg.warmup_steps, 1)
+    progress = (step - cfg.warmup_steps) / max(cfg.steps - cfg.warmup_steps, 1)
+    return float(cfg.lr * 0.5 * (1.0 + np.cos(np.pi * min(progress, 1.0))))
+
+
+def training_loss(model: MotionPredictor, frames: torch.Tensor, target: torch.Tensor, true_future: torch.Tensor,
+                  cad: torch.Tensor | None, cfg: TrainConfig, gen: torch.Generator) -> torch.Tensor:
+    """α·CD + β·EMD + γ·correspondence averaged over ``target.shape[1]`` rolled-out steps [m²]
+    (gradients flow through the whole rollout, as the predictions feed the later steps)."""
+    preds = rollout(model, frames, target.shape[1], cad)
+    total = frames.new_zeros(())
+    for k, p in enumerate(preds):
+        xyz = p[..., :3]
+        if cfg.alpha or cfg.beta:
+            total = total + motion_loss(xyz, target[:, k], cfg.alpha, cfg.beta, generator=gen)
+        if cfg.correspondence:
+            total = total + cfg.correspondence * correspondence_loss(xyz, true_future[:, k])
+    return total / len(preds)
 
 
 def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
@@ -93,22 +153,24 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
         raise ValueError(f"{dataset} has no 'train' recordings; build it with `drapecell dataset build`")
     moulds = mould_clouds(dataset)
     model = build_model(cfg.model, cfg.seed)
+    if cfg.unroll < 1:
+        raise ValueError(f"unroll must be at least 1, got {cfg.unroll}")
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    losses, val = [], [(0, validation_chamfer(model, val_recs, moulds, cfg.val_windows, cfg.val_seed))]
+    cd0, epe0 = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
+    losses, val, val_epe = [], [(0, cd0)], [(0, epe0)]
     for step in range(1, cfg.steps + 1):
         windows, params = [], []
         for _ in range(cfg.batch):
             rec = train_recs[int(rng.integers(len(train_recs)))]
             p = AugmentParams.draw(rng) if cfg.augment else None
-            t = int(rng.integers(3, len(rec.points) - 1))
-            windows.append(cut(rec, t, 1, p))
+            t = int(rng.integers(3, len(rec.points) - cfg.unroll))
+            windows.append(cut(rec, t, cfg.unroll, p))
             params.append(p)
-        frames, target, true_next, cad = _stack(windows, moulds, params, cfg.model.mould)
+        frames, target, true_future, _, cad = _stack(windows, moulds, params, cfg.model.mould)
+        for group in opt.param_groups:
+            group["lr"] = learning_rate(cfg, step)
         model.train()
-        pred = frames[:, -1, :, :3] + model(frames, cad)
-        loss = motion_loss(pred, target, cfg.alpha, cfg.beta, generator=gen)
-        if cfg.correspondence:
-            loss = loss + cfg.correspondence * (pred - true_next).pow(2).sum(-1).mean()
+        loss = training_loss(model, frames, target, true_future, cad, cfg, gen)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -116,13 +178,38 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
         progress(step, cfg.steps, losses[-1])
         if step % cfg.val_every == 0 or step == cfg.steps:
             model.eval()
-            val.append((step, validation_chamfer(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)))
+            cd, epe = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
+            val.append((step, cd))
+            val_epe.append((step, epe))
     report = TrainReport(str(out), cfg.model.name, sum(p.numel() for p in model.parameters()), cfg.steps,
-                         time.perf_counter() - started, losses, val)
+                         time.perf_counter() - started, losses, val, val_epe)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"model": asdict(cfg.model), "state_dict": model.state_dict(), "train": json.dumps(asdict(cfg)),
-                "dataset": str(dataset), "val_chamfer": val, "seconds": report.seconds}, out)
+                "dataset": str(dataset), "val_chamfer": val, "val_epe": val_epe, "seconds": report.seconds,
+                "threads": torch.get_num_threads()}, out)
     return report
+
+
+def train_command(cfg: TrainConfig, dataset: str | Path, out: str | Path, threads: int = 1) -> str:
+    """The ``drapecell train`` command line that trains with ``cfg`` (every option spelled out, so it
+    stays right when defaults change; a card records it)."""
+    defaults = TrainConfig()
+    fixed = ("weight_decay", "augment", "val_every", "val_windows", "val_seed")
+    for key in fixed:
+        if getattr(cfg, key) != getattr(defaults, key):
+            raise ValueError(f"`drapecell train` has no option for {key} (config has {getattr(cfg, key)!r})")
+    if asdict(cfg.model) != asdict(ModelConfig(cfg.model.extractor, cfg.model.mould)):
+        raise ValueError(f"`drapecell train` sets only extractor and mould of the model, config has {cfg.model}")
+    return (f"drapecell train {dataset} --out {out} --extractor {cfg.model.extractor} "
+            f"{'--mould' if cfg.model.mould else '--no-mould'} --steps {cfg.steps} --batch {cfg.batch} --lr {cfg.lr:g} "
+            f"--lr-schedule {cfg.lr_schedule} --warmup-steps {cfg.warmup_steps} --alpha {cfg.alpha:g} --beta {cfg.beta:g} "
+            f"--correspondence {cfg.correspondence:g} --unroll {cfg.unroll} --seed {cfg.seed} --threads {threads}")
+
+
+def load_config(path: str | Path) -> TrainConfig:
+    """The train config a checkpoint was made with."""
+    raw = json.loads(torch.load(path, map_location="cpu", weights_only=True)["train"])
+    return TrainConfig(**{**raw, "model": ModelConfig(**raw["model"])})
 
 
 def load_model(path: str | Path) -> MotionPredictor:

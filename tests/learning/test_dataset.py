@@ -15,11 +15,28 @@ from drapecell.core.learning.dataset import (
 )
 
 
+TINY = BuildConfig(train_moulds=("tray",), test_mould="dome", recordings_per_mould=3, heldout_recordings=1,
+                   frames=4, points=128, resolution_scale=0.5, seed=1)
+
+
+def _arrays(path) -> dict[str, tuple[bytes, str]]:
+    """Every dataset's raw bytes and every group's attributes, by HDF5 path."""
+    out: dict[str, tuple[bytes, str]] = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                out[name] = (obj[()].tobytes(), str(obj.dtype))
+            else:
+                out[name] = (repr(sorted((k, str(v)) for k, v in obj.attrs.items())).encode(), "attrs")
+        f.visititems(visit)
+        out["/"] = (repr(sorted((k, str(v)) for k, v in f.attrs.items())).encode(), "attrs")
+    return out
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     path = tmp_path_factory.mktemp("ds") / "tiny.h5"
-    cfg = BuildConfig(train_moulds=("tray",), test_mould="dome", recordings_per_mould=3, heldout_recordings=1,
-                      frames=4, points=128, resolution_scale=0.5, seed=1)
+    cfg = TINY
     calls = []
     report = build_dataset(path, cfg, progress=lambda d, t, w: calls.append((d, t)))
     return path, report, calls
@@ -46,6 +63,18 @@ def test_build_writes_annotated_recordings(tiny):
         assert r.label.max() <= 1
     assert any((r.label == 1).any() for r in recs)  # the tool is in the clouds
     assert set(mould_clouds(path)) == {"tray", "dome"}
+
+
+def test_a_rebuild_is_byte_identical(tiny, tmp_path):
+    """Same config and seed → the same arrays, bit for bit (one seeded generator drives every random
+    choice, in a fixed order; nothing depends on thread timing), so a dataset is reproducible
+    from the build config its card records."""
+    again = tmp_path / "again.h5"
+    build_dataset(again, TINY)
+    first, second = _arrays(tiny[0]), _arrays(again)
+    assert sorted(first) == sorted(second)
+    differing = [k for k in first if first[k] != second[k]]
+    assert not differing, differing
 
 
 def test_augmentation_keeps_the_motion_a_single_transform():

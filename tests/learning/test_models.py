@@ -76,3 +76,20 @@ def test_one_training_step_reduces_the_loss_on_a_fixed_batch():
     assert after.item() < before.item()
     with torch.no_grad():
         assert chamfer(frames[:, -1, :, :3] + model(frames), target).mean() < chamfer(frames[:, -1, :, :3], target).mean()
+
+
+@pytest.mark.parametrize("cfg", [VARIANTS[0], VARIANTS[3]], ids=lambda c: c.name)
+def test_rollout_reuses_frame_features_and_equals_calling_the_model_per_window(cfg):
+    """The cached rollout (each frame's features computed once) is the plain autoregressive loop."""
+    model = build_model(cfg)
+    _perturb(model)
+    frames, mould = _batch(3)
+    cached = rollout(model, frames, 4, mould)
+    window, plain = frames, []
+    with torch.no_grad():
+        for _ in range(4):
+            nxt = window[:, -1].clone()
+            nxt[..., :3] += model(window, mould)
+            plain.append(nxt)
+            window = torch.cat([window[:, 1:], nxt.unsqueeze(1)], 1)
+    assert all(torch.allclose(a, b, atol=1e-7) for a, b in zip(cached, plain))

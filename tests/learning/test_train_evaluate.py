@@ -14,7 +14,7 @@ from drapecell.core.learning.evaluate import (
     markdown,
 )
 from drapecell.core.learning.models import ModelConfig, build_model
-from drapecell.core.learning.train import TrainConfig, load_model, train
+from drapecell.core.learning.train import TrainConfig, learning_rate, load_config, load_model, train, train_command
 from drapecell.core.learning.windows import cut
 from typer.testing import CliRunner
 
@@ -61,8 +61,10 @@ def test_an_untrained_model_scores_exactly_as_the_identity_and_the_oracle_has_no
 
 def test_training_writes_a_checkpoint_that_reloads_to_the_same_model(tiny, tmp_path):
     out = tmp_path / "m.pt"
-    report = train(tiny, out, TrainConfig(SMALL, steps=3, batch=2, val_every=3, val_windows=4, correspondence=1.0))
+    report = train(tiny, out, TrainConfig(SMALL, steps=3, batch=2, val_every=3, val_windows=4, correspondence=1.0,
+                                          unroll=2))
     assert len(report.train_loss) == 3 and [s for s, _ in report.val_chamfer] == [0, 3]
+    assert [s for s, _ in report.val_epe] == [0, 3] and report.val_epe[0][1] > 0  # the identity misses the tool
     model = load_model(out)
     frames = torch.from_numpy(cut(load_recordings(tiny, ("train",))[0], 5, 1).frames[None])
     torch.manual_seed(0)
@@ -81,3 +83,24 @@ def test_cli_trains_and_evaluates(tiny, tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "ev" / "results.png").stat().st_size > 1000
     assert "constant velocity" in (tmp_path / "ev" / "results.md").read_text()
+
+
+def test_cosine_schedule_warms_up_then_decays_to_zero():
+    cfg = TrainConfig(steps=100, lr=1e-3, lr_schedule="cosine", warmup_steps=10)
+    assert learning_rate(cfg, 5) == pytest.approx(5e-4) and learning_rate(cfg, 10) == pytest.approx(1e-3)
+    assert learning_rate(cfg, 55) == pytest.approx(5e-4) and learning_rate(cfg, 100) == pytest.approx(0.0, abs=1e-12)
+    assert learning_rate(TrainConfig(lr=2e-3), 77) == 2e-3
+    with pytest.raises(ValueError, match="lr_schedule"):
+        learning_rate(TrainConfig(lr_schedule="step"), 1)
+
+
+def test_the_recorded_train_command_reproduces_the_config(tiny, tmp_path):
+    """A card's train command, run through the CLI, trains with exactly the config it was written from."""
+    cfg = TrainConfig(ModelConfig("edgeconv", True), steps=2, batch=1, lr=5e-4, lr_schedule="cosine", warmup_steps=1,
+                      beta=0.0, correspondence=50.0, unroll=2, seed=3)
+    out = tmp_path / "cmd.pt"
+    cmd = train_command(cfg, tiny, out)
+    assert cmd.startswith("drapecell train ")
+    r = CliRunner().invoke(app, cmd.split()[1:])
+    assert r.exit_code == 0, r.output
+    assert load_config(out) == cfg

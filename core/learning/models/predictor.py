@@ -74,36 +74,71 @@ class MotionPredictor(nn.Module):
         nn.init.zeros_(self.last.weight)
         nn.init.zeros_(self.last.bias)
 
-    def forward(self, frames: torch.Tensor, mould: torch.Tensor | None = None) -> torch.Tensor:
-        if frames.shape[1] != FRAMES:
-            raise ValueError(f"the predictor takes {FRAMES} frames, got {frames.shape[1]}")
-        xyz = [frames[:, t, :, :3] for t in range(FRAMES)]
-        # One extractor for all frames (shared weights): a batch of 4B clouds.
-        b, _, n, c = frames.shape
-        feats = self.extract(frames[..., :3].reshape(b * FRAMES, n, 3), frames[..., 3:].reshape(b * FRAMES, n, c - 3))
-        f = list(feats.reshape(b, FRAMES, n, -1).unbind(1))
+    def frame_features(self, frames: torch.Tensor) -> torch.Tensor:
+        """Per-point features B × T × N × width of each of T frames (B × T × N × 6), one shared
+        extractor for all of them; each frame's features depend on that frame alone."""
+        b, t, n, c = frames.shape
+        feats = self.extract(frames[..., :3].reshape(b * t, n, 3), frames[..., 3:].reshape(b * t, n, c - 3))
+        return feats.reshape(b, t, n, -1)
+
+    def mould_features(self, mould: torch.Tensor | None) -> torch.Tensor | None:
+        """The mould cloud's features (the "M" variants), or None for the others."""
+        if self.flow_mould is None:
+            return None
+        if mould is None:
+            raise ValueError(f"{self.cfg.name} needs the mould's CAD cloud")
+        return self.extract(mould[..., :3], mould[..., 3:])
+
+    def motion(self, xyz: list[torch.Tensor], f: list[torch.Tensor], mould: torch.Tensor | None = None,
+               f_mould: torch.Tensor | None = None) -> torch.Tensor:
+        """Motion B × N × 3 [m] of the last frame's points from the 4 frames' xyz and features."""
         e01 = self.flow01(xyz[0], f[0], xyz[1], f[1])
         e23 = self.flow23(xyz[2], f[2], xyz[3], f[3])
         top = self.flow_top(xyz[1], e01, xyz[3], e23)
         parts = [f[3], e23, top, xyz[3]]
         if self.flow_mould is not None:
-            if mould is None:
+            if mould is None or f_mould is None:
                 raise ValueError(f"{self.cfg.name} needs the mould's CAD cloud")
-            fm = self.extract(mould[..., :3], mould[..., 3:])
-            parts.insert(3, self.flow_mould(mould[..., :3], fm, xyz[3], f[3]))
+            parts.insert(3, self.flow_mould(mould[..., :3], f_mould, xyz[3], f[3]))
         return self.cfg.motion_scale_m * self.last(self.head(torch.cat(parts, -1)))
+
+    def forward(self, frames: torch.Tensor, mould: torch.Tensor | None = None) -> torch.Tensor:
+        if frames.shape[1] != FRAMES:
+            raise ValueError(f"the predictor takes {FRAMES} frames, got {frames.shape[1]}")
+        xyz = [frames[:, t, :, :3] for t in range(FRAMES)]
+        f = list(self.frame_features(frames).unbind(1))
+        return self.motion(xyz, f, mould, self.mould_features(mould))
 
 
 def rollout(model: nn.Module, frames: torch.Tensor, horizon: int, mould: torch.Tensor | None = None) -> list[torch.Tensor]:
     """Autoregressive prediction: move the last frame's points by the predicted motion, append the
     result as the newest frame, repeat. Returns ``horizon`` clouds B × N × 6; point i of each is the
-    same physical point as point i of the last input frame (for end-point errors)."""
-    window, out = frames, []
-    for _ in range(horizon):
-        nxt = window[:, -1].clone()
-        nxt[..., :3] = nxt[..., :3] + model(window, mould)
+    same physical point as point i of the last input frame (for end-point errors).
+
+    For a ``MotionPredictor`` each frame's features are computed once and reused while the frame
+    stays in the window (and the mould's once): the same result as calling the model on every
+    window, at about a third of the cost over 3 steps and less beyond (training unrolls, evaluation
+    rolls out 10)."""
+    if not isinstance(model, MotionPredictor):
+        window, out = frames, []
+        for _ in range(horizon):
+            nxt = window[:, -1].clone()
+            nxt[..., :3] = nxt[..., :3] + model(window, mould)
+            out.append(nxt)
+            window = torch.cat([window[:, 1:], nxt.unsqueeze(1)], 1)
+        return out
+    if frames.shape[1] != FRAMES:
+        raise ValueError(f"the predictor takes {FRAMES} frames, got {frames.shape[1]}")
+    xyz = [frames[:, t, :, :3] for t in range(FRAMES)]
+    feats = list(model.frame_features(frames).unbind(1))
+    f_mould = model.mould_features(mould)
+    out = []
+    for step in range(horizon):
+        nxt = torch.cat([xyz[-1] + model.motion(xyz, feats, mould, f_mould), frames[:, -1, :, 3:]], -1)
         out.append(nxt)
-        window = torch.cat([window[:, 1:], nxt.unsqueeze(1)], 1)
+        if step + 1 < horizon:
+            xyz = xyz[1:] + [nxt[..., :3]]
+            feats = feats[1:] + [model.frame_features(nxt.unsqueeze(1))[:, 0]]
     return out
 
 
