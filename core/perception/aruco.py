@@ -14,9 +14,10 @@ given the pose is chosen and corrected with it:
    the depth imager sits 59 mm beside the colour one, so past the plate's edges it sees what is
    behind, which lands inside the quad too;
 2. of the two IPPE poses, the one whose marker normal agrees better with that plane is taken;
-3. its rotation is turned, by the least rotation, to put its normal on the plane's (the corners
-   still fix the rotation about the normal), and its centre is moved along its line of sight
-   onto the plane (depth measures distance better than a 40-pixel marker's size does).
+3. the corners' lines of sight are cut with the plane, and the marker's model is fitted to those
+   four 3-D corners (Kabsch): depth fixes the plane's tilt and distance (better than a 40-pixel
+   marker's perspective and size can), the image fixes where in the plane the corners are, so
+   the rotation about the normal too (IPPE's own was 1–4° off at steep tilts).
 
 Without depth (``depth=None``) the pose is IPPE's better-reprojecting solution, as before.
 """
@@ -98,7 +99,7 @@ def detect_tools(color: np.ndarray, intr: Intrinsics, T_world_camera: np.ndarray
             if plane is not None:
                 normal, point, used = plane
                 T_cm = max(poses, key=lambda T: float(T[:3, 2] @ normal))
-                T_cm = onto_plane(T_cm, normal, point)
+                T_cm = fit_on_plane(obj, img, intr, normal, point, fallback=onto_plane(T_cm, normal, point))
         proj, _ = cv2.projectPoints(obj, cv2.Rodrigues(T_cm[:3, :3])[0], T_cm[:3, 3], intr.K, None)
         err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img) ** 2, axis=1))))
         T_wf = None if tool is None else T_world_camera @ T_cm @ np.linalg.inv(tool.T_flange_marker)
@@ -209,6 +210,27 @@ def onto_plane(T_color_marker: np.ndarray, normal: np.ndarray, point: np.ndarray
     denom = float(normal @ ray)
     if abs(denom) > 1e-6:
         T[:3, 3] = ray * float(normal @ point) / denom
+    return T
+
+
+def fit_on_plane(obj: np.ndarray, img: np.ndarray, intr: Intrinsics, normal: np.ndarray, point: np.ndarray,
+                 fallback: np.ndarray) -> np.ndarray:
+    """The marker pose from its corners' lines of sight cut with the measured plane: the model's
+    corners ``obj`` fitted to those four 3-D points (Kabsch). Depth fixes the plane, the image
+    the corners' places in it; ``fallback`` where a line of sight misses the plane."""
+    rays = np.column_stack([(img[:, 0] - intr.cx) / intr.fx, (img[:, 1] - intr.cy) / intr.fy, np.ones(len(img))])
+    along = rays @ normal
+    if np.any(np.abs(along) < 1e-6):
+        return fallback
+    P = rays * (float(normal @ point) / along)[:, None]
+    if np.any(P[:, 2] <= 0):
+        return fallback
+    qc, pc = obj.mean(axis=0), P.mean(axis=0)
+    U, _, Vt = np.linalg.svd((obj - qc).T @ (P - pc))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    T = np.eye(4)
+    T[:3, :3] = Vt.T @ D @ U.T
+    T[:3, 3] = pc - T[:3, :3] @ qc
     return T
 
 

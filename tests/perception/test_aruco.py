@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from drapecell.core.learning.demos import default_tools, demo_renderer, load_mould
-from drapecell.core.perception.aruco import DepthView, _inside_convex, detect_tools, onto_plane, pose_error
+from drapecell.core.perception.aruco import DepthView, _inside_convex, detect_tools, fit_on_plane, onto_plane, pose_error
+from drapecell.core.perception.camera_model import d455_color
+from drapecell.core.perception.scene import marker_corners
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +92,20 @@ def test_onto_plane_turns_the_normal_and_keeps_the_line_of_sight():
     assert np.isclose((out[:3, 3] - point) @ n, 0.0)
     assert np.allclose(np.cross(out[:3, 3], T[:3, 3]), 0.0, atol=1e-12)  # same ray through the camera
     assert np.allclose(out[:3, :3].T @ out[:3, :3], np.eye(3))
+
+
+def test_fit_on_plane_recovers_a_pose_from_exact_corners_and_plane():
+    intr = d455_color()
+    T = np.eye(4)
+    a = np.radians(50.0)
+    T[:3, :3] = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]) @ np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = (0.05, -0.02, 0.7)
+    obj = marker_corners(0.07)
+    cam = obj @ T[:3, :3].T + T[:3, 3]
+    img = np.column_stack([cam[:, 0] / cam[:, 2] * intr.fx + intr.cx, cam[:, 1] / cam[:, 2] * intr.fy + intr.cy])
+    out = fit_on_plane(obj, img, intr, T[:3, 2], T[:3, 3], fallback=np.eye(4))
+    dt, dr = pose_error(out, T)
+    assert dt < 1e-9 and dr < 1e-7
 
 
 def test_inside_convex_either_winding():
