@@ -33,11 +33,15 @@ def colors_at(points_depth_T: np.ndarray, color: np.ndarray, color_intr: Intrins
         u = np.rint(p[0] / p[2] * color_intr.fx + color_intr.cx)
         v = np.rint(p[1] / p[2] * color_intr.fy + color_intr.cy)
     inside = (u >= 0) & (u < color_intr.width) & (v >= 0) & (v < color_intr.height)  # NaN fails every test
-    flat = np.ascontiguousarray(color).reshape(-1, 3)
+    if color.shape[0] < color_intr.height or color.shape[1] < color_intr.width:
+        raise ValueError(f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' "
+                         f"{color_intr.width} x {color_intr.height}")
+    stride = color.shape[1]
+    flat = np.ascontiguousarray(color).reshape(-1, color.shape[2])
     if inside.all():
-        return np.take(flat, v.astype(np.intp) * color_intr.width + u.astype(np.intp), axis=0)
-    out = np.zeros((points_depth_T.shape[1], 3), dtype=np.uint8)
-    out[inside] = np.take(flat, v[inside].astype(np.intp) * color_intr.width + u[inside].astype(np.intp), axis=0)
+        return np.take(flat, v.astype(np.intp) * stride + u.astype(np.intp), axis=0)
+    out = np.zeros((points_depth_T.shape[1], color.shape[2]), dtype=color.dtype)
+    out[inside] = np.take(flat, v[inside].astype(np.intp) * stride + u[inside].astype(np.intp), axis=0)
     return out
 
 
