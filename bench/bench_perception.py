@@ -9,9 +9,10 @@ Run: ``.venv/bin/python bench/bench_perception.py`` (about a minute; ``--skip-mo
    wall clock and this thread's CPU time (the machine may be shared: CPU time is what one core
    spends). Goal: under 33 ms (30 fps). Beside it, in the same run, on the same cropped clouds:
    open3d's ``farthest_point_down_sample`` and the plain O(N·M) FPS loop, with the ratios.
-2. How far each sample is from exact FPS of the whole cropped cloud: the coverage radius (the
-   largest distance from a cloud point to its nearest sample) of exact FPS, of the default
-   voxel (8 mm) + FPS, and of open3d's FPS.
+2. On the largest cropped clouds: CPU time and coverage radius (the largest distance from a
+   cloud point to its nearest sample: how far a sample is from exact FPS of the whole cloud,
+   which minimises it greedily) of the default voxel (8 mm) + FPS, exact FPS of the whole
+   cloud, open3d's FPS, and the fast and plain FPS on the same thinned cloud.
 3. Model inference per step at M = 2048 (one window of 4 frames, batch 1, ``inference_mode``)
    for each extractor and the mould variant, untrained weights (the cost does not depend on
    them), beside one k-nearest-neighbour query of 2048 points (``cdist`` + ``topk``, k = 16) and
@@ -105,32 +106,35 @@ def preprocessing(frames_n: int = 30) -> dict:
     # the same cropped clouds (a few, the larger ones), other samplers, in the same run
     pick = np.argsort(sizes)[-5:]
     print(f"\n2. samplers on the {len(pick)} largest cropped clouds ({sizes[pick].min()}-{sizes[pick].max()} points), "
-          "CPU ms, median:")
+          "medians; coverage radius = largest distance from a cloud point to its nearest sample:")
     for m in (2048, 512):
-        ours, o3d_t, loop_t, cov = [], [], [], {"exact FPS": [], "voxel 8 mm + FPS": [], "open3d FPS": []}
+        rows = {k: ([], []) for k in ("voxel 8 mm + exact FPS (ours, default)", "exact FPS of the whole cloud (ours)",
+                                      "open3d farthest_point_down_sample", "  FPS alone on the thinned cloud (ours)",
+                                      "  plain FPS loop, same thinned cloud")}
         same = True
         for i in pick:
             pts = clouds[i]
             xyz = pts[:, :3]
-            _, c, sampled = timed(lambda: sample_cloud(pts, m, rng=np.random.default_rng(1)), 3)
-            ours.append(np.median(c))
-            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
-            _, c, down = timed(lambda pcd=pcd: pcd.farthest_point_down_sample(m), 3)
-            o3d_t.append(np.median(c))
             thin = xyz[voxel_thin(xyz, 0.008)]
-            _, c, plain = timed(lambda thin=thin: _fps_loop(thin, m, 0), 1)
-            loop_t.append(np.median(c))
-            same &= bool(np.array_equal(plain, farthest_point_sample(thin, m, 0)))
-            exact = xyz[farthest_point_sample(xyz, m, 0)]
-            cov["exact FPS"].append(coverage_m(xyz, exact))
-            cov["voxel 8 mm + FPS"].append(coverage_m(xyz, sampled[0][:, :3]))
-            cov["open3d FPS"].append(coverage_m(xyz, np.asarray(down.points)))
-        ours_ms, o3d_ms, loop_ms = (1000 * float(np.median(a)) for a in (ours, o3d_t, loop_t))
-        print(f"   M = {m}: voxel + FPS (ours) {ours_ms:6.1f} ms | open3d farthest_point_down_sample {o3d_ms:6.1f} ms "
-              f"({o3d_ms / ours_ms:.1f}x ours) | plain FPS loop on the thinned cloud {loop_ms:6.1f} ms "
-              f"({loop_ms / ours_ms:.1f}x ours, indices {'identical' if same else 'DIFFERENT'} to the fast FPS)")
-        print("   " + "   coverage radius (max distance to the nearest sample), median: " + ", ".join(
-            f"{k} {1000 * float(np.median(v)):.1f} mm" for k, v in cov.items()))
+            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
+            runs = [lambda: sample_cloud(pts, m, rng=np.random.default_rng(1))[0][:, :3],
+                    lambda: xyz[farthest_point_sample(xyz, m, 0)],
+                    lambda: np.asarray(pcd.farthest_point_down_sample(m).points),
+                    lambda: thin[farthest_point_sample(thin, m, 0)],
+                    lambda: thin[_fps_loop(thin, m, 0)]]
+            outs = []
+            for (times, covers), fn, reps in zip(rows.values(), runs, (3, 1, 1, 3, 1)):
+                _, c, sample = timed(fn, reps)
+                times.append(np.median(c))
+                covers.append(coverage_m(xyz, sample))
+                outs.append(sample)
+            same &= bool(np.array_equal(outs[3], outs[4]))
+        base = float(np.median(rows["voxel 8 mm + exact FPS (ours, default)"][0]))
+        print(f"   M = {m}: {'sampler':40s} {'CPU ms':>8s} {'x ours':>7s} {'coverage radius mm':>19s}")
+        for name, (times, covers) in rows.items():
+            tm = float(np.median(times))
+            print(f"   {'':8s} {name:40s} {1000 * tm:8.1f} {tm / base:7.1f} {1000 * float(np.median(covers)):19.1f}")
+        print(f"   {'':8s} fast and plain FPS indices {'identical' if same else 'DIFFERENT'}")
     return result
 
 
