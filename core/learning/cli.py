@@ -142,3 +142,32 @@ def _ship(checkpoint: Path, dataset: Path, dest: Path, res, models: dict, stride
                 f"--ship-to {dest}"]
     entry = ship(checkpoint, dataset, dest, checkpoint.stem, commands, evaluation)
     typer.echo(f"shipped {entry.checkpoint} with its card {entry.card_path}")
+
+
+@dataset_app.command("import")
+def import_command(
+        recording: Annotated[Path, typer.Argument(help="RealSense recording (.db3; old .bag)")],
+        dataset: Annotated[Path, typer.Option(help="HDF5 dataset to append to (created if missing)")],
+        mould: Annotated[str, typer.Option(help="the mould filmed (an example mould, or one the dataset holds)")],
+        tool: Annotated[str, typer.Option(help="the tool used: squeegee | roller | stamp | combined")],
+        camera_pose: Annotated[str, typer.Option(
+            help="the depth camera in the mould frame: x,y,z in m, roll,pitch,yaw in degrees (fixed axes)")],
+        split: Annotated[str, typer.Option(help="train | val | test | heldout")] = "train",
+        points: Annotated[int | None, typer.Option(help="M for a new file (default 512); an existing file keeps its own")] = None,
+        recording_id: Annotated[str | None, typer.Option("--id", help="recording id (default real_<file stem>)")] = None,
+) -> None:
+    """Append a real RealSense recording, preprocessed like the sim's, as one recording (no
+    ground-truth tool motion; the tool's ArUco marker gives its pose where it is seen)."""
+    from ..errors import DrapecellError
+    from .recordings import import_recording, parse_pose
+
+    try:
+        with _bar("importing") as bar:
+            task = bar.add_task("", total=None)
+            report = import_recording(recording, dataset, mould=mould, tool=tool, T_world_camera=parse_pose(camera_pose),
+                                      split=split, points=points, recording_id=recording_id,
+                                      progress=lambda d, w: bar.update(task, completed=d, description=w))
+    except DrapecellError as exc:  # one line and exit 2, as every drapecell command reports a user error
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(json.dumps(asdict(report), indent=2))
