@@ -30,7 +30,7 @@ import time
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 GOAL_S = 1.0 / 30.0
 
@@ -92,7 +92,7 @@ def preprocessing(frames_n: int = 30) -> dict:
     for m in (2048, 512):
         s_wall, s_cpu = [], []
         for i, pts in enumerate(clouds):
-            w, c, _ = timed(lambda pts=pts, i=i: sample_cloud(pts, m, rng=np.random.default_rng(i)), 1)
+            w, c, _ = timed(lambda pts=pts, i=i, m=m: sample_cloud(pts, m, rng=np.random.default_rng(i)), 1)
             s_wall.append(w[0])
             s_cpu.append(c[0])
         s_wall, s_cpu = np.asarray(s_wall), np.asarray(s_cpu)
@@ -117,11 +117,11 @@ def preprocessing(frames_n: int = 30) -> dict:
             xyz = pts[:, :3]
             thin = xyz[voxel_thin(xyz, 0.008)]
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
-            runs = [lambda: sample_cloud(pts, m, rng=np.random.default_rng(1))[0][:, :3],
-                    lambda: xyz[farthest_point_sample(xyz, m, 0)],
-                    lambda: np.asarray(pcd.farthest_point_down_sample(m).points),
-                    lambda: thin[farthest_point_sample(thin, m, 0)],
-                    lambda: thin[_fps_loop(thin, m, 0)]]
+            runs = [lambda pts=pts, m=m: sample_cloud(pts, m, rng=np.random.default_rng(1))[0][:, :3],
+                    lambda xyz=xyz, m=m: xyz[farthest_point_sample(xyz, m, 0)],
+                    lambda pcd=pcd, m=m: np.asarray(pcd.farthest_point_down_sample(m).points),
+                    lambda thin=thin, m=m: thin[farthest_point_sample(thin, m, 0)],
+                    lambda thin=thin, m=m: thin[_fps_loop(thin, m, 0)]]
             outs = []
             for (times, covers), fn, reps in zip(rows.values(), runs, (3, 1, 1, 3, 1)):
                 _, c, sample = timed(fn, reps)
@@ -167,7 +167,7 @@ def inference(points: int = 2048, repeats: int = 5) -> None:
     for extractor, with_mould in (("edgeconv", False), ("pointnet2", False), ("convpoint", False), ("edgeconv", True)):
         cfg = ModelConfig(extractor=extractor, mould=with_mould)
         model = build_model(cfg).eval()
-        _, c = run(lambda: model(frames, mould if with_mould else None))
+        _, c = run(lambda model=model, w=with_mould: model(frames, mould if w else None))
         t = 1000 * float(np.median(c))
         print(f"   {cfg.name:28s} {t:8.1f} {t / base_ms:10.1f}")
 

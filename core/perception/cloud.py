@@ -116,7 +116,8 @@ def rgbd_to_cloud(depth: np.ndarray, color: np.ndarray, depth_intr: Intrinsics, 
 
     ``color`` is the colour camera's image (aligned here) or, when ``color_intr`` is None,
     already aligned to depth. ``extra`` (H × W, e.g. the simulator's labels) is carried along.
-    Points come in row-major pixel order.
+    Depth 0 (or, in a float image, anything not positive) is no return. Points come in row-major
+    pixel order.
     """
     if box is None:
         win = PixelWindow(0, depth.shape[0], 0, depth.shape[1], 0.0, np.inf)
@@ -214,7 +215,8 @@ def voxel_thin(xyz: np.ndarray, voxel_m: float) -> np.ndarray:
     return _first_per_cell(xyz, voxel_m)
 
 
-def _sq_dist(x: np.ndarray, y: np.ndarray, z: np.ndarray, sx, sy, sz) -> np.ndarray:
+def _sq_dist(x: np.ndarray, y: np.ndarray, z: np.ndarray, sx: np.ndarray | np.floating, sy: np.ndarray | np.floating,
+             sz: np.ndarray | np.floating) -> np.ndarray:
     """Squared distances in float32, always rounded as (dx² + dy²) + dz², so that every path of the
     FPS (and a brute-force ``((p − s)**2).sum(-1)``) compares identical numbers."""
     d = x - sx
@@ -329,7 +331,9 @@ def farthest_point_sample(xyz: np.ndarray, m: int, start: int = 0, candidates: i
     return out
 
 
-def _apply_samples(best, x, y, z, S, reach, h, nx, ny, cx, cy, by_cell, cell_start) -> None:
+def _apply_samples(best: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, S: np.ndarray, reach: float,
+                   h: float, nx: int, ny: int, cx: np.ndarray, cy: np.ndarray, by_cell: np.ndarray,
+                   cell_start: np.ndarray) -> None:
     """best ← min(best, distance² to each sample in S), visiting only the grid cells within
     √reach of a sample (a superset of the points that can change: each has best ≤ reach).
 
