@@ -132,7 +132,7 @@ def rgbd_to_cloud(depth: np.ndarray, color: np.ndarray, depth_intr: Intrinsics, 
     else:
         mask = (sub > 0) & (sub >= win.d_lo) & (sub <= win.d_hi)
     v, u = np.nonzero(mask)
-    z = sub[v, u].astype(np.float32) * np.float32(depth_scale)
+    z = sub[mask].astype(np.float32) * np.float32(depth_scale)  # row-major, as nonzero lists them
     v += win.v0
     u += win.u0
     cam = _deproject_rows(u, v, z, depth_intr)
@@ -153,7 +153,7 @@ def rgbd_to_cloud(depth: np.ndarray, color: np.ndarray, depth_intr: Intrinsics, 
         cloud, first = unique_points(cloud, UNIQUE_RESOLUTION_M)
     else:
         first = slice(None)
-    carried = None if extra is None else extra[v, u][first]
+    carried = None if extra is None else np.take(extra.reshape(-1), v * extra.shape[1] + u)[first]
     return cloud, carried
 
 
