@@ -254,6 +254,7 @@ def _concat_ranges(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 PLAIN_FIRST = 64
+CELL_FACTOR = 0.5  # grid cell side over the sample spacing: smaller cells gather fewer far points (measured)
 
 
 def farthest_point_sample(xyz: np.ndarray, m: int, start: int = 0, candidates: int = 128) -> np.ndarray:
@@ -281,10 +282,10 @@ def farthest_point_sample(xyz: np.ndarray, m: int, start: int = 0, candidates: i
         return _fps_loop(xyz, m, start)
     p = np.ascontiguousarray(xyz, dtype=np.float32)
     x, y, z = p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()
-    # an x-y grid of about one cell per sample; points listed cell by cell (row-major)
+    # an x-y grid of about four cells per sample; points listed cell by cell (row-major)
     lo = p[:, :2].min(axis=0).astype(np.float64)
     ext = p[:, :2].max(axis=0).astype(np.float64) - lo
-    h = max(float(np.sqrt(max(ext[0] * ext[1], 1e-12) / m)), float(ext.max()) / 2048.0, 1e-9)
+    h = max(CELL_FACTOR * float(np.sqrt(max(ext[0] * ext[1], 1e-12) / m)), float(ext.max()) / 2048.0, 1e-9)
     nx, ny = int(ext[0] // h) + 1, int(ext[1] // h) + 1
     cx = np.minimum(((x - lo[0]) / h).astype(np.int64), nx - 1)
     cy = np.minimum(((y - lo[1]) / h).astype(np.int64), ny - 1)
