@@ -27,6 +27,7 @@ from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 
@@ -158,7 +159,7 @@ class RealSenseRecording:
         self._paused = False  # paused by the consumer for flow control
         self.unpaired = 0  # frames of either stream played without a partner within half a period
 
-    def __enter__(self) -> "RealSenseRecording":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:

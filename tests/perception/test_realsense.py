@@ -2,29 +2,39 @@
 known scene, read back through the reader and the dataset import, checked against the scene.
 
 The scene, in the mould (world) frame: a table at z = 0 and a box whose top is a 0.20 × 0.16 m
-plate at z = 0.15 m that moves 10 mm along +x per frame; a D455-like depth camera (1/5 resolution)
-1.0 m above the origin looking straight down, its colour imager 59 mm along the camera's x. Depth
-is in millimetres (1000 units on the table, 850 on the box); colour is red on the box, blue on
-the table at x < 0 and green at x ≥ 0, rendered from the colour imager's own viewpoint so that
-only a correct colour-to-depth alignment gives each point its colour.
+plate at z = 0.15 m that moves 10 mm along +x per frame, carrying the roller's ArUco marker (id 1,
+70 mm) face up; a D455-like depth camera (1/5 resolution) 1.0 m above the origin looking straight
+down, its colour imager (full 848 × 480, so the marker is about 35 px wide) 59 mm along the
+camera's x. Depth is in millimetres (1000 units on the table, 850 on the box); colour is red on
+the box, the marker black and white, blue on the table at x < 0 and green at x ≥ 0, rendered
+from the colour imager's own viewpoint so that only a correct colour-to-depth alignment gives
+each point its colour.
 """
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pyrealsense2 as rs
 import pytest
-from typer.testing import CliRunner
-
 from drapecell.core.errors import DrapecellError
 from drapecell.core.learning.dataset import load_recordings, mould_clouds
+from drapecell.core.learning.demos import default_tools
 from drapecell.core.learning.recordings import LABEL_UNKNOWN, import_recording
-from drapecell.core.perception.camera_model import color_from_depth_camera, d455_color, d455_depth, look_at
+from drapecell.core.perception.aruco import detect_tools
+from drapecell.core.perception.camera_model import (
+    color_from_depth_camera,
+    d455_color,
+    d455_depth,
+    look_at,
+)
 from drapecell.core.perception.cloud import Box
 from drapecell.core.perception.realsense import RecordingError, open_recording
+from drapecell.core.perception.scene import MARKER_LENGTH_M, aruco_bits
+from typer.testing import CliRunner
 
 FRAMES = 5
 FPS = 30
@@ -32,9 +42,16 @@ DEPTH_SCALE = 0.001
 CAMERA_HEIGHT = 1.0
 TOP_Z, HALF_X, HALF_Y, STEP_X = 0.15, 0.10, 0.08, 0.010
 RED, BLUE, GREEN = (200, 30, 30), (30, 30, 200), (30, 200, 30)
-DEPTH_INTR, COLOR_INTR = d455_depth(0.2), d455_color(0.2)
+DEPTH_INTR, COLOR_INTR = d455_depth(0.2), d455_color(1.0)
+MARKER_ID, MARKER_OFFSET_X = 1, 0.02  # the roller's marker, its centre 20 mm along +x from the box's
+MARKER_BITS = np.pad(aruco_bits(MARKER_ID), 1, constant_values=1)  # with its white quiet zone
+MARKER_CELL = MARKER_LENGTH_M / (MARKER_BITS.shape[0] - 2)
 T_DEPTH_COLOR = color_from_depth_camera()
 T_WORLD_CAMERA = look_at((0.0, 0.0, CAMERA_HEIGHT), (0.0, 0.0, 0.0))
+# The marker's centre from solvePnP is within 2.6 mm of the truth in every frame; its tilt is
+# 9-11° off (a 35 px marker seen face-on: IPPE's two solutions are nearly alike), which the
+# flange 0.16 m from the marker turns into 22-32 mm. So the centre is what is checked.
+MARKER_TOL_M = 0.005
 CAMERA_POSE = "0,0,1,180,0,0"  # the same pose as x,y,z [m], roll, pitch, yaw [deg]
 
 
@@ -48,25 +65,63 @@ def hit(origin: np.ndarray, direction: np.ndarray, frame: int) -> tuple[np.ndarr
     return np.where(top[..., None], p, origin + s_table[..., None] * direction), top
 
 
-def rays(intr, T_world_cam: np.ndarray) -> np.ndarray:
-    u, v = np.meshgrid(np.arange(intr.width, dtype=float), np.arange(intr.height, dtype=float))
+def rays(intr, T_world_cam: np.ndarray, u: np.ndarray | None = None, v: np.ndarray | None = None) -> np.ndarray:
+    """World directions through pixels (u, v) [px] (default: every pixel centre)."""
+    if u is None:
+        u, v = np.meshgrid(np.arange(intr.width, dtype=float), np.arange(intr.height, dtype=float))
     d = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], axis=-1)
     return d @ T_world_cam[:3, :3].T
 
 
-def scene_color(p: np.ndarray, top: np.ndarray) -> np.ndarray:
+def T_world_marker(frame: int) -> np.ndarray:
+    """The marker lies on the box top, its x and y along the world's, facing up (+z)."""
+    T = np.eye(4)
+    T[:3, 3] = (frame * STEP_X + MARKER_OFFSET_X, 0.0, TOP_Z)
+    return T
+
+
+def on_marker(p: np.ndarray, top: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """(inside the marker with its quiet zone, white there) for points ``p`` on the box top."""
+    half = MARKER_BITS.shape[0] * MARKER_CELL / 2.0
+    mx, my = p[..., 0] - T_world_marker(frame)[0, 3], p[..., 1]
+    inside = top & (np.abs(mx) < half) & (np.abs(my) < half)
+    col = np.clip(((mx + half) / MARKER_CELL).astype(int), 0, MARKER_BITS.shape[1] - 1)
+    row = np.clip(((half - my) / MARKER_CELL).astype(int), 0, MARKER_BITS.shape[0] - 1)
+    return inside, MARKER_BITS[row, col] == 1
+
+
+def scene_color(p: np.ndarray, top: np.ndarray, frame: int) -> np.ndarray:
     out = np.where((p[..., 0] < 0)[..., None], np.array(BLUE, np.uint8), np.array(GREEN, np.uint8))
-    return np.where(top[..., None], np.array(RED, np.uint8), out).astype(np.uint8)
+    out = np.where(top[..., None], np.array(RED, np.uint8), out)
+    inside, white = on_marker(p, top, frame)
+    return np.where(inside[..., None], np.where(white, 255, 0)[..., None], out).astype(np.uint8)
 
 
+@functools.cache
 def render(frame: int) -> tuple[np.ndarray, np.ndarray]:
-    """(depth [units] in the depth camera, colour in the colour camera) of one frame."""
+    """(depth [units] in the depth camera, colour in the colour camera) of one frame.
+
+    Around the marker, colour is the mean of 4 × 4 rays per pixel, as a real imager integrates
+    over its pixel: hard-edged (one ray) cells put every corner on the pixel grid, which cost the
+    marker's pose about 2 % of its distance and 11° of tilt.
+    """
     p, _ = hit(T_WORLD_CAMERA[:3, 3], rays(DEPTH_INTR, T_WORLD_CAMERA), frame)
     z_cam = CAMERA_HEIGHT - p[..., 2]  # the camera looks straight down: z-depth is the height difference
     depth = np.rint(z_cam / DEPTH_SCALE).astype(np.uint16)
     T_world_color = T_WORLD_CAMERA @ T_DEPTH_COLOR
-    pc, top = hit(T_world_color[:3, 3], rays(COLOR_INTR, T_world_color), frame)
-    return depth, scene_color(pc, top)
+    origin = T_world_color[:3, 3]
+    pc, top = hit(origin, rays(COLOR_INTR, T_world_color), frame)
+    color = scene_color(pc, top, frame)
+    rows, cols = np.nonzero(on_marker(pc, top, frame)[0])
+    r0, r1, c0, c1 = rows.min() - 1, rows.max() + 2, cols.min() - 1, cols.max() + 2
+    sub = (np.arange(4) + 0.5) / 4 - 0.5
+    v, u = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+    u = u[..., None, None] + sub[None, None, None, :]
+    v = v[..., None, None] + sub[None, None, :, None]
+    u, v = np.broadcast_arrays(u, v)
+    ps, tops = hit(origin, rays(COLOR_INTR, T_world_color, u, v), frame)
+    color[r0:r1, c0:c1] = np.rint(scene_color(ps, tops, frame).mean(axis=(2, 3))).astype(np.uint8)
+    return depth, color
 
 
 def _rs_intrinsics(intr) -> rs.intrinsics:
@@ -164,11 +219,17 @@ def test_deprojected_cloud_is_the_scene(recording):
             T_world_color = T_WORLD_CAMERA @ rec.info.T_depth_color
             origin = T_world_color[:3, 3]
             p, top = hit(origin, xyz - origin, f.index)  # what the colour camera sees towards each point
-            assert np.mean(np.all(rgb == scene_color(p, top), axis=1)) >= 0.97
-            assert np.mean(np.all(rgb[on_top] == RED, axis=1)) >= 0.9
+            assert np.mean(np.all(rgb == scene_color(p, top, f.index), axis=1)) >= 0.97
+            margin = 0.85 / DEPTH_INTR.fx  # one depth pixel on the box top
+            inner = on_top & (np.abs(xyz[:, 0] - shift) < HALF_X - margin) & (np.abs(xyz[:, 1]) < HALF_Y - margin)
+            plain = inner & ~on_marker(xyz, on_top, f.index)[0] & (np.abs(xyz[:, 0] - T_world_marker(f.index)[0, 3])
+                                                                   > MARKER_BITS.shape[0] * MARKER_CELL / 2 + margin)
+            assert plain.sum() > 10 and np.all(rgb[plain] == RED)
 
 
 def test_import_appends_a_recording_the_dataset_reader_opens(recording, tmp_path):
+    """The command end to end, twice into one file: load_recordings reads both; the clouds are the
+    scene's, cropped to the tray's box; the tool's marker names the tool and gives its pose."""
     from drapecell.core.cli import app
 
     ds = tmp_path / "real.h5"
@@ -181,7 +242,7 @@ def test_import_appends_a_recording_the_dataset_reader_opens(recording, tmp_path
     recs = {r.id: r for r in load_recordings(ds)}
     assert set(recs) == {"real_scene", "second"}
     r = recs["real_scene"]
-    assert r.mould == "tray" and r.tool_truth == "roller" and r.tool == "" and r.split == "val"
+    assert r.mould == "tray" and r.tool_truth == "roller" and r.tool == "roller" and r.split == "val"
     assert recs["second"].split == "train"
     assert r.points.shape == (FRAMES, 256, 6) and np.isfinite(r.points).all()
     with h5py.File(ds, "r") as f:
@@ -189,7 +250,8 @@ def test_import_appends_a_recording_the_dataset_reader_opens(recording, tmp_path
         box = Box(tuple(lo), tuple(hi))
         g = f["recordings/real_scene"]
         assert f.attrs["points"] == 256 and not g.attrs["ground_truth"] and g.attrs["source"] == "realsense"
-        assert np.isnan(g["T_world_flange"][()]).all() and np.isnan(g["aruco_T_world_flange"][()]).all()
+        assert np.isnan(g["T_world_flange"][()]).all()
+        aruco = g["aruco_T_world_flange"][()]
         assert np.allclose(g["t"][()], np.arange(FRAMES) / FPS, atol=1e-6)
         assert np.allclose(g["T_world_camera"][()], T_WORLD_CAMERA, atol=1e-9)
     assert (r.label == LABEL_UNKNOWN).all()
@@ -199,6 +261,13 @@ def test_import_appends_a_recording_the_dataset_reader_opens(recording, tmp_path
         top = np.abs(r.points[i, :, 2] - TOP_Z) < 1e-4
         assert top.sum() > 10 and np.all(np.abs(r.points[i, top, 0] - i * STEP_X) <= HALF_X + 1e-4)
     assert "tray" in mould_clouds(ds)
+    tools = default_tools()
+    T_world_color = T_WORLD_CAMERA @ T_DEPTH_COLOR
+    for i in range(FRAMES):  # the tool's pose from its marker, in every frame
+        seen = detect_tools(render(i)[1], COLOR_INTR, T_world_color, {t.marker_id: t for t in tools.values()})
+        assert np.allclose(aruco[i], seen[0].T_world_flange, atol=1e-6)  # the import's camera and colour pose are right
+        centre = (aruco[i] @ tools["roller"].T_flange_marker)[:3, 3]
+        assert np.linalg.norm(centre - T_world_marker(i)[:3, 3]) < MARKER_TOL_M
 
 
 def test_import_refuses_a_camera_pose_that_sees_nothing_of_the_mould(recording, tmp_path):
