@@ -131,8 +131,10 @@ def _rs_intrinsics(intr) -> rs.intrinsics:
     return i
 
 
-def write_recording(path: Path, frames: int = FRAMES, *, depth: bool = True, color: bool = True) -> None:
-    """A recording of the scene made with a software device and the recorder (uncompressed)."""
+def write_recording(path: Path, frames: int = FRAMES, *, depth: bool = True, color: bool = True,
+                    compressed: bool = False, drop_color: tuple[int, ...] = ()) -> None:
+    """A recording of the scene made with a software device and the recorder (uncompressed unless
+    asked, as the RealSense Viewer records); the colour frames in ``drop_color`` are left out."""
     dev = rs.software_device()
     streams = []
     if depth:
@@ -154,7 +156,7 @@ def write_recording(path: Path, frames: int = FRAMES, *, depth: bool = True, col
         e.rotation = T_color_depth[:3, :3].T.ravel().tolist()  # column-major
         e.translation = T_color_depth[:3, 3].tolist()
         streams[0][1].register_extrinsics_to(streams[1][1], e)
-    recorder = rs.recorder(str(path), dev, False)
+    recorder = rs.recorder(str(path), dev, compressed)
     sink = rs.frame_queue(4 * frames)
     for sensor, profile, _, _ in streams:
         sensor.open(profile)
@@ -162,6 +164,8 @@ def write_recording(path: Path, frames: int = FRAMES, *, depth: bool = True, col
     for i in range(frames):
         images = render(i)
         for sensor, profile, which, bpp in streams:
+            if which == 1 and i in drop_color:
+                continue
             f = rs.software_video_frame()
             f.pixels = np.ascontiguousarray(images[which])
             f.bpp, f.stride = bpp, bpp * profile.as_video_stream_profile().width()
@@ -199,6 +203,35 @@ def test_playback_gives_every_frame_with_its_depth_intrinsics_and_timestamps(rec
         assert np.array_equal(f.depth, depth) and np.array_equal(f.color, color)  # uncompressed: bit-exact
         assert set(np.unique(f.depth)) == {850, 1000}
         assert np.allclose(np.unique(f.depth_m), [0.85, 1.0], atol=1e-6)
+
+
+def test_a_compressed_recording_plays_back_the_same(tmp_path):
+    """The Viewer compresses recordings by default; depth and colour still come back bit-exact."""
+    path = tmp_path / "compressed.db3"
+    write_recording(path, 3, compressed=True)
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+    assert len(frames) == 3
+    for i, f in enumerate(frames):
+        depth, color = render(i)
+        assert np.array_equal(f.depth, depth) and np.array_equal(f.color, color)
+
+
+def test_a_frame_without_its_partner_is_left_out(tmp_path):
+    path = tmp_path / "gap.db3"
+    write_recording(path, 4, drop_color=(1,))
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+    assert [round(f.t_s * FPS) for f in frames] == [0, 2, 3] and rec.unpaired == 1
+    assert np.array_equal(frames[1].depth, render(2)[0])
+
+
+def test_stopping_early_releases_the_recording(recording):
+    with open_recording(recording) as rec:
+        first = next(iter(rec.frames()))
+    assert first.index == 0
+    with open_recording(recording) as again:  # the file opens and plays in full again
+        assert len(list(again.frames())) == FRAMES
 
 
 def test_deprojected_cloud_is_the_scene(recording):
