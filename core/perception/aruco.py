@@ -5,7 +5,7 @@ sub-pixel corners), ``solvePnPGeneric`` with IPPE_SQUARE on the four corners (Op
 Why depth: a small marker seen nearly face-on is the textbook planar-pose ambiguity. Its four
 corners fit two poses, tilted either way about the line of sight, almost equally well (IPPE
 returns both), and a fraction of a pixel of corner noise decides between them: tilt errors up
-to about 20° were measured with the corners alone. The aligned depth image measures the
+to 28° were measured with the corners alone (bench_perception). The aligned depth image measures the
 marker's plane directly (about 1000 depth pixels on a 70 mm plate at 0.8 m), so when it is
 given the pose is chosen and corrected with it:
 

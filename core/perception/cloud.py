@@ -12,13 +12,19 @@ What makes it fit the camera's 33 ms on one core, each step computing what the p
 * duplicates: two different depth pixels can only share a ``resolution_m`` cell when they are
   closer to the camera than a bound that follows from the focal length (``_pixels_can_collide``);
   the quantised-coordinate ``unique_points`` runs only when the frame comes that close;
+* points are kept as 3 × N rows (contiguous per coordinate) for the transform and the box test;
 * FPS is exact and in numpy, but its per-sample work is confined to a small candidate set and to
   the points a new sample can change (``farthest_point_sample``); it returns the same indices,
   in the same order, as the plain O(N·M) loop (``_fps_loop``, kept as the reference).
 
+The clouds and samples are bit for bit those of the plain pipeline (tests/perception/test_cloud.py
+holds the plain versions). bench/bench_perception.py measured about 6 ms for the cloud and 14 ms
+for the sample at M = 2048 (10 ms at 512) of CPU per 848 × 480 tray frame.
+
 FPS runs on a voxel-thinned cloud (one point per ``voxel_m`` cell, the cell's first point), as
-the dataset always has: FPS picks points about the sampling spacing apart anyway, and the bench
-reports how much farther from the cloud the thinned sample's points are than exact FPS's.
+the dataset always has: FPS picks points about the sampling spacing apart anyway. Its cost is a
+coarser cover: on the tray at M = 2048 the farthest cloud point is 15.8 mm from the sample, 12.6 mm
+with exact FPS of the whole cloud (``voxel_m=None``, about 3× the time); 28.6 vs 26.3 mm at 512.
 """
 
 from __future__ import annotations

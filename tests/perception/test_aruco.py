@@ -1,6 +1,6 @@
 """ArUco: each tool's marker, rendered at full D455 resolution, gives its identity and flange pose.
 
-A small marker seen face-on has the planar pose ambiguity (tilt errors up to about 26° were
+A small marker seen face-on has the planar pose ambiguity (tilt errors up to 28° were
 measured from the corners alone); with the aligned depth image the marker's plane picks and
 corrects IPPE's pose, which these tests hold to a few millimetres and degrees over tilts 0–60°
 and camera distances 0.6–1 m."""
