@@ -103,7 +103,7 @@ def _check_path(path: Path) -> None:
         raise RecordingError(f"{path}: not a file (a RealSense recording is one .db3 file)")
     if path.suffix.lower() not in SUFFIXES:
         raise RecordingError(f"{path}: not a RealSense recording by its extension {path.suffix or '(none)'!r}; "
-                             "recordings are .db3 (ROS 2), or .bag from SDK versions before 2.56")
+                             "recordings are .db3 (ROS 2), or .bag (ROS 1) from older SDKs")
 
 
 def _intrinsics(profile) -> tuple[Intrinsics, str, tuple[float, ...]]:

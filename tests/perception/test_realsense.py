@@ -5,7 +5,7 @@ The scene, in the mould (world) frame: a table at z = 0 and a box whose top is a
 plate at z = 0.15 m that moves 10 mm along +x per frame, carrying the roller's ArUco marker (id 1,
 70 mm) face up; a D455-like depth camera (1/5 resolution) 1.0 m above the origin looking straight
 down, its colour imager (full 848 × 480, so the marker is about 35 px wide) 59 mm along the
-camera's x. Depth is in millimetres (1000 units on the table, 850 on the box); colour is red on
+camera's x and turned by 0.5° and 1.5° about x and y. Depth is in millimetres (1000 units on the table, 850 on the box); colour is red on
 the box, the marker black and white, blue on the table at x < 0 and green at x ≥ 0, rendered
 from the colour imager's own viewpoint so that only a correct colour-to-depth alignment gives
 each point its colour.
@@ -34,6 +34,7 @@ from drapecell.core.perception.camera_model import (
 from drapecell.core.perception.cloud import Box
 from drapecell.core.perception.realsense import RecordingError, open_recording
 from drapecell.core.perception.scene import MARKER_LENGTH_M, aruco_bits
+from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 FRAMES = 5
@@ -46,12 +47,14 @@ DEPTH_INTR, COLOR_INTR = d455_depth(0.2), d455_color(1.0)
 MARKER_ID, MARKER_OFFSET_X = 1, 0.02  # the roller's marker, its centre 20 mm along +x from the box's
 MARKER_BITS = np.pad(aruco_bits(MARKER_ID), 1, constant_values=1)  # with its white quiet zone
 MARKER_CELL = MARKER_LENGTH_M / (MARKER_BITS.shape[0] - 2)
-T_DEPTH_COLOR = color_from_depth_camera()
+T_DEPTH_COLOR = color_from_depth_camera()  # 59 mm along x, turned a little as a real imager is
+T_DEPTH_COLOR[:3, :3] = Rotation.from_euler("xy", [0.5, 1.5], degrees=True).as_matrix()
 T_WORLD_CAMERA = look_at((0.0, 0.0, CAMERA_HEIGHT), (0.0, 0.0, 0.0))
-# The marker's centre from solvePnP is within 2.6 mm of the truth in every frame; its tilt is
-# 9-11° off (a 35 px marker seen face-on: IPPE's two solutions are nearly alike), which the
-# flange 0.16 m from the marker turns into 22-32 mm. So the centre is what is checked.
-MARKER_TOL_M = 0.005
+# From solvePnP on the 35 px marker, measured: its centre is within 0.5 mm of the truth across
+# the colour camera's view and 9-13 mm off along it (about 0.5 px of the marker's width), and its
+# tilt is up to 11° off (seen nearly face-on, IPPE's two solutions are alike), which the flange
+# 0.16 m from the marker turns into centimetres. So the centre is what is checked.
+MARKER_TOL_ACROSS_M, MARKER_TOL_ALONG_M = 0.002, 0.020
 CAMERA_POSE = "0,0,1,180,0,0"  # the same pose as x,y,z [m], roll, pitch, yaw [deg]
 
 
@@ -252,7 +255,12 @@ def test_deprojected_cloud_is_the_scene(recording):
             T_world_color = T_WORLD_CAMERA @ rec.info.T_depth_color
             origin = T_world_color[:3, 3]
             p, top = hit(origin, xyz - origin, f.index)  # what the colour camera sees towards each point
-            assert np.mean(np.all(rgb == scene_color(p, top, f.index), axis=1)) >= 0.97
+            want = scene_color(p, top, f.index)
+            pc = (xyz - origin) @ T_world_color[:3, :3]  # in the colour camera: outside its image is black
+            u = np.rint(pc[:, 0] / pc[:, 2] * COLOR_INTR.fx + COLOR_INTR.cx)
+            v = np.rint(pc[:, 1] / pc[:, 2] * COLOR_INTR.fy + COLOR_INTR.cy)
+            want[(u < 0) | (u >= COLOR_INTR.width) | (v < 0) | (v >= COLOR_INTR.height)] = 0
+            assert np.mean(np.all(rgb == want, axis=1)) >= 0.97
             margin = 0.85 / DEPTH_INTR.fx  # one depth pixel on the box top
             inner = on_top & (np.abs(xyz[:, 0] - shift) < HALF_X - margin) & (np.abs(xyz[:, 1]) < HALF_Y - margin)
             plain = inner & ~on_marker(xyz, on_top, f.index)[0] & (np.abs(xyz[:, 0] - T_world_marker(f.index)[0, 3])
@@ -300,7 +308,8 @@ def test_import_appends_a_recording_the_dataset_reader_opens(recording, tmp_path
         seen = detect_tools(render(i)[1], COLOR_INTR, T_world_color, {t.marker_id: t for t in tools.values()})
         assert np.allclose(aruco[i], seen[0].T_world_flange, atol=1e-6)  # the import's camera and colour pose are right
         centre = (aruco[i] @ tools["roller"].T_flange_marker)[:3, 3]
-        assert np.linalg.norm(centre - T_world_marker(i)[:3, 3]) < MARKER_TOL_M
+        err = (centre - T_world_marker(i)[:3, 3]) @ T_world_color[:3, :3]  # in the colour camera's axes
+        assert np.all(np.abs(err[:2]) < MARKER_TOL_ACROSS_M) and abs(err[2]) < MARKER_TOL_ALONG_M
 
 
 def test_import_refuses_a_camera_pose_that_sees_nothing_of_the_mould(recording, tmp_path):
