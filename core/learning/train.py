@@ -16,7 +16,8 @@ because independent FPS per frame makes the CD/EMD target noisier than one frame
 matters because from the second rolled-out step on the model sees frames whose points are its own
 moved points, not freshly resampled ones; trained only one step ahead, it drifts by h = 10.
 
-AdamW 1e-3, weight decay 1e-4 (Deng & Zakhor), with a linear warm-up and cosine decay by default.
+AdamW 1e-3, weight decay 1e-4 (Deng & Zakhor), with a linear warm-up and cosine decay by default;
+the loss is back-propagated in (1 cm)², not m², so Adam's ε does not damp the steps.
 The ``val`` split's one-step Chamfer and tool end-point error are measured before training (the
 identity, as the head starts at zero) and every ``val_every`` steps.
 """
@@ -156,6 +157,10 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
     if cfg.unroll < 1:
         raise ValueError(f"unroll must be at least 1, got {cfg.unroll}")
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # Gradients of a loss in m² (about 1e-6 here) are so small that Adam's ε (1e-8) swamps its
+    # normalisation and the steps shrink far below lr (measured: a fixed batch barely fits in 60 steps
+    # at 1e-3). So the loss is back-propagated in the head's own unit (1 cm)²; it is reported in m².
+    loss_scale = 1.0 / cfg.model.motion_scale_m ** 2
     cd0, epe0 = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
     losses, val, val_epe = [], [(0, cd0)], [(0, epe0)]
     for step in range(1, cfg.steps + 1):
@@ -172,7 +177,7 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
         model.train()
         loss = training_loss(model, frames, target, true_future, cad, cfg, gen)
         opt.zero_grad()
-        loss.backward()
+        (loss * loss_scale).backward()
         opt.step()
         losses.append(loss.item())
         progress(step, cfg.steps, losses[-1])
