@@ -15,6 +15,7 @@ sign comes from the closest face's normal (negative: behind the surface, i.e. in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,6 +30,8 @@ FORK_ARM_HALF_M = 0.004  # half width of a fork arm around the axle
 STAMP_BLOCK_HEIGHT_M = 0.03  # silicone block above the stamp's face
 STAMP_RIM_M = 0.002  # rounded silicone rim of the stamp's block, counted with its face
 HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
+CLEARANCE_EXACT_M = 0.01  # body clearances under this are exact; larger ones are a lower bound
+CLUSTER_M = 0.012  # body samples are grouped in cubes this size, each bounded by a sphere, to skip far ones
 
 
 @dataclass
@@ -48,9 +51,42 @@ class ToolGeometry:
     def face(self) -> np.ndarray:
         return self.points[self.working]
 
+    @cached_property
+    def body_clusters(self) -> "BodyClusters":
+        return BodyClusters.of(self.body, CLUSTER_M)
+
     def moved(self, T: np.ndarray, name: str | None = None) -> "ToolGeometry":
         """The same samples expressed in another frame: ``T`` maps this TCP frame into it."""
         return ToolGeometry(name or self.name, self.points @ T[:3, :3].T + T[:3, 3], self.area.copy(), self.working.copy())
+
+
+@dataclass
+class BodyClusters:
+    """Body samples grouped in small cubes, each with a bounding sphere: a cube whose sphere is
+    farther from the mould than its radius cannot have a sample behind the surface, so the
+    exact distance query is needed only for the cubes near it (usually a few around the face)."""
+
+    points: np.ndarray  # body samples, sorted by cluster
+    starts: np.ndarray  # C, first sample of each cluster in ``points``
+    sizes: np.ndarray  # C
+    centres: np.ndarray  # C × 3
+    radii: np.ndarray  # C
+
+    @classmethod
+    def of(cls, body: np.ndarray, size: float) -> "BodyClusters":
+        if len(body) == 0:
+            return cls(body.reshape(0, 3), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)), np.zeros(0))
+        keys = np.floor(body / size).astype(np.int64)
+        _, inverse = np.unique(keys, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        order = np.argsort(inverse, kind="stable")
+        points = body[order]
+        sizes = np.bincount(inverse)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        centres = np.add.reduceat(points, starts, axis=0) / sizes[:, None]
+        spread = np.linalg.norm(points - np.repeat(centres, sizes, axis=0), axis=1)
+        radii = np.maximum.reduceat(spread, starts)
+        return cls(points, starts, sizes, centres, radii)
 
 
 def _grid(a_len: float, b_len: float, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -213,12 +249,27 @@ def coarse(geometry: ToolGeometry, spacing: float) -> ToolGeometry:
     return ToolGeometry(geometry.name, geometry.points[first], area, geometry.working[first])
 
 
+def _coarse_body(geometry: ToolGeometry) -> ToolGeometry:
+    """The working face as sampled for the contact model; the rest thinned to BODY_SPACING_M.
+
+    The body only has to stay off the mould: over a surface curving at radius R ≥ 10 mm (the
+    smallest example fillet), a flat body panel sampled every s can dip between its samples by
+    s²/8R: 0.2 mm at 4 mm is the body check's resolution.
+    """
+    work = ToolGeometry(geometry.name, geometry.points[geometry.working], geometry.area[geometry.working],
+                        geometry.working[geometry.working])
+    body = coarse(ToolGeometry(geometry.name, geometry.points[~geometry.working], geometry.area[~geometry.working],
+                               geometry.working[~geometry.working]), BODY_SPACING_M)
+    return ToolGeometry(geometry.name, np.vstack([work.points, body.points]), np.concatenate([work.area, body.area]),
+                        np.concatenate([work.working, body.working]))
+
+
 def tool_geometry(tool, face) -> ToolGeometry:
     """The whole tool's geometry in ``face``'s TCP frame: that face works, everything else is body.
 
     For a combined tool every other face (and its holder) is body, placed by the faces' flange poses.
     """
-    own = face_geometry(face)
+    own = _coarse_body(face_geometry(face))
     if not isinstance(tool, CombinedToolSpec):
         return own
     T_tcp_flange = np.linalg.inv(np.asarray(face.tcp_from_flange, dtype=float))
@@ -233,8 +284,26 @@ def tool_geometry(tool, face) -> ToolGeometry:
                         np.concatenate([p.area for p in parts]), np.concatenate([p.working for p in parts]))
 
 
+def _border_edges_by_face(faces: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Per face, the end points of its edges that lie on the sheet's open border (F × 3 × 2 × 3,
+    NaN where an edge is shared by two faces)."""
+    edges = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1)  # F × 3 × 2
+    key = np.sort(edges, axis=2).reshape(-1, 2)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    border = (counts[inverse.ravel()] == 1).reshape(len(faces), 3)
+    out = np.full((len(faces), 3, 2, 3), np.nan)
+    out[border] = vertices[edges[border]]
+    return out
+
+
 class MouldDistance:
-    """Signed distance to an open mould sheet (negative behind it) and the closest surface points."""
+    """Signed distance to an open mould sheet (negative behind it) and the closest surface points.
+
+    The sheet is the top of the mould block: a point is behind it when its closest point is on a
+    face and it lies on the face's back. A point whose closest point is on the sheet's open border
+    (beyond the mould's rim) is outside: there, the sign would flip without the surface being
+    crossed, and beyond the rim there is nothing to press or hit.
+    """
 
     def __init__(self, mesh) -> None:
         import open3d as o3d
@@ -248,17 +317,41 @@ class MouldDistance:
         v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
         n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         self.face_normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-18)
+        self._border_edges = _border_edges_by_face(f, v)
 
     def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(signed distance [m], closest points, closest face ids) for N × 3 points."""
+        d, closest, faces, _ = self._query(points, all_borders=False)
+        return d, closest, faces
+
+    def query_border(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``query`` and, per point, whether its closest point is on the open border."""
+        return self._query(points, all_borders=True)
+
+    def _query(self, points: np.ndarray, all_borders: bool):
         p = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
         ans = self.scene.compute_closest_points(self._o3d.core.Tensor(p))
         closest = ans["points"].numpy().astype(float)
         faces = ans["primitive_ids"].numpy().astype(np.int64)
         delta = np.asarray(points, dtype=float).reshape(-1, 3) - closest
         dist = np.linalg.norm(delta, axis=1)
-        sign = np.where(np.einsum("ij,ij->i", delta, self.face_normals[faces]) < 0.0, -1.0, 1.0)
-        return sign * dist, closest, faces
+        behind = np.einsum("ij,ij->i", delta, self.face_normals[faces]) < 0.0
+        on_border = np.zeros(len(p), bool)
+        at_border_face = np.isfinite(self._border_edges[faces, :, 0, 0]).any(axis=1)
+        check = np.flatnonzero(at_border_face if all_borders else at_border_face & behind)
+        if len(check):
+            on_border[check] = self._on_border(closest[check], faces[check])
+        behind &= ~on_border
+        return np.where(behind, -dist, dist), closest, faces, on_border
+
+    def _on_border(self, closest: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+        """Which closest points lie on their face's border edge."""
+        e = self._border_edges[faces]  # K × 3 × 2 × 3
+        a, b = e[:, :, 0], e[:, :, 1]
+        ab = b - a
+        t = np.clip(np.einsum("kej,kej->ke", closest[:, None] - a, ab) / np.maximum(np.einsum("kej,kej->ke", ab, ab), 1e-30), 0, 1)
+        d = np.linalg.norm(a + t[..., None] * ab - closest[:, None], axis=2)
+        return np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1) < tol
 
     def cast_down(self, origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ray hits from ``origins`` along ``direction``: (hit points (nan where none), face ids (-1))."""
@@ -289,20 +382,63 @@ class Clearance:
 
 
 def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000) -> Clearance:
-    """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base)."""
-    body = geometry.body
+    """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base).
+
+    The body's samples are grouped in small clusters with bounding spheres. Only clusters whose
+    sphere reaches the mould (or lies behind it, or nearest its open border, from where a sample
+    can reach under the sheet without crossing it) are checked point by point; then clusters are
+    checked in order of their lower bound (centre distance less radius) until none could be
+    nearer than the nearest point found or CLEARANCE_EXACT_M: the verdict is always the
+    exhaustive check's, the figure too when under CLEARANCE_EXACT_M (a lower bound above it),
+    at a fraction of the queries when most poses are far from the mould (free moves).
+    """
+    clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)
-    per_pose = np.full(len(poses), np.inf)
-    best_point = np.zeros(3)
-    step = max(chunk // max(len(body), 1), 1)
+    if len(poses) == 0 or len(clusters.points) == 0:
+        return Clearance(np.inf, 0, np.zeros(3))
+    C = len(clusters.sizes)
+    bound = np.empty((len(poses), C))
+    must = np.empty((len(poses), C), bool)
+    step = max(chunk // max(C, 1), 1)
     for start in range(0, len(poses), step):
         P = poses[start:start + step]
-        world = np.einsum("kij,nj->kni", P[:, :3, :3], body) + P[:, None, :3, 3]
-        d, _, _ = mould.query(world.reshape(-1, 3))
-        d = d.reshape(len(P), len(body))
-        per_pose[start:start + len(P)] = d.min(axis=1)
-        k = int(np.argmin(d.min(axis=1)))
-        if d[k].min() <= per_pose.min():
-            best_point = world[k, int(np.argmin(d[k]))]
-    k = int(np.argmin(per_pose)) if len(poses) else 0
-    return Clearance(float(per_pose[k]) if len(poses) else np.inf, k, best_point)
+        centres = np.einsum("kij,nj->kni", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
+        d_c, _, _, border = mould.query_border(centres.reshape(-1, 3))
+        bound[start:start + len(P)] = d_c.reshape(len(P), C) - clusters.radii
+        must[start:start + len(P)] = (bound[start:start + len(P)] <= 0.0) | border.reshape(len(P), C)
+    best = (np.inf, 0, np.zeros(3))
+    pairs = np.argwhere(must)
+    done = must.copy()
+    while True:
+        if len(pairs):
+            best = min(best, _exact_pairs(clusters, poses, pairs, mould, chunk), key=lambda b: b[0])
+        open_ = ~done & (bound < min(best[0], CLEARANCE_EXACT_M))
+        if not open_.any():
+            if best[0] > CLEARANCE_EXACT_M:  # nothing near: the smallest bound left, at its cluster's centre
+                left = np.where(done, np.inf, bound)
+                k, c = np.unravel_index(int(np.argmin(left)), bound.shape)
+                if left[k, c] < best[0]:
+                    centre = poses[k, :3, :3] @ clusters.centres[c] + poses[k, :3, 3]
+                    return Clearance(float(bound[k, c]), int(k), centre)
+            return Clearance(float(best[0]), int(best[1]), best[2])
+        candidates = np.argwhere(open_)
+        order = np.argsort(bound[open_], kind="stable")[:2048]  # the most promising first
+        pairs = candidates[order]
+        done[pairs[:, 0], pairs[:, 1]] = True
+
+
+def _exact_pairs(clusters: BodyClusters, poses: np.ndarray, pairs: np.ndarray, mould: MouldDistance,
+                 chunk: int) -> tuple[float, int, np.ndarray]:
+    """(smallest signed distance, its pose index, its body point in base) over the samples of the
+    (pose, cluster) ``pairs``."""
+    near_k, near_c = pairs[:, 0], pairs[:, 1]
+    counts = clusters.sizes[near_c]
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    idx = np.repeat(clusters.starts[near_c] - offsets, counts) + np.arange(counts.sum())
+    k_of = np.repeat(near_k, counts)
+    world = np.einsum("nij,nj->ni", poses[k_of, :3, :3], clusters.points[idx]) + poses[k_of, :3, 3]
+    exact = np.empty(len(world))
+    for a in range(0, len(world), chunk):
+        exact[a:a + chunk] = mould.query(world[a:a + chunk])[0]
+    i = int(np.argmin(exact))
+    return float(exact[i]), int(k_of[i]), world[i]

@@ -1,7 +1,8 @@
 """`drapecell plan`: plan every step of a recipe without a cell, validate, and draw it.
 
 It plans exactly as `drapecell run` does (core.planning), from the recipe's start pose, then
-checks every trajectory with the one validation function and writes, per step, the
+checks every trajectory with the one validation function at the TCP it was planned for (each
+face of a combined tool has its own) and writes, per step, the
 trajectories, the validation report and pictures — so a recipe is reviewed before it moves.
 """
 
@@ -44,14 +45,20 @@ def dry_run(recipe_path: Path, out_dir: Path) -> list[StepPreview]:
     previews = []
     from .motion.plots import write_motion_plots
 
+    robots: dict[bytes, RobotModel] = {}
+
+    def robot_at(T_flange_tcp: np.ndarray) -> RobotModel:
+        key = np.round(T_flange_tcp, 12).tobytes()
+        if key not in robots:
+            robots[key] = RobotModel(bare.name, bare.urdf, T_flange_tcp=T_flange_tcp)
+        return robots[key]
+
     for i, plan in enumerate(plans):
-        robot = bare
-        if plan.tool is not None:
-            robot = RobotModel(bare.name, bare.urdf, T_flange_tcp=np.asarray(tools[plan.tool].tcp_from_flange))
         step_dir = out_dir / f"step{i}_{plan.skill}"
         step_dir.mkdir(exist_ok=True)
         reports = []
         for k, traj in enumerate(plan.trajectories):
+            robot = robot_at(plan.tcp_of(k, tools))
             extra = plan.validation[k] if k < len(plan.validation) else {}
             report = validate_trajectory(traj, robot.limits, robot=robot, **extra)
             reports.append({"trajectory": k, "id": traj.id, "duration_s": traj.duration, **report.as_dict()})

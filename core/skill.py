@@ -134,6 +134,17 @@ class Plan:
     # per trajectory, the extra keyword arguments of validate_trajectory it must pass
     # (tcp_speed_limit, reference_path, path_tolerance, reference_samples …); [] = limits only
     validation: list[dict[str, Any]] = field(default_factory=list)
+    # per trajectory, the flange→TCP transform (4 × 4) it was planned and must be validated at, for a
+    # tool with several working faces (the combined tool); [] = the TCP of ``tool`` for every one
+    tcps: list[np.ndarray] = field(default_factory=list)
+
+    def tcp_of(self, k: int, tools: dict[str, Any]) -> np.ndarray:
+        """The flange→TCP transform trajectory ``k`` carries."""
+        if k < len(self.tcps):
+            return np.asarray(self.tcps[k], dtype=float)
+        if self.tool is None:
+            return np.eye(4)
+        return np.asarray(tools[self.tool].tcp_from_flange, dtype=float)
 
     @property
     def q_end(self) -> np.ndarray | None:

@@ -129,6 +129,11 @@ class Stroke:
     label: str = ""
 
     @property
+    def tcp_from_flange(self) -> np.ndarray:
+        """The TCP the trajectory was planned and is validated at (the face's, or the stamp's roll axis)."""
+        return np.asarray(self.face.spec.tcp_from_flange, dtype=float) @ self.face.T_tcp_plan
+
+    @property
     def face_poses(self) -> np.ndarray:
         """Face-TCP poses of the path."""
         return self.path.T @ np.linalg.inv(self.face.T_tcp_plan)
@@ -175,6 +180,22 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
     return traj
 
 
+WRIST_SEED_TURNS_RAD = ((0.0, 0.5 * np.pi), (0.0, -0.5 * np.pi), (0.0, np.pi), (0.5 * np.pi, 0.0), (-0.5 * np.pi, 0.0))
+
+
+def ik_seeds(q_start: np.ndarray, q_now: np.ndarray):
+    """Where path IK starts: the step's start pose, the arm's present one, then the start pose with
+    the wrist turned (a combined tool's faces point 60° off the flange axis, and a face turned half
+    round about the surface normal needs a wrist far from both; the local solver would stall)."""
+    yield q_start
+    yield q_now
+    for d4, d6 in WRIST_SEED_TURNS_RAD:
+        q = np.array(q_start, dtype=float)
+        q[3] += d4
+        q[5] += d6
+        yield q
+
+
 def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *, feature_id: str, label: str,
                 depth_m: float, contact_speed: float) -> Stroke:
     """IK, timing and validation of ``path`` (planning-TCP poses in base, pressed already), the free move
@@ -195,7 +216,7 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
                             f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
                             index=clearance.pose_index)
     planned = None
-    for seed in (ws.ctx.q_start, q_now):
+    for seed in ik_seeds(ws.ctx.q_start, q_now):
         try:
             planned = plan_tool_path(face.plan_robot, path, seed, contact_speed=cap_speed,
                                      approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
@@ -217,16 +238,15 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
     report = validate_trajectory(traj, face.plan_robot.limits, robot=face.plan_robot, **checks)
     if not report.ok:
         raise PlanningError(f"{label}: the stroke with its free move fails validation: {report.first_failure()}")
-    # what `drapecell plan` re-checks: it validates with the face's own TCP (the mounted tool's), so a
-    # path planned for another point (the stamp's roll axis) is given as face poses, and its speed cap
-    # as the bound for the face centre: a point no farther than R from a rolling axis moves at most
-    # twice as fast as the axis
+    # a path planned for another point than the face's TCP (the stamp's roll axis) is validated
+    # there (``drapecell plan`` re-checks it at that TCP too); the face centre itself, no farther
+    # than R from the rolling axis, moves at most twice as fast as the axis: that bound is checked too
     validation = dict(checks)
     if not np.allclose(face.T_tcp_plan, np.eye(4)):
-        validation["reference_path"] = face_poses
-        validation["tcp_speed_limit"] = np.concatenate([np.full(start, ws.free_cap), 2.0 * planned.tcp_speed_limit])
-    if not validate_trajectory(traj, face.robot.limits, robot=face.robot, **validation).ok:
-        raise PlanningError(f"{label}: the stroke fails validation at the face's own TCP")
+        face_caps = np.concatenate([np.full(start, ws.free_cap), 2.0 * planned.tcp_speed_limit])
+        at_face = validate_trajectory(traj, face.robot.limits, robot=face.robot, tcp_speed_limit=face_caps)
+        if not at_face.ok:
+            raise PlanningError(f"{label}: the face's own TCP moves too fast: {at_face.first_failure()}")
     return Stroke(feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n,
                   clearance.min_distance_m, validation, label)
 
@@ -307,32 +327,12 @@ def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[st
         "faces": sorted({s.face.spec.name for s in strokes}),
         **(metrics or {}),
     }
-    single = tool is not None and not isinstance(tool, CombinedToolSpec)
-    validation = [s.validation if single else flange_validation(s) for s in strokes]
     return ContactPlan(skill, ws.ctx.cobot, [s.trajectory for s in strokes], summary,
                        tool_paths=[s.face_poses for s in strokes], metrics=plan_metrics,
-                       tool=tool.name if single else None, validation=validation,
+                       tool=tool.name if tool is not None else None, validation=[s.validation for s in strokes],
+                       tcps=[s.tcp_from_flange for s in strokes],
                        strokes=strokes, workspace=ws, targets=targets,
                        assignments={s.feature_id: s.face.spec.name for s in strokes})
-
-
-def flange_validation(stroke: Stroke) -> dict:
-    """What ``drapecell plan`` re-checks for a combined tool's stroke, at the flange.
-
-    A plan names one tool TCP for all its trajectories; a combined tool's strokes each carry their
-    own face's TCP, so the preview validates them at the flange: the face path mapped through the
-    face's rigid offset, with the tolerance grown by the offset times the orientation tolerance
-    (a face within both tolerances keeps its flange within that). The TCP speed caps hold at the
-    face and were checked there in ``plan_stroke``; the flange has no cap of its own, so none is given.
-    """
-    from drapecell.core.limits import PATH_DEVIATION_TOLERANCE_M, PATH_ORIENTATION_TOLERANCE_RAD
-
-    T_flange_tcp = np.asarray(stroke.face.spec.tcp_from_flange, dtype=float)
-    offset = float(np.linalg.norm(T_flange_tcp[:3, 3]))
-    checks = {k: v for k, v in stroke.validation.items() if k not in ("tcp_speed_limit", "reference_path")}
-    checks["reference_path"] = stroke.face_poses @ np.linalg.inv(T_flange_tcp)
-    checks["path_tolerance"] = PATH_DEVIATION_TOLERANCE_M + offset * PATH_ORIENTATION_TOLERANCE_RAD
-    return checks
 
 
 def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:

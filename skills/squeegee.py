@@ -135,16 +135,20 @@ def strip_lines(ws: Workspace, area, width: float, overlap: float, label: str):
 
 
 def plan_line(ws: Workspace, face: Face, points, normals, q_now, *, feature_id, label, force_n, speed, tilts) -> Stroke:
-    """One blade stroke along ``points``: depth from the force, the first tilt whose motion is clear."""
+    """One blade stroke along ``points``: depth from the force, the first tilt whose motion is clear.
+
+    The blade is symmetric about its width, so it may also be held turned half round about the
+    normal (the same stroke, the holder on the other side): on a combined tool that swings the
+    other faces to the other side, which often clears a wall they would otherwise touch."""
     errors = []
-    for tilt in tilts:
+    for yaw, tilt in [(yaw, tilt) for yaw in (0.0, np.pi) for tilt in tilts]:
         try:
-            flat = surface_path(points, normals, tilt_rad=tilt, clearance=APPROACH_M, spacing=0.001)
+            flat = surface_path(points, normals, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M, spacing=0.001)
             depth = pressing_depth(ws, face, flat, force_n, label)
             path = regulate_depth(ws, face, flat, depth, force_n)
             return plan_stroke(ws, face, path, q_now, feature_id=feature_id, label=label, depth_m=depth, contact_speed=speed)
         except PlanningError as exc:
-            errors.append(f"tilt {np.degrees(tilt):+.0f}°: {exc}")
+            errors.append(f"tilt {np.degrees(tilt):+.0f}°{' turned' if yaw else ''}: {exc}")
     raise PlanningError("; ".join(errors))
 
 

@@ -46,8 +46,8 @@ def test_every_trajectory_passes_the_preview_validation(omega_roller_plan):
     from drapecell.core.robot import RobotModel
 
     ctx, plan = omega_roller_plan
-    robot = RobotModel(ctx.robot.name, ctx.robot.urdf, T_flange_tcp=np.asarray(ctx.tools[plan.tool].tcp_from_flange))
-    for traj, extra in zip(plan.trajectories, plan.validation):
+    for k, (traj, extra) in enumerate(zip(plan.trajectories, plan.validation)):
+        robot = RobotModel(ctx.robot.name, ctx.robot.urdf, T_flange_tcp=plan.tcp_of(k, ctx.tools))
         assert validate_trajectory(traj, robot.limits, robot=robot, **extra).ok
 
 

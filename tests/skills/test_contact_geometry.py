@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drapecell.core.collision import MouldDistance, body_clearance, face_geometry, stamp_face, tool_geometry
+from drapecell.core.collision import CLEARANCE_EXACT_M, MouldDistance, body_clearance, face_geometry, stamp_face, tool_geometry
 from drapecell.core.contact import area_stiffness, depth_for_force, face_contact
 from drapecell.core.geometry.mesh import Mesh
 from drapecell.plugins.tools import combined, roller, squeegee, stamp
@@ -140,11 +140,56 @@ def test_each_combined_face_presses_a_flat_surface_with_the_other_faces_clear(ki
         tipped = down([0, 0, 0.0]) @ np.linalg.inv(face.tcp_from_flange) @ t @ face.tcp_from_flange
         c = body_clearance(geometry, tipped[None], mould)
         if c.min_distance_m < 0.05:  # this turn brought a face down (the other turns it up)
-            tipped[2, 3] -= c.min_distance_m + 0.001
-            assert not body_clearance(geometry, tipped[None], mould).ok
+            for _ in range(10):  # far from the mould the figure is a lower bound: lower until inside
+                tipped[2, 3] -= c.min_distance_m + 0.001
+                c = body_clearance(geometry, tipped[None], mould)
+                if not c.ok:
+                    break
+            assert not c.ok and c.min_distance_m > -0.0011
             break
     else:
         pytest.fail("no turn of the head brought another face down")
+
+
+def test_a_point_beyond_the_rim_is_outside_and_one_under_the_sheet_is_inside():
+    mould = MouldDistance(plane(half=0.1, n=11))
+    d, _, _ = mould.query(np.array([[0.13, 0.0, -0.02], [0.05, 0.0, -0.02], [0.0, 0.0, 0.01]]))
+    assert d[0] == pytest.approx(math.hypot(0.03, 0.02), abs=1e-6)  # beside the rim, below its level: outside
+    assert d[1] == pytest.approx(-0.02, abs=1e-6) and d[2] == pytest.approx(0.01, abs=1e-6)
+
+
+def test_the_culled_body_check_agrees_with_checking_every_body_point():
+    """Random tool poses on and around a small curved sheet: the same verdict as the exhaustive
+    check, the exact figure wherever the body comes close, a lower bound elsewhere."""
+    x = np.linspace(-0.1, 0.1, 21)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    v = np.c_[X.ravel(), Y.ravel(), 0.02 * np.cos(12 * X.ravel())]
+    idx = np.arange(x.size ** 2).reshape(x.size, x.size)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    mould = MouldDistance(Mesh(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "wave"))
+    tool = combined()
+    geometry = tool_geometry(tool, tool.face("squeegee"))
+    rng = np.random.default_rng(3)
+    poses = []
+    for _ in range(150):
+        z = np.array([0.0, 0.0, -1.0]) + rng.normal(scale=0.6, size=3)
+        z /= np.linalg.norm(z)
+        xa = np.cross(rng.normal(size=3), z)
+        xa /= np.linalg.norm(xa)
+        T = np.eye(4)
+        T[:3, :3] = np.c_[xa, np.cross(z, xa), z]
+        T[:3, 3] = [rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(-0.01, 0.06)]
+        poses.append(T)
+    body = geometry.body
+    for T in poses:
+        exhaustive = mould.query(body @ T[:3, :3].T + T[:3, 3])[0].min()
+        culled = body_clearance(geometry, T[None], mould).min_distance_m
+        assert (culled < 0) == (exhaustive < 0)
+        assert culled <= exhaustive + 1e-9
+        if culled < CLEARANCE_EXACT_M:
+            assert culled == pytest.approx(exhaustive, abs=1e-9)
+    all_at_once = body_clearance(geometry, np.array(poses), mould)
+    assert all_at_once.min_distance_m == pytest.approx(min(mould.query(body @ T[:3, :3].T + T[:3, 3])[0].min() for T in poses), abs=1e-9)
 
 
 def test_roller_plan_on_the_omega_stringer_presses_into_the_fillet_and_covers_it(tmp_path):
