@@ -9,6 +9,10 @@ out over the edges; within each group the features nearest the mould's centre co
 feature is planned with its skill's own planner (squeegee, roller, stamp) from where the previous
 one ended, so the whole sequence is planned before the arm moves and ``drapecell plan`` previews it.
 A feature the robot was given but cannot plan is left for the person with the planner's reason.
+
+With the suction grid mounted, the area the selector gives the grid is draped by the grid skill's
+own planner (the recipe's ply, wave chosen from its fibre angle); a mould with nothing for the
+mounted tool gets an empty plan that says who does what, so the run records the split.
 """
 
 from __future__ import annotations
@@ -112,8 +116,9 @@ def mounted_tool(ctx: PlanContext):
     tool = ctx.tools.get(name)
     if tool is None:
         raise PlanningError(f"auto_drape: cell.tool {name!r} is not offered by any tool plugin; known: {', '.join(sorted(ctx.tools))}")
-    if not getattr(tool, "contact", False):
-        raise PlanningError(f"auto_drape: the mounted tool {name!r} is not a contact tool (squeegee, roller, stamp or combined)")
+    if not getattr(tool, "contact", False) and getattr(tool, "kind", "") != "suction_grid":
+        raise PlanningError(f"auto_drape: the mounted tool {name!r} is neither a contact tool (squeegee, roller, stamp, "
+                            f"combined) nor a suction grid")
     return tool
 
 
@@ -149,6 +154,8 @@ class AutoDrapeSkill:
                 raise PlanningError(f"auto_drape: the mould has no feature {unknown[0]!r}; its features: {', '.join(features)}")
         selection = selector.select(ws.features, ctx.tools, ctx.material)
         decisions = [d for d in selection.decisions if params.features is None or d.feature_id in params.features]
+        if getattr(tool, "kind", "") == "suction_grid":
+            return self._plan_grid(ctx, tool, decisions, selection)
         jobs, other, person = assign(decisions, tool, features)
         centre = 0.5 * (ctx.mould.mesh.vertices.min(axis=0) + ctx.mould.mesh.vertices.max(axis=0))
         jobs = drape_order(jobs, centre)
@@ -169,9 +176,8 @@ class AutoDrapeSkill:
             q = planned[-1].trajectory.q[-1]
             order.append({"feature": job.feature.id, "face": job.face_name, "strokes": len(planned),
                           "reason": job.decision.reason})
-        if not strokes:
-            left = "; ".join(f"{x['feature']}: {x['reason']}" for x in other + person) or "the mould has no features"
-            raise PlanningError(f"auto_drape: nothing on this mould for the mounted {tool.name}: {left}")
+        if not strokes and not (other or person):
+            raise PlanningError("auto_drape: the mould has no features")
         targets = {o["feature"]: ws.samples(features[o["feature"]]) for o in order}
         switches = sum(1 for a, b in zip(strokes, strokes[1:]) if a.face.spec.name != b.face.spec.name)
         summary = (f"{len(order)} features with {tool.name} ({len(strokes)} strokes, {switches} face switches"
@@ -181,7 +187,37 @@ class AutoDrapeSkill:
                          {"order": order, "other_tool": other, "human": person, "face_switches": switches,
                           "mounted_tool": tool.name, "selection_notes": selection.notes})
 
-    def execute(self, plan: ContactPlan, cell, control) -> StepResult:
+    def _plan_grid(self, ctx: PlanContext, tool, decisions: list[Decision], selection):
+        """The whole ply with the suction grid, when the selector gives it the grid's area."""
+        from .grid_wave_drape import GridWaveDrapeSkill, GridWaveParams
+
+        grid_areas = [d for d in decisions if d.tool_kind == "suction_grid"]
+        person = [{"feature": d.feature_id, "reason": d.reason} for d in decisions if d.tool == HUMAN]
+        other = [{"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.reason})"}
+                 for d in decisions if d.tool != HUMAN and d.tool_kind != "suction_grid"]
+        if not grid_areas:
+            reasons = "; ".join(f"{x['feature']}: {x['reason']}" for x in other + person)
+            raise PlanningError(f"auto_drape: the selector gives the suction grid no area of this mould: {reasons}")
+        grids = [d.name for d in ctx.recipe.model.cell.drivers if d.kind == "grid"]
+        if not grids:
+            raise PlanningError("auto_drape: the suction grid is mounted but cell.drivers has no grid driver")
+        plan = GridWaveDrapeSkill().plan(ctx, GridWaveParams(grid=grids[0], tool=tool.name))
+        plan.skill = self.name
+        plan.summary = f"{', '.join(d.feature_id for d in grid_areas)} with {tool.name}: {plan.summary}"
+        plan.metrics.update({"order": [{"feature": d.feature_id, "face": tool.name, "reason": d.reason} for d in grid_areas],
+                             "other_tool": other, "human": person, "mounted_tool": tool.name,
+                             "selection_notes": selection.notes})
+        return plan
+
+    def execute(self, plan, cell, control) -> StepResult:
+        from .grid_wave_drape import GridWaveDrapeSkill, GridWavePlan
+
+        if isinstance(plan, GridWavePlan):
+            result = GridWaveDrapeSkill().execute(plan, cell, control)
+            result.metrics["summary"] = ([f"{o['feature']:<8} {o['face']}: {plan.summary}" for o in plan.metrics["order"]]
+                                         + [f"{o['feature']:<8} another tool: {o['reason']}" for o in plan.metrics["other_tool"]]
+                                         + [f"{p['feature']:<8} person: {p['reason']}" for p in plan.metrics["human"]])
+            return result
         result = execute_contact(plan, cell, control)
         m = result.metrics
         per_feature = []

@@ -118,3 +118,34 @@ def test_omega_stringer_auto_drape_recipe_runs_end_to_end(tmp_path):
     assert metrics["min_body_clearance_m"] >= 0.0
     assert len(metrics["other_tool"]) == 7 and len(metrics["summary"]) == 9
     assert (run / "step0_drape.png").stat().st_size > 10_000
+
+
+def _example(tmp_path, name: str):
+    from helpers import MOULDS, ROOT
+
+    text = (ROOT / "examples" / "recipes" / name).read_text().replace("../moulds/", f"{MOULDS}/")
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_with_the_suction_grid_mounted_the_grids_area_is_draped_by_the_grid_planner(tmp_path):
+    """The edge panel's one area goes to the grid: auto_drape's plan is the grid skill's (arm and
+    grid phases), previewed and validated like any other."""
+    from drapecell.core.dry_run import dry_run
+
+    path = _example(tmp_path, "edge_panel_auto_drape.yaml")
+    (preview,) = dry_run(path, tmp_path / "plan")
+    assert preview.ok and preview.skill == "auto_drape" and preview.summary.startswith("area-0 with suction_grid: square wave")
+    assert preview.trajectories == 3
+
+
+def test_a_mould_with_nothing_for_the_robot_gets_an_empty_plan_naming_the_person(tmp_path):
+    from helpers import context
+
+    skills, recipe, ctx = context(tmp_path, "propeller_blade", "combined",
+                                  pose="{position: [-0.3, 0.0, -0.3], rpy_deg: [0, 0, 180]}")
+    plan = skills["auto_drape"].plan(ctx, recipe.step_params[0])
+    assert plan.trajectories == [] and plan.metrics["order"] == []
+    (person,) = plan.metrics["human"]
+    assert person["feature"] == "area-0" and "no tool suits" in person["reason"]
