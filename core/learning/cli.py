@@ -51,15 +51,15 @@ def train_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] 
                   out: Annotated[Path, typer.Option(help="checkpoint to write")] = Path("runs/learning/edgeconv.pt"),
                   extractor: Annotated[str, typer.Option(help="edgeconv | pointnet2 | convpoint")] = "edgeconv",
                   mould: Annotated[bool, typer.Option(help="the 'M' variant: the mould's CAD cloud as input")] = False,
-                  steps: int = 150, batch: int = 4, lr: float = 1e-3,
-                  lr_schedule: Annotated[str, typer.Option(help="constant | cosine (warm-up, then cosine to 0)")] = "constant",
-                  warmup_steps: int = 0, seed: int = 0, threads: int = 1,
+                  steps: int = 500, batch: int = 4, lr: float = 1e-3,
+                  lr_schedule: Annotated[str, typer.Option(help="constant | cosine (warm-up, then cosine to 0)")] = "cosine",
+                  warmup_steps: int = 20, seed: int = 0, threads: int = 1,
                   alpha: Annotated[float, typer.Option(help="Chamfer weight")] = 1.0,
                   beta: Annotated[float, typer.Option(help="EMD weight")] = 0.02,
                   correspondence: Annotated[float, typer.Option(
-                      help="weight of a per-point loss on the simulator's true tool motion (0: the paper's loss)")] = 0.0,
+                      help="weight of a per-point loss on the simulator's true tool motion (0: the paper's loss)")] = 100.0,
                   unroll: Annotated[int, typer.Option(
-                      help="frames rolled out per training window, the model's predictions fed back (1: one-step)")] = 1,
+                      help="frames rolled out per training window, the model's predictions fed back (1: one-step)")] = 2,
                   ) -> None:
     """Train a motion predictor (α·CD + β·EMD [+ correspondence], rolled out ``unroll`` frames)."""
     import torch

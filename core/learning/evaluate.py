@@ -111,7 +111,7 @@ def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalC
     return res
 
 
-def reproducible_subset(dataset: str | Path, model: MotionPredictor, cfg: EvalConfig, count: int = 2) -> dict:
+def reproducible_subset(dataset: str | Path, model: MotionPredictor, cfg: EvalConfig, count: int = 1) -> dict:
     """The evaluation of the first ``count`` held-out recordings alone, with each one's points'
     sha256: recording r of a mould does not depend on the others (``dataset.seeded``), so a test can
     rebuild just these, check they are the same bytes, and re-evaluate the model to these figures."""

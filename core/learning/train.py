@@ -8,7 +8,9 @@ averaged over the unrolled steps,
     α·CD + β·EMD  (the paper's loss, against the recorded frame t + k)
     + γ·correspondence  (squared error against where frame t's points truly are at t + k).
 
-γ = 0 and ``unroll`` = 1 is the paper's one-step unsupervised training. The correspondence term
+The defaults (γ = 100, ``unroll`` = 2, 500 steps of batch 4, cosine from 1e-3 after 20 warm-up
+steps) are the shipped model's; ``correspondence=0, unroll=1`` is the paper's one-step unsupervised
+training (``--correspondence 0 --unroll 1``). The correspondence term
 uses the simulator's truth (the tool's points move rigidly with its known flange pose, the rest
 stay): legitimate supervision the recordings carry, which the RWTH data did not have. It matters
 because independent FPS per frame makes the CD/EMD target noisier than one frame's motion
@@ -43,18 +45,18 @@ from .windows import cut, window_starts
 @dataclass
 class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
-    steps: int = 150
+    steps: int = 500
     batch: int = 4
     lr: float = 1e-3
-    lr_schedule: str = "constant"  # constant | cosine (linear warm-up over warmup_steps, then cosine to 0)
-    warmup_steps: int = 0
+    lr_schedule: str = "cosine"  # constant | cosine (linear warm-up over warmup_steps, then cosine to 0)
+    warmup_steps: int = 20
     weight_decay: float = 1e-4
     alpha: float = 1.0  # Chamfer weight
     beta: float = 0.02  # EMD weight
     # Weight γ of a per-point squared error against the simulator's correspondences (tool points
     # moved rigidly, the rest still). 0 = the paper's unsupervised loss; the paper had no such truth.
-    correspondence: float = 0.0
-    unroll: int = 1  # frames rolled out per training window (1 = one-step-ahead, the paper's)
+    correspondence: float = 100.0
+    unroll: int = 2  # frames rolled out per training window (1 = one-step-ahead, the paper's)
     augment: bool = True
     val_every: int = 50
     val_windows: int = 24

@@ -89,7 +89,7 @@ def test_cosine_schedule_warms_up_then_decays_to_zero():
     cfg = TrainConfig(steps=100, lr=1e-3, lr_schedule="cosine", warmup_steps=10)
     assert learning_rate(cfg, 5) == pytest.approx(5e-4) and learning_rate(cfg, 10) == pytest.approx(1e-3)
     assert learning_rate(cfg, 55) == pytest.approx(5e-4) and learning_rate(cfg, 100) == pytest.approx(0.0, abs=1e-12)
-    assert learning_rate(TrainConfig(lr=2e-3), 77) == 2e-3
+    assert learning_rate(TrainConfig(lr=2e-3, lr_schedule="constant"), 77) == 2e-3
     with pytest.raises(ValueError, match="lr_schedule"):
         learning_rate(TrainConfig(lr_schedule="step"), 1)
 
