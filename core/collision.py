@@ -31,7 +31,7 @@ STAMP_BLOCK_HEIGHT_M = 0.03  # silicone block above the stamp's face
 STAMP_RIM_M = 0.002  # rounded silicone rim of the stamp's block, counted with its face
 HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
 CLEARANCE_EXACT_M = 0.01  # body clearances under this are exact; larger ones are a lower bound
-CLUSTER_M = 0.012  # body samples are grouped in cubes this size, each bounded by a sphere, to skip far ones
+CLUSTER_M = 0.02  # body samples are grouped in cubes this size, each bounded by a sphere, to skip far ones
 
 
 @dataclass

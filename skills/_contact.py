@@ -21,7 +21,7 @@ from drapecell.core.collision import MouldDistance, ToolGeometry, body_clearance
 from drapecell.core.contact import area_stiffness, depth_for_force, face_contact, force_cap
 from drapecell.core.coverage import FeatureSamples, coverage, feature_samples
 from drapecell.core.errors import PlanningError
-from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COLLABORATIVE_TCP_SPEED_M_S
+from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
 from drapecell.core.motion.ik import IkSolver
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.motion.kinematics import BatchKinematics
@@ -342,8 +342,46 @@ def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
     return [round(float(v), 2) for v in np.interp(grid, t, values)]
 
 
-def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None) -> dict:
-    """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``);
+EXECUTED_STEP_M = 0.001  # the executed motion is reconstructed this finely between reported states
+
+
+def densify(states, time_scale: float, robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """(motion times, joint positions) of the reported states with the motion between them
+    rebuilt by cubic Hermite interpolation of (q, dq), about EXECUTED_STEP_M of TCP travel apart.
+
+    A state stream samples the arm at 125 Hz of wall time; a sim cell running ``sim_speed`` times
+    faster than real time samples its motion that much more sparsely (16 mm apart at 0.1 m/s and
+    20×), too sparse for coverage within 2 mm. Between two states the motion is jerk-limited and
+    smooth, so the interpolant of positions and velocities at both ends follows it closely.
+    """
+    q = np.array([s.q for s in states], dtype=float)
+    dq = np.array([s.dq for s in states], dtype=float)
+    if time_scale == 1.0:  # a real-time arm: its own clock
+        t = np.array([s.t for s in states], dtype=float) - states[0].t
+    else:  # a faster-than-real-time sim publishes every COBOT_STATE_RATE_HZ-th of a second of wall time,
+        # a load-delayed publication still one state period of its motion later: count states, not seconds
+        t = (np.array([s.seq for s in states], dtype=float) - states[0].seq) * time_scale / COBOT_STATE_RATE_HZ
+    if len(q) < 2:
+        return t, q
+    p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
+    steps = np.clip(np.ceil(np.linalg.norm(np.diff(p, axis=0), axis=1) / EXECUTED_STEP_M).astype(int), 1, 200)
+    out_t, out_q = [t[:1]], [q[:1]]
+    for k, n in enumerate(steps):
+        h = t[k + 1] - t[k]
+        u = (np.arange(1, n + 1) / n)[:, None]
+        if h <= 0.0:
+            out_t.append(np.full(n, t[k + 1]))
+            out_q.append(np.repeat(q[k + 1][None], n, axis=0))
+            continue
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        out_q.append(h00 * q[k] + h10 * h * dq[k] + h01 * q[k + 1] + h11 * h * dq[k + 1])
+        out_t.append(t[k] + u[:, 0] * h)
+    return np.concatenate(out_t), np.vstack(out_q)
+
+
+def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None, time_scale: float = 1.0) -> dict:
+    """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``),
+    the motion between states rebuilt (``densify``); ``time_scale``: the arm's time per wall second.
     ``coverages``, when given, receives each feature's Coverage (which samples were covered)."""
     ws = plan.workspace
     touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
@@ -353,8 +391,7 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         if not states:
             per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "executed_states": 0})
             continue
-        q = np.array([s.q for s in states], dtype=float)
-        t = np.arange(len(q)) / 125.0
+        t, q = densify(states, time_scale, stroke.face.robot)
         poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
         profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
         clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
@@ -388,7 +425,7 @@ def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
     result = execute_trajectories(plan, cell, control)
     arm = cell.cobot(plan.device)
     coverages: dict = {}
-    metrics = evaluate_executed(plan, arm.states_of, coverages)
+    metrics = evaluate_executed(plan, arm.states_of, coverages, getattr(cell, "time_scale", 1.0))
     result.coverages = coverages  # per feature, which samples were covered (for recorders)
     metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
     result.metrics.update(metrics)

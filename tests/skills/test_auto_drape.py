@@ -149,3 +149,45 @@ def test_a_mould_with_nothing_for_the_robot_gets_an_empty_plan_naming_the_person
     assert plan.trajectories == [] and plan.metrics["order"] == []
     (person,) = plan.metrics["human"]
     assert person["feature"] == "area-0" and "no tool suits" in person["reason"]
+
+
+def test_combined_tool_drapes_a_short_omega_stringer_with_all_three_faces_end_to_end(tmp_path):
+    """The middle 0.12 m of the omega stringer, every feature by the combined tool (stamp roll-offs
+    on the flanges, squeegee over the walls, top and outside edges, roller in the fillets), run on
+    the sim arm: succeeded, every feature covered 100 % by the executed motion, forces within the
+    caps, the tool body clear of the mould, three faces used without a tool change."""
+    import json
+    import subprocess
+    import sys
+
+    from drapecell.core.geometry.mesh import Mesh, load_mesh, save_mesh
+    from helpers import MOULDS, ROOT
+
+    full = load_mesh(MOULDS / "omega_stringer.ply")
+    x = full.vertices[full.faces][:, :, 0]
+    keep = ((x >= 0.24 - 1e-9) & (x <= 0.36 + 1e-9)).all(axis=1)  # the middle 0.12 m
+    used, faces = np.unique(full.faces[keep], return_inverse=True)
+    save_mesh(Mesh(full.vertices[used], faces.reshape(-1, 3), "omega_short"), tmp_path / "omega_short.ply")
+    text = (ROOT / "examples" / "recipes" / "omega_stringer_combined.yaml").read_text()
+    text = text.replace("../moulds/omega_stringer.ply", str(tmp_path / "omega_short.ply"))
+    recipe = tmp_path / "omega_short.yaml"
+    recipe.write_text(text)
+    runs = tmp_path / "runs"
+    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    (run,) = runs.iterdir()
+    assert json.loads((run / "summary.json").read_text())["status"] == "succeeded"
+    metrics = next(m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines())
+                   if m and "by_feature" in m)
+    faces_used = {f["face"] for f in metrics["by_feature"]}
+    assert faces_used == {"combined.squeegee", "combined.roller", "combined.stamp"}
+    assert metrics["human"] == [] and metrics["other_tool"] == []
+    assert all(c == 1.0 for c in metrics["coverage"].values()), metrics["coverage"]
+    assert len(metrics["coverage"]) == 9
+    from drapecell.core.contact import force_cap
+
+    caps = {face.name: force_cap(face) for face in combined().faces}
+    for f in metrics["by_feature"]:
+        assert 0.0 < f["peak_force_n"] <= caps[f["face"]], f
+    assert metrics["min_body_clearance_m"] >= 0.0
