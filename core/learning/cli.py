@@ -138,8 +138,8 @@ def _ship(checkpoint: Path, dataset: Path, dest: Path, res, models: dict, stride
         build_cfg = json.loads(f.attrs["config"])
     trained_threads = torch.load(checkpoint, map_location="cpu", weights_only=True).get("threads", 1)
     commands = [build_command(build_cfg, dataset), train_command(load_config(checkpoint), dataset, checkpoint, trained_threads),
-                f"drapecell evaluate {checkpoint} --dataset {dataset} --out {out} --stride {stride} --threads {threads} "
-                f"--ship-to {dest}"]
+                (f"drapecell evaluate {checkpoint} --dataset {dataset} --out {out} --stride {stride} --threads {threads} "
+                 f"--ship-to {dest}")]
     entry = ship(checkpoint, dataset, dest, checkpoint.stem, commands, evaluation)
     typer.echo(f"shipped {entry.checkpoint} with its card {entry.card_path}")
 

@@ -14,7 +14,6 @@ from drapecell.core.learning.dataset import (
     split_of,
 )
 
-
 TINY = BuildConfig(train_moulds=("tray",), test_mould="dome", recordings_per_mould=3, heldout_recordings=1,
                    frames=4, points=128, resolution_scale=0.5, seed=1)
 

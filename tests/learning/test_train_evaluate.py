@@ -14,7 +14,14 @@ from drapecell.core.learning.evaluate import (
     markdown,
 )
 from drapecell.core.learning.models import ModelConfig, build_model
-from drapecell.core.learning.train import TrainConfig, learning_rate, load_config, load_model, train, train_command
+from drapecell.core.learning.train import (
+    TrainConfig,
+    learning_rate,
+    load_config,
+    load_model,
+    train,
+    train_command,
+)
 from drapecell.core.learning.windows import cut
 from typer.testing import CliRunner
 
