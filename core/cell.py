@@ -57,11 +57,8 @@ def send_command(cell: "Cell", key: str, device: str, leaf: str, reason: str = "
 class Cell:
     """The live view of a cell: liveliness of every device, the safety heartbeat, device proxies."""
 
-    def __init__(self, bus: Bus, cell_id: str, time_scale: float = 1.0) -> None:
+    def __init__(self, bus: Bus, cell_id: str) -> None:
         self.bus, self.id = bus, cell_id
-        # how many times faster than the wall clock the arm's own time runs (a sim cell's
-        # sim_speed): what a state stream's wall-clock stamps are multiplied by to be motion time
-        self.time_scale = float(time_scale)
         self._changed = threading.Condition()
         self._alive: set[str] = set()
         self._lost: dict[str, str] = {}

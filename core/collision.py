@@ -381,16 +381,17 @@ class Clearance:
         return self.min_distance_m >= 0.0
 
 
-def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000) -> Clearance:
+def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000,
+                   exact_m: float = CLEARANCE_EXACT_M) -> Clearance:
     """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base).
 
     The body's samples are grouped in small clusters with bounding spheres. Only clusters whose
     sphere reaches the mould (or lies behind it, or nearest its open border, from where a sample
     can reach under the sheet without crossing it) are checked point by point; then clusters are
     checked in order of their lower bound (centre distance less radius) until none could be
-    nearer than the nearest point found or CLEARANCE_EXACT_M: the verdict is always the
-    exhaustive check's, the figure too when under CLEARANCE_EXACT_M (a lower bound above it),
-    at a fraction of the queries when most poses are far from the mould (free moves).
+    nearer than the nearest point found or ``exact_m``: the verdict is always the exhaustive
+    check's, the figure too when under ``exact_m`` (a lower bound above it), at a fraction of the
+    queries when most poses are far from the mould. ``exact_m = 0`` asks for the verdict only.
     """
     clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)
@@ -412,9 +413,9 @@ def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistan
     while True:
         if len(pairs):
             best = min(best, _exact_pairs(clusters, poses, pairs, mould, chunk), key=lambda b: b[0])
-        open_ = ~done & (bound < min(best[0], CLEARANCE_EXACT_M))
+        open_ = ~done & (bound < min(best[0], exact_m))
         if not open_.any():
-            if best[0] > CLEARANCE_EXACT_M:  # nothing near: the smallest bound left, at its cluster's centre
+            if best[0] > exact_m:  # nothing near: the smallest bound left, at its cluster's centre
                 left = np.where(done, np.inf, bound)
                 k, c = np.unravel_index(int(np.argmin(left)), bound.shape)
                 if left[k, c] < best[0]:

@@ -102,7 +102,7 @@ class Runtime:
             else:
                 bus = remote_bus
                 self._start_safety(recipe, host, processes, remote_link, record)
-            cell = Cell(bus, cell_id, time_scale=recipe.model.cell.sim_speed if self.zenoh_config is None else 1.0)
+            cell = Cell(bus, cell_id)
             self._connect(recipe, cell, processes, record)
             for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
                 record.event("plugin_error", message=message)

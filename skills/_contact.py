@@ -67,6 +67,12 @@ class Face:
     T_tcp_plan: np.ndarray  # the planning TCP in the face TCP frame (identity but for the stamp's roll axis)
     plan_robot: RobotModel
     plan_ik: IkSolver
+    whole: ToolGeometry | None = None  # every sample as body: what a free move must keep off the mould
+
+    def __post_init__(self) -> None:
+        if self.whole is None:
+            g = self.geometry
+            self.whole = ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool))
 
 
 def make_face(ctx: PlanContext, tool, spec, T_tcp_plan: np.ndarray | None = None) -> Face:
@@ -148,9 +154,11 @@ def _subsample(q: np.ndarray, robot: RobotModel) -> np.ndarray:
 
 
 def motion_clearance(face: Face, q: np.ndarray, mould: MouldDistance):
-    """The body's clearance along joint samples ``q`` (face TCP from FK)."""
+    """The whole tool's clearance along joint samples ``q`` (face TCP from FK): a free move may
+    not touch the mould even with the working face (only a stroke's own path presses). Only the
+    verdict is needed, so the figure is exact only where the tool touches."""
     idx = _subsample(q, face.robot)
-    return body_clearance(face.geometry, BatchKinematics(face.robot).tcp_poses(q[idx]), mould), idx
+    return body_clearance(face.whole, BatchKinematics(face.robot).tcp_poses(q[idx]), mould, exact_m=0.0), idx
 
 
 def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Trajectory:
@@ -174,7 +182,7 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
         traj = traj.then(rest_to_rest(a, b, limits, dt))
     clearance, idx = motion_clearance(face, traj.q, ws.mould)
     if not clearance.ok:
-        raise PlanningError(f"{label}: the free move touches the mould with the tool body even lifted "
+        raise PlanningError(f"{label}: the free move touches the mould with the tool even lifted "
                             f"{LIFT_M * 1000:.0f} mm ({clearance.min_distance_m * 1000:.1f} mm at "
                             f"{np.round(clearance.point, 3).tolist()})")
     return traj
@@ -342,46 +350,41 @@ def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
     return [round(float(v), 2) for v in np.interp(grid, t, values)]
 
 
-EXECUTED_STEP_M = 0.001  # the executed motion is reconstructed this finely between reported states
-
-
-def densify(states, time_scale: float, robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    """(motion times, joint positions) of the reported states with the motion between them
-    rebuilt by cubic Hermite interpolation of (q, dq), about EXECUTED_STEP_M of TCP travel apart.
+def follow_plan(states, planned: np.ndarray) -> np.ndarray:
+    """Joint positions of the motion between the reported states, rebuilt along the plan.
 
     A state stream samples the arm at 125 Hz of wall time; a sim cell running ``sim_speed`` times
     faster than real time samples its motion that much more sparsely (16 mm apart at 0.1 m/s and
-    20×), too sparse for coverage within 2 mm. Between two states the motion is jerk-limited and
-    smooth, so the interpolant of positions and velocities at both ends follows it closely.
+    20×), too sparse to judge coverage within 2 mm, and no interpolant of the samples alone knows
+    that the arm stopped at a path corner between two of them. So each state is matched to the
+    planned sample it is nearest (in joint space, moving forward only), and between two states the
+    motion is the planned one shifted by the measured deviations at both ends, blended linearly:
+    the arm's real deviations at every state, the plan's shape in between.
     """
     q = np.array([s.q for s in states], dtype=float)
-    dq = np.array([s.dq for s in states], dtype=float)
-    if time_scale == 1.0:  # a real-time arm: its own clock
-        t = np.array([s.t for s in states], dtype=float) - states[0].t
-    else:  # a faster-than-real-time sim publishes every COBOT_STATE_RATE_HZ-th of a second of wall time,
-        # a load-delayed publication still one state period of its motion later: count states, not seconds
-        t = (np.array([s.seq for s in states], dtype=float) - states[0].seq) * time_scale / COBOT_STATE_RATE_HZ
-    if len(q) < 2:
-        return t, q
-    p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
-    steps = np.clip(np.ceil(np.linalg.norm(np.diff(p, axis=0), axis=1) / EXECUTED_STEP_M).astype(int), 1, 200)
-    out_t, out_q = [t[:1]], [q[:1]]
-    for k, n in enumerate(steps):
-        h = t[k + 1] - t[k]
-        u = (np.arange(1, n + 1) / n)[:, None]
-        if h <= 0.0:
-            out_t.append(np.full(n, t[k + 1]))
-            out_q.append(np.repeat(q[k + 1][None], n, axis=0))
+    planned = np.asarray(planned, dtype=float)
+    if len(q) < 2 or len(planned) < 2:
+        return q
+    index = np.zeros(len(q), dtype=int)
+    start = 0
+    for k, qk in enumerate(q):
+        start += int(np.argmin(np.linalg.norm(planned[start:] - qk, axis=1)))
+        index[k] = start
+    out = [q[:1]]
+    for k in range(len(q) - 1):
+        i0, i1 = index[k], index[k + 1]
+        if i1 <= i0:
+            out.append(q[k + 1:k + 2])
             continue
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        out_q.append(h00 * q[k] + h10 * h * dq[k] + h01 * q[k + 1] + h11 * h * dq[k + 1])
-        out_t.append(t[k] + u[:, 0] * h)
-    return np.concatenate(out_t), np.vstack(out_q)
+        u = ((np.arange(i0 + 1, i1 + 1) - i0) / (i1 - i0))[:, None]
+        e0, e1 = q[k] - planned[i0], q[k + 1] - planned[i1]
+        out.append(planned[i0 + 1:i1 + 1] + (1 - u) * e0 + u * e1)
+    return np.vstack(out)
 
 
-def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None, time_scale: float = 1.0) -> dict:
+def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None) -> dict:
     """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``),
-    the motion between states rebuilt (``densify``); ``time_scale``: the arm's time per wall second.
+    the motion between states rebuilt along the plan (``follow_plan``).
     ``coverages``, when given, receives each feature's Coverage (which samples were covered)."""
     ws = plan.workspace
     touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
@@ -391,7 +394,8 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         if not states:
             per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "executed_states": 0})
             continue
-        t, q = densify(states, time_scale, stroke.face.robot)
+        q = follow_plan(states, stroke.trajectory.q)
+        t = np.arange(len(q)) * (stroke.trajectory.dt if len(q) > len(states) else 1.0 / COBOT_STATE_RATE_HZ)
         poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
         profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
         clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
@@ -425,7 +429,7 @@ def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
     result = execute_trajectories(plan, cell, control)
     arm = cell.cobot(plan.device)
     coverages: dict = {}
-    metrics = evaluate_executed(plan, arm.states_of, coverages, getattr(cell, "time_scale", 1.0))
+    metrics = evaluate_executed(plan, arm.states_of, coverages)
     result.coverages = coverages  # per feature, which samples were covered (for recorders)
     metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
     result.metrics.update(metrics)

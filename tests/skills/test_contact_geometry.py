@@ -214,31 +214,24 @@ def test_roller_plan_on_the_omega_stringer_presses_into_the_fillet_and_covers_it
         assert np.all(d < 0.0) and np.all(d > -0.002)  # behind the surface by the pressing depth
 
 
-def test_executed_motion_between_sparse_states_is_rebuilt_from_positions_and_velocities():
-    """States 160 ms of motion apart (125 Hz from a sim running 20× real time): the rebuilt joint
-    path follows a smooth motion within 1e-4 rad between them, and its TCP steps are about 1 mm."""
+def test_executed_motion_between_sparse_states_follows_the_plan_shifted_by_the_measured_deviations():
+    """States far apart (a sim running 20× real time) on a path that stops at a corner between two
+    of them: the rebuilt motion goes through the corner as planned, passes through every state,
+    and carries each state's deviation from the plan."""
     from types import SimpleNamespace
 
-    from drapecell.core.motion.kinematics import BatchKinematics
-    from drapecell.core.robot import load_robot
-    from drapecell.skills._contact import EXECUTED_STEP_M, densify
+    from drapecell.skills._contact import follow_plan
 
-    robot = load_robot("ur10")
-    q0 = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
-
-    def motion(t):
-        return q0 + 0.3 * np.sin(0.8 * t)[:, None] * np.array([1.0, 0.5, -0.4, 0.3, 0.2, 0.6])
-
-    def velocity(t):
-        return 0.24 * np.cos(0.8 * t)[:, None] * np.array([1.0, 0.5, -0.4, 0.3, 0.2, 0.6])
-
-    period = 20.0 / 125.0
-    t_states = np.arange(0, 12) * period
-    states = [SimpleNamespace(q=motion(np.array([t]))[0].tolist(), dq=velocity(np.array([t]))[0].tolist(), t=1000.0 + k * 0.008,
-                              seq=k + 7) for k, t in enumerate(t_states)]
-    t, q = densify(states, 20.0, robot)
-    assert t[0] == 0.0 and t[-1] == pytest.approx(t_states[-1])
-    assert np.abs(q - motion(t)).max() < 1e-4
-    p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
-    assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() <= 1.5 * EXECUTED_STEP_M  # chords split, the arc a little longer
-    assert len(q) > 5 * len(states)
+    s = np.linspace(0.0, 1.0, 201)
+    corner = np.where(s < 0.5, s, 0.5)[:, None] * np.array([1.0, 0, 0, 0, 0, 0]) + \
+        np.where(s < 0.5, 0.0, s - 0.5)[:, None] * np.array([0, 1.0, 0, 0, 0, 0])  # an L: along q0, then q1
+    offset = np.array([0, 0, 1e-3, 0, 0, 0])
+    picks = [0, 37, 74, 111, 148, 185, 200]  # none at the corner (sample 100)
+    states = [SimpleNamespace(q=(corner[i] + offset * (k % 2)).tolist()) for k, i in enumerate(picks)]
+    q = follow_plan(states, corner)
+    assert len(q) == 201
+    assert np.allclose(q[100, :2], [0.5, 0.0], atol=1e-3)  # the corner is kept
+    for k, i in enumerate(picks):
+        assert np.allclose(q[i], corner[i] + offset * (k % 2))
+    # between states the deviation blends linearly
+    assert q[55, 2] == pytest.approx(1e-3 * (74 - 55) / 37, abs=1e-9)  # from 1 mrad at state 1 to none at state 2
