@@ -145,11 +145,11 @@ class Stroke:
         return self.path.T @ np.linalg.inv(self.face.T_tcp_plan)
 
 
-def _subsample(q: np.ndarray, robot: RobotModel) -> np.ndarray:
-    """Indices of samples no more than CLEARANCE_SAMPLE_M of TCP travel apart (ends included)."""
+def _subsample(q: np.ndarray, robot: RobotModel, spacing: float = CLEARANCE_SAMPLE_M) -> np.ndarray:
+    """Indices of samples about ``spacing`` of TCP travel apart (ends included)."""
     p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-    marks = np.searchsorted(s, np.arange(0.0, s[-1], CLEARANCE_SAMPLE_M))
+    marks = np.searchsorted(s, np.arange(0.0, s[-1], spacing))
     return np.unique(np.concatenate([marks, [len(q) - 1]]))
 
 
@@ -350,6 +350,9 @@ def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
     return [round(float(v), 2) for v in np.interp(grid, t, values)]
 
 
+EXECUTED_STEP_M = 0.001  # the executed motion is judged at poses this far apart along the TCP's travel
+
+
 def follow_plan(states, planned: np.ndarray) -> np.ndarray:
     """Joint positions of the motion between the reported states, rebuilt along the plan.
 
@@ -396,6 +399,10 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
             continue
         q = follow_plan(states, stroke.trajectory.q)
         t = np.arange(len(q)) * (stroke.trajectory.dt if len(q) > len(states) else 1.0 / COBOT_STATE_RATE_HZ)
+        # the plan's 2 ms samples are far finer than needed; spaced along the planning TCP (the stamp's roll axis
+        # moves on while its face centre stops at mid-roll)
+        keep = _subsample(q, stroke.face.plan_robot, EXECUTED_STEP_M)
+        t, q = t[keep], q[keep]
         poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
         profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
         clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
