@@ -94,24 +94,13 @@ def test_assignment_with_combined_switches_faces_and_with_single_tool_reports_th
 def test_omega_stringer_auto_drape_recipe_runs_end_to_end(tmp_path):
     """`drapecell run` of the example recipe (sim 20× real time): succeeded, both fillets covered
     100 % by the executed motion, forces near the asked 25 N, body clear, the picture recorded."""
-    import json
-    import subprocess
-    import sys
-
     from helpers import MOULDS, ROOT
 
     text = (ROOT / "examples" / "recipes" / "omega_stringer_auto_drape.yaml").read_text()
     text = text.replace("sim_speed: 10", "sim_speed: 20").replace("../moulds/", f"{MOULDS}/")
     recipe = tmp_path / "omega_auto.yaml"
     recipe.write_text(text)
-    runs = tmp_path / "runs"
-    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    (run,) = runs.iterdir()
-    assert json.loads((run / "summary.json").read_text())["status"] == "succeeded"
-    metrics = next(m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines())
-                   if m and "by_feature" in m)
+    run, metrics = run_recipe(recipe, tmp_path, timeout_s=120)
     assert metrics["coverage"] == {"edge-0": 1.0, "edge-3": 1.0}
     for f in metrics["by_feature"]:
         assert f["face"] == "roller" and 20.0 <= f["mean_force_n"] <= 30.0 and f["peak_force_n"] <= 60.0
@@ -156,10 +145,6 @@ def test_combined_tool_drapes_a_short_omega_stringer_with_all_three_faces_end_to
     on the flanges, squeegee over the walls, top and outside edges, roller in the fillets), run on
     the sim arm: succeeded, every feature covered 100 % by the executed motion, forces within the
     caps, the tool body clear of the mould, three faces used without a tool change."""
-    import json
-    import subprocess
-    import sys
-
     from drapecell.core.geometry.mesh import Mesh, load_mesh, save_mesh
     from helpers import MOULDS, ROOT
 
@@ -172,14 +157,7 @@ def test_combined_tool_drapes_a_short_omega_stringer_with_all_three_faces_end_to
     text = text.replace("../moulds/omega_stringer.ply", str(tmp_path / "omega_short.ply"))
     recipe = tmp_path / "omega_short.yaml"
     recipe.write_text(text)
-    runs = tmp_path / "runs"
-    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    (run,) = runs.iterdir()
-    assert json.loads((run / "summary.json").read_text())["status"] == "succeeded"
-    metrics = next(m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines())
-                   if m and "by_feature" in m)
+    _, metrics = run_recipe(recipe, tmp_path, timeout_s=600)
     faces_used = {f["face"] for f in metrics["by_feature"]}
     assert faces_used == {"combined.squeegee", "combined.roller", "combined.stamp"}
     assert metrics["human"] == [] and metrics["other_tool"] == []
@@ -191,3 +169,21 @@ def test_combined_tool_drapes_a_short_omega_stringer_with_all_three_faces_end_to
     for f in metrics["by_feature"]:
         assert 0.0 < f["peak_force_n"] <= caps[f["face"]], f
     assert metrics["min_body_clearance_m"] >= 0.0
+
+
+def run_recipe(recipe, tmp_path, timeout_s: float):
+    """``drapecell run`` of ``recipe`` as a user runs it: (run record folder, the auto_drape step's
+    metrics), after checking it succeeded."""
+    import json
+    import subprocess
+    import sys
+
+    runs = tmp_path / "runs"
+    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
+                          capture_output=True, text=True, timeout=timeout_s)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    (run,) = runs.iterdir()
+    assert json.loads((run / "summary.json").read_text())["status"] == "succeeded"
+    metrics = next(m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines())
+                   if m and "by_feature" in m)
+    return run, metrics
