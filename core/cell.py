@@ -242,14 +242,27 @@ class CobotProxy:
     def reset(self) -> None:
         self._command("reset")
 
+    def _latched_idle_on_gap(self, reason: str) -> bool:
+        """A refusal only because the idle arm latched on a heartbeat gap that has since ended."""
+        with self._changed:
+            state = self.state
+        return ("heartbeat missing" in reason and "latched" in reason and state is not None
+                and state.trajectory_id is None and not self.cell.safety_problem())
+
     def execute(self, traj: Trajectory, control: Control, on_status: Callable[[Status], None] = lambda s: None,
                 start_at: float | None = None) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
         With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""
-        try:
-            ack = self.cell.bus.command(self._key("execute"), to_message(traj, start_at), COMMAND_ACK_TIMEOUT_S)
-        except Exception as exc:
-            raise DriverError(self.cell.lost() or f"cobot {self.name!r} execute: {exc}") from exc
+        for attempt in (0, 1):
+            try:
+                ack = self.cell.bus.command(self._key("execute"), to_message(traj, start_at), COMMAND_ACK_TIMEOUT_S)
+            except Exception as exc:
+                raise DriverError(self.cell.lost() or f"cobot {self.name!r} execute: {exc}") from exc
+            if ack.accepted or attempt or not self._latched_idle_on_gap(ack.reason):
+                break
+            # the arm stands idle, latched by a heartbeat gap that is over (the monitor says go): the
+            # same one reset the runtime gives an idle latch before a step, then the trajectory again
+            self.reset()
         if not ack.accepted:
             raise DriverError(f"cobot {self.name!r} rejected trajectory {traj.id}: {ack.reason}")
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
