@@ -140,19 +140,19 @@ def write_recording(path: Path, frames: int = FRAMES, *, depth: bool = True, col
     asked, as the RealSense Viewer records); the colour frames in ``drop_color`` are left out."""
     dev = rs.software_device()
     streams = []
+
+    def add(name, kind, uid, bpp, fmt, intr):
+        sensor = dev.add_sensor(name)
+        vs = rs.video_stream()
+        vs.type, vs.index, vs.uid, vs.fps, vs.bpp, vs.fmt = kind, 0, uid, FPS, bpp, fmt
+        vs.width, vs.height, vs.intrinsics = intr.width, intr.height, _rs_intrinsics(intr)
+        streams.append((sensor, sensor.add_video_stream(vs), uid, bpp))
+        return sensor
+
     if depth:
-        sensor = dev.add_sensor("Depth")
-        vs = rs.video_stream()
-        vs.type, vs.index, vs.uid, vs.fps, vs.bpp, vs.fmt = rs.stream.depth, 0, 0, FPS, 2, rs.format.z16
-        vs.width, vs.height, vs.intrinsics = DEPTH_INTR.width, DEPTH_INTR.height, _rs_intrinsics(DEPTH_INTR)
-        streams.append((sensor, sensor.add_video_stream(vs), 0, 2))
-        sensor.add_read_only_option(rs.option.depth_units, DEPTH_SCALE)
+        add("Depth", rs.stream.depth, 0, 2, rs.format.z16, DEPTH_INTR).add_read_only_option(rs.option.depth_units, DEPTH_SCALE)
     if color:
-        sensor = dev.add_sensor("Color")
-        vs = rs.video_stream()
-        vs.type, vs.index, vs.uid, vs.fps, vs.bpp, vs.fmt = rs.stream.color, 0, 1, FPS, 3, rs.format.rgb8
-        vs.width, vs.height, vs.intrinsics = COLOR_INTR.width, COLOR_INTR.height, _rs_intrinsics(COLOR_INTR)
-        streams.append((sensor, sensor.add_video_stream(vs), 1, 3))
+        add("Color", rs.stream.color, 1, 3, rs.format.rgb8, COLOR_INTR)
     if depth and color:
         T_color_depth = np.linalg.inv(T_DEPTH_COLOR)
         e = rs.extrinsics()
