@@ -30,3 +30,29 @@ def claim_realtime(priority: int = REALTIME_PRIORITY) -> str:
         return "nice -10 (no permission for real-time scheduling)"
     except OSError:
         return "normal priority (no permission for real-time scheduling or nice): expect heartbeat gaps under load"
+
+
+PLANNING_NICE = 10  # how much the planning thread defers to the rest of the process
+
+
+def defer_this_thread(increment: int = PLANNING_NICE) -> str:
+    """Lower the calling thread's priority (Linux nice is per thread), for long computation beside
+    time-critical threads of the same process.
+
+    The runtime's zenoh session is the hub its safety monitor and drivers meet through; its threads
+    were started with the session. Planning on the main thread afterwards filled both cores for
+    minutes, and the hub's threads, sharing them equally, forwarded heartbeats late enough (> 0.1 s)
+    for the arm to latch. Threads the planner starts from here on (open3d's, torch's) inherit the
+    lower priority; the session's keep theirs. A thread cannot raise its priority back without
+    permission, so it stays lowered for the rest of the run (the runtime's own loops are not the
+    ones whose timing matters).
+    """
+    import threading
+
+    try:
+        tid = threading.get_native_id()
+        now = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(now + increment, 19))
+        return f"planning thread at nice {os.getpriority(os.PRIO_PROCESS, tid)}"
+    except (OSError, AttributeError) as exc:
+        return f"planning thread priority unchanged ({exc})"

@@ -22,6 +22,7 @@ from .messages import alive_key
 from .planning import plan_steps
 from .plugins import PluginHost, load_plugins
 from .processes import Processes
+from .realtime import defer_this_thread
 from .recipe import Recipe, load_recipe
 from .record import RunRecord
 from .robot import load_robot
@@ -265,6 +266,7 @@ class Runtime:
             record.event("step_planning", index=i, skill=skill)
 
         self.say(f"planning {len(steps)} step(s) …")
+        record.event("planning_priority", detail=defer_this_thread())
         try:
             plans = plan_steps(recipe, q_starts, host, planning)
         except PlanningError as exc:

@@ -28,6 +28,7 @@ from drapecell.core.motion.kinematics import BatchKinematics
 from drapecell.core.motion.plan import plan_tool_path
 from drapecell.core.motion.surface_path import CONTACT, ToolPath
 from drapecell.core.motion.trajectory import Trajectory
+from drapecell.core.motion.ur_analytic import nearest_first, ur_geometry, ur_ik
 from drapecell.core.motion.validate import validate_trajectory
 from drapecell.core.robot import RobotModel
 from drapecell.core.skill import Plan, PlanContext, Status, StepResult
@@ -35,6 +36,7 @@ from drapecell.core.tools import CombinedToolSpec
 
 LIFT_M = 0.06  # a free move that would touch the mould goes up this far first (base z)
 FREE_SPEED_FRACTION = 0.6  # of the collaborative joint limits, for free moves near the mould
+FREE_CAP_MARGIN = 0.95  # a free move is slowed until its TCP peaks this far under the recipe's cap
 CLEARANCE_SAMPLE_M = 0.002  # the collision check looks at the TCP at least this often along a motion
 FORCE_PROFILE_HZ = 25.0  # the executed force profile in the step's metrics is resampled to this
 
@@ -161,42 +163,78 @@ def motion_clearance(face: Face, q: np.ndarray, mould: MouldDistance):
     return body_clearance(face.whole, BatchKinematics(face.robot).tcp_poses(q[idx]), mould, exact_m=0.0), idx
 
 
+def _peak_tcp_speed(face: Face, q: np.ndarray, dt: float) -> float:
+    """The faster of the face's TCP and the planning TCP (the stamp's roll axis) along ``q``."""
+    peak = 0.0
+    for robot in {id(face.robot): face.robot, id(face.plan_robot): face.plan_robot}.values():
+        p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
+        peak = max(peak, float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1), initial=0.0)) / dt)
+    return peak
+
+
+def _timed_legs(ws: Workspace, face: Face, legs: list[np.ndarray]) -> Trajectory:
+    """Rest-to-rest moves through ``legs``, slowed uniformly until the recipe's free-move TCP cap holds
+    (a joint move at a share of the joint limits can still swing a long tool's TCP past it)."""
+    dt, fraction = ws.ctx.dt, FREE_SPEED_FRACTION
+    for _ in range(8):
+        limits = face.robot.limits.scaled(fraction)
+        traj = rest_to_rest(legs[0], legs[1], limits, dt)
+        for a, b in zip(legs[1:-1], legs[2:]):
+            traj = traj.then(rest_to_rest(a, b, limits, dt))
+        peak = _peak_tcp_speed(face, traj.q, dt)
+        if peak <= FREE_CAP_MARGIN * ws.free_cap:
+            return traj
+        fraction *= FREE_CAP_MARGIN * ws.free_cap / peak
+    return traj  # validation names the speed that is still over
+
+
 def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Trajectory:
-    """A jerk-limited joint move that keeps the whole tool off the mould (lifting first if needed)."""
-    limits = face.robot.limits.scaled(FREE_SPEED_FRACTION)
-    dt = ws.ctx.dt
-    direct = rest_to_rest(q_from, q_to, limits, dt)
+    """A jerk-limited joint move that keeps the whole tool off the mould: direct if it can, else
+    lifted LIFT_M at both ends first, else lifted to LIFT_M above the mould's top (over a dome)."""
+    direct = _timed_legs(ws, face, [q_from, q_to])
     if motion_clearance(face, direct.q, ws.mould)[0].ok:
         return direct
-    legs = [q_from]
-    for q in (q_from, q_to):
-        T = face.robot.fk(q)
-        T[2, 3] += LIFT_M
-        try:
-            legs.append(face.ik.solve(T, q))
-        except PlanningError as exc:
-            raise PlanningError(f"{label}: no lifted pose above the mould for the free move: {exc}") from exc
-    legs.append(q_to)
-    traj = rest_to_rest(legs[0], legs[1], limits, dt)
-    for a, b in zip(legs[1:-1], legs[2:]):
-        traj = traj.then(rest_to_rest(a, b, limits, dt))
-    clearance, idx = motion_clearance(face, traj.q, ws.mould)
-    if not clearance.ok:
-        raise PlanningError(f"{label}: the free move touches the mould with the tool even lifted "
-                            f"{LIFT_M * 1000:.0f} mm ({clearance.min_distance_m * 1000:.1f} mm at "
-                            f"{np.round(clearance.point, 3).tolist()})")
-    return traj
+    top = float(ws.ctx.mould.mesh.vertices[:, 2].max())
+    clearance = None
+    for lift_to in (lambda z: z + LIFT_M, lambda z: max(z + LIFT_M, top + LIFT_M)):
+        legs = [q_from]
+        for q in (q_from, q_to):
+            T = face.robot.fk(q)
+            T[2, 3] = lift_to(T[2, 3])
+            try:
+                legs.append(face.ik.solve(T, q))
+            except PlanningError as exc:
+                raise PlanningError(f"{label}: no lifted pose above the mould for the free move: {exc}") from exc
+        legs.append(q_to)
+        traj = _timed_legs(ws, face, legs)
+        clearance, idx = motion_clearance(face, traj.q, ws.mould)
+        if clearance.ok:
+            return traj
+    raise PlanningError(f"{label}: the free move touches the mould with the tool even lifted "
+                        f"{LIFT_M * 1000:.0f} mm above its top ({clearance.min_distance_m * 1000:.1f} mm at "
+                        f"{np.round(clearance.point, 3).tolist()})")
 
 
 WRIST_SEED_TURNS_RAD = ((0.0, 0.5 * np.pi), (0.0, -0.5 * np.pi), (0.0, np.pi), (0.5 * np.pi, 0.0), (-0.5 * np.pi, 0.0))
 
 
-def ik_seeds(q_start: np.ndarray, q_now: np.ndarray):
-    """Where path IK starts: the step's start pose, the arm's present one, then the start pose with
-    the wrist turned (a combined tool's faces point 60° off the flange axis, and a face turned half
-    round about the surface normal needs a wrist far from both; the local solver would stall)."""
+def ik_seeds(q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = None, T_first: np.ndarray | None = None):
+    """Where path IK starts: the step's start pose, the arm's present one, then every closed-form
+    solution of the path's first pose (UR arms; nearest the start pose first: a local solver
+    seeded far from the wanted branch reports "out of reach" for a pose the arm reaches easily),
+    then the start pose with the wrist turned (a combined tool's faces point 60° off the flange
+    axis, and a face turned half round about the surface normal needs a wrist far from both)."""
     yield q_start
     yield q_now
+    if robot is not None and T_first is not None:
+        try:
+            geometry = ur_geometry(robot)
+        except ValueError:
+            geometry = None
+        if geometry is not None:
+            T_flange = T_first @ np.linalg.inv(robot.T_flange_tcp)
+            yield from nearest_first(ur_ik(geometry, T_flange), np.asarray(q_start, dtype=float),
+                                     robot.limits.lower, robot.limits.upper)
     for d4, d6 in WRIST_SEED_TURNS_RAD:
         q = np.array(q_start, dtype=float)
         q[3] += d4
@@ -224,7 +262,7 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
                             f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
                             index=clearance.pose_index)
     planned = None
-    for seed in ik_seeds(ws.ctx.q_start, q_now):
+    for seed in ik_seeds(ws.ctx.q_start, q_now, face.plan_robot, path.T[0]):
         try:
             planned = plan_tool_path(face.plan_robot, path, seed, contact_speed=cap_speed,
                                      approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)

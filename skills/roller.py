@@ -11,6 +11,7 @@ Closed edges (a tray's inner corner) are run in overlapping segments so the wris
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -27,9 +28,21 @@ from ._contact import (Face, Stroke, Workspace, execute_contact, make_face, make
                        pressing_depth, regulate_depth)
 
 SEGMENT_M = 0.3  # longest single pass; closed or longer edges are run in overlapping segments
+SEGMENT_OVERLAP_M = 0.02  # each way, between neighbouring segments
+SMOOTH_HALF_POINTS = 6  # the fillet's axis and middle normal are fitted over ±24 mm of line
+SLAB_M = 0.006
+NEIGHBOUR_REACH_M = 0.008  # how far past the fillet its neighbouring surfaces are looked at
+PATH_SMOOTHING_M = 0.0002  # RMS the path may miss the fitted axis by: the facets' last 0.1–0.3 mm of noise turned the roller 2–5° per point  # half-thickness of the band cross-section that gives the fillet's middle and axis
 LINE_STEP_M = 0.004
 APPROACH_M = 0.03
-TILTS_RAD = (0.0, 0.35, -0.35, 0.7, -0.7)  # turns about the roller's own axis, tried in order (the combined tool's other faces must clear)
+# turns about the roller's own axis, tried in order: the combined tool's other faces stand 60–120°
+# round that axis from the roller and must clear both surfaces of the fillet (in the dome's, only
+# the holder leaning 40–60° off the fillet's middle lets them)
+TILTS_RAD = tuple(math.radians(d) for d in (0, 20, -20, 40, -40, 55, -55))
+# the roller is symmetric end to end: held half-turned about the normal it presses the same line,
+# while a combined tool's other faces swing to the edge's other side and the wrist to another branch
+YAWS_RAD = (math.pi / 2, -math.pi / 2)
+SHORTEST_SEGMENT_M = 0.06  # a segment no pose can run whole is split, down to this (a re-grip per piece)
 
 
 class RollerParams(Params):
@@ -59,18 +72,182 @@ def _rotate(v: np.ndarray, axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return v * c + np.cross(axis, v) * s + axis * np.einsum("ij,ij->i", axis, v)[:, None] * (1 - c)
 
 
-def segments(line: np.ndarray) -> list[np.ndarray]:
-    """The polyline resampled every LINE_STEP_M and cut into overlapping pieces of at most SEGMENT_M."""
+def resample(line: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The polyline every LINE_STEP_M (closed: the first point not repeated at the end), and whether it is closed."""
+    closed = len(line) > 3 and np.linalg.norm(line[0] - line[-1]) < 0.01
+    if closed and np.linalg.norm(line[0] - line[-1]) > 1e-9:
+        line = np.vstack([line, line[:1]])
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
     n = max(int(math.ceil(s[-1] / LINE_STEP_M)), 1) + 1
     t = np.linspace(0.0, s[-1], n)
     pts = np.stack([np.interp(t, s, line[:, k]) for k in range(3)], axis=1)
-    if s[-1] <= SEGMENT_M:
-        return [pts]
-    pieces = int(math.ceil(s[-1] / SEGMENT_M))
-    bounds = np.linspace(0.0, s[-1], pieces + 1)
-    overlap = 0.02
-    return [pts[(t >= max(a - overlap, 0.0)) & (t <= min(b + overlap, s[-1]))] for a, b in zip(bounds[:-1], bounds[1:])]
+    return (pts[:-1], True) if closed else (pts, False)
+
+
+def _smooth(values: np.ndarray, closed: bool, half: int) -> np.ndarray:
+    """Local cubic fits over 2·half + 1 neighbours along the line (wrapping round a closed one): the
+    mesh's facet noise goes, a curve's bend stays (a moving average would pull a tight corner in)."""
+    from scipy.signal import savgol_filter
+
+    window = min(2 * half + 1, len(values) - (1 - len(values) % 2))
+    if window <= 3:
+        return values.copy()
+    return savgol_filter(values, window, 3, axis=0, mode="wrap" if closed else "interp")
+
+
+def _robust_smooth(values: np.ndarray, closed: bool, half: int, floor: float) -> np.ndarray:
+    """:func:`_smooth`, with the points far off the first fit (a mesh seam's lopsided cross-sections:
+    over 3 median residuals and ``floor``) replaced by their neighbours before the second."""
+    fit = _smooth(values, closed, half)
+    residual = np.linalg.norm(values - fit, axis=1)
+    bad = residual > max(3.0 * float(np.median(residual)), floor)
+    if not bad.any() or bad.all():
+        return fit
+    index = np.arange(len(values))
+    good = index[~bad]
+    cleaned = values.copy()
+    for j in range(values.shape[1]):
+        if closed:
+            cleaned[bad, j] = np.interp(index[bad], good, values[good, j], period=len(values))
+        else:
+            cleaned[bad, j] = np.interp(index[bad], good, values[good, j])
+    return _smooth(cleaned, closed, half)
+
+
+@dataclass
+class FilletFrames:
+    """The fillet along a resampled edge line, point by point."""
+
+    axis: np.ndarray  # N × 3, the fillet's axis (centre of its arc)
+    tangent: np.ndarray  # N × 3
+    middle: np.ndarray  # N × 3, unit outward normal at the fillet's middle
+    radius_m: float  # the fillet's radius, fitted to the band's faces
+    half_band_rad: float  # half the bend: how far the neighbouring surfaces' normals turn from the middle
+
+    def piece(self, run: np.ndarray) -> "FilletFrames":
+        return FilletFrames(self.axis[run], self.tangent[run], self.middle[run], self.radius_m, self.half_band_rad)
+
+    def halves(self) -> tuple["FilletFrames", "FilletFrames"]:
+        """Two halves overlapping by SEGMENT_OVERLAP_M."""
+        count = len(self.axis)
+        mid, lap = count // 2, int(round(SEGMENT_OVERLAP_M / 2 / LINE_STEP_M))
+        return self.piece(np.arange(0, mid + lap + 1)), self.piece(np.arange(mid - lap, count))
+
+
+def fillet_frames(ws: Workspace, feature, pts: np.ndarray, closed: bool) -> FilletFrames:
+    """The fillet's axis, middle normal, radius and band width along the resampled edge line.
+
+    A detected edge line wanders across its fillet from one facet to the next (its points are mesh
+    points on the band), so neither its points nor the facets' normals under them say where the
+    fillet's middle is. Every cross-section of the band is taken instead: the band faces within a
+    thin slab across the line. Their area-weighted mean normal is the fillet's middle normal (the
+    bisector of the two surfaces it joins); each face's centroid c and normal n satisfy c + R·n = the
+    axis point, so R follows from a least-squares fit per cross-section (their median is the
+    fillet's: the geometry's estimate, from curvature, read 15 mm for the dome's 20 mm fillet), and
+    the axis from every face with that R. The middle and the bend come from the two
+    surfaces beside the fillet (:func:`_between_neighbours`).
+    """
+    from scipy.spatial import cKDTree
+
+    mesh = ws.ctx.mould.mesh
+    band = np.asarray(feature.faces, dtype=int)
+    if band.size == 0:
+        raise PlanningError(f"{feature.id}: the edge has no fillet faces to press into")
+    tri = mesh.vertices[mesh.faces[band]]
+    centroids = tri.mean(axis=1)
+    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    normals = ws.mould.face_normals[band]
+    smooth_line = _smooth(pts, closed, SMOOTH_HALF_POINTS)
+    tangent = np.gradient(np.vstack([smooth_line[-1:], smooth_line, smooth_line[:1]]) if closed else smooth_line, axis=0)
+    tangent = tangent[1:-1] if closed else tangent
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    reach = 1.5 * max(feature.width_m, feature.radius_m * feature.bend_angle_rad) + SLAB_M
+    tree = cKDTree(centroids)
+    axis = np.empty_like(pts)
+    middle = np.empty_like(pts)
+    radii = np.full(len(pts), np.nan)
+    slabs = []
+    for i, near in enumerate(tree.query_ball_point(smooth_line, reach)):
+        near = np.asarray(near, dtype=int)
+        for slab in (SLAB_M, 2 * SLAB_M, 4 * SLAB_M):
+            chosen = near[np.abs((centroids[near] - smooth_line[i]) @ tangent[i]) < slab]
+            if chosen.size >= 3:
+                break
+        if chosen.size == 0:
+            raise PlanningError(f"{feature.id}: no fillet faces across the edge at {np.round(pts[i], 3).tolist()}")
+        slabs.append(chosen)
+        w = areas[chosen]
+        middle[i] = w @ normals[chosen]
+        radii[i] = _radius_fit(centroids[chosen], normals[chosen], w)
+    radius = float(np.nanmedian(radii)) if np.isfinite(radii).any() else feature.radius_m
+    for i, chosen in enumerate(slabs):  # with one radius for the whole fillet, each face points at the axis
+        w = areas[chosen]
+        axis[i] = w @ (centroids[chosen] + radius * normals[chosen]) / w.sum()
+    axis = _robust_smooth(axis, closed, SMOOTH_HALF_POINTS, 0.0003)
+    middle, half_band = _between_neighbours(ws, axis, tangent, middle, radius)
+    middle = _robust_smooth(middle, closed, SMOOTH_HALF_POINTS, 0.02)
+    middle -= np.einsum("ij,ij->i", middle, tangent)[:, None] * tangent
+    middle /= np.linalg.norm(middle, axis=1, keepdims=True)
+    return FilletFrames(axis, tangent, middle, radius, float(np.median(half_band)))
+
+
+def _between_neighbours(ws: Workspace, axis: np.ndarray, tangent: np.ndarray, guess: np.ndarray,
+                        radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(middle normal, half bend) per cross-section, from the two surfaces the fillet joins: every
+    mould face across the line within ``radius`` + NEIGHBOUR_REACH_M of the axis, whose normals turn
+    (about the tangent) from one surface's to the other's; the middle is halfway between the two
+    extremes. The band's own mean normal leans to whichever side the detected band reaches farther."""
+    from scipy.spatial import cKDTree
+
+    mesh = ws.ctx.mould.mesh
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    normals = ws.mould.face_normals
+    middle = np.empty_like(guess)
+    half = np.empty(len(axis))
+    for i, near in enumerate(cKDTree(centroids).query_ball_point(axis, radius + NEIGHBOUR_REACH_M)):
+        near = np.asarray(near, dtype=int)
+        m = guess[i] / np.linalg.norm(guess[i])
+        b = np.cross(tangent[i], m)
+        near = near[(np.abs((centroids[near] - axis[i]) @ tangent[i]) < SLAB_M) & (normals[near] @ m > 0.0)]
+        if near.size < 4:
+            middle[i], half[i] = m, np.nan
+            continue
+        theta = np.arctan2(normals[near] @ b, normals[near] @ m)
+        lo, hi = np.percentile(theta, 2), np.percentile(theta, 98)
+        c = 0.5 * (lo + hi)
+        middle[i] = math.cos(c) * m + math.sin(c) * b
+        half[i] = 0.5 * (hi - lo)
+    return middle, half[np.isfinite(half)] if np.isfinite(half).any() else np.array([0.0])
+
+
+def _radius_fit(c: np.ndarray, n: np.ndarray, w: np.ndarray) -> float:
+    """R (and an axis point a) minimising Σ w |c + R n - a|² over one cross-section; NaN when the
+    normals are too alike to tell (less than ~6° apart) or the fit is not a fillet."""
+    spread = np.linalg.norm(n - n.mean(axis=0), axis=1).max()
+    if len(c) < 3 or spread < 0.1:
+        return float("nan")
+    sw = np.sqrt(w)[:, None, None]
+    A = np.concatenate([-np.repeat(np.eye(3)[None], len(c), axis=0), n[:, :, None]], axis=2) * sw
+    b = -c[:, :, None] * sw
+    radius = float(np.linalg.lstsq(A.reshape(-1, 4), b.reshape(-1), rcond=None)[0][3])
+    return radius if radius > 0.0 else float("nan")
+
+
+def segments(count: int, closed: bool) -> list[np.ndarray]:
+    """Index runs into a resampled line of ``count`` points: overlapping pieces of at most SEGMENT_M."""
+    length = (count if closed else count - 1) * LINE_STEP_M
+    if length <= SEGMENT_M and not closed:
+        return [np.arange(count)]
+    pieces = max(int(math.ceil(length / SEGMENT_M)), 2 if closed else 1)
+    bounds = np.linspace(0.0, length, pieces + 1) / LINE_STEP_M
+    lap = SEGMENT_OVERLAP_M / LINE_STEP_M
+    runs = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        lo, hi = int(math.floor(a - lap)), int(math.ceil(b + lap))
+        if not closed:
+            lo, hi = max(lo, 0), min(hi, count - 1)
+        runs.append(np.arange(lo, hi + 1) % count)
+    return runs
 
 
 def about_axis(untilted, tilted, radius: float):
@@ -98,42 +275,59 @@ def plan_feature(ws: Workspace, face: Face, feature, params: RollerParams, q_now
     if feature.radius_m < r:
         raise PlanningError(f"{skill}: the fillet of {feature.id} has radius {feature.radius_m * 1000:.1f} mm, smaller than "
                             f"the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom")
-    angles = pass_angles(feature.radius_m, r, feature.bend_angle_rad, params.overlap)
     strokes: list[Stroke] = []
     q = q_now
-    todo = [(seg, a) for line in feature.polylines for seg in segments(line) for a in angles]
-    for k, (seg, angle) in enumerate(todo):
-        label = f"{skill}: {feature.id} pass {k + 1}/{len(todo)}"
-        closed = np.linalg.norm(seg[0] - seg[-1]) < 0.01
-        if not closed and len(seg) > 6:
-            seg = seg[2:-2]  # a mould's border bends the normals; the roller's width still covers the ends
-        surface, normals = ws.surface_normals(seg)
-        tangent = np.gradient(surface, axis=0)
-        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-        kernel = np.ones(9) / 9
-        normals = np.stack([np.convolve(np.pad(normals[:, j], 4, mode="edge"), kernel, mode="valid") for j in range(3)], axis=1)
-        normals -= np.einsum("ij,ij->i", normals, tangent)[:, None] * tangent
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-        centre = surface + feature.radius_m * normals  # the fillet's axis
-        n_k = _rotate(normals, tangent, np.full(len(seg), angle))
-        points = centre - feature.radius_m * n_k
-        errors = []
-        for tilt in TILTS_RAD:
-            try:
-                flat = about_axis(surface_path(points, n_k, yaw_rad=math.pi / 2, clearance=APPROACH_M),
-                                  surface_path(points, n_k, yaw_rad=math.pi / 2, tilt_rad=tilt, clearance=APPROACH_M), r)
-                depth = pressing_depth(ws, face, flat, params.force_n, label)
-                path = regulate_depth(ws, face, flat, depth, params.force_n)
-                stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
-                                     contact_speed=params.speed_m_s)
-                break
-            except PlanningError as exc:
-                errors.append(f"tilt {math.degrees(tilt):+.0f}°: {exc}")
-        else:
-            raise PlanningError("; ".join(errors))
-        strokes.append(stroke)
-        q = stroke.trajectory.q[-1]
+    todo = []
+    for line in feature.polylines:
+        pts, closed = resample(line)
+        if not closed and len(pts) > 6:
+            pts = pts[2:-2]  # a mould's border bends the normals; the roller's width still covers the ends
+        frames = fillet_frames(ws, feature, pts, closed)
+        if frames.radius_m < r:
+            raise PlanningError(f"{skill}: the fillet of {feature.id} has radius {frames.radius_m * 1000:.1f} mm (fitted to its "
+                                f"faces), smaller than the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom")
+        bend = 2 * frames.half_band_rad if frames.half_band_rad > 0 else feature.bend_angle_rad
+        angles = pass_angles(frames.radius_m, r, bend, params.overlap)
+        todo += [(frames.piece(run), a) for run in segments(len(pts), closed) for a in angles]
+    holdings: list[tuple[float, float]] = []  # the (tilt, yaw) that planned last, tried first next
+    for k, (frames, angle) in enumerate(todo):
+        for stroke in plan_pass(ws, face, feature, params, frames, angle, q, f"{skill}: {feature.id} pass {k + 1}/{len(todo)}",
+                                holdings):
+            strokes.append(stroke)
+            q = stroke.trajectory.q[-1]
     return strokes
+
+
+def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: FilletFrames, angle: float,
+              q: np.ndarray, label: str, holdings: list[tuple[float, float]]) -> list[Stroke]:
+    """One pass along a segment (its fillet frames) at ``angle`` across the fillet: the first holding
+    of the roller (tilt about its axis, either way round) that plans, or — when none runs the whole
+    segment, as on a closed fillet where the wrist meets a singularity somewhere round the loop —
+    the two halves, each from its own touch-down, as a laminator re-grips."""
+    r = face.spec.radius_m
+    n_k = _rotate(frames.middle, frames.tangent, np.full(len(frames.axis), angle))
+    points = frames.axis - frames.radius_m * n_k
+    errors = []
+    tried = holdings[-1:] + [(t, y) for t in TILTS_RAD for y in YAWS_RAD if (t, y) not in holdings[-1:]]
+    for tilt, yaw in tried:
+        try:
+            flat = about_axis(surface_path(points, n_k, yaw_rad=yaw, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
+                              surface_path(points, n_k, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M,
+                                           smoothing=PATH_SMOOTHING_M), r)
+            depth = pressing_depth(ws, face, flat, params.force_n, label)
+            path = regulate_depth(ws, face, flat, depth, params.force_n)
+            stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
+                                 contact_speed=params.speed_m_s)
+            holdings.append((tilt, yaw))
+            return [stroke]
+        except PlanningError as exc:
+            turned = "" if yaw == YAWS_RAD[0] else " turned"
+            errors.append(f"tilt {math.degrees(tilt):+.0f}°{turned}: {exc}")
+    if len(frames.axis) * LINE_STEP_M / 2 < SHORTEST_SEGMENT_M:
+        raise PlanningError("; ".join(errors))
+    first, second = frames.halves()
+    strokes = plan_pass(ws, face, feature, params, first, angle, q, label + "a", holdings)
+    return strokes + plan_pass(ws, face, feature, params, second, angle, strokes[-1].trajectory.q[-1], label + "b", holdings)
 
 
 class RollerSkill:

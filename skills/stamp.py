@@ -6,7 +6,9 @@ the surface exactly as far as on the face — and lifts off at the other end. Th
 along the surface (found by casting rays onto it), so a single-curved area is rolled as well as
 a flat one. Motion is planned for a TCP on the roll axis (the face's centre of curvature): that
 point moves smoothly, while the face centre would stop dead at mid-roll (a cycloid's cusp).
-Tiles are laid in rows over the area, ordered from its centre outwards.
+A flat area's tiles come from a greedy cover in its plane that follows its borders
+(``_stamp_tiles``); a single-curved one's are laid in rows. Either way they are pressed from the
+area's centre outwards.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from drapecell.core.hookspecs import hookimpl
 from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolPath
 from drapecell.core.skill import Params, PlanContext
 
+from . import _stamp_tiles
 from ._contact import Face, Stroke, Workspace, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
 from .squeegee import stations
 
@@ -99,10 +102,11 @@ def tiles(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
     return roll, across, centres, half_roll
 
 
-def roll_line(ws: Workspace, area: AreaFeature, roll, across, centre, half_roll: float):
-    """Surface points and normals under a tile's roll line, or None when it leaves the area."""
+def roll_line(ws: Workspace, area: AreaFeature, roll, centre3, half_roll: float):
+    """Surface points and normals under a tile's roll line (through ``centre3`` along ``roll``), or
+    None when it leaves the area."""
     u = np.arange(-half_roll, half_roll + 1e-9, STEP_M)
-    origins = area.centroid + (centre[0] + u)[:, None] * roll + centre[1] * across + RAY_HEIGHT_M * area.normal
+    origins = centre3 + u[:, None] * roll + RAY_HEIGHT_M * area.normal
     hits, ids = ws.mould.cast_down(origins, -area.normal)
     faces = set(np.asarray(area.faces).tolist())
     if np.any(ids < 0) or not all(i in faces for i in ids):
@@ -115,16 +119,39 @@ def roll_line(ws: Workspace, area: AreaFeature, roll, across, centre, half_roll:
     return hits, normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
 
+def tile_lines(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
+    """(roll direction, centre) in base of every tile, from the area's centre outwards, and the roll half-length.
+
+    A flat area is covered by the greedy cover in its plane (borders followed, no tile over a
+    neighbouring feature); a single-curved one by rows along its axes, kept where the roll line
+    stays on it.
+    """
+    spec = face.spec
+    half_roll = ROLL_SHARE * spec.length_m / 2
+    if area.kind == "flat":
+        axes = np.asarray(area.axes, dtype=float)
+        mesh = ws.ctx.mould.mesh
+        raster = _stamp_tiles.plane_raster(mesh.vertices, mesh.faces, np.asarray(area.faces), area.centroid, axes,
+                                           area.normal, reach=spec.width_m)
+        chosen, _ = _stamp_tiles.cover(raster, 2 * half_roll, spec.width_m, overlap)
+        lines = [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes) for t in chosen]
+    else:
+        roll, across, centres, _ = tiles(ws, face, area, overlap)
+        lines = [(roll, area.centroid + a * roll + b * across) for a, b in centres]
+    lines.sort(key=lambda line: float(np.linalg.norm(line[1] - area.centroid)))
+    return lines, half_roll
+
+
 def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now: np.ndarray,
                  skill: str = "stamp") -> list[Stroke]:
     if not isinstance(feature, AreaFeature) or feature.family != "flat_or_single_curved":
         raise PlanningError(f"{skill}: {feature.id} is not a flat or single-curved area; the stamp rolls off only on those")
-    roll, across, centres, half_roll = tiles(ws, face, feature, params.overlap)
+    lines, half_roll = tile_lines(ws, face, feature, params.overlap)
     strokes: list[Stroke] = []
     q = q_now
-    for k, centre in enumerate(centres):
-        label = f"{skill}: {feature.id} tile {k + 1}/{len(centres)}"
-        line = roll_line(ws, feature, roll, across, centre, half_roll)
+    for k, (roll, centre3) in enumerate(lines):
+        label = f"{skill}: {feature.id} tile {k + 1}/{len(lines)}"
+        line = roll_line(ws, feature, roll, centre3, half_roll)
         if line is None:
             continue  # the roll would leave the area (a hole or its border): coverage reports what is missed
         points, normals = line

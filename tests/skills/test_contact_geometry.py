@@ -235,3 +235,34 @@ def test_executed_motion_between_sparse_states_follows_the_plan_shifted_by_the_m
         assert np.allclose(q[i], corner[i] + offset * (k % 2))
     # between states the deviation blends linearly
     assert q[55, 2] == pytest.approx(1e-3 * (74 - 55) / 37, abs=1e-9)  # from 1 mrad at state 1 to none at state 2
+
+
+def test_roller_fillet_frames_find_the_dome_fillets_axis_radius_and_middle(tmp_path):
+    """The dome's fillet (R 20 mm, 71.4° bend round a circle): the band's cross-sections give its
+    radius, its axis (R above the plate), the middle normal (the bisector) and the bend, all along
+    the loop, seam included (the feature's own figures: R 15.4 mm, bend 77.4°)."""
+    import json
+
+    from helpers import MOULDS, context
+
+    from drapecell.skills._contact import Workspace
+    from drapecell.skills.roller import fillet_frames, resample
+
+    _, _, ctx = context(tmp_path, "dome", "roller", pose="{position: [0, 0, 0], rpy_deg: [0, 0, 0]}")
+    ws = Workspace.of(ctx, "test")
+    edge = ws.feature("edge-0", "test")
+    truth = json.loads((MOULDS / "dome.truth.json").read_text())["edges"][0]
+    pts, closed = resample(edge.polylines[0])
+    frames = fillet_frames(ws, edge, pts, closed)
+    assert closed and frames.radius_m == pytest.approx(truth["radius_m"], abs=0.0015)
+    radial = frames.axis[:, :2] / np.linalg.norm(frames.axis[:, :2], axis=1, keepdims=True)
+    half = math.radians(truth["bend_angle_deg"]) / 2
+    expected_middle = np.c_[radial * math.sin(half), np.full(len(radial), math.cos(half))]
+    line_r = math.hypot(*truth["polyline"][0][:2])
+    expected_axis_r = line_r + truth["radius_m"] * math.sin(half)
+    assert np.abs(np.linalg.norm(frames.axis[:, :2], axis=1) - expected_axis_r).max() < 0.002
+    assert np.abs(frames.axis[:, 2] - truth["radius_m"]).max() < 0.002
+    angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", frames.middle, expected_middle), -1, 1)))
+    assert angle.max() < 3.0
+    assert math.degrees(frames.half_band_rad) == pytest.approx(math.degrees(half), abs=1.0)
+    assert np.abs(np.einsum("ij,ij->i", frames.tangent, frames.middle)).max() < 1e-9

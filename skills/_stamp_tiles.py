@@ -1,0 +1,232 @@
+"""Where the stamp's roll-off tiles go on a flat area: a greedy cover in the area's plane.
+
+A grid of tiles laid over an area's bounding box fits a rectangle, not a flange ring round a dome
+or a tray: tiles at a curved border either stop short of it (a strip left uncovered) or reach over
+it and press into the rising fillet beside it (hundreds of newtons). Here the area and everything
+around it are drawn into a raster in the area's plane, so each candidate tile can be judged by what
+its footprint would cover and what it would land on:
+
+- the roll line (the tile's middle, where the face first touches and rolls) lies on the area;
+- no part of the footprint lands on another feature (a fillet, a wall) beyond ``BLOCKED_TOLERANCE_M``;
+  overhanging the mesh's open rim is allowed, there is nothing there to press;
+- tiles along the borders with other features come first (their roll direction along the
+  border, their side on it), so a flange ring is followed round; then rows at the tiles' pitch
+  along the area's long side; then a fine set for the gaps (see :func:`cover`);
+- within each round tiles are chosen greedily by how much not yet covered area each adds; the
+  planner then presses them from the area's centre outwards.
+
+The cover is judged with a footprint narrowed by ``COVER_MARGIN_M`` on each side (the face's
+flat sides; along the roll the face touches to the line's ends), so the contact model, which
+decides the reported coverage, finds what the raster promised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+PIXEL_M = 0.002
+LATTICE_STEP_M = 0.012  # spacing of the fine candidates that close the gaps
+BORDER_STEP_M = 0.008  # and of the fine border-following ones
+COVER_MARGIN_M = 0.0015  # the footprint a tile is credited with is this much narrower on each side
+BLOCKED_TOLERANCE_M = 0.001  # how far a footprint may reach over a neighbouring feature
+MIN_GAIN_PIXELS = 4  # a tile that would add less is not worth its touch-down
+
+
+@dataclass
+class Tile:
+    centre_uv: np.ndarray  # (2,) in the area's plane [m]
+    roll_uv: np.ndarray  # (2,) unit roll direction in the plane
+
+
+@dataclass
+class PlaneRaster:
+    """The area (``inside``) and the other mesh faces (``blocked``) drawn into the area's plane."""
+
+    origin: np.ndarray  # (2,) uv of pixel (0, 0)'s centre
+    inside: np.ndarray  # H × W bool
+    blocked: np.ndarray  # H × W bool
+    to_blocked: np.ndarray  # H × W signed distance to the blocked pixels [m] (< 0 inside them)
+
+    def pixel(self, uv: np.ndarray) -> np.ndarray:
+        return np.rint((uv - self.origin) / PIXEL_M).astype(int)[..., ::-1]  # (row, col)
+
+    def lookup(self, grid: np.ndarray, uv: np.ndarray, outside):
+        rc = self.pixel(uv)
+        h, w = grid.shape
+        ok = (rc[..., 0] >= 0) & (rc[..., 0] < h) & (rc[..., 1] >= 0) & (rc[..., 1] < w)
+        out = np.full(rc.shape[:-1], outside, dtype=grid.dtype)
+        out[ok] = grid[rc[ok][:, 0], rc[ok][:, 1]]
+        return out
+
+
+def _fill(shape, triangles_px: np.ndarray) -> np.ndarray:
+    import cv2
+
+    image = np.zeros(shape, dtype=np.uint8)
+    if len(triangles_px):
+        cv2.fillPoly(image, list(np.rint(triangles_px).astype(np.int32)), 1)
+    return image.astype(bool)
+
+
+def plane_raster(vertices: np.ndarray, faces: np.ndarray, area_faces: np.ndarray, origin3: np.ndarray,
+                 axes: np.ndarray, normal: np.ndarray, reach: float) -> PlaneRaster:
+    """Rasterise the area and the other faces near its plane (within ``reach`` of it, above or below)."""
+    import cv2
+
+    uv_all = (vertices - origin3) @ axes.T
+    height = (vertices - origin3) @ normal
+    area_mask = np.zeros(len(faces), dtype=bool)
+    area_mask[area_faces] = True
+    uv_area = uv_all[faces[area_faces]].reshape(-1, 2)
+    lo = uv_area.min(axis=0) - reach
+    hi = uv_area.max(axis=0) + reach
+    shape = tuple(int(v) for v in (np.ceil((hi - lo) / PIXEL_M)[::-1] + 1))
+    tri_px = (uv_all[faces] - lo) / PIXEL_M  # F × 3 × 2, (u, v) = (x, y) image coordinates
+    inside = _fill(shape, tri_px[area_mask])
+    # other faces standing above the plane (a fillet rising, a wall); faces below it cannot be pressed into
+    others = ~area_mask & (height[faces].max(axis=1) > 0.0005)
+    in_view = np.all((tri_px > -1) & (tri_px < np.array(shape[::-1]) + 1), axis=2).any(axis=1)
+    blocked = _fill(shape, tri_px[others & in_view]) & ~inside
+    free = (~blocked).astype(np.uint8)
+    outside_blocked = cv2.distanceTransform(free, cv2.DIST_L2, 5) * PIXEL_M
+    inside_blocked = cv2.distanceTransform(blocked.astype(np.uint8), cv2.DIST_L2, 5) * PIXEL_M
+    return PlaneRaster(lo, inside, blocked, np.where(blocked, -inside_blocked, outside_blocked))
+
+
+def _footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float, step: float) -> np.ndarray:
+    """Points covering a length × width rectangle (roll direction along its length), every ``step``."""
+    across = np.array([-roll[1], roll[0]])
+    a = np.linspace(-length / 2, length / 2, max(int(math.ceil(length / step)), 1) + 1)
+    b = np.linspace(-width / 2, width / 2, max(int(math.ceil(width / step)), 1) + 1)
+    A, B = np.meshgrid(a, b, indexing="ij")
+    return centre + A.reshape(-1, 1) * roll + B.reshape(-1, 1) * across
+
+
+def _lattice(raster: PlaneRaster, direction: np.ndarray, length: float, width: float, pitch_along: float,
+             pitch_across: float, rolls: tuple[np.ndarray, ...]) -> list[Tile]:
+    """Tiles in rows along ``direction`` over the area, first and last flush with its extent, no
+    farther apart than the pitches; one set per roll direction given."""
+    rows, cols = np.nonzero(raster.inside)
+    uv = raster.origin + np.stack([cols, rows], axis=1) * PIXEL_M
+    across = np.array([-direction[1], direction[0]])
+    a, b = uv @ direction, uv @ across
+    out = []
+    for roll in rolls:
+        along_roll = abs(float(roll @ direction)) > 0.5
+        # the roll line must stay on the area; a side may overhang its open rim by the credit margin
+        m = COVER_MARGIN_M
+        (la, pa, ma), (lb, pb, mb) = (((length, pitch_along, 0.0), (width, pitch_across, m)) if along_roll
+                                      else ((width, pitch_across, m), (length, pitch_along, 0.0)))
+        for x in _flush(a.min() - ma, a.max() + ma, la, pa):
+            for y in _flush(b.min() - mb, b.max() + mb, lb, pb):
+                out.append(Tile(x * direction + y * across, roll))
+    return out
+
+
+def _flush(lo: float, hi: float, size: float, pitch: float) -> np.ndarray:
+    """Centres of ``size``-long pieces covering [lo, hi], the outer ones flush with its ends."""
+    if hi - lo <= size:
+        return np.array([(lo + hi) / 2])
+    n = int(math.ceil((hi - lo - size) / pitch - 1e-9)) + 1
+    return np.linspace(lo + size / 2, hi - size / 2, n)
+
+
+def _along_borders(raster: PlaneRaster, width: float, pitch: float) -> list[Tile]:
+    """Tiles with one side on a border with another feature, rolling along it, ``pitch`` apart round
+    each border (the contour at half a tile's width from what is blocked)."""
+    import cv2
+
+    near = (raster.to_blocked < width / 2 + BLOCKED_TOLERANCE_M + PIXEL_M).astype(np.uint8)  # clear of it by a pixel
+    contours, _ = cv2.findContours(near, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    out = []
+    for contour in contours:
+        px = contour[:, 0, :].astype(float)  # (x = col, y = row), in order round the border
+        if len(px) < 8:
+            continue
+        step = np.linalg.norm(np.diff(np.vstack([px, px[:1]]), axis=0), axis=1)
+        s = np.concatenate([[0.0], np.cumsum(step)]) * PIXEL_M
+        total = s[-1]
+        count = max(int(math.ceil(total / pitch - 1e-9)), 1)
+        for target in np.arange(count) * total / count:
+            k = int(np.searchsorted(s, target, side="right") - 1) % len(px)
+            ahead, behind = px[(k + 5) % len(px)], px[(k - 5) % len(px)]
+            tangent = ahead - behind
+            if np.linalg.norm(tangent) < 1e-9:
+                continue
+            out.append(Tile(raster.origin + px[k] * PIXEL_M, tangent / np.linalg.norm(tangent)))
+    return out
+
+
+def _fine_along_borders(raster: PlaneRaster, width: float, step: float) -> list[Tile]:
+    """As :func:`_along_borders`, at a finer spacing and both half-widths off the contour, for the gaps."""
+    out = []
+    for shift in (0.0, 0.5 * step):
+        for t in _along_borders(raster, width, step):
+            out.append(Tile(t.centre_uv + shift * t.roll_uv, t.roll_uv))
+    return out
+
+
+def _rows_direction(raster: PlaneRaster) -> np.ndarray:
+    """The long side of the area's smallest bounding rectangle: rows run along it (a plate's edges)."""
+    import cv2
+
+    rows, cols = np.nonzero(raster.inside)
+    (_, _), (w, h), angle = cv2.minAreaRect(np.stack([cols, rows], axis=1).astype(np.float32))
+    theta = math.radians(angle) + (0.0 if w >= h else math.pi / 2)
+    return np.array([math.cos(theta), math.sin(theta)])
+
+
+def cover(raster: PlaneRaster, length: float, width: float, overlap: float) -> tuple[list[Tile], float]:
+    """Tiles (length along the roll × width) covering the area, and the share of it they cover.
+
+    Three rounds, each greedy over its own candidates: tiles along the borders with other features
+    (kept when at least half of each is new), then a lattice of rows at the tiles' pitch (kept when
+    a quarter is new), then a fine set in both directions for the gaps left. The first two give
+    the regular layout a laminator would use; the last closes what a curved border leaves.
+    """
+    rows, cols = np.nonzero(raster.inside)
+    index = -np.ones(raster.inside.shape, dtype=np.int64)
+    index[rows, cols] = np.arange(rows.size)
+    credited_l, credited_w = length, width - 2 * COVER_MARGIN_M  # the face rolls to the line's ends
+    pitch_l, pitch_w = length * (1.0 - overlap), width * (1.0 - overlap)
+    direction = _rows_direction(raster)
+    across = np.array([-direction[1], direction[0]])
+    rounds = [
+        (_along_borders(raster, width, pitch_l), 0.3),
+        (_lattice(raster, direction, length, width, pitch_l, pitch_w, (direction,)), 0.25),
+        (_lattice(raster, direction, length, width, LATTICE_STEP_M, LATTICE_STEP_M, (direction, across))
+         + _fine_along_borders(raster, width, BORDER_STEP_M), 0.0),
+    ]
+    covered = np.zeros(rows.size, dtype=bool)
+    chosen: list[Tile] = []
+    for candidates, least_share in rounds:
+        feasible: list[Tile] = []
+        covers: list[np.ndarray] = []
+        for tile in candidates:
+            line = _footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
+            if not np.all(raster.lookup(raster.inside, line, False)):
+                continue
+            foot = _footprint(tile.centre_uv, tile.roll_uv, length, width, PIXEL_M)
+            if raster.lookup(raster.to_blocked, foot, -1.0).min() < -BLOCKED_TOLERANCE_M:
+                continue
+            credited = raster.lookup(index, _footprint(tile.centre_uv, tile.roll_uv, credited_l, credited_w, PIXEL_M / 2), -1)
+            credited = np.unique(credited[credited >= 0])
+            if credited.size:
+                feasible.append(tile)
+                covers.append(credited)
+        gains = np.array([np.count_nonzero(~covered[c]) for c in covers], dtype=np.int64)
+        full = max((c.size for c in covers), default=0)
+        least = max(MIN_GAIN_PIXELS, int(least_share * full))
+        while gains.size and gains.max() >= least:  # lazy greedy: a stale gain is recomputed before it is trusted
+            k = int(np.argmax(gains))
+            fresh = int(np.count_nonzero(~covered[covers[k]]))
+            if fresh < gains[k]:
+                gains[k] = fresh
+                continue
+            chosen.append(feasible[k])
+            covered[covers[k]] = True
+            gains[k] = 0
+    return chosen, float(covered.mean()) if covered.size else 0.0
