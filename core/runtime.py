@@ -154,13 +154,15 @@ class Runtime:
 
         safety = recipe.model.safety
         cell = recipe.model.cell
-        T_flange_tcp, contact = np.eye(4), False
+        T_flange_tcp, contact, tcp_points = np.eye(4), False, []
         if cell.tool is not None:
             tools = host.offered("tool")
             if cell.tool not in tools:
                 raise DrapecellError(f"cell.tool {cell.tool!r} is not an installed tool; tools: {', '.join(tools) or 'none'}")
             spec = tools[cell.tool]
-            T_flange_tcp = np.asarray(getattr(spec, "tcp_from_flange", np.eye(4)))
+            faces = getattr(spec, "faces", None) or (spec,)  # a combined tool: every face's TCP
+            T_flange_tcp = np.asarray(getattr(faces[0], "tcp_from_flange", np.eye(4)))
+            tcp_points = [np.asarray(getattr(f, "tcp_from_flange", np.eye(4)))[:3, 3].tolist() for f in faces]
             contact = bool(getattr(spec, "contact", False))
         sources = list(safety.person_sources)
         cameras = [d.name for d in cell.drivers if d.kind == "camera" and d.backend == "sim"]
@@ -170,7 +172,7 @@ class Runtime:
         if person_by_camera and not sources:
             sources = [f"camera:{name}" for name in cameras]
         config = {"cell": cell.id, "robot": cell.robot, "T_flange_tcp": T_flange_tcp.ravel().tolist(),
-                  "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s,
+                  "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s, "tcp_points_flange": tcp_points,
                   "ssm": safety.ssm_overrides(), "person_sources": sources}
         path = record.write_json("safety_monitor.json", config)
         child = processes.start_module("safety-monitor", "drapecell.skills.safety_monitor", ["--config", str(path), *link])

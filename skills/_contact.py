@@ -218,23 +218,29 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
 WRIST_SEED_TURNS_RAD = ((0.0, 0.5 * np.pi), (0.0, -0.5 * np.pi), (0.0, np.pi), (0.5 * np.pi, 0.0), (-0.5 * np.pi, 0.0))
 
 
+def analytic_solutions(robot: RobotModel, T_tcp: np.ndarray, q_near: np.ndarray) -> list[np.ndarray]:
+    """Every closed-form IK solution of a TCP pose within the joint limits, nearest ``q_near``
+    first (empty for an arm that is not a UR)."""
+    try:
+        geometry = ur_geometry(robot)
+    except ValueError:
+        return []
+    T_flange = T_tcp @ np.linalg.inv(robot.T_flange_tcp)
+    return nearest_first(ur_ik(geometry, T_flange), np.asarray(q_near, dtype=float), robot.limits.lower, robot.limits.upper)
+
+
 def ik_seeds(q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = None, T_first: np.ndarray | None = None):
-    """Where path IK starts: the step's start pose, the arm's present one, then every closed-form
-    solution of the path's first pose (UR arms; nearest the start pose first: a local solver
-    seeded far from the wanted branch reports "out of reach" for a pose the arm reaches easily),
-    then the start pose with the wrist turned (a combined tool's faces point 60° off the flange
-    axis, and a face turned half round about the surface normal needs a wrist far from both)."""
+    """Where path IK starts: the closed-form solution of the path's first pose nearest the arm's
+    present state (a short free move to it; UR arms), the step's start pose, the present one, the
+    other closed-form solutions (a local solver seeded far from the wanted branch reports "out of
+    reach" for a pose the arm reaches easily), then the start pose with the wrist turned (a
+    combined tool's faces point 60° off the flange axis, and a face turned half round about the
+    surface normal needs a wrist far from both)."""
+    solutions = analytic_solutions(robot, T_first, q_now) if robot is not None and T_first is not None else []
+    yield from solutions[:1]
     yield q_start
     yield q_now
-    if robot is not None and T_first is not None:
-        try:
-            geometry = ur_geometry(robot)
-        except ValueError:
-            geometry = None
-        if geometry is not None:
-            T_flange = T_first @ np.linalg.inv(robot.T_flange_tcp)
-            yield from nearest_first(ur_ik(geometry, T_flange), np.asarray(q_start, dtype=float),
-                                     robot.limits.lower, robot.limits.upper)
+    yield from solutions[1:]
     for d4, d6 in WRIST_SEED_TURNS_RAD:
         q = np.array(q_start, dtype=float)
         q[3] += d4

@@ -39,6 +39,7 @@ MIN_GAIN_PIXELS = 4  # a tile that would add less is not worth its touch-down
 class Tile:
     centre_uv: np.ndarray  # (2,) in the area's plane [m]
     roll_uv: np.ndarray  # (2,) unit roll direction in the plane
+    border_uv: np.ndarray | None = None  # (2,) along the nearest border with another feature, when one is near
 
 
 @dataclass
@@ -229,4 +230,11 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float) -> t
             chosen.append(feasible[k])
             covered[covers[k]] = True
             gains[k] = 0
+    gy, gx = np.gradient(raster.to_blocked)
+    for tile in chosen:
+        (row, col), = raster.pixel(tile.centre_uv[None])
+        if 0 <= row < gy.shape[0] and 0 <= col < gy.shape[1] and raster.to_blocked[row, col] < length:
+            g = np.array([gx[row, col], gy[row, col]])
+            if np.linalg.norm(g) > 1e-9:
+                tile.border_uv = np.array([-g[1], g[0]]) / np.linalg.norm(g)
     return chosen, float(covered.mean()) if covered.size else 0.0

@@ -5,7 +5,10 @@ roller of radius r touches a fillet of radius R ≥ r over the arc where the gap
 circles, (R - r)(1 - cos φ), stays within the pressing tolerance; a wide fillet therefore gets
 several passes side by side across it, each pressed along the fillet's normal there. A fillet
 smaller than the roller (or a sharp inside edge) cannot be reached: planning refuses it.
-Closed edges (a tray's inner corner) are run in overlapping segments so the wrist never winds.
+Closed edges (a tray's inner corner) are run in overlapping segments so the wrist never winds;
+a segment no holding of the roller can run whole (a singularity or the dome's wall somewhere
+along it) is halved, each half from its own touch-down. The fillet's geometry — axis, radius,
+middle, bend — is fitted to the mesh along the line (:func:`fillet_frames`).
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ from ._contact import (Face, Stroke, Workspace, execute_contact, make_face, make
 SEGMENT_M = 0.3  # longest single pass; closed or longer edges are run in overlapping segments
 SEGMENT_OVERLAP_M = 0.02  # each way, between neighbouring segments
 SMOOTH_HALF_POINTS = 6  # the fillet's axis and middle normal are fitted over ±24 mm of line
-SLAB_M = 0.006
+SLAB_M = 0.006  # half-thickness of the band cross-section that gives the fillet's radius and axis
 NEIGHBOUR_REACH_M = 0.008  # how far past the fillet its neighbouring surfaces are looked at
-PATH_SMOOTHING_M = 0.0002  # RMS the path may miss the fitted axis by: the facets' last 0.1–0.3 mm of noise turned the roller 2–5° per point  # half-thickness of the band cross-section that gives the fillet's middle and axis
+PATH_SMOOTHING_M = 0.0002  # RMS the path may miss the fitted axis by: the facets' last 0.1–0.3 mm of noise turned the roller 2–5° per point
 LINE_STEP_M = 0.004
 APPROACH_M = 0.03
 # turns about the roller's own axis, tried in order: the combined tool's other faces stand 60–120°
@@ -53,14 +56,19 @@ class RollerParams(Params):
 
 
 def pass_angles(fillet_radius: float, roller_radius: float, bend_rad: float, overlap: float,
-                tolerance: float = PRESSING_TOLERANCE_M) -> np.ndarray:
-    """Angles (about the edge, from the fillet's middle) of the passes that press the whole fillet arc."""
+                tolerance: float = PRESSING_TOLERANCE_M, band_half_rad: float = 0.0) -> np.ndarray:
+    """Angles (about the edge, from the fillet's middle) of the passes that press the whole fillet arc.
+
+    ``band_half_rad``: how far (seen from the fillet's axis) the edge's band of faces reaches each
+    side; where it reaches past the fillet onto a neighbouring surface, the outermost passes move
+    out to the fillet's end (never past it: beyond, the roller would press the surface's side).
+    """
     gap = fillet_radius - roller_radius
     half_cover = math.pi if gap <= tolerance else math.acos(1.0 - tolerance / gap)
     half_band = bend_rad / 2
-    if half_cover >= half_band:
+    reach = min(max(half_band, band_half_rad) - half_cover, half_band)
+    if reach <= 0.0:
         return np.array([0.0])
-    reach = half_band - half_cover
     n = int(math.ceil(2 * reach / (2 * half_cover * (1.0 - overlap)) - 1e-9)) + 1
     angles = np.linspace(-reach, reach, n)
     return angles[np.argsort(np.abs(angles), kind="stable")]
@@ -123,9 +131,11 @@ class FilletFrames:
     middle: np.ndarray  # N × 3, unit outward normal at the fillet's middle
     radius_m: float  # the fillet's radius, fitted to the band's faces
     half_band_rad: float  # half the bend: how far the neighbouring surfaces' normals turn from the middle
+    band_reach_rad: float = 0.0  # how far the edge's faces reach, seen from the axis (past the fillet onto a surface)
 
     def piece(self, run: np.ndarray) -> "FilletFrames":
-        return FilletFrames(self.axis[run], self.tangent[run], self.middle[run], self.radius_m, self.half_band_rad)
+        return FilletFrames(self.axis[run], self.tangent[run], self.middle[run], self.radius_m, self.half_band_rad,
+                            self.band_reach_rad)
 
     def halves(self) -> tuple["FilletFrames", "FilletFrames"]:
         """Two halves overlapping by SEGMENT_OVERLAP_M."""
@@ -188,7 +198,13 @@ def fillet_frames(ws: Workspace, feature, pts: np.ndarray, closed: bool) -> Fill
     middle = _robust_smooth(middle, closed, SMOOTH_HALF_POINTS, 0.02)
     middle -= np.einsum("ij,ij->i", middle, tangent)[:, None] * tangent
     middle /= np.linalg.norm(middle, axis=1, keepdims=True)
-    return FilletFrames(axis, tangent, middle, radius, float(np.median(half_band)))
+    across = np.cross(tangent, middle)
+    reach = []  # the farther side of each cross-section (a detected band can be lopsided)
+    for i, c in enumerate(slabs):
+        phi = np.arctan2(-(centroids[c] - axis[i]) @ across[i], -(centroids[c] - axis[i]) @ middle[i])
+        reach.append(max(np.percentile(phi, 99), -np.percentile(phi, 1)))
+    # the passes are the same all along: they must reach where the band reaches farthest (95th percentile)
+    return FilletFrames(axis, tangent, middle, radius, float(np.median(half_band)), float(np.percentile(reach, 95)))
 
 
 def _between_neighbours(ws: Workspace, axis: np.ndarray, tangent: np.ndarray, guess: np.ndarray,
@@ -287,7 +303,7 @@ def plan_feature(ws: Workspace, face: Face, feature, params: RollerParams, q_now
             raise PlanningError(f"{skill}: the fillet of {feature.id} has radius {frames.radius_m * 1000:.1f} mm (fitted to its "
                                 f"faces), smaller than the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom")
         bend = 2 * frames.half_band_rad if frames.half_band_rad > 0 else feature.bend_angle_rad
-        angles = pass_angles(frames.radius_m, r, bend, params.overlap)
+        angles = pass_angles(frames.radius_m, r, bend, params.overlap, band_half_rad=frames.band_reach_rad)
         todo += [(frames.piece(run), a) for run in segments(len(pts), closed) for a in angles]
     holdings: list[tuple[float, float]] = []  # the (tilt, yaw) that planned last, tried first next
     for k, (frames, angle) in enumerate(todo):

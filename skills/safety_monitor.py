@@ -50,6 +50,9 @@ class MonitorConfig:
     T_flange_tcp: list[float] = field(default_factory=lambda: np.eye(4).ravel().tolist())
     contact_tool: bool = False
     contact_tcp_speed_m_s: float = 0.25
+    # every working point of the tool in the flange frame (a combined tool's faces): the contact cap
+    # holds for the fastest of them, whichever face is at work; empty: the TCP of T_flange_tcp
+    tcp_points_flange: list[list[float]] = field(default_factory=list)
     ssm: dict = field(default_factory=dict)  # overrides of SsmParams (floors enforced)
     person_sources: list[str] = field(default_factory=list)  # sensor names that must keep reporting
 
@@ -58,12 +61,22 @@ class MonitorConfig:
         return cls(**json.loads(text))
 
 
+def fastest_point_speed(flange_robot: RobotModel, points_flange: np.ndarray, q: np.ndarray, dq: np.ndarray) -> float:
+    """The largest speed [m/s] of points fixed to the flange (``flange_robot``: the bare arm) at
+    joint positions ``q`` and velocities ``dq``, by a small step along ``dq``."""
+    a, b = flange_robot.fk(q), flange_robot.fk(q + dq * SPEED_PROBE_S)
+    moved = (points_flange @ b[:3, :3].T + b[:3, 3]) - (points_flange @ a[:3, :3].T + a[:3, 3])
+    return float(np.linalg.norm(moved, axis=1).max() / SPEED_PROBE_S)
+
+
 class SafetyMonitor:
     def __init__(self, bus: Bus, config: MonitorConfig) -> None:
         self.bus, self.config = bus, config
         self.params: SsmParams = tuned(**config.ssm)
         base = load_robot(config.robot)
         self.robot = RobotModel(base.name, base.urdf, T_flange_tcp=np.asarray(config.T_flange_tcp).reshape(4, 4))
+        self._flange = RobotModel(base.name, base.urdf)
+        self._tcp_points = np.asarray(config.tcp_points_flange, dtype=float).reshape(-1, 3)
         self._lock = threading.Lock()
         self._arms: dict[str, CobotState] = {}
         self._people: dict[str, tuple[float, np.ndarray]] = {}  # sensor → (arrival, points)
@@ -104,6 +117,12 @@ class SafetyMonitor:
         state.seq = self._seq
         self._publisher.put(state)
 
+    def _tcp_speed(self, q: np.ndarray, dq: np.ndarray, now_skeleton: np.ndarray, later: np.ndarray) -> float:
+        """The fastest working point's speed (the skeleton's TCP when none are configured)."""
+        if not len(self._tcp_points):
+            return float(np.linalg.norm(later[-1] - now_skeleton[-1]) / SPEED_PROBE_S)
+        return fastest_point_speed(self._flange, self._tcp_points, q, dq)
+
     def evaluate(self) -> SafetyState:
         now = time.monotonic()
         for sensor in self.config.person_sources:
@@ -120,7 +139,7 @@ class SafetyMonitor:
             now_skeleton = self.robot.body_points(q)
             later = self.robot.body_points(q + dq * SPEED_PROBE_S)
             speed = max(speed, skeleton_speed(now_skeleton, later, SPEED_PROBE_S))
-            tcp_speed = max(tcp_speed, float(np.linalg.norm(later[-1] - now_skeleton[-1]) / SPEED_PROBE_S))
+            tcp_speed = max(tcp_speed, self._tcp_speed(q, dq, now_skeleton, later))
             applied = min(applied, arm.speed_scale) if arm.mode == "running" else applied
             if len(people):
                 d = distance_to_robot(now_skeleton, people)

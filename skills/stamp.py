@@ -26,7 +26,7 @@ from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolP
 from drapecell.core.skill import Params, PlanContext
 
 from . import _stamp_tiles
-from ._contact import Face, Stroke, Workspace, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
+from ._contact import Face, Stroke, Workspace, analytic_solutions, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
 from .squeegee import stations
 
 ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps the contact off the face's rim)
@@ -120,7 +120,8 @@ def roll_line(ws: Workspace, area: AreaFeature, roll, centre3, half_roll: float)
 
 
 def tile_lines(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
-    """(roll direction, centre) in base of every tile, from the area's centre outwards, and the roll half-length.
+    """(roll direction, centre, direction along the nearest border or None) in base of every tile,
+    from the area's centre outwards, and the roll half-length.
 
     A flat area is covered by the greedy cover in its plane (borders followed, no tile over a
     neighbouring feature); a single-curved one by rows along its axes, kept where the roll line
@@ -134,12 +135,26 @@ def tile_lines(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
         raster = _stamp_tiles.plane_raster(mesh.vertices, mesh.faces, np.asarray(area.faces), area.centroid, axes,
                                            area.normal, reach=spec.width_m)
         chosen, _ = _stamp_tiles.cover(raster, 2 * half_roll, spec.width_m, overlap)
-        lines = [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes) for t in chosen]
+        lines = [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes, None if t.border_uv is None else t.border_uv @ axes)
+                 for t in chosen]
     else:
         roll, across, centres, _ = tiles(ws, face, area, overlap)
-        lines = [(roll, area.centroid + a * roll + b * across) for a, b in centres]
-    lines.sort(key=lambda line: float(np.linalg.norm(line[1] - area.centroid)))
-    return lines, half_roll
+        lines = [(roll, area.centroid + a * roll + b * across, None) for a, b in centres]
+    return _centre_outwards(lines, area, 2 * half_roll), half_roll
+
+
+def _centre_outwards(lines: list, area: AreaFeature, ring: float) -> list:
+    """Tiles in rings ``ring`` wide round the area's centre, innermost first, each ring swept round
+    (alternately one way and the other) so the arm moves to a neighbour, not across the area."""
+    axes = np.asarray(area.axes, dtype=float)
+
+    def key(line):
+        d = line[1] - area.centroid
+        k = int(np.linalg.norm(d) // ring)
+        angle = math.atan2(float(d @ axes[1]), float(d @ axes[0]))
+        return (k, angle if k % 2 == 0 else -angle)
+
+    return sorted(lines, key=key)
 
 
 def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now: np.ndarray,
@@ -149,22 +164,56 @@ def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now:
     lines, half_roll = tile_lines(ws, face, feature, params.overlap)
     strokes: list[Stroke] = []
     q = q_now
-    for k, (roll, centre3) in enumerate(lines):
+    for k, (roll, centre3, border) in enumerate(lines):
         label = f"{skill}: {feature.id} tile {k + 1}/{len(lines)}"
-        line = roll_line(ws, feature, roll, centre3, half_roll)
-        if line is None:
-            continue  # the roll would leave the area (a hole or its border): coverage reports what is missed
-        points, normals = line
-        flat = tile_path(rolloff_poses(face.spec, points, normals, 0.0), normals)
-        depth = pressing_depth(ws, face, flat, params.force_n, label)
-        path = tile_path(rolloff_poses(face.spec, points, normals, depth), normals)
-        stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
-                             contact_speed=params.speed_m_s)
+        across = np.cross(feature.normal, roll)
+        errors = []
+        # rolled either way, along the nearest border, or turned a quarter (a combined tool's other
+        # faces stand out along the roll direction; beside a rising wall they must run along it)
+        variants = [("", roll), (" reversed", -roll)]
+        if border is not None:
+            variants += [(" along the border", border), (" along the border reversed", -border)]
+        variants += [(" turned", across), (" turned reversed", -across)]
+        lines_of = {name: roll_line(ws, feature, direction, centre3, half_roll) for name, direction in variants}
+        # the way round that the arm reaches with the least joint travel from where it is goes first
+        variants.sort(key=lambda v: _reach_cost(face, lines_of[v[0]], q))
+        for name, direction in variants:
+            line = lines_of[name]
+            if line is None:
+                continue
+            try:
+                stroke = _plan_tile(ws, face, params, line, q, feature.id, label + name)
+                break
+            except PlanningError as exc:
+                errors.append(str(exc))
+        else:
+            if not errors:
+                continue  # every roll would leave the area (a hole or its border): coverage reports what is missed
+            raise PlanningError("; ".join(errors))
         strokes.append(stroke)
         q = stroke.trajectory.q[-1]
     if not strokes:
         raise PlanningError(f"{skill}: no tile's roll line lies on {feature.id}")
     return strokes
+
+
+def _reach_cost(face: Face, line, q_now: np.ndarray) -> float:
+    """Joint travel [rad] from ``q_now`` to the nearest arm solution of a tile's first pose (inf
+    when the roll line leaves the area or nothing reaches it)."""
+    if line is None:
+        return math.inf
+    points, normals = line
+    first = tile_path(rolloff_poses(face.spec, points, normals, 0.0), normals).T[0]
+    solutions = analytic_solutions(face.plan_robot, first, q_now)
+    return float(np.abs(solutions[0] - q_now).sum()) if solutions else 1e3
+
+
+def _plan_tile(ws: Workspace, face: Face, params: StampParams, line, q: np.ndarray, feature_id: str, label: str) -> Stroke:
+    points, normals = line
+    flat = tile_path(rolloff_poses(face.spec, points, normals, 0.0), normals)
+    depth = pressing_depth(ws, face, flat, params.force_n, label)
+    path = tile_path(rolloff_poses(face.spec, points, normals, depth), normals)
+    return plan_stroke(ws, face, path, q, feature_id=feature_id, label=label, depth_m=depth, contact_speed=params.speed_m_s)
 
 
 def roll_axis(spec) -> np.ndarray:
