@@ -105,6 +105,11 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
         if interrupts["count"] > 1:
             raise KeyboardInterrupt
         control.abort("interrupted (Ctrl-C)" if signum == signal.SIGINT else "terminated (SIGTERM)")
+        if control.planning:  # minutes of planning with the arm standing still: end it now
+            from .errors import Interrupted
+
+            control.planning = False  # once
+            raise Interrupted(f"planning {control.abort_reason}")
 
     signal.signal(signal.SIGINT, on_interrupt)
     signal.signal(signal.SIGTERM, on_interrupt)

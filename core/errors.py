@@ -79,3 +79,9 @@ class MeshError(DrapecellError):
 
 class RunAborted(DrapecellError):
     """The run was aborted (Ctrl-C, a dead driver, a stop); the cell was stopped."""
+
+
+class Interrupted(DrapecellError):
+    """Ctrl-C or SIGTERM while the runtime plans (nothing moves yet): raised from the signal handler
+    so that minutes of planning end at once. Not a PlanningError: the planners' own retries (another
+    holding, another tile) catch those and would carry on."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from .bus import Bus, BusSettings
 from .cell import Cell
-from .errors import DrapecellError, DriverError, PlanningError
+from .errors import DrapecellError, DriverError, Interrupted, PlanningError
 from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
 from .messages import alive_key
 from .planning import plan_steps
@@ -270,13 +270,17 @@ class Runtime:
         self.say(f"planning {len(steps)} step(s) …")
         record.event("planning_priority", detail=defer_this_thread())
         try:
+            self.control.planning = True
             plans = plan_steps(recipe, q_starts, host, planning)
-        except PlanningError as exc:
+        except (PlanningError, Interrupted) as exc:
+            interrupted = isinstance(exc, Interrupted)
             for i, status in enumerate(statuses):
-                status.to(Status.FAILED if status.value is Status.PLANNING else Status.ABORTED)
+                status.to(Status.FAILED if status.value is Status.PLANNING and not interrupted else Status.ABORTED)
                 reports[i].status = status.value
-                reports[i].reason = str(exc) if status.value is Status.FAILED else "not run: planning failed"
+                reports[i].reason = (str(exc) if status.value is Status.FAILED or interrupted else "not run: planning failed")
             raise
+        finally:
+            self.control.planning = False
         statuses[-1].to(Status.READY)
         for i, plan in enumerate(plans):
             reports[i].planned_s, reports[i].summary = plan.duration, plan.summary

@@ -69,6 +69,7 @@ class Control:
         self._changed = threading.Condition(self._lock)
         self._paused = False
         self._abort_reason: str | None = None
+        self.planning = False  # set by the runtime while it plans: nothing moves, an abort may cut planning short
         self.status_listener: Callable[[Status], None] = lambda status: None  # the runtime follows running ⇄ paused
 
     def pause(self) -> None:

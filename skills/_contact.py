@@ -363,13 +363,17 @@ class ContactPlan(Plan):
 
 def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[str, FeatureSamples],
               summary: str, metrics: dict | None = None) -> ContactPlan:
-    """The plan of ``strokes``, with the planned coverage of every target in its metrics."""
+    """The plan of ``strokes``, with the planned coverage of every target in its metrics.
+
+    A feature counts as pressed wherever any of the plan's strokes presses it: the roller in a
+    fillet lays the ply on the first millimetres of the plate beside it as well (a detected area
+    can reach into the fillet's foot, where no stamp can press without pressing into the fillet).
+    """
     tool = strokes[0].face.tool if strokes else None
-    planned = {}
-    for fid, samples in targets.items():
-        touched = [face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points()
-                   for s in strokes if s.feature_id == fid]
-        planned[fid] = coverage(samples, np.vstack(touched) if touched else np.zeros((0, 3))).fraction
+    touched = [face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points()
+               for s in strokes]
+    everywhere = np.vstack(touched) if touched else np.zeros((0, 3))
+    planned = {fid: coverage(samples, everywhere).fraction for fid, samples in targets.items()}
     forces = [float(s.planned_force_n.max()) for s in strokes if s.planned_force_n.size]
     plan_metrics = {
         "strokes": len(strokes),
@@ -429,14 +433,21 @@ def follow_plan(states, planned: np.ndarray) -> np.ndarray:
     return np.vstack(out)
 
 
-def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None) -> dict:
+def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None, stop=lambda: None) -> dict:
     """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``),
     the motion between states rebuilt along the plan (``follow_plan``).
-    ``coverages``, when given, receives each feature's Coverage (which samples were covered)."""
+    ``coverages``, when given, receives each feature's Coverage (which samples were covered).
+    ``stop()`` returning a reason ends the judgement early (a long run's takes minutes, and a
+    person who stops the run must not wait for it): the strokes not judged are reported so."""
     ws = plan.workspace
     touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
     per_stroke = []
+    interrupted = None
     for stroke in plan.strokes:
+        interrupted = interrupted or stop()
+        if interrupted:
+            per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "judged": False})
+            continue
         states = states_of(stroke.trajectory.id)
         if not states:
             per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "executed_states": 0})
@@ -450,7 +461,7 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
         profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
         clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
-        touched.setdefault(stroke.feature_id, []).append(profile.touched_points())
+        touched.setdefault(stroke.feature_id, []).append(profile.touched_points())  # by whichever stroke (see make_plan)
         pressing = profile.force_n > 0
         per_stroke.append({
             "label": stroke.label, "feature": stroke.feature_id, "face": stroke.face.spec.name,
@@ -462,9 +473,10 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
             "force_profile_n": _resample(t, profile.force_n, FORCE_PROFILE_HZ),
         })
     features = []
+    pts = [p for by_feature in touched.values() for p in by_feature]
+    everywhere = np.vstack(pts) if pts else np.zeros((0, 3))
     for fid, samples in plan.targets.items():
-        pts = touched.get(fid, [])
-        cov = coverage(samples, np.vstack(pts) if pts else np.zeros((0, 3)))
+        cov = coverage(samples, everywhere)
         if coverages is not None:
             coverages[fid] = cov
         features.append({**cov.as_dict(), "tool": plan.assignments.get(fid)})
@@ -472,7 +484,7 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
     clear = [s["min_body_clearance_m"] for s in per_stroke if "min_body_clearance_m" in s]
     return {"coverage": {f["feature"]: f["fraction"] for f in features}, "features": features,
             "peak_force_n": max(peaks) if peaks else 0.0, "min_body_clearance_m": min(clear) if clear else None,
-            "strokes": per_stroke}
+            "strokes": per_stroke, **({"judgement_interrupted": interrupted} if interrupted else {})}
 
 
 def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
@@ -480,7 +492,7 @@ def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
     result = execute_trajectories(plan, cell, control)
     arm = cell.cobot(plan.device)
     coverages: dict = {}
-    metrics = evaluate_executed(plan, arm.states_of, coverages)
+    metrics = evaluate_executed(plan, arm.states_of, coverages, stop=lambda: control.abort_reason)
     result.coverages = coverages  # per feature, which samples were covered (for recorders)
     metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
     result.metrics.update(metrics)

@@ -32,7 +32,7 @@ LATTICE_STEP_M = 0.012  # spacing of the fine candidates that close the gaps
 BORDER_STEP_M = 0.008  # and of the fine border-following ones
 COVER_MARGIN_M = 0.0015  # the footprint a tile is credited with is this much narrower on each side
 BLOCKED_TOLERANCE_M = 0.001  # how far a footprint may reach over a neighbouring feature
-MIN_GAIN_PIXELS = 4  # a tile that would add less is not worth its touch-down
+MIN_GAIN_PIXELS = 1  # every pixel a feasible tile reaches is covered (the last are slivers at borders)
 
 
 @dataclass
@@ -48,6 +48,7 @@ class PlaneRaster:
 
     origin: np.ndarray  # (2,) uv of pixel (0, 0)'s centre
     inside: np.ndarray  # H × W bool
+    well_inside: np.ndarray  # H × W bool: ``inside`` less its border pixels (drawn polygons include pixels the faces only graze)
     blocked: np.ndarray  # H × W bool
     to_blocked: np.ndarray  # H × W signed distance to the blocked pixels [m] (< 0 inside them)
 
@@ -94,7 +95,8 @@ def plane_raster(vertices: np.ndarray, faces: np.ndarray, area_faces: np.ndarray
     free = (~blocked).astype(np.uint8)
     outside_blocked = cv2.distanceTransform(free, cv2.DIST_L2, 5) * PIXEL_M
     inside_blocked = cv2.distanceTransform(blocked.astype(np.uint8), cv2.DIST_L2, 5) * PIXEL_M
-    return PlaneRaster(lo, inside, blocked, np.where(blocked, -inside_blocked, outside_blocked))
+    well_inside = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return PlaneRaster(lo, inside, well_inside, blocked, np.where(blocked, -inside_blocked, outside_blocked))
 
 
 def _footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float, step: float) -> np.ndarray:
@@ -110,7 +112,7 @@ def _lattice(raster: PlaneRaster, direction: np.ndarray, length: float, width: f
              pitch_across: float, rolls: tuple[np.ndarray, ...]) -> list[Tile]:
     """Tiles in rows along ``direction`` over the area, first and last flush with its extent, no
     farther apart than the pitches; one set per roll direction given."""
-    rows, cols = np.nonzero(raster.inside)
+    rows, cols = np.nonzero(raster.well_inside)
     uv = raster.origin + np.stack([cols, rows], axis=1) * PIXEL_M
     across = np.array([-direction[1], direction[0]])
     a, b = uv @ direction, uv @ across
@@ -121,6 +123,8 @@ def _lattice(raster: PlaneRaster, direction: np.ndarray, length: float, width: f
         m = COVER_MARGIN_M
         (la, pa, ma), (lb, pb, mb) = (((length, pitch_along, 0.0), (width, pitch_across, m)) if along_roll
                                       else ((width, pitch_across, m), (length, pitch_along, 0.0)))
+        # a pixel in from the extent: a border not along the pixel grid is a pixel nearer in some rows
+        ma, mb = ma - PIXEL_M if ma == 0.0 else ma, mb - PIXEL_M if mb == 0.0 else mb
         for x in _flush(a.min() - ma, a.max() + ma, la, pa):
             for y in _flush(b.min() - mb, b.max() + mb, lb, pb):
                 out.append(Tile(x * direction + y * across, roll))
@@ -180,7 +184,7 @@ def _rows_direction(raster: PlaneRaster) -> np.ndarray:
     return np.array([math.cos(theta), math.sin(theta)])
 
 
-def cover(raster: PlaneRaster, length: float, width: float, overlap: float) -> tuple[list[Tile], float]:
+def cover(raster: PlaneRaster, length: float, width: float, overlap: float, border_reach: float | None = None) -> tuple[list[Tile], float]:
     """Tiles (length along the roll × width) covering the area, and the share of it they cover.
 
     Three rounds, each greedy over its own candidates: tiles along the borders with other features
@@ -188,7 +192,7 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float) -> t
     a quarter is new), then a fine set in both directions for the gaps left. The first two give
     the regular layout a laminator would use; the last closes what a curved border leaves.
     """
-    rows, cols = np.nonzero(raster.inside)
+    rows, cols = np.nonzero(raster.well_inside)  # the area's last pixel row lies within a sample's reach of its neighbour
     index = -np.ones(raster.inside.shape, dtype=np.int64)
     index[rows, cols] = np.arange(rows.size)
     credited_l, credited_w = length, width - 2 * COVER_MARGIN_M  # the face rolls to the line's ends
@@ -208,7 +212,7 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float) -> t
         covers: list[np.ndarray] = []
         for tile in candidates:
             line = _footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
-            if not np.all(raster.lookup(raster.inside, line, False)):
+            if not np.all(raster.lookup(raster.well_inside, line, False)):  # the roll line's rays must all hit the area
                 continue
             foot = _footprint(tile.centre_uv, tile.roll_uv, length, width, PIXEL_M)
             if raster.lookup(raster.to_blocked, foot, -1.0).min() < -BLOCKED_TOLERANCE_M:
@@ -231,10 +235,48 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float) -> t
             covered[covers[k]] = True
             gains[k] = 0
     gy, gx = np.gradient(raster.to_blocked)
-    for tile in chosen:
+    border_reach = length if border_reach is None else border_reach
+    for tile in chosen:  # the direction along the nearest border, for tiles within the tool's reach of one
         (row, col), = raster.pixel(tile.centre_uv[None])
-        if 0 <= row < gy.shape[0] and 0 <= col < gy.shape[1] and raster.to_blocked[row, col] < length:
+        if 0 <= row < gy.shape[0] and 0 <= col < gy.shape[1] and raster.to_blocked[row, col] < border_reach:
             g = np.array([gx[row, col], gy[row, col]])
             if np.linalg.norm(g) > 1e-9:
                 tile.border_uv = np.array([-g[1], g[0]]) / np.linalg.norm(g)
     return chosen, float(covered.mean()) if covered.size else 0.0
+
+
+def feasible(raster: PlaneRaster, tile: Tile, length: float, width: float) -> bool:
+    """The roll line on the area and the footprint off every other feature (as in :func:`cover`)."""
+    line = _footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
+    if not np.all(raster.lookup(raster.well_inside, line, False)):
+        return False
+    foot = _footprint(tile.centre_uv, tile.roll_uv, length, width, PIXEL_M)
+    return bool(raster.lookup(raster.to_blocked, foot, -1.0).min() >= -BLOCKED_TOLERANCE_M)
+
+
+def patches(raster: PlaneRaster, missed_uv: np.ndarray, directions: list[np.ndarray], length: float,
+            width: float, reach: float = 0.008) -> list[Tile]:
+    """Tiles for what the pressed tiles missed (the contact model's verdict, not the raster's: a
+    corner, a sliver between a ring and a row): for each missed point not within ``reach`` of an
+    earlier patch's middle, the first feasible tile with the point just inside one end of its roll
+    line, on its middle or near a side, rolling along one of ``directions`` either way."""
+    out: list[Tile] = []
+    inset = 0.002
+    for p in missed_uv:
+        if any(np.linalg.norm(_footprint(t.centre_uv, t.roll_uv, length, 0.0, PIXEL_M) - p, axis=1).min() < reach for t in out):
+            continue
+        for d in [s * d for d in directions for s in (1.0, -1.0)]:
+            n = np.array([-d[1], d[0]])
+            found = None
+            for along in (length / 2 - inset, 0.0):
+                for side in (0.0, width / 2 - 3 * inset, -(width / 2 - 3 * inset)):
+                    tile = Tile(p - d * along + n * side, d)
+                    if feasible(raster, tile, length, width):
+                        found = tile
+                        break
+                if found is not None:
+                    break
+            if found is not None:
+                out.append(found)
+                break
+    return out

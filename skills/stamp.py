@@ -19,6 +19,8 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
+from drapecell.core.contact import face_contact
+from drapecell.core.coverage import coverage
 from drapecell.core.errors import PlanningError
 from drapecell.core.geometry.features import AreaFeature
 from drapecell.core.hookspecs import hookimpl
@@ -33,6 +35,7 @@ ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps 
 STEP_M = 0.002
 RAY_HEIGHT_M = 0.08
 APPROACH_M = 0.03
+MAX_TOUCH_UPS = 40  # tiles added for what the laid tiles miss (a corner, a sliver): more means the layout is wrong
 
 
 class StampParams(Params):
@@ -133,14 +136,35 @@ def tile_lines(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
         axes = np.asarray(area.axes, dtype=float)
         mesh = ws.ctx.mould.mesh
         raster = _stamp_tiles.plane_raster(mesh.vertices, mesh.faces, np.asarray(area.faces), area.centroid, axes,
-                                           area.normal, reach=spec.width_m)
-        chosen, _ = _stamp_tiles.cover(raster, 2 * half_roll, spec.width_m, overlap)
+                                           area.normal, reach=0.25)
+        # the tool's widest point from the face's axis: nearer a border than that, the tile may have to run along it
+        reach = float(np.linalg.norm(face.whole.points[:, :2], axis=1).max()) + spec.width_m
+        chosen, _ = _stamp_tiles.cover(raster, 2 * half_roll, spec.width_m, overlap, border_reach=reach)
         lines = [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes, None if t.border_uv is None else t.border_uv @ axes)
                  for t in chosen]
     else:
         roll, across, centres, _ = tiles(ws, face, area, overlap)
-        lines = [(roll, area.centroid + a * roll + b * across, None) for a, b in centres]
-    return _centre_outwards(lines, area, 2 * half_roll), half_roll
+        lines, raster = [(roll, area.centroid + a * roll + b * across, None) for a, b in centres], None
+    return _centre_outwards(lines, area, 2 * half_roll), half_roll, raster
+
+
+def touch_up_lines(ws: Workspace, face: Face, area: AreaFeature, raster, strokes: list[Stroke], half_roll: float) -> list:
+    """Tiles for the samples of a flat area the planned tiles do not press (by the contact model),
+    rolling along the rows' directions or the nearest border."""
+    if raster is None or not strokes:
+        return []
+    touched = np.vstack([face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould,
+                                      s.face.stiffness).touched_points() for s in strokes])
+    samples = ws.samples(area)
+    missed = samples.points[~coverage(samples, touched).covered]
+    if not len(missed):
+        return []
+    axes = np.asarray(area.axes, dtype=float)
+    direction = _stamp_tiles._rows_direction(raster)
+    directions = [direction, np.array([-direction[1], direction[0]])]
+    found = _stamp_tiles.patches(raster, (missed - area.centroid) @ axes.T, directions, 2 * half_roll, face.spec.width_m)
+    found = found[:MAX_TOUCH_UPS]
+    return [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes, None) for t in found]
 
 
 def _centre_outwards(lines: list, area: AreaFeature, ring: float) -> list:
@@ -161,7 +185,21 @@ def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now:
                  skill: str = "stamp") -> list[Stroke]:
     if not isinstance(feature, AreaFeature) or feature.family != "flat_or_single_curved":
         raise PlanningError(f"{skill}: {feature.id} is not a flat or single-curved area; the stamp rolls off only on those")
-    lines, half_roll = tile_lines(ws, face, feature, params.overlap)
+    lines, half_roll, raster = tile_lines(ws, face, feature, params.overlap)
+    strokes = _press(ws, face, feature, params, lines, half_roll, q_now, skill)
+    patch = touch_up_lines(ws, face, feature, raster, strokes, half_roll)
+    if patch:
+        strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], skill + " (touch-up)",
+                          required=False)
+    if not strokes:
+        raise PlanningError(f"{skill}: no tile's roll line lies on {feature.id}")
+    return strokes
+
+
+def _press(ws: Workspace, face: Face, feature, params: StampParams, lines: list, half_roll: float, q_now: np.ndarray,
+           skill: str, required: bool = True) -> list[Stroke]:
+    """Each tile's stroke, rolled whichever way round plans; a tile none of whose ways plans fails
+    the area, or (a touch-up, ``required`` False) is left out and coverage reports the spot."""
     strokes: list[Stroke] = []
     q = q_now
     for k, (roll, centre3, border) in enumerate(lines):
@@ -187,13 +225,11 @@ def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now:
             except PlanningError as exc:
                 errors.append(str(exc))
         else:
-            if not errors:
-                continue  # every roll would leave the area (a hole or its border): coverage reports what is missed
+            if not errors or not required:
+                continue  # every roll would leave the area, or a touch-up cannot be pressed: coverage reports the spot
             raise PlanningError("; ".join(errors))
         strokes.append(stroke)
         q = stroke.trajectory.q[-1]
-    if not strokes:
-        raise PlanningError(f"{skill}: no tile's roll line lies on {feature.id}")
     return strokes
 
 

@@ -139,3 +139,24 @@ def test_a_faster_than_real_time_sim_runs_the_same_motion(tmp_path):
     assert moving.sum() < planned_s / 0.008 / 5 * 1.5
     assert np.allclose(executed["q"][-1], np.radians([0, -90, 90, -90, -90, 0]), atol=2e-3)
     assert planned["q0"].shape[0] > 100
+
+
+def test_sigterm_while_planning_ends_the_run_at_once(tmp_path):
+    """The dome's plan takes minutes; a stop then must not wait for it (nothing moves yet)."""
+    import time
+
+    recipe = ROOT / "examples" / "recipes" / "dome_auto_drape.yaml"
+    process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir",
+                                str(tmp_path / "runs")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines = _wait_for_line(process, "planning 1 step(s)")
+    run_dir = _run_dir(lines)
+    process.send_signal(signal.SIGTERM)
+    sent = time.monotonic()
+    output, _ = process.communicate(timeout=60)
+    assert time.monotonic() - sent < 30, "planning went on after SIGTERM"
+    assert process.returncode == 1, "".join(lines) + output
+    log = events(run_dir)
+    assert log[-1]["event"] == "run_finished" and log[-1]["status"] == "aborted"
+    assert "planning terminated (SIGTERM)" in log[-1]["reason"]
+    assert "Traceback" not in output
