@@ -1,8 +1,8 @@
 # auto_drape on the omega stringer with the combined tool (squeegee, roller and stamp faces on one
 # holder, turned ±60° apart): every feature the rules give a contact tool is draped without a tool
 # change — the flanges with the stamp's roll-off, the walls and top strip with the squeegee, the
-# outside edges with the squeegee, the inside fillets with the roller. Planning takes about 4 minutes
-# on 2 cores (219 strokes, each checked for the whole tool against the mould); the sim arm runs 20×.
+# outside edges with the squeegee, the inside fillets with the roller. Planning takes about 2 minutes
+# on 2 cores (238 strokes, each checked for the whole tool against the mould); the sim arm runs 20×.
 # Preview:  .venv/bin/drapecell plan examples/recipes/omega_stringer_combined.yaml
 # Run:      .venv/bin/drapecell run examples/recipes/omega_stringer_combined.yaml
 version: 1
