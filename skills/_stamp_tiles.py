@@ -174,7 +174,7 @@ def _fine_along_borders(raster: PlaneRaster, width: float, step: float) -> list[
     return out
 
 
-def _rows_direction(raster: PlaneRaster) -> np.ndarray:
+def rows_direction(raster: PlaneRaster) -> np.ndarray:
     """The long side of the area's smallest bounding rectangle: rows run along it (a plate's edges)."""
     import cv2
 
@@ -197,7 +197,7 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
     index[rows, cols] = np.arange(rows.size)
     credited_l, credited_w = length, width - 2 * COVER_MARGIN_M  # the face rolls to the line's ends
     pitch_l, pitch_w = length * (1.0 - overlap), width * (1.0 - overlap)
-    direction = _rows_direction(raster)
+    direction = rows_direction(raster)
     across = np.array([-direction[1], direction[0]])
     rounds = [
         (_along_borders(raster, width, pitch_l), 0.3),
@@ -208,19 +208,15 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
     covered = np.zeros(rows.size, dtype=bool)
     chosen: list[Tile] = []
     for candidates, least_share in rounds:
-        feasible: list[Tile] = []
+        kept: list[Tile] = []
         covers: list[np.ndarray] = []
         for tile in candidates:
-            line = _footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
-            if not np.all(raster.lookup(raster.well_inside, line, False)):  # the roll line's rays must all hit the area
-                continue
-            foot = _footprint(tile.centre_uv, tile.roll_uv, length, width, PIXEL_M)
-            if raster.lookup(raster.to_blocked, foot, -1.0).min() < -BLOCKED_TOLERANCE_M:
+            if not feasible(raster, tile, length, width):
                 continue
             credited = raster.lookup(index, _footprint(tile.centre_uv, tile.roll_uv, credited_l, credited_w, PIXEL_M / 2), -1)
             credited = np.unique(credited[credited >= 0])
             if credited.size:
-                feasible.append(tile)
+                kept.append(tile)
                 covers.append(credited)
         gains = np.array([np.count_nonzero(~covered[c]) for c in covers], dtype=np.int64)
         full = max((c.size for c in covers), default=0)
@@ -231,7 +227,7 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
             if fresh < gains[k]:
                 gains[k] = fresh
                 continue
-            chosen.append(feasible[k])
+            chosen.append(kept[k])
             covered[covers[k]] = True
             gains[k] = 0
     gy, gx = np.gradient(raster.to_blocked)
@@ -246,7 +242,7 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
 
 
 def feasible(raster: PlaneRaster, tile: Tile, length: float, width: float) -> bool:
-    """The roll line on the area and the footprint off every other feature (as in :func:`cover`)."""
+    """The roll line on the area (one pixel in: its rays must all hit it) and the footprint off every other feature."""
     line = _footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
     if not np.all(raster.lookup(raster.well_inside, line, False)):
         return False

@@ -160,7 +160,7 @@ def touch_up_lines(ws: Workspace, face: Face, area: AreaFeature, raster, strokes
     if not len(missed):
         return []
     axes = np.asarray(area.axes, dtype=float)
-    direction = _stamp_tiles._rows_direction(raster)
+    direction = _stamp_tiles.rows_direction(raster)
     directions = [direction, np.array([-direction[1], direction[0]])]
     found = _stamp_tiles.patches(raster, (missed - area.centroid) @ axes.T, directions, 2 * half_roll, face.spec.width_m)
     found = found[:MAX_TOUCH_UPS]
