@@ -3,7 +3,7 @@
 The local solvers (placo, Newton) converge to the solution nearest their seed; a pose whose
 wanted solution is far from every seed (the wrist turned half round, the elbow on the other side)
 comes back as "out of reach" although the arm reaches it easily. The UR's geometry (three parallel
-axes, a spherical-free wrist with offsets d4, d5, d6) has a closed-form solution (Hawkins 2013,
+axes, a wrist offset by d4, d5, d6) has a closed-form solution (Hawkins 2013,
 "Analytic inverse kinematics for the Universal Robots UR-5/UR-10 arms"): two shoulder, two wrist
 and two elbow cases. The solutions here are seeds; the callers refine on the URDF model, so any
 small difference between the URDF and the textbook parameters costs nothing.
@@ -78,28 +78,23 @@ def _geometry_for(urdf: str, name: str) -> UrGeometry:
     chord = float(np.linalg.norm(tool[:3, 3] - turn[:3, 3]))
     d6 = chord / (2.0 * math.sin(0.25)) if chord > 1e-9 else 0.0
     g0 = UrGeometry(d1, a2, a3, d4, d5, d6, np.eye(4), np.eye(4))
-    # the fixed frames: T_base_flange(q) = A · dh_fk(q + offset) · B for every q; measured at two poses
+    # the fixed frames: T_base_flange(q) = A · dh_fk(q) · B for every q (A a turn about the base's z);
+    # B measured at one pose, the match checked at two others
     q_a = np.array([0.3, -1.1, 1.2, -0.7, 0.9, 0.4])
     best = None
-    for offset in _offset_candidates():
-        for A in _base_candidates():
-            B = np.linalg.inv(dh_fk(g0, q_a + offset)) @ np.linalg.inv(A) @ robot.fk(q_a)
-            error = 0.0
-            for q in (np.array([-0.8, -2.0, 0.7, 1.3, -0.6, 2.0]), np.array([1.9, -0.4, -1.5, 0.2, 2.2, -1.0])):
-                error = max(error, float(np.abs(A @ dh_fk(g0, q + offset) @ B - robot.fk(q)).max()))
-            if best is None or error < best[0]:
-                best = (error, A, B, offset)
-    error, A, B, offset = best
-    if error > 1e-6 or np.any(offset != 0.0):
+    for A in _base_turns():
+        B = np.linalg.inv(dh_fk(g0, q_a)) @ np.linalg.inv(A) @ robot.fk(q_a)
+        error = max(float(np.abs(A @ dh_fk(g0, q) @ B - robot.fk(q)).max())
+                    for q in (np.array([-0.8, -2.0, 0.7, 1.3, -0.6, 2.0]), np.array([1.9, -0.4, -1.5, 0.2, 2.2, -1.0])))
+        if best is None or error < best[0]:
+            best = (error, A, B)
+    error, A, B = best
+    if error > 1e-6:
         raise ValueError(f"{name}: the URDF does not match the UR DH chain (error {error:.2e})")
     return UrGeometry(d1, a2, a3, d4, d5, d6, A, B)
 
 
-def _offset_candidates():
-    yield np.zeros(6)
-
-
-def _base_candidates():
+def _base_turns():
     for angle in (0.0, math.pi, math.pi / 2, -math.pi / 2):
         c, s = math.cos(angle), math.sin(angle)
         yield np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
