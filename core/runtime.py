@@ -267,10 +267,12 @@ class Runtime:
             statuses[i].to(Status.PLANNING)
             record.event("step_planning", index=i, skill=skill)
 
-        self.say(f"planning {len(steps)} step(s) …")
-        record.event("planning_priority", detail=defer_this_thread())
+        self.control.planning = True  # before anyone is told planning began: a stop from then on ends it
         try:
-            self.control.planning = True
+            self.say(f"planning {len(steps)} step(s) …")
+            record.event("planning_priority", detail=defer_this_thread())
+            if self.control.abort_reason:
+                raise Interrupted(f"planning {self.control.abort_reason}")
             plans = plan_steps(recipe, q_starts, host, planning)
         except (PlanningError, Interrupted) as exc:
             interrupted = isinstance(exc, Interrupted)

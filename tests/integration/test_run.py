@@ -153,7 +153,12 @@ def test_sigterm_while_planning_ends_the_run_at_once(tmp_path):
     run_dir = _run_dir(lines)
     process.send_signal(signal.SIGTERM)
     sent = time.monotonic()
-    output, _ = process.communicate(timeout=60)
+    try:
+        output, _ = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.communicate()
+        raise AssertionError("planning went on after SIGTERM")
     assert time.monotonic() - sent < 30, "planning went on after SIGTERM"
     assert process.returncode == 1, "".join(lines) + output
     log = events(run_dir)
