@@ -361,6 +361,13 @@ class ContactPlan(Plan):
     assignments: dict[str, str] = field(default_factory=dict)  # feature id → face name
 
 
+def planned_touch(ws: Workspace, strokes: list[Stroke]) -> np.ndarray:
+    """Every mould point the strokes' planned contact presses within the pressing tolerance (N × 3)."""
+    touched = [face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points()
+               for s in strokes]
+    return np.vstack(touched) if touched else np.zeros((0, 3))
+
+
 def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[str, FeatureSamples],
               summary: str, metrics: dict | None = None) -> ContactPlan:
     """The plan of ``strokes``, with the planned coverage of every target in its metrics.
@@ -370,9 +377,7 @@ def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[st
     can reach into the fillet's foot, where no stamp can press without pressing into the fillet).
     """
     tool = strokes[0].face.tool if strokes else None
-    touched = [face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points()
-               for s in strokes]
-    everywhere = np.vstack(touched) if touched else np.zeros((0, 3))
+    everywhere = planned_touch(ws, strokes)
     planned = {fid: coverage(samples, everywhere).fraction for fid, samples in targets.items()}
     forces = [float(s.planned_force_n.max()) for s in strokes if s.planned_force_n.size]
     plan_metrics = {

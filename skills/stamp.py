@@ -19,7 +19,6 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.contact import face_contact
 from drapecell.core.coverage import coverage
 from drapecell.core.errors import PlanningError
 from drapecell.core.geometry.features import AreaFeature
@@ -28,7 +27,7 @@ from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolP
 from drapecell.core.skill import Params, PlanContext
 
 from . import _stamp_tiles
-from ._contact import Face, Stroke, Workspace, analytic_solutions, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
+from ._contact import Face, Stroke, Workspace, analytic_solutions, planned_touch, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
 from .squeegee import stations
 
 ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps the contact off the face's rim)
@@ -153,10 +152,8 @@ def touch_up_lines(ws: Workspace, face: Face, area: AreaFeature, raster, strokes
     rolling along the rows' directions or the nearest border."""
     if raster is None or not strokes:
         return []
-    touched = np.vstack([face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould,
-                                      s.face.stiffness).touched_points() for s in strokes])
     samples = ws.samples(area)
-    missed = samples.points[~coverage(samples, touched).covered]
+    missed = samples.points[~coverage(samples, planned_touch(ws, strokes)).covered]
     if not len(missed):
         return []
     axes = np.asarray(area.axes, dtype=float)
