@@ -229,9 +229,12 @@ def router(zenoh: Annotated[Path, typer.Option("--zenoh", help="the router's zen
     """Run a zenoh router for a cell (authentication and access control come from its config)."""
     from .bus import Bus, BusSettings
 
+    # every heartbeat between the monitor and the drivers passes through the router: it is scheduled
+    # as they are (a router at normal priority on a loaded machine forwarded one late and the arm stopped)
+    scheduling = claim_realtime()
     with Bus.open(BusSettings(config_file=zenoh)) as bus:
-        err.print(f"zenoh router {bus.id} from {zenoh}, listening on {', '.join(bus.listen_endpoints()) or 'nothing'}",
-                  markup=False)
+        err.print(f"zenoh router {bus.id} from {zenoh}, listening on {', '.join(bus.listen_endpoints()) or 'nothing'}, "
+                  f"{scheduling}", markup=False)
         _serve_until_signalled(lambda stop: stop.wait())
 
 

@@ -393,7 +393,17 @@ def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[st
                        tool=tool.name if tool is not None else None, validation=[s.validation for s in strokes],
                        tcps=[s.tcp_from_flange for s in strokes],
                        strokes=strokes, workspace=ws, targets=targets,
-                       assignments={s.feature_id: s.face.spec.name for s in strokes})
+                       assignments=face_names(strokes))
+
+
+def face_names(strokes: list[Stroke]) -> dict[str, str]:
+    """Feature id → the faces that pressed it, in the order they first did ("combined.stamp + combined.roller")."""
+    names: dict[str, list[str]] = {}
+    for s in strokes:
+        used = names.setdefault(s.feature_id, [])
+        if s.face.spec.name not in used:
+            used.append(s.face.spec.name)
+    return {fid: " + ".join(used) for fid, used in names.items()}
 
 
 def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:

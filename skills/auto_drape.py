@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
+from drapecell.core.coverage import coverage
 from drapecell.core.errors import PlanningError
 from drapecell.core.geometry.features import AreaFeature
 from drapecell.core.hookspecs import hookimpl
@@ -31,7 +32,7 @@ from drapecell.core.skill import Params, PlanContext, StepResult
 from drapecell.core.tools import CombinedToolSpec
 
 from . import roller, squeegee, stamp
-from ._contact import ContactPlan, Face, Stroke, Workspace, execute_contact, make_face, make_plan
+from ._contact import ContactPlan, Face, Stroke, Workspace, execute_contact, make_face, make_plan, planned_touch
 
 CONTACT_KINDS = ("squeegee", "roller", "stamp")
 
@@ -96,8 +97,9 @@ def assign(decisions: list[Decision], tool, features: dict) -> tuple[list[Job], 
     return jobs, other, person
 
 
-def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np.ndarray) -> list[Stroke]:
-    """The feature's strokes, planned by its own skill's planner."""
+def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np.ndarray,
+             skipped: list[str] | None = None) -> list[Stroke]:
+    """The feature's strokes, planned by its own skill's planner (``skipped``: see stamp.plan_feature)."""
     skill = f"auto_drape ({job.face_kind})"
     if job.face_kind == "squeegee":
         p = squeegee.SqueegeeParams(feature=job.feature.id, force_n=params.squeegee_force_n)
@@ -106,7 +108,26 @@ def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np
         p = roller.RollerParams(feature=job.feature.id, force_n=params.roller_force_n)
         return roller.plan_feature(ws, face, job.feature, p, q, skill)
     p = stamp.StampParams(feature=job.feature.id, force_n=params.stamp_force_n)
-    return stamp.plan_feature(ws, face, job.feature, p, q, skill)
+    return stamp.plan_feature(ws, face, job.feature, p, q, skill, skipped=skipped)
+
+
+def finishes_with_roller(tool, job: Job) -> bool:
+    """Whether what the stamp cannot press of this area goes to the same tool's roller face: a
+    combined tool on a flat area (a tray's floor, where the tool's other faces stand out 0.14 m
+    along the roll and hit the walls for all but the floor's middle)."""
+    return (job.face_kind == "stamp" and isinstance(tool, CombinedToolSpec) and tool.face("roller") is not None
+            and isinstance(job.feature, AreaFeature) and job.feature.kind == "flat")
+
+
+def roller_finish(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, done: list[Stroke],
+                  q: np.ndarray) -> list[Stroke]:
+    """Roller passes over the samples of the job's area that ``done`` does not press."""
+    samples = ws.samples(job.feature)
+    missed = samples.points[~coverage(samples, planned_touch(ws, done)).covered] if done else samples.points
+    if not len(missed):
+        return []
+    p = roller.RollerParams(feature=job.feature.id, force_n=params.roller_force_n)
+    return roller.plan_area_passes(ws, face, job.feature, missed, p, q, "auto_drape (roller finish)")
 
 
 def mounted_tool(ctx: PlanContext):
@@ -163,19 +184,32 @@ class AutoDrapeSkill:
         strokes: list[Stroke] = []
         order = []
         q = ctx.q_start
+        def face_of(kind: str) -> Face:
+            if kind not in faces:
+                spec = tool.face(kind) if isinstance(tool, CombinedToolSpec) else tool
+                faces[kind] = make_face(ctx, tool, spec, stamp.roll_axis(spec) if kind == "stamp" else None)
+            return faces[kind]
+
         for job in jobs:
-            if job.face_kind not in faces:
-                spec = tool.face(job.face_kind) if isinstance(tool, CombinedToolSpec) else tool
-                faces[job.face_kind] = make_face(ctx, tool, spec, stamp.roll_axis(spec) if job.face_kind == "stamp" else None)
+            skipped = [] if finishes_with_roller(tool, job) else None
             try:
-                planned = plan_job(ws, faces[job.face_kind], job, params, q)
+                planned = plan_job(ws, face_of(job.face_kind), job, params, q, skipped)
             except PlanningError as exc:
                 person.append({"feature": job.feature.id, "reason": f"the robot could not plan it with {job.face_name}: {exc}"})
                 continue
+            entry = {"feature": job.feature.id, "face": job.face_name, "strokes": len(planned), "reason": job.decision.reason}
+            if skipped:
+                finish = roller_finish(ws, face_of("roller"), job, params, planned, planned[-1].trajectory.q[-1] if planned else q)
+                entry.update(face=f"{job.face_name} + {tool.face('roller').name}", strokes=len(planned) + len(finish),
+                             tiles_left_to_roller=len(skipped), roller_passes=len(finish), first_tile_left=skipped[0])
+                planned = planned + finish
+            if not planned:
+                person.append({"feature": job.feature.id, "reason": f"the robot could not plan any of it with {job.face_name}: "
+                               f"{skipped[0] if skipped else 'no strokes'}"})
+                continue
             strokes += planned
             q = planned[-1].trajectory.q[-1]
-            order.append({"feature": job.feature.id, "face": job.face_name, "strokes": len(planned),
-                          "reason": job.decision.reason})
+            order.append(entry)
         if not strokes and not (other or person):
             raise PlanningError("auto_drape: the mould has no features")
         targets = {o["feature"]: ws.samples(features[o["feature"]]) for o in order}

@@ -19,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
+from scipy.spatial import cKDTree
 
 from drapecell.core.errors import PlanningError
 from drapecell.core.geometry.features import EdgeFeature
@@ -45,6 +46,8 @@ TILTS_RAD = tuple(math.radians(d) for d in (0, 20, -20, 40, -40, 55, -55))
 # the roller is symmetric end to end: held half-turned about the normal it presses the same line,
 # while a combined tool's other faces swing to the edge's other side and the wrist to another branch
 YAWS_RAD = (math.pi / 2, -math.pi / 2)
+AREA_PASS_INSET_M = 0.001  # a pass along an area's border runs this much nearer it than half the roller's width
+AREA_PASS_RUN_ON_M = 0.012  # and on past the last missed point it presses, each way
 SHORTEST_SEGMENT_M = 0.06  # a segment no pose can run whole is split, down to this (a re-grip per piece)
 
 
@@ -315,7 +318,7 @@ def plan_feature(ws: Workspace, face: Face, feature, params: RollerParams, q_now
 
 
 def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: FilletFrames, angle: float,
-              q: np.ndarray, label: str, holdings: list[tuple[float, float]]) -> list[Stroke]:
+              q: np.ndarray, label: str, holdings: list[tuple[float, float]], yaws: tuple[float, ...] = YAWS_RAD) -> list[Stroke]:
     """One pass along a segment (its fillet frames) at ``angle`` across the fillet: the first holding
     of the roller (tilt about its axis, either way round) that plans, or — when none runs the whole
     segment, as on a closed fillet where the wrist meets a singularity somewhere round the loop —
@@ -324,7 +327,7 @@ def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: 
     n_k = _rotate(frames.middle, frames.tangent, np.full(len(frames.axis), angle))
     points = frames.axis - frames.radius_m * n_k
     errors = []
-    tried = holdings[-1:] + [(t, y) for t in TILTS_RAD for y in YAWS_RAD if (t, y) not in holdings[-1:]]
+    tried = [h for h in holdings[-1:] if h[1] in yaws] + [(t, y) for t in TILTS_RAD for y in yaws if (t, y) not in holdings[-1:]]
     for tilt, yaw in tried:
         try:
             flat = about_axis(surface_path(points, n_k, yaw_rad=yaw, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
@@ -337,13 +340,104 @@ def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: 
             holdings.append((tilt, yaw))
             return [stroke]
         except PlanningError as exc:
-            turned = "" if yaw == YAWS_RAD[0] else " turned"
+            turned = "" if yaw == yaws[0] else " turned"
             errors.append(f"tilt {math.degrees(tilt):+.0f}°{turned}: {exc}")
     if len(frames.axis) * LINE_STEP_M / 2 < SHORTEST_SEGMENT_M:
         raise PlanningError("; ".join(errors))
     first, second = frames.halves()
-    strokes = plan_pass(ws, face, feature, params, first, angle, q, label + "a", holdings)
-    return strokes + plan_pass(ws, face, feature, params, second, angle, strokes[-1].trajectory.q[-1], label + "b", holdings)
+    strokes = plan_pass(ws, face, feature, params, first, angle, q, label + "a", holdings, yaws)
+    return strokes + plan_pass(ws, face, feature, params, second, angle, strokes[-1].trajectory.q[-1], label + "b", holdings, yaws)
+
+
+def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: float) -> list[np.ndarray]:
+    """Lines on a flat area along its borders with other features that roll over ``missed`` points
+    (what the stamp could not press: a tray's floor corners, where the tool's other faces would hit
+    the wall): contours at the pass pitch from the border, the first half a roller's width off it,
+    kept where they pass missed points and run on a little past them. Plane points, pass order."""
+    import cv2
+
+    from ._stamp_tiles import PIXEL_M, plane_raster
+
+    axes = np.asarray(area.axes, dtype=float)
+    mesh = ws.ctx.mould.mesh
+    raster = plane_raster(mesh.vertices, mesh.faces, np.asarray(area.faces), area.centroid, axes, area.normal, reach=0.05)
+    uv = (missed - area.centroid) @ axes.T
+    distance = raster.lookup(raster.to_blocked, uv, np.inf)
+    uv, distance = uv[np.isfinite(distance)], distance[np.isfinite(distance)]
+    pitch = width * (1.0 - overlap)
+    first = width / 2 - AREA_PASS_INSET_M
+    level = np.maximum(np.rint((distance - first) / pitch), 0).astype(int)
+    lines = []
+    for k in sorted(set(level.tolist())):
+        d = first + k * pitch
+        near = (raster.to_blocked < d).astype(np.uint8)
+        contours, _ = cv2.findContours(near, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        targets = uv[level == k]
+        for contour in contours:
+            px = contour[:, 0, :].astype(float)
+            c_uv = raster.origin + px * PIXEL_M
+            if len(px) < 8 or not raster.lookup(raster.inside, c_uv, False).any():
+                continue
+            hit = np.isfinite(cKDTree(targets).query(c_uv, distance_upper_bound=width / 2)[0])
+            if not hit.any():
+                continue
+            run_on = int(math.ceil(AREA_PASS_RUN_ON_M / PIXEL_M))
+            keep = np.convolve(np.r_[hit[-run_on:], hit, hit[:run_on]].astype(int), np.ones(2 * run_on + 1), "valid") > 0
+            keep &= raster.lookup(raster.inside, c_uv, False)
+            if keep.all():
+                lines.append(np.vstack([c_uv, c_uv[:1]]))
+                continue
+            start = int(np.argmin(keep))  # a point not kept: runs start after it
+            order = np.roll(np.arange(len(px)), -start)
+            run: list[int] = []
+            for i in list(order) + [order[0]]:
+                if keep[i]:
+                    run.append(i)
+                elif run:
+                    lines.append(c_uv[run])
+                    run = []
+    out = []
+    for line in lines:
+        line = line[np.r_[True, np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-9]]
+        if len(line) < 4:
+            continue
+        out.append(area.centroid + line @ axes)
+    return out
+
+
+def plan_area_passes(ws: Workspace, face: Face, area, missed: np.ndarray, params: RollerParams, q_now: np.ndarray,
+                     skill: str = "roller", failed: list[str] | None = None) -> list[Stroke]:
+    """Passes rolling the roller over what another face missed on a flat area, its axis across the
+    pass (it rolls, pressing a band its width wide). Passes no holding can run are left out (named
+    in ``failed``): the coverage reports what stays unpressed."""
+    r, width = face.spec.radius_m, face.spec.width_m
+    lines = area_lines(ws, area, missed, width, params.overlap)
+    strokes: list[Stroke] = []
+    holdings: list[tuple[float, float]] = []
+    q = q_now
+    normal = np.asarray(area.normal, dtype=float)
+    pieces = []
+    for line in lines:
+        pts, closed = resample(line)
+        if len(pts) < 4:
+            continue
+        pts = _smooth(pts, closed, 3)  # the raster's contour steps a pixel at a time
+        pieces += [pts[run] for run in segments(len(pts), closed)]
+    for k, pts in enumerate(pieces):
+        tangent = np.gradient(pts, axis=0)
+        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+        n = np.repeat(normal[None], len(pts), axis=0)
+        frames = FilletFrames(pts + r * n, tangent, n, r, 0.0)
+        try:
+            planned = plan_pass(ws, face, area, params, frames, 0.0, q, f"{skill}: {area.id} pass {k + 1}/{len(pieces)}",
+                                holdings, yaws=(0.0, math.pi))
+        except PlanningError as exc:
+            if failed is not None:
+                failed.append(str(exc))
+            continue
+        strokes += planned
+        q = planned[-1].trajectory.q[-1]
+    return strokes
 
 
 class RollerSkill:

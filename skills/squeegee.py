@@ -14,6 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
+from scipy.spatial import cKDTree
 
 from drapecell.core.errors import PlanningError
 from drapecell.core.hookspecs import hookimpl
@@ -27,8 +28,10 @@ from ._contact import (Face, Stroke, Workspace, execute_contact, make_face, make
 
 PROFILE_STEP_M = 0.002  # spacing of the cross-section points a stroke follows
 NORMAL_SMOOTHING_M = 0.008  # the blade turns over a crest within about ± this (a sharp edge has no normal)
-RAY_HEIGHT_M = 0.06
-APPROACH_M = 0.025  # approach and retract along the normal (short: the strokes are many)  # cross-sections are found by casting rays from this far above the edge
+RAY_HEIGHT_M = 0.06  # cross-sections are found by casting rays from this far above the edge
+APPROACH_M = 0.025  # approach and retract along the normal (short: the strokes are many)
+RING_RUN_IN_M = 0.005  # a stroke down a ring's wall starts this far on the surface above it
+RING_RUN_OUT_M = 0.004  # and is cast this far past the wall's widest span (then cut at its last face)
 
 
 class SqueegeeParams(Params):
@@ -134,6 +137,39 @@ def strip_lines(ws: Workspace, area, width: float, overlap: float, label: str):
     return lines
 
 
+def ring_lines(ws: Workspace, area, loops: list[np.ndarray], width: float, overlap: float, label: str):
+    """Strokes down a ring-shaped strip (a tray's wall all round): from its higher border loop
+    across the strip to its other border, side by side round the ring, as a laminator works a
+    wall from its top edge down. (points, normals) per stroke, in ``stations`` order."""
+    vertices = ws.ctx.mould.mesh.vertices
+    heights = [float(np.mean(vertices[l] @ area.normal)) for l in loops[:2]]
+    top, bottom = (vertices[loops[0]], vertices[loops[1]]) if heights[0] >= heights[1] else (vertices[loops[1]], vertices[loops[0]])
+    top = np.vstack([top, top[:1]])
+    across = float(cKDTree(bottom).query(top)[0].max())  # the strip's widest span, border to border
+    faces = set(np.asarray(area.faces).tolist())
+    s_top = _arc(top)
+    lines = []
+    for s in stations(s_top[-1], width, overlap, closed=True):
+        p, t = _at(top, s_top, s)
+        points, normals, _ = cross_section(ws, p, t, RING_RUN_IN_M, across + RING_RUN_OUT_M, label)
+        ids = ws.mould.query(points)[2]
+        on = np.flatnonzero([i in faces for i in ids])
+        if len(on) < 2:
+            continue
+        lines.append((points[: on[-1] + 1], normals[: on[-1] + 1]))
+    return lines
+
+
+def is_ring(ws: Workspace, area) -> list[np.ndarray] | None:
+    """The border loops of an area when it is a ring (two or more long loops), else None."""
+    from drapecell.core.geometry.topology import boundary_loops
+
+    mesh = ws.ctx.mould.mesh
+    loops = boundary_loops(mesh.faces[np.asarray(area.faces)], len(mesh.vertices))
+    long = [l for l in loops if len(l) >= 8]
+    return long if len(long) >= 2 else None
+
+
 def plan_line(ws: Workspace, face: Face, points, normals, q_now, *, feature_id, label, force_n, speed, tilts) -> Stroke:
     """One blade stroke along ``points``: depth from the force, the first tilt whose motion is clear.
 
@@ -178,7 +214,9 @@ def plan_feature(ws: Workspace, face: Face, feature, params: SqueegeeParams, q_n
             strokes.append(stroke)
             q = stroke.trajectory.q[-1]
         return strokes
-    lines = strip_lines(ws, feature, width, params.overlap, f"{skill}: {feature.id}")
+    loops = is_ring(ws, feature)
+    lines = (ring_lines(ws, feature, loops, width, params.overlap, f"{skill}: {feature.id}") if loops
+             else strip_lines(ws, feature, width, params.overlap, f"{skill}: {feature.id}"))
     if not lines:
         raise PlanningError(f"{skill}: no stroke line lies on area {feature.id}")
     for k, (points, normals) in enumerate(lines):

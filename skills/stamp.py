@@ -179,11 +179,14 @@ def _centre_outwards(lines: list, area: AreaFeature, ring: float) -> list:
 
 
 def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now: np.ndarray,
-                 skill: str = "stamp") -> list[Stroke]:
+                 skill: str = "stamp", skipped: list[str] | None = None) -> list[Stroke]:
+    """The area's tiles and touch-ups. A tile none of whose ways plans fails the area, unless
+    ``skipped`` is given: then its label and reason go there and the tile is left out (auto_drape
+    finishes what the stamp cannot reach with another face)."""
     if not isinstance(feature, AreaFeature) or feature.family != "flat_or_single_curved":
         raise PlanningError(f"{skill}: {feature.id} is not a flat or single-curved area; the stamp rolls off only on those")
     lines, half_roll, raster = tile_lines(ws, face, feature, params.overlap)
-    strokes = _press(ws, face, feature, params, lines, half_roll, q_now, skill)
+    strokes = _press(ws, face, feature, params, lines, half_roll, q_now, skill, skipped=skipped)
     patch = touch_up_lines(ws, face, feature, raster, strokes, half_roll)
     if patch:
         strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], skill + " (touch-up)",
@@ -194,9 +197,10 @@ def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now:
 
 
 def _press(ws: Workspace, face: Face, feature, params: StampParams, lines: list, half_roll: float, q_now: np.ndarray,
-           skill: str, required: bool = True) -> list[Stroke]:
+           skill: str, required: bool = True, skipped: list[str] | None = None) -> list[Stroke]:
     """Each tile's stroke, rolled whichever way round plans; a tile none of whose ways plans fails
-    the area, or (a touch-up, ``required`` False) is left out and coverage reports the spot."""
+    the area, or (a touch-up, ``required`` False) is left out and coverage reports the spot, or
+    (``skipped`` given) is left out and named there."""
     strokes: list[Stroke] = []
     q = q_now
     for k, (roll, centre3, border) in enumerate(lines):
@@ -224,7 +228,10 @@ def _press(ws: Workspace, face: Face, feature, params: StampParams, lines: list,
         else:
             if not errors or not required:
                 continue  # every roll would leave the area, or a touch-up cannot be pressed: coverage reports the spot
-            raise PlanningError("; ".join(errors))
+            if skipped is None:
+                raise PlanningError("; ".join(errors))
+            skipped.append(f"{label}: {errors[0]}")
+            continue
         strokes.append(stroke)
         q = stroke.trajectory.q[-1]
     return strokes

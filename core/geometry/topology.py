@@ -85,3 +85,35 @@ def face_adjacency(topo: Topology, n_faces: int, keep: np.ndarray | None = None)
     a, b = topo.edge_faces[idx, 0], topo.edge_faces[idx, 1]
     data = np.ones(2 * len(idx))
     return sp.csr_matrix((data, (np.r_[a, b], np.r_[b, a])), shape=(n_faces, n_faces))
+
+
+def boundary_loops(faces: np.ndarray, n_vertices: int) -> list[np.ndarray]:
+    """The border of a patch of faces as ordered vertex loops (longest first).
+
+    A strip's shape is told by its border: one loop for a band with ends, two for a ring (a
+    tray's wall all round). Walks each closed chain of boundary edges; a chain that does not close
+    (a pinched border) is returned as walked."""
+    topo = topology(np.asarray(faces, dtype=np.int64), n_vertices)
+    border = topo.edges[topo.edge_faces[:, 1] < 0]
+    if not len(border):
+        return []
+    nxt: dict[int, list[int]] = {}
+    for a, b in border.tolist():
+        nxt.setdefault(a, []).append(b)
+        nxt.setdefault(b, []).append(a)
+    seen: set[int] = set()
+    loops = []
+    for start in nxt:
+        if start in seen:
+            continue
+        loop, prev, v = [start], -1, start
+        seen.add(start)
+        while True:
+            step = [w for w in nxt[v] if w != prev and w not in seen]
+            if not step:
+                break
+            prev, v = v, step[0]
+            seen.add(v)
+            loop.append(v)
+        loops.append(np.array(loop, dtype=np.int64))
+    return sorted(loops, key=len, reverse=True)

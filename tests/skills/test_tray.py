@@ -1,0 +1,74 @@
+"""The tray (a female mould): strokes down its wall all round, and roller passes over the floor's
+border band the combined tool's stamp cannot press (its other faces would hit the walls)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drapecell.skills._contact import Workspace
+
+TRAY_POSE = "{position: [-0.62, 0.0, -0.3], rpy_deg: [0, 0, 90]}"  # as in examples/recipes/tray_auto_drape.yaml
+
+
+@pytest.fixture(scope="module")
+def tray(tmp_path_factory):
+    from helpers import context
+
+    _, _, ctx = context(tmp_path_factory.mktemp("tray"), "tray", "combined", pose=TRAY_POSE)
+    return ctx, Workspace.of(ctx, "test")
+
+
+def test_squeegee_strokes_run_down_the_tray_wall_from_its_top_to_its_foot_all_round(tray):
+    from drapecell.skills.squeegee import is_ring, ring_lines
+
+    ctx, ws = tray
+    wall = ws.feature("area-2", "test")
+    loops = is_ring(ws, wall)
+    assert loops is not None and len(loops) == 2
+    vertices = ctx.mould.mesh.vertices
+    top, foot = sorted((vertices[l] for l in loops), key=lambda p: -p[:, 2].mean())
+    width, overlap = 0.03, 0.25
+    lines = ring_lines(ws, wall, loops, width, overlap, "test")
+    perimeter = np.linalg.norm(np.diff(np.vstack([top, top[:1]]), axis=0), axis=1).sum()
+    assert len(lines) == math.ceil(perimeter / (width * (1 - overlap)) - 1e-9)
+    starts = np.array([p[0] for p, _ in lines])
+    for (points, normals), start in zip(lines, starts):
+        d, _, _ = ws.mould.query(points)
+        assert np.abs(d).max() < 1e-4  # on the surface
+        assert np.linalg.norm(top - start, axis=1).min() < 0.0075  # 5 mm above the wall's top (its vertices 4 mm apart)
+        assert np.linalg.norm(foot - points[-1], axis=1).min() < 0.004  # down to its foot (the fillet's start)
+        assert points[-1][2] < points[0][2] - 0.045  # down the wall, not along it
+        assert np.all(np.linalg.norm(normals, axis=1) > 0.99)
+    # side by side round the top edge: no gap wider than the pitch between neighbours
+    ordered = starts[np.argsort(np.arctan2(starts[:, 1] - starts[:, 1].mean(), starts[:, 0] - starts[:, 0].mean()))]
+    gaps = np.linalg.norm(np.diff(np.vstack([ordered, ordered[:1]]), axis=0), axis=1)
+    assert gaps.max() <= width * (1 - overlap) + 0.003
+
+
+def test_floor_passes_follow_the_wall_at_the_pitch_and_reach_every_missed_point(tray):
+    from drapecell.skills._stamp_tiles import plane_raster
+    from drapecell.skills.roller import AREA_PASS_INSET_M, area_lines
+
+    ctx, ws = tray
+    floor = ws.feature("area-1", "test")
+    mesh = ctx.mould.mesh
+    axes = np.asarray(floor.axes)
+    raster = plane_raster(mesh.vertices, mesh.faces, np.asarray(floor.faces), floor.centroid, axes, floor.normal, reach=0.05)
+    points = ws.samples(floor).points
+    to_wall = raster.lookup(raster.to_blocked, (points - floor.centroid) @ axes.T, np.inf)
+    missed = points[to_wall < 0.045]  # the border band, 45 mm wide
+    width, overlap = 0.025, 0.2
+    lines = area_lines(ws, floor, missed, width, overlap)
+    assert lines
+    levels = [width / 2 - AREA_PASS_INSET_M + k * width * (1 - overlap) for k in range(3)]
+    for line in lines:
+        d = raster.lookup(raster.to_blocked, (line - floor.centroid) @ axes.T, np.nan)
+        assert np.isfinite(d).all()
+        assert min(abs(np.median(d) - level) for level in levels) < 0.003  # on one of the pass levels
+        assert np.abs((line - floor.centroid) @ floor.normal).max() < 1e-9  # in the floor's plane
+    every = np.vstack(lines)
+    reach = np.linalg.norm(missed[:, None, :] - every[None, ::3, :], axis=2).min(axis=1)
+    assert reach.max() <= width / 2  # every missed point lies under some pass's width
