@@ -381,6 +381,9 @@ class Clearance:
         return self.min_distance_m >= 0.0
 
 
+VERDICT_PAIRS = 512  # (pose, cluster) pairs checked at a time when only the verdict is asked
+
+
 def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000,
                    exact_m: float = CLEARANCE_EXACT_M) -> Clearance:
     """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base).
@@ -391,7 +394,8 @@ def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistan
     checked in order of their lower bound (centre distance less radius) until none could be
     nearer than the nearest point found or ``exact_m``: the verdict is always the exhaustive
     check's, the figure too when under ``exact_m`` (a lower bound above it), at a fraction of the
-    queries when most poses are far from the mould. ``exact_m = 0`` asks for the verdict only.
+    queries when most poses are far from the mould. ``exact_m = 0`` asks for the verdict only: the
+    check ends at the first point found inside the mould, whose depth is then not the deepest.
     """
     clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)
@@ -411,7 +415,14 @@ def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistan
     pairs = np.argwhere(must)
     done = must.copy()
     while True:
-        if len(pairs):
+        if len(pairs) and exact_m <= 0.0:
+            # the verdict only: the likeliest pairs first, and done at the first point inside
+            pairs = pairs[np.argsort(bound[pairs[:, 0], pairs[:, 1]], kind="stable")]
+            for a in range(0, len(pairs), VERDICT_PAIRS):
+                best = min(best, _exact_pairs(clusters, poses, pairs[a:a + VERDICT_PAIRS], mould, chunk), key=lambda b: b[0])
+                if best[0] < 0.0:
+                    return Clearance(float(best[0]), int(best[1]), best[2])
+        elif len(pairs):
             best = min(best, _exact_pairs(clusters, poses, pairs, mould, chunk), key=lambda b: b[0])
         open_ = ~done & (bound < min(best[0], exact_m))
         if not open_.any():

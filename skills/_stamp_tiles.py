@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 PIXEL_M = 0.002
 LATTICE_STEP_M = 0.012  # spacing of the fine candidates that close the gaps
@@ -258,8 +259,10 @@ def patches(raster: PlaneRaster, missed_uv: np.ndarray, directions: list[np.ndar
     line, on its middle or near a side, rolling along one of ``directions`` either way."""
     out: list[Tile] = []
     inset = 0.002
-    for p in missed_uv:
-        if any(np.linalg.norm(_footprint(t.centre_uv, t.roll_uv, length, 0.0, PIXEL_M) - p, axis=1).min() < reach for t in out):
+    missed_uv = np.asarray(missed_uv, dtype=float).reshape(-1, 2)
+    near_a_patch = np.zeros(len(missed_uv), dtype=bool)
+    for i, p in enumerate(missed_uv):
+        if near_a_patch[i]:
             continue
         for d in [s * d for d in directions for s in (1.0, -1.0)]:
             n = np.array([-d[1], d[0]])
@@ -274,5 +277,7 @@ def patches(raster: PlaneRaster, missed_uv: np.ndarray, directions: list[np.ndar
                     break
             if found is not None:
                 out.append(found)
+                line = _footprint(found.centre_uv, found.roll_uv, length, 0.0, PIXEL_M)
+                near_a_patch |= cKDTree(line).query(missed_uv, distance_upper_bound=reach)[0] < reach
                 break
     return out

@@ -48,6 +48,8 @@ TILTS_RAD = tuple(math.radians(d) for d in (0, 20, -20, 40, -40, 55, -55))
 YAWS_RAD = (math.pi / 2, -math.pi / 2)
 AREA_PASS_INSET_M = 0.001  # a pass along an area's border runs this much nearer it than half the roller's width
 AREA_PASS_RUN_ON_M = 0.012  # and on past the last missed point it presses, each way
+AREA_PASS_MIN_TURN_M = 0.02  # a pass turning tighter is cut there (the wrist would spin round the turn)
+AREA_PASS_EXTENSION_M = 0.08  # how far a cut pass may run on straight
 SHORTEST_SEGMENT_M = 0.06  # a segment no pose can run whole is split, down to this (a re-grip per piece)
 
 
@@ -91,7 +93,7 @@ def resample(line: np.ndarray) -> tuple[np.ndarray, bool]:
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
     n = max(int(math.ceil(s[-1] / LINE_STEP_M)), 1) + 1
     t = np.linspace(0.0, s[-1], n)
-    pts = np.stack([np.interp(t, s, line[:, k]) for k in range(3)], axis=1)
+    pts = np.stack([np.interp(t, s, line[:, k]) for k in range(line.shape[1])], axis=1)
     return (pts[:-1], True) if closed else (pts, False)
 
 
@@ -349,11 +351,14 @@ def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: 
     return strokes + plan_pass(ws, face, feature, params, second, angle, strokes[-1].trajectory.q[-1], label + "b", holdings, yaws)
 
 
-def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: float) -> list[np.ndarray]:
+def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: float) -> list[tuple[np.ndarray, bool]]:
     """Lines on a flat area along its borders with other features that roll over ``missed`` points
-    (what the stamp could not press: a tray's floor corners, where the tool's other faces would hit
-    the wall): contours at the pass pitch from the border, the first half a roller's width off it,
-    kept where they pass missed points and run on a little past them. Plane points, pass order."""
+    (what the stamp could not press: a tray's floor beside its walls, where the tool's other faces
+    would hit them): contours at the pass pitch from the border, the first half a roller's width
+    off it, kept where they pass missed points and run on a little past them. A contour turning
+    tighter than AREA_PASS_MIN_TURN_M (an inner one round a plan corner: the wrist would spin) is
+    cut there, and the pieces run on straight past the cut until they meet the first pass's band:
+    together they press the corner the turn would have. (plane points, closed) per line."""
     import cv2
 
     from ._stamp_tiles import PIXEL_M, plane_raster
@@ -367,42 +372,76 @@ def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: f
     pitch = width * (1.0 - overlap)
     first = width / 2 - AREA_PASS_INSET_M
     level = np.maximum(np.rint((distance - first) / pitch), 0).astype(int)
-    lines = []
+    runs: list[tuple[np.ndarray, bool]] = []
+    run_on = int(math.ceil(AREA_PASS_RUN_ON_M / PIXEL_M))
     for k in sorted(set(level.tolist())):
-        d = first + k * pitch
-        near = (raster.to_blocked < d).astype(np.uint8)
+        near = (raster.to_blocked < first + k * pitch).astype(np.uint8)
         contours, _ = cv2.findContours(near, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-        targets = uv[level == k]
+        targets = cKDTree(uv[level == k])
         for contour in contours:
-            px = contour[:, 0, :].astype(float)
-            c_uv = raster.origin + px * PIXEL_M
-            if len(px) < 8 or not raster.lookup(raster.inside, c_uv, False).any():
+            c_uv = raster.origin + contour[:, 0, :].astype(float) * PIXEL_M
+            if len(c_uv) < 8 or not raster.lookup(raster.inside, c_uv, False).any():
                 continue
-            hit = np.isfinite(cKDTree(targets).query(c_uv, distance_upper_bound=width / 2)[0])
+            hit = np.isfinite(targets.query(c_uv, distance_upper_bound=width / 2)[0])
             if not hit.any():
                 continue
-            run_on = int(math.ceil(AREA_PASS_RUN_ON_M / PIXEL_M))
             keep = np.convolve(np.r_[hit[-run_on:], hit, hit[:run_on]].astype(int), np.ones(2 * run_on + 1), "valid") > 0
             keep &= raster.lookup(raster.inside, c_uv, False)
-            if keep.all():
-                lines.append(np.vstack([c_uv, c_uv[:1]]))
-                continue
-            start = int(np.argmin(keep))  # a point not kept: runs start after it
-            order = np.roll(np.arange(len(px)), -start)
-            run: list[int] = []
-            for i in list(order) + [order[0]]:
-                if keep[i]:
-                    run.append(i)
-                elif run:
-                    lines.append(c_uv[run])
-                    run = []
-    out = []
-    for line in lines:
-        line = line[np.r_[True, np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-9]]
-        if len(line) < 4:
+            runs += [(c_uv[r], closed) for r, closed in _runs(keep)]
+    lines = []
+    for line, closed in runs:
+        pts, closed = resample(np.vstack([line, line[:1]]) if closed else line)
+        if len(pts) < 4:
             continue
-        out.append(area.centroid + line @ axes)
+        pts = _smooth(pts, closed, 3)  # the raster's contour steps a pixel at a time
+        tangent = np.gradient(pts, axis=0, edge_order=1)
+        heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+        turn = np.abs(np.gradient(heading)) / LINE_STEP_M
+        tight = np.convolve(np.pad(turn, 1, mode="wrap" if closed else "edge"), np.ones(3) / 3, "valid") > 1.0 / AREA_PASS_MIN_TURN_M
+        if not tight.any():
+            lines.append((pts, closed))
+            continue
+        for r, _ in _runs(~tight, closed):
+            ends = [r[0] > 0 or closed, r[-1] < len(pts) - 1 or closed]  # cut at a turn (not where the run ends)
+            trim = 3  # the smoothed line still turns this many points into the piece
+            piece = pts[r][trim if ends[0] else 0: len(r) - (trim if ends[1] else 0)]
+            if len(piece) < 3:
+                continue
+            span = min(5, len(piece) - 1)  # the direction it runs on in: its last 20 mm
+            if ends[0]:
+                piece = np.vstack([_run_straight(raster, piece[0], piece[0] - piece[span], first)[::-1], piece])
+            if ends[1]:
+                piece = np.vstack([piece, _run_straight(raster, piece[-1], piece[-1] - piece[-1 - span], first)])
+            lines.append((piece, False))
+    return [(area.centroid + line @ axes, closed) for line, closed in lines if len(line) >= 4]
+
+
+def _runs(keep: np.ndarray, closed: bool = True) -> list[tuple[np.ndarray, bool]]:
+    """Index runs of ``keep`` round a closed line (or along an open one): (indices, whole loop)."""
+    if keep.all():
+        return [(np.arange(len(keep)), closed)]
+    if not keep.any():
+        return []
+    start = int(np.argmin(keep)) if closed else 0
+    order = np.roll(np.arange(len(keep)), -start)
+    out, run = [], []
+    for i in list(order) + [-1]:
+        if i >= 0 and keep[i]:
+            run.append(i)
+        elif run:
+            out.append((np.array(run), False))
+            run = []
     return out
+
+
+def _run_straight(raster, end: np.ndarray, direction: np.ndarray, nearest: float) -> np.ndarray:
+    """Points on from ``end`` along ``direction`` (plane uv), every LINE_STEP_M, while they stay on
+    the area and no nearer its border than ``nearest``, at most AREA_PASS_EXTENSION_M."""
+    direction = direction / np.linalg.norm(direction)
+    steps = np.arange(1, int(AREA_PASS_EXTENSION_M / LINE_STEP_M) + 1) * LINE_STEP_M
+    ahead = end + steps[:, None] * direction
+    ok = raster.lookup(raster.inside, ahead, False) & (raster.lookup(raster.to_blocked, ahead, -1.0) >= nearest - 1e-3)
+    return ahead[: int(np.argmin(ok)) if not ok.all() else len(ok)]
 
 
 def plan_area_passes(ws: Workspace, face: Face, area, missed: np.ndarray, params: RollerParams, q_now: np.ndarray,
@@ -416,13 +455,7 @@ def plan_area_passes(ws: Workspace, face: Face, area, missed: np.ndarray, params
     holdings: list[tuple[float, float]] = []
     q = q_now
     normal = np.asarray(area.normal, dtype=float)
-    pieces = []
-    for line in lines:
-        pts, closed = resample(line)
-        if len(pts) < 4:
-            continue
-        pts = _smooth(pts, closed, 3)  # the raster's contour steps a pixel at a time
-        pieces += [pts[run] for run in segments(len(pts), closed)]
+    pieces = [pts[run] for pts, closed in lines for run in segments(len(pts), closed)]
     for k, pts in enumerate(pieces):
         tangent = np.gradient(pts, axis=0)
         tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)

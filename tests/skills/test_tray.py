@@ -64,11 +64,15 @@ def test_floor_passes_follow_the_wall_at_the_pitch_and_reach_every_missed_point(
     lines = area_lines(ws, floor, missed, width, overlap)
     assert lines
     levels = [width / 2 - AREA_PASS_INSET_M + k * width * (1 - overlap) for k in range(3)]
-    for line in lines:
+    for line, _ in lines:
         d = raster.lookup(raster.to_blocked, (line - floor.centroid) @ axes.T, np.nan)
         assert np.isfinite(d).all()
         assert min(abs(np.median(d) - level) for level in levels) < 0.003  # on one of the pass levels
         assert np.abs((line - floor.centroid) @ floor.normal).max() < 1e-9  # in the floor's plane
-    every = np.vstack(lines)
+        step = np.diff(line, axis=0)
+        heading = np.unwrap(np.arctan2(step @ axes[1], step @ axes[0]))
+        # no tight turn for the wrist to spin round (an inner contour's corner is cut and run on straight)
+        assert np.abs(np.diff(heading)).max() < 0.35
+    every = np.vstack([line for line, _ in lines])
     reach = np.linalg.norm(missed[:, None, :] - every[None, ::3, :], axis=2).min(axis=1)
     assert reach.max() <= width / 2  # every missed point lies under some pass's width
