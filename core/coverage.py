@@ -49,6 +49,8 @@ class Coverage:
     fraction: float
     covered: np.ndarray  # N bool per sample
     samples: FeatureSamples
+    faces: tuple[str, ...] = ()  # the tool faces that pressed the feature, in the order they first did
+    pressed_by: np.ndarray | None = None  # N: index into ``faces`` of the first face that pressed each sample (-1: none)
 
     def as_dict(self) -> dict:
         missed = self.samples.points[~self.covered]
@@ -68,3 +70,16 @@ def coverage(samples: FeatureSamples, touched: np.ndarray, radius: float = COVER
     total = float(samples.weight.sum())
     fraction = float(samples.weight[covered].sum() / total) if total > 0 else 0.0
     return Coverage(samples.feature_id, fraction, covered, samples)
+
+
+def first_pressed_by(samples: FeatureSamples, touched_by_face: dict[str, np.ndarray],
+                     radius: float = COVERAGE_RADIUS_M) -> tuple[tuple[str, ...], np.ndarray]:
+    """(face names, per sample the index of the first of them whose touched points cover it, -1 for
+    none): which face pressed which part of a feature that two faces share (a tray's floor: the
+    stamp in its middle, the roller round it)."""
+    names = tuple(name for name, pts in touched_by_face.items() if len(pts))
+    by = np.full(len(samples.points), -1, dtype=np.int64)
+    for k, name in enumerate(names):
+        d, _ = cKDTree(np.asarray(touched_by_face[name]).reshape(-1, 3)).query(samples.points, distance_upper_bound=radius)
+        by[(by < 0) & np.isfinite(d)] = k
+    return names, by

@@ -35,6 +35,34 @@ def _mesh(run_id: str):
     return _meshes[run_id]
 
 
+def triangle_faces(mesh, coverages: dict, faces_by_feature: dict[str, str]):
+    """(face names, per triangle the index of the face that draped it (-1: not the robot's, -2: a
+    feature no face was given), per triangle covered 1 / missed 0 / -1 not a target).
+
+    A feature's triangles take its assigned face; where the feature was shared (a tray's floor:
+    the stamp in its middle, the roller round it), each pressed part takes the face that pressed it."""
+    from scipy.spatial import cKDTree
+
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    names = sorted({n for cov in coverages.values() for n in getattr(cov, "faces", ())}
+                   | {n for name in faces_by_feature.values() for n in name.split(" + ")})
+    by_face = np.full(len(f), -1, dtype=np.int64)
+    covered = np.full(len(f), -1, dtype=np.int64)
+    tree = cKDTree(v[f].mean(axis=1))
+    for fid, cov in coverages.items():
+        # samples of areas and fillets are their faces' centroids: match them back to triangles
+        d, idx = tree.query(cov.samples.points)
+        on = d < 1e-6
+        assigned = faces_by_feature.get(fid)
+        by_face[idx[on]] = names.index(assigned.split(" + ")[0]) if assigned else -2
+        pressed_by = getattr(cov, "pressed_by", None)
+        if pressed_by is not None:
+            for k, name in enumerate(cov.faces):
+                by_face[idx[on & (pressed_by == k)]] = names.index(name)
+        covered[idx[on]] = cov.covered[on].astype(np.int64)
+    return names, by_face, covered
+
+
 def drape_picture(mesh, coverages: dict, faces_by_feature: dict[str, str], path: Path) -> None:
     """Two top views of ``mesh``: triangles coloured by draping face, and by covered / missed."""
     import matplotlib
@@ -46,22 +74,16 @@ def drape_picture(mesh, coverages: dict, faces_by_feature: dict[str, str], path:
 
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     tris = v[f][:, :, :2]
-    tool_colour = np.tile([0.85, 0.85, 0.85, 1.0], (len(f), 1))
-    cover_colour = tool_colour.copy()
-    names = sorted(set(faces_by_feature.values()))
+    names, by_face, covered = triangle_faces(mesh, coverages, faces_by_feature)
     palette = plt.get_cmap("tab10")
     legend = [Patch(color=palette(i), label=n) for i, n in enumerate(names)]
-    centroids = v[f].mean(axis=1)
-    for fid, cov in coverages.items():
-        points, covered = cov.samples.points, cov.covered
-        # samples of areas and fillets are their faces' centroids: match them back to triangles
-        from scipy.spatial import cKDTree
-
-        d, idx = cKDTree(centroids).query(points)
-        on = d < 1e-6
-        colour = palette(names.index(faces_by_feature[fid])) if fid in faces_by_feature else (0.5, 0.5, 0.5, 1.0)
-        tool_colour[idx[on]] = colour
-        cover_colour[idx[on]] = np.where(covered[on, None], [[0.1, 0.7, 0.2, 1.0]], [[0.85, 0.1, 0.1, 1.0]])
+    tool_colour = np.tile([0.85, 0.85, 0.85, 1.0], (len(f), 1))
+    tool_colour[by_face == -2] = (0.5, 0.5, 0.5, 1.0)
+    for k in range(len(names)):
+        tool_colour[by_face == k] = palette(k)
+    cover_colour = np.tile([0.85, 0.85, 0.85, 1.0], (len(f), 1))
+    cover_colour[covered == 1] = (0.1, 0.7, 0.2, 1.0)
+    cover_colour[covered == 0] = (0.85, 0.1, 0.1, 1.0)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
     for ax, colours, title in ((axes[0], tool_colour, "draped by"), (axes[1], cover_colour, "covered (green) / missed (red)")):
         ax.add_collection(PolyCollection(tris, facecolors=colours, edgecolors="none"))

@@ -19,7 +19,7 @@ import numpy as np
 from drapecell.core.cell import execute_trajectories
 from drapecell.core.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
 from drapecell.core.contact import area_stiffness, depth_for_force, face_contact, force_cap
-from drapecell.core.coverage import FeatureSamples, coverage, feature_samples
+from drapecell.core.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
 from drapecell.core.errors import PlanningError
 from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
 from drapecell.core.motion.ik import IkSolver
@@ -456,6 +456,7 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
     person who stops the run must not wait for it): the strokes not judged are reported so."""
     ws = plan.workspace
     touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
+    by_face: dict[str, list[np.ndarray]] = {}
     per_stroke = []
     interrupted = None
     for stroke in plan.strokes:
@@ -477,6 +478,7 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
         clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
         touched.setdefault(stroke.feature_id, []).append(profile.touched_points())  # by whichever stroke (see make_plan)
+        by_face.setdefault(stroke.face.spec.name, []).append(touched[stroke.feature_id][-1])
         pressing = profile.force_n > 0
         per_stroke.append({
             "label": stroke.label, "feature": stroke.feature_id, "face": stroke.face.spec.name,
@@ -490,9 +492,11 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
     features = []
     pts = [p for by_feature in touched.values() for p in by_feature]
     everywhere = np.vstack(pts) if pts else np.zeros((0, 3))
+    faces_touched = {name: np.vstack(pts) for name, pts in by_face.items()}
     for fid, samples in plan.targets.items():
         cov = coverage(samples, everywhere)
         if coverages is not None:
+            cov.faces, cov.pressed_by = first_pressed_by(samples, faces_touched)
             coverages[fid] = cov
         features.append({**cov.as_dict(), "tool": plan.assignments.get(fid)})
     peaks = [s["peak_force_n"] for s in per_stroke if "peak_force_n" in s]

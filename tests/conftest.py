@@ -12,12 +12,16 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from drapecell.core.bus import Bus, BusSettings
 from drapecell.core.cell import Cell
 from drapecell.core.messages import CobotState, SafetyState, alive_key, decode, device_key, safety_state_key
 
 ROOT = Path(__file__).resolve().parents[1]
+# property tests draw the same examples on every run (a CI failure can be reproduced as it was)
+settings.register_profile("drapecell", derandomize=True)
+settings.load_profile("drapecell")
 # The test's own heartbeat is a Python thread in the pytest process, which a loaded machine can
 # hold off the CPU for ~0.1 s; drivers started by fixtures allow it this long instead of 0.1 s
 # (runs started by the runtime keep the recipe's timeout, and the monitor is real-time).
