@@ -311,11 +311,11 @@ class CobotProxy:
             if fresh and progress.status == "paused" and not stop_sent:
                 if pause_sent and not paused:
                     paused = True  # the arm really stands still on its path now
-                    on_status(Status.PAUSED)
+                    on_status(Status.PAUSED, "paused on request")
                 elif not pause_sent and not held and progress.reason != "paused on request":
                     held, clear_since = True, None  # a safety stop interrupted the trajectory
                     self.held_reason = progress.reason
-                    on_status(Status.PAUSED)
+                    on_status(Status.PAUSED, progress.reason)
             with self._changed:
                 self._changed.wait(WAIT_SLICE_S)
 

@@ -310,14 +310,14 @@ class Runtime:
             self.say(f"step {i} ({plan.skill}): running{' — ' + plan.summary if plan.summary else ''}")
             host.notify("drapecell_step_started", run_id=record.id, index=i, skill=plan.skill)
 
-            def follow(new: Status, status=status, i=i, skill=plan.skill) -> None:
+            def follow(new: Status, reason: str = "", status=status, i=i, skill=plan.skill) -> None:
                 if new is Status.RUNNING and status.value is Status.RUNNING:
                     self.say(f"step {i} ({skill}): moving")
                     return
                 if new is not status.value:
                     status.to(new)
-                    record.event("step_" + new.value, index=i)
-                    self.say(f"step {i} ({skill}): {new.value}")
+                    record.event("step_" + new.value, index=i, **({"reason": reason} if reason else {}))
+                    self.say(f"step {i} ({skill}): {new.value}{' — ' + reason if reason else ''}")
 
             self.control.status_listener = follow
             skill = host.skills()[plan.skill]

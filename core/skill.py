@@ -70,7 +70,8 @@ class Control:
         self._paused = False
         self._abort_reason: str | None = None
         self.planning = False  # set by the runtime while it plans: nothing moves, an abort may cut planning short
-        self.status_listener: Callable[[Status], None] = lambda status: None  # the runtime follows running ⇄ paused
+        # the runtime follows running ⇄ paused (with why a pause came: a request, or the safety stop's reason)
+        self.status_listener: Callable[..., None] = lambda status, reason="": None
 
     def pause(self) -> None:
         with self._lock:

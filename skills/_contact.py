@@ -37,6 +37,8 @@ from drapecell.core.tools import CombinedToolSpec
 LIFT_M = 0.06  # a free move that would touch the mould goes up this far first (base z)
 FREE_SPEED_FRACTION = 0.6  # of the collaborative joint limits, for free moves near the mould
 FREE_CAP_MARGIN = 0.95  # a free move is slowed until its TCP peaks this far under the recipe's cap
+FREE_MOVE_BRANCHES = 3  # arm configurations a stroke's path is tried on when the free move to one touches the mould
+BRANCH_APART_RAD = 0.5  # configurations this close in every joint count as one
 CLEARANCE_SAMPLE_M = 0.002  # the collision check looks at the TCP at least this often along a motion
 FORCE_PROFILE_HZ = 25.0  # the executed force profile in the step's metrics is resampled to this
 
@@ -267,20 +269,35 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
         raise PlanningError(f"{label}: the tool body ({face.geometry.name}) would enter the mould by "
                             f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
                             index=clearance.pose_index)
-    planned = None
+    planned = move = None
+    branches: list[np.ndarray] = []
+    move_error = error = None
     for seed in ik_seeds(ws.ctx.q_start, q_now, face.plan_robot, path.T[0]):
         try:
-            planned = plan_tool_path(face.plan_robot, path, seed, contact_speed=cap_speed,
-                                     approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
-            break
+            candidate = plan_tool_path(face.plan_robot, path, seed, contact_speed=cap_speed,
+                                       approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
         except PlanningError as exc:
             error = exc
+            continue
+        q0 = candidate.trajectory.q[0]
+        if any(np.abs(q0 - b).max() < BRANCH_APART_RAD for b in branches):
+            continue  # the same arm configuration as one whose free move failed
+        branches.append(q0)
+        try:
+            move = free_move(ws, face, q_now, q0, label)
+            planned = candidate
+            break
+        except PlanningError as exc:
+            # the path planned on a configuration the arm cannot swing to without touching the
+            # mould (the seed nearest it had failed along the path): another configuration may do
+            move_error = move_error or exc
+            if len(branches) >= FREE_MOVE_BRANCHES:
+                break
     if planned is None:
+        if move_error is not None:
+            raise move_error
         raise PlanningError(f"{label}: {error}") from error
-    # IK is seeded from the step's start pose, not the previous stroke's end, so every stroke is on
-    # the same arm configuration and the wrist does not wind up over many strokes
     stroke_traj = planned.trajectory
-    move = free_move(ws, face, q_now, stroke_traj.q[0], label)
     # the free move is slower than the limits, the stroke keeps within them: the joined trajectory
     # declares the arm's limits, which both parts hold (the driver checks against what it declares)
     traj = dataclasses.replace(move.then(stroke_traj), limits=stroke_traj.limits)

@@ -9,6 +9,10 @@ Closed edges (a tray's inner corner) are run in overlapping segments so the wris
 a segment no holding of the roller can run whole (a singularity or the dome's wall somewhere
 along it) is halved, each half from its own touch-down. The fillet's geometry — axis, radius,
 middle, bend — is fitted to the mesh along the line (:func:`fillet_frames`).
+
+The same roller finishes a flat area another face could not press all of (:func:`plan_area_passes`,
+used by auto_drape where the combined tool's stamp cannot reach a tray's floor beside its walls):
+there it rolls properly, its axis across the pass, in passes along the area's borders.
 """
 
 from __future__ import annotations

@@ -5,7 +5,9 @@ and runs down the far side; strokes sit side by side along the edge, overlapping
 of the blade's width, starting in the middle of the edge and alternating outwards so the ply is
 smoothed from its centre towards its ends. The blade is pulled at an attack angle (tilted about
 its width) and pressed to the asked force. A narrow strip area (too narrow for the stamp, the
-selector's choice) is swept the same way: strokes across the strip, side by side along it.
+selector's choice) is swept the same way: strokes across the strip, side by side along it; a
+ring-shaped strip (a tray's wall all round) from its higher border loop down to the other, side
+by side round the ring.
 """
 
 from __future__ import annotations

@@ -76,3 +76,31 @@ def test_floor_passes_follow_the_wall_at_the_pitch_and_reach_every_missed_point(
     every = np.vstack([line for line, _ in lines])
     reach = np.linalg.norm(missed[:, None, :] - every[None, ::3, :], axis=2).min(axis=1)
     assert reach.max() <= width / 2  # every missed point lies under some pass's width
+
+
+def test_roller_passes_roll_across_a_floor_corner_the_stamp_left_and_press_all_of_it(tray):
+    """The floor's corner beside the walls (the stamp's other faces would hit them there): the
+    roller rolls (its axis across each pass), presses every missed sample, its whole tool clear."""
+    from drapecell.core.coverage import FeatureSamples, coverage
+    from drapecell.core.motion.surface_path import CONTACT
+    from drapecell.skills._contact import make_face, planned_touch
+    from drapecell.skills.roller import RollerParams, plan_area_passes
+
+    ctx, ws = tray
+    floor = ws.feature("area-1", "test")
+    points = ws.samples(floor).points
+    corner = points[np.argmax(points[:, 0] + points[:, 1])]  # the corner farthest along +x +y
+    missed = points[np.linalg.norm(points - corner, axis=1) < 0.03]
+    tool = ctx.tools["combined"]
+    face = make_face(ctx, tool, tool.face("roller"))
+    failed: list[str] = []
+    strokes = plan_area_passes(ws, face, floor, missed, RollerParams(feature="area-1"), ctx.q_start, "test", failed)
+    assert strokes and not failed
+    for stroke in strokes:
+        contact = stroke.face_poses[stroke.path.kind == CONTACT]
+        travel = np.gradient(contact[:, :3, 3], axis=0)
+        travel /= np.linalg.norm(travel, axis=1, keepdims=True)
+        assert np.abs(np.einsum("ij,ij->i", contact[:, :3, 1], travel)).max() < 0.05  # axis across the pass: it rolls
+        assert stroke.clearance_m >= 0.0 and 10.0 <= stroke.planned_force_n.max() <= 60.0
+    pressed = coverage(FeatureSamples("corner", missed, np.ones(len(missed))), planned_touch(ws, strokes))
+    assert pressed.fraction == 1.0
