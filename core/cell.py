@@ -249,7 +249,7 @@ class CobotProxy:
         return ("heartbeat missing" in reason and "latched" in reason and state is not None
                 and state.trajectory_id is None and not self.cell.safety_problem())
 
-    def execute(self, traj: Trajectory, control: Control, on_status: Callable[[Status], None] = lambda s: None,
+    def execute(self, traj: Trajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None,
                 start_at: float | None = None) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
         With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""

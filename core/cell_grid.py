@@ -101,7 +101,7 @@ class GridProxy:
         if not ack.accepted:
             raise DriverError(f"grid {self.name!r} rejected trajectory {message.id}: {ack.reason}")
 
-    def follow(self, trajectory_id: str, control: Control, on_status: Callable[[Status], None] = lambda s: None):
+    def follow(self, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None):
         """Wait for ``trajectory_id`` to end, honouring ``control``; returns a ``cell.Outcome``."""
         from .cell import Outcome
 
@@ -137,7 +137,7 @@ class GridProxy:
             with self._changed:
                 self._changed.wait(WAIT_SLICE_S)
 
-    def execute(self, message: GridTrajectory, control: Control, on_status: Callable[[Status], None] = lambda s: None):
+    def execute(self, message: GridTrajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None):
         self.send(message)
         on_status(Status.RUNNING)
         return self.follow(message.id, control, on_status)

@@ -73,19 +73,28 @@ def face_contact(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
     forces = np.zeros(len(poses))
     depth = np.zeros(len(poses))
-    touched: list[np.ndarray] = []
+    touched: list[np.ndarray] = [np.zeros((0, 3))] * len(poses)
+    # a pose whose face's bounding sphere stays farther than the tolerance in front of the mould
+    # touches nothing (distance is 1-Lipschitz); one nearest the open rim is checked anyway, as a
+    # point can reach under the sheet there without crossing it (see MouldDistance)
+    centre = 0.5 * (face.min(axis=0) + face.max(axis=0))
+    radius = float(np.linalg.norm(face - centre, axis=1).max()) if len(face) else 0.0
+    d_c, _, _, border = mould.query_border(np.einsum("kij,j->ki", poses[:, :3, :3], centre) + poses[:, :3, 3])
+    active = np.flatnonzero((d_c <= radius + tolerance) | border)
     step = max(chunk // max(len(face), 1), 1)
-    for start in range(0, len(poses), step):
-        P = poses[start:start + step]
+    for start in range(0, len(active), step):
+        ks = active[start:start + step]
+        P = poses[ks]
         world = np.einsum("kij,nj->kni", P[:, :3, :3], face) + P[:, None, :3, 3]
         d, closest, _ = mould.query(world.reshape(-1, 3))
         d = d.reshape(len(P), len(face))
         closest = closest.reshape(len(P), len(face), 3)
         pen = np.maximum(-d, 0.0)
-        forces[start:start + len(P)] = stiffness * (pen * area).sum(axis=1)
-        depth[start:start + len(P)] = pen.max(axis=1)
+        forces[ks] = stiffness * (pen * area).sum(axis=1)
+        depth[ks] = pen.max(axis=1)
         near = d <= tolerance
-        touched.extend(closest[k][near[k]] for k in range(len(P)))
+        for j, k in enumerate(ks):
+            touched[k] = closest[j][near[j]]
     return ContactProfile(forces, depth, touched)
 
 

@@ -12,6 +12,7 @@ from hypothesis import given, settings, strategies as st
 from drapecell.core.collision import CLEARANCE_EXACT_M, MouldDistance, body_clearance, face_geometry, stamp_face, tool_geometry
 from drapecell.core.contact import area_stiffness, depth_for_force, face_contact
 from drapecell.core.geometry.mesh import Mesh
+from drapecell.core.limits import PRESSING_TOLERANCE_M
 from drapecell.plugins.tools import combined, roller, squeegee, stamp
 from drapecell.skills.roller import pass_angles
 from drapecell.skills.squeegee import stations
@@ -158,28 +159,40 @@ def test_a_point_beyond_the_rim_is_outside_and_one_under_the_sheet_is_inside():
     assert d[1] == pytest.approx(-0.02, abs=1e-6) and d[2] == pytest.approx(0.01, abs=1e-6)
 
 
-def test_the_culled_body_check_agrees_with_checking_every_body_point():
-    """Random tool poses on and around a small curved sheet: the same verdict as the exhaustive
-    check, the exact figure wherever the body comes close, a lower bound elsewhere."""
+def wave_sheet() -> MouldDistance:
+    """A small curved open sheet (its rim within reach of the poses below)."""
     x = np.linspace(-0.1, 0.1, 21)
     X, Y = np.meshgrid(x, x, indexing="ij")
     v = np.c_[X.ravel(), Y.ravel(), 0.02 * np.cos(12 * X.ravel())]
     idx = np.arange(x.size ** 2).reshape(x.size, x.size)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    mould = MouldDistance(Mesh(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "wave"))
-    tool = combined()
-    geometry = tool_geometry(tool, tool.face("squeegee"))
-    rng = np.random.default_rng(3)
+    return MouldDistance(Mesh(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "wave"))
+
+
+def random_poses(seed: int, count: int = 150, z_range=(-0.01, 0.06)) -> list[np.ndarray]:
+    """TCP poses pointing roughly down at the sheet, on it, above it, and past its rim."""
+    rng = np.random.default_rng(seed)
     poses = []
-    for _ in range(150):
+    for _ in range(count):
         z = np.array([0.0, 0.0, -1.0]) + rng.normal(scale=0.6, size=3)
         z /= np.linalg.norm(z)
         xa = np.cross(rng.normal(size=3), z)
         xa /= np.linalg.norm(xa)
         T = np.eye(4)
         T[:3, :3] = np.c_[xa, np.cross(z, xa), z]
-        T[:3, 3] = [rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(-0.01, 0.06)]
+        T[:3, 3] = [rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(*z_range)]
         poses.append(T)
+    return poses
+
+
+def test_the_culled_body_check_agrees_with_checking_every_body_point():
+    """Random tool poses on and around a small curved sheet: the same verdict as the exhaustive
+    check, the exact figure wherever the body comes close, a lower bound elsewhere; asked for the
+    verdict only, the same verdict."""
+    mould = wave_sheet()
+    tool = combined()
+    geometry = tool_geometry(tool, tool.face("squeegee"))
+    poses = random_poses(3)
     body = geometry.body
     for T in poses:
         exhaustive = mould.query(body @ T[:3, :3].T + T[:3, 3])[0].min()
@@ -188,8 +201,31 @@ def test_the_culled_body_check_agrees_with_checking_every_body_point():
         assert culled <= exhaustive + 1e-9
         if culled < CLEARANCE_EXACT_M:
             assert culled == pytest.approx(exhaustive, abs=1e-9)
+        assert body_clearance(geometry, T[None], mould, exact_m=0.0).ok == (exhaustive >= 0)
     all_at_once = body_clearance(geometry, np.array(poses), mould)
     assert all_at_once.min_distance_m == pytest.approx(min(mould.query(body @ T[:3, :3].T + T[:3, 3])[0].min() for T in poses), abs=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["squeegee", "roller", "stamp"])
+def test_the_culled_face_contact_agrees_with_looking_at_every_face_point(kind):
+    """Only poses whose face comes near the mould (or its rim) are looked at point by point: force,
+    penetration and touched points are those of the exhaustive computation at every pose."""
+    mould = wave_sheet()
+    tool = combined()
+    geometry = tool_geometry(tool, tool.face(kind))
+    poses = np.array(random_poses(5, 120, (-0.005, 0.05)))
+    stiffness = area_stiffness(tool.face(kind))
+    culled = face_contact(geometry, poses, mould, stiffness)
+    area = geometry.area[geometry.working]
+    touching = 0
+    for k, T in enumerate(poses):
+        d, closest, _ = mould.query(geometry.face @ T[:3, :3].T + T[:3, 3])
+        pen = np.maximum(-d, 0.0)
+        assert culled.force_n[k] == pytest.approx(stiffness * (pen * area).sum(), rel=1e-12, abs=1e-12)
+        assert culled.penetration_m[k] == pytest.approx(pen.max(), abs=1e-12)
+        assert np.array_equal(culled.touched[k], closest[d <= PRESSING_TOLERANCE_M])
+        touching += bool((d <= PRESSING_TOLERANCE_M).any())
+    assert 10 < touching < len(poses) - 10  # both kinds of pose were drawn
 
 
 def test_roller_plan_on_the_omega_stringer_presses_into_the_fillet_and_covers_it(tmp_path):
