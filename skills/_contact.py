@@ -430,7 +430,8 @@ def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
     return [round(float(v), 2) for v in np.interp(grid, t, values)]
 
 
-EXECUTED_STEP_M = 0.001  # the executed motion is judged at poses this far apart along the TCP's travel
+EXECUTED_STEP_M = 0.001  # the executed motion is judged at poses this far apart along the TCP's travel (coverage)
+EXECUTED_EXACT_M = 0.002  # the tool body's clearance in the judgement is exact under this, a lower bound above
 
 
 def follow_plan(states, planned: np.ndarray) -> np.ndarray:
@@ -493,7 +494,8 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         t, q = t[keep], q[keep]
         poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
         profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
-        clearance = body_clearance(stroke.face.geometry, poses, ws.mould)
+        # the body at the planning check's spacing, exact where it comes within EXECUTED_EXACT_M (a lower bound beyond)
+        clearance = body_clearance(stroke.face.geometry, poses[::2], ws.mould, exact_m=EXECUTED_EXACT_M)
         touched.setdefault(stroke.feature_id, []).append(profile.touched_points())  # by whichever stroke (see make_plan)
         by_face.setdefault(stroke.face.spec.name, []).append(touched[stroke.feature_id][-1])
         pressing = profile.force_n > 0
