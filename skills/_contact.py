@@ -190,6 +190,11 @@ def _timed_legs(ws: Workspace, face: Face, legs: list[np.ndarray]) -> Trajectory
     return traj  # validation names the speed that is still over
 
 
+class FreeMoveBlocked(PlanningError):
+    """The stroke's path planned, but the arm cannot swing to its configuration without touching
+    the mould: another arm configuration of the same path may do (see plan_stroke's ``branches``)."""
+
+
 def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Trajectory:
     """A jerk-limited joint move that keeps the whole tool off the mould: direct if it can, else
     lifted LIFT_M at both ends first, else lifted to LIFT_M above the mould's top (over a dome)."""
@@ -212,7 +217,7 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
         clearance, idx = motion_clearance(face, traj.q, ws.mould)
         if clearance.ok:
             return traj
-    raise PlanningError(f"{label}: the free move touches the mould with the tool even lifted "
+    raise FreeMoveBlocked(f"{label}: the free move touches the mould with the tool even lifted "
                         f"{LIFT_M * 1000:.0f} mm above its top ({clearance.min_distance_m * 1000:.1f} mm at "
                         f"{np.round(clearance.point, 3).tolist()})")
 
@@ -251,9 +256,14 @@ def ik_seeds(q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = 
 
 
 def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *, feature_id: str, label: str,
-                depth_m: float, contact_speed: float) -> Stroke:
+                depth_m: float, contact_speed: float, branches: int = 1) -> Stroke:
     """IK, timing and validation of ``path`` (planning-TCP poses in base, pressed already), the free move
-    to it from ``q_now``, the collision check of the tool body along both and the force check of the face."""
+    to it from ``q_now``, the collision check of the tool body along both and the force check of the face.
+
+    The path is planned on the first arm configuration that IK reaches along it (the one nearest the
+    arm's state first); with ``branches`` > 1, when the free move to it touches the mould, on up to
+    that many configurations. Skills ask for more only once every holding of the tool has failed
+    (a far configuration means a long swing, which a laminator would make only when nothing else works)."""
     cap_speed = min(contact_speed, face.spec.limits.max_speed_m_s, COLLABORATIVE_TCP_SPEED_M_S)
     face_poses = path.T @ np.linalg.inv(face.T_tcp_plan)
     contact = path.kind == CONTACT
@@ -270,7 +280,7 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
                             f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
                             index=clearance.pose_index)
     planned = move = None
-    branches: list[np.ndarray] = []
+    tried: list[np.ndarray] = []
     move_error = error = None
     for seed in ik_seeds(ws.ctx.q_start, q_now, face.plan_robot, path.T[0]):
         try:
@@ -280,9 +290,9 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
             error = exc
             continue
         q0 = candidate.trajectory.q[0]
-        if any(np.abs(q0 - b).max() < BRANCH_APART_RAD for b in branches):
+        if any(np.abs(q0 - b).max() < BRANCH_APART_RAD for b in tried):
             continue  # the same arm configuration as one whose free move failed
-        branches.append(q0)
+        tried.append(q0)
         try:
             move = free_move(ws, face, q_now, q0, label)
             planned = candidate
@@ -291,7 +301,7 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
             # the path planned on a configuration the arm cannot swing to without touching the
             # mould (the seed nearest it had failed along the path): another configuration may do
             move_error = move_error or exc
-            if len(branches) >= FREE_MOVE_BRANCHES:
+            if len(tried) >= branches:
                 break
     if planned is None:
         if move_error is not None:
@@ -318,6 +328,27 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
             raise PlanningError(f"{label}: the face's own TCP moves too fast: {at_face.first_failure()}")
     return Stroke(feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n,
                   clearance.min_distance_m, validation, label)
+
+
+def first_holding(attempt, holdings: list, name) -> Stroke:
+    """``attempt(*holding)``'s stroke for the first holding of the tool that plans; then, for the
+    holdings whose only problem was the free move, the same with other arm configurations
+    (``attempt(*holding, branches=FREE_MOVE_BRANCHES)``). Raises with every holding's reason."""
+    errors, blocked = [], []
+    for holding in holdings:
+        try:
+            return attempt(*holding)
+        except FreeMoveBlocked as exc:
+            blocked.append(holding)
+            errors.append(f"{name(*holding)}: {exc}")
+        except PlanningError as exc:
+            errors.append(f"{name(*holding)}: {exc}")
+    for holding in blocked:
+        try:
+            return attempt(*holding, branches=FREE_MOVE_BRANCHES)
+        except PlanningError as exc:
+            errors.append(f"{name(*holding)} on other arm configurations: {exc}")
+    raise PlanningError("; ".join(errors))
 
 
 def pressing_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, force_n: float, label: str) -> float:

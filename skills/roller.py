@@ -32,8 +32,8 @@ from drapecell.core.limits import PRESSING_TOLERANCE_M
 from drapecell.core.motion.surface_path import surface_path
 from drapecell.core.skill import Params, PlanContext
 
-from ._contact import (Face, Stroke, Workspace, execute_contact, make_face, make_plan, mounted_face, plan_stroke,
-                       pressing_depth, regulate_depth)
+from ._contact import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
+                       plan_stroke, pressing_depth, regulate_depth)
 
 SEGMENT_M = 0.3  # longest single pass; closed or longer edges are run in overlapping segments
 SEGMENT_OVERLAP_M = 0.02  # each way, between neighbouring segments
@@ -332,24 +332,25 @@ def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: 
     r = face.spec.radius_m
     n_k = _rotate(frames.middle, frames.tangent, np.full(len(frames.axis), angle))
     points = frames.axis - frames.radius_m * n_k
-    errors = []
     tried = [h for h in holdings[-1:] if h[1] in yaws] + [(t, y) for t in TILTS_RAD for y in yaws if (t, y) not in holdings[-1:]]
-    for tilt, yaw in tried:
-        try:
-            flat = about_axis(surface_path(points, n_k, yaw_rad=yaw, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
-                              surface_path(points, n_k, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M,
-                                           smoothing=PATH_SMOOTHING_M), r)
-            depth = pressing_depth(ws, face, flat, params.force_n, label)
-            path = regulate_depth(ws, face, flat, depth, params.force_n)
-            stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
-                                 contact_speed=params.speed_m_s)
-            holdings.append((tilt, yaw))
-            return [stroke]
-        except PlanningError as exc:
-            turned = "" if yaw == yaws[0] else " turned"
-            errors.append(f"tilt {math.degrees(tilt):+.0f}°{turned}: {exc}")
-    if len(frames.axis) * LINE_STEP_M / 2 < SHORTEST_SEGMENT_M:
-        raise PlanningError("; ".join(errors))
+
+    def attempt(tilt: float, yaw: float, branches: int = 1) -> Stroke:
+        flat = about_axis(surface_path(points, n_k, yaw_rad=yaw, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
+                          surface_path(points, n_k, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M,
+                                       smoothing=PATH_SMOOTHING_M), r)
+        depth = pressing_depth(ws, face, flat, params.force_n, label)
+        path = regulate_depth(ws, face, flat, depth, params.force_n)
+        stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
+                             contact_speed=params.speed_m_s, branches=branches)
+        holdings.append((tilt, yaw))
+        return stroke
+
+    try:
+        return [first_holding(attempt, tried,
+                              lambda tilt, yaw: f"tilt {math.degrees(tilt):+.0f}°{'' if yaw == yaws[0] else ' turned'}")]
+    except PlanningError:
+        if len(frames.axis) * LINE_STEP_M / 2 < SHORTEST_SEGMENT_M:
+            raise
     first, second = frames.halves()
     strokes = plan_pass(ws, face, feature, params, first, angle, q, label + "a", holdings, yaws)
     return strokes + plan_pass(ws, face, feature, params, second, angle, strokes[-1].trajectory.q[-1], label + "b", holdings, yaws)

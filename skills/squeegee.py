@@ -25,8 +25,8 @@ from drapecell.core.motion.surface_path import surface_path
 from drapecell.core.skill import Params, PlanContext
 from drapecell.core.units import deg_to_rad
 
-from ._contact import (Face, Stroke, Workspace, execute_contact, make_face, make_plan, mounted_face, plan_stroke,
-                       pressing_depth, regulate_depth)
+from ._contact import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
+                       plan_stroke, pressing_depth, regulate_depth)
 
 PROFILE_STEP_M = 0.002  # spacing of the cross-section points a stroke follows
 NORMAL_SMOOTHING_M = 0.008  # the blade turns over a crest within about ± this (a sharp edge has no normal)
@@ -178,16 +178,15 @@ def plan_line(ws: Workspace, face: Face, points, normals, q_now, *, feature_id, 
     The blade is symmetric about its width, so it may also be held turned half round about the
     normal (the same stroke, the holder on the other side): on a combined tool that swings the
     other faces to the other side, which often clears a wall they would otherwise touch."""
-    errors = []
-    for yaw, tilt in [(yaw, tilt) for yaw in (0.0, np.pi) for tilt in tilts]:
-        try:
-            flat = surface_path(points, normals, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M, spacing=0.001)
-            depth = pressing_depth(ws, face, flat, force_n, label)
-            path = regulate_depth(ws, face, flat, depth, force_n)
-            return plan_stroke(ws, face, path, q_now, feature_id=feature_id, label=label, depth_m=depth, contact_speed=speed)
-        except PlanningError as exc:
-            errors.append(f"tilt {np.degrees(tilt):+.0f}°{' turned' if yaw else ''}: {exc}")
-    raise PlanningError("; ".join(errors))
+    def attempt(yaw: float, tilt: float, branches: int = 1) -> Stroke:
+        flat = surface_path(points, normals, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M, spacing=0.001)
+        depth = pressing_depth(ws, face, flat, force_n, label)
+        path = regulate_depth(ws, face, flat, depth, force_n)
+        return plan_stroke(ws, face, path, q_now, feature_id=feature_id, label=label, depth_m=depth, contact_speed=speed,
+                           branches=branches)
+
+    return first_holding(attempt, [(yaw, tilt) for yaw in (0.0, np.pi) for tilt in tilts],
+                         lambda yaw, tilt: f"tilt {np.degrees(tilt):+.0f}°{' turned' if yaw else ''}")
 
 
 def plan_feature(ws: Workspace, face: Face, feature, params: SqueegeeParams, q_now: np.ndarray,

@@ -27,7 +27,8 @@ from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolP
 from drapecell.core.skill import Params, PlanContext
 
 from . import _stamp_tiles
-from ._contact import Face, Stroke, Workspace, analytic_solutions, planned_touch, execute_contact, make_face, make_plan, mounted_face, plan_stroke, pressing_depth
+from ._contact import (Face, Stroke, Workspace, analytic_solutions, execute_contact, first_holding, make_face, make_plan,
+                       mounted_face, plan_stroke, planned_touch, pressing_depth)
 from .squeegee import stations
 
 ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps the contact off the face's rim)
@@ -216,16 +217,15 @@ def _press(ws: Workspace, face: Face, feature, params: StampParams, lines: list,
         lines_of = {name: roll_line(ws, feature, direction, centre3, half_roll) for name, direction in variants}
         # the way round that the arm reaches with the least joint travel from where it is goes first
         variants.sort(key=lambda v: _reach_cost(face, lines_of[v[0]], q))
-        for name, direction in variants:
-            line = lines_of[name]
-            if line is None:
-                continue
-            try:
-                stroke = _plan_tile(ws, face, params, line, q, feature.id, label + name)
-                break
-            except PlanningError as exc:
-                errors.append(str(exc))
-        else:
+        ways = [(name,) for name, _ in variants if lines_of[name] is not None]
+        try:
+            stroke = first_holding(lambda name, branches=1: _plan_tile(ws, face, params, lines_of[name], q, feature.id,
+                                                                       label + name, branches),
+                                   ways, lambda name: name.strip() or "as laid") if ways else None
+        except PlanningError as exc:
+            errors.append(str(exc))
+            stroke = None
+        if stroke is None:
             if not errors or not required:
                 continue  # every roll would leave the area, or a touch-up cannot be pressed: coverage reports the spot
             if skipped is None:
@@ -248,12 +248,14 @@ def _reach_cost(face: Face, line, q_now: np.ndarray) -> float:
     return float(np.abs(solutions[0] - q_now).sum()) if solutions else 1e3
 
 
-def _plan_tile(ws: Workspace, face: Face, params: StampParams, line, q: np.ndarray, feature_id: str, label: str) -> Stroke:
+def _plan_tile(ws: Workspace, face: Face, params: StampParams, line, q: np.ndarray, feature_id: str, label: str,
+               branches: int = 1) -> Stroke:
     points, normals = line
     flat = tile_path(rolloff_poses(face.spec, points, normals, 0.0), normals)
     depth = pressing_depth(ws, face, flat, params.force_n, label)
     path = tile_path(rolloff_poses(face.spec, points, normals, depth), normals)
-    return plan_stroke(ws, face, path, q, feature_id=feature_id, label=label, depth_m=depth, contact_speed=params.speed_m_s)
+    return plan_stroke(ws, face, path, q, feature_id=feature_id, label=label, depth_m=depth, contact_speed=params.speed_m_s,
+                       branches=branches)
 
 
 def roll_axis(spec) -> np.ndarray:
