@@ -120,14 +120,15 @@ def finishes_with_roller(tool, job: Job) -> bool:
 
 
 def roller_finish(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, done: list[Stroke],
-                  q: np.ndarray) -> list[Stroke]:
-    """Roller passes over the samples of the job's area that ``done`` does not press."""
+                  q: np.ndarray, failed: list[str]) -> list[Stroke]:
+    """Roller passes over the samples of the job's area that ``done`` does not press (the passes
+    no holding can run are named in ``failed``; the coverage reports what they leave)."""
     samples = ws.samples(job.feature)
     missed = samples.points[~coverage(samples, planned_touch(ws, done)).covered] if done else samples.points
     if not len(missed):
         return []
     p = roller.RollerParams(feature=job.feature.id, force_n=params.roller_force_n)
-    return roller.plan_area_passes(ws, face, job.feature, missed, p, q, "auto_drape (roller finish)")
+    return roller.plan_area_passes(ws, face, job.feature, missed, p, q, "auto_drape (roller finish)", failed)
 
 
 def mounted_tool(ctx: PlanContext):
@@ -199,9 +200,12 @@ class AutoDrapeSkill:
                 continue
             entry = {"feature": job.feature.id, "face": job.face_name, "strokes": len(planned), "reason": job.decision.reason}
             if skipped:
-                finish = roller_finish(ws, face_of("roller"), job, params, planned, planned[-1].trajectory.q[-1] if planned else q)
+                failed: list[str] = []
+                finish = roller_finish(ws, face_of("roller"), job, params, planned, planned[-1].trajectory.q[-1] if planned else q,
+                                       failed)
                 entry.update(face=f"{job.face_name} + {tool.face('roller').name}", strokes=len(planned) + len(finish),
-                             tiles_left_to_roller=len(skipped), roller_passes=len(finish), first_tile_left=skipped[0])
+                             tiles_left_to_roller=len(skipped), roller_passes=len(finish), first_tile_left=skipped[0],
+                             roller_passes_not_planned=len(failed), **({"first_pass_not_planned": failed[0]} if failed else {}))
                 planned = planned + finish
             if not planned:
                 person.append({"feature": job.feature.id, "reason": f"the robot could not plan any of it with {job.face_name}: "
