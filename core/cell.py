@@ -54,6 +54,18 @@ def send_command(cell: "Cell", key: str, device: str, leaf: str, reason: str = "
         raise DriverError(f"{device} refused {leaf}: {ack.reason}")
 
 
+def latched_idle_on_gap(cell: "Cell", state) -> bool:
+    """True when a device (its last state) stands idle, latched only by a heartbeat gap that is
+    over (the monitor alive and saying go): the one latch the runtime may clear on its own, once
+    and on the record, before it moves that device.
+
+    The same rule for every kind of device: an idle grid latched by the gap that an arm rode
+    through must not fail the next step where the arm would not.
+    """
+    return (state is not None and state.mode == "protective_stop" and state.trajectory_id is None
+            and "heartbeat missing" in state.reason and not cell.safety_problem())
+
+
 class Cell:
     """The live view of a cell: liveliness of every device, the safety heartbeat, device proxies."""
 
@@ -246,8 +258,7 @@ class CobotProxy:
         """A refusal only because the idle arm latched on a heartbeat gap that has since ended."""
         with self._changed:
             state = self.state
-        return ("heartbeat missing" in reason and "latched" in reason and state is not None
-                and state.trajectory_id is None and not self.cell.safety_problem())
+        return "latched" in reason and latched_idle_on_gap(self.cell, state)
 
     def execute(self, traj: Trajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None,
                 start_at: float | None = None) -> Outcome:

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .cell import send_command
+from .cell import latched_idle_on_gap, send_command
 from .errors import DriverError, MessageError
 from .limits import COMMAND_ACK_TIMEOUT_S
 from .messages import GridState, GridTrajectory, Progress, SuctionEvent, alive_key, decode, device_key
@@ -94,10 +94,17 @@ class GridProxy:
 
     def send(self, message: GridTrajectory) -> None:
         """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
-        try:
-            ack = self.cell.bus.command(self._key("execute"), message, COMMAND_ACK_TIMEOUT_S)
-        except Exception as exc:
-            raise DriverError(self.cell.lost() or f"grid {self.name!r} execute: {exc}") from exc
+        for attempt in (0, 1):
+            try:
+                ack = self.cell.bus.command(self._key("execute"), message, COMMAND_ACK_TIMEOUT_S)
+            except Exception as exc:
+                raise DriverError(self.cell.lost() or f"grid {self.name!r} execute: {exc}") from exc
+            with self._changed:
+                state = self.state
+            if ack.accepted or attempt or "latched" not in ack.reason or not latched_idle_on_gap(self.cell, state):
+                break
+            # idle and latched by a heartbeat gap that is over: the arm's rule (cell.CobotProxy.execute)
+            self.reset()
         if not ack.accepted:
             raise DriverError(f"grid {self.name!r} rejected trajectory {message.id}: {ack.reason}")
 

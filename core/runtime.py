@@ -340,19 +340,19 @@ class Runtime:
         return reports, "succeeded", ""
 
     def _reset_idle_latches(self, recipe: Recipe, cell: Cell, record: RunRecord) -> None:
-        """An arm that latched while standing idle between steps (a heartbeat gap while the next
+        """A device that latched while standing idle between steps (a heartbeat gap while the next
         step was planned, say) is reset once, explicitly and on the record, before the step moves
         it — only while the monitor is alive and says go, so the driver's own rule (the cause must
         be gone) still decides."""
         for driver in recipe.model.cell.drivers:
-            if driver.kind != "cobot":
+            if driver.kind not in ("cobot", "grid"):
                 continue
-            arm = cell.cobot(driver.name)
-            state = arm.wait_state()
+            device = cell.cobot(driver.name) if driver.kind == "cobot" else cell.grid(driver.name)
+            state = device.wait_state()
             if state.mode == "protective_stop" and state.trajectory_id is None and not cell.safety_problem():
                 record.event("reset_idle_latch", device=driver.name, reason=state.reason)
                 try:
-                    arm.reset()
+                    device.reset()
                 except DriverError as exc:
                     record.event("reset_refused", device=driver.name, reason=str(exc))
 
