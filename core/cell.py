@@ -10,29 +10,17 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from .bus import Bus
+from .device_follow import Outcome, follow, send_command, send_trajectory
 from .errors import DriverError, MessageError
-from .limits import COMMAND_ACK_TIMEOUT_S, RESUME_AFTER_CLEAR_S, SAFETY_TIMEOUT_S
+from .limits import SAFETY_TIMEOUT_S
 from .messages import (
-    CobotState, Command, JointTrajectory, Progress, SafetyState, alive_key, alive_prefix, decode, device_key,
+    CobotState, JointTrajectory, Progress, SafetyState, alive_key, alive_prefix, decode, device_key,
     safety_state_key,
 )
 from .motion.trajectory import Trajectory
 from .skill import Control, Status
-
-SILENCE_LIMIT_S = 2.0  # a driver that publishes nothing for this long while executing has failed
-WAIT_SLICE_S = 0.02  # how often a waiting proxy re-checks control requests
-
-
-@dataclass
-class Outcome:
-    status: Status
-    reason: str = ""
-    index: int = 0
-    total: int = 0
-
 
 def to_message(traj: Trajectory, start_at: float | None = None) -> JointTrajectory:
     return JointTrajectory(start_at=start_at,
@@ -41,29 +29,6 @@ def to_message(traj: Trajectory, start_at: float | None = None) -> JointTrajecto
         max_dq=traj.limits.max_velocity.tolist(), max_ddq=traj.limits.max_acceleration.tolist(),
         max_dddq=traj.limits.max_jerk.tolist(), actions=traj.actions,
     )
-
-
-def send_command(cell: "Cell", key: str, device: str, leaf: str, reason: str = "") -> None:
-    """A stop/reset/pause/resume query that must be acknowledged; DriverError names the device and,
-    when the device has vanished, says so rather than reporting a timeout."""
-    try:
-        ack = cell.bus.command(key, Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
-    except Exception as exc:  # BusError or zenoh's own: the command did not get through
-        raise DriverError(cell.lost() or f"{device} {leaf}: {exc}") from exc
-    if not ack.accepted:
-        raise DriverError(f"{device} refused {leaf}: {ack.reason}")
-
-
-def latched_idle_on_gap(cell: "Cell", state) -> bool:
-    """True when a device (its last state) stands idle, latched only by a heartbeat gap that is
-    over (the monitor alive and saying go): the one latch the runtime may clear on its own, once
-    and on the record, before it moves that device.
-
-    The same rule for every kind of device: an idle grid latched by the gap that an arm rode
-    through must not fail the next step where the arm would not.
-    """
-    return (state is not None and state.mode == "protective_stop" and state.trajectory_id is None
-            and "heartbeat missing" in state.reason and not cell.safety_problem())
 
 
 class Cell:
@@ -182,6 +147,8 @@ class Cell:
 
 
 class CobotProxy:
+    kind = "cobot"
+
     def __init__(self, cell: Cell, name: str) -> None:
         self.cell, self.name = cell, name
         self._changed = cell._changed
@@ -254,92 +221,13 @@ class CobotProxy:
     def reset(self) -> None:
         self._command("reset")
 
-    def _latched_idle_on_gap(self, reason: str) -> bool:
-        """A refusal only because the idle arm latched on a heartbeat gap that has since ended."""
-        with self._changed:
-            state = self.state
-        return "latched" in reason and latched_idle_on_gap(self.cell, state)
-
     def execute(self, traj: Trajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None,
                 start_at: float | None = None) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
         With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""
-        for attempt in (0, 1):
-            try:
-                ack = self.cell.bus.command(self._key("execute"), to_message(traj, start_at), COMMAND_ACK_TIMEOUT_S)
-            except Exception as exc:
-                raise DriverError(self.cell.lost() or f"cobot {self.name!r} execute: {exc}") from exc
-            if ack.accepted or attempt or not self._latched_idle_on_gap(ack.reason):
-                break
-            # the arm stands idle, latched by a heartbeat gap that is over (the monitor says go): the
-            # same one reset the runtime gives an idle latch before a step, then the trajectory again
-            self.reset()
-        if not ack.accepted:
-            raise DriverError(f"cobot {self.name!r} rejected trajectory {traj.id}: {ack.reason}")
+        send_trajectory(self, self._key("execute"), to_message(traj, start_at), traj.id)
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
-        stop_sent = pause_sent = paused = held = False
-        clear_since: float | None = None
-        seen_seq = -1
-        last_heard = time.monotonic()
-        while True:
-            with self._changed:
-                progress = self._progress.get(traj.id)
-                heard = max(self._state_at, last_heard)
-            if progress is not None and progress.status in ("succeeded", "aborted", "failed"):
-                status = {"succeeded": Status.SUCCEEDED, "aborted": Status.ABORTED, "failed": Status.FAILED}[progress.status]
-                return Outcome(status, progress.reason, progress.index, progress.total)
-            lost = self.cell.lost()
-            if lost:
-                return Outcome(Status.FAILED, lost)
-            if time.monotonic() - heard > SILENCE_LIMIT_S:
-                return Outcome(Status.FAILED, f"cobot {self.name!r} fell silent for {SILENCE_LIMIT_S:.0f} s")
-            if control.abort_reason and not stop_sent:
-                self.stop(control.abort_reason)
-                stop_sent = True
-            elif stop_sent:
-                pass  # waiting for the driver to report the abort
-            elif held:
-                # held by a safety stop: reset and resume once the monitor has said "go" for a while
-                if self.cell.safety_problem():
-                    clear_since = None
-                elif clear_since is None:
-                    clear_since = time.monotonic()
-                elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S and self._try_reset_and_resume():
-                    held = False
-                    seen_seq = progress.seq if progress is not None else seen_seq
-                    on_status(Status.RUNNING)
-            elif control.pause_requested and not pause_sent:
-                self._command("pause", "pause requested")
-                pause_sent = True
-            elif pause_sent and not control.pause_requested:
-                self._command("resume")
-                pause_sent = False
-                seen_seq = progress.seq if progress is not None else seen_seq
-                if paused:
-                    paused = False
-                    on_status(Status.RUNNING)
-            fresh = progress is not None and progress.seq > seen_seq  # not the report from before a resume
-            if fresh and progress.status == "paused" and not stop_sent:
-                if pause_sent and not paused:
-                    paused = True  # the arm really stands still on its path now
-                    on_status(Status.PAUSED, "paused on request")
-                elif not pause_sent and not held and progress.reason != "paused on request":
-                    held, clear_since = True, None  # a safety stop interrupted the trajectory
-                    self.held_reason = progress.reason
-                    on_status(Status.PAUSED, progress.reason)
-            with self._changed:
-                self._changed.wait(WAIT_SLICE_S)
-
-    def _try_reset_and_resume(self) -> bool:
-        """Reset the latch and resume the held trajectory; False if the driver still sees a cause."""
-        try:
-            self._command("reset")
-            self._command("resume")
-        except DriverError as exc:
-            if any(word in str(exc) for word in ("cause persists", "safety", "still stopping")):
-                return False  # the driver has not yet seen what the monitor says; try again later
-            raise
-        return True
+        return follow(self, traj.id, control, on_status)
 
     def close(self) -> None:
         for handle in self._handles:

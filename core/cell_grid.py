@@ -14,19 +14,18 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .cell import latched_idle_on_gap, send_command
+from .device_follow import Outcome, follow, send_command, send_trajectory
 from .errors import DriverError, MessageError
-from .limits import COMMAND_ACK_TIMEOUT_S
 from .messages import GridState, GridTrajectory, Progress, SuctionEvent, alive_key, decode, device_key
 from .skill import Control, Status
 
-SILENCE_LIMIT_S = 2.0  # a driver that publishes nothing for this long while executing has failed
-WAIT_SLICE_S = 0.02
-
 
 class GridProxy:
+    kind = "grid"
+
     def __init__(self, cell, name: str) -> None:
         self.cell, self.name = cell, name
+        self.held_reason = ""  # why the last safety stop held a trajectory
         self._changed = threading.Condition()
         self.state: GridState | None = None
         self._state_at = 0.0
@@ -94,57 +93,15 @@ class GridProxy:
 
     def send(self, message: GridTrajectory) -> None:
         """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
-        for attempt in (0, 1):
-            try:
-                ack = self.cell.bus.command(self._key("execute"), message, COMMAND_ACK_TIMEOUT_S)
-            except Exception as exc:
-                raise DriverError(self.cell.lost() or f"grid {self.name!r} execute: {exc}") from exc
-            with self._changed:
-                state = self.state
-            if ack.accepted or attempt or "latched" not in ack.reason or not latched_idle_on_gap(self.cell, state):
-                break
-            # idle and latched by a heartbeat gap that is over: the arm's rule (cell.CobotProxy.execute)
-            self.reset()
-        if not ack.accepted:
-            raise DriverError(f"grid {self.name!r} rejected trajectory {message.id}: {ack.reason}")
+        send_trajectory(self, self._key("execute"), message, message.id)
 
-    def follow(self, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None):
-        """Wait for ``trajectory_id`` to end, honouring ``control``; returns a ``cell.Outcome``."""
-        from .cell import Outcome
+    def follow(self, trajectory_id: str, control: Control,
+               on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
+        """Wait for ``trajectory_id`` to end, honouring ``control`` (``device_follow.follow``)."""
+        return follow(self, trajectory_id, control, on_status)
 
-        stop_sent = pause_sent = paused = False
-        last_heard = time.monotonic()
-        while True:
-            with self._changed:
-                progress = self._progress.get(trajectory_id)
-                heard = max(self._state_at, last_heard)
-            if progress is not None and progress.status in ("succeeded", "aborted", "failed"):
-                status = {"succeeded": Status.SUCCEEDED, "aborted": Status.ABORTED, "failed": Status.FAILED}[progress.status]
-                return Outcome(status, progress.reason, progress.index, progress.total)
-            lost = self.cell.lost()
-            if lost:
-                return Outcome(Status.FAILED, lost)
-            if time.monotonic() - heard > SILENCE_LIMIT_S:
-                return Outcome(Status.FAILED, f"grid {self.name!r} fell silent for {SILENCE_LIMIT_S:.0f} s")
-            if control.abort_reason and not stop_sent:
-                self.stop(control.abort_reason)
-                stop_sent = True
-            elif not stop_sent and control.pause_requested and not pause_sent:
-                self._command("pause", "pause requested")
-                pause_sent = True
-            elif not stop_sent and pause_sent and not control.pause_requested:
-                self._command("resume")
-                pause_sent = False
-                if paused:
-                    paused = False
-                    on_status(Status.RUNNING)
-            if pause_sent and not paused and progress is not None and progress.status == "paused":
-                paused = True
-                on_status(Status.PAUSED)
-            with self._changed:
-                self._changed.wait(WAIT_SLICE_S)
-
-    def execute(self, message: GridTrajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None):
+    def execute(self, message: GridTrajectory, control: Control,
+                on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
         self.send(message)
         on_status(Status.RUNNING)
         return self.follow(message.id, control, on_status)

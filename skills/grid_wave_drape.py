@@ -130,9 +130,7 @@ class GridWaveDrapeSkill:
         design = plan.design
         arm, grid = cell.cobot(plan.device), cell.grid(plan.grid_name)
         model = design.model
-        state = grid.wait_state()
-        if state.mode in ("protective_stop", "fault"):
-            grid.reset()  # a latch from before this step moved anything (as the runtime does for arms)
+        state = grid.wait_state()  # an idle latch from a heartbeat gap was reset by the runtime before the step
         if np.max(np.abs(np.asarray(state.stroke) - design.grid[0].stroke[0])) > 1e-3:
             return StepResult(Status.FAILED, "grid strokes are not where the plan starts (retract the grid first)")
         limits = model.limits()

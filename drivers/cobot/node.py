@@ -30,7 +30,7 @@ from drapecell.core.motion.trajectory import Trajectory
 from drapecell.core.robot import RobotModel, pose_to_wire
 
 from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
-from ..protocol_parts import HeartbeatWatch, decode_command, run_paced
+from ..protocol_parts import HeartbeatWatch, MotionGate, decode_command, run_paced
 from . import acceptance
 
 
@@ -45,17 +45,14 @@ class CobotNode:
         self.safety_timeout_s = safety_timeout_s
         self.cycle_s = 1.0 / rate_hz
         self._lock = threading.RLock()
-        self._latched = ""  # why a protective stop is latched ('' = not latched)
-        self._latched_by_command = False  # a stop command discards the trajectory; a safety stop holds it
-        self._pause_requested = False
+        self.heartbeat = HeartbeatWatch(safety_timeout_s)
+        self.gate = MotionGate(self.heartbeat, "arm")
         self._active: Trajectory | None = None
         self._start_at: float | None = None  # UNIX time the active trajectory starts (None: at once)
         self._clock: PathClock | None = None
-        self._paused_reported = False
         q, _ = arm.read()
         self._hold = q
         self._ref = (q.copy(), np.zeros_like(q), np.zeros_like(q))
-        self.heartbeat = HeartbeatWatch(safety_timeout_s)
         self._state_seq = 0
         self._progress_seq = 0
         self._running = False
@@ -92,7 +89,7 @@ class CobotNode:
     def shutdown(self, timeout_s: float = 5.0) -> None:
         """Stop any motion (jerk-limited), then end the loop and withdraw from the bus."""
         with self._lock:
-            self._latch("driver shutting down", by_command=True)
+            self.gate.latch("driver shutting down", by_command=True)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self._lock:
@@ -110,11 +107,8 @@ class CobotNode:
     # --- safety heartbeat ------------------------------------------------------------------
     def _on_safety(self, _key: str, payload: bytes) -> None:
         with self._lock:
-            state = self.heartbeat.receive(payload)
-            if state is not None and state.stop and not self._latched:
-                # react now, not at the next cycle, and tell everyone at once
-                self._latch(f"safety stop: {state.reason or state.zone}")
-                self._publish_state()
+            if self.gate.on_safety(self.heartbeat.receive(payload)):
+                self._publish_state()  # react now, not at the next cycle, and tell everyone at once
 
     # --- commands (zenoh threads) -----------------------------------------------------------
     def _on_execute(self, payload: bytes) -> Ack:
@@ -123,7 +117,7 @@ class CobotNode:
         except MessageError as exc:
             return Ack(accepted=False, reason=str(exc))
         with self._lock:
-            refusal = self._busy_reason()
+            refusal = self.gate.busy_reason(self.arm.fault, self._active.id if self._active is not None else None)
             if refusal:
                 return Ack(accepted=False, id=message.id, reason=refusal)
             q_now, dq_now = self.arm.read()
@@ -134,25 +128,14 @@ class CobotNode:
             self._clock = PathClock(traj.dt, limits, rate=self.heartbeat.speed_scale)
             self._active = traj
             self._start_at = message.start_at
-            self._pause_requested = False
-            self._paused_reported = False
+            self.gate.started()
             self._publish_progress("running")
         return Ack(accepted=True, id=message.id)
-
-    def _busy_reason(self) -> str:
-        if self.arm.fault:
-            return f"fault: {self.arm.fault}; reset first"
-        if self._latched:
-            return f"protective stop latched ({self._latched}); reset first"
-        if self._active is not None:
-            held = " is held at a stop; resume it or stop it" if self._pause_requested else " is executing"
-            return f"busy: trajectory {self._active.id}{held}"
-        return self.heartbeat.problem(time.monotonic())
 
     def _on_stop(self, payload: bytes) -> Ack:
         command = decode_command(payload)
         with self._lock:
-            self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
+            self.gate.latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
             self._publish_state()
         return Ack(accepted=True)
 
@@ -160,43 +143,24 @@ class CobotNode:
         if decode_command(payload) is None:
             return Ack(accepted=False, reason="malformed reset command")
         with self._lock:
-            if self._active is not None and not self._clock.stopped:
-                return Ack(accepted=False, reason="still stopping; reset when the arm stands still")
-            cause = self.heartbeat.problem(time.monotonic())
-            if cause:
-                return Ack(accepted=False, reason=f"cause persists: {cause}")
-            self._latched = ""
-            self._latched_by_command = False
+            refusal = self.gate.reset(self._active is not None, self._clock is not None and self._clock.stopped)
+            if refusal:
+                return Ack(accepted=False, reason=refusal)
             self.arm.clear_fault()
-            if self._active is not None:  # a held trajectory waits for resume
-                self._pause_requested = True
         return Ack(accepted=True)
 
     def _on_pause(self, payload: bytes) -> Ack:
         with self._lock:
-            if self._active is None:
-                return Ack(accepted=False, reason="nothing is executing")
-            self._pause_requested = True
-            return Ack(accepted=True, id=self._active.id)
+            refusal = self.gate.pause(self._active is not None)
+            return Ack(accepted=False, reason=refusal) if refusal else Ack(accepted=True, id=self._active.id)
 
     def _on_resume(self, payload: bytes) -> Ack:
         with self._lock:
-            if self._latched:
-                return Ack(accepted=False, reason=f"protective stop latched ({self._latched}); reset first")
-            if self._active is None or not self._pause_requested:
-                return Ack(accepted=False, reason="not paused")
-            cause = self.heartbeat.problem(time.monotonic())
-            if cause:
-                return Ack(accepted=False, reason=cause)
-            self._pause_requested = False
-            self._paused_reported = False
+            refusal = self.gate.resume(self._active is not None)
+            if refusal:
+                return Ack(accepted=False, reason=refusal)
             self._publish_progress("running")
             return Ack(accepted=True, id=self._active.id)
-
-    def _latch(self, reason: str, by_command: bool = False) -> None:
-        if not self._latched:
-            self._latched = reason
-        self._latched_by_command = self._latched_by_command or by_command
 
     # --- the control loop ------------------------------------------------------------------
     def _loop(self) -> None:
@@ -210,25 +174,21 @@ class CobotNode:
                 if tick % state_every == 0:
                     self._publish_state()
                 if tick % progress_every == 0 and self._active is not None:
-                    held = self._latched or ("paused on request" if self._paused_reported else "")
-                    self._publish_progress("paused" if self._paused_reported else "running", held)
+                    self._publish_progress("paused" if self.gate.paused_reported else "running", self.gate.held_reason)
 
         run_paced(self.cycle_s, cycle, lambda: self._running, self.tick_lateness_s.append)
 
     def _step(self) -> None:
         """One control cycle (lock held)."""
-        cause = self.heartbeat.problem(time.monotonic())
-        if cause and self.heartbeat.seen:
-            self._latch(cause)
+        self.gate.watch()
         if self._active is None:
             self.arm.servo(self._hold, np.zeros_like(self._hold), np.zeros_like(self._hold))
             return
         traj, clock = self._active, self._clock
-        if self._start_at is not None and time.time() < self._start_at and not self._latched:
+        if self._start_at is not None and time.time() < self._start_at and not self.gate.latched:
             self.arm.servo(traj.q[0], np.zeros_like(self._hold), np.zeros_like(self._hold))  # waiting for the common start
             return
-        halt = bool(self._latched) or self._pause_requested or bool(self.arm.fault)
-        scale = 0.0 if halt else self.heartbeat.speed_scale
+        scale = 0.0 if self.gate.halted(self.arm.fault) else self.heartbeat.speed_scale
         clock.tick(scale)
         q, d1, d2 = sample_at(traj.dt, traj.q, traj.dq, traj.ddq, clock.s)
         self._ref = (q, d1 * clock.rate, d2 * clock.rate**2 + d1 * clock.rate_dot)
@@ -238,13 +198,14 @@ class CobotNode:
         elif clock.s >= traj.duration - 1e-9:
             self._hold = traj.q[-1].copy()
             self._finish("succeeded", "")
-        elif clock.stopped and self._latched and self._latched_by_command:
-            self._hold = q
-            self._finish("aborted", self._latched)
-        elif clock.stopped and (self._latched or self._pause_requested) and not self._paused_reported:
-            self._paused_reported = True  # held on the path: resumable after reset (safety) or resume (pause)
-            self._publish_progress("paused", self._latched or "paused on request")
-            self._publish_state()  # a mode change is published at once, not at the next state period
+        else:
+            settled = self.gate.settle(clock.stopped)
+            if settled == "aborted":
+                self._hold = q
+                self._finish("aborted", self.gate.latched)
+            elif settled == "held":  # on the path: resumable after reset (safety) or resume (pause)
+                self._publish_progress("paused", self.gate.held_reason)
+                self._publish_state()  # a mode change is published at once, not at the next state period
 
     def _finish(self, status: str, reason: str) -> None:
         self._publish_progress(status, reason)
@@ -252,24 +213,10 @@ class CobotNode:
         self._publish_state()
 
     def _mode(self) -> str:
-        if self.arm.fault:
-            return "fault"
-        if self._active is not None:
-            if self._latched:
-                return "protective_stop" if self._clock.stopped else "stopping"
-            return "paused" if self._paused_reported else "running"
-        return "protective_stop" if self._latched else "idle"
+        return self.gate.mode(self.arm.fault, self._active is not None, self._clock is not None and self._clock.stopped)
 
     def _state_reason(self, mode: str) -> str:
-        if mode == "fault":
-            return self.arm.fault
-        if mode in ("stopping", "protective_stop"):
-            return self._latched
-        if mode == "paused":
-            return "paused on request"
-        if not self.heartbeat.seen:
-            return "waiting for the safety heartbeat"
-        return ""
+        return self.gate.state_reason(mode, self.arm.fault)
 
     def _publish_state(self) -> None:
         q, dq = self.arm.read()

@@ -4,11 +4,13 @@ Backend-independent, like the cobot node: it drives any object with ``read()``, 
 ``set_suction(cups, on)``, ``suction``, ``fault`` and ``clear_fault()``. One control thread owns
 the motion; zenoh callbacks only change requests under a lock and answer at once.
 
-Fail-safe rules (PROTOCOL.md): a missing heartbeat (past ``safety_timeout_s``), a safety stop or
-a ``stop`` command latch a protective stop — every actuator decelerates along the planned
-profiles with one jerk-limited ramp of the path clock (so the cups keep their relative shape
-and the interlinks hold) and holds; the trajectory ends ``aborted``; valves keep their state
-(a held ply is not dropped). Only ``reset`` clears the latch, and only when the cause is gone.
+Fail-safe rules (PROTOCOL.md, ``protocol_parts.MotionGate``, the same as the arm's): a missing
+heartbeat (past ``safety_timeout_s``), a safety stop or a ``stop`` command latch a protective
+stop — every actuator decelerates along the planned profiles with one jerk-limited ramp of the
+path clock (so the cups keep their relative shape and the interlinks hold) and holds; valves
+keep their state (a held ply is not dropped). Only ``reset`` clears the latch, and only when the
+cause is gone. After a *safety* stop the trajectory is kept, held where it stopped: once reset,
+``resume`` continues it; a ``stop`` command ends it (aborted).
 A trajectory with ``start_at`` is accepted at once and its clock starts at that UNIX time, so
 the grid and the arm can start together.
 """
@@ -29,7 +31,7 @@ from drapecell.core.messages import (
 from drapecell.core.draping.grid_model import GridModel
 from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
 
-from ..protocol_parts import HeartbeatWatch, decode_command, run_paced
+from ..protocol_parts import HeartbeatWatch, MotionGate, decode_command, run_paced
 from . import acceptance
 
 
@@ -41,15 +43,13 @@ class GridNode:
         self.cycle_s = 1.0 / rate_hz
         self.rate_hz = rate_hz
         self._lock = threading.RLock()
-        self._latched = ""
-        self._pause_requested = False
-        self._paused_reported = False
+        self.heartbeat = HeartbeatWatch(safety_timeout_s)
+        self.gate = MotionGate(self.heartbeat, "grid")
         self._active: acceptance.Accepted | None = None
         self._clock: PathClock | None = None
         self._next_event = 0
         s, _ = grid.read()
         self._hold = s
-        self.heartbeat = HeartbeatWatch(safety_timeout_s)
         self._state_seq = 0
         self._progress_seq = 0
         self._running = False
@@ -81,7 +81,7 @@ class GridNode:
     def shutdown(self, timeout_s: float = 5.0) -> None:
         """Stop any motion (jerk-limited), then end the loop and withdraw from the bus."""
         with self._lock:
-            self._latch("driver shutting down")
+            self.gate.latch("driver shutting down", by_command=True)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self._lock:
@@ -97,9 +97,8 @@ class GridNode:
     # --- safety heartbeat ------------------------------------------------------------------
     def _on_safety(self, _key: str, payload: bytes) -> None:
         with self._lock:
-            state = self.heartbeat.receive(payload)
-            if state is not None and state.stop and not self._latched:
-                self._latch(f"safety stop: {state.reason or state.zone}")
+            if self.gate.on_safety(self.heartbeat.receive(payload)):
+                self._publish_state()  # react now, not at the next cycle, and tell everyone at once
 
     # --- commands (zenoh threads) -----------------------------------------------------------
     def _on_execute(self, payload: bytes) -> Ack:
@@ -108,7 +107,7 @@ class GridNode:
         except MessageError as exc:
             return Ack(accepted=False, reason=str(exc))
         with self._lock:
-            refusal = self._busy_reason()
+            refusal = self.gate.busy_reason(self.grid.fault, self._active.id if self._active is not None else None)
             if refusal:
                 return Ack(accepted=False, id=message.id, reason=refusal)
             s_now, ds_now = self.grid.read()
@@ -119,58 +118,39 @@ class GridNode:
             self._clock = PathClock(self.cycle_s, limits, rate=self.heartbeat.speed_scale)
             self._active = traj
             self._next_event = 0
-            self._pause_requested = self._paused_reported = False
+            self.gate.started()
             self._publish_progress("running")
         return Ack(accepted=True, id=message.id)
-
-    def _busy_reason(self) -> str:
-        if self.grid.fault:
-            return f"fault: {self.grid.fault}; reset first"
-        if self._latched:
-            return f"protective stop latched ({self._latched}); reset first"
-        if self._active is not None:
-            return f"busy: trajectory {self._active.id} is executing"
-        return self.heartbeat.problem(time.monotonic())
 
     def _on_stop(self, payload: bytes) -> Ack:
         command = decode_command(payload)
         with self._lock:
-            self._latch(f"stop requested{': ' + command.reason if command and command.reason else ''}")
+            self.gate.latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
+            self._publish_state()
         return Ack(accepted=True)
 
     def _on_reset(self, payload: bytes) -> Ack:
         if decode_command(payload) is None:
             return Ack(accepted=False, reason="malformed reset command")
         with self._lock:
-            if self._active is not None:
-                return Ack(accepted=False, reason="still stopping; reset when the grid stands still")
-            cause = self.heartbeat.problem(time.monotonic())
-            if cause:
-                return Ack(accepted=False, reason=f"cause persists: {cause}")
-            self._latched = ""
+            refusal = self.gate.reset(self._active is not None, self._clock is not None and self._clock.stopped)
+            if refusal:
+                return Ack(accepted=False, reason=refusal)
             self.grid.clear_fault()
         return Ack(accepted=True)
 
     def _on_pause(self, payload: bytes) -> Ack:
         with self._lock:
-            if self._active is None:
-                return Ack(accepted=False, reason="nothing is executing")
-            self._pause_requested = True
-            return Ack(accepted=True, id=self._active.id)
+            refusal = self.gate.pause(self._active is not None)
+            return Ack(accepted=False, reason=refusal) if refusal else Ack(accepted=True, id=self._active.id)
 
     def _on_resume(self, payload: bytes) -> Ack:
         with self._lock:
-            if self._active is None or not self._pause_requested:
-                return Ack(accepted=False, reason="not paused")
-            if self._latched:
-                return Ack(accepted=False, reason=f"protective stop latched ({self._latched})")
-            self._pause_requested = self._paused_reported = False
+            refusal = self.gate.resume(self._active is not None)
+            if refusal:
+                return Ack(accepted=False, reason=refusal)
             self._publish_progress("running")
             return Ack(accepted=True, id=self._active.id)
-
-    def _latch(self, reason: str) -> None:
-        if not self._latched:
-            self._latched = reason
 
     # --- the control loop ------------------------------------------------------------------
     def _loop(self) -> None:
@@ -183,25 +163,22 @@ class GridNode:
                 if tick % state_every == 0:
                     self._publish_state()
                 if tick % progress_every == 0 and self._active is not None:
-                    self._publish_progress("paused" if self._paused_reported else "running")
+                    self._publish_progress("paused" if self.gate.paused_reported else "running", self.gate.held_reason)
 
         run_paced(self.cycle_s, cycle, lambda: self._running)
 
     def _step(self) -> None:
         """One control cycle (lock held)."""
-        cause = self.heartbeat.problem(time.monotonic())
-        if cause and self.heartbeat.seen:
-            self._latch(cause)
+        self.gate.watch()
         traj, clock = self._active, self._clock
         zeros = np.zeros_like(self._hold)
         if traj is None:
             self.grid.servo(self._hold, zeros, zeros)
             return
-        if traj.start_at is not None and time.time() < traj.start_at and not self._latched:
+        if traj.start_at is not None and time.time() < traj.start_at and not self.gate.latched:
             self.grid.servo(traj.stroke[0], zeros, zeros)  # accepted, waiting for the common start
             return
-        halt = bool(self._latched) or self._pause_requested or bool(self.grid.fault)
-        clock.tick(0.0 if halt else self.heartbeat.speed_scale)
+        clock.tick(0.0 if self.gate.halted(self.grid.fault) else self.heartbeat.speed_scale)
         s, d1, d2 = sample_at(traj.dt, traj.stroke, traj.velocity, traj.acceleration, clock.s)
         self.grid.servo(s, d1 * clock.rate, d2 * clock.rate**2 + d1 * clock.rate_dot)
         while self._next_event < len(traj.suction) and traj.suction[self._next_event][0] * traj.dt <= clock.s + 1e-9:
@@ -214,38 +191,26 @@ class GridNode:
         elif clock.s >= traj.duration - 1e-9:
             self._hold = traj.stroke[-1].copy()
             self._finish("succeeded", "")
-        elif clock.stopped and self._latched:
-            self._hold = s
-            self._finish("aborted", self._latched)
-        elif clock.stopped and self._pause_requested and not self._paused_reported:
-            self._paused_reported = True
-            self._publish_progress("paused", "paused on request")
+        else:
+            settled = self.gate.settle(clock.stopped)
+            if settled == "aborted":
+                self._hold = s
+                self._finish("aborted", self.gate.latched)
+            elif settled == "held":  # where it stopped: resumable after reset (safety) or resume (pause)
+                self._publish_progress("paused", self.gate.held_reason)
+                self._publish_state()
 
     def _finish(self, status: str, reason: str) -> None:
         self._publish_progress(status, reason)
         self._active, self._clock = None, None
 
     def _mode(self) -> str:
-        if self.grid.fault:
-            return "fault"
-        if self._active is not None:
-            if self._latched:
-                return "stopping"
-            return "paused" if self._paused_reported else "running"
-        return "protective_stop" if self._latched else "idle"
+        return self.gate.mode(self.grid.fault, self._active is not None, self._clock is not None and self._clock.stopped)
 
     def _state_reason(self, mode: str) -> str:
-        if mode == "fault":
-            return self.grid.fault
-        if mode in ("stopping", "protective_stop"):
-            return self._latched
-        if mode == "paused":
-            return "paused on request"
         if mode == "running" and self._active.start_at is not None and time.time() < self._active.start_at:
             return f"waiting to start at {self._active.start_at:.3f}"
-        if not self.heartbeat.seen:
-            return "waiting for the safety heartbeat"
-        return ""
+        return self.gate.state_reason(mode, self.grid.fault)
 
     def _publish_state(self) -> None:
         s, ds = self.grid.read()

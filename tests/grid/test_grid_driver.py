@@ -89,40 +89,55 @@ def test_every_bad_command_is_refused_with_its_reason_and_nothing_moves(sim_grid
     assert after.mode == "idle" and np.allclose(after.stroke, before.stroke) and process.poll() is None
 
 
-def test_heartbeat_loss_stops_along_the_profiles_latches_and_resets_only_when_it_is_back(sim_grid, grid_model):
+def test_heartbeat_loss_stops_along_the_profiles_holds_and_resumes_only_once_it_is_back(sim_grid, grid_model):
     cell, watch, heartbeat, _ = sim_grid
     grid = cell.grid("grid")
     start = np.asarray(watch.latest().stroke)
-    stroke = strokes_between(grid_model, start, start + 0.1)
-    message = message_for(grid_model, stroke)
+    goal = start + 0.1
+    message = message_for(grid_model, strokes_between(grid_model, start, goal))
     grid.send(message)
     watch.wait(lambda s: s.trajectory_id == message.id and max(s.velocity) > 0.05, what="moving fast")
     heartbeat.go_silent()
     stopped = watch.wait(lambda s: s.mode == "protective_stop", what="latched stop")
     assert "heartbeat missing" in stopped.reason
-    outcome = grid.follow(message.id, Control())
-    assert outcome.status is Status.ABORTED and "heartbeat" in outcome.reason
-    assert np.all(np.asarray(stopped.stroke) < start + 0.1 - 1e-3)  # it did not finish
+    assert stopped.trajectory_id == message.id, "a safety stop holds the trajectory (a held ply is not dropped)"
+    assert np.all(np.asarray(stopped.stroke) < goal - 1e-3)  # it did not finish
+    assert np.allclose(stopped.velocity, 0.0, atol=1e-3)
     # the stop is jerk-limited along the profiles: velocities change smoothly, all actuators together
     run = [s for s in watch.states if s.trajectory_id == message.id]
     v = np.array([s.velocity for s in run])
     t = np.array([s.t for s in run])
     accel = np.abs(np.diff(v, axis=0)) / np.diff(t)[:, None]
     assert accel.max() < 2 * 2 * grid_model.max_acceleration_m_s2  # within the sim's hard actuator limits
-    with pytest.raises(DriverError, match="cause persists|latched"):
+    with pytest.raises(DriverError, match="cause persists"):
         grid.reset()
     with pytest.raises(DriverError, match="latched"):
         grid.send(message_for(grid_model, strokes_between(grid_model, np.asarray(stopped.stroke), start)))
     heartbeat.resume()
-    for _ in range(20):
-        try:
-            grid.reset()
-            break
-        except DriverError as exc:
-            assert "cause persists" in str(exc)
-            seq = watch.latest().seq
-            watch.wait(lambda s: s.seq >= seq + 2, what="more states")
-    watch.wait(lambda s: s.mode == "idle", what="idle after reset")
+    watch.wait(lambda s: s.seq > stopped.seq + 5, what="states after the heartbeat is back")
+    assert watch.latest().mode == "protective_stop", "the latch does not clear by itself"
+    # the proxy resets and resumes the held trajectory once the monitor has said go for a while
+    said = []
+    outcome = grid.follow(message.id, Control(), lambda status, reason="": said.append((status, reason)))
+    assert outcome.status is Status.SUCCEEDED, outcome.reason
+    assert said[0][0] is Status.PAUSED and "heartbeat missing" in said[0][1] and said[-1][0] is Status.RUNNING
+    done = watch.wait(lambda s: s.mode == "idle", what="idle at the goal")
+    assert np.allclose(done.stroke, goal, atol=2e-4), "resumed from the stop point to the goal"
+
+
+def test_an_idle_grid_latched_by_a_heartbeat_gap_takes_the_next_trajectory_once_it_is_back(sim_grid, grid_model):
+    cell, watch, heartbeat, _ = sim_grid
+    grid = cell.grid("grid")
+    heartbeat.go_silent()
+    latched = watch.wait(lambda s: s.mode == "protective_stop", what="idle latch")
+    assert "heartbeat missing" in latched.reason and latched.trajectory_id is None
+    start = np.asarray(latched.stroke)
+    with pytest.raises(DriverError, match="latched"):  # refused while the gap lasts: no reset while the cause persists
+        grid.send(message_for(grid_model, strokes_between(grid_model, start, start + 0.03)))
+    heartbeat.resume()
+    cell.wait_safety(timeout_s=2.0)
+    outcome = grid.execute(message_for(grid_model, strokes_between(grid_model, start, start + 0.03)), Control())
+    assert outcome.status is Status.SUCCEEDED, outcome.reason
 
 
 def test_stop_command_aborts_and_start_at_delays_the_start(sim_grid, grid_model):

@@ -1,0 +1,149 @@
+"""Sending a trajectory to a device driver and following it to its end: one copy for arm and grid.
+
+Both kinds of device obey the same fail-safe contract (``drivers.protocol_parts.MotionGate``),
+so the runtime's side of it is written once too: a refusal only because an idle device latched
+on a heartbeat gap that is over is reset once and sent again; a trajectory held by a safety
+stop is reset and resumed once the monitor has said "go" for ``RESUME_AFTER_CLEAR_S``; a pause
+request pauses it on its path; an abort stops it; a driver that vanishes or falls silent ends it.
+
+A proxy passed here has ``cell``, ``name``, ``kind`` ("cobot" or "grid"), ``_changed`` (a
+Condition), ``_progress`` (id → Progress), ``_state_at``, ``state``, ``held_reason``, ``reset()``,
+``stop(reason)`` and ``_command(leaf, reason)``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from .errors import DriverError
+from .limits import COMMAND_ACK_TIMEOUT_S, RESUME_AFTER_CLEAR_S
+from .messages import Command, Message
+from .skill import Control, Status
+
+SILENCE_LIMIT_S = 2.0  # a driver that publishes nothing for this long while executing has failed
+WAIT_SLICE_S = 0.02  # how often a waiting proxy re-checks control requests
+TERMINAL = {"succeeded": Status.SUCCEEDED, "aborted": Status.ABORTED, "failed": Status.FAILED}
+
+
+@dataclass
+class Outcome:
+    status: Status
+    reason: str = ""
+    index: int = 0
+    total: int = 0
+
+
+def send_command(cell, key: str, device: str, leaf: str, reason: str = "") -> None:
+    """A stop/reset/pause/resume query that must be acknowledged; DriverError names the device and,
+    when the device has vanished, says so rather than reporting a timeout."""
+    try:
+        ack = cell.bus.command(key, Command(reason=reason), COMMAND_ACK_TIMEOUT_S)
+    except Exception as exc:  # BusError or zenoh's own: the command did not get through
+        raise DriverError(cell.lost() or f"{device} {leaf}: {exc}") from exc
+    if not ack.accepted:
+        raise DriverError(f"{device} refused {leaf}: {ack.reason}")
+
+
+def latched_idle_on_gap(cell, state) -> bool:
+    """True when a device (its last state) stands idle, latched only by a heartbeat gap that is
+    over (the monitor alive and saying go): the one latch a proxy clears on its own, once, when
+    it is the only reason a trajectory is refused.
+
+    Every kind of device: an idle grid latched by the gap an arm rode through (both see the same
+    heartbeat) must not fail the next motion where the arm would not.
+    """
+    return (state is not None and state.mode == "protective_stop" and state.trajectory_id is None
+            and "heartbeat missing" in state.reason and not cell.safety_problem())
+
+
+def label(proxy) -> str:
+    return f"{proxy.kind} {proxy.name!r}"
+
+
+def send_trajectory(proxy, key: str, message: Message, trajectory_id: str) -> None:
+    """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
+    for attempt in (0, 1):
+        try:
+            ack = proxy.cell.bus.command(key, message, COMMAND_ACK_TIMEOUT_S)
+        except Exception as exc:
+            raise DriverError(proxy.cell.lost() or f"{label(proxy)} execute: {exc}") from exc
+        with proxy._changed:
+            state = proxy.state
+        if ack.accepted or attempt or "latched" not in ack.reason or not latched_idle_on_gap(proxy.cell, state):
+            break
+        # idle, latched by a heartbeat gap that is over: the reset the runtime gives an idle
+        # latch before a step, then the trajectory again
+        proxy.reset()
+    if not ack.accepted:
+        raise DriverError(f"{label(proxy)} rejected trajectory {trajectory_id}: {ack.reason}")
+
+
+def try_reset_and_resume(proxy) -> bool:
+    """Reset the latch and resume the held trajectory; False if the driver still sees a cause."""
+    try:
+        proxy._command("reset")
+        proxy._command("resume")
+    except DriverError as exc:
+        if any(word in str(exc) for word in ("cause persists", "safety", "still stopping")):
+            return False  # the driver has not yet seen what the monitor says; try again later
+        raise
+    return True
+
+
+def follow(proxy, trajectory_id: str, control: Control,
+           on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
+    """Wait for an accepted trajectory to end, honouring ``control``; returns how it ended."""
+    stop_sent = pause_sent = paused = held = False
+    clear_since: float | None = None
+    seen_seq = -1
+    last_heard = time.monotonic()
+    cell = proxy.cell
+    while True:
+        with proxy._changed:
+            progress = proxy._progress.get(trajectory_id)
+            heard = max(proxy._state_at, last_heard)
+        if progress is not None and progress.status in TERMINAL:
+            return Outcome(TERMINAL[progress.status], progress.reason, progress.index, progress.total)
+        lost = cell.lost()
+        if lost:
+            return Outcome(Status.FAILED, lost)
+        if time.monotonic() - heard > SILENCE_LIMIT_S:
+            return Outcome(Status.FAILED, f"{label(proxy)} fell silent for {SILENCE_LIMIT_S:.0f} s")
+        if control.abort_reason and not stop_sent:
+            proxy.stop(control.abort_reason)
+            stop_sent = True
+        elif stop_sent:
+            pass  # waiting for the driver to report the abort
+        elif held:
+            # held by a safety stop: reset and resume once the monitor has said "go" for a while
+            if cell.safety_problem():
+                clear_since = None
+            elif clear_since is None:
+                clear_since = time.monotonic()
+            elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S and try_reset_and_resume(proxy):
+                held = False
+                seen_seq = progress.seq if progress is not None else seen_seq
+                on_status(Status.RUNNING)
+        elif control.pause_requested and not pause_sent:
+            proxy._command("pause", "pause requested")
+            pause_sent = True
+        elif pause_sent and not control.pause_requested:
+            proxy._command("resume")
+            pause_sent = False
+            seen_seq = progress.seq if progress is not None else seen_seq
+            if paused:
+                paused = False
+                on_status(Status.RUNNING)
+        fresh = progress is not None and progress.seq > seen_seq  # not the report from before a resume
+        if fresh and progress.status == "paused" and not stop_sent:
+            if pause_sent and not paused:
+                paused = True  # the device really stands still on its path now
+                on_status(Status.PAUSED, "paused on request")
+            elif not pause_sent and not held and progress.reason != "paused on request":
+                held, clear_since = True, None  # a safety stop interrupted the trajectory
+                proxy.held_reason = progress.reason
+                on_status(Status.PAUSED, progress.reason)
+        with proxy._changed:
+            proxy._changed.wait(WAIT_SLICE_S)
