@@ -7,7 +7,7 @@ stop is reset and resumed once the monitor has said "go" for ``RESUME_AFTER_CLEA
 request pauses it on its path; an abort stops it; a driver that vanishes or falls silent ends it.
 
 A proxy passed here has ``cell``, ``name``, ``kind`` ("cobot" or "grid"), ``_changed`` (a
-Condition), ``_progress`` (id → Progress), ``_state_at``, ``state``, ``held_reason``, ``reset()``,
+Condition), ``_progress`` (id → Progress), ``_state_at``, ``held_reason``, ``reset()``,
 ``stop(reason)`` and ``_command(leaf, reason)``.
 """
 
@@ -46,16 +46,17 @@ def send_command(cell, key: str, device: str, leaf: str, reason: str = "") -> No
         raise DriverError(f"{device} refused {leaf}: {ack.reason}")
 
 
-def latched_idle_on_gap(cell, state) -> bool:
-    """True when a device (its last state) stands idle, latched only by a heartbeat gap that is
-    over (the monitor alive and saying go): the one latch a proxy clears on its own, once, when
-    it is the only reason a trajectory is refused.
+def refused_for_a_gap_that_is_over(cell, refusal: str) -> bool:
+    """True when a trajectory was refused only because the device latched on a heartbeat gap and
+    the monitor is alive and saying go again: the one latch a proxy clears on its own, once.
 
+    Judged from the refusal, not from the device's last state: that may be a few ms older than
+    the latch (a gap just before the command). A device still holding a trajectory is refused
+    again after the reset (busy), and the driver refuses the reset while the cause persists.
     Every kind of device: an idle grid latched by the gap an arm rode through (both see the same
     heartbeat) must not fail the next motion where the arm would not.
     """
-    return (state is not None and state.mode == "protective_stop" and state.trajectory_id is None
-            and "heartbeat missing" in state.reason and not cell.safety_problem())
+    return "latched" in refusal and "heartbeat missing" in refusal and not cell.safety_problem()
 
 
 def label(proxy) -> str:
@@ -69,12 +70,10 @@ def send_trajectory(proxy, key: str, message: Message, trajectory_id: str) -> No
             ack = proxy.cell.bus.command(key, message, COMMAND_ACK_TIMEOUT_S)
         except Exception as exc:
             raise DriverError(proxy.cell.lost() or f"{label(proxy)} execute: {exc}") from exc
-        with proxy._changed:
-            state = proxy.state
-        if ack.accepted or attempt or "latched" not in ack.reason or not latched_idle_on_gap(proxy.cell, state):
+        if ack.accepted or attempt or not refused_for_a_gap_that_is_over(proxy.cell, ack.reason):
             break
-        # idle, latched by a heartbeat gap that is over: the reset the runtime gives an idle
-        # latch before a step, then the trajectory again
+        # latched by a heartbeat gap that is over: the reset the runtime gives an idle latch
+        # before a step, then the trajectory again
         proxy.reset()
     if not ack.accepted:
         raise DriverError(f"{label(proxy)} rejected trajectory {trajectory_id}: {ack.reason}")
@@ -90,6 +89,18 @@ def try_reset_and_resume(proxy) -> bool:
             return False  # the driver has not yet seen what the monitor says; try again later
         raise
     return True
+
+
+def resume_after_pause(proxy) -> None:
+    """Resume a trajectory paused on request; a heartbeat gap that latched it while it stood
+    paused, and is over, is reset first (the person asked to go on; the gap was not theirs)."""
+    try:
+        proxy._command("resume")
+    except DriverError as exc:
+        if not refused_for_a_gap_that_is_over(proxy.cell, str(exc)):
+            raise
+        proxy._command("reset")
+        proxy._command("resume")
 
 
 def follow(proxy, trajectory_id: str, control: Control,
@@ -130,7 +141,7 @@ def follow(proxy, trajectory_id: str, control: Control,
             proxy._command("pause", "pause requested")
             pause_sent = True
         elif pause_sent and not control.pause_requested:
-            proxy._command("resume")
+            resume_after_pause(proxy)
             pause_sent = False
             seen_seq = progress.seq if progress is not None else seen_seq
             if paused:
