@@ -270,6 +270,15 @@ def decode(kind: type[M], payload: bytes | str | None) -> M:
     name = kind.__name__
     if payload is None or len(payload) == 0:
         raise MessageError(f"{name}: empty payload")
+    # pydantic's own JSON parser first: it holds the GIL about half as long as json.loads and a
+    # validation (28 vs 60-75 ms for a 3 MB trajectory), and a driver's heartbeat callback waits
+    # for the GIL. Whatever it refuses goes the slow way below, which names the problem.
+    try:
+        message = kind.model_validate_json(payload)
+        if getattr(message, "v", None) == PROTOCOL_VERSION:
+            return message
+    except ValidationError:
+        pass
     try:
         raw = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
