@@ -163,7 +163,7 @@ class GridWaveDrapeSkill:
             return fail(outcome, 1, "descend")
         # 3. the wave
         wave = message(design.grid[1])
-        outcome = grid.execute(wave, control)
+        outcome = grid.execute(wave, control, control.status_listener)  # a safety hold shows as paused
         if outcome.status is not Status.SUCCEEDED:
             return fail(outcome, 2, "wave")
         final_grid = grid.wait_state(lambda s: s.trajectory_id is None)
@@ -173,7 +173,7 @@ class GridWaveDrapeSkill:
         report = assess(design.net, design.surface, design.request.outline, design.request.reference, design.cup_uv,
                         design.targets, achieved, design.request.locking_angle_rad)
         # 4. lift off, 5. retract
-        outcome = grid.execute(message(design.grid[2]), control)
+        outcome = grid.execute(message(design.grid[2]), control, control.status_listener)
         if outcome.status is not Status.SUCCEEDED:
             return fail(outcome, 3, "lift-off")
         outcome = arm.execute(design.arm[2], control, control.status_listener)
