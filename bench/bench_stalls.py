@@ -5,8 +5,8 @@
 A driver latches a protective stop when the monitor's heartbeat is older than its timeout, so a
 machine that cannot run the monitor (or a driver) for that long stops the cell. One probe per CPU,
 pinned to it and at the drivers' real-time priority (``core.realtime``), sleeps 1 ms at a time
-and records every wake-up later than 20 ms; one more probe at normal priority is the baseline
-measured in the same run. ``--load N`` runs N busy processes at normal priority beside them, as
+and records every wake-up later than 20 ms; one more at that priority on any CPU runs as the
+monitor and the drivers do, and one at normal priority is the baseline measured in the same run. ``--load N`` runs N busy processes at normal priority beside them, as
 planning does. Stalls seen by every pinned probe at once are the whole machine pausing (a
 virtual machine's host, or a kernel section that nothing preempts): no priority helps there.
 
@@ -101,14 +101,16 @@ def main() -> None:
     loads = [subprocess.Popen(me + ["--busy", str(args.seconds + 2)]) for _ in range(args.load)]
     probes = [subprocess.Popen(me + ["--probe", str(c), str(args.seconds), "1"], stdout=subprocess.PIPE, text=True)
               for c in cpus]
-    probes.append(subprocess.Popen(me + ["--probe", "-", str(args.seconds), "0"], stdout=subprocess.PIPE, text=True))
+    for rt in ("1", "0"):  # as the monitor and drivers run (any CPU, real-time), and the baseline
+        probes.append(subprocess.Popen(me + ["--probe", "-", str(args.seconds), rt], stdout=subprocess.PIPE, text=True))
     print(f"{len(cpus)} CPUs, {args.seconds:.0f} s, {args.load} busy processes beside the probes …", flush=True)
     runs = [json.loads(p.communicate()[0]) for p in probes]
     for p in loads:
         p.wait()
-    pinned, baseline = runs[:-1], runs[-1]
+    pinned, free, baseline = runs[:-2], runs[-2], runs[-1]
     for run in pinned:
-        print(f"cpu {run['cpu']} ({run['scheduling']}): {summary(run, args.seconds)}")
+        print(f"pinned to cpu {run['cpu']}, {run['scheduling']}: {summary(run, args.seconds)}")
+    print(f"any cpu, {free['scheduling']} (as the monitor and drivers run): {summary(free, args.seconds)}")
     print(f"baseline, any cpu, normal priority: {summary(baseline, args.seconds)}")
     together = coincident(pinned)
     worst = max((l for _, l in together), default=0.0)
