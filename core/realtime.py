@@ -39,11 +39,12 @@ def defer_this_thread(increment: int = PLANNING_NICE) -> str:
     """Lower the calling thread's priority (Linux nice is per thread), for long computation beside
     time-critical threads of the same process.
 
-    The runtime's zenoh session is the hub its safety monitor and drivers meet through; its threads
-    were started with the session. Planning on the main thread afterwards filled both cores for
-    minutes, and the hub's threads, sharing them equally, forwarded heartbeats late enough (> 0.1 s)
-    for the arm to latch. Threads the planner starts from here on (open3d's, torch's) inherit the
-    lower priority; the session's keep theirs. A thread cannot raise its priority back without
+    Planning on the main thread fills both cores for minutes. The runtime's zenoh session (its
+    threads started with the session) carries the cell's state and the commands; the monitor and
+    drivers dial it, and zenoh's peer gossip connects them to each other as well, so heartbeats
+    go monitor → driver directly (a probe beside them counted both as peers), not through this
+    process. Threads the planner starts from here on (open3d's, torch's) inherit the lower
+    priority; the session's keep theirs. A thread cannot raise its priority back without
     permission, so it stays lowered for the rest of the run (the runtime's own loops are not the
     ones whose timing matters).
     """

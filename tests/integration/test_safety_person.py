@@ -29,12 +29,20 @@ def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):
     arm = np.load(run_dir / "executed_arm.npz")
     safety = np.load(run_dir / "safety.npz")
     modes = arm["mode"].tolist()
+    latest = np.searchsorted(safety["t"], arm["t"], side="right") - 1  # the heartbeat each arm state followed
+    valid = latest >= 0
+    # the person's stop: the arm stopping while the monitor says stop (a machine pause can add a
+    # heartbeat-gap stop of its own at any time; that one is not what this test is about)
+    said_stop = np.zeros(len(modes), bool)
+    said_stop[valid] = safety["stop"][latest[valid]].astype(bool)
+    stops = [i for i, m in enumerate(modes) if m in ("stopping", "protective_stop") and said_stop[i]]
+    assert stops, "the monitor stopped the arm for the person"
+    first_stop = stops[0]
     # slowed in the reduced zone before stopping
-    first_stop = modes.index("stopping") if "stopping" in modes else modes.index("protective_stop")
     assert np.min(arm["speed_scale"][:first_stop][np.array(modes[:first_stop]) == "running"]) < 0.9
-    assert "protective_stop" in modes
+    assert "protective_stop" in modes[first_stop:]
     # resumed after the person left, and finished where the recipe ends (home)
-    stopped = modes.index("protective_stop")
+    stopped = first_stop + modes[first_stop:].index("protective_stop")
     assert "running" in modes[stopped:]
     assert np.allclose(arm["q"][-1], np.radians([0, -90, 90, -90, -90, 0]), atol=2e-3)
     events = [json.loads(line)["event"] for line in (run_dir / "events.jsonl").read_text().splitlines()]
@@ -43,7 +51,5 @@ def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):
     buffer = FLOORS.intrusion_distance_m + FLOORS.sensor_uncertainty_m + FLOORS.robot_uncertainty_m
     close = safety["min_distance"] < buffer
     assert close.any(), "the scripted person came close (the test would prove nothing otherwise)"
-    latest = np.searchsorted(safety["t"], arm["t"], side="right") - 1
-    valid = latest >= 0
     moving = np.max(np.abs(arm["dq"]), axis=1) > 1e-3
     assert not np.any(moving[valid] & close[latest[valid]])
