@@ -139,8 +139,8 @@ def plan(recipe: Annotated[Path, typer.Argument(help="recipe file")],
     previews = dry_run(recipe, out_dir)
     table = Table("step", "skill", "trajectories", "duration [s]", "valid", "notes")
     for p in previews:
-        table.add_row(str(p.index), p.skill, str(p.trajectories), f"{p.duration_s:.2f}", "yes" if p.ok else "NO",
-                      p.worst or p.summary)
+        count = str(p.trajectories) + (f" + {p.device_motions}" if p.device_motions else "")
+        table.add_row(str(p.index), p.skill, count, f"{p.duration_s:.2f}", "yes" if p.ok else "NO", p.worst or p.summary)
     out.print(table)
     out.print(f"plan written to {out_dir}", markup=False)
     if not all(p.ok for p in previews):

@@ -2,8 +2,9 @@
 
 It plans exactly as `drapecell run` does (core.planning), from the recipe's start pose, then
 checks every trajectory with the one validation function at the TCP it was planned for (each
-face of a combined tool has its own) and writes, per step, the
-trajectories, the validation report and pictures — so a recipe is reviewed before it moves.
+face of a combined tool has its own), and what the plan sends to other devices (a grid tool's
+strokes) as their drivers will (``Plan.device_checks``), and writes, per step, the
+trajectories, the validation reports and pictures — so a recipe is reviewed before it moves.
 """
 
 from __future__ import annotations
@@ -30,6 +31,12 @@ class StepPreview:
     ok: bool
     worst: str
     summary: str
+    device_motions: str = ""  # motions for devices beside the arm, per device ("3 grid"), checked as their drivers will
+
+
+def _count_by_device(checks: list[dict]) -> str:
+    names = [c["device"] for c in checks]
+    return ", ".join(f"{names.count(name)} {name}" for name in dict.fromkeys(names))
 
 
 def dry_run(recipe_path: Path, out_dir: Path) -> list[StepPreview]:
@@ -70,8 +77,15 @@ def dry_run(recipe_path: Path, out_dir: Path) -> list[StepPreview]:
                                mould_vertices=mould.mesh.vertices if mould is not None else None,
                                mould_triangles=mould.mesh.faces if mould is not None else None, prefix=f"trajectory{k}_")
         (step_dir / "validation.json").write_text(json.dumps(reports, indent=2, default=float) + "\n")
+        devices = plan.device_checks()
+        if devices:
+            (step_dir / "devices.json").write_text(json.dumps(devices, indent=2) + "\n")
         failures = [c for r in reports for c in r["checks"] if not c["ok"]]
         worst = "" if not failures else f"{failures[0]['name']}: {failures[0]['worst']:.4g} > {failures[0]['limit']:.4g} at sample {failures[0]['sample']}"
-        previews.append(StepPreview(i, plan.skill, len(plan.trajectories), plan.duration, not failures, worst, plan.summary))
+        refused = [d for d in devices if not d["ok"]]
+        if refused and not worst:
+            worst = f"{refused[0]['device']} {refused[0]['motion']}: {refused[0]['problem']}"
+        previews.append(StepPreview(i, plan.skill, len(plan.trajectories), plan.duration, not failures and not refused,
+                                    worst, plan.summary, _count_by_device(devices)))
     (out_dir / "plan.json").write_text(json.dumps([p.__dict__ for p in previews], indent=2) + "\n")
     return previews

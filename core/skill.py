@@ -148,6 +148,12 @@ class Plan:
             return np.eye(4)
         return np.asarray(tools[self.tool].tcp_from_flange, dtype=float)
 
+    def device_checks(self) -> list[dict[str, Any]]:
+        """What the plan sends to devices beside its arm (a grid tool's strokes), checked as their
+        drivers will check it: one {"device", "motion", "samples", "ok", "problem"} per motion; []
+        for a plan that moves only its arm. ``drapecell plan`` reports them with the arm's."""
+        return []
+
     @property
     def q_end(self) -> np.ndarray | None:
         return self.trajectories[-1].q[-1].copy() if self.trajectories else None

@@ -21,12 +21,13 @@ import numpy as np
 from pydantic import Field
 
 from drapecell.core.cell_grid import grid_message
-from drapecell.core.draping.grid_model import GridModel
+from drapecell.core.draping.grid_model import GridModel, stroke_problem
 from drapecell.core.draping.planner import DrapeDesign, DrapeRequest, design_drape, time_drape
 from drapecell.core.draping.quality import assess
 from drapecell.core.draping.surface import MeshSurface
 from drapecell.core.draping.tool_kinematics import CupLayout, cup_positions
 from drapecell.core.errors import PlanningError
+from drapecell.core.limits import GRID_START_TOLERANCE_M
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.robot import RobotModel
 from drapecell.core.skill import Control, Params, Plan, PlanContext, Status, StepResult
@@ -54,6 +55,35 @@ class GridWavePlan(Plan):
     design: DrapeDesign | None = None
     grid_name: str = "grid"
     robot: Any = None  # the arm with the grid as its tool, for the outcome
+
+    def device_checks(self) -> list[dict[str, Any]]:
+        """Each grid motion against the grid's limits (the driver's own stroke check), its suction
+        events against its samples and cups, and each start against where the last one ended."""
+        if self.design is None:
+            return []
+        model = self.design.model
+        n = model.size
+        bounds = [np.full(n, v) for v in (model.max_speed_m_s, model.max_acceleration_m_s2, model.max_jerk_m_s3)]
+        checks, previous = [], None
+        for motion in self.design.grid:
+            problem = stroke_problem(motion.stroke, motion.dt, model, *bounds)
+            for at, cups, _ in motion.suction:
+                if problem:
+                    break
+                if not 0 <= at < len(motion.stroke):
+                    problem = f"suction event at sample {at}: the motion has {len(motion.stroke)} samples"
+                elif any(not 0 <= c < n for c in cups):
+                    problem = f"suction event at sample {at} names a cup outside 0..{n - 1}"
+            if not problem and previous is not None:
+                jump = np.abs(motion.stroke[0] - previous.stroke[-1])
+                i = int(np.argmax(jump))
+                if jump[i] > GRID_START_TOLERANCE_M:
+                    problem = (f"starts {jump[i] * 1000:.2f} mm from where {previous.name} ended on {model.label(i)} "
+                               f"(the driver allows {GRID_START_TOLERANCE_M * 1000:.2f} mm)")
+            checks.append({"device": self.grid_name, "motion": motion.name, "samples": int(len(motion.stroke)),
+                           "duration_s": float(motion.duration), "ok": not problem, "problem": problem})
+            previous = motion
+        return checks
 
 
 @dataclass

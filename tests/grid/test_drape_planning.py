@@ -83,3 +83,22 @@ def test_quality_report_fails_a_misplaced_drape(plans):
     turned = (d.targets - centre) @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) + centre
     report = assess(d.net, d.surface, r.outline, r.reference, d.cup_uv, d.targets, turned, r.locking_angle_rad)
     assert not report.fibre_ok and report.fibre_angle_error_max_deg == pytest.approx(5.0, abs=0.5)
+
+
+def test_the_plans_grid_motions_are_checked_as_the_driver_will_and_a_bad_one_is_named(plans):
+    from dataclasses import replace
+
+    plan = plans["edge_panel_0_90"]
+    checks = plan.device_checks()
+    assert [c["motion"] for c in checks] == [m.name for m in plan.design.grid] and all(c["ok"] for c in checks)
+    pre, wave, lift = [replace(m, stroke=m.stroke.copy(), suction=list(m.suction)) for m in plan.design.grid]
+    pre.suction.append((len(pre.stroke), [0], True))  # after its last sample
+    wave.stroke[len(wave.stroke) // 2, 3] = plan.design.model.stroke_m + 0.01  # past the actuator's end
+    lift.stroke += 0.002  # no longer starts where the wave ends
+    bad = replace(plan, design=replace(plan.design, grid=[pre, wave, lift]))
+    problems = {c["motion"]: c["problem"] for c in bad.device_checks() if not c["ok"]}
+    assert set(problems) == {pre.name, wave.name, lift.name}
+    assert "suction event at sample" in problems[pre.name]
+    assert "outside the stroke" in problems[wave.name] and "[3]" in problems[wave.name]
+    assert f"from where {wave.name} ended" in problems[lift.name]
+    assert plan.device_checks() == checks  # the plan itself untouched

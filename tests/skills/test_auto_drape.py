@@ -3,6 +3,8 @@ left and why (plan only), and the order and assignment rules on the selector's d
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -127,6 +129,10 @@ def test_with_the_suction_grid_mounted_the_grids_area_is_draped_by_the_grid_plan
     (preview,) = dry_run(path, tmp_path / "plan")
     assert preview.ok and preview.skill == "auto_drape" and preview.summary.startswith("area-0 with suction_grid: square wave")
     assert preview.trajectories == 3
+    # the grid's strokes are checked as the grid driver will check them, and so is their sequence
+    assert preview.device_motions == "3 grid"
+    checks = json.loads((tmp_path / "plan" / "step0_auto_drape" / "devices.json").read_text())
+    assert [c["ok"] for c in checks] == [True] * 3 and all(c["samples"] > 1 for c in checks)
 
 
 def test_a_mould_with_nothing_for_the_robot_gets_an_empty_plan_naming_the_person(tmp_path):
