@@ -56,6 +56,16 @@ class GridWavePlan(Plan):
     grid_name: str = "grid"
     robot: Any = None  # the arm with the grid as its tool, for the outcome
 
+    @property
+    def duration(self) -> float:
+        """The step as it runs: approach with preshape (together), descend, wave, lift-off, retract
+        (the wave and the lift-off move only the grid, the arm stands)."""
+        if self.design is None or len(self.design.grid) != 3 or len(self.trajectories) != 3:
+            return super().duration
+        arm, grid = self.trajectories, self.design.grid
+        return float(max(arm[0].duration, grid[0].duration) + arm[1].duration + grid[1].duration
+                     + grid[2].duration + arm[2].duration)
+
     def device_checks(self) -> list[dict[str, Any]]:
         """Each grid motion against the grid's limits (the driver's own stroke check), its suction
         events against its samples and cups, and each start against where the last one ended."""
