@@ -2,7 +2,9 @@
 
 A proxy sends a command, insists on its Ack, then follows the driver's Progress until the
 trajectory ends, while honouring ``control`` (pause → the driver's path stop, abort → stop)
-and noticing a driver that vanishes (its liveliness token goes, or it falls silent).
+and noticing a driver that vanishes (its liveliness token goes, or it falls silent). How is
+one piece of code for every kind of device (``core.device_follow``); this module holds the
+cell's view and the arm's proxy, ``core.cell_grid`` the grid tool's.
 """
 
 from __future__ import annotations
