@@ -2,9 +2,9 @@
 
 A proxy sends a command, insists on its Ack, then follows the driver's Progress until the
 trajectory ends, while honouring ``control`` (pause → the driver's path stop, abort → stop)
-and noticing a driver that vanishes (its liveliness token goes, or it falls silent). How is
-one piece of code for every kind of device (``core.device_follow``); this module holds the
-cell's view and the arm's proxy, ``core.cell_grid`` the grid tool's.
+and noticing a driver that vanishes (its liveliness token goes, or it falls silent). That is
+written once for every kind of device (``core.device_follow``); this module holds the cell's
+view and the arm's proxy, ``core.cell_grid`` the grid tool's.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 
 from .bus import Bus
-from .device_follow import Outcome, follow, send_command, send_trajectory
+from .device_follow import Outcome, follow, label, send_command, send_trajectory
 from .errors import DriverError, MessageError
 from .limits import SAFETY_TIMEOUT_S
 from .messages import (
@@ -215,7 +215,7 @@ class CobotProxy:
 
     # --- commands --------------------------------------------------------------------------
     def _command(self, leaf: str, reason: str = "") -> None:
-        send_command(self.cell, self._key(leaf), f"cobot {self.name!r}", leaf, reason)
+        send_command(self.cell, self._key(leaf), label(self), leaf, reason)
 
     def stop(self, reason: str) -> None:
         self._command("stop", reason)

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .device_follow import Outcome, follow, send_command, send_trajectory
+from .device_follow import Outcome, follow, label, send_command, send_trajectory
 from .errors import DriverError, MessageError
 from .messages import GridState, GridTrajectory, Progress, SuctionEvent, alive_key, decode, device_key
 from .skill import Control, Status
@@ -83,7 +83,7 @@ class GridProxy:
 
     # --- commands --------------------------------------------------------------------------
     def _command(self, leaf: str, reason: str = "") -> None:
-        send_command(self.cell, self._key(leaf), f"grid {self.name!r}", leaf, reason)
+        send_command(self.cell, self._key(leaf), label(self), leaf, reason)
 
     def stop(self, reason: str) -> None:
         self._command("stop", reason)

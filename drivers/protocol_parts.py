@@ -79,6 +79,10 @@ class MotionGate:
             self.latched = reason
         self.by_command = self.by_command or by_command
 
+    def stop_requested(self, command: Command | None) -> None:
+        """A ``stop`` command (its payload decoded, None if malformed: a stop is never refused)."""
+        self.latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
+
     def watch(self) -> None:
         """Each control cycle: a heartbeat gap latches (once a heartbeat was ever seen)."""
         cause = self.heartbeat.problem(time.monotonic())

@@ -133,9 +133,8 @@ class CobotNode:
         return Ack(accepted=True, id=message.id)
 
     def _on_stop(self, payload: bytes) -> Ack:
-        command = decode_command(payload)
         with self._lock:
-            self.gate.latch(f"stop requested{': ' + command.reason if command and command.reason else ''}", by_command=True)
+            self.gate.stop_requested(decode_command(payload))
             self._publish_state()
         return Ack(accepted=True)
 
