@@ -51,7 +51,7 @@ def main() -> None:
     config = workdir / "monitor.json"
     config.write_text(json.dumps({"cell": "sim", "person_sources": ["bench"]}))
     children = [
-        subprocess.Popen([sys.executable, "-m", "drapecell.skills.safety_monitor", "--config", str(config), "--connect", endpoint]),
+        subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config", str(config), "--connect", endpoint]),
         subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "driver", "cobot", "--connect", endpoint]),
         subprocess.Popen([sys.executable, "-c", ECHO, endpoint, "600"]),
     ]

@@ -175,7 +175,7 @@ class Runtime:
                   "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s, "tcp_points_flange": tcp_points,
                   "ssm": safety.ssm_overrides(), "person_sources": sources}
         path = record.write_json("safety_monitor.json", config)
-        child = processes.start_module("safety-monitor", "drapecell.skills.safety_monitor", ["--config", str(path), *link])
+        child = processes.start_module("safety-monitor", "drapecell.core.safety.monitor", ["--config", str(path), *link])
         record.event("safety_started", pid=child.process.pid, person_sources=sources, contact_tool=contact)
         for source in sources:
             if source.startswith("camera:"):  # detection is heavy: its own process, reporting Humans

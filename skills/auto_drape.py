@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.coverage import coverage
+from drapecell.core.contact.coverage import coverage
 from drapecell.core.errors import PlanningError
 from drapecell.core.geometry.features import AreaFeature
 from drapecell.core.hookspecs import hookimpl
@@ -32,7 +32,7 @@ from drapecell.core.skill import Params, PlanContext, StepResult
 from drapecell.core.tools import CombinedToolSpec
 
 from . import roller, squeegee, stamp
-from ._contact import ContactPlan, Face, Stroke, Workspace, execute_contact, make_face, make_plan, planned_touch
+from drapecell.core.contact.strokes import ContactPlan, Face, Stroke, Workspace, execute_contact, make_face, make_plan, planned_touch
 
 CONTACT_KINDS = ("squeegee", "roller", "stamp")
 

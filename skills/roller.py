@@ -32,7 +32,7 @@ from drapecell.core.limits import PRESSING_TOLERANCE_M
 from drapecell.core.motion.surface_path import surface_path
 from drapecell.core.skill import Params, PlanContext
 
-from ._contact import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
+from drapecell.core.contact.strokes import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
                        plan_stroke, pressing_depth, regulate_depth)
 
 SEGMENT_M = 0.3  # longest single pass; closed or longer edges are run in overlapping segments
@@ -366,7 +366,7 @@ def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: f
     together they press the corner the turn would have. (plane points, closed) per line."""
     import cv2
 
-    from ._stamp_tiles import PIXEL_M, plane_raster
+    from drapecell.core.contact.stamp_tiles import PIXEL_M, plane_raster
 
     axes = np.asarray(area.axes, dtype=float)
     mesh = ws.ctx.mould.mesh

@@ -25,7 +25,7 @@ from drapecell.core.motion.surface_path import surface_path
 from drapecell.core.skill import Params, PlanContext
 from drapecell.core.units import deg_to_rad
 
-from ._contact import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
+from drapecell.core.contact.strokes import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
                        plan_stroke, pressing_depth, regulate_depth)
 
 PROFILE_STEP_M = 0.002  # spacing of the cross-section points a stroke follows

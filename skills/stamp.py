@@ -7,7 +7,7 @@ along the surface (found by casting rays onto it), so a single-curved area is ro
 a flat one. Motion is planned for a TCP on the roll axis (the face's centre of curvature): that
 point moves smoothly, while the face centre would stop dead at mid-roll (a cycloid's cusp).
 A flat area's tiles come from a greedy cover in its plane that follows its borders
-(``_stamp_tiles``); a single-curved one's are laid in rows. Either way they are pressed from the
+(``drapecell.core.contact.stamp_tiles``); a single-curved one's are laid in rows. Either way they are pressed from the
 area's centre outwards.
 """
 
@@ -19,15 +19,15 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.coverage import coverage
+from drapecell.core.contact.coverage import coverage
 from drapecell.core.errors import PlanningError
 from drapecell.core.geometry.features import AreaFeature
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolPath
 from drapecell.core.skill import Params, PlanContext
 
-from . import _stamp_tiles
-from ._contact import (Face, Stroke, Workspace, analytic_solutions, execute_contact, first_holding, make_face, make_plan,
+from drapecell.core.contact import stamp_tiles as _stamp_tiles
+from drapecell.core.contact.strokes import (Face, Stroke, Workspace, analytic_solutions, execute_contact, first_holding, make_face, make_plan,
                        mounted_face, plan_stroke, planned_touch, pressing_depth)
 from .squeegee import stations
 

@@ -40,7 +40,7 @@ def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):
                                "--connect", endpoint], env=env, stdout=open(tmp_path / "camera.log", "w"),
                               stderr=subprocess.STDOUT)
     arm = start_process(["driver", "cobot", "--name", "arm", "--connect", endpoint], tmp_path / "arm.log")
-    monitor = subprocess.Popen([sys.executable, "-m", "drapecell.skills.safety_monitor", "--config",
+    monitor = subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config",
                                 str(tmp_path / "monitor.json"), "--connect", endpoint],
                                stdout=open(tmp_path / "monitor.log", "w"), stderr=subprocess.STDOUT)
     detector = start_process(["person-detector", "--camera", "top", "--connect", endpoint], tmp_path / "detector.log")

@@ -41,7 +41,7 @@ def secure_cell(tmp_path):
         runtime = _open_when_up(tmp_path / "runtime.json5", router, tmp_path / "router.log")
         processes.append(start_process(["driver", "cobot", "--name", "arm", "--zenoh", str(tmp_path / "arm.json5")],
                                        tmp_path / "arm.log"))
-        processes.append(subprocess.Popen([sys.executable, "-m", "drapecell.skills.safety_monitor", "--config",
+        processes.append(subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config",
                                            str(tmp_path / "monitor_config.json"), "--zenoh", str(tmp_path / "monitor.json5")]))
         cell = Cell(runtime, "sim")
         cell.wait_alive([alive_key("sim", "cobot", "arm"), alive_key("sim", "safety", "monitor")], 30.0)

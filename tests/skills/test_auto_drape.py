@@ -169,7 +169,7 @@ def test_combined_tool_drapes_a_short_omega_stringer_with_all_three_faces_end_to
     assert metrics["human"] == [] and metrics["other_tool"] == []
     assert all(c == 1.0 for c in metrics["coverage"].values()), metrics["coverage"]
     assert len(metrics["coverage"]) == 9
-    from drapecell.core.contact import force_cap
+    from drapecell.core.contact.force import force_cap
 
     caps = {face.name: force_cap(face) for face in combined().faces}
     for f in metrics["by_feature"]:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drapecell.core.collision import CLEARANCE_EXACT_M, MouldDistance, body_clearance, face_geometry, stamp_face, tool_geometry
-from drapecell.core.contact import area_stiffness, depth_for_force, face_contact
+from drapecell.core.contact.collision import CLEARANCE_EXACT_M, MouldDistance, body_clearance, face_geometry, stamp_face, tool_geometry
+from drapecell.core.contact.force import area_stiffness, depth_for_force, face_contact
 from drapecell.core.geometry.mesh import Mesh
 from drapecell.core.limits import PRESSING_TOLERANCE_M
 from drapecell.plugins.tools import combined, roller, squeegee, stamp
@@ -256,7 +256,7 @@ def test_executed_motion_between_sparse_states_follows_the_plan_shifted_by_the_m
     and carries each state's deviation from the plan."""
     from types import SimpleNamespace
 
-    from drapecell.skills._contact import follow_plan
+    from drapecell.core.contact.strokes import follow_plan
 
     s = np.linspace(0.0, 1.0, 201)
     corner = np.where(s < 0.5, s, 0.5)[:, None] * np.array([1.0, 0, 0, 0, 0, 0]) + \
@@ -281,7 +281,7 @@ def test_roller_fillet_frames_find_the_dome_fillets_axis_radius_and_middle(tmp_p
 
     from helpers import MOULDS, context
 
-    from drapecell.skills._contact import Workspace
+    from drapecell.core.contact.strokes import Workspace
     from drapecell.skills.roller import fillet_frames, resample
 
     _, _, ctx = context(tmp_path, "dome", "roller", pose="{position: [0, 0, 0], rpy_deg: [0, 0, 0]}")

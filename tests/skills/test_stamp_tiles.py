@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drapecell.skills import _stamp_tiles as tiles
+from drapecell.core.contact import stamp_tiles as tiles
 
 HALF = 0.2  # the plate is 0.4 × 0.4 m
 BUMP_R = 0.09  # a bump rises inside this radius

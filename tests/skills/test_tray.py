@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from drapecell.skills._contact import Workspace
+from drapecell.core.contact.strokes import Workspace
 
 TRAY_POSE = "{position: [-0.62, 0.0, -0.3], rpy_deg: [0, 0, 90]}"  # as in examples/recipes/tray_auto_drape.yaml
 
@@ -49,7 +49,7 @@ def test_squeegee_strokes_run_down_the_tray_wall_from_its_top_to_its_foot_all_ro
 
 
 def test_floor_passes_follow_the_wall_at_the_pitch_and_reach_every_missed_point(tray):
-    from drapecell.skills._stamp_tiles import plane_raster
+    from drapecell.core.contact.stamp_tiles import plane_raster
     from drapecell.skills.roller import AREA_PASS_INSET_M, area_lines
 
     ctx, ws = tray
@@ -81,9 +81,9 @@ def test_floor_passes_follow_the_wall_at_the_pitch_and_reach_every_missed_point(
 def test_roller_passes_roll_across_a_floor_corner_the_stamp_left_and_press_all_of_it(tray):
     """The floor's corner beside the walls (the stamp's other faces would hit them there): the
     roller rolls (its axis across each pass), presses every missed sample, its whole tool clear."""
-    from drapecell.core.coverage import FeatureSamples, coverage
+    from drapecell.core.contact.coverage import FeatureSamples, coverage
     from drapecell.core.motion.surface_path import CONTACT
-    from drapecell.skills._contact import make_face, planned_touch
+    from drapecell.core.contact.strokes import make_face, planned_touch
     from drapecell.skills.roller import RollerParams, plan_area_passes
 
     ctx, ws = tray

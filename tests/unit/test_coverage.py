@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drapecell.core.coverage import COVERAGE_RADIUS_M, FeatureSamples, coverage, first_pressed_by
+from drapecell.core.contact.coverage import COVERAGE_RADIUS_M, FeatureSamples, coverage, first_pressed_by
 from drapecell.core.geometry.mesh import Mesh
 from drapecell.plugins.drape_recorder import triangle_faces
 

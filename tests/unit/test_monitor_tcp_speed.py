@@ -7,7 +7,7 @@ import pytest
 
 from drapecell.core.robot import load_robot
 from drapecell.plugins.tools import combined
-from drapecell.skills.safety_monitor import fastest_point_speed
+from drapecell.core.safety.monitor import fastest_point_speed
 
 
 def test_a_wrist_turn_moves_the_combined_tools_side_faces_though_not_its_flange_axis():

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from drapecell.core.cell import execute_trajectories
-from drapecell.core.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
-from drapecell.core.contact import area_stiffness, depth_for_force, face_contact, force_cap
-from drapecell.core.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
+from drapecell.core.contact.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
+from drapecell.core.contact.force import area_stiffness, depth_for_force, face_contact, force_cap
+from drapecell.core.contact.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
 from drapecell.core.errors import PlanningError
 from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
 from drapecell.core.motion.ik import IkSolver

@@ -19,7 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .tools import CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec
+from ..tools import CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec
 
 SAMPLE_SPACING_M = 0.0015  # surface sampling of working faces (resolves a 1 mm blade tip's contact)
 BODY_SPACING_M = 0.004  # sampling of the rest of the body

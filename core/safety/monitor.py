@@ -9,7 +9,7 @@ force limiting). It publishes ``SafetyState`` at 100 Hz — the cell's heartbeat
 whenever a new detection changes the verdict, so a stop reaches the drivers without waiting
 for the next tick. A configured person source that falls silent stops the cell.
 
-The runtime starts it as its own process (``python -m drapecell.skills.safety_monitor``) before
+The runtime starts it as its own process (``python -m drapecell.core.safety.monitor``) before
 any motion and watches it directly; no plugin or recipe can turn it off. This is monitoring
 software, not a certified safety function.
 """
@@ -175,7 +175,7 @@ class SafetyMonitor:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drapecell.skills.safety_monitor", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m drapecell.core.safety.monitor", description=__doc__.splitlines()[0])
     parser.add_argument("--config", required=True, type=Path, help="monitor config (JSON) written by the runtime")
     parser.add_argument("--connect", action="append", default=[], help="endpoint to dial (repeatable)")
     parser.add_argument("--zenoh", type=Path, default=None, help="zenoh config of a real cell")

@@ -2,7 +2,7 @@
 
 The sim cobot is position-controlled and knows nothing of the tool, so contact is modelled beside
 it, for any sequence of TCP poses (planned, or executed: from the joint states the arm reported).
-The working face is sampled (:mod:`core.collision`); each sample that lies a depth δ behind the
+The working face is sampled (:mod:`core.contact.collision`); each sample that lies a depth δ behind the
 mould surface presses with pressure k·δ, where k [N/m³] is the face's silicone (or blade) and the
 ply stack as springs in series per unit area (a Winkler layer)::
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .collision import MouldDistance, ToolGeometry
-from .limits import (
+from ..limits import (
     COLLABORATIVE_MAX_FORCE_N,
     MAX_PRESSING_DEPTH_M,
     PLY_STACK_COMPACTION_MODULUS_PA,
@@ -32,7 +32,7 @@ from .limits import (
     SQUEEGEE_MODULUS_PA,
 )
 from .collision import BLADE_WORKING_HEIGHT_M
-from .tools import SqueegeeSpec
+from ..tools import SqueegeeSpec
 
 
 def area_stiffness(face) -> float:

@@ -2,7 +2,7 @@
 
 A feature is sampled where a person would judge it: an area or a fillet by its faces (each face's
 centroid, weighted by its area), a sharp edge by points along its line. A sample is covered when
-some mould point that the working face came within the pressing tolerance of (core.contact) lies
+some mould point that the working face came within the pressing tolerance of (core.contact.force) lies
 within ``radius`` of it. Fed with the contact of the executed motion, this is what the run
 record reports per step; fed with the planned motion, what the planner aims for.
 """
