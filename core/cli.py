@@ -61,7 +61,7 @@ def validate(recipes: Annotated[list[Path], typer.Argument(help="recipe files")]
     problems = []
     for path in recipes:
         try:
-            load_recipe(path, plugin_host_for(path).skills())
+            load_recipe(path, host=plugin_host_for(path))
             out.print(f"{path}: ok")
         except RecipeError as exc:
             problems += exc.problems

@@ -54,6 +54,16 @@ def drapecell_register_tools() -> list[Any]:
 
 
 @hookspec
+def drapecell_register_feature_planners() -> list[Any]:
+    """Return feature planners (``drapecell.api.FeaturePlanner``), one per tool kind (its ``tool_kind``
+    is its name): which feature kinds that kind of face drapes and how it plans the strokes of one
+    feature. ``auto_drape`` plans every feature the selector gives the mounted tool with the planner
+    of the face's kind; a mounted tool whose kind has none is an error located at ``cell.tool``.
+    Two plugins offering a planner for the same kind is an error.
+    """
+
+
+@hookspec
 def drapecell_register_tool_selectors() -> list[Any]:
     """Return tool selectors (``drapecell.core.selection.ToolSelector``), each with a unique ``name``
     and ``select(features, tools, material) -> Selection``.

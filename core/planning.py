@@ -42,13 +42,20 @@ class MouldContext:
 
 
 def load_mould(recipe: Recipe) -> MouldContext | None:
-    spec = recipe.model.mould
+    cached = getattr(recipe, "mould_context", None)  # loaded (and its features maybe extracted) by validation
+    if cached is not None:
+        return cached
+    return mould_from_spec(recipe.model.mould, recipe.base_dir)
+
+
+def mould_from_spec(spec: Any, base_dir: Path) -> MouldContext | None:
+    """A recipe's ``mould`` section loaded: the mesh (paths relative to ``base_dir``) in the base frame."""
     if spec is None:
         return None
     from .geometry.mesh import load_mesh
 
     T = pose_from_xyz_rpy(spec.pose.position, deg_to_rad(spec.pose.rpy_deg))
-    path = recipe.resolve(spec.mesh)
+    path = (Path(base_dir) / spec.mesh).resolve()
     return MouldContext(path, T, load_mesh(path, units=spec.units, pose=T))
 
 
@@ -81,11 +88,14 @@ def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost
         arm = recipe.cobot_for(i)
         ctx = PlanContext(recipe=recipe, robot=robot, q_start=q_now[arm], named_poses=recipe.model.cell.poses,
                           dt=CONTROL_DT_S, step_index=i, cobot=arm, mould=mould, tools=tools, selectors=selectors,
-                          material=material)
+                          material=material, feature_planners=host.offered("feature_planner"))
         try:
             plan = skills[step.skill].plan(ctx, params)
         except DrapecellError as exc:
             raise PlanningError(f"step {i} ({step.skill}): {exc}") from exc
+        except Exception as exc:  # a plugin's own bug: name the plugin, not a framework traceback
+            owner = host.owner("skill", step.skill) or "?"
+            raise PlanningError(f"step {i} ({step.skill}): plugin {owner!r} raised {type(exc).__name__} while planning: {exc}") from exc
         if plan.q_end is not None:
             q_now[arm] = plan.q_end
         plans.append(plan)

@@ -169,6 +169,7 @@ class Recipe:
     text: str
     model: RecipeModel
     step_params: list[BaseModel]
+    mould_context: Any = None  # the mould as validation loaded it (features cached): planning reuses it
 
     @property
     def sha256(self) -> str:
@@ -226,6 +227,14 @@ class _Locator:
         return Problem(self.file, line + 1, col + 1, message)
 
 
+def dotted(loc: Loc) -> str:
+    """A recipe location written one way everywhere: ``steps[0].params.features[1]``."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "recipe"
+
+
 def _unwrap(annotation: Any) -> list[Any]:
     """The member types of an Optional/Union annotation (or the annotation itself)."""
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
@@ -272,10 +281,10 @@ def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Lo
             problems.append(locator.problem(full, f"unknown key {loc[-1]!r}{suggestion}", at_key=True))
         elif item["type"] == "missing":
             problems.append(locator.problem(full[:-1], f"missing required key {loc[-1]!r}" + (
-                f" in {'.'.join(map(str, full[:-1]))}" if full[:-1] else "")))
+                f" in {dotted(full[:-1])}" if full[:-1] else "")))
         else:
             message = item["msg"].removeprefix("Value error, ")
-            field = ".".join(str(p) for p in full) or "recipe"
+            field = dotted(full)
             problems.append(locator.problem(full, f"{field}: {message}"))
     return problems
 
@@ -285,12 +294,18 @@ def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Lo
 # ---------------------------------------------------------------------------------------------
 
 
-def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recipe:
+def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: Any = None) -> Recipe:
     """Parse and validate a recipe file; raises RecipeError with every problem found.
 
     ``skills`` maps skill names to skill objects (from the plugin host); when given, each step's
-    skill must exist and its params must validate against the skill's ``Params``.
+    skill must exist and its params must validate against the skill's ``Params``. With the plugin
+    ``host`` (``skills`` then defaults to its skills), what the recipe names from plugins is checked
+    too (``cell.tool``, each driver's backend) and every skill's ``check`` gets a
+    :class:`drapecell.core.skill.CheckContext` with the tools, selectors, feature planners and the
+    mould (loaded, and its features extracted, only if a check asks; planning reuses them).
     """
+    if host is not None and skills is None:
+        skills = host.skills()
     path = Path(path)
     shown = str(path)
     try:
@@ -318,12 +333,52 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recip
         model = None
         sections = _valid_sections(data)  # so the checks below still report what they can
     problems += _semantic_problems(sections, path, locator)
+    mould_ok = not any(p.message.startswith("mould.") for p in problems)
+    check_ctx = _check_context(sections, path, host, mould_ok)
+    if host is not None:
+        problems += _registry_problems(sections, check_ctx, locator)
     step_params: list[BaseModel] = []
     raw_steps = data.get("steps") if isinstance(data.get("steps"), list) else []
-    problems += _step_problems(raw_steps, skills, locator, sections, step_params)
+    problems += _step_problems(raw_steps, skills, locator, check_ctx, step_params, host)
     if problems:
         raise RecipeError(problems)
-    return Recipe(path.resolve(), text, model, step_params)
+    return Recipe(path.resolve(), text, model, step_params, check_ctx._mould)
+
+
+def _check_context(sections: Any, path: Path, host: Any, mould_ok: bool) -> Any:
+    from .skill import CheckContext
+
+    def load() -> Any:
+        if not mould_ok or getattr(sections, "mould", None) is None:
+            return None
+        from .planning import mould_from_spec
+
+        return mould_from_spec(sections.mould, path.resolve().parent)
+
+    offered = (lambda kind: host.offered(kind)) if host is not None else (lambda kind: {})
+    return CheckContext(sections, offered("tool"), offered("tool_selector"), offered("feature_planner"),
+                        offered("driver_backend"), load)
+
+
+def _registry_problems(recipe: Any, ctx: Any, locator: _Locator) -> list[Problem]:
+    """What the recipe names from plugins must be installed: the mounted tool, each driver's backend."""
+    problems = []
+    cell = recipe.cell
+    if cell is None:
+        return problems
+    if cell.tool is not None and cell.tool not in ctx.tools:
+        hint = difflib.get_close_matches(cell.tool, list(ctx.tools), n=1)
+        problems.append(locator.problem(("cell", "tool"), f"cell.tool: no tool {cell.tool!r} is offered by any tool plugin"
+                                        + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                                        + f"; tools: {', '.join(sorted(ctx.tools)) or 'none'}"))
+    for i, driver in enumerate(cell.drivers):
+        key = f"{driver.kind}/{driver.backend}"
+        if key not in ctx.driver_backends:
+            known = sorted(k.split("/", 1)[1] for k in ctx.driver_backends if k.startswith(driver.kind + "/"))
+            problems.append(locator.problem(("cell", "drivers", i, "backend"),
+                                            f"cell.drivers[{i}].backend: no {driver.kind} driver backend {driver.backend!r} is "
+                                            f"installed; {driver.kind} backends: {', '.join(known) or 'none'}"))
+    return problems
 
 
 def _valid_sections(data: dict) -> SimpleNamespace:
@@ -373,8 +428,8 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
     return problems
 
 
-def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator, recipe: Any,
-                   out_params: list | None = None) -> list[Problem]:
+def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator, ctx: Any,
+                   out_params: list | None = None, host: Any = None) -> list[Problem]:
     """Each step's skill must exist and its params validate; then the skill's own ``check`` runs
     (given the recipe, or the sections of it that validated) when the cell section is valid."""
     if skills is None:
@@ -400,9 +455,18 @@ def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator
             problems += schema_problems(exc, skill.Params, locator, prefix=("steps", i, "params"))
             continue
         check = getattr(skill, "check", None)
-        if check is not None and recipe.cell is not None:
-            for loc, message in check(params, recipe):
-                problems.append(locator.problem(("steps", i, "params", *loc), f"steps[{i}].params.{'.'.join(map(str, loc))}: {message}"))
+        if check is not None and ctx.recipe.cell is not None:
+            try:
+                found = list(check(params, ctx))
+            except Exception as exc:  # a plugin's own bug: name it, keep validating the rest
+                owner = host.owner("skill", name) if host is not None else None
+                problems.append(locator.problem(("steps", i, "skill"), f"steps[{i}].skill: plugin {owner or name!r} raised "
+                                                f"{type(exc).__name__} in the check of skill {name!r}: {exc}"))
+                found = []
+            for loc, message in found:
+                loc = tuple(loc)
+                full = loc[1:] if loc[:1] == ("/",) else ("steps", i, "params", *loc)
+                problems.append(locator.problem(full, f"{dotted(full)}: {message}"))
         if out_params is not None:
             out_params.append(params)
     return problems

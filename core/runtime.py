@@ -81,7 +81,7 @@ class Runtime:
 
     def run(self) -> RunOutcome:
         host = plugin_host_for(self.recipe_path)
-        recipe = load_recipe(self.recipe_path, host.skills())
+        recipe = load_recipe(self.recipe_path, host=host)
         cell_id = recipe.model.cell.id
         remote_bus, remote_link = self._open_remote() if self.zenoh_config is not None else (None, [])
         record = RunRecord(self.runs_dir, recipe.model.name)
@@ -287,7 +287,8 @@ class Runtime:
         for i, plan in enumerate(plans):
             reports[i].planned_s, reports[i].summary = plan.duration, plan.summary
             record.save_arrays(f"planned_step{i}.npz", **_trajectory_arrays(plan))
-            record.event("step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary)
+            record.event("step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary,
+                         metrics=plan.metrics_record())
         self._plans = plans
 
         for i, plan in enumerate(plans):

@@ -122,6 +122,47 @@ class PlanContext:
     tools: dict[str, Any] = field(default_factory=dict)  # tool specs offered by plugins, by name
     selectors: dict[str, Any] = field(default_factory=dict)  # tool selectors offered by plugins, by name
     material: Any = None  # materials.Material of the recipe's ply (a default fabric without one)
+    feature_planners: dict[str, Any] = field(default_factory=dict)  # contact.planners.FeaturePlanner by tool kind
+
+
+@dataclass
+class CheckContext:
+    """What a skill's ``check(params, ctx)`` may read before anything starts, so problems are
+    reported as FILE:LINE:COL by ``drapecell validate`` (and before ``run`` starts a process).
+
+    ``recipe`` is the validated recipe model (``recipe.cell``, ``recipe.mould``…), or, when some
+    sections did not validate, an object whose invalid sections are None. ``tools``,
+    ``selectors``, ``feature_planners`` and ``driver_backends`` are what the installed plugins
+    offer, by name. ``mould()`` loads the mould (mesh in the robot's base frame) and
+    ``features()`` extracts its features, each once, on first use; planning reuses them. Reading
+    an attribute the context lacks reads the recipe's (``ctx.cell`` is ``ctx.recipe.cell``), so a
+    check written for ``check(params, recipe)`` keeps working.
+    """
+
+    recipe: Any
+    tools: dict[str, Any] = field(default_factory=dict)
+    selectors: dict[str, Any] = field(default_factory=dict)
+    feature_planners: dict[str, Any] = field(default_factory=dict)
+    driver_backends: dict[str, Any] = field(default_factory=dict)
+    load_mould: Callable[[], Any] = field(default=lambda: None, repr=False)
+    _mould: Any = field(default=None, repr=False)
+    _loaded: bool = field(default=False, repr=False)
+
+    def mould(self) -> Any:
+        """The recipe's mould (``planning.MouldContext``), or None without one (or when its section is invalid)."""
+        if not self._loaded:
+            self._mould, self._loaded = self.load_mould(), True
+        return self._mould
+
+    def features(self) -> Any:
+        """The mould's features (``geometry.features.Features``), or None without a mould."""
+        mould = self.mould()
+        return None if mould is None else mould.features()
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_") or name == "recipe":
+            raise AttributeError(name)
+        return getattr(self.recipe, name)
 
 
 @dataclass
@@ -154,6 +195,10 @@ class Plan:
         for a plan that moves only its arm. ``drapecell plan`` reports them with the arm's."""
         return []
 
+    def metrics_record(self) -> dict[str, Any]:
+        """``metrics`` as plain JSON data (numpy scalars and arrays to numbers and lists), for the run record."""
+        return plain(self.metrics)
+
     @property
     def q_end(self) -> np.ndarray | None:
         return self.trajectories[-1].q[-1].copy() if self.trajectories else None
@@ -161,6 +206,21 @@ class Plan:
     @property
     def duration(self) -> float:
         return float(sum(t.duration for t in self.trajectories))
+
+
+def plain(value: Any) -> Any:
+    """``value`` with numpy scalars/arrays, tuples and dataclass-free containers turned into JSON data."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    return str(value)
 
 
 @dataclass
@@ -174,9 +234,11 @@ class StepResult:
 
 @runtime_checkable
 class Skill(Protocol):
-    """What a skill plugin offers. Optionally also ``check(params, recipe_model)`` returning
-    ``[(loc_within_params, message)]`` for cross-references (e.g. named poses), so
-    ``drapecell validate`` can locate them."""
+    """What a skill plugin offers. Optionally also ``check(params, ctx: CheckContext)`` returning
+    ``[(loc, message)]`` for cross-references (named poses, feature ids, the mounted tool, the
+    selector): ``loc`` is a tuple of keys within the step's params (``("features", 0)``), or, to
+    point elsewhere in the recipe, a tuple starting with ``"/"`` (``("/", "cell", "tool")``), so
+    ``drapecell validate`` locates each as FILE:LINE:COL."""
 
     name: ClassVar[str]
     Params: ClassVar[type[Params]]

@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from .limits import COLLABORATIVE_MAX_FORCE_N, COLLABORATIVE_TCP_SPEED_M_S
+
+if TYPE_CHECKING:
+    from .contact.collision import ToolGeometry
 
 
 def tcp_offset(z_m: float, x_m: float = 0.0) -> np.ndarray:
@@ -34,6 +38,53 @@ class ToolLimits:
     def __post_init__(self) -> None:
         if not (self.max_speed_m_s > 0 and self.max_force_n > 0 and 0 <= self.min_force_n <= self.max_force_n):
             raise ValueError(f"tool limits need 0 < speed, 0 <= min force <= max force; got {self}")
+
+
+@runtime_checkable
+class ContactFace(Protocol):
+    """What the contact-planning library needs of one working face, whatever its kind.
+
+    A tool kind added by a plugin implements this on its spec; nothing in drapecell asks a spec
+    for its class. ``surface_samples()`` is the face and body sampled in the face's TCP frame
+    (see :class:`drapecell.core.contact.collision.ToolGeometry`), ``area_stiffness_n_m3()`` the
+    pressing stiffness per unit contact area of the face on the ply stack [N/m³] (the force model
+    integrates ``k · depth · dA`` over the samples behind the mould surface).
+    """
+
+    name: str
+    kind: str
+    contact: bool
+    tcp_from_flange: np.ndarray
+    limits: ToolLimits
+
+    @property
+    def working_width_m(self) -> float: ...
+
+    def surface_samples(self) -> "ToolGeometry": ...
+
+    def area_stiffness_n_m3(self) -> float: ...
+
+
+def tool_faces(tool: Any) -> tuple[Any, ...]:
+    """The working faces of a tool: a multi-face tool's ``faces``, else the tool itself."""
+    faces = getattr(tool, "faces", None)
+    return tuple(faces) if faces else (tool,)
+
+
+def face_of(tool: Any, kind: str) -> Any | None:
+    """The face of ``tool`` of tool kind ``kind`` (the tool itself for a single-face tool), or None."""
+    return next((f for f in tool_faces(tool) if getattr(f, "kind", None) == kind), None)
+
+
+def is_multi_face(tool: Any) -> bool:
+    """Whether ``tool`` carries several faces (switching between them needs no tool change)."""
+    return bool(getattr(tool, "faces", None))
+
+
+def _silicone() -> float:
+    from .contact.force import silicone_stiffness
+
+    return silicone_stiffness()
 
 
 def _check_common(spec) -> None:
@@ -80,6 +131,16 @@ class SqueegeeSpec:
     def working_width_m(self) -> float:
         return self.blade_width_m
 
+    def surface_samples(self) -> "ToolGeometry":
+        from .contact.collision import squeegee_geometry
+
+        return squeegee_geometry(self)
+
+    def area_stiffness_n_m3(self) -> float:
+        from .contact.force import blade_stiffness
+
+        return blade_stiffness()
+
 
 @dataclass(frozen=True)
 class RollerSpec:
@@ -101,6 +162,14 @@ class RollerSpec:
     @property
     def working_width_m(self) -> float:
         return self.width_m
+
+    def surface_samples(self) -> "ToolGeometry":
+        from .contact.collision import roller_geometry
+
+        return roller_geometry(self)
+
+    def area_stiffness_n_m3(self) -> float:
+        return _silicone()
 
 
 @dataclass(frozen=True)
@@ -124,6 +193,14 @@ class StampSpec:
     def working_width_m(self) -> float:
         return min(self.length_m, self.width_m)
 
+    def surface_samples(self) -> "ToolGeometry":
+        from .contact.collision import stamp_geometry
+
+        return stamp_geometry(self)
+
+    def area_stiffness_n_m3(self) -> float:
+        return _silicone()
+
 
 ContactTool = SqueegeeSpec | RollerSpec | StampSpec
 
@@ -146,7 +223,7 @@ class CombinedToolSpec:
             raise ValueError(f"tool {self.name!r}: face names must be unique, got {names}")
 
     def face(self, kind: str) -> ContactTool | None:
-        return next((f for f in self.faces if f.kind == kind), None)
+        return face_of(self, kind)
 
 
 @dataclass(frozen=True)

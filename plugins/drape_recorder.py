@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drapecell.core.hookspecs import hookimpl
+from drapecell.api import hookimpl
 
 _run_dirs: dict[str, Path] = {}
 _meshes: dict[str, object] = {}
@@ -28,7 +28,7 @@ def _mesh(run_id: str):
     value = _meshes.get(run_id)
     if value is None or hasattr(value, "vertices"):
         return value
-    from drapecell.core.planning import load_mould
+    from drapecell.api import load_mould
 
     mould = load_mould(value)
     _meshes[run_id] = None if mould is None else mould.mesh

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drapecell.core.hookspecs import hookimpl
+from drapecell.api import hookimpl
 
 _run_dirs: dict[str, Path] = {}
 
@@ -25,7 +25,7 @@ def drapecell_step_finished(run_id: str, index: int, skill: str, result) -> None
     out = _run_dirs.get(run_id)
     if design is None or out is None:
         return
-    from drapecell.core.draping.figures import shear_picture, wave_picture
+    from drapecell.api import shear_picture, wave_picture
 
     wave_picture(design, out / f"step{index}_wave.png")
     shear_picture(design, out / f"step{index}_shear.png")

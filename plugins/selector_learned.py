@@ -27,13 +27,8 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
-from drapecell.core.errors import PluginError
-from drapecell.core.geometry.drape import predicted_max_shear_rad
-from drapecell.core.geometry.features import AreaFeature, EdgeFeature, Features
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.materials import Material
-from drapecell.core.selection import HUMAN, Check, Decision, Selection
-from drapecell.plugins.selector_rules import RuleSelector
+from drapecell.api import (HUMAN, AreaFeature, Check, Decision, EdgeFeature, Features, Material, PluginError, Selection,
+                           face_of, hookimpl, is_multi_face, predicted_max_shear_rad)
 
 # The kinds the learned scorer knows (the demonstrations' hand tools), in its score order.
 SCORED_KINDS = ("squeegee", "roller", "stamp")
@@ -49,15 +44,27 @@ class RulesPredictorSelector:
     name = "rules+predictor"
     needs_mesh = True  # regions are cut from the mould's surface
 
-    def __init__(self, scorer: Any = None, rules: RuleSelector | None = None, spacing_m: float = 0.05) -> None:
+    def __init__(self, scorer: Any = None, rules: Any = None, spacing_m: float = 0.05) -> None:
         self._scorer = scorer
-        self.rules = rules or RuleSelector()
+        self._rules = rules
         self.spacing_m = spacing_m
+
+    @property
+    def rules(self) -> Any:
+        """The rule selector whose checks are the constraints: the one given, else the ``rules`` a plugin offers."""
+        if self._rules is None:
+            from drapecell.api import load_plugins
+
+            offered = load_plugins().offered("tool_selector")
+            if "rules" not in offered:
+                raise PluginError(self.name, "no 'rules' tool selector is installed; its checks are this selector's constraints")
+            self._rules = offered["rules"]
+        return self._rules
 
     def scorer(self) -> Any:
         """The learned tool scorer: the one given, else the first a plugin offers."""
         if self._scorer is None:
-            from drapecell.core.plugins import load_plugins
+            from drapecell.api import load_plugins
 
             offered = load_plugins().offered("tool_scorer")
             if not offered:
@@ -130,7 +137,7 @@ class RulesPredictorSelector:
             if mesh is None:
                 raise ValueError("the rules+predictor selector scores regions of the mould's surface: "
                                  "call select(features, tools, material, mesh=mesh)")
-            from drapecell.core.learning.regions import regions_of
+            from drapecell.api import regions_of
 
             regions = regions_of(mesh, features, features.mesh_name, self.spacing_m)
         scores = self.scorer().score_regions(regions) if region_scores is None else region_scores
@@ -194,9 +201,9 @@ class RulesPredictorSelector:
 
     def _combined_face(self, feat, kind: str, tools: dict, material: Material) -> str | None:
         for c in tools.values():
-            if c.kind != "combined":
+            if not is_multi_face(c):
                 continue
-            face = c.face(kind)
+            face = face_of(c, kind)
             if face is not None and all(x.passed for x in self.constraints(feat, face, kind, material)):
                 return face.name
         return None

@@ -12,12 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drapecell.core.geometry.drape import predicted_max_shear_rad
-from drapecell.core.geometry.features import AreaFeature, EdgeFeature, Features
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.materials import Material
-from drapecell.core.selection import HUMAN, Check, Decision, Selection
-from drapecell.core.tools import RollerSpec, SqueegeeSpec, StampSpec, SuctionGridSpec
+from drapecell.api import (HUMAN, AreaFeature, Check, Decision, EdgeFeature, Features, Material, RollerSpec, Selection,
+                           SqueegeeSpec, StampSpec, SuctionGridSpec, face_of, hookimpl, is_multi_face, predicted_max_shear_rad)
 
 
 @dataclass(frozen=True)
@@ -112,11 +108,11 @@ class RuleSelector:
         by_kind: dict[str, list] = {}
         for t in tools.values():
             by_kind.setdefault(t.kind, []).append(t)
-        combined = by_kind.get("combined", [])
+        combined = [t for t in tools.values() if is_multi_face(t)]  # faces of one tool: no tool change between them
         decisions = [self._edge(e, by_kind, combined) for e in features.edges]
         decisions += [self._area(a, by_kind, combined, material) for a in features.areas]
         notes = []
-        robot = [d for d in decisions if d.tool_kind in ("squeegee", "roller", "stamp")]
+        robot = [d for d in decisions if d.tool != HUMAN and getattr(tools.get(d.tool), "contact", False)]
         for c in combined:
             if robot and all(d.alternative and d.alternative.startswith(c.name + ".") for d in robot):
                 notes.append(f"the combined tool {c.name!r} can do all {len(robot)} contact-tool features without a tool change")
@@ -138,7 +134,7 @@ class RuleSelector:
 
     def _combined_face(self, kind: str, check, combined: list) -> str | None:
         for c in combined:
-            face = c.face(kind)
+            face = face_of(c, kind)
             if face is not None and all(x.passed for x in check(face)):
                 return face.name
         return None

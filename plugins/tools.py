@@ -11,16 +11,8 @@ import math
 
 import numpy as np
 
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.tools import (
-    CombinedToolSpec,
-    RollerSpec,
-    SqueegeeSpec,
-    StampSpec,
-    SuctionGridSpec,
-    ToolLimits,
-    tcp_offset,
-)
+from drapecell.api import (CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec, SuctionGridSpec, ToolLimits, hookimpl,
+                           tcp_offset)
 
 # pressing hard enough to consolidate a prepreg ply, well below the 140 N hand limit
 CONTACT_LIMITS = ToolLimits(max_speed_m_s=0.15, max_force_n=60.0, min_force_n=10.0)

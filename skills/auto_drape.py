@@ -12,7 +12,12 @@ A feature the robot was given but cannot plan is left for the person with the pl
 
 With the suction grid mounted, the area the selector gives the grid is draped by the grid skill's
 own planner (the recipe's ply, wave chosen from its fibre angle); a mould with nothing for the
-mounted tool gets an empty plan that says who does what, so the run records the split.
+mounted tool gets an empty plan that says who does what, so the run records the split — and its
+step result says plainly that the robot draped nothing.
+
+No tool kind is known here by name: each face kind's planner comes from the feature-planner
+registry (``drapecell_register_feature_planners``), where the built-in squeegee, roller, stamp
+and suction grid register as a third-party tool kind does.
 """
 
 from __future__ import annotations
@@ -23,26 +28,24 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.contact.coverage import coverage
-from drapecell.core.errors import PlanningError
-from drapecell.core.geometry.features import AreaFeature
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.selection import HUMAN, Decision
-from drapecell.core.skill import Params, PlanContext, StepResult
-from drapecell.core.tools import CombinedToolSpec
-
-from . import roller, squeegee, stamp
-from drapecell.core.contact.strokes import ContactPlan, Face, Stroke, Workspace, execute_contact, make_face, make_plan, planned_touch
-
-CONTACT_KINDS = ("squeegee", "roller", "stamp")
+from drapecell.api import (HUMAN, AreaFeature, ContactPlan, Decision, Face, FeaturePlanner, Params, PlanContext, PlanningError,
+                           StepResult, Stroke, Workspace, coverage, execute_contact, face_of, feature_problems, hookimpl,
+                           is_multi_face, make_face, make_plan, mounted_problems, planned_touch, planner_for, tool_faces)
 
 
 class AutoDrapeParams(Params):
     selector: str = Field("rules", description="the tool selector plugin that assigns a tool to each feature")
-    squeegee_force_n: float = Field(25.0, gt=0.0, description="squeegee pressing force [N]")
-    roller_force_n: float = Field(25.0, gt=0.0, description="roller pressing force [N]")
-    stamp_force_n: float = Field(40.0, gt=0.0, description="stamp pressing force [N]")
+    squeegee_force_n: float | None = Field(None, gt=0.0, description="squeegee pressing force [N] (default: its planner's, 25 N)")
+    roller_force_n: float | None = Field(None, gt=0.0, description="roller pressing force [N] (default: its planner's, 25 N)")
+    stamp_force_n: float | None = Field(None, gt=0.0, description="stamp pressing force [N] (default: its planner's, 40 N)")
+    force_n: dict[str, float] = Field(default_factory=dict,
+                                      description="pressing force [N] by tool kind, for any kind (a plugin's too)")
     features: list[str] | None = Field(None, description="only these feature ids (default: every feature)")
+
+    def force_for(self, planner: FeaturePlanner) -> float:
+        """The force [N] the recipe asks of this tool kind, else the planner's default."""
+        named = {"squeegee": self.squeegee_force_n, "roller": self.roller_force_n, "stamp": self.stamp_force_n}
+        return float(self.force_n.get(planner.tool_kind) or named.get(planner.tool_kind) or planner.default_force_n)
 
 
 @dataclass
@@ -53,6 +56,7 @@ class Job:
     decision: Decision
     face_kind: str
     face_name: str
+    planner: FeaturePlanner | None = None
 
 
 def feature_centre(feature) -> np.ndarray:
@@ -72,63 +76,76 @@ def drape_order(jobs: list[Job], centre: np.ndarray) -> list[Job]:
     return sorted(jobs, key=key)
 
 
-def assign(decisions: list[Decision], tool, features: dict) -> tuple[list[Job], list[dict], list[dict]]:
+def assign(decisions: list[Decision], tool, features: dict,
+           planners: dict[str, FeaturePlanner]) -> tuple[list[Job], list[dict], list[dict]]:
     """(jobs for the mounted tool, features for another tool, features for the person), each with a reason."""
     jobs, other, person = [], [], []
     for d in decisions:
         if d.tool == HUMAN:
             person.append({"feature": d.feature_id, "reason": d.reason})
             continue
-        if d.tool_kind not in CONTACT_KINDS:
+        planner = planners.get(d.tool_kind)
+        if planner is None or planner.plan is None:
             other.append({"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.reason})"})
             continue
-        if isinstance(tool, CombinedToolSpec):
-            face = tool.face(d.tool_kind)
+        feature = features[d.feature_id]
+        if is_multi_face(tool):
+            face = face_of(tool, d.tool_kind)
             if face is not None and d.alternative == face.name:
-                jobs.append(Job(features[d.feature_id], d, d.tool_kind, face.name))
+                job = Job(feature, d, d.tool_kind, face.name, planner)
             else:
                 other.append({"feature": d.feature_id, "tool": d.tool,
                               "reason": f"needs the {d.tool}: the {tool.name} tool's {d.tool_kind} face does not suit it"})
+                continue
         elif d.tool == tool.name:
-            jobs.append(Job(features[d.feature_id], d, d.tool_kind, tool.name))
+            job = Job(feature, d, d.tool_kind, tool.name, planner)
         else:
             other.append({"feature": d.feature_id, "tool": d.tool,
                           "reason": f"needs the {d.tool} ({d.tool_kind}); the mounted tool is {tool.name}"})
+            continue
+        if feature.kind not in planner.feature_kinds:
+            person.append({"feature": d.feature_id, "reason": f"the selector gave it the {job.face_name}, but the "
+                           f"{d.tool_kind} planner drapes only {', '.join(planner.feature_kinds)} features, not {feature.kind}"})
+            continue
+        jobs.append(job)
     return jobs, other, person
 
 
 def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np.ndarray,
              skipped: list[str] | None = None) -> list[Stroke]:
-    """The feature's strokes, planned by its own skill's planner (``skipped``: see stamp.plan_feature)."""
-    skill = f"auto_drape ({job.face_kind})"
-    if job.face_kind == "squeegee":
-        p = squeegee.SqueegeeParams(feature=job.feature.id, force_n=params.squeegee_force_n)
-        return squeegee.plan_feature(ws, face, job.feature, p, q, skill)
-    if job.face_kind == "roller":
-        p = roller.RollerParams(feature=job.feature.id, force_n=params.roller_force_n)
-        return roller.plan_feature(ws, face, job.feature, p, q, skill)
-    p = stamp.StampParams(feature=job.feature.id, force_n=params.stamp_force_n)
-    return stamp.plan_feature(ws, face, job.feature, p, q, skill, skipped=skipped)
+    """The feature's strokes, planned by its tool kind's registered planner (``skipped``: parts left
+    to the same tool's finisher face, see FeaturePlanner)."""
+    planner = job.planner
+    assert planner is not None and planner.plan is not None
+    options = {} if skipped is None else {"skipped": skipped}
+    return planner.plan(ws, face, job.feature, q, force_n=params.force_for(planner), skill=f"auto_drape ({job.face_kind})",
+                        **options)
 
 
-def finishes_with_roller(tool, job: Job) -> bool:
-    """Whether what the stamp cannot press of this area goes to the same tool's roller face: a
-    combined tool on a flat area (a tray's floor, where the tool's other faces stand out 0.14 m
-    along the roll and hit the walls for all but the floor's middle)."""
-    return (job.face_kind == "stamp" and isinstance(tool, CombinedToolSpec) and tool.face("roller") is not None
-            and isinstance(job.feature, AreaFeature) and job.feature.kind == "flat")
+def finisher_of(tool, job: Job, planners: dict[str, FeaturePlanner]) -> FeaturePlanner | None:
+    """The planner whose face finishes what the job's planner cannot press of its area on the same
+    tool (a combined tool's roller after its stamp on a tray's floor, where the tool's other faces
+    stand out 0.14 m along the roll and hit the walls for all but the floor's middle), or None."""
+    planner = job.planner
+    if planner is None or planner.finisher is None or not is_multi_face(tool) or face_of(tool, planner.finisher) is None:
+        return None
+    if not isinstance(job.feature, AreaFeature) or job.feature.kind not in planner.finish_feature_kinds:
+        return None
+    finisher = planners.get(planner.finisher)
+    return finisher if finisher is not None and finisher.finish_area is not None else None
 
 
-def roller_finish(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, done: list[Stroke],
-                  q: np.ndarray, failed: list[str]) -> list[Stroke]:
-    """Roller passes over the samples of the job's area that ``done`` does not press (the passes
-    no holding can run are named in ``failed``; the coverage reports what they leave)."""
+def area_finish(ws: Workspace, face: Face, job: Job, finisher: FeaturePlanner, params: AutoDrapeParams,
+                done: list[Stroke], q: np.ndarray, failed: list[str]) -> list[Stroke]:
+    """The finisher's passes over the samples of the job's area that ``done`` does not press (the
+    passes no holding can run are named in ``failed``; the coverage reports what they leave)."""
     samples = ws.samples(job.feature)
     missed = samples.points[~coverage(samples, planned_touch(ws, done)).covered] if done else samples.points
     if not len(missed):
         return []
-    p = roller.RollerParams(feature=job.feature.id, force_n=params.roller_force_n)
-    return roller.plan_area_passes(ws, face, job.feature, missed, p, q, "auto_drape (roller finish)", failed)
+    assert finisher.finish_area is not None
+    return finisher.finish_area(ws, face, job.feature, missed, q, force_n=params.force_for(finisher),
+                                skill=f"auto_drape ({finisher.tool_kind} finish)", failed=failed)
 
 
 def mounted_tool(ctx: PlanContext):
@@ -138,10 +155,21 @@ def mounted_tool(ctx: PlanContext):
     tool = ctx.tools.get(name)
     if tool is None:
         raise PlanningError(f"auto_drape: cell.tool {name!r} is not offered by any tool plugin; known: {', '.join(sorted(ctx.tools))}")
-    if not getattr(tool, "contact", False) and getattr(tool, "kind", "") != "suction_grid":
-        raise PlanningError(f"auto_drape: the mounted tool {name!r} is neither a contact tool (squeegee, roller, stamp, "
-                            f"combined) nor a suction grid")
+    for face in tool_faces(tool):
+        planner_for(ctx.feature_planners, face.kind, f"auto_drape: cell.tool {name!r}")
     return tool
+
+
+def tool_problems(ctx, name: str | None) -> list:
+    """``check``'s view of the mounted tool: every face kind has a registered planner."""
+    tool = ctx.tools.get(name) if name else None
+    if tool is None:
+        return []
+    missing = sorted({f.kind for f in tool_faces(tool) if f.kind not in ctx.feature_planners})
+    if not missing:
+        return []
+    return [(("/", "cell", "tool"), f"cell.tool {name!r}: no feature planner for tool kind {missing[0]!r} "
+             f"(registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}); auto_drape cannot plan with it")]
 
 
 def summary_lines(features: list[dict], other: list[dict], person: list[dict]) -> list[str]:
@@ -163,6 +191,23 @@ class AutoDrapeSkill:
     name: ClassVar[str] = "auto_drape"
     Params: ClassVar[type[AutoDrapeParams]] = AutoDrapeParams
 
+    def __init__(self) -> None:
+        self._ply_executors: dict[str, Any] = {}  # tool kind → how its whole-ply plans run (set when planned)
+
+    def check(self, params: AutoDrapeParams, ctx) -> list:
+        found = mounted_problems(ctx, None, self.name) + tool_problems(ctx, ctx.recipe.cell.tool)
+        if params.selector not in ctx.selectors:
+            found.append((("selector",), f"no tool selector {params.selector!r}; selectors: {', '.join(sorted(ctx.selectors)) or 'none'}"))
+        unknown_kinds = sorted(set(params.force_n) - set(ctx.feature_planners))
+        if unknown_kinds:
+            found.append((("force_n", unknown_kinds[0]), f"no feature planner for tool kind {unknown_kinds[0]!r}; "
+                          f"registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}"))
+        if params.features is not None:
+            found += feature_problems(ctx, params.features, ("features",), self.name)
+        elif getattr(ctx.recipe, "mould", None) is None:
+            found.append(((), "auto_drape needs the recipe's mould (no 'mould' section)"))
+        return found
+
     def plan(self, ctx: PlanContext, params: AutoDrapeParams) -> ContactPlan:
         ws = Workspace.of(ctx, self.name)
         tool = mounted_tool(ctx)
@@ -176,36 +221,41 @@ class AutoDrapeSkill:
                 raise PlanningError(f"auto_drape: the mould has no feature {unknown[0]!r}; its features: {', '.join(features)}")
         selection = selector.select(ws.features, ctx.tools, ctx.material)
         decisions = [d for d in selection.decisions if params.features is None or d.feature_id in params.features]
-        if getattr(tool, "kind", "") == "suction_grid":
-            return self._plan_grid(ctx, tool, decisions, selection)
-        jobs, other, person = assign(decisions, tool, features)
+        whole = ctx.feature_planners.get(getattr(tool, "kind", ""))
+        if whole is not None and whole.plan_ply is not None:
+            return self._plan_ply(ctx, tool, whole, decisions, selection)
+        jobs, other, person = assign(decisions, tool, features, ctx.feature_planners)
         centre = 0.5 * (ctx.mould.mesh.vertices.min(axis=0) + ctx.mould.mesh.vertices.max(axis=0))
         jobs = drape_order(jobs, centre)
         faces: dict[str, Face] = {}
         strokes: list[Stroke] = []
         order = []
         q = ctx.q_start
-        def face_of(kind: str) -> Face:
+        def working_face(kind: str) -> Face:
             if kind not in faces:
-                spec = tool.face(kind) if isinstance(tool, CombinedToolSpec) else tool
-                faces[kind] = make_face(ctx, tool, spec, stamp.roll_axis(spec) if kind == "stamp" else None)
+                spec = face_of(tool, kind)
+                planner = ctx.feature_planners[kind]
+                faces[kind] = make_face(ctx, tool, spec, planner.planning_tcp(spec) if planner.planning_tcp else None)
             return faces[kind]
 
         for job in jobs:
-            skipped = [] if finishes_with_roller(tool, job) else None
+            finisher = finisher_of(tool, job, ctx.feature_planners)
+            skipped: list[str] | None = [] if finisher is not None else None
             try:
-                planned = plan_job(ws, face_of(job.face_kind), job, params, q, skipped)
+                planned = plan_job(ws, working_face(job.face_kind), job, params, q, skipped)
             except PlanningError as exc:
                 person.append({"feature": job.feature.id, "reason": f"the robot could not plan it with {job.face_name}: {exc}"})
                 continue
             entry = {"feature": job.feature.id, "face": job.face_name, "strokes": len(planned), "reason": job.decision.reason}
-            if skipped:
+            if skipped and finisher is not None:
                 failed: list[str] = []
-                finish = roller_finish(ws, face_of("roller"), job, params, planned, planned[-1].trajectory.q[-1] if planned else q,
-                                       failed)
-                entry.update(face=f"{job.face_name} + {tool.face('roller').name}", strokes=len(planned) + len(finish),
-                             tiles_left_to_roller=len(skipped), roller_passes=len(finish), first_tile_left=skipped[0],
-                             roller_passes_not_planned=len(failed), **({"first_pass_not_planned": failed[0]} if failed else {}))
+                finish = area_finish(ws, working_face(finisher.tool_kind), job, finisher, params, planned,
+                                     planned[-1].trajectory.q[-1] if planned else q, failed)
+                kind = finisher.tool_kind
+                entry.update(face=f"{job.face_name} + {face_of(tool, kind).name}", strokes=len(planned) + len(finish),
+                             **{f"tiles_left_to_{kind}": len(skipped), f"{kind}_passes": len(finish),
+                                "first_tile_left": skipped[0], f"{kind}_passes_not_planned": len(failed)},
+                             **({"first_pass_not_planned": failed[0]} if failed else {}))
                 planned = planned + finish
             if not planned:
                 person.append({"feature": job.feature.id, "reason": f"the robot could not plan any of it with {job.face_name}: "
@@ -219,28 +269,30 @@ class AutoDrapeSkill:
         targets = {o["feature"]: ws.samples(features[o["feature"]]) for o in order}
         switches = sum(1 for a, b in zip(strokes, strokes[1:]) if a.face.spec.name != b.face.spec.name)
         summary = (f"{len(order)} features with {tool.name} ({len(strokes)} strokes, {switches} face switches"
-                   f"{', no tool change' if isinstance(tool, CombinedToolSpec) else ''}); "
+                   f"{', no tool change' if is_multi_face(tool) else ''}); "
                    f"{len(other)} for another tool, {len(person)} for the person")
+        if not strokes:
+            summary = (f"nothing draped by the robot: no feature of this mould is for {tool.name}; "
+                       f"{len(other)} for another tool, {len(person)} for the person")
         return make_plan(self.name, ws, strokes, targets, summary,
                          {"order": order, "other_tool": other, "human": person, "face_switches": switches,
                           "mounted_tool": tool.name, "selection_notes": selection.notes})
 
-    def _plan_grid(self, ctx: PlanContext, tool, decisions: list[Decision], selection):
-        """The whole ply with the suction grid, when the selector gives it the grid's area."""
-        from .grid_wave_drape import GridWaveDrapeSkill, GridWaveParams
-
-        grid_areas = [d for d in decisions if d.tool_kind == "suction_grid"]
+    def _plan_ply(self, ctx: PlanContext, tool, planner: FeaturePlanner, decisions: list[Decision], selection):
+        """The whole ply with a tool that drapes it at once (the suction grid), when the selector gives it an area."""
+        kind = planner.tool_kind
+        grid_areas = [d for d in decisions if d.tool_kind == kind]
         person = [{"feature": d.feature_id, "reason": d.reason} for d in decisions if d.tool == HUMAN]
         other = [{"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.reason})"}
-                 for d in decisions if d.tool != HUMAN and d.tool_kind != "suction_grid"]
+                 for d in decisions if d.tool != HUMAN and d.tool_kind != kind]
         if not grid_areas:
             reasons = "; ".join(f"{x['feature']}: {x['reason']}" for x in other + person)
-            raise PlanningError(f"auto_drape: the selector gives the suction grid no area of this mould: {reasons}")
-        grids = [d.name for d in ctx.recipe.model.cell.drivers if d.kind == "grid"]
-        if not grids:
-            raise PlanningError("auto_drape: the suction grid is mounted but cell.drivers has no grid driver")
-        plan = GridWaveDrapeSkill().plan(ctx, GridWaveParams(grid=grids[0], tool=tool.name))
+            raise PlanningError(f"auto_drape: the selector gives the {tool.name} no area of this mould: {reasons}")
+        assert planner.plan_ply is not None
+        plan = planner.plan_ply(ctx, tool, grid_areas)
         plan.skill = self.name
+        plan.metrics["ply_planner"] = kind
+        self._ply_executors[kind] = planner.execute_ply
         plan.summary = f"{', '.join(d.feature_id for d in grid_areas)} with {tool.name}: {plan.summary}"
         plan.metrics.update({"order": [{"feature": d.feature_id, "face": tool.name, "reason": d.reason} for d in grid_areas],
                              "other_tool": other, "human": person, "mounted_tool": tool.name,
@@ -248,16 +300,12 @@ class AutoDrapeSkill:
         return plan
 
     def execute(self, plan, cell, control) -> StepResult:
-        from .grid_wave_drape import GridWaveDrapeSkill, GridWavePlan
-
-        if isinstance(plan, GridWavePlan):
-            result = GridWaveDrapeSkill().execute(plan, cell, control)
-            result.metrics["summary"] = ([f"{o['feature']:<8} {o['face']}: {plan.summary}" for o in plan.metrics["order"]]
-                                         + [f"{o['feature']:<8} another tool: {o['reason']}" for o in plan.metrics["other_tool"]]
-                                         + [f"{p['feature']:<8} person: {p['reason']}" for p in plan.metrics["human"]])
-            return result
+        if "ply_planner" in plan.metrics:
+            return self._ply_executors[plan.metrics["ply_planner"]](plan, cell, control)
         result = execute_contact(plan, cell, control)
         m = result.metrics
+        if not plan.strokes:
+            result.reason = f"nothing draped by the robot ({plan.summary})"
         per_feature = []
         for o in plan.metrics["order"]:
             fid = o["feature"]

@@ -20,17 +20,9 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.cell_grid import grid_message
-from drapecell.core.draping.grid_model import GridModel, stroke_problem
-from drapecell.core.draping.planner import DrapeDesign, DrapeRequest, design_drape, time_drape
-from drapecell.core.draping.quality import assess
-from drapecell.core.draping.surface import MeshSurface
-from drapecell.core.draping.tool_kinematics import CupLayout, cup_positions
-from drapecell.core.errors import PlanningError
-from drapecell.core.limits import GRID_START_TOLERANCE_M
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.robot import RobotModel
-from drapecell.core.skill import Control, Params, Plan, PlanContext, Status, StepResult
+from drapecell.api import (GRID_START_TOLERANCE_M, Control, CupLayout, DrapeDesign, DrapeRequest, FeaturePlanner, GridModel,
+                           MeshSurface, Params, Plan, PlanContext, PlanningError, RobotModel, Status, StepResult,
+                           assess, cup_positions, design_drape, grid_message, hookimpl, stroke_problem, time_drape)
 
 START_LEAD_S = 0.2  # the grid starts this long after its trajectory is sent; the arm's goes at that instant
 
@@ -226,6 +218,29 @@ class GridWaveDrapeSkill:
         reason = "" if report.ok else "drape out of tolerance: " + ", ".join(
             k for k, ok in (("contour", report.contour_ok), ("fibre angle", report.fibre_ok), ("shear", report.shear_ok)) if not ok)
         return GridWaveResult(status, reason, 5, time.monotonic() - started, metrics, design=design, achieved=achieved)
+
+
+def plan_whole_ply(ctx: PlanContext, tool, decisions: list) -> Plan:
+    """auto_drape's whole-ply planner for a suction grid: the recipe's ply with the cell's first grid driver."""
+    grids = [d.name for d in ctx.recipe.model.cell.drivers if d.kind == "grid"]
+    if not grids:
+        raise PlanningError(f"auto_drape: the suction grid {tool.name!r} is mounted but cell.drivers has no grid driver")
+    return GridWaveDrapeSkill().plan(ctx, GridWaveParams(grid=grids[0], tool=tool.name))
+
+
+def execute_whole_ply(plan: Plan, cell, control: Control) -> StepResult:
+    """Run a plan of :func:`plan_whole_ply`; the step's summary says who did what."""
+    result = GridWaveDrapeSkill().execute(plan, cell, control)
+    result.metrics["summary"] = ([f"{o['feature']:<8} {o['face']}: {plan.summary}" for o in plan.metrics["order"]]
+                                 + [f"{o['feature']:<8} another tool: {o['reason']}" for o in plan.metrics["other_tool"]]
+                                 + [f"{p['feature']:<8} person: {p['reason']}" for p in plan.metrics["human"]])
+    return result
+
+
+@hookimpl
+def drapecell_register_feature_planners() -> list:
+    return [FeaturePlanner("suction_grid", ("double_curved", "single_curved", "flat"), plan_ply=plan_whole_ply,
+                           execute_ply=execute_whole_ply)]
 
 
 @hookimpl

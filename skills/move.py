@@ -12,15 +12,8 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.cell import execute_trajectories
-from drapecell.core.errors import PlanningError
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.motion.ik import IkSolver
-from drapecell.core.motion.joint_moves import through_waypoints
-from drapecell.core.motion.validate import validate_trajectory
-from drapecell.core.robot import pose_from_xyz_rpy
-from drapecell.core.skill import Params, Plan, PlanContext, StepResult
-from drapecell.core.units import deg_to_rad
+from drapecell.api import (IkSolver, Params, Plan, PlanContext, PlanningError, StepResult, deg_to_rad,
+                           execute_trajectories, hookimpl, pose_from_xyz_rpy, through_waypoints, validate_trajectory)
 
 
 class MoveParams(Params):

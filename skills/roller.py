@@ -25,15 +25,10 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from drapecell.core.errors import PlanningError
-from drapecell.core.geometry.features import EdgeFeature
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.limits import PRESSING_TOLERANCE_M
-from drapecell.core.motion.surface_path import surface_path
-from drapecell.core.skill import Params, PlanContext
-
-from drapecell.core.contact.strokes import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
-                       plan_stroke, pressing_depth, regulate_depth)
+from drapecell.api import (PRESSING_TOLERANCE_M, EdgeFeature, Face, FeaturePlanner, Params, PlanContext, PlanningError, Stroke,
+                           Workspace, execute_contact, feature_problems, first_holding, hookimpl, make_face, make_plan,
+                           mounted_face, mounted_problems, plan_stroke, pressing_depth, regulate_depth, stamp_tiles,
+                           surface_path)
 
 SEGMENT_M = 0.3  # longest single pass; closed or longer edges are run in overlapping segments
 SEGMENT_OVERLAP_M = 0.02  # each way, between neighbouring segments
@@ -278,7 +273,7 @@ def segments(count: int, closed: bool) -> list[np.ndarray]:
 def about_axis(untilted, tilted, radius: float):
     """``tilted`` moved so that each pose's roller axis (radius above the TCP) is where ``untilted`` has it:
     a turn about the roller's own axis leaves its contact in the fillet unchanged."""
-    from drapecell.core.motion.surface_path import ToolPath
+    from drapecell.api import ToolPath
 
     up = np.array([0.0, 0.0, -radius])
     T = tilted.T.copy()
@@ -366,7 +361,7 @@ def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: f
     together they press the corner the turn would have. (plane points, closed) per line."""
     import cv2
 
-    from drapecell.core.contact.stamp_tiles import PIXEL_M, plane_raster
+    PIXEL_M, plane_raster = stamp_tiles.PIXEL_M, stamp_tiles.plane_raster
 
     axes = np.asarray(area.axes, dtype=float)
     mesh = ws.ctx.mould.mesh
@@ -482,6 +477,9 @@ class RollerSkill:
     name: ClassVar[str] = "roller"
     Params: ClassVar[type[RollerParams]] = RollerParams
 
+    def check(self, params: RollerParams, ctx) -> list:
+        return mounted_problems(ctx, ("roller",), self.name) + feature_problems(ctx, [params.feature], ("feature",), self.name)
+
     def plan(self, ctx: PlanContext, params: RollerParams):
         ws = Workspace.of(ctx, self.name)
         tool, spec = mounted_face(ctx, "roller", self.name)
@@ -498,3 +496,18 @@ class RollerSkill:
 @hookimpl
 def drapecell_register_skills() -> list:
     return [RollerSkill()]
+
+
+def _plan_for_auto_drape(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
+                         skipped: list[str] | None = None) -> list[Stroke]:
+    return plan_feature(ws, face, feature, RollerParams(feature=feature.id, force_n=force_n), q_now, skill)
+
+
+def _finish_area(ws: Workspace, face: Face, area, missed: np.ndarray, q_now: np.ndarray, *, force_n: float, skill: str,
+                 failed: list[str]) -> list[Stroke]:
+    return plan_area_passes(ws, face, area, missed, RollerParams(feature=area.id, force_n=force_n), q_now, skill, failed)
+
+
+@hookimpl
+def drapecell_register_feature_planners() -> list:
+    return [FeaturePlanner("roller", ("inside",), _plan_for_auto_drape, default_force_n=25.0, finish_area=_finish_area)]

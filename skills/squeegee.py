@@ -18,15 +18,9 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from drapecell.core.errors import PlanningError
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.geometry.features import EdgeFeature
-from drapecell.core.motion.surface_path import surface_path
-from drapecell.core.skill import Params, PlanContext
-from drapecell.core.units import deg_to_rad
-
-from drapecell.core.contact.strokes import (Face, Stroke, Workspace, execute_contact, first_holding, make_face, make_plan, mounted_face,
-                       plan_stroke, pressing_depth, regulate_depth)
+from drapecell.api import (EdgeFeature, Face, FeaturePlanner, Params, PlanContext, PlanningError, Stroke, Workspace,
+                           deg_to_rad, execute_contact, feature_problems, first_holding, hookimpl, make_face, make_plan,
+                           mounted_face, mounted_problems, plan_stroke, pressing_depth, regulate_depth, stations, surface_path)
 
 PROFILE_STEP_M = 0.002  # spacing of the cross-section points a stroke follows
 NORMAL_SMOOTHING_M = 0.008  # the blade turns over a crest within about ± this (a sharp edge has no normal)
@@ -44,23 +38,6 @@ class SqueegeeParams(Params):
     attack_angle_deg: float = Field(20.0, ge=0.0, le=45.0, description="blade tilt from the surface normal [deg]")
     run_in_m: float = Field(0.02, ge=0.005, le=0.1, description="stroke length on the adjoining surface [m]")
     run_out_m: float = Field(0.02, ge=0.005, le=0.15, description="stroke length down the far side [m]")
-
-
-def stations(length: float, width: float, overlap: float, closed: bool = False) -> np.ndarray:
-    """Stroke centres along a line of ``length`` so ``width``-wide strokes overlapping by ``overlap``
-    cover it end to end, ordered from the middle outwards (alternating sides)."""
-    pitch = width * (1.0 - overlap)
-    if closed:
-        n = max(int(np.ceil(length / pitch - 1e-9)), 1)
-        s = np.arange(n) * length / n
-        order = sorted(range(n), key=lambda i: (min(i, n - i), i > n - i))
-        return s[order]
-    if length <= width:
-        return np.array([length / 2])
-    n = int(np.ceil((length - width) / pitch - 1e-9)) + 1
-    s = np.linspace(width / 2, length - width / 2, n)
-    mid = (length) / 2
-    return s[np.argsort(np.abs(s - mid) + 1e-9 * (s > mid), kind="stable")]
 
 
 def _arc(line: np.ndarray) -> np.ndarray:
@@ -164,7 +141,7 @@ def ring_lines(ws: Workspace, area, loops: list[np.ndarray], width: float, overl
 
 def is_ring(ws: Workspace, area) -> list[np.ndarray] | None:
     """The border loops of an area when it is a ring (two or more long loops), else None."""
-    from drapecell.core.geometry.topology import boundary_loops
+    from drapecell.api import boundary_loops
 
     mesh = ws.ctx.mould.mesh
     loops = boundary_loops(mesh.faces[np.asarray(area.faces)], len(mesh.vertices))
@@ -233,6 +210,9 @@ class SqueegeeSkill:
     name: ClassVar[str] = "squeegee"
     Params: ClassVar[type[SqueegeeParams]] = SqueegeeParams
 
+    def check(self, params: SqueegeeParams, ctx) -> list:
+        return mounted_problems(ctx, ("squeegee",), self.name) + feature_problems(ctx, [params.feature], ("feature",), self.name)
+
     def plan(self, ctx: PlanContext, params: SqueegeeParams):
         ws = Workspace.of(ctx, self.name)
         tool, spec = mounted_face(ctx, "squeegee", self.name)
@@ -249,3 +229,14 @@ class SqueegeeSkill:
 @hookimpl
 def drapecell_register_skills() -> list:
     return [SqueegeeSkill()]
+
+
+def _plan_for_auto_drape(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
+                         skipped: list[str] | None = None) -> list[Stroke]:
+    return plan_feature(ws, face, feature, SqueegeeParams(feature=feature.id, force_n=force_n), q_now, skill)
+
+
+@hookimpl
+def drapecell_register_feature_planners() -> list:
+    # outside edges; a strip too narrow for the stamp is swept flat with the blade
+    return [FeaturePlanner("squeegee", ("outside", "flat", "single_curved"), _plan_for_auto_drape, default_force_n=25.0)]

@@ -19,17 +19,11 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.contact.coverage import coverage
-from drapecell.core.errors import PlanningError
-from drapecell.core.geometry.features import AreaFeature
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.motion.surface_path import APPROACH, CONTACT, RETRACT, ToolPath
-from drapecell.core.skill import Params, PlanContext
-
-from drapecell.core.contact import stamp_tiles as _stamp_tiles
-from drapecell.core.contact.strokes import (Face, Stroke, Workspace, analytic_solutions, execute_contact, first_holding, make_face, make_plan,
-                       mounted_face, plan_stroke, planned_touch, pressing_depth)
-from .squeegee import stations
+from drapecell.api import (APPROACH, CONTACT, RETRACT, AreaFeature, Face, FeaturePlanner, Params, PlanContext, PlanningError,
+                           Stroke, ToolPath, Workspace, analytic_solutions, coverage, execute_contact, feature_problems,
+                           first_holding, hookimpl, make_face, make_plan, mounted_face, mounted_problems, plan_stroke,
+                           planned_touch, pressing_depth, stations)
+from drapecell.api import stamp_tiles as _stamp_tiles
 
 ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps the contact off the face's rim)
 STEP_M = 0.002
@@ -269,6 +263,9 @@ class StampSkill:
     name: ClassVar[str] = "stamp"
     Params: ClassVar[type[StampParams]] = StampParams
 
+    def check(self, params: StampParams, ctx) -> list:
+        return mounted_problems(ctx, ("stamp",), self.name) + feature_problems(ctx, [params.feature], ("feature",), self.name)
+
     def plan(self, ctx: PlanContext, params: StampParams):
         ws = Workspace.of(ctx, self.name)
         tool, spec = mounted_face(ctx, "stamp", self.name)
@@ -285,3 +282,15 @@ class StampSkill:
 @hookimpl
 def drapecell_register_skills() -> list:
     return [StampSkill()]
+
+
+def _plan_for_auto_drape(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
+                         skipped: list[str] | None = None) -> list[Stroke]:
+    return plan_feature(ws, face, feature, StampParams(feature=feature.id, force_n=force_n), q_now, skill, skipped=skipped)
+
+
+@hookimpl
+def drapecell_register_feature_planners() -> list:
+    # what the stamp cannot press of a flat area (beside the walls) the same tool's roller face finishes
+    return [FeaturePlanner("stamp", ("flat", "single_curved"), _plan_for_auto_drape, default_force_n=40.0,
+                           planning_tcp=roll_axis, finisher="roller", finish_feature_kinds=("flat",))]

@@ -19,7 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..tools import CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec
+from ..tools import RollerSpec, SqueegeeSpec, StampSpec, is_multi_face
 
 SAMPLE_SPACING_M = 0.0015  # surface sampling of working faces (resolves a 1 mm blade tip's contact)
 BODY_SPACING_M = 0.004  # sampling of the rest of the body
@@ -128,7 +128,10 @@ def _flange_z(spec) -> float:
 
 
 def squeegee_geometry(spec: SqueegeeSpec) -> ToolGeometry:
-    """Blade: width along y, thickness along x, a rounded tip at the TCP; its flanks near the tip work."""
+    """Blade: width along y, thickness along x, a rounded tip at the TCP; its flanks near the tip work.
+
+    Any spec with ``name``, ``blade_width_m``, ``blade_thickness_m``, ``tip_radius_m`` and
+    ``tcp_from_flange`` is sampled so (a plugin's narrower blade, say)."""
     r, t, w = spec.tip_radius_m, spec.blade_thickness_m, spec.blade_width_m
     pts, areas, work = [], [], []
     # rounded tip: half-cylinder about y, of radius r, lowest at z = 0 (a blade thicker than 2r has a flat between)
@@ -230,14 +233,12 @@ def stamp_geometry(spec: StampSpec) -> ToolGeometry:
 
 
 def face_geometry(spec) -> ToolGeometry:
-    """The sampled geometry of one contact tool (or face), in its own TCP frame."""
-    if isinstance(spec, SqueegeeSpec):
-        return squeegee_geometry(spec)
-    if isinstance(spec, RollerSpec):
-        return roller_geometry(spec)
-    if isinstance(spec, StampSpec):
-        return stamp_geometry(spec)
-    raise TypeError(f"tool {getattr(spec, 'name', spec)!r} is not a contact tool face")
+    """The sampled geometry of one contact tool (or face), in its own TCP frame: what its spec
+    samples (``ContactFace.surface_samples``)."""
+    own = getattr(spec, "surface_samples", None)
+    if own is None:
+        raise TypeError(f"tool {getattr(spec, 'name', spec)!r} is not a contact tool face (no surface_samples())")
+    return own()
 
 
 def coarse(geometry: ToolGeometry, spacing: float) -> ToolGeometry:
@@ -270,7 +271,7 @@ def tool_geometry(tool, face) -> ToolGeometry:
     For a combined tool every other face (and its holder) is body, placed by the faces' flange poses.
     """
     own = _coarse_body(face_geometry(face))
-    if not isinstance(tool, CombinedToolSpec):
+    if not is_multi_face(tool):
         return own
     T_tcp_flange = np.linalg.inv(np.asarray(face.tcp_from_flange, dtype=float))
     parts = [own]

@@ -32,16 +32,31 @@ from ..limits import (
     SQUEEGEE_MODULUS_PA,
 )
 from .collision import BLADE_WORKING_HEIGHT_M
-from ..tools import SqueegeeSpec
+
+
+def series_stiffness(tool_compliance_m3_n: float) -> float:
+    """Stiffness per unit area [N/m³] of a tool layer of compliance ``t / E`` [m³/N] pressing the
+    ply stack (the two in series)."""
+    return 1.0 / (tool_compliance_m3_n + PLY_STACK_THICKNESS_M / PLY_STACK_COMPACTION_MODULUS_PA)
+
+
+def silicone_stiffness() -> float:
+    """A silicone-faced tool (roller, stamp) on the ply stack [N/m³]."""
+    return series_stiffness(SILICONE_LAYER_M / SILICONE_MODULUS_PA)
+
+
+def blade_stiffness() -> float:
+    """A blade's working edge (squeegee) on the ply stack [N/m³]."""
+    return series_stiffness(BLADE_WORKING_HEIGHT_M / SQUEEGEE_MODULUS_PA)
 
 
 def area_stiffness(face) -> float:
-    """Pressing stiffness per unit contact area of a face on the ply stack [N/m³]."""
-    if isinstance(face, SqueegeeSpec):
-        tool = BLADE_WORKING_HEIGHT_M / SQUEEGEE_MODULUS_PA
-    else:
-        tool = SILICONE_LAYER_M / SILICONE_MODULUS_PA
-    return 1.0 / (tool + PLY_STACK_THICKNESS_M / PLY_STACK_COMPACTION_MODULUS_PA)
+    """Pressing stiffness per unit contact area of a face on the ply stack [N/m³]: what the face's
+    spec says (``ContactFace.area_stiffness_n_m3``)."""
+    own = getattr(face, "area_stiffness_n_m3", None)
+    if own is None:
+        raise TypeError(f"tool face {getattr(face, 'name', face)!r} has no area_stiffness_n_m3(): it is not a contact face")
+    return float(own())
 
 
 def force_cap(face) -> float:

@@ -28,11 +28,11 @@ from drapecell.core.motion.kinematics import BatchKinematics
 from drapecell.core.motion.plan import plan_tool_path
 from drapecell.core.motion.surface_path import CONTACT, ToolPath
 from drapecell.core.motion.trajectory import Trajectory
-from drapecell.core.motion.ur_analytic import nearest_first, ur_geometry, ur_ik
+from drapecell.core.motion.seeded import analytic_solutions, ik_seeds  # noqa: F401 - part of this library's surface
 from drapecell.core.motion.validate import validate_trajectory
 from drapecell.core.robot import RobotModel
 from drapecell.core.skill import Plan, PlanContext, Status, StepResult
-from drapecell.core.tools import CombinedToolSpec
+from drapecell.core.tools import face_of
 
 LIFT_M = 0.06  # a free move that would touch the mould goes up this far first (base z)
 FREE_SPEED_FRACTION = 0.6  # of the collaborative joint limits, for free moves near the mould
@@ -52,7 +52,7 @@ def mounted_face(ctx: PlanContext, kind: str, skill: str):
     tool = ctx.tools.get(name)
     if tool is None:
         raise PlanningError(f"{skill}: cell.tool {name!r} is not offered by any tool plugin; known: {', '.join(sorted(ctx.tools))}")
-    face = tool.face(kind) if isinstance(tool, CombinedToolSpec) else (tool if tool.kind == kind else None)
+    face = face_of(tool, kind)
     if face is None:
         raise PlanningError(f"{skill}: the mounted tool {name!r} has no {kind} face; mount a {kind} or a combined tool with one")
     return tool, face
@@ -123,6 +123,23 @@ class Workspace:
 
 
 # --- strokes -----------------------------------------------------------------------------
+def stations(length: float, width: float, overlap: float, closed: bool = False) -> np.ndarray:
+    """Stroke centres along a line of ``length`` [m] so ``width``-wide strokes overlapping by the
+    share ``overlap`` cover it end to end, ordered from the middle outwards (alternating sides)."""
+    pitch = width * (1.0 - overlap)
+    if closed:
+        n = max(int(np.ceil(length / pitch - 1e-9)), 1)
+        s = np.arange(n) * length / n
+        order = sorted(range(n), key=lambda i: (min(i, n - i), i > n - i))
+        return s[order]
+    if length <= width:
+        return np.array([length / 2])
+    n = int(np.ceil((length - width) / pitch - 1e-9)) + 1
+    s = np.linspace(width / 2, length - width / 2, n)
+    mid = (length) / 2
+    return s[np.argsort(np.abs(s - mid) + 1e-9 * (s > mid), kind="stable")]
+
+
 @dataclass
 class Stroke:
     """One planned stroke: a trajectory (free move + approach, contact, retract) on one face."""
@@ -220,39 +237,6 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
     raise FreeMoveBlocked(f"{label}: the free move touches the mould with the tool even lifted "
                         f"{LIFT_M * 1000:.0f} mm above its top ({clearance.min_distance_m * 1000:.1f} mm at "
                         f"{np.round(clearance.point, 3).tolist()})")
-
-
-WRIST_SEED_TURNS_RAD = ((0.0, 0.5 * np.pi), (0.0, -0.5 * np.pi), (0.0, np.pi), (0.5 * np.pi, 0.0), (-0.5 * np.pi, 0.0))
-
-
-def analytic_solutions(robot: RobotModel, T_tcp: np.ndarray, q_near: np.ndarray) -> list[np.ndarray]:
-    """Every closed-form IK solution of a TCP pose within the joint limits, nearest ``q_near``
-    first (empty for an arm that is not a UR)."""
-    try:
-        geometry = ur_geometry(robot)
-    except ValueError:
-        return []
-    T_flange = T_tcp @ np.linalg.inv(robot.T_flange_tcp)
-    return nearest_first(ur_ik(geometry, T_flange), np.asarray(q_near, dtype=float), robot.limits.lower, robot.limits.upper)
-
-
-def ik_seeds(q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = None, T_first: np.ndarray | None = None):
-    """Where path IK starts: the closed-form solution of the path's first pose nearest the arm's
-    present state (a short free move to it; UR arms), the step's start pose, the present one, the
-    other closed-form solutions (a local solver seeded far from the wanted branch reports "out of
-    reach" for a pose the arm reaches easily), then the start pose with the wrist turned (a
-    combined tool's faces point 60° off the flange axis, and a face turned half round about the
-    surface normal needs a wrist far from both)."""
-    solutions = analytic_solutions(robot, T_first, q_now) if robot is not None and T_first is not None else []
-    yield from solutions[:1]
-    yield q_start
-    yield q_now
-    yield from solutions[1:]
-    for d4, d6 in WRIST_SEED_TURNS_RAD:
-        q = np.array(q_start, dtype=float)
-        q[3] += d4
-        q[5] += d6
-        yield q
 
 
 def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *, feature_id: str, label: str,

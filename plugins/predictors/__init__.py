@@ -14,9 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.learning.predictors import PredictorEntry, entries_in
-from drapecell.core.learning.tool_scorer import ToolScorerEntry
+from drapecell.api import PredictorEntry, ToolScorerEntry, entries_in, hookimpl
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 TOOL_CHECKPOINTS = Path(__file__).resolve().parent / "tool_checkpoints"

@@ -53,9 +53,9 @@ def context(tmp_path: Path, mould: str, tool: str, steps: str = "  - skill: auto
     path = tmp_path / "recipe.yaml"
     path.write_text(recipe_text(mould, tool, steps, pose))
     skills = host().skills()
-    recipe = load_recipe(path, skills)
+    recipe = load_recipe(path, host=host())
     ctx = PlanContext(recipe=recipe, robot=load_robot("ur10"), q_start=initial_joints(recipe),
                       named_poses=recipe.model.cell.poses, dt=CONTROL_DT_S, step_index=0, cobot="arm",
                       mould=load_mould(recipe), tools=host().offered("tool"), selectors=host().offered("tool_selector"),
-                      material=material_of(recipe))
+                      material=material_of(recipe), feature_planners=host().offered("feature_planner"))
     return skills, recipe, ctx

@@ -56,9 +56,15 @@ def test_every_trajectory_passes_the_preview_validation(omega_roller_plan):
 class _F:
     """A stand-in feature with what the order needs (an edge: polylines and a length)."""
 
-    def __init__(self, fid, centre):
-        self.id, self.length_m = fid, 0.1
+    def __init__(self, fid, centre, kind="inside"):
+        self.id, self.length_m, self.kind = fid, 0.1, kind
         self.polylines = [np.array([centre, centre])]
+
+
+def _planners():
+    from helpers import host
+
+    return host().offered("feature_planner")
 
 
 def _decision(fid, kind, tool, alternative=None):
@@ -78,19 +84,34 @@ def test_order_is_areas_first_then_centre_outwards(omega_roller_plan):
 
 
 def test_assignment_with_combined_switches_faces_and_with_single_tool_reports_the_rest():
-    feats = {k: _F(k, [0, 0, 0]) for k in ("e0", "e1", "a0", "a1", "a2")}
+    kinds = {"e0": "inside", "e1": "outside", "a0": "flat", "a1": "double_curved", "a2": "double_curved"}
+    feats = {k: _F(k, [0, 0, 0], kinds[k]) for k in ("e0", "e1", "a0", "a1", "a2")}
+    planners = _planners()
     decisions = [_decision("e0", "roller", "roller", "combined.roller"), _decision("e1", "squeegee", "squeegee", "combined.squeegee"),
                  _decision("a0", "stamp", "stamp", "combined.stamp"), _decision("a1", "human", "human"),
                  _decision("a2", "suction_grid", "suction_grid")]
-    jobs, other, person = assign(decisions, combined(), feats)
+    jobs, other, person = assign(decisions, combined(), feats, planners)
     assert {j.feature.id: j.face_name for j in jobs} == {"e0": "combined.roller", "e1": "combined.squeegee", "a0": "combined.stamp"}
     assert [o["feature"] for o in other] == ["a2"] and [p["feature"] for p in person] == ["a1"]
     # a combined face that fails the selector's checks (no alternative) is not done with the combined tool
-    jobs, other, _ = assign([_decision("e0", "roller", "roller", None)], combined(), feats)
+    jobs, other, _ = assign([_decision("e0", "roller", "roller", None)], combined(), feats, planners)
     assert not jobs and other[0]["feature"] == "e0"
-    jobs, other, person = assign(decisions, roller(), feats)
+    jobs, other, person = assign(decisions, roller(), feats, planners)
     assert [j.feature.id for j in jobs] == ["e0"]
     assert {o["feature"] for o in other} == {"e1", "a0", "a2"} and [p["feature"] for p in person] == ["a1"]
+
+
+def test_a_feature_of_a_kind_its_planner_does_not_drape_goes_to_the_person_with_the_reason():
+    feats = {"e0": _F("e0", [0, 0, 0], "outside")}
+    jobs, other, person = assign([_decision("e0", "roller", "roller")], roller(), feats, _planners())
+    assert not jobs and not other
+    assert "roller planner drapes only inside features, not outside" in person[0]["reason"]
+
+
+def test_a_tool_kind_without_a_planner_is_not_planned_but_reported():
+    feats = {"e0": _F("e0", [0, 0, 0], "inside")}
+    jobs, other, person = assign([_decision("e0", "spatula", "spatula")], roller(), feats, _planners())
+    assert not jobs and not person and other[0]["feature"] == "e0"
 
 
 def test_omega_stringer_auto_drape_recipe_runs_end_to_end(tmp_path):

@@ -40,7 +40,7 @@ def test_a_recipe_with_several_mistakes_reports_them_all_located():
         "13:1: unknown key 'safty' (did you mean 'safety'?)",
         "16:12: unknown skill 'moove' (did you mean 'move'?); known skills: ",
         "19:14: unknown key 'throug' (did you mean 'through'?)",
-        "21:56: steps.2.params.speed_fraction",
+        "21:56: steps[2].params.speed_fraction",
     ]
     for prefix in expected:
         assert any(p.startswith(prefix) for p in found), (prefix, found)
