@@ -88,6 +88,43 @@ def plugins() -> None:
 
 @app.command()
 @user_errors
+def skills(as_json: Annotated[bool, typer.Option("--json", help="each skill's parameter schema as JSON")] = False) -> None:
+    """List the installed skills and their parameters (with --json: the JSON Schema of each)."""
+    import json
+
+    from .plugins import load_plugins
+    from .schema import skill_schemas
+
+    host = load_plugins()
+    found = skill_schemas(host.skills(), {name: host.owner("skill", name) or "?" for name in host.skills()})
+    if as_json:
+        print(json.dumps(found, indent=2))
+        return
+    table = Table("skill", "plugin", "parameters", "what it does")
+    for name, entry in found.items():
+        table.add_row(name, entry["plugin"], ", ".join(entry["params"].get("properties", {})) or "-", entry["doc"])
+    out.print(table)
+
+
+@app.command()
+@user_errors
+def schema(out_file: Annotated[Optional[Path], typer.Option("--out", help="write it here (default: print it)")] = None) -> None:
+    """The JSON Schema of recipe files for editors, each step's params checked against its skill."""
+    import json
+
+    from .plugins import load_plugins
+    from .schema import recipe_schema
+
+    text = json.dumps(recipe_schema(load_plugins().skills()), indent=2) + "\n"
+    if out_file is None:
+        print(text, end="")
+    else:
+        out_file.write_text(text, encoding="utf-8")
+        out.print(f"recipe schema written to {out_file}", markup=False)
+
+
+@app.command()
+@user_errors
 def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: ZenohOption = None,
         runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
         connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0,

@@ -57,6 +57,7 @@ _WHERE: dict[str, str] = {
     "validate_trajectory": "drapecell.core.motion.validate",
     # the robot
     "RobotModel": "drapecell.core.robot",
+    "load_robot": "drapecell.core.robot",
     "pose_from_xyz_rpy": "drapecell.core.robot",
     # units and limits
     "deg_to_rad": "drapecell.core.units",
@@ -182,7 +183,7 @@ if TYPE_CHECKING:
     from drapecell.core.motion.seeded import CartesianStep, cartesian_step, plan_path_seeded, ik_seeds, analytic_solutions
     from drapecell.core.motion.kinematics import BatchKinematics
     from drapecell.core.motion.validate import ValidationReport, validate_trajectory
-    from drapecell.core.robot import RobotModel, pose_from_xyz_rpy
+    from drapecell.core.robot import RobotModel, load_robot, pose_from_xyz_rpy
     from drapecell.core.units import deg_to_rad
     from drapecell.core.limits import COLLABORATIVE_MAX_FORCE_N, COLLABORATIVE_TCP_SPEED_M_S, APPROACH_TCP_SPEED_M_S, PRESSING_TOLERANCE_M, GRID_START_TOLERANCE_M
     from drapecell.core.geometry.features import Features, EdgeFeature, AreaFeature, extract_features, EDGE_KINDS, AREA_KINDS
@@ -251,6 +252,7 @@ __all__ = [
     "ValidationReport",
     "validate_trajectory",
     "RobotModel",
+    "load_robot",
     "pose_from_xyz_rpy",
     "deg_to_rad",
     "COLLABORATIVE_MAX_FORCE_N",

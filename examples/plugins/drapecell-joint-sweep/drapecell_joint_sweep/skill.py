@@ -11,12 +11,8 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.core.cell import execute_trajectories
-from drapecell.core.errors import PlanningError
-from drapecell.core.hookspecs import hookimpl
-from drapecell.core.motion.joint_moves import through_waypoints
-from drapecell.core.skill import Params, Plan, PlanContext, StepResult
-from drapecell.core.units import deg_to_rad
+from drapecell.api import (Params, Plan, PlanContext, PlanningError, StepResult, deg_to_rad, execute_trajectories, hookimpl,
+                           through_waypoints)
 
 
 class SweepParams(Params):
@@ -29,6 +25,13 @@ class SweepParams(Params):
 class JointSweep:
     name: ClassVar[str] = "joint_sweep"
     Params: ClassVar[type[SweepParams]] = SweepParams
+
+    def check(self, params: SweepParams, ctx) -> list:
+        """The joint must exist on the recipe's robot: located by ``drapecell validate``."""
+        from drapecell.api import load_robot
+
+        names = list(load_robot(ctx.recipe.cell.robot).joint_names)
+        return [] if params.joint in names else [(("joint",), f"no joint {params.joint!r}; joints: {', '.join(names)}")]
 
     def plan(self, ctx: PlanContext, params: SweepParams) -> Plan:
         names = list(ctx.robot.joint_names)

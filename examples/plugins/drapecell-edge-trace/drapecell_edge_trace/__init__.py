@@ -1,0 +1,1 @@
+"""An example mould-aware Cartesian skill for drapecell: trace an edge at a standoff."""
