@@ -168,7 +168,7 @@ def tool_problems(ctx, name: str | None) -> list:
     missing = sorted({f.kind for f in tool_faces(tool) if f.kind not in ctx.feature_planners})
     if not missing:
         return []
-    return [(("/", "cell", "tool"), f"cell.tool {name!r}: no feature planner for tool kind {missing[0]!r} "
+    return [(("/", "cell", "tool"), f"no feature planner for tool kind {missing[0]!r} of {name!r} "
              f"(registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}); auto_drape cannot plan with it")]
 
 

@@ -43,5 +43,5 @@ def mounted_problems(ctx: Any, kinds: tuple[str, ...] | None, skill: str) -> Fou
         return []
     if not any(face_of(tool, k) is not None for k in kinds):
         have = ", ".join(sorted({getattr(f, "kind", "?") for f in tool_faces(tool)}))
-        return [(("/", "cell", "tool"), f"cell.tool {cell.tool!r} has no {' or '.join(kinds)} face for {skill} (its faces: {have})")]
+        return [(("/", "cell", "tool"), f"{cell.tool!r} has no {' or '.join(kinds)} face for {skill} (its faces: {have})")]
     return []

@@ -163,6 +163,7 @@ def test_a_mould_with_nothing_for_the_robot_gets_an_empty_plan_naming_the_person
                                   pose="{position: [-0.3, 0.0, -0.3], rpy_deg: [0, 0, 180]}")
     plan = skills["auto_drape"].plan(ctx, recipe.step_params[0])
     assert plan.trajectories == [] and plan.metrics["order"] == []
+    assert plan.summary.startswith("nothing draped by the robot")  # never a plain "succeeded"
     (person,) = plan.metrics["human"]
     assert person["feature"] == "area-0" and "no tool suits" in person["reason"]
 
