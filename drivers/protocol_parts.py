@@ -2,7 +2,7 @@
 decoding, loop pacing.
 
 Each kind of device has its own node (what it executes differs), but the fail-safe rules
-around it are one contract (PROTOCOL.md), so they are written once, here.
+around it are one contract (docs/protocol.md), so they are written once, here.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class HeartbeatWatch:
 
 @dataclass
 class MotionGate:
-    """Whether a device may move and why not: the latch, pause and hold rules of PROTOCOL.md.
+    """Whether a device may move and why not: the latch, pause and hold rules of the wire protocol (docs/protocol.md).
 
     A *safety* stop (the heartbeat missing, or the monitor saying stop) latches and holds the
     trajectory where the jerk-limited ramp brought it to rest: after ``reset`` (only once the

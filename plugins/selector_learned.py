@@ -1,5 +1,5 @@
 """The ``rules+predictor`` tool selector: the geometric rules as constraints, the learned tool
-scores as the ranking (ARCHITECTURE §6).
+scores as the ranking.
 
 The rules say two different things, and this selector keeps them apart:
 

@@ -1,4 +1,4 @@
-"""Draping a whole ply with FlexDraper's suction grid (ARCHITECTURE section 6, issue 6).
+"""Draping a whole ply with FlexDraper's suction grid (docs/architecture.md).
 
 One module per step of the paper's flow (Fig. 2):
 

@@ -1,6 +1,6 @@
 """Point-cloud losses: Chamfer distance and earth mover's distance (EMD), in plain torch + scipy.
 
-Definitions follow Deng & Zakhor's code (FIELD_NOTES "Learning"): CD is half the symmetric mean of
+Definitions follow Deng & Zakhor's code: CD is half the symmetric mean of
 squared nearest-neighbour distances [m²]; EMD is the per-point mean of squared distances under the
 optimal one-to-one matching [m²]. Nearest neighbours and the matching are found without gradient and
 the distances gathered after, so the backward pass only sees an M × 3 gather (the cost note there).

@@ -1,4 +1,4 @@
-"""Tool scores per region, learned from the expert's tool-choice demonstrations (ARCHITECTURE §6, §8).
+"""Tool scores per region, learned from the expert's tool-choice demonstrations.
 
 The classifier is an EdgeConv encoder (``models.extractors.EdgeConvNet``, the motion predictor's
 own feature extractor) over a region's mould cloud — xyz relative to the region's centre in units

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-tools_app = typer.Typer(no_args_is_help=True, help="Tool choice from the learned predictor (ARCHITECTURE §6).")
+tools_app = typer.Typer(no_args_is_help=True, help="Tool choice from the learned predictor.")
 
 DEFAULT_CKPT = Path("runs/learning/tool_classifier.pt")
 

@@ -1,6 +1,6 @@
 """A learned tool scorer as plugins offer it (``drapecell_register_tool_scorers``).
 
-It answers the two questions ARCHITECTURE §6 asks of the learned predictor for a region of a
+It answers the two questions a tool selector asks of the learned predictor for a region of a
 mould: ``tool_scores(region)`` (a softmax over squeegee, roller and stamp from the tool
 classifier) and ``propose_motion(region)`` (the shipped motion predictor rolled out from the
 tool's start scene). Plain data with lazy loading: registering costs no torch import.

@@ -13,8 +13,8 @@ steps) are the shipped model's; ``correspondence=0, unroll=1`` is the paper's on
 training (``--correspondence 0 --unroll 1``). The correspondence term
 uses the simulator's truth (the tool's points move rigidly with its known flange pose, the rest
 stay): legitimate supervision the recordings carry, which the RWTH data did not have. It matters
-because independent FPS per frame makes the CD/EMD target noisier than one frame's motion
-(FIELD_NOTES), so those gradients alone mostly teach the model to chase resampling noise. Unrolling
+because independent FPS per frame makes the CD/EMD target noisier than one frame's motion,
+so those gradients alone mostly teach the model to chase resampling noise. Unrolling
 matters because from the second rolled-out step on the model sees frames whose points are its own
 moved points, not freshly resampled ones; trained only one step ahead, it drifts by h = 10.
 

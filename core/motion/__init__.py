@@ -1,4 +1,4 @@
-"""Motion: geometry first, timing second (ARCHITECTURE section 5).
+"""Motion: geometry first, timing second (docs/architecture.md).
 
 From a curve on the mould to a validated joint trajectory, one module per step:
 

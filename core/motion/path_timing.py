@@ -1,4 +1,4 @@
-"""Timing a joint path: a jerk-limited profile of the path parameter (ARCHITECTURE section 5, step 3).
+"""Timing a joint path: a jerk-limited profile of the path parameter (step 3 of the motion pipeline, docs/architecture.md).
 
 The tool stays exactly on the geometric path because only the path parameter s (TCP arc length)
 is timed; the joints follow q(s), a C2 cubic spline through the IK solutions of each segment.

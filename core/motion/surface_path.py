@@ -1,4 +1,4 @@
-"""Surface paths: a curve on the mould becomes a smooth TCP path (ARCHITECTURE section 5, step 1).
+"""Surface paths: a curve on the mould becomes a smooth TCP path (step 1 of the motion pipeline, docs/architecture.md).
 
 The input is plain numpy — points and outward surface normals in the mould frame plus the mould
 pose — so that any source (an edge polyline from feature extraction, a line across an area, a

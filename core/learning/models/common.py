@@ -1,7 +1,7 @@
 """Neighbour search and gathering for point networks, plain torch (no compiled extensions).
 
 Indices are found without gradient (``torch.cdist`` + ``topk``); features are gathered after, so
-autograd only sees the gathers (FIELD_NOTES "Learning": the cheap way on 2 cores).
+autograd only sees the gathers (the cheap way on 2 cores).
 """
 
 from __future__ import annotations

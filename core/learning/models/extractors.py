@@ -19,7 +19,7 @@ class EdgeConv(nn.Module):
 
     With one linear layer this is Θx_j + (Φ − Θ)x_i, so every point is projected once and the max
     is taken over the projections (exact, and ~6× cheaper on CPU than building N × k × 2C edge
-    features; FIELD_NOTES "Learning"). LeakyReLU is monotone, so it commutes with the max.
+    features). LeakyReLU is monotone, so it commutes with the max.
     """
 
     def __init__(self, c_in: int, c_out: int, k: int = 16) -> None:
