@@ -19,8 +19,7 @@ def skill_schemas(skills: dict[str, Any], owners: dict[str, str] | None = None) 
     for name, skill in sorted(skills.items()):
         module = sys.modules.get(type(skill).__module__)
         doc = (type(skill).__doc__ or getattr(module, "__doc__", None) or "").strip().splitlines()
-        out[name] = {"plugin": (owners or {}).get(name), "doc": doc[0] if doc else "",
-                     "params": skill.Params.model_json_schema()}
+        out[name] = {"plugin": (owners or {}).get(name), "doc": doc[0] if doc else "", "params": skill.Params.model_json_schema()}
     return out
 
 
@@ -38,8 +37,12 @@ def recipe_schema(skills: dict[str, Any]) -> dict[str, Any]:
             defs.setdefault(key, value)
         key = f"params_{name}"
         defs[key] = params
-        variants.append({"if": {"properties": {"skill": {"const": name}}, "required": ["skill"]},
-                         "then": {"properties": {"params": {"$ref": f"#/$defs/{key}"}}}})
+        variants.append(
+            {
+                "if": {"properties": {"skill": {"const": name}}, "required": ["skill"]},
+                "then": {"properties": {"params": {"$ref": f"#/$defs/{key}"}}},
+            }
+        )
     step = defs.get("StepSpec")
     if step is not None:
         step["properties"]["skill"] = {"type": "string", "enum": sorted(skills), "description": "the skill this step runs"}

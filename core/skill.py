@@ -223,6 +223,9 @@ def plain(value: Any) -> Any:
     return str(value)
 
 
+ParamsModel = Params  # the base class by another name: inside ``Skill`` the name ``Params`` is the attribute
+
+
 @dataclass
 class StepResult:
     status: Status
@@ -241,8 +244,8 @@ class Skill(Protocol):
     ``drapecell validate`` locates each as FILE:LINE:COL."""
 
     name: ClassVar[str]
-    Params: ClassVar[type[Params]]
+    Params: ClassVar[type[ParamsModel]]
 
-    def plan(self, ctx: PlanContext, params: Params) -> Plan: ...
+    def plan(self, ctx: PlanContext, params: ParamsModel) -> Plan: ...
 
     def execute(self, plan: Plan, cell: Any, control: Control) -> StepResult: ...

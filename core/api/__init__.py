@@ -185,18 +185,72 @@ if TYPE_CHECKING:
     from drapecell.core.motion.validate import ValidationReport, validate_trajectory
     from drapecell.core.robot import RobotModel, load_robot, pose_from_xyz_rpy
     from drapecell.core.units import deg_to_rad
-    from drapecell.core.limits import COLLABORATIVE_MAX_FORCE_N, COLLABORATIVE_TCP_SPEED_M_S, APPROACH_TCP_SPEED_M_S, PRESSING_TOLERANCE_M, GRID_START_TOLERANCE_M
+    from drapecell.core.limits import (
+        COLLABORATIVE_MAX_FORCE_N,
+        COLLABORATIVE_TCP_SPEED_M_S,
+        APPROACH_TCP_SPEED_M_S,
+        PRESSING_TOLERANCE_M,
+        GRID_START_TOLERANCE_M,
+    )
     from drapecell.core.geometry.features import Features, EdgeFeature, AreaFeature, extract_features, EDGE_KINDS, AREA_KINDS
     from drapecell.core.geometry.drape import predicted_max_shear_rad
     from drapecell.core.geometry.topology import boundary_loops
     from drapecell.core.planning import MouldContext, load_mould
     from drapecell.core.materials import Material
-    from drapecell.core.tools import ToolLimits, tcp_offset, ContactFace, SqueegeeSpec, RollerSpec, StampSpec, CombinedToolSpec, SuctionGridSpec, tool_faces, face_of, is_multi_face
+    from drapecell.core.tools import (
+        ToolLimits,
+        tcp_offset,
+        ContactFace,
+        SqueegeeSpec,
+        RollerSpec,
+        StampSpec,
+        CombinedToolSpec,
+        SuctionGridSpec,
+        tool_faces,
+        face_of,
+        is_multi_face,
+    )
     from drapecell.core.selection import HUMAN, Check, Decision, Selection, ToolSelector
-    from drapecell.core.contact.collision import ToolGeometry, MouldDistance, body_clearance, tool_geometry, face_geometry, squeegee_geometry, roller_geometry, stamp_geometry, coarse
-    from drapecell.core.contact.force import ContactProfile, face_contact, depth_for_force, area_stiffness, force_cap, series_stiffness, silicone_stiffness, blade_stiffness
+    from drapecell.core.contact.collision import (
+        ToolGeometry,
+        MouldDistance,
+        body_clearance,
+        tool_geometry,
+        face_geometry,
+        squeegee_geometry,
+        roller_geometry,
+        stamp_geometry,
+        coarse,
+    )
+    from drapecell.core.contact.force import (
+        ContactProfile,
+        face_contact,
+        depth_for_force,
+        area_stiffness,
+        force_cap,
+        series_stiffness,
+        silicone_stiffness,
+        blade_stiffness,
+    )
     from drapecell.core.contact.coverage import Coverage, FeatureSamples, coverage, feature_samples, first_pressed_by
-    from drapecell.core.contact.strokes import Workspace, Face, Stroke, ContactPlan, FreeMoveBlocked, make_face, mounted_face, plan_stroke, first_holding, pressing_depth, regulate_depth, make_plan, planned_touch, execute_contact, evaluate_executed, stations
+    from drapecell.core.contact.strokes import (
+        Workspace,
+        Face,
+        Stroke,
+        ContactPlan,
+        FreeMoveBlocked,
+        make_face,
+        mounted_face,
+        plan_stroke,
+        first_holding,
+        pressing_depth,
+        regulate_depth,
+        make_plan,
+        planned_touch,
+        execute_contact,
+        evaluate_executed,
+        stations,
+    )
     from drapecell.core.contact.planners import FeaturePlanner, planner_for
     from drapecell.core.contact.checks import feature_problems, mounted_problems
     from drapecell.core.contact import stamp_tiles

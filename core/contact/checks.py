@@ -26,9 +26,14 @@ def feature_problems(ctx: Any, ids: list[str] | None, loc: tuple[Any, ...], skil
     for k, fid in enumerate(ids):
         if fid not in known:
             hint = difflib.get_close_matches(fid, known, n=1)
-            out.append(((*loc, k) if len(ids) > 1 or loc[-1:] != ("feature",) else loc,
-                        f"the mould has no feature {fid!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                        + f"; its features: {', '.join(known) or 'none'}"))
+            out.append(
+                (
+                    (*loc, k) if len(ids) > 1 or loc[-1:] != ("feature",) else loc,
+                    f"the mould has no feature {fid!r}"
+                    + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                    + f"; its features: {', '.join(known) or 'none'}",
+                )
+            )
     return out
 
 

@@ -70,7 +70,9 @@ def planner_for(planners: dict[str, FeaturePlanner], kind: str, where: str) -> F
     """The planner of tool kind ``kind``; a PlanningError naming ``where`` and the known kinds if none."""
     planner = planners.get(kind)
     if planner is None:
-        raise PlanningError(f"{where}: no feature planner for tool kind {kind!r} "
-                            f"(registered: {', '.join(sorted(planners)) or 'none'}); a tool plugin registers one "
-                            f"with drapecell_register_feature_planners")
+        raise PlanningError(
+            f"{where}: no feature planner for tool kind {kind!r} "
+            f"(registered: {', '.join(sorted(planners)) or 'none'}); a tool plugin registers one "
+            f"with drapecell_register_feature_planners"
+        )
     return planner

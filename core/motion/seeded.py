@@ -43,8 +43,9 @@ def analytic_solutions(robot: RobotModel, T_tcp: np.ndarray, q_near: np.ndarray)
     return nearest_first(ur_ik(geometry, T_flange), np.asarray(q_near, dtype=float), robot.limits.lower, robot.limits.upper)
 
 
-def ik_seeds(q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = None,
-             T_first: np.ndarray | None = None) -> Iterator[np.ndarray]:
+def ik_seeds(
+    q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = None, T_first: np.ndarray | None = None
+) -> Iterator[np.ndarray]:
     """Where path IK starts, best first (see the module docstring)."""
     solutions = analytic_solutions(robot, T_first, q_now) if robot is not None and T_first is not None else []
     yield from solutions[:1]
@@ -58,8 +59,9 @@ def ik_seeds(q_start: np.ndarray, q_now: np.ndarray, robot: RobotModel | None = 
         yield q
 
 
-def plan_path_seeded(robot: RobotModel, path: ToolPath, q_start: np.ndarray, *, q_now: np.ndarray | None = None,
-                     ik: IkSolver | None = None, **options: Any) -> PathPlan:
+def plan_path_seeded(
+    robot: RobotModel, path: ToolPath, q_start: np.ndarray, *, q_now: np.ndarray | None = None, ik: IkSolver | None = None, **options: Any
+) -> PathPlan:
     """:func:`drapecell.core.motion.plan.plan_tool_path` from the first seed of :func:`ik_seeds`
     that plans; ``options`` are its keyword arguments (speeds [m/s], ``dt`` [s], tolerances).
     Raises PlanningError with the last seed's reason when none does."""
@@ -90,14 +92,21 @@ class CartesianStep:
     path_plan: PathPlan = field(repr=False)
 
 
-def cartesian_step(robot: RobotModel, path: ToolPath, q_start: np.ndarray, dt: float, *,
-                   contact_speed: float = COLLABORATIVE_TCP_SPEED_M_S, approach_speed: float = APPROACH_TCP_SPEED_M_S,
-                   free_fraction: float = FREE_MOVE_FRACTION, **options: Any) -> CartesianStep:
+def cartesian_step(
+    robot: RobotModel,
+    path: ToolPath,
+    q_start: np.ndarray,
+    dt: float,
+    *,
+    contact_speed: float = COLLABORATIVE_TCP_SPEED_M_S,
+    approach_speed: float = APPROACH_TCP_SPEED_M_S,
+    free_fraction: float = FREE_MOVE_FRACTION,
+    **options: Any,
+) -> CartesianStep:
     """Plan ``path`` (TCP poses in the robot's base frame, at ``robot``'s TCP) from ``q_start``:
     seeded path IK, jerk-limited timing, a rest-to-rest joint move to its first configuration at
     ``free_fraction`` of the joint limits, validation of the whole. Speeds in m/s, ``dt`` in s."""
-    planned = plan_path_seeded(robot, path, q_start, contact_speed=contact_speed, approach_speed=approach_speed,
-                               dt=dt, **options)
+    planned = plan_path_seeded(robot, path, q_start, contact_speed=contact_speed, approach_speed=approach_speed, dt=dt, **options)
     stroke = planned.trajectory
     q0 = stroke.q[0]
     if np.abs(q0 - np.asarray(q_start, dtype=float)).max() > 1e-9:

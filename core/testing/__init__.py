@@ -106,8 +106,13 @@ def run_recipe(path: Path, runs_dir: Path, *, timeout_s: float = RUN_TIMEOUT_S, 
     """``drapecell run`` of ``path`` in its own process (sim drivers and the safety monitor started
     by it, on loopback), then its run record under ``runs_dir`` read back."""
     runs_dir = Path(runs_dir)
-    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir", str(runs_dir)],
-                          capture_output=True, text=True, timeout=timeout_s, env={**os.environ, **(env or {})})
+    done = subprocess.run(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir", str(runs_dir)],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        env={**os.environ, **(env or {})},
+    )
     output = done.stdout + done.stderr
     runs = sorted(runs_dir.iterdir()) if runs_dir.is_dir() else []
     run_dir = runs[-1] if runs else None

@@ -35,15 +35,16 @@ def test_there_are_built_ins_to_check():
 
 @pytest.mark.parametrize("path", BUILT_INS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_a_built_in_skill_or_plugin_imports_only_the_public_api(path):
-    bad = [f"{path.relative_to(ROOT)}:{line}: imports {module}" for line, module in drapecell_imports(path)
-           if module != ALLOWED]
+    bad = [f"{path.relative_to(ROOT)}:{line}: imports {module}" for line, module in drapecell_imports(path) if module != ALLOWED]
     assert not bad, "\n".join(bad)
 
 
 def test_the_check_itself_catches_internal_relative_and_plain_imports(tmp_path):
     sample = tmp_path / "bad.py"
-    sample.write_text("from drapecell.core.skill import Plan\nfrom . import roller\nimport drapecell.core.tools\n"
-                      "def f():\n    from drapecell.api import Plan\n")
+    sample.write_text(
+        "from drapecell.core.skill import Plan\nfrom . import roller\nimport drapecell.core.tools\n"
+        "def f():\n    from drapecell.api import Plan\n"
+    )
     assert [m for _, m in drapecell_imports(sample)] == ["drapecell.core.skill", ".", "drapecell.core.tools", "drapecell.api"]
 
 
@@ -59,7 +60,9 @@ def test_every_name_in_all_resolves_and_nothing_else_is_offered():
 
 def test_importing_the_api_is_cheap():
     """A tool or selector plugin importing ``drapecell.api`` does not pull in IK, the contact model or torch."""
-    code = ("import sys, drapecell.api as a; from drapecell.api import hookimpl, ToolLimits; "
-            "print(sorted(m for m in ('placo', 'pinocchio', 'open3d', 'torch', 'drapecell.core.contact.strokes') if m in sys.modules))")
+    code = (
+        "import sys, drapecell.api as a; from drapecell.api import hookimpl, ToolLimits; "
+        "print(sorted(m for m in ('placo', 'pinocchio', 'open3d', 'torch', 'drapecell.core.contact.strokes') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"

@@ -9,9 +9,23 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from drapecell.api import (PlanningError, PluginError, RecipeError, ToolLimits, area_stiffness, blade_stiffness,
-                           face_geometry, face_of, hookimpl, planner_for, silicone_stiffness, squeegee_geometry,
-                           tcp_offset, tool_faces, tool_geometry)
+from drapecell.api import (
+    PlanningError,
+    PluginError,
+    RecipeError,
+    ToolLimits,
+    area_stiffness,
+    blade_stiffness,
+    face_geometry,
+    face_of,
+    hookimpl,
+    planner_for,
+    silicone_stiffness,
+    squeegee_geometry,
+    tcp_offset,
+    tool_faces,
+    tool_geometry,
+)
 from drapecell.core.plugins import PluginRecord, load_plugins
 from drapecell.core.recipe import load_recipe
 

@@ -14,8 +14,21 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.api import (EdgeFeature, MouldDistance, Params, Plan, PlanContext, PlanningError, RobotModel, StepResult,
-                           cartesian_step, execute_trajectories, feature_problems, hookimpl, surface_path)
+from drapecell.api import (
+    EdgeFeature,
+    MouldDistance,
+    Params,
+    Plan,
+    PlanContext,
+    PlanningError,
+    RobotModel,
+    StepResult,
+    cartesian_step,
+    execute_trajectories,
+    feature_problems,
+    hookimpl,
+    surface_path,
+)
 
 STEP_M = 0.004  # spacing of the points along the edge
 NORMAL_SMOOTHING_M = 0.004  # a sharp edge has no normal: the mould's normals are averaged across it
@@ -72,12 +85,18 @@ class EdgeTrace:
         except PlanningError as exc:
             raise PlanningError(f"edge_trace: {params.feature}: {exc}") from exc
         length = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
-        return Plan(self.name, ctx.cobot, [step.trajectory],
-                    summary=f"{params.feature} ({length * 1000:.0f} mm) at {params.standoff_m * 1000:.0f} mm standoff "
-                            f"in {step.trajectory.duration:.1f} s",
-                    tool_paths=[path.T], tool=tool.name if tool is not None else None,
-                    validation=[step.validation], tcps=[step.tcp_from_flange],
-                    metrics={"edge_length_m": length, "standoff_m": params.standoff_m})
+        return Plan(
+            self.name,
+            ctx.cobot,
+            [step.trajectory],
+            summary=f"{params.feature} ({length * 1000:.0f} mm) at {params.standoff_m * 1000:.0f} mm standoff "
+            f"in {step.trajectory.duration:.1f} s",
+            tool_paths=[path.T],
+            tool=tool.name if tool is not None else None,
+            validation=[step.validation],
+            tcps=[step.tcp_from_flange],
+            metrics={"edge_length_m": length, "standoff_m": params.standoff_m},
+        )
 
     def execute(self, plan: Plan, cell, control) -> StepResult:
         return execute_trajectories(plan, cell, control)

@@ -39,8 +39,17 @@ def corner(tmp_path: Path) -> Path:
     idx = np.arange(len(V)).reshape(X.shape)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
     F = np.concatenate([np.c_[a, b, c], np.c_[a, c, d]])
-    head = ["ply", "format ascii 1.0", f"element vertex {len(V)}", "property float x", "property float y", "property float z",
-            f"element face {len(F)}", "property list uchar int vertex_indices", "end_header"]
+    head = [
+        "ply",
+        "format ascii 1.0",
+        f"element vertex {len(V)}",
+        "property float x",
+        "property float y",
+        "property float z",
+        f"element face {len(F)}",
+        "property list uchar int vertex_indices",
+        "end_header",
+    ]
     path = tmp_path / "corner.ply"
     path.write_text("\n".join(head + [f"{x:.6f} {y:.6f} {z:.6f}" for x, y, z in V] + [f"3 {i} {j} {k}" for i, j, k in F]) + "\n")
     return path

@@ -11,8 +11,17 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.api import (Params, Plan, PlanContext, PlanningError, StepResult, deg_to_rad, execute_trajectories, hookimpl,
-                           through_waypoints)
+from drapecell.api import (
+    Params,
+    Plan,
+    PlanContext,
+    PlanningError,
+    StepResult,
+    deg_to_rad,
+    execute_trajectories,
+    hookimpl,
+    through_waypoints,
+)
 
 
 class SweepParams(Params):
@@ -46,8 +55,9 @@ class JointSweep:
             waypoints += [centre + swing, centre - swing]
         waypoints.append(centre)
         traj = through_waypoints(waypoints, ctx.robot.limits.scaled(params.speed_fraction), ctx.dt)
-        return Plan(self.name, ctx.cobot, [traj],
-                    summary=f"{params.joint} ±{params.amplitude_deg:g}° × {params.cycles} in {traj.duration:.2f} s")
+        return Plan(
+            self.name, ctx.cobot, [traj], summary=f"{params.joint} ±{params.amplitude_deg:g}° × {params.cycles} in {traj.duration:.2f} s"
+        )
 
     def execute(self, plan: Plan, cell, control) -> StepResult:
         return execute_trajectories(plan, cell, control)

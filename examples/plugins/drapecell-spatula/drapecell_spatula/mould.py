@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 
 
-def write_corner_mould(path: Path, half_x_m: float = 0.06, half_y_m: float = 0.08, slope_deg: float = 30.0,
-                       spacing_m: float = 0.003) -> Path:
+def write_corner_mould(
+    path: Path, half_x_m: float = 0.06, half_y_m: float = 0.08, slope_deg: float = 30.0, spacing_m: float = 0.003
+) -> Path:
     nx, ny = int(round(half_x_m / spacing_m)), int(round(half_y_m / spacing_m))
     xs, ys = np.linspace(-half_x_m, half_x_m, 2 * nx + 1), np.linspace(-half_y_m, half_y_m, 2 * ny + 1)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
@@ -22,8 +23,17 @@ def write_corner_mould(path: Path, half_x_m: float = 0.06, half_y_m: float = 0.0
     idx = np.arange(len(vertices)).reshape(X.shape)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
     faces = np.concatenate([np.c_[a, b, c], np.c_[a, c, d]])
-    lines = ["ply", "format ascii 1.0", f"element vertex {len(vertices)}", "property float x", "property float y",
-             "property float z", f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
+    lines = [
+        "ply",
+        "format ascii 1.0",
+        f"element vertex {len(vertices)}",
+        "property float x",
+        "property float y",
+        "property float z",
+        f"element face {len(faces)}",
+        "property list uchar int vertex_indices",
+        "end_header",
+    ]
     lines += [f"{x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
     lines += [f"3 {i} {j} {k}" for i, j, k in faces]
     path = Path(path)

@@ -13,8 +13,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from drapecell.api import (EdgeFeature, Face, PlanningError, Stroke, Workspace, first_holding, plan_stroke, pressing_depth,
-                           surface_path)
+from drapecell.api import EdgeFeature, Face, PlanningError, Stroke, Workspace, first_holding, plan_stroke, pressing_depth, surface_path
 
 STEP_M = 0.002  # spacing of the corner points the stroke follows
 WALL_REACH_M = 0.006  # mesh faces this close to a corner point give its walls' mean normal
@@ -56,8 +55,9 @@ def bisector_normals(ws: Workspace, points: np.ndarray) -> np.ndarray:
     return smooth / np.linalg.norm(smooth, axis=1, keepdims=True)
 
 
-def plan_corner(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
-                skipped: list[str] | None = None) -> list[Stroke]:
+def plan_corner(
+    ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str, skipped: list[str] | None = None
+) -> list[Stroke]:
     """A stroke per line of a sharp inside edge, from ``q_now``; PlanningError when one cannot be planned."""
     if not isinstance(feature, EdgeFeature) or feature.kind != "inside":
         raise PlanningError(f"{skill}: {feature.id} is not an inside edge; the spatula drapes inside corners")
@@ -73,8 +73,9 @@ def plan_corner(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_
             at_surface = surface_path(points, normals, **shape)
             depth = pressing_depth(ws, face, at_surface, force_n, label)
             path = surface_path(points, normals, depth=depth, **shape)
-            return plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
-                               contact_speed=SPEED_M_S, branches=branches)
+            return plan_stroke(
+                ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth, contact_speed=SPEED_M_S, branches=branches
+            )
 
         holdings = [(tilt, yaw) for yaw in YAWS_RAD for tilt in TILTS_RAD]
         stroke = first_holding(attempt, holdings, lambda tilt, yaw: f"tilt {math.degrees(tilt):.0f}°, yaw {math.degrees(yaw):.0f}°")

@@ -34,13 +34,19 @@ class SpatulaSelector:
         for d in base.decisions:
             feature = by_id[d.feature_id]
             if d.tool == HUMAN and spatulas and isinstance(feature, EdgeFeature) and feature.kind == "inside" and feature.sharp:
-                checks = [Check("corner is sharp", True, "no fillet resolved: no roller reaches its bottom"),
-                          Check("blade fits the corner", feature.bend_angle_rad <= MAX_BEND_RAD,
-                                f"bend {math.degrees(feature.bend_angle_rad):.0f}° vs {math.degrees(MAX_BEND_RAD):.0f}° at most")]
+                checks = [
+                    Check("corner is sharp", True, "no fillet resolved: no roller reaches its bottom"),
+                    Check(
+                        "blade fits the corner",
+                        feature.bend_angle_rad <= MAX_BEND_RAD,
+                        f"bend {math.degrees(feature.bend_angle_rad):.0f}° vs {math.degrees(MAX_BEND_RAD):.0f}° at most",
+                    ),
+                ]
                 if all(c.passed for c in checks):
                     tool = spatulas[0]
-                    d = Decision(d.feature_id, d.feature_kind, tool.name, "spatula",
-                                 "spatula: " + "; ".join(c.detail for c in checks), checks)
+                    d = Decision(
+                        d.feature_id, d.feature_kind, tool.name, "spatula", "spatula: " + "; ".join(c.detail for c in checks), checks
+                    )
             decisions.append(d)
         human = [d.feature_id for d in decisions if d.tool == HUMAN]
         return Selection(self.name, decisions, ([f"for the human: {', '.join(human)}"] if human else []))

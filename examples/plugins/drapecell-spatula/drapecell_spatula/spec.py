@@ -6,8 +6,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drapecell.api import (COLLABORATIVE_MAX_FORCE_N, COLLABORATIVE_TCP_SPEED_M_S, ToolGeometry, ToolLimits, blade_stiffness,
-                           squeegee_geometry, tcp_offset)
+from drapecell.api import (
+    COLLABORATIVE_MAX_FORCE_N,
+    COLLABORATIVE_TCP_SPEED_M_S,
+    ToolGeometry,
+    ToolLimits,
+    blade_stiffness,
+    squeegee_geometry,
+    tcp_offset,
+)
 
 
 @dataclass(frozen=True)
@@ -47,5 +54,11 @@ class SpatulaSpec:
 
 def spatula() -> SpatulaSpec:
     """A 12 mm wide, 2 mm thick blade with a 1 mm tip radius, 0.16 m out from the flange."""
-    return SpatulaSpec("spatula", blade_width_m=0.012, blade_thickness_m=0.002, tip_radius_m=0.001,
-                       tcp_from_flange=tcp_offset(0.16), limits=ToolLimits(max_speed_m_s=0.1, max_force_n=40.0, min_force_n=5.0))
+    return SpatulaSpec(
+        "spatula",
+        blade_width_m=0.012,
+        blade_thickness_m=0.002,
+        tip_radius_m=0.001,
+        tcp_from_flange=tcp_offset(0.16),
+        limits=ToolLimits(max_speed_m_s=0.1, max_force_n=40.0, min_force_n=5.0),
+    )
