@@ -14,12 +14,12 @@ import time
 from collections.abc import Callable
 
 from .bus import Bus
-from .device_follow import Outcome, follow, label, send_command, send_trajectory
+from .device_follow import Outcome, follow, send_trajectory
+from .device_proxy import DeviceProxy
 from .errors import DriverError, MessageError
 from .limits import SAFETY_TIMEOUT_S
 from .messages import (
-    CobotState, JointTrajectory, Progress, SafetyState, alive_key, alive_prefix, decode, device_key,
-    safety_state_key,
+    CobotState, JointTrajectory, SafetyState, alive_key, alive_prefix, decode, safety_state_key,
 )
 from .motion.trajectory import Trajectory
 from .skill import Control, Status
@@ -148,60 +148,12 @@ class Cell:
             handle.close()
 
 
-class CobotProxy:
+class CobotProxy(DeviceProxy):
     kind = "cobot"
+    State = CobotState
 
     def __init__(self, cell: Cell, name: str) -> None:
-        self.cell, self.name = cell, name
-        self._changed = cell._changed
-        self.state: CobotState | None = None
-        self._state_at = 0.0
-        self._progress: dict[str, Progress] = {}
-        self._listeners: list[Callable[[CobotState], None]] = []
-        self._by_trajectory: dict[str, list[CobotState]] = {}  # what the arm reported while executing each
-        self.held_reason = ""  # why the last safety stop held a trajectory
-        bus = cell.bus
-        self._handles = [
-            bus.subscribe(self._key("state"), self._on_state),
-            bus.subscribe(self._key("progress"), self._on_progress),
-        ]
-
-    def _key(self, leaf: str) -> str:
-        return device_key(self.cell.id, "cobot", self.name, leaf)
-
-    @property
-    def alive_key(self) -> str:
-        return alive_key(self.cell.id, "cobot", self.name)
-
-    def add_state_listener(self, listener: Callable[[CobotState], None]) -> None:
-        self._listeners.append(listener)
-
-    def _on_state(self, _key: str, payload: bytes) -> None:
-        try:
-            state = decode(CobotState, payload)
-        except MessageError:
-            return
-        for listener in self._listeners:
-            listener(state)
-        with self._changed:
-            if state.trajectory_id:
-                self._by_trajectory.setdefault(state.trajectory_id, []).append(state)
-            self.state, self._state_at = state, time.monotonic()
-            self._changed.notify_all()
-
-    def _on_progress(self, _key: str, payload: bytes) -> None:
-        try:
-            progress = decode(Progress, payload)
-        except MessageError:
-            return
-        with self._changed:
-            self._progress[progress.id] = progress
-            self._changed.notify_all()
-
-    def states_of(self, trajectory_id: str) -> list[CobotState]:
-        """The states received while the arm executed ``trajectory_id`` (what it really did)."""
-        with self._changed:
-            return list(self._by_trajectory.get(trajectory_id, []))
+        super().__init__(cell, name, cell._changed)
 
     def wait_state(self, timeout_s: float = 5.0) -> CobotState:
         deadline = time.monotonic() + timeout_s
@@ -213,16 +165,6 @@ class CobotProxy:
                 self._changed.wait(left)
             return self.state
 
-    # --- commands --------------------------------------------------------------------------
-    def _command(self, leaf: str, reason: str = "") -> None:
-        send_command(self.cell, self._key(leaf), label(self), leaf, reason)
-
-    def stop(self, reason: str) -> None:
-        self._command("stop", reason)
-
-    def reset(self) -> None:
-        self._command("reset")
-
     def execute(self, traj: Trajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None,
                 start_at: float | None = None) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
@@ -230,10 +172,6 @@ class CobotProxy:
         send_trajectory(self, self._key("execute"), to_message(traj, start_at), traj.id)
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
         return follow(self, traj.id, control, on_status)
-
-    def close(self) -> None:
-        for handle in self._handles:
-            handle.close()
 
 
 def execute_trajectories(plan, cell: Cell, control: Control):

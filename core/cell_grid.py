@@ -8,65 +8,21 @@ can start the grid and the arm together (``send`` with ``start_at``, then the ar
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from .device_follow import Outcome, follow, label, send_command, send_trajectory
-from .errors import DriverError, MessageError
-from .messages import GridState, GridTrajectory, Progress, SuctionEvent, alive_key, decode, device_key
+from .device_follow import Outcome, follow, send_trajectory
+from .device_proxy import DeviceProxy
+from .errors import DriverError
+from .messages import GridState, GridTrajectory, SuctionEvent
 from .skill import Control, Status
 
 
-class GridProxy:
+class GridProxy(DeviceProxy):
     kind = "grid"
-
-    def __init__(self, cell, name: str) -> None:
-        self.cell, self.name = cell, name
-        self.held_reason = ""  # why the last safety stop held a trajectory
-        self._changed = threading.Condition()
-        self.state: GridState | None = None
-        self._state_at = 0.0
-        self._progress: dict[str, Progress] = {}
-        self._by_trajectory: dict[str, list[GridState]] = {}
-        self._handles = [
-            cell.bus.subscribe(self._key("state"), self._on_state),
-            cell.bus.subscribe(self._key("progress"), self._on_progress),
-        ]
-
-    def _key(self, leaf: str) -> str:
-        return device_key(self.cell.id, "grid", self.name, leaf)
-
-    @property
-    def alive_key(self) -> str:
-        return alive_key(self.cell.id, "grid", self.name)
-
-    def _on_state(self, _key: str, payload: bytes) -> None:
-        try:
-            state = decode(GridState, payload)
-        except MessageError:
-            return
-        with self._changed:
-            if state.trajectory_id:
-                self._by_trajectory.setdefault(state.trajectory_id, []).append(state)
-            self.state, self._state_at = state, time.monotonic()
-            self._changed.notify_all()
-
-    def _on_progress(self, _key: str, payload: bytes) -> None:
-        try:
-            progress = decode(Progress, payload)
-        except MessageError:
-            return
-        with self._changed:
-            self._progress[progress.id] = progress
-            self._changed.notify_all()
-
-    def states_of(self, trajectory_id: str) -> list[GridState]:
-        """The states received while the grid executed ``trajectory_id``."""
-        with self._changed:
-            return list(self._by_trajectory.get(trajectory_id, []))
+    State = GridState
 
     def wait_state(self, predicate: Callable[[GridState], bool] = lambda s: True, timeout_s: float = 5.0,
                    after_seq: int = -1) -> GridState:
@@ -80,16 +36,6 @@ class GridProxy:
                                       f"{self.state.mode + ' ' + self.state.reason if self.state else 'none'})")
                 self._changed.wait(min(left, 0.1))
             return self.state
-
-    # --- commands --------------------------------------------------------------------------
-    def _command(self, leaf: str, reason: str = "") -> None:
-        send_command(self.cell, self._key(leaf), label(self), leaf, reason)
-
-    def stop(self, reason: str) -> None:
-        self._command("stop", reason)
-
-    def reset(self) -> None:
-        self._command("reset")
 
     def send(self, message: GridTrajectory) -> None:
         """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
@@ -105,10 +51,6 @@ class GridProxy:
         self.send(message)
         on_status(Status.RUNNING)
         return self.follow(message.id, control, on_status)
-
-    def close(self) -> None:
-        for handle in self._handles:
-            handle.close()
 
 
 def grid_message(trajectory_id: str, rows: int, cols: int, dt: float, stroke: np.ndarray,
