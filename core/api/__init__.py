@@ -51,6 +51,13 @@ _WHERE: dict[str, str] = {
     "plan_path_seeded": "drapecell.core.motion.seeded",
     "ik_seeds": "drapecell.core.motion.seeded",
     "analytic_solutions": "drapecell.core.motion.seeded",
+    "JointPath": "drapecell.core.motion.path_ik",
+    "PathIkSettings": "drapecell.core.motion.path_ik",
+    "solve_path_ik": "drapecell.core.motion.path_ik",
+    # motion: timing
+    "TimedPath": "drapecell.core.motion.path_timing",
+    "TimingSettings": "drapecell.core.motion.path_timing",
+    "time_joint_path": "drapecell.core.motion.path_timing",
     "BatchKinematics": "drapecell.core.motion.kinematics",
     # motion: validation
     "ValidationReport": "drapecell.core.motion.validate",
@@ -61,6 +68,7 @@ _WHERE: dict[str, str] = {
     "pose_from_xyz_rpy": "drapecell.core.robot",
     # units and limits
     "deg_to_rad": "drapecell.core.units",
+    "JointLimits": "drapecell.core.limits",
     "COLLABORATIVE_MAX_FORCE_N": "drapecell.core.limits",
     "COLLABORATIVE_TCP_SPEED_M_S": "drapecell.core.limits",
     "APPROACH_TCP_SPEED_M_S": "drapecell.core.limits",
@@ -181,11 +189,14 @@ if TYPE_CHECKING:
     from drapecell.core.motion.ik import IkSolver
     from drapecell.core.motion.plan import PathPlan, plan_tool_path
     from drapecell.core.motion.seeded import CartesianStep, cartesian_step, plan_path_seeded, ik_seeds, analytic_solutions
+    from drapecell.core.motion.path_ik import JointPath, PathIkSettings, solve_path_ik
+    from drapecell.core.motion.path_timing import TimedPath, TimingSettings, time_joint_path
     from drapecell.core.motion.kinematics import BatchKinematics
     from drapecell.core.motion.validate import ValidationReport, validate_trajectory
     from drapecell.core.robot import RobotModel, load_robot, pose_from_xyz_rpy
     from drapecell.core.units import deg_to_rad
     from drapecell.core.limits import (
+        JointLimits,
         COLLABORATIVE_MAX_FORCE_N,
         COLLABORATIVE_TCP_SPEED_M_S,
         APPROACH_TCP_SPEED_M_S,
@@ -302,6 +313,12 @@ __all__ = [
     "plan_path_seeded",
     "ik_seeds",
     "analytic_solutions",
+    "JointPath",
+    "PathIkSettings",
+    "solve_path_ik",
+    "TimedPath",
+    "TimingSettings",
+    "time_joint_path",
     "BatchKinematics",
     "ValidationReport",
     "validate_trajectory",
@@ -309,6 +326,7 @@ __all__ = [
     "load_robot",
     "pose_from_xyz_rpy",
     "deg_to_rad",
+    "JointLimits",
     "COLLABORATIVE_MAX_FORCE_N",
     "COLLABORATIVE_TCP_SPEED_M_S",
     "APPROACH_TCP_SPEED_M_S",
