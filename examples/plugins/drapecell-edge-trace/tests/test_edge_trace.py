@@ -59,7 +59,7 @@ def test_an_unknown_edge_is_located(drapecell, corner):
     with pytest.raises(RecipeError) as caught:
         drapecell.validate(recipe(corner, feature="edge-7"))
     (problem,) = caught.value.problems
-    assert problem.line == 17 and "steps[0].params.feature: the mould has no feature 'edge-7'" in problem.message
+    assert problem.line == 16 and "steps[0].params.feature: the mould has no feature 'edge-7'" in problem.message
 
 
 def test_the_trace_keeps_the_standoff_and_passes_the_full_preview_validation(drapecell, corner):
