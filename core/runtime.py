@@ -326,6 +326,9 @@ class Runtime:
                 result: StepResult = skill.execute(plan, cell, self.control)
             except DriverError as exc:
                 result = StepResult(Status.FAILED, str(exc))
+            except Exception as exc:  # a plugin's own bug: name the plugin; the cell is stopped as for any failure
+                owner = host.owner("skill", plan.skill) or "?"
+                result = StepResult(Status.FAILED, f"plugin {owner!r} raised {type(exc).__name__} while executing: {exc}")
             status.to(result.status)
             reports[i].status, reports[i].reason, reports[i].executed_s = result.status, result.reason, result.duration_s
             record.event("step_finished", index=i, skill=plan.skill, status=result.status.value, reason=result.reason,
