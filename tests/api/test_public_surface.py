@@ -39,6 +39,21 @@ def test_a_built_in_skill_or_plugin_imports_only_the_public_api(path):
     assert not bad, "\n".join(bad)
 
 
+EXAMPLES = sorted(p for p in ROOT.glob("examples/plugins/*/**/*.py"))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_example_plugins_use_only_the_public_api_and_the_testing_helpers(path):
+    allowed = {ALLOWED, "drapecell.testing"} if "tests" in path.parts else {ALLOWED}
+    own = path.relative_to(ROOT).parts[2].replace("-", "_")  # the example's own package
+    bad = [
+        f"{path.relative_to(ROOT)}:{line}: imports {module}"
+        for line, module in drapecell_imports(path)
+        if module not in allowed and not module.startswith(".") and not module.startswith(own)
+    ]
+    assert not bad, "\n".join(bad)
+
+
 def test_the_check_itself_catches_internal_relative_and_plain_imports(tmp_path):
     sample = tmp_path / "bad.py"
     sample.write_text(
