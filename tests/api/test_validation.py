@@ -103,3 +103,38 @@ def test_features_are_extracted_once_and_reused_by_planning(tmp_path):
     loaded = load_recipe(path, host=load_plugins())
     assert loaded.mould_context is not None and loaded.mould_context._features is not None
     assert load_mould(loaded) is loaded.mould_context
+
+
+def test_a_plugin_raising_while_planning_is_named(tmp_path):
+    from typing import ClassVar
+
+    import numpy as np
+
+    from drapecell.api import Params as NoParams
+    from drapecell.api import PlanningError, hookimpl
+    from drapecell.core.planning import plan_steps
+    from drapecell.core.plugins import PluginRecord, load_plugins
+    from drapecell.core.recipe import load_recipe
+
+    class Broken:
+        name: ClassVar[str] = "broken"
+        Params: ClassVar[type[NoParams]] = NoParams
+
+        def plan(self, ctx, params):
+            return {}["missing"]
+
+        def execute(self, plan, cell, control):
+            raise AssertionError("never executed")
+
+    class Plugin:
+        @hookimpl
+        def drapecell_register_skills(self):
+            return [Broken()]
+
+    host = load_plugins()
+    host.register_module("broken_skill", Plugin(), PluginRecord("broken_skill", "test", "test", "0"))
+    path = tmp_path / "r.yaml"
+    path.write_text("version: 1\nname: b\ncell:\n  drivers:\n    - {kind: cobot, name: arm, backend: sim}\nsteps:\n  - skill: broken\n")
+    recipe = load_recipe(path, host=host)
+    with pytest.raises(PlanningError, match=r"step 0 \(broken\): plugin 'broken_skill' raised KeyError while planning"):
+        plan_steps(recipe, {"arm": np.zeros(6)}, host)
