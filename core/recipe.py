@@ -345,7 +345,12 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: An
     return Recipe(path.resolve(), text, model, step_params, check_ctx._mould)
 
 
+class MouldUnreadable(Exception):
+    """The mould a check asked for could not be loaded: reported at ``mould.mesh``, not against the plugin."""
+
+
 def _check_context(sections: Any, path: Path, host: Any, mould_ok: bool) -> Any:
+    from .errors import DrapecellError
     from .skill import CheckContext
 
     def load() -> Any:
@@ -353,7 +358,10 @@ def _check_context(sections: Any, path: Path, host: Any, mould_ok: bool) -> Any:
             return None
         from .planning import mould_from_spec
 
-        return mould_from_spec(sections.mould, path.resolve().parent)
+        try:
+            return mould_from_spec(sections.mould, path.resolve().parent)
+        except DrapecellError as exc:
+            raise MouldUnreadable(str(exc)) from exc
 
     offered = (lambda kind: host.offered(kind)) if host is not None else (lambda kind: {})
     return CheckContext(sections, offered("tool"), offered("tool_selector"), offered("feature_planner"),
@@ -458,6 +466,11 @@ def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator
         if check is not None and ctx.recipe.cell is not None:
             try:
                 found = list(check(params, ctx))
+            except MouldUnreadable as exc:
+                problem = locator.problem(("mould", "mesh"), f"mould.mesh: {exc}")
+                if problem not in problems:
+                    problems.append(problem)
+                found = []
             except Exception as exc:  # a plugin's own bug: name it, keep validating the rest
                 owner = host.owner("skill", name) if host is not None else None
                 problems.append(locator.problem(("steps", i, "skill"), f"steps[{i}].skill: plugin {owner or name!r} raised "

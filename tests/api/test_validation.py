@@ -138,3 +138,18 @@ def test_a_plugin_raising_while_planning_is_named(tmp_path):
     recipe = load_recipe(path, host=host)
     with pytest.raises(PlanningError, match=r"step 0 \(broken\): plugin 'broken_skill' raised KeyError while planning"):
         plan_steps(recipe, {"arm": np.zeros(6)}, host)
+
+
+def test_a_mould_that_cannot_be_read_is_reported_at_its_mesh_not_against_the_plugin(tmp_path):
+    from drapecell.core.errors import RecipeError
+    from drapecell.core.plugins import load_plugins
+    from drapecell.core.recipe import load_recipe
+
+    bad = tmp_path / "bad.ply"
+    bad.write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    path = tmp_path / "r.yaml"
+    path.write_text(recipe(params="features: [edge-0]").replace(str(MOULD), str(bad)))
+    with pytest.raises(RecipeError) as caught:
+        load_recipe(path, host=load_plugins())
+    (problem,) = caught.value.problems
+    assert problem.line == 10 and problem.message.startswith("mould.mesh: ") and "plugin" not in problem.message
