@@ -39,7 +39,7 @@ def test_a_built_in_skill_or_plugin_imports_only_the_public_api(path):
     assert not bad, "\n".join(bad)
 
 
-EXAMPLES = sorted(p for p in ROOT.glob("examples/plugins/*/**/*.py"))
+EXAMPLES = sorted(p for p in ROOT.glob("examples/plugins/*/**/*.py") if "build" not in p.relative_to(ROOT).parts)
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: str(p.relative_to(ROOT)))
