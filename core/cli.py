@@ -92,11 +92,21 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
         runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
         connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0,
         monitor_zenoh: Annotated[Optional[Path], typer.Option(
-            help="the safety monitor's own zenoh config (its identity in a cell with access control)")] = None) -> None:
+            help="the safety monitor's own zenoh config (its identity in a cell with access control)")] = None,
+        view: Annotated[bool, typer.Option("--view", help="start `drapecell view` beside the run")] = False,
+        view_to: Annotated[str, typer.Option(help="with --view: viewer (native), web, or FILE.rrd")] = "viewer",
+        record_camera_hz: Annotated[float, typer.Option(min=0.0, max=30.0, help=(
+            "camera frames kept in the run record per second (0: none)"))] = 1.0) -> None:
     """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
     from .runtime import Runtime
     from .skill import Control
 
+    view_args = None
+    if view:
+        from .view.sink import Target
+
+        Target.parse(view_to)  # a bad target is the user's error before anything starts
+        view_args = ["--to", str(Path(view_to).resolve()) if view_to.endswith(".rrd") else view_to]
     control = Control()
     interrupts = {"count": 0}
 
@@ -117,7 +127,7 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     signal.signal(signal.SIGUSR2, lambda *_: control.resume())
     runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control,
                       say=lambda m: out.print(m, markup=False, soft_wrap=True), connect_timeout_s=connect_timeout,
-                      monitor_zenoh=monitor_zenoh)
+                      monitor_zenoh=monitor_zenoh, view=view_args, camera_record_hz=record_camera_hz)
     outcome = runtime.run()
     table = Table("step", "skill", "status", "planned [s]", "executed [s]", "notes")
     for s in outcome.steps:
@@ -266,6 +276,78 @@ def scripted_person(cell: Annotated[str, typer.Option()] = "sim", path_json: Ann
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         _serve_until_signalled(lambda stop: serve_scripted_person(bus, cell, json.loads(path_json), speed, start_after,
                                                                   dwell, leave, stop))
+
+
+@app.command()
+@user_errors
+def view(run_dir: Annotated[Optional[Path], typer.Argument(help="a run record to replay (runs/<id>); without it, "
+                                                                 "join a running cell")] = None,
+         zenoh: ZenohOption = None,
+         connect: Annotated[Optional[str], typer.Option(help="the sim cell's endpoint (drapecell run prints it)")] = None,
+         cell: Annotated[str, typer.Option(help="cell id")] = "sim",
+         robot: Annotated[str, typer.Option(help="the cell's arm: ur3 | ur5 | ur10")] = "ur10",
+         to: Annotated[str, typer.Option(help="viewer (native, here), web (served for another machine), or FILE.rrd")] = "viewer",
+         web_port: Annotated[int, typer.Option(help="the web viewer's HTTP port")] = 9090,
+         grpc_port: Annotated[int, typer.Option(help="the port the web viewer reads the stream from")] = 9876,
+         follow_record: Annotated[Optional[Path], typer.Option(help="live: draw the plans of this run record as they are made")] = None) -> None:
+    """See the cell in rerun: live from a running cell, or a run record replayed (seekable)."""
+    from .view.sink import Target, close_recording, open_recording
+
+    target = Target.parse(to)
+    say = lambda m: err.print(m, markup=False, soft_wrap=True)  # noqa: E731
+    if run_dir is not None:
+        from .view.replay import check_run_dir, replay
+
+        check_run_dir(run_dir)
+        rec = open_recording(target, run_dir.name, web_port=web_port, grpc_port=grpc_port, say=say)
+        replay(run_dir, rec)
+        close_recording(rec) if target.kind != "web" else rec.flush()
+        if target.kind == "web":
+            say("view: serving until Ctrl-C")
+            _serve_until_signalled(lambda stop: stop.wait())
+        return
+    if zenoh is None and connect is None:
+        raise DrapecellError("view: give a RUN_DIR to replay, or --zenoh CONFIG / --connect ENDPOINT to join a cell "
+                             "(drapecell run prints its sim cell's endpoint)")
+    from .bus import Bus
+    from .view.live import LiveView
+
+    with Bus.open(_bus_settings(zenoh, connect)) as bus:
+        rec = open_recording(target, f"{cell}-live", web_port=web_port, grpc_port=grpc_port, say=say)
+        live = LiveView(bus, cell, rec, robot=robot, follow_record=follow_record)
+        say(f"view: following cell {cell!r} (Ctrl-C ends)")
+        _serve_until_signalled(lambda stop: stop.wait())
+        live.close()
+        close_recording(rec)
+        say("view: " + ", ".join(f"{n} {kind}" for kind, n in live.counts.items()))
+
+
+record_app = typer.Typer(no_args_is_help=True, help="Run records in standard formats.")
+app.add_typer(record_app, name="record")
+
+
+@record_app.command("export")
+@user_errors
+def record_export(run_dir: Annotated[Path, typer.Argument(help="a run record (runs/<id>)")],
+                  to: Annotated[str, typer.Option("--to", help="rrd (rerun) or mcap (Foxglove, ROS 2 tools)")],
+                  out_file: Annotated[Optional[Path], typer.Option("--out", help="output file (default: RUN_DIR/run.<fmt>)")] = None) -> None:
+    """Export a run record as rerun's .rrd or as MCAP with ROS 2 message schemas."""
+    from .record_export import export_mcap, export_rrd
+    from .view.replay import check_run_dir
+
+    if to not in ("rrd", "mcap"):
+        raise DrapecellError(f"--to {to!r}: expected rrd or mcap")
+    check_run_dir(run_dir)
+    target = out_file or run_dir / f"run.{to}"
+    if not target.parent.is_dir():
+        raise DrapecellError(f"--out {target}: directory {target.parent} does not exist")
+    if to == "rrd":
+        export_rrd(run_dir, target)
+    else:
+        counts = export_mcap(run_dir, target)
+        for topic, n in counts.items():
+            out.print(f"{topic}: {n} messages", markup=False)
+    out.print(f"exported {target}", markup=False)
 
 
 # learning (dataset build / train / evaluate) lives in core/learning/cli.py; its heavy imports are

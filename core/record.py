@@ -1,5 +1,6 @@
 """Run records: ``runs/<id>/`` with the recipe and its hash, plugin versions, the event log,
-planned and executed trajectories, and plots.
+planned and executed trajectories (with joint names; the executed ones with the TCP pose), the
+people the detectors reported, camera frames at a chosen rate, and plots.
 
 The event log is appended and flushed line by line so a crash leaves a readable log; every
 other file is written to a temporary name and renamed, so none is ever half-written.
@@ -19,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .messages import CobotState
+from .messages import CobotState, Humans, RgbdFrame
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -66,9 +67,59 @@ class RunRecord:
         samples = self._states.setdefault(device, [])
 
         def listen(state: CobotState) -> None:
-            samples.append((state.t, state.seq, state.q, state.dq, state.mode, state.speed_scale, state.trajectory_id or ""))
+            samples.append((state.t, state.seq, state.q, state.dq, state.mode, state.speed_scale, state.trajectory_id or "",
+                            state.tcp, state.joint_names))
 
         return listen
+
+    def humans_listener(self):
+        """People as the detectors reported them (``perception/humans``), for replay and export."""
+        samples = self._states.setdefault("__humans__", [])
+
+        def listen(humans: Humans) -> None:
+            samples.append((humans.t, humans.seq, humans.sensor, [(p.id, p.points) for p in humans.people]))
+
+        return listen
+
+    def humans(self) -> dict[str, np.ndarray] | None:
+        """One row per message (``t``, ``seq``, ``sensor``, ``count`` of points) and the points of all
+        messages one after another (``points`` N × 3 [m] in world, ``person`` the id of each point's person)."""
+        samples = sorted(self._states.get("__humans__", []), key=lambda s: s[0])
+        if not samples:
+            return None
+        points = [pt for s in samples for _, pts in s[3] for pt in pts]
+        return {"t": np.array([s[0] for s in samples]), "seq": np.array([s[1] for s in samples]),
+                "sensor": np.array([s[2] for s in samples]),
+                "count": np.array([sum(len(pts) for _, pts in s[3]) for s in samples], dtype=np.int64),
+                "points": np.array(points, dtype=float).reshape(-1, 3),
+                "person": np.array([pid for s in samples for pid, pts in s[3] for _ in pts], dtype=str)}
+
+    def camera_listener(self, name: str, period_s: float):
+        """Frames of camera ``name`` kept at most once per ``period_s`` (sender clock): a run record
+        keeps what the camera saw without keeping every frame."""
+        frames = self._states.setdefault(f"__camera__{name}", [])
+        last = {"t": -np.inf}
+
+        def listen(header: RgbdFrame, color: np.ndarray, depth: np.ndarray) -> None:
+            if header.t - last["t"] < period_s:
+                return
+            last["t"] = header.t
+            frames.append((header, np.array(color), np.array(depth)))
+
+        return listen
+
+    def camera_frames(self, name: str) -> dict[str, np.ndarray] | None:
+        frames = list(self._states.get(f"__camera__{name}", []))
+        if not frames:
+            return None
+        h0 = frames[0][0]
+        frames = [f for f in frames if (f[0].width, f[0].height) == (h0.width, h0.height)]
+        return {"t": np.array([f[0].t for f in frames]), "seq": np.array([f[0].seq for f in frames]),
+                "color": np.stack([f[1] for f in frames]), "depth": np.stack([f[2] for f in frames]),
+                "depth_scale": np.array([f[0].depth_scale for f in frames]),
+                "intrinsics": np.array([[f[0].intrinsics.fx, f[0].intrinsics.fy, f[0].intrinsics.cx, f[0].intrinsics.cy]
+                                        for f in frames]),
+                "T_world_camera": np.array([f[0].T_world_camera for f in frames], dtype=float)}
 
     def safety_listener(self):
         samples = self._states.setdefault("__safety__", [])
@@ -101,6 +152,8 @@ class RunRecord:
             "mode": np.array([s[4] for s in samples]),
             "speed_scale": np.array([s[5] for s in samples]),
             "trajectory_id": np.array([s[6] for s in samples]),
+            "tcp": np.array([s[7] for s in samples], dtype=float),  # [x, y, z, qx, qy, qz, qw] in base [m]
+            "joint_names": np.array(samples[-1][8], dtype=str),
         }
 
     def close(self) -> None:

@@ -70,7 +70,10 @@ class Runtime:
 
     def __init__(self, recipe_path: Path, *, zenoh_config: Path | None = None, runs_dir: Path = Path("runs"),
                  control: Control | None = None, say=print, connect_timeout_s: float = DRIVER_START_TIMEOUT_S,
-                 monitor_zenoh: Path | None = None) -> None:
+                 monitor_zenoh: Path | None = None, view: list[str] | None = None,
+                 camera_record_hz: float = 1.0) -> None:
+        self.view = view  # `drapecell view` options (where the picture goes) to start a viewer beside the run; None: none
+        self.camera_record_hz = camera_record_hz  # camera frames kept in the record per second (0: none)
         self.connect_timeout_s = connect_timeout_s
         self.monitor_zenoh = monitor_zenoh
         self.recipe_path = Path(recipe_path)
@@ -95,14 +98,25 @@ class Runtime:
             record.event("plugin_failed", plugin=failure.name, error=failure.error)
         outcome = RunOutcome(record.id, record.dir, "failed", "")
         processes = Processes(record.dir / "processes")
+        viewers = Processes(record.dir / "processes")  # a viewer that fails does not fail the run
         bus = cell = None
         try:
             if self.zenoh_config is None:
                 bus = Bus.open(BusSettings.loopback())
+                endpoint = bus.listen_endpoints()[0]
+                self.say(f"sim cell {cell_id!r} on zenoh {endpoint} (watch it: drapecell view --connect {endpoint} "
+                         f"--cell {cell_id})")
+                record.event("sim_cell_endpoint", endpoint=endpoint)
                 self._start_sim_cell(recipe, host, bus, processes, record)
+                view_link = ["--connect", endpoint]
             else:
                 bus = remote_bus
                 self._start_safety(recipe, host, processes, remote_link, record)
+                view_link = remote_link
+            if self.view is not None:
+                child = viewers.start("viewer", ["view", "--cell", cell_id, "--robot", recipe.model.cell.robot,
+                                                 "--follow-record", str(record.dir), *view_link, *self.view])
+                record.event("viewer_started", pid=child.process.pid, options=self.view)
             cell = Cell(bus, cell_id)
             self._connect(recipe, cell, processes, record)
             for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
@@ -119,6 +133,7 @@ class Runtime:
                 for line in unacknowledged:
                     record.event("stop_not_acknowledged", detail=line)
             processes.stop_all()
+            viewers.stop_all()
             if cell is not None:
                 cell.close()
             if bus is not None:
@@ -233,6 +248,7 @@ class Runtime:
         keys = [alive_key(cell.id, d.kind, d.name) for d in recipe.model.cell.drivers]
         keys.append(alive_key(cell.id, "safety", "monitor"))
         cell.safety_listeners.append(record.safety_listener())
+        self._record_streams(recipe, cell, record)
         self.say(f"waiting for {len(keys)} devices on cell {cell.id!r} …")
         cell.wait_alive(keys, self.connect_timeout_s, processes.first_dead)
         cell.wait_safety(timeout_s=5.0)
@@ -250,6 +266,36 @@ class Runtime:
                     record.event("reset_before_motion", device=driver.name, mode=state.mode, reason=state.reason)
                     arm.reset()
         record.event("cell_ready", devices=keys)
+
+    def _record_streams(self, recipe: Recipe, cell: Cell, record: RunRecord) -> None:
+        """People (``perception/humans``) and camera frames (at ``camera_record_hz``) into the record;
+        a malformed message is left out, never fatal (the monitor judges its own inputs)."""
+        from .errors import MessageError
+        from .messages import Humans, decode, decode_rgbd, device_key, humans_key
+
+        people = record.humans_listener()
+
+        def on_humans(_key: str, payload: bytes) -> None:
+            try:
+                people(decode(Humans, payload))
+            except MessageError:
+                pass
+
+        cell.bus.subscribe(humans_key(cell.id), on_humans)  # closed with the session
+        if self.camera_record_hz <= 0:
+            return
+        for driver in recipe.model.cell.drivers:
+            if driver.kind != "camera":
+                continue
+            frames = record.camera_listener(driver.name, 1.0 / self.camera_record_hz)
+
+            def on_frame(_key: str, payload: bytes, frames=frames) -> None:
+                try:
+                    frames(*decode_rgbd(payload))
+                except MessageError:
+                    pass
+
+            cell.bus.subscribe(device_key(cell.id, "camera", driver.name, "rgbd"), on_frame)
 
     # --- steps -----------------------------------------------------------------------------
     def _plan_and_execute(self, recipe: Recipe, host: PluginHost, cell: Cell, processes: Processes,
@@ -364,6 +410,13 @@ class Runtime:
         safety = record.safety()
         if safety is not None:
             record.save_arrays("safety.npz", **safety)
+        humans = record.humans()
+        if humans is not None:
+            record.save_arrays("humans.npz", **humans)
+        for driver in recipe.model.cell.drivers:
+            frames = record.camera_frames(driver.name) if driver.kind == "camera" else None
+            if frames is not None:
+                record.save_arrays(f"camera_{driver.name}.npz", **frames)
         plans = getattr(self, "_plans", [])
         for driver in recipe.model.cell.drivers:
             if driver.kind != "cobot":
@@ -384,8 +437,17 @@ class Runtime:
 
 
 def _trajectory_arrays(plan: Plan) -> dict[str, Any]:
-    arrays: dict[str, Any] = {}
+    """Per trajectory k: q{k}, dq{k}, ddq{k} (K × dof), dt{k} [s], joint_names{k}, id{k}; the plan's
+    device and TCP reference paths (tool_path{m}: M × 3 [m] in base) for viewers and exports."""
+    arrays: dict[str, Any] = {"device": np.array(plan.device), "skill": np.array(plan.skill)}
     for k, traj in enumerate(plan.trajectories):
         arrays[f"q{k}"], arrays[f"dq{k}"], arrays[f"ddq{k}"] = traj.q, traj.dq, traj.ddq
         arrays[f"dt{k}"] = np.array(traj.dt)
+        arrays[f"joint_names{k}"] = np.array(traj.joint_names, dtype=str)
+        arrays[f"id{k}"] = np.array(traj.id)
+        if k < len(plan.tcps):
+            arrays[f"tcp_from_flange{k}"] = np.asarray(plan.tcps[k], dtype=float)
+    for m, path in enumerate(plan.tool_paths):
+        path = np.asarray(path, dtype=float)
+        arrays[f"tool_path{m}"] = path[:, :3, 3] if path.ndim == 3 else path[:, :3]
     return arrays
