@@ -23,6 +23,27 @@ def _figure_module():
     return plt
 
 
+def percent(fraction: float, digits: int = 1) -> str:
+    """A share as a percentage for a picture, which never rounds a shortfall away: rounded to
+    ``digits`` decimals unless that would read 100 % for less than all (or 0 % for more than
+    nothing); then rounded down (up) with as many more decimals as it takes (0.9989 → "99.9 %",
+    0.99996 → "99.99 %", 1.0 → "100 %")."""
+    import math
+
+    value = 100.0 * float(fraction)
+    if not math.isfinite(value):
+        return f"{value} %"
+    if value >= 100.0:
+        return "100 %" if value == 100.0 else f"{value:.{digits}f} %"
+    d = digits
+    shown = round(value, d)
+    while (shown >= 100.0 or (shown <= 0.0 < value)) and d < 12:
+        d += 1
+        scale = 10.0 ** d
+        shown = math.floor(value * scale) / scale if value > 50.0 else math.ceil(value * scale) / scale
+    return f"{shown:.{d}f} %"
+
+
 def derivatives(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """d/dt of each column of ``x`` sampled at (possibly uneven) times ``t``."""
     if len(t) < 3:

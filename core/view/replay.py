@@ -117,26 +117,30 @@ def replay(run_dir: Path, rec) -> CellPicture:
     every = np.concatenate(times) if times else np.zeros(0)
     if not len(every):
         return picture
-    # in windows of BATCH_S, in time order, as a live view draws them
-    n = int(np.ceil((every.max() - every.min()) / BATCH_S)) + 1
-    edges = every.min() + BATCH_S * np.arange(n + 1)
+    # in windows of BATCH_S, in time order, as a live view draws them (only the windows that hold
+    # something: a record may have long gaps)
+    t_min = every.min()
+    window = lambda t: np.floor((np.asarray(t, dtype=float) - t_min) / BATCH_S).astype(np.int64)  # noqa: E731
+    windows = np.unique(window(every))
     order = {arm: np.argsort(ex["t"], kind="stable") for arm, ex in executed.items()}
     executed = {arm: {k: (v if k == "joint_names" else v[order[arm]]) for k, v in ex.items()}
                 for arm, ex in executed.items()}
-    cuts = {arm: np.searchsorted(ex["t"], edges) for arm, ex in executed.items()}
-    safety_cuts = np.searchsorted(safety["t"], edges) if safety is not None else None
+    ids = {arm: window(ex["t"]) for arm, ex in executed.items()}  # non-decreasing: the times are sorted
+    safety_ids = window(safety["t"]) if safety is not None else None
+    sparse_ids = window([item[0] for item in sparse])
     k_sparse = 0
-    for w, hi in enumerate(edges[1:]):
+    for w in windows:
         for arm, ex in executed.items():
-            a, b = cuts[arm][w], cuts[arm][w + 1]
+            a, b = np.searchsorted(ids[arm], [w, w + 1])
             if b > a:
                 picture.log_states(arm, ex["t"][a:b], ex["q"][a:b], ex["tcp"][a:b])
-        if safety is not None and safety_cuts[w + 1] > safety_cuts[w]:
-            a, b = safety_cuts[w], safety_cuts[w + 1]
-            picture.log_safety(safety["t"][a:b], safety["zone"][a:b], safety["speed_scale"][a:b],
-                               [None if np.isnan(d) else float(d) for d in safety["min_distance"][a:b]],
-                               safety["separation_required"][a:b], device=arms[0] if arms else "arm")
-        while k_sparse < len(sparse) and sparse[k_sparse][0] < hi:
+        if safety is not None:
+            a, b = np.searchsorted(safety_ids, [w, w + 1])
+            if b > a:
+                picture.log_safety(safety["t"][a:b], safety["zone"][a:b], safety["speed_scale"][a:b],
+                                   [None if np.isnan(d) else float(d) for d in safety["min_distance"][a:b]],
+                                   safety["separation_required"][a:b], device=arms[0] if arms else "arm")
+        while k_sparse < len(sparse) and sparse_ids[k_sparse] <= w:
             t, _, kind, item = sparse[k_sparse]
             k_sparse += 1
             if kind == "people":

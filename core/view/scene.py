@@ -85,7 +85,7 @@ def _z_to(directions: np.ndarray) -> np.ndarray:
     # half-way vector between z and d: q = (z × h, z · h) with h = normalised (z + d)
     h = d + np.array([0.0, 0.0, 1.0])
     n = np.linalg.norm(h, axis=1, keepdims=True)
-    flipped = n[:, 0] < 1e-9  # d = -z: half a turn about x
+    flipped = n[:, 0] < 1e-12  # d = -z: half a turn about x
     h = np.where(flipped[:, None], np.array([1.0, 0.0, 0.0]), h / np.maximum(n, 1e-12))
     xyz = np.column_stack([-h[:, 1], h[:, 0], np.zeros(len(h))])  # z × h
     w = h[:, 2]
