@@ -319,7 +319,7 @@ def view(run_dir: Annotated[Optional[Path], typer.Argument(help="a run record to
         _serve_until_signalled(lambda stop: stop.wait())
         live.close()
         close_recording(rec)
-        say("view: " + ", ".join(f"{n} {kind}" for kind, n in live.counts.items()))
+        say("view: " + ", ".join(f"{n} {kind}" for kind, n in live.counts.items()) + "; " + live.lag_summary())
 
 
 record_app = typer.Typer(no_args_is_help=True, help="Run records in standard formats.")

@@ -14,6 +14,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..bus import Bus
 from ..errors import MessageError
 from ..messages import CobotState, Humans, SafetyState, decode, decode_rgbd, humans_key, key, safety_state_key
@@ -40,6 +42,7 @@ class LiveView:
         self._camera_t: dict[str, float] = {}
         self._states: dict[str, list[CobotState]] = {}  # per arm, the states not yet drawn
         self._safety: list[SafetyState] = []
+        self.lags_s: list[float] = []  # per arm state: its age [s] (sender clock to now) when it was drawn
         self.counts = {"state": 0, "safety": 0, "people": 0, "camera": 0, "event": 0}
         self._stop = threading.Event()
         self._handles = [
@@ -70,6 +73,8 @@ class LiveView:
         batch, self._states[device] = self._states.get(device, []), []
         if batch:
             self.picture.log_states(device, [s.t for s in batch], [s.q for s in batch], [s.tcp for s in batch])
+            now = time.time()
+            self.lags_s += [now - s.t for s in batch]
 
     def _on_safety(self, _key: str, payload: bytes) -> None:
         try:
@@ -136,6 +141,12 @@ class LiveView:
             seen = max(seen, len(events))
             if closing:
                 return
+
+    def lag_summary(self) -> str:
+        if not self.lags_s:
+            return "no states drawn"
+        lags = np.asarray(self.lags_s) * 1000.0
+        return f"states drawn {np.median(lags):.1f} ms (median) and {np.percentile(lags, 99):.1f} ms (p99) after they were sent"
 
     def close(self) -> None:
         for handle in self._handles:
