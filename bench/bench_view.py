@@ -81,6 +81,8 @@ def one_run(workdir: Path, view: bool) -> dict:
     result = {"rc": process.returncode, "cpu_s": children_cpu_s() - cpu0, "run_dir": run_dir}
     for kind, times in moving.items():
         result[kind] = np.diff(np.asarray(times)) * 1000.0  # ms
+    if process.returncode != 0 or not (run_dir / "safety.npz").is_file():
+        return result
     safety = np.load(run_dir / "safety.npz")
     result["sent"] = np.diff(np.sort(safety["t"])) * 1000.0
     result["lag_ms"] = None
@@ -110,13 +112,17 @@ def main() -> None:
         for view in (False, True):
             res = one_run(workdir, view)
             if res["rc"] != 0:
-                print(f"round {r} view={view}: the run failed (rc {res['rc']}), record {res['run_dir']}")
-            results[view].append(res)
+                print(f"round {r} view={view}: the run failed (rc {res['rc']}), left out; record {res['run_dir']}")
+            else:
+                results[view].append(res)
+    if not results[False] or not results[True]:
+        raise SystemExit("no pair of successful runs to compare (is the machine overloaded? see the records)")
     for view in (False, True):
         runs = results[view]
         joined = {k: np.concatenate([r[k] for r in runs]) for k in ("safety", "state", "sent")}
+        each = ", ".join(f"{r['cpu_s']:.1f}" for r in runs)
         print(f"{'with the view   ' if view else 'without the view'}: CPU per run "
-              f"{np.mean([r['cpu_s'] for r in runs]):5.1f} s (runs: {', '.join(f'{r['cpu_s']:.1f}' for r in runs)})")
+              f"{np.mean([r['cpu_s'] for r in runs]):5.1f} s (runs: {each})")
         print(f"  heartbeat at a probe      {describe(joined['safety'], 10.0)}")
         print(f"  heartbeat sent (monitor)  {describe(joined['sent'], 10.0)}")
         print(f"  arm state at a probe      {describe(joined['state'], 8.0)}")
