@@ -37,26 +37,23 @@ def _rr():
     return rr
 
 
-@dataclass
 class ArmModel:
     """The arm's links as meshes and the forward kinematics that poses them (pinocchio)."""
 
-    robot: str
-    _model: object = None
-    _geometry: object = None
-
-    def __post_init__(self) -> None:
+    def __init__(self, robot: str) -> None:
         import pinocchio as pin
 
         from ..robot import load_robot, robots_share_dir
 
         self._pin = pin
-        self.kinematics = load_robot(self.robot)
+        self.robot = robot
+        self.kinematics = load_robot(robot)
         self._geometry = pin.buildGeomFromUrdf(self.kinematics.model, str(self.kinematics.urdf),
                                                pin.GeometryType.COLLISION, package_dirs=[str(robots_share_dir())])
         self._geometry_data = self._geometry.createData()
         self._data = self.kinematics.model.createData()
         self.links = [g for g in self._geometry.geometryObjects if str(g.meshPath).endswith(".stl")]
+        self._index = {g.name: i for i, g in enumerate(self._geometry.geometryObjects)}
         self._T_base_world = np.linalg.inv(self.kinematics.T_world_base)
 
     def link_names(self) -> list[str]:
@@ -67,8 +64,7 @@ class ArmModel:
         pin = self._pin
         pin.forwardKinematics(self.kinematics.model, self._data, np.asarray(q, dtype=float))
         pin.updateGeometryPlacements(self.kinematics.model, self._data, self._geometry, self._geometry_data)
-        index = {g.name: i for i, g in enumerate(self._geometry.geometryObjects)}
-        return [self._T_base_world @ self._geometry_data.oMg[index[g.name]].homogeneous for g in self.links]
+        return [self._T_base_world @ self._geometry_data.oMg[self._index[g.name]].homogeneous for g in self.links]
 
 
 def _quaternions(R: np.ndarray) -> np.ndarray:
@@ -109,8 +105,6 @@ class CellPicture:
         rr = _rr()
         self._arm = ArmModel(self.robot)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for arm in ("arm",):
-            self.log_arm_meshes(arm)
 
     def _time(self, t: float) -> None:
         self.rec.set_time("time", timestamp=float(t))
@@ -138,6 +132,8 @@ class CellPicture:
         tcp = np.atleast_2d(np.asarray(tcp, dtype=float))[:, :3]
         if not len(t):
             return
+        if device not in self._last_q:  # the first state of this arm: its meshes, once
+            self.log_arm_meshes(device)
         self._last_q[device] = q[-1]
         poses = np.array([self._arm.link_poses(row) for row in q])  # N × links × 4 × 4
         index = [rr.TimeColumn("time", timestamp=t)]
@@ -282,6 +278,7 @@ def mould_from_record(run_dir: Path):
 
     from ruamel.yaml import YAML
 
+    from ..errors import DrapecellError
     from ..geometry.mesh import load_mesh
     from ..robot import pose_from_xyz_rpy
     from ..units import deg_to_rad
@@ -302,6 +299,6 @@ def mould_from_record(run_dir: Path):
     T = pose_from_xyz_rpy(pose.get("position", [0, 0, 0]), deg_to_rad(pose.get("rpy_deg", [0, 0, 0])))
     try:
         mesh = load_mesh(path, units=mould.get("units", "m"), pose=T)
-    except Exception:  # noqa: BLE001 - a moved or changed mesh: the picture goes on without it
+    except (DrapecellError, OSError, ValueError):  # a moved or changed mesh: the picture goes on without it
         return None
     return np.asarray(mesh.vertices), np.asarray(mesh.faces)
