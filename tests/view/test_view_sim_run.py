@@ -121,7 +121,10 @@ def test_the_live_view_reads_back_with_rerun(viewed_run):
         entity = view[f"/world/arm/{link}"]
         assert "Asset3D:blob" in entity["static"]
         times = entity["times"]
-        assert len(times) >= 0.9 * len(executed["t"]), (link, len(times), len(executed["t"]))
+        # the viewer starts beside the run and joins seconds into it: from then on it drew every state
+        joined = ns(executed["t"]) >= times[0]
+        assert len(times) >= 0.98 * joined.sum(), (link, len(times), joined.sum())
+        assert np.any(executed["trajectory_id"][joined] != ""), "the view saw the arm move"
         assert is_subset(times, executed["t"])
         assert np.median(np.diff(times)) / 1e9 == pytest.approx(1 / 125, rel=0.05)  # 125 Hz state stream
     # the shoulder turns about the base's z axis: its drawn rotation follows the recorded joint 0
