@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drapecell.api import hookimpl
+from drapecell.api import hookimpl, percent
 
 _run_dirs: dict[str, Path] = {}
 _meshes: dict[str, object] = {}
@@ -94,8 +94,6 @@ def drape_picture(mesh, coverages: dict, faces_by_feature: dict[str, str], path:
         ax.set_ylabel("base y [m]")
         ax.set_title(title)
     axes[0].legend(handles=legend + [Patch(color=(0.85, 0.85, 0.85), label="not the robot's")], loc="upper right", fontsize=8)
-    from drapecell.core.plots import percent  # a shortfall is never rounded away in a picture
-
     fractions = ", ".join(f"{fid} {percent(c.fraction)}" for fid, c in coverages.items())
     fig.suptitle(f"coverage from the executed motion: {fractions}", fontsize=9)
     fig.tight_layout()

@@ -175,6 +175,8 @@ _WHERE: dict[str, str] = {
     "entries_in": "drapecell.core.learning.predictors",
     "ToolScorerEntry": "drapecell.core.learning.tool_scorer",
     "regions_of": "drapecell.core.learning.regions",
+    # pictures: a fraction as a person reads it, never rounding a shortfall away
+    "percent": "drapecell.core.plots",
     # the plugin host
     "load_plugins": "drapecell.core.plugins",
 }
@@ -274,6 +276,7 @@ if TYPE_CHECKING:
     from drapecell.core.draping.quality import assess
     from drapecell.core.draping.tool_kinematics import CupLayout, cup_positions
     from drapecell.core.draping.figures import shear_picture, wave_picture
+    from drapecell.core.plots import percent
     from drapecell.core.learning.predictors import PredictorEntry, entries_in
     from drapecell.core.learning.tool_scorer import ToolScorerEntry
     from drapecell.core.learning.regions import regions_of
@@ -421,6 +424,7 @@ __all__ = [
     "entries_in",
     "ToolScorerEntry",
     "regions_of",
+    "percent",
     "load_plugins",
 ]
 
