@@ -61,7 +61,8 @@ def validate(recipes: Annotated[list[Path], typer.Argument(help="recipe files")]
     problems = []
     for path in recipes:
         try:
-            load_recipe(path, plugin_host_for(path).skills())
+            host = plugin_host_for(path)
+            load_recipe(path, host.skills(), host.driver_backends())
             out.print(f"{path}: ok")
         except RecipeError as exc:
             problems += exc.problems
@@ -165,8 +166,10 @@ def _serve_until_signalled(serve) -> None:
 @app.command()
 @user_errors
 def driver(
-    kind: Annotated[str, typer.Argument(help="cobot | grid | camera")],
+    kind: Annotated[Optional[str], typer.Argument(help="cobot | grid | camera")] = None,
     backend: Annotated[str, typer.Option(help="backend plugin, e.g. sim")] = "sim",
+    option: Annotated[Optional[list[str]], typer.Option("--option", help="backend option key=value (repeatable; see --list)")] = None,
+    list_backends: Annotated[bool, typer.Option("--list", help="list the installed backends and their options, then exit")] = False,
     name: Annotated[str, typer.Option(help="device name in key expressions")] = "arm",
     cell: Annotated[str, typer.Option(help="cell id")] = "sim",
     zenoh: ZenohOption = None,
@@ -179,17 +182,28 @@ def driver(
     sim_speed: Annotated[int, typer.Option(min=1, max=20, help="sim backends: run this many times faster than real time")] = 1,
 ) -> None:
     """Run one driver process until SIGINT or SIGTERM (it stops its device first)."""
+    from pydantic import ValidationError
+
     from .bus import Bus
-    from .driver_api import DriverOptions
+    from .driver_api import DriverOptions, option_error_lines, parse_option_pairs
     from .plugins import load_plugins
     from .units import deg_to_rad
 
     host = load_plugins()
     backends = host.driver_backends()
+    if list_backends:
+        _print_backends(backends, kind)
+        return
+    if kind is None:
+        raise DrapecellError("driver: give a KIND (cobot, grid or camera), or --list")
     entry = backends.get(f"{kind}/{backend}")
     if entry is None:
         known = ", ".join(backends) or "none"
         raise DrapecellError(f"no driver backend {kind}/{backend}; installed: {known}")
+    try:
+        backend_options = entry.validate_options(parse_option_pairs(option or []))
+    except ValidationError as exc:
+        raise DrapecellError("; ".join(option_error_lines(exc, entry.options, f"{entry.name} --option"))) from None
     joints = None
     if initial_joints_deg:
         try:
@@ -200,13 +214,28 @@ def driver(
         raise DrapecellError(f"--safety-timeout {safety_timeout}: must be in (0, {MAX_SAFETY_TIMEOUT_S}] s "
                              f"(PROTOCOL default {SAFETY_TIMEOUT_S} s)")
     options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout,
-                            rows=rows, cols=cols, sim_speed=sim_speed)
+                            rows=rows, cols=cols, sim_speed=sim_speed, backend_options=backend_options)
     # motion drivers sleep between short cycles and must never miss the heartbeat: real-time; a
     # camera renders or encodes for tens of ms a frame and would starve the others at that class
     scheduling = claim_realtime() if kind in REALTIME_KINDS else "normal priority (compute-heavy device)"
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id}), {scheduling}", markup=False)
         _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))
+
+
+def _print_backends(backends: dict, kind: Optional[str]) -> None:
+    """`drapecell driver --list`: each backend, then one row per option (name, type, default, doc)."""
+    from .driver_api import describe_options
+
+    for name, entry in sorted(backends.items()):
+        if kind is not None and entry.kind != kind:
+            continue
+        out.print(f"{name}: {entry.description}", markup=False)
+        rows = describe_options(entry.options)
+        if not rows:
+            out.print("    (no options)", markup=False)
+        for row in rows:
+            out.print(f"    --option {row.name}=…  {row.type}, default {row.default}: {row.doc}", markup=False)
 
 
 @app.command()

@@ -41,7 +41,7 @@ def _count_by_device(checks: list[dict]) -> str:
 
 def dry_run(recipe_path: Path, out_dir: Path) -> list[StepPreview]:
     host = plugin_host_for(recipe_path)
-    recipe = load_recipe(recipe_path, host.skills())
+    recipe = load_recipe(recipe_path, host.skills(), host.driver_backends())
     arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
     start = initial_joints(recipe)
     plans = plan_steps(recipe, {name: start for name in arms}, host)

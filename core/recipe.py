@@ -39,6 +39,7 @@ class DriverSpec(Strict):
     kind: Literal["cobot", "grid", "camera"]
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     backend: str = "sim"
+    options: dict[str, Any] = Field(default_factory=dict, description="the backend's own settings (drapecell driver --list)")
 
 
 class PoseSpec(Strict):
@@ -285,11 +286,13 @@ def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Lo
 # ---------------------------------------------------------------------------------------------
 
 
-def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recipe:
+def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, backends: dict[str, Any] | None = None) -> Recipe:
     """Parse and validate a recipe file; raises RecipeError with every problem found.
 
     ``skills`` maps skill names to skill objects (from the plugin host); when given, each step's
-    skill must exist and its params must validate against the skill's ``Params``.
+    skill must exist and its params must validate against the skill's ``Params``. ``backends``
+    maps ``kind/backend`` to driver backends; when given, each driver's backend must exist and
+    its ``options`` validate against the backend's options model.
     """
     path = Path(path)
     shown = str(path)
@@ -321,6 +324,7 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recip
     step_params: list[BaseModel] = []
     raw_steps = data.get("steps") if isinstance(data.get("steps"), list) else []
     problems += _step_problems(raw_steps, skills, locator, sections, step_params)
+    problems += _driver_problems(data, backends, locator)
     if problems:
         raise RecipeError(problems)
     return Recipe(path.resolve(), text, model, step_params)
@@ -370,6 +374,39 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
         for j, point in enumerate(recipe.ply.outline):
             if len(point) != 2:
                 problems.append(locator.problem(("ply", "outline", j), f"ply.outline[{j}]: a point is [x, y] in metres, got {point}"))
+    return problems
+
+
+def _driver_problems(data: dict, backends: dict[str, Any] | None, locator: _Locator) -> list[Problem]:
+    """Each driver entry's backend must be installed and its options validate against the
+    backend's own model (the one `drapecell driver --option` uses)."""
+    cell = data.get("cell")
+    drivers = cell.get("drivers") if isinstance(cell, dict) else None
+    if backends is None or not isinstance(drivers, list):
+        return []
+    problems = []
+    for i, entry in enumerate(drivers):
+        if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
+            continue
+        backend_name = entry.get("backend", "sim")
+        options = entry.get("options") or {}
+        if not isinstance(backend_name, str) or not isinstance(options, dict):
+            continue  # the schema already reported it
+        where = ("cell", "drivers", i)
+        backend = backends.get(f"{entry['kind']}/{backend_name}")
+        if backend is None:
+            known = ", ".join(sorted(b for b in backends if b.startswith(f"{entry['kind']}/"))) or "none"
+            problems.append(locator.problem((*where, "backend"), f"cell.drivers[{i}].backend: no {entry['kind']} backend "
+                                            f"{backend_name!r}; installed: {known}"))
+            continue
+        if backend.options is None:
+            if options:
+                problems.append(locator.problem((*where, "options"), f"cell.drivers[{i}].options: {backend.name} takes no options"))
+            continue
+        try:
+            backend.options.model_validate(options)
+        except ValidationError as exc:
+            problems += schema_problems(exc, backend.options, locator, prefix=(*where, "options"))
     return problems
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from .bus import Bus, BusSettings
 from .cell import Cell
+from .driver_api import option_pairs
 from .errors import DrapecellError, DriverError, Interrupted, PlanningError
 from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
 from .messages import alive_key
@@ -81,7 +82,7 @@ class Runtime:
 
     def run(self) -> RunOutcome:
         host = plugin_host_for(self.recipe_path)
-        recipe = load_recipe(self.recipe_path, host.skills())
+        recipe = load_recipe(self.recipe_path, host.skills(), host.driver_backends())
         cell_id = recipe.model.cell.id
         remote_bus, remote_link = self._open_remote() if self.zenoh_config is not None else (None, [])
         record = RunRecord(self.runs_dir, recipe.model.name)
@@ -198,14 +199,14 @@ class Runtime:
         for driver in cell.drivers:
             args = ["driver", driver.kind, "--backend", driver.backend, "--name", driver.name, "--cell", cell.id, *link,
                     "--safety-timeout", str(recipe.model.safety.heartbeat_timeout_s)]
-            env = None
+            options = dict(driver.options)
             if driver.kind == "cobot":
                 args += ["--robot", cell.robot, "--sim-speed", str(cell.sim_speed)]
                 if cell.initial_joints_deg is not None:
                     args += ["--initial-joints-deg", ",".join(str(v) for v in cell.initial_joints_deg)]
-            if driver.kind == "camera" and driver.backend == "sim":
-                env = {"DRAPECELL_CAMERA_SCENE": str(self._camera_scene(recipe, record, driver.name))}
-            child = processes.start(f"{driver.kind}-{driver.name}", args, env)
+            if driver.kind == "camera" and driver.backend == "sim" and "scene" not in options:
+                options["scene"] = str(self._camera_scene(recipe, record, driver.name))
+            child = processes.start(f"{driver.kind}-{driver.name}", [*args, *option_pairs(options)])
             record.event("driver_started", kind=driver.kind, name=driver.name, backend=driver.backend, pid=child.process.pid)
 
     def _camera_scene(self, recipe: Recipe, record: RunRecord, name: str) -> Path:

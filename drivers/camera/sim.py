@@ -1,27 +1,32 @@
 """The simulated D455: ray-casts the cell (mould, table, the arm from its driver's state stream,
 an optional scripted person) and publishes aligned RGB-D frames.
 
-The scene comes from ``DRAPECELL_CAMERA_SCENE`` (a JSON ``CellScene``) or the default: the tray
-mould in front of the UR10, the camera 1.1 m above it. (``DriverOptions`` carries no
-camera-specific field, so the scene is a file; see the report for a proposed option.)
+The scene comes from the ``scene`` option (a JSON ``CellScene`` file; the runtime writes one per
+run from the recipe) or the default: the tray mould in front of the UR10, the camera 1.1 m
+above it.
 """
 
 from __future__ import annotations
 
-import os
 import threading
+from pathlib import Path
 import time
 
 import numpy as np
+from pydantic import Field
 
-from drapecell.core.driver_api import DriverBackend, DriverOptions
+from drapecell.core.driver_api import BackendOptions, DriverBackend, DriverOptions
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.messages import CameraInfo, CobotState, Intrinsics, decode, device_key
 from drapecell.core.perception.align import align_color_to_depth, deproject
 from drapecell.core.perception.cell_scene import CellScene
 from drapecell.core.perception.scene import robot_mesh
 
-SCENE_ENV = "DRAPECELL_CAMERA_SCENE"
+
+
+class SimCameraOptions(BackendOptions):
+    scene: Path | None = Field(default=None, description="JSON CellScene file (mould, camera pose, arm, person); "
+                                                        "none: the tray mould under a camera 1.1 m above it")
 
 
 class SimCamera:
@@ -81,8 +86,8 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
     """Run the sim camera until ``stop`` is set."""
     from .node import CameraNode
 
-    path = os.environ.get(SCENE_ENV)
-    scene = CellScene.load(path) if path else CellScene()
+    path = options.backend_options.scene if options.backend_options is not None else None
+    scene = CellScene.load(path) if path is not None else CellScene()
     camera = SimCamera(scene, options.name)
     handles = []
     if camera.robot is not None:
@@ -99,4 +104,5 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 
 @hookimpl
 def drapecell_register_driver_backends() -> list[DriverBackend]:
-    return [DriverBackend("camera", "sim", serve, "ray-cast D455 (mould, arm, scripted person), aligned RGB-D at 30 fps")]
+    return [DriverBackend("camera", "sim", serve, "ray-cast D455 (mould, arm, scripted person), aligned RGB-D at 30 fps",
+                          SimCameraOptions)]

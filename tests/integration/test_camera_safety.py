@@ -5,7 +5,6 @@ the arm, which the camera also sees) and the safety monitor stops the cell."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import threading
@@ -35,9 +34,9 @@ def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):
             changed.notify_all()
 
     bus.subscribe(safety_state_key("sim"), on_safety)
-    env = {**os.environ, "DRAPECELL_CAMERA_SCENE": str(tmp_path / "scene.json")}
     camera = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "driver", "camera", "--name", "top",
-                               "--connect", endpoint], env=env, stdout=open(tmp_path / "camera.log", "w"),
+                               "--option", f"scene={tmp_path / 'scene.json'}",
+                               "--connect", endpoint], stdout=open(tmp_path / "camera.log", "w"),
                               stderr=subprocess.STDOUT)
     arm = start_process(["driver", "cobot", "--name", "arm", "--connect", endpoint], tmp_path / "arm.log")
     monitor = subprocess.Popen([sys.executable, "-m", "drapecell.skills.safety_monitor", "--config",

@@ -15,11 +15,10 @@ from drapecell.core.messages import CameraInfo, Command, alive_key, decode, deco
 pytestmark = pytest.mark.integration
 
 
-def test_camera_driver_answers_info_and_streams_frames(bus, tmp_path, monkeypatch):
+def test_camera_driver_answers_info_and_streams_frames(bus, tmp_path):
     scene = {"mould": "dome", "camera_eye": [-0.75, -0.05, 2.6], "resolution_scale": 0.5, "fps": 30.0, "robot": None,
              "person": [[0.0, -1.75, 0.0], [100.0, -1.74, 0.0]], "person_reach": 0.9}
     (tmp_path / "scene.json").write_text(json.dumps(scene))
-    monkeypatch.setenv("DRAPECELL_CAMERA_SCENE", str(tmp_path / "scene.json"))
     frames, got = [], threading.Event()
 
     def on_frame(_key, payload):
@@ -29,7 +28,7 @@ def test_camera_driver_answers_info_and_streams_frames(bus, tmp_path, monkeypatc
 
     handle = bus.subscribe(device_key("sim", "camera", "top", "rgbd"), on_frame)
     process = start_process(["driver", "camera", "--backend", "sim", "--name", "top", "--cell", "sim",
-                             "--connect", bus.listen_endpoints()[0]], tmp_path / "camera.log")
+                             "--option", f"scene={tmp_path / 'scene.json'}", "--connect", bus.listen_endpoints()[0]], tmp_path / "camera.log")
     cell = Cell(bus, "sim")
     try:
         cell.wait_alive([alive_key("sim", "camera", "top")], 60.0,
