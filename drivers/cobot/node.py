@@ -145,7 +145,10 @@ class CobotNode:
             refusal = self.gate.reset(self._active is not None, self._clock is not None and self._clock.stopped)
             if refusal:
                 return Ack(accepted=False, reason=refusal)
-            self.arm.clear_fault()
+            if not self.arm.clear_fault():  # a real arm may refuse (its controller's own rules)
+                return Ack(accepted=False, reason=f"the arm did not clear its fault: {self.arm.fault}")
+            if self._active is None:  # a fault braked the arm where it was, not at the last reference
+                self._hold = self.arm.read()[0]
         return Ack(accepted=True)
 
     def _on_pause(self, payload: bytes) -> Ack:
@@ -163,8 +166,9 @@ class CobotNode:
 
     # --- the control loop ------------------------------------------------------------------
     def _loop(self) -> None:
-        state_every = max(1, round(COBOT_CONTROL_RATE_HZ / COBOT_STATE_RATE_HZ))
-        progress_every = max(1, round(COBOT_CONTROL_RATE_HZ / PROGRESS_RATE_HZ))
+        rate_hz = 1.0 / self.cycle_s  # the backend's control rate (500 Hz sim and e-Series, 125 Hz CB3)
+        state_every = max(1, round(rate_hz / COBOT_STATE_RATE_HZ))
+        progress_every = max(1, round(rate_hz / PROGRESS_RATE_HZ))
 
         def cycle(tick: int) -> None:
             with self._lock:
@@ -175,7 +179,9 @@ class CobotNode:
                 if tick % progress_every == 0 and self._active is not None:
                     self._publish_progress("paused" if self.gate.paused_reported else "running", self.gate.held_reason)
 
-        run_paced(self.cycle_s, cycle, lambda: self._running, self.tick_lateness_s.append)
+        # a backend with its own period timer (ur-rtde's initPeriod/waitPeriod) paces the loop itself
+        pace = getattr(self.arm, "run_paced", run_paced)
+        pace(self.cycle_s, cycle, lambda: self._running, self.tick_lateness_s.append)
 
     def _step(self) -> None:
         """One control cycle (lock held)."""

@@ -544,8 +544,9 @@ class URController:
         self._stop_program(f"the test controller does not emulate command {cmd}")
         return False
 
-    def _arm_cycle(self) -> None:
-        dt = self.dt
+    def _arm_cycle(self, dt: float) -> None:
+        """One servo cycle over ``dt``, the wall time since the last (a loaded test machine
+        delays cycles; the arm must not slow down with them, as a real controller's does not)."""
         if self.servo_target is not None and self.robot_mode == ROBOT_RUNNING and self.safety_mode == SAFETY_NORMAL:
             alpha = dt / (self.servo_lookahead_s + dt)
             self.servo_filtered = self.servo_filtered + alpha * (self.servo_target - self.servo_filtered)
@@ -582,17 +583,19 @@ class URController:
         return values
 
     def _control_loop(self) -> None:
-        next_at = time.perf_counter()
+        next_at = last = time.perf_counter()
         while self._running:
+            now = time.perf_counter()
+            dt, last = min(max(now - last, 1e-4), 5 * self.dt), now
             with self._lock:
                 self._program_cycle()
-                self._arm_cycle()
+                self._arm_cycle(dt)
                 values = self._outputs()
                 conns = [c for c in self._conns if c.started]
                 for e in self.events[-4:]:
                     if e.kind in ("protective_stop", "emergency_stop") and not e.data.get("published"):
                         e.data["published"] = True
-                        e.data["published_at"] = time.monotonic()
+                        self.event(f"{e.kind}_sent")  # in the data packages of this cycle, sent below
                 self._tick += 1
                 tick = self._tick
                 self._changed.notify_all()
@@ -699,6 +702,9 @@ class ControllerProcess:
 
 
 def _child_main(conn, flavour: str, q0, unlock_delay_s: float) -> None:
+    from drapecell.core.realtime import claim_realtime
+
+    claim_realtime()  # a controller's cycle is real-time; on a loaded test machine it must not starve
     controller = URController(FLAVOURS[flavour], None if q0 is None else np.asarray(q0), unlock_delay_s=unlock_delay_s)
     controller.start()
     try:
