@@ -23,9 +23,9 @@ from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedMap, CommentedSeq
 from ruamel.yaml.error import MarkedYAMLError
 
-from .errors import Problem, RecipeError
+from .errors import DrapecellError, Problem, RecipeError
 from .limits import COLLABORATIVE_TCP_SPEED_M_S, FREE_MOVE_TCP_SPEED_M_S, SAFETY_TIMEOUT_S
-from .robot import KNOWN_ROBOTS
+from .robot import KNOWN_ROBOTS, is_robot_file
 from .safety.ssm import FLOORS as SSM_FLOORS
 
 Loc = tuple[Any, ...]
@@ -61,7 +61,10 @@ class PoseSpec(Strict):
 
 class CellSpec(Strict):
     id: str = Field(default="sim", pattern=r"^[A-Za-z0-9_.-]+$")
-    robot: str = "ur10"
+    robot: str = Field(default="ur10", description="a known robot (drapecell: ur3, ur5, ur10, ur3e, ur5e, ur10e), a URDF "
+                                                   "path relative to the recipe, or a package:// URL")
+    robot_calibration: Path | None = Field(default=None, description="the UR's factory calibration, relative to the recipe: "
+                                                                    "calibration.conf from the controller, or the kinematics YAML of UR's ROS calibration tool")
     drivers: list[DriverSpec] = Field(min_length=1)
     initial_joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="where the sim arm starts")
     tool: str | None = Field(default=None, description="the tool mounted on the arm: a tool plugin's name (drapecell plugins)")
@@ -71,8 +74,9 @@ class CellSpec(Strict):
     @field_validator("robot")
     @classmethod
     def known_robot(cls, robot: str) -> str:
-        if robot not in KNOWN_ROBOTS:
-            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
+        if robot not in KNOWN_ROBOTS and not is_robot_file(robot):
+            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} "
+                             "(or a URDF path / package:// URL)")
         return robot
 
     @field_validator("drivers")
@@ -321,6 +325,8 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, backends
         model = None
         sections = _valid_sections(data)  # so the checks below still report what they can
     problems += _semantic_problems(sections, path, locator)
+    if model is not None and not problems:
+        problems += _resolve_robot(model.cell, path, locator)
     step_params: list[BaseModel] = []
     raw_steps = data.get("steps") if isinstance(data.get("steps"), list) else []
     problems += _step_problems(raw_steps, skills, locator, sections, step_params)
@@ -375,6 +381,37 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
             if len(point) != 2:
                 problems.append(locator.problem(("ply", "outline", j), f"ply.outline[{j}]: a point is [x, y] in metres, got {point}"))
     return problems
+
+
+def _resolve_robot(cell: CellSpec, path: Path, locator: _Locator) -> list[Problem]:
+    """Make ``cell.robot`` what every process can load as it is: a URDF path relative to the
+    recipe becomes absolute, and a factory calibration turns the named UR into its calibrated URDF."""
+    from .robot import robot_urdf
+    from .ur_description import UR_MODELS
+
+    robot = cell.robot
+    if is_robot_file(robot) and not robot.startswith("package://"):
+        robot = str((path.parent / Path(robot).expanduser()).resolve())
+    try:
+        robot_urdf(robot)
+    except DrapecellError as exc:
+        return [locator.problem(("cell", "robot"), f"cell.robot: {exc}")]
+    if cell.robot_calibration is not None:
+        calibration = (path.parent / cell.robot_calibration).resolve()
+        if robot not in UR_MODELS:
+            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: applies to a UR model by "
+                                    f"name ({', '.join(sorted(UR_MODELS))}), not {cell.robot!r}")]
+        if not calibration.is_file():
+            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: no file {calibration} "
+                                    "(paths are relative to the recipe)")]
+        try:
+            from .robot import calibrated_robot
+
+            robot = str(calibrated_robot(robot, calibration))
+        except DrapecellError as exc:
+            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: {exc}")]
+    cell.robot = robot
+    return []
 
 
 def _driver_problems(data: dict, backends: dict[str, Any] | None, locator: _Locator) -> list[Problem]:

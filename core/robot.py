@@ -1,4 +1,9 @@
-"""The robot arm's kinematic model: URDF from example-robot-data, forward kinematics, limits.
+"""The robot arm's kinematic model: a URDF, forward kinematics, limits.
+
+A robot is named (``ur3``, ``ur5``, ``ur10`` from example-robot-data; ``ur3e``, ``ur5e``,
+``ur10e`` generated from UR's DH parameters, see ``core/ur_description.py``) or given as data: a
+URDF path or a ``package://`` URL (resolved through ``ROS_PACKAGE_PATH`` and example-robot-data).
+A UR's factory calibration turns a named UR into a calibrated URDF (``calibrated_robot``).
 
 Planning, the sim driver and validation share this one model so that "the TCP pose" means the
 same thing everywhere. Poses are 4 × 4 homogeneous matrices; the TCP is reported in the robot's
@@ -19,7 +24,9 @@ from scipy.spatial.transform import Rotation  # imported here, not on first use:
 from .errors import DrapecellError
 from .limits import UR_MAX_ACCELERATION_RAD_S2, UR_MAX_JERK_RAD_S3, UR_VELOCITY_CAP_RAD_S, JointLimits
 
-KNOWN_ROBOTS = {"ur3": "ur3_robot.urdf", "ur5": "ur5_robot.urdf", "ur10": "ur10_robot.urdf"}
+EXAMPLE_ROBOT_DATA = {"ur3": "ur3_robot.urdf", "ur5": "ur5_robot.urdf", "ur10": "ur10_robot.urdf"}
+GENERATED = ("ur3e", "ur5e", "ur10e")  # from UR's published DH parameters (core/ur_description.py)
+KNOWN_ROBOTS = {**EXAMPLE_ROBOT_DATA, **{name: "generated from UR's DH parameters" for name in GENERATED}}
 HOME_JOINTS_RAD = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])  # UR "home": folded up, tool down
 BASE_FRAME = "base"
 FLANGE_FRAME = "tool0"
@@ -34,11 +41,42 @@ def robots_share_dir() -> Path:
     raise DrapecellError("example-robot-data is not installed (pip install example-robot-data==6.0.0)")
 
 
+def is_robot_file(spec: str) -> bool:
+    """A robot given as data (a URDF path or package:// URL) rather than by name."""
+    return spec.startswith("package://") or spec.lower().endswith(".urdf")
+
+
+def resolve_package_url(url: str) -> Path:
+    """``package://pkg/rest`` → the file, searched in ROS_PACKAGE_PATH and example-robot-data's robots."""
+    package, _, rest = url.removeprefix("package://").partition("/")
+    roots = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    try:
+        share = robots_share_dir()
+        roots += [share, share / "example-robot-data" / "robots"]
+    except DrapecellError:
+        pass
+    for root in roots:
+        candidate = root / package / rest
+        if candidate.is_file():
+            return candidate
+    raise DrapecellError(f"robot {url}: no {package}/{rest} under ROS_PACKAGE_PATH or example-robot-data")
+
+
 def robot_urdf(name: str) -> Path:
-    """URDF path of a named robot; an unknown name lists the known ones."""
+    """URDF path of a robot: a known name, a URDF path or a package:// URL; an unknown name lists the known ones."""
+    if name in GENERATED:
+        from .ur_description import generated_urdf
+
+        return generated_urdf(name)
+    if is_robot_file(name):
+        path = resolve_package_url(name) if name.startswith("package://") else Path(name).expanduser()
+        if not path.is_file():
+            raise DrapecellError(f"robot {name}: no such URDF file")
+        return path
     if name not in KNOWN_ROBOTS:
-        raise DrapecellError(f"unknown robot {name!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
-    path = robots_share_dir() / "example-robot-data" / "robots" / "ur_description" / "urdf" / KNOWN_ROBOTS[name]
+        raise DrapecellError(f"unknown robot {name!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} "
+                             "(or a URDF path / package:// URL)")
+    path = robots_share_dir() / "example-robot-data" / "robots" / "ur_description" / "urdf" / EXAMPLE_ROBOT_DATA[name]
     if not path.is_file():
         raise DrapecellError(f"robot {name!r}: URDF not found at {path}")
     # placo resolves package:// mesh paths through ROS_PACKAGE_PATH.
@@ -64,9 +102,16 @@ class RobotModel:
         import pinocchio as pin
 
         self._pin = pin
-        self.model = pin.buildModelFromUrdf(str(self.urdf))
+        try:
+            self.model = pin.buildModelFromUrdf(str(self.urdf))
+        except (RuntimeError, ValueError) as exc:
+            raise DrapecellError(f"robot {self.name}: {self.urdf} is not a usable URDF ({exc})") from exc
         self.data = self.model.createData()
         self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
+        for frame in (FLANGE_FRAME, BASE_FRAME):
+            if not self.model.existFrame(frame):
+                raise DrapecellError(f"robot {self.name}: {self.urdf} has no frame {frame!r} (drapecell needs "
+                                     f"{BASE_FRAME!r}, the controller's base, and {FLANGE_FRAME!r}, the flange)")
         self._flange_id = self.model.getFrameId(FLANGE_FRAME)
         self._base_id = self.model.getFrameId(BASE_FRAME)
         pin.framesForwardKinematics(self.model, self.data, np.zeros(self.model.nq))
@@ -130,8 +175,18 @@ class RobotModel:
 
 @lru_cache(maxsize=8)
 def load_robot(name: str) -> RobotModel:
-    """The bare-flange model of a named robot (cached: the URDF parse costs ~20 ms)."""
+    """The bare-flange model of a robot: a name, a URDF path or a package:// URL (cached: the URDF
+    parse costs ~20 ms)."""
     return RobotModel(name, robot_urdf(name))
+
+
+def calibrated_robot(name: str, calibration: Path) -> Path:
+    """The URDF of UR model ``name`` with its factory calibration applied (a calibration.conf from
+    the controller, or the kinematics YAML of UR's ROS calibration tool); the path is what
+    ``load_robot`` and every ``--robot`` then take."""
+    from .ur_description import calibrated_urdf
+
+    return calibrated_urdf(name, calibration)
 
 
 def pose_to_wire(T: np.ndarray) -> list[float]:

@@ -8,9 +8,10 @@ axes, a wrist offset by d4, d5, d6) has a closed-form solution (Hawkins 2013,
 and two elbow cases. The solutions here are seeds; the callers refine on the URDF model, so any
 small difference between the URDF and the textbook parameters costs nothing.
 
-The DH chain is taken from the URDF's own joint offsets (so UR3, UR5 and UR10 all work), and the
-fixed frames between the URDF's ``base``/``tool0`` and the DH chain's ends are measured once per
-robot from the URDF's forward kinematics.
+The DH chain is taken from the URDF's own joint offsets (so the example-robot-data UR3, UR5 and
+UR10 all work), or, for the URDFs generated from UR's DH table (the e-Series, and any calibrated
+UR), from that table; the fixed frames between the URDF's ``base``/``tool0`` and the DH chain's
+ends are measured once per robot from the URDF's forward kinematics.
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from ..robot import RobotModel
+from ..ur_description import UR_MODELS
+
+CALIBRATED_SEED_TOLERANCE = 0.02  # [m or rad] a calibrated chain's largest difference from the nominal one
 
 ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
 
@@ -64,19 +68,27 @@ def _geometry_for(urdf: str, name: str) -> UrGeometry:
     robot = RobotModel(name, Path(urdf))
     if robot.dof != 6:
         raise ValueError(f"{name}: not a six-joint UR arm")
-    t = _joint_offsets(robot)
-    # base→shoulder height; upper arm and forearm lengths; the shoulder/elbow/wrist y offsets sum to d4
-    d1 = float(t[0][2])
-    a2 = -float(np.linalg.norm(t[2][[0, 2]]))
-    a3 = -float(np.linalg.norm(t[3][[0, 2]]))
-    d4 = float(t[1][1] + t[2][1] + t[4][1])
-    d5 = float(t[5][2])
-    # d6, the flange's distance from the wrist-2 axis (tool0 is a frame, not a joint): turning wrist 2
-    # by 0.5 rad moves the flange along a chord of 2·d6·sin(0.25)
-    tool = robot.fk(np.zeros(6))
-    turn = robot.fk(np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))
-    chord = float(np.linalg.norm(tool[:3, 3] - turn[:3, 3]))
-    d6 = chord / (2.0 * math.sin(0.25)) if chord > 1e-9 else 0.0
+    tolerance = 1e-6
+    spec = UR_MODELS.get(robot.model.name)
+    if spec is not None:
+        # a URDF generated from UR's DH table (core/ur_description.py), maybe calibrated: the
+        # nominal chain; a calibrated arm differs from it by millimetres, fine for seeds
+        d1, a2, a3, d4, d5, d6 = spec.d1, spec.a2, spec.a3, spec.d4, spec.d5, spec.d6
+        tolerance = CALIBRATED_SEED_TOLERANCE
+    else:
+        t = _joint_offsets(robot)
+        # base→shoulder height; upper arm and forearm lengths; the shoulder/elbow/wrist y offsets sum to d4
+        d1 = float(t[0][2])
+        a2 = -float(np.linalg.norm(t[2][[0, 2]]))
+        a3 = -float(np.linalg.norm(t[3][[0, 2]]))
+        d4 = float(t[1][1] + t[2][1] + t[4][1])
+        d5 = float(t[5][2])
+        # d6, the flange's distance from the wrist-2 axis (tool0 is a frame, not a joint): turning wrist 2
+        # by 0.5 rad moves the flange along a chord of 2·d6·sin(0.25)
+        tool = robot.fk(np.zeros(6))
+        turn = robot.fk(np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.0]))
+        chord = float(np.linalg.norm(tool[:3, 3] - turn[:3, 3]))
+        d6 = chord / (2.0 * math.sin(0.25)) if chord > 1e-9 else 0.0
     g0 = UrGeometry(d1, a2, a3, d4, d5, d6, np.eye(4), np.eye(4))
     # the fixed frames: T_base_flange(q) = A · dh_fk(q) · B for every q (A a turn about the base's z);
     # B measured at one pose, the match checked at two others
@@ -89,7 +101,7 @@ def _geometry_for(urdf: str, name: str) -> UrGeometry:
         if best is None or error < best[0]:
             best = (error, A, B)
     error, A, B = best
-    if error > 1e-6:
+    if error > tolerance:
         raise ValueError(f"{name}: the URDF does not match the UR DH chain (error {error:.2e})")
     return UrGeometry(d1, a2, a3, d4, d5, d6, A, B)
 
