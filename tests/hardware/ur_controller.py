@@ -38,6 +38,7 @@ import socket
 import struct
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,6 +217,7 @@ class URController:
         self.out_double = [0.0] * 48
         self.input_owner: dict[str, _RtdeConnection] = {}
         self.events: list[Event] = []
+        self.samples: deque = deque(maxlen=500_000)
         self.scripts: list[str] = []
         self.executing_cmd = False
         self._lock = threading.RLock()
@@ -590,6 +592,8 @@ class URController:
             with self._lock:
                 self._program_cycle()
                 self._arm_cycle(dt)
+                if self.servo_target is not None:  # (time, actual q, the servoJ target), for tracking figures
+                    self.samples.append((time.monotonic(), self.q.tolist(), self.servo_target.tolist()))
                 values = self._outputs()
                 conns = [c for c in self._conns if c.started]
                 for e in self.events[-4:]:
@@ -680,6 +684,10 @@ class ControllerProcess:
         """The first ``kind`` event at or after monotonic time ``after``, waiting for it."""
         return Event(*self._call("wait_event", kind, after, timeout_s, timeout_s=timeout_s + 5.0))
 
+    def samples(self, after: float = 0.0) -> list[tuple[float, list[float], list[float]]]:
+        """(monotonic time, actual q, servoJ target) of every controller cycle a servo ran, since ``after``."""
+        return self._call("samples", after)
+
     def snapshot(self) -> dict:
         return self._call("snapshot")
 
@@ -724,6 +732,9 @@ def _child_main(conn, flavour: str, q0, unlock_delay_s: float) -> None:
                     controller.wait_for(lambda c: c.first(kind, after) is not None, timeout_s, f"event {kind!r}")
                     e = controller.first(kind, after)
                     value = (e.t, e.kind, dict(e.data))
+                elif name == "samples":
+                    with controller._lock:
+                        value = [s for s in controller.samples if s[0] >= args[0]]
                 elif name == "snapshot":
                     with controller._lock:
                         value = {"q": controller.q.tolist(), "dq": controller.dq.tolist(), "safety_mode": controller.safety_mode,
