@@ -23,9 +23,6 @@ safety:
   free_move_tcp_speed_m_s: 0.1
 steps:
   - skill: move
-    name: to the jog start (it should already be there)
-    params: {through: [jog_from], speed_fraction: 0.1}
-  - skill: move
     name: jog wrist 3 by 5 degrees
     params: {through: [jog_to], speed_fraction: 0.1}
   - skill: move
