@@ -125,7 +125,7 @@ class CobotNode:
             if reason:
                 return Ack(accepted=False, id=message.id, reason=reason)
             limits = clock_limits(np.max(np.abs(traj.dq), axis=0), traj.limits.max_acceleration, traj.limits.max_jerk)
-            self._clock = PathClock(traj.dt, limits, rate=self.heartbeat.speed_scale)
+            self._clock = PathClock(self.cycle_s, limits, rate=self.heartbeat.speed_scale)  # one control period a tick
             self._active = traj
             self._start_at = message.start_at
             self.gate.started()

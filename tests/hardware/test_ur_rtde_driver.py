@@ -109,6 +109,9 @@ def test_a_trajectory_streams_by_servoj_at_the_controllers_rate_and_ends_with_se
     # the rate is the controller's (servoJ's t is its period); the stream's timing figures are
     # bench/bench_ur_rtde.py's: this machine's load decides them, not the driver
     assert servo and all(e.data["t"] == pytest.approx(period) and e.data["lookahead"] == LOOKAHEAD_S for e in servo)
+    # the path clock steps one control period a cycle: the trajectory plays in its own time at
+    # either rate (stepping one 2 ms sample a cycle played it 4× slow at 125 Hz)
+    assert servo[-1].t - servo[0].t < 2.0 * traj.duration + 0.5
     # the streamed targets are the trajectory; the arm ends on its goal, at rest
     assert np.allclose(servo[-1].data["q"], traj.q[-1], atol=1e-9)
     snap = controller.snapshot()
