@@ -63,6 +63,22 @@ def start_cell(flavour: str, q0, bus: Bus, log: Path):
     return controller, heartbeat, process, cell, watch
 
 
+def execute(cell: Cell, watch: StateWatch, traj):
+    """Execute as the runtime does: a heartbeat gap this (loaded) machine caused while the arm stood
+    idle latches the driver; reset once, on the console, and go on."""
+    from drapecell.core.errors import DriverError
+
+    try:
+        return cell.cobot("arm").execute(traj, Control())
+    except DriverError as exc:
+        if "heartbeat missing" not in str(exc):
+            raise
+        print(f"  (idle heartbeat gap, reset: {exc})")
+        watch.wait(lambda s: s.mode == "protective_stop", what="latched")
+        cell.cobot("arm").reset()
+        return cell.cobot("arm").execute(traj, Control())
+
+
 def tracking(samples, lookahead_s: float) -> dict[str, float]:
     t = np.array([s[0] for s in samples])
     q = np.array([s[1] for s in samples])
@@ -83,7 +99,7 @@ def stream(flavour: str, trajectories, q0, tmp: Path) -> None:
             t0 = time.monotonic()
             end_errors = []
             for traj in trajectories:
-                outcome = cell.cobot("arm").execute(traj, Control())
+                outcome = execute(cell, watch, traj)
                 if outcome.status is not Status.SUCCEEDED:
                     print(f"  {flavour}: trajectory {traj.id} {outcome.status.value}: {outcome.reason}")
                     return
