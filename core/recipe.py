@@ -23,9 +23,9 @@ from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedMap, CommentedSeq
 from ruamel.yaml.error import MarkedYAMLError
 
-from .errors import Problem, RecipeError
+from .errors import DrapecellError, Problem, RecipeError
 from .limits import COLLABORATIVE_TCP_SPEED_M_S, FREE_MOVE_TCP_SPEED_M_S, SAFETY_TIMEOUT_S
-from .robot import KNOWN_ROBOTS
+from .robot import KNOWN_ROBOTS, is_robot_file
 from .safety.ssm import FLOORS as SSM_FLOORS
 
 Loc = tuple[Any, ...]
@@ -39,6 +39,7 @@ class DriverSpec(Strict):
     kind: Literal["cobot", "grid", "camera"]
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     backend: str = "sim"
+    options: dict[str, Any] = Field(default_factory=dict, description="the backend's own settings (drapecell driver --list)")
 
 
 class PoseSpec(Strict):
@@ -60,7 +61,10 @@ class PoseSpec(Strict):
 
 class CellSpec(Strict):
     id: str = Field(default="sim", pattern=r"^[A-Za-z0-9_.-]+$")
-    robot: str = "ur10"
+    robot: str = Field(default="ur10", description="a known robot (drapecell: ur3, ur5, ur10, ur3e, ur5e, ur10e), a URDF "
+                                                   "path relative to the recipe, or a package:// URL")
+    robot_calibration: Path | None = Field(default=None, description="the UR's factory calibration, relative to the recipe: "
+                                                                    "calibration.conf from the controller, or the kinematics YAML of UR's ROS calibration tool")
     drivers: list[DriverSpec] = Field(min_length=1)
     initial_joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="where the sim arm starts")
     tool: str | None = Field(default=None, description="the tool mounted on the arm: a tool plugin's name (drapecell plugins)")
@@ -70,8 +74,9 @@ class CellSpec(Strict):
     @field_validator("robot")
     @classmethod
     def known_robot(cls, robot: str) -> str:
-        if robot not in KNOWN_ROBOTS:
-            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))}")
+        if robot not in KNOWN_ROBOTS and not is_robot_file(robot):
+            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} "
+                             "(or a URDF path / package:// URL)")
         return robot
 
     @field_validator("drivers")
@@ -294,18 +299,23 @@ def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Lo
 # ---------------------------------------------------------------------------------------------
 
 
-def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: Any = None) -> Recipe:
+def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: Any = None,
+                backends: dict[str, Any] | None = None) -> Recipe:
     """Parse and validate a recipe file; raises RecipeError with every problem found.
 
     ``skills`` maps skill names to skill objects (from the plugin host); when given, each step's
-    skill must exist and its params must validate against the skill's ``Params``. With the plugin
-    ``host`` (``skills`` then defaults to its skills), what the recipe names from plugins is checked
-    too (``cell.tool``, each driver's backend) and every skill's ``check`` gets a
+    skill must exist and its params must validate against the skill's ``Params``. ``backends``
+    maps ``kind/backend`` to driver backends; when given, each driver's backend must exist and
+    its ``options`` validate against the backend's options model. With the plugin ``host``
+    (``skills`` and ``backends`` then default to its own), what the recipe names from plugins is
+    checked too (``cell.tool``) and every skill's ``check`` gets a
     :class:`drapecell.core.skill.CheckContext` with the tools, selectors, feature planners and the
     mould (loaded, and its features extracted, only if a check asks; planning reuses them).
     """
     if host is not None and skills is None:
         skills = host.skills()
+    if host is not None and backends is None:
+        backends = host.driver_backends()
     path = Path(path)
     shown = str(path)
     try:
@@ -334,12 +344,15 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: An
         sections = _valid_sections(data)  # so the checks below still report what they can
     problems += _semantic_problems(sections, path, locator)
     mould_ok = not any(p.message.startswith("mould.") for p in problems)
+    if model is not None and not problems:
+        problems += _resolve_robot(model.cell, path, locator)
     check_ctx = _check_context(sections, path, host, mould_ok)
     if host is not None:
         problems += _registry_problems(sections, check_ctx, locator)
     step_params: list[BaseModel] = []
     raw_steps = data.get("steps") if isinstance(data.get("steps"), list) else []
     problems += _step_problems(raw_steps, skills, locator, check_ctx, step_params, host)
+    problems += _driver_problems(data, backends, locator)
     if problems:
         raise RecipeError(problems)
     return Recipe(path.resolve(), text, model, step_params, check_ctx._mould)
@@ -369,7 +382,7 @@ def _check_context(sections: Any, path: Path, host: Any, mould_ok: bool) -> Any:
 
 
 def _registry_problems(recipe: Any, ctx: Any, locator: _Locator) -> list[Problem]:
-    """What the recipe names from plugins must be installed: the mounted tool, each driver's backend."""
+    """What the recipe names from plugins must be installed: the mounted tool (driver backends: ``_driver_problems``)."""
     problems = []
     cell = recipe.cell
     if cell is None:
@@ -379,13 +392,6 @@ def _registry_problems(recipe: Any, ctx: Any, locator: _Locator) -> list[Problem
         problems.append(locator.problem(("cell", "tool"), f"cell.tool: no tool {cell.tool!r} is offered by any tool plugin"
                                         + (f" (did you mean {hint[0]!r}?)" if hint else "")
                                         + f"; tools: {', '.join(sorted(ctx.tools)) or 'none'}"))
-    for i, driver in enumerate(cell.drivers):
-        key = f"{driver.kind}/{driver.backend}"
-        if key not in ctx.driver_backends:
-            known = sorted(k.split("/", 1)[1] for k in ctx.driver_backends if k.startswith(driver.kind + "/"))
-            problems.append(locator.problem(("cell", "drivers", i, "backend"),
-                                            f"cell.drivers[{i}].backend: no {driver.kind} driver backend {driver.backend!r} is "
-                                            f"installed; {driver.kind} backends: {', '.join(known) or 'none'}"))
     return problems
 
 
@@ -433,6 +439,70 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
         for j, point in enumerate(recipe.ply.outline):
             if len(point) != 2:
                 problems.append(locator.problem(("ply", "outline", j), f"ply.outline[{j}]: a point is [x, y] in metres, got {point}"))
+    return problems
+
+
+def _resolve_robot(cell: CellSpec, path: Path, locator: _Locator) -> list[Problem]:
+    """Make ``cell.robot`` what every process can load as it is: a URDF path relative to the
+    recipe becomes absolute, and a factory calibration turns the named UR into its calibrated URDF."""
+    from .robot import robot_urdf
+    from .ur_description import UR_MODELS
+
+    robot = cell.robot
+    if is_robot_file(robot) and not robot.startswith("package://"):
+        robot = str((path.parent / Path(robot).expanduser()).resolve())
+    try:
+        robot_urdf(robot)
+    except DrapecellError as exc:
+        return [locator.problem(("cell", "robot"), f"cell.robot: {exc}")]
+    if cell.robot_calibration is not None:
+        calibration = (path.parent / cell.robot_calibration).resolve()
+        if robot not in UR_MODELS:
+            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: applies to a UR model by "
+                                    f"name ({', '.join(sorted(UR_MODELS))}), not {cell.robot!r}")]
+        if not calibration.is_file():
+            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: no file {calibration} "
+                                    "(paths are relative to the recipe)")]
+        try:
+            from .robot import calibrated_robot
+
+            robot = str(calibrated_robot(robot, calibration))
+        except DrapecellError as exc:
+            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: {exc}")]
+    cell.robot = robot
+    return []
+
+
+def _driver_problems(data: dict, backends: dict[str, Any] | None, locator: _Locator) -> list[Problem]:
+    """Each driver entry's backend must be installed and its options validate against the
+    backend's own model (the one `drapecell driver --option` uses)."""
+    cell = data.get("cell")
+    drivers = cell.get("drivers") if isinstance(cell, dict) else None
+    if backends is None or not isinstance(drivers, list):
+        return []
+    problems = []
+    for i, entry in enumerate(drivers):
+        if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
+            continue
+        backend_name = entry.get("backend", "sim")
+        options = entry.get("options") or {}
+        if not isinstance(backend_name, str) or not isinstance(options, dict):
+            continue  # the schema already reported it
+        where = ("cell", "drivers", i)
+        backend = backends.get(f"{entry['kind']}/{backend_name}")
+        if backend is None:
+            known = ", ".join(sorted(b.split("/", 1)[1] for b in backends if b.startswith(f"{entry['kind']}/"))) or "none"
+            problems.append(locator.problem((*where, "backend"), f"cell.drivers[{i}].backend: no {entry['kind']} driver backend "
+                                            f"{backend_name!r} is installed; {entry['kind']} backends: {known}"))
+            continue
+        if backend.options is None:
+            if options:
+                problems.append(locator.problem((*where, "options"), f"cell.drivers[{i}].options: {backend.name} takes no options"))
+            continue
+        try:
+            backend.options.model_validate(options)
+        except ValidationError as exc:
+            problems += schema_problems(exc, backend.options, locator, prefix=(*where, "options"))
     return problems
 
 
