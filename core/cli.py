@@ -281,6 +281,9 @@ app.add_typer(tools_app, name="tools")
 
 
 def main() -> None:
+    from .processes import die_with_parent
+
+    die_with_parent()  # a process the runtime started ends with it, however it ends
     app()
 
 

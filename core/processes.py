@@ -2,16 +2,44 @@
 
 They are started with the same Python, connect to the runtime's loopback session, log to the
 run record, and are ended with SIGTERM (each stops its device first) then SIGKILL if they hang.
+
+However the runtime ends — kill -9 included — none outlives it: each child asks the kernel for
+SIGTERM when its parent dies (``die_with_parent``, Linux ``PR_SET_PDEATHSIG``) and so stops its
+device and exits as on an ordinary shutdown. A runtime that hangs instead of dying is noticed by
+the safety monitor through the runtime's liveliness token (the monitor then stops the cell).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+
+PARENT_ENV = "DRAPECELL_PARENT_PID"  # set for every child: the runtime's pid, which it must outlive never
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent() -> str:
+    """In a child the runtime started: be sent SIGTERM when the runtime dies; exit at once if it
+    already has (it died between our fork and this call). '' when not a runtime's child or not
+    on Linux; else what was arranged, for the log. Call it first thing in the child's main."""
+    expected = os.environ.pop(PARENT_ENV, None)  # not inherited further: a grandchild has another parent
+    if not expected:
+        return ""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+            return f"parent-death signal not available (errno {ctypes.get_errno()})"
+    except (OSError, AttributeError):
+        return "parent-death signal not available on this system"
+    if str(os.getppid()) != expected:  # the parent went before the kernel could be asked
+        os._exit(0)
+    return f"ends with its parent (pid {expected})"
 
 
 @dataclass
@@ -38,11 +66,13 @@ class Processes:
         return self.start_module(name, "drapecell.core.cli", cli_args, env)
 
     def start_module(self, name: str, module: str, args: list[str], extra_env: dict[str, str] | None = None) -> Child:
-        """``python -m module args…`` as a child process (e.g. the safety monitor skill)."""
+        """``python -m module args…`` as a child process (e.g. the safety monitor skill). The module
+        must call ``die_with_parent()`` first; the parent-death signal fires when the *thread*
+        that started the child ends, so start children from a thread that lives as long as the run."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = self.log_dir / f"{name}.log"
         handle = open(log, "w", encoding="utf-8")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(extra_env or {})}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(extra_env or {})}
         process = subprocess.Popen([sys.executable, "-m", module, *args], stdout=handle,
                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         handle.close()

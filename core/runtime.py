@@ -99,9 +99,14 @@ class Runtime:
         try:
             if self.zenoh_config is None:
                 bus = Bus.open(BusSettings.loopback())
-                self._start_sim_cell(recipe, host, bus, processes, record)
             else:
                 bus = remote_bus
+            # declared before the monitor starts, withdrawn last (with the session): while it
+            # lives the monitor knows the run is supervised
+            runtime_token = bus.token(self._alive_key(cell_id, record))  # noqa: F841 - held for the run
+            if self.zenoh_config is None:
+                self._start_sim_cell(recipe, host, bus, processes, record)
+            else:
                 self._start_safety(recipe, host, processes, remote_link, record)
             cell = Cell(bus, cell_id)
             self._connect(recipe, cell, processes, record)
@@ -173,7 +178,8 @@ class Runtime:
             sources = [f"camera:{name}" for name in cameras]
         config = {"cell": cell.id, "robot": cell.robot, "T_flange_tcp": T_flange_tcp.ravel().tolist(),
                   "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s, "tcp_points_flange": tcp_points,
-                  "ssm": safety.ssm_overrides(), "person_sources": sources}
+                  "ssm": safety.ssm_overrides(), "person_sources": sources,
+                  "runtime_alive": self._alive_key(cell.id, record)}
         path = record.write_json("safety_monitor.json", config)
         child = processes.start_module("safety-monitor", "drapecell.skills.safety_monitor", ["--config", str(path), *link])
         record.event("safety_started", pid=child.process.pid, person_sources=sources, contact_tool=contact)
@@ -190,6 +196,11 @@ class Runtime:
                     "--leave" if person.leave else "--no-leave", *link]
             child = processes.start("scripted-person", args)
             record.event("scripted_person_started", pid=child.process.pid, path=person.path)
+
+    @staticmethod
+    def _alive_key(cell_id: str, record: RunRecord) -> str:
+        """This run's liveliness token: the safety monitor stops the cell when it vanishes."""
+        return alive_key(cell_id, "runtime", record.id)
 
     def _start_sim_cell(self, recipe: Recipe, host: PluginHost, bus: Bus, processes: Processes, record: RunRecord) -> None:
         link = ["--connect", bus.listen_endpoints()[0]]

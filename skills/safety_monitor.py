@@ -55,6 +55,9 @@ class MonitorConfig:
     tcp_points_flange: list[list[float]] = field(default_factory=list)
     ssm: dict = field(default_factory=dict)  # overrides of SsmParams (floors enforced)
     person_sources: list[str] = field(default_factory=list)  # sensor names that must keep reporting
+    # the liveliness token of the runtime that started this monitor ('' = none to watch): once seen,
+    # its loss (the runtime died or hung past its lease) stops the cell for good
+    runtime_alive: str = ""
 
     @classmethod
     def from_json(cls, text: str) -> "MonitorConfig":
@@ -83,11 +86,27 @@ class SafetyMonitor:
         self._seq = 0
         self._last_stop = False
         self._started = time.monotonic()
+        self._runtime_seen = False
+        self.runtime_lost = ""  # why the cell stays stopped: the runtime that ran it is gone
         self._publisher = bus.publisher(safety_state_key(config.cell))
         self._handles = [
             bus.subscribe(f"drapecell/{config.cell}/cobot/*/state", self._on_arm),
             bus.subscribe(humans_key(config.cell), self._on_humans),
         ]
+        if config.runtime_alive:
+            self._handles.append(bus.watch_alive(config.runtime_alive, self._on_runtime))
+
+    def _on_runtime(self, _key: str, alive: bool) -> None:
+        """The runtime's liveliness: its loss mid-run means nobody supervises the motion any more
+        (it was killed, or hangs): stop, and stay stopped until this monitor is ended."""
+        with self._lock:
+            if alive:
+                self._runtime_seen = True
+                return
+            if self._runtime_seen and not self.runtime_lost:
+                self.runtime_lost = "the runtime vanished (its liveliness token was withdrawn or its lease expired)"
+                print(f"safety monitor: {self.runtime_lost}: stopping the cell", flush=True)
+                self._evaluate_and_publish(urgent=True)
 
     def _on_arm(self, key: str, payload: bytes) -> None:
         try:
@@ -125,6 +144,9 @@ class SafetyMonitor:
 
     def evaluate(self) -> SafetyState:
         now = time.monotonic()
+        if self.runtime_lost:
+            return SafetyState(seq=0, speed_scale=0.0, stop=True, zone="protective", min_distance=None,
+                               separation_required=0.0, reason=self.runtime_lost)
         for sensor in self.config.person_sources:
             arrived = self._people.get(sensor, (self._started, None))[0]
             if now - arrived > PERSON_SOURCE_TIMEOUT_S:
@@ -180,6 +202,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--connect", action="append", default=[], help="endpoint to dial (repeatable)")
     parser.add_argument("--zenoh", type=Path, default=None, help="zenoh config of a real cell")
     args = parser.parse_args(argv)
+    from drapecell.core.processes import die_with_parent
+
+    ends_with = die_with_parent()  # started by a runtime: never outlive it
     try:
         config = MonitorConfig.from_json(args.config.read_text())
         scheduling = claim_realtime()
@@ -188,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         with Bus.open(settings) as bus:
             monitor = SafetyMonitor(bus, config)
             print(f"safety monitor on cell {config.cell!r}: {scheduling}; sources {config.person_sources or 'none'}; "
-                  f"{monitor.params}", flush=True)
+                  f"{monitor.params}{'; ' + ends_with if ends_with else ''}", flush=True)
             stop = threading.Event()
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, lambda *_: stop.set())

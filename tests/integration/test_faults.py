@@ -121,3 +121,117 @@ def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, rec
     print(f"\n{kind} kill -9: arm stopping {(arm['t'][first] - hit_at) * 1000:.0f} ms after the fault")
     assert arm["t"][first] - hit_at < 0.5
     assert np.all(np.diff(arm["speed_scale"][first:]) <= 1e-9) and arm["speed_scale"][-1] == 0.0
+
+
+# --- the runtime itself -----------------------------------------------------------------------
+
+
+def _gone(pid: int) -> bool:
+    """Exited (a zombie waiting for a reaper counts as gone: it runs nothing)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def _started_pids(run_dir: Path) -> dict[int, str]:
+    """Every process the runtime started for this run, by pid."""
+    pids = {}
+    for line in (run_dir / "events.jsonl").read_text().splitlines():
+        event = json.loads(line)
+        if event["event"].endswith("_started") and "pid" in event:
+            pids[event["pid"]] = event["event"] + (f" {event['kind']}" if "kind" in event else "")
+    return pids
+
+
+class StateTap:
+    """The arm's state stream as an outside observer on the cell's session sees it."""
+
+    def __init__(self, endpoint: str) -> None:
+        import threading
+
+        from drapecell.core.bus import Bus, BusSettings
+        from drapecell.core.messages import CobotState, decode, device_key
+
+        self.states: list = []
+        self._changed = threading.Condition()
+        self._decode = lambda payload: decode(CobotState, payload)
+        self.bus = Bus.open(BusSettings.loopback(connect=[endpoint]))
+        self._sub = self.bus.subscribe(device_key("sim", "cobot", "arm", "state"), self._on_state)
+
+    def _on_state(self, _key: str, payload: bytes) -> None:
+        state = self._decode(payload)
+        with self._changed:
+            self.states.append(state)
+            self._changed.notify_all()
+
+    def wait(self, predicate, timeout_s: float, what: str):
+        with self._changed:
+            if not self._changed.wait_for(lambda: any(predicate(s) for s in self.states), timeout_s):
+                raise AssertionError(f"no arm state {what} within {timeout_s} s")
+            return next(s for s in self.states if predicate(s))
+
+    def close(self) -> None:
+        self._sub.close()
+        self.bus.close()
+
+
+def _endpoint_of(pid: int) -> str:
+    args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    return args[args.index(b"--connect") + 1].decode()
+
+
+def _wait_all_gone(pids, timeout_s: float) -> list[int]:
+    import threading
+
+    deadline = time.monotonic() + timeout_s
+    left = [p for p in pids if not _gone(p)]
+    while left and time.monotonic() < deadline:
+        threading.Event().wait(0.02)  # polling a condition (the kernel has no wait for a non-child)
+        left = [p for p in left if not _gone(p)]
+    return left
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGSTOP], ids=["kill-9", "sigstop"])
+def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_path, how):
+    """kill -9 of ``drapecell run`` while the arm moves: every process it started ends with it
+    (the arm's driver stops the arm first), the arm is stopping within the heartbeat timeout plus
+    a cycle. SIGSTOP (a hung runtime): the monitor notices its liveliness lease expire and stops
+    the cell."""
+    process = start(tmp_path)
+    lines = read_until(process, "step 0 (move): moving")
+    run_dir = Path(next(l for l in lines if "recording to" in l).split("recording to", 1)[1].strip())
+    pids = _started_pids(run_dir)
+    driver = next(p for p, what in pids.items() if what == "driver_started cobot")
+    tap = StateTap(_endpoint_of(driver))
+    try:
+        tap.wait(lambda s: s.mode == "running" and max(abs(v) for v in s.dq) > 0.05, 10.0, "moving")
+        hit_at = time.time()
+        os.kill(process.pid, how)
+        stopping = tap.wait(lambda s: s.t > hit_at and s.mode in ("stopping", "protective_stop", "idle"), 5.0,
+                            "stopping after the fault")
+        stopping_s = stopping.t - hit_at
+        if how == signal.SIGKILL:
+            left = _wait_all_gone(list(pids), 2.0)
+            print(f"\nruntime kill -9: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason}); "
+                  f"{len(pids)} started processes, {len(left)} left 2 s after")
+            assert not left, {p: pids[p] for p in left}
+            assert stopping_s <= 0.6
+        else:
+            print(f"\nruntime SIGSTOP: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason})")
+            assert "runtime vanished" in stopping.reason
+            assert stopping_s <= 3.0  # the liveliness lease (about 1 s) plus the stop
+            # the arm came to rest and stays there: nothing runs the trajectory on
+            rest = tap.wait(lambda s: s.t > stopping.t and s.mode == "protective_stop", 3.0, "at rest")
+            assert max(abs(v) for v in rest.dq) < 1e-3
+    finally:
+        if how == signal.SIGSTOP:
+            os.kill(process.pid, signal.SIGCONT)
+        tap.close()
+        if process.poll() is None:
+            process.kill()
+        process.communicate(timeout=30)
+        for pid in pids:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
