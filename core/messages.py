@@ -283,6 +283,8 @@ def decode(kind: type[M], payload: bytes | str | None) -> M:
         raw = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise MessageError(f"{name}: not JSON ({exc})") from exc
+    except RecursionError as exc:  # no message of the protocol nests more than a few levels
+        raise MessageError(f"{name}: JSON nested too deeply to parse (a protocol message nests at most 4 levels)") from exc
     if not isinstance(raw, dict):
         raise MessageError(f"{name}: expected a JSON object, got {type(raw).__name__}")
     version = raw.get("v")

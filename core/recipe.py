@@ -21,7 +21,7 @@ from types import SimpleNamespace
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
 from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedMap, CommentedSeq
-from ruamel.yaml.error import MarkedYAMLError
+from ruamel.yaml.error import MarkedYAMLError, YAMLError
 
 from .errors import Problem, RecipeError
 from .limits import COLLABORATIVE_TCP_SPEED_M_S, FREE_MOVE_TCP_SPEED_M_S, SAFETY_TIMEOUT_S
@@ -193,24 +193,104 @@ class Recipe:
 # ---------------------------------------------------------------------------------------------
 
 
-def _positions(node: Any, loc: Loc, keys: dict[Loc, tuple[int, int]], values: dict[Loc, tuple[int, int]]) -> Any:
+MAX_RECIPE_NODES = 200_000  # far above any real recipe; a YAML alias bomb expands past it at once
+MAX_RECIPE_DEPTH = 100  # nesting levels of mappings and lists (a recipe needs fewer than ten)
+
+
+class _Budget:
+    """How much of the document the plain-data copy may expand to: aliases share nodes, so a few
+    lines (``b: [*a, *a, …]`` repeated) can stand for billions. (ruamel reads an alias inside its
+    own anchor as null, so the copy meets no cycle.)"""
+
+    def __init__(self, file: str) -> None:
+        self.file, self.nodes = file, 0
+
+    def enter(self, node: Any, at: tuple[int, int], depth: int) -> None:
+        self.nodes += 1
+        where = (self.file, at[0] + 1, at[1] + 1)
+        if self.nodes > MAX_RECIPE_NODES:
+            raise RecipeError([Problem(*where, f"YAML: the document expands to more than {MAX_RECIPE_NODES} values "
+                                       "(aliases repeating aliases?)")])
+        if depth > MAX_RECIPE_DEPTH:
+            raise RecipeError([Problem(*where, f"YAML: nested more than {MAX_RECIPE_DEPTH} levels deep")])
+
+
+def _positions(node: Any, loc: Loc, keys: dict[Loc, tuple[int, int]], values: dict[Loc, tuple[int, int]],
+               budget: _Budget, at: tuple[int, int] = (0, 0)) -> Any:
     """Plain Python data from ``node``, recording 0-based positions of every key and value."""
+    budget.enter(node, at, len(loc))
     if isinstance(node, CommentedMap):
         out = {}
         for k in node:
             here = (*loc, k)
             keys[here] = tuple(node.lc.key(k))
             values[here] = tuple(node.lc.value(k))
-            out[k] = _positions(node[k], here, keys, values)
+            out[k] = _positions(node[k], here, keys, values, budget, values[here])
         return out
     if isinstance(node, CommentedSeq):
         out = []
         for i, item in enumerate(node):
             here = (*loc, i)
             keys[here] = values[here] = tuple(node.lc.item(i))
-            out.append(_positions(item, here, keys, values))
+            out.append(_positions(item, here, keys, values, budget, values[here]))
         return out
     return node
+
+
+def _line_col(text: str | bytes, offset: int) -> tuple[int, int]:
+    """1-based line and column of character (or byte) ``offset``."""
+    offset = max(0, min(offset, len(text)))
+    newline = "\n" if isinstance(text, str) else b"\n"
+    line = text.count(newline, 0, offset) + 1
+    return line, offset - (text.rfind(newline, 0, offset) + 1) + 1
+
+
+def read_yaml_text(path: Path, shown: str) -> str:
+    """The file as UTF-8 text; RecipeError at the first byte that is not UTF-8 (or when unreadable)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise RecipeError([Problem(shown, 1, 1, f"cannot read recipe: {exc.strerror or exc}")]) from exc
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line, col = _line_col(raw, exc.start)
+        raise RecipeError([Problem(shown, line, col, f"not UTF-8 text: byte 0x{raw[exc.start]:02x} ({exc.reason}); "
+                                   "save the recipe as UTF-8")]) from exc
+
+
+def _deep_nesting_at(text: str, limit: int) -> int:
+    """Offset where flow brackets first nest deeper than ``limit`` (0 when they never do)."""
+    depth = 0
+    for i, c in enumerate(text):
+        if c in "[{":
+            depth += 1
+            if depth > limit:
+                return i
+        elif c in "]}":
+            depth = max(0, depth - 1)
+    return 0
+
+
+def parse_yaml(text: str, shown: str) -> Any:
+    """ruamel's round-trip tree of ``text``; whatever the YAML reader refuses — bad syntax, control
+    characters, nesting deeper than it can recurse — is one located RecipeError, never a traceback."""
+    try:
+        return YAML(typ="rt").load(text)
+    except MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line, col = (mark.line + 1, mark.column + 1) if mark else (1, 1)
+        raise RecipeError([Problem(shown, line, col, f"YAML: {exc.problem or exc.context}")]) from exc
+    except YAMLError as exc:  # the reader's: a character YAML does not allow (NUL, other controls)
+        position = getattr(exc, "position", None)
+        line, col = _line_col(text, position) if isinstance(position, int) else (1, 1)
+        character = getattr(exc, "character", None)
+        what = (f"character {character!r} (#x{ord(character):04x}) is not allowed in YAML"
+                if isinstance(character, str) and len(character) == 1 else str(exc).splitlines()[0])
+        raise RecipeError([Problem(shown, line, col, f"YAML: {what}")]) from exc
+    except RecursionError as exc:
+        line, col = _line_col(text, _deep_nesting_at(text, MAX_RECIPE_DEPTH))
+        raise RecipeError([Problem(shown, line, col, "YAML: nested too deeply to read")]) from exc
 
 
 class _Locator:
@@ -293,21 +373,13 @@ def load_recipe(path: str | Path, skills: dict[str, Any] | None = None) -> Recip
     """
     path = Path(path)
     shown = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecipeError([Problem(shown, 1, 1, f"cannot read recipe: {exc.strerror if isinstance(exc, OSError) else exc}")]) from exc
-    try:
-        tree = YAML(typ="rt").load(text)
-    except MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        line, col = (mark.line + 1, mark.column + 1) if mark else (1, 1)
-        raise RecipeError([Problem(shown, line, col, f"YAML: {exc.problem or exc.context}")]) from exc
+    text = read_yaml_text(path, shown)
+    tree = parse_yaml(text, shown)
     if not isinstance(tree, CommentedMap):
         raise RecipeError([Problem(shown, 1, 1, "a recipe must be a YAML mapping (name, cell, steps, …)")])
     keys: dict[Loc, tuple[int, int]] = {}
     values: dict[Loc, tuple[int, int]] = {}
-    data = _positions(tree, (), keys, values)
+    data = _positions(tree, (), keys, values, _Budget(shown))
     locator = _Locator(shown, keys, values)
     problems: list[Problem] = []
     try:

@@ -74,3 +74,13 @@ def test_decoding_anything_raises_only_message_error(payload, kind):
 def test_safety_state_round_trips(scale, stop, zone, distance, seq):
     msg = SafetyState(seq=seq, speed_scale=scale, stop=stop, zone=zone, min_distance=distance, separation_required=0.5)
     assert decode(SafetyState, encode(msg)) == msg
+
+
+@pytest.mark.parametrize("payload", [
+    b"[" * 100_000 + b"]" * 100_000,
+    b'{"v":1,"id":' + b"[" * 100_000 + b"]" * 100_000 + b"}",
+    b'{"a":' * 100_000 + b"1" + b"}" * 100_000,
+], ids=["array", "inside-a-message", "objects"])
+def test_deep_nesting_is_refused_with_a_reason(payload):
+    with pytest.raises(MessageError, match="JointTrajectory: JSON nested too deeply to parse"):
+        decode(JointTrajectory, payload)
