@@ -18,8 +18,8 @@ from .device_follow import Outcome, follow, label, send_command, send_trajectory
 from .errors import DriverError, MessageError
 from .limits import SAFETY_TIMEOUT_S
 from .messages import (
-    CobotState, JointTrajectory, Progress, SafetyState, alive_key, alive_prefix, decode, device_key,
-    safety_state_key,
+    FRAME_ENCODING, CobotState, JointTrajectory, JointTrajectoryFrame, Progress, SafetyState, alive_key, alive_prefix,
+    decode, device_key, encode_trajectory_frame, safety_state_key,
 )
 from .motion.trajectory import Trajectory
 from .skill import Control, Status
@@ -31,6 +31,18 @@ def to_message(traj: Trajectory, start_at: float | None = None) -> JointTrajecto
         max_dq=traj.limits.max_velocity.tolist(), max_ddq=traj.limits.max_acceleration.tolist(),
         max_dddq=traj.limits.max_jerk.tolist(), actions=traj.actions,
     )
+
+
+def trajectory_payload(traj: Trajectory, start_at: float | None, encodings: list[str]) -> JointTrajectory | bytes:
+    """What to send on ``execute``: a binary frame to a driver that lists ``f64le`` in its state's
+    ``encodings`` (no number formatting here, no parsing there), JSON to any other."""
+    if FRAME_ENCODING not in encodings:
+        return to_message(traj, start_at)
+    header = JointTrajectoryFrame(start_at=start_at, id=traj.id, joint_names=list(traj.joint_names), dt=traj.dt,
+                                  samples=traj.samples, max_dq=traj.limits.max_velocity.tolist(),
+                                  max_ddq=traj.limits.max_acceleration.tolist(), max_dddq=traj.limits.max_jerk.tolist(),
+                                  actions=traj.actions)
+    return encode_trajectory_frame(header, traj.q, traj.dq, traj.ddq)
 
 
 class Cell:
@@ -227,7 +239,8 @@ class CobotProxy:
                 start_at: float | None = None) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
         With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""
-        send_trajectory(self, self._key("execute"), to_message(traj, start_at), traj.id)
+        encodings = self.state.encodings if self.state is not None else ["json"]
+        send_trajectory(self, self._key("execute"), trajectory_payload(traj, start_at, encodings), traj.id)
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
         return follow(self, traj.id, control, on_status)
 

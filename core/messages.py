@@ -100,6 +100,27 @@ class JointTrajectory(Message):
                                    "several devices can start together")
 
 
+class JointTrajectoryFrame(Message):
+    """The JSON header line of a binary ``…/cobot/<name>/execute`` payload (``encode_trajectory_frame``),
+    sent only to a driver whose state lists ``f64le`` in ``encodings``: after it and a newline come
+    ``q``, ``dq`` and ``ddq``, each ``samples`` × len(``joint_names``) little-endian float64,
+    row-major, nothing else. The same trajectory as a ``JointTrajectory``, read without parsing
+    numbers (a 100,000-sample trajectory is 14 MB here and 30 MB of JSON)."""
+
+    id: str = Field(min_length=1)
+    joint_names: list[str]
+    dt: float = Field(description="sample period [s]")
+    samples: int = Field(ge=1, description="K, samples per array")
+    arrays: Literal["q,dq,ddq"] = Field(default="q,dq,ddq", description="the arrays after the header, in order "
+                                        "([rad], [rad/s], [rad/s²])")
+    dtype: Literal["<f8"] = Field(default="<f8", description="little-endian IEEE 754 float64")
+    max_dq: list[float] = Field(description="velocity limits it was planned for [rad/s]")
+    max_ddq: list[float] = Field(description="acceleration limits it was planned for [rad/s²]")
+    max_dddq: list[float] = Field(description="jerk limits it was planned for [rad/s³]")
+    actions: list[ToolAction] = Field(default_factory=list)
+    start_at: float | None = Field(default=None, description="as in JointTrajectory")
+
+
 class CobotState(Message):
     """cobot driver → all on ``…/cobot/<name>/state`` at ≥ 100 Hz."""
 
@@ -112,6 +133,12 @@ class CobotState(Message):
     speed_scale: float = Field(description="as applied, 0..1")
     trajectory_id: str | None = None
     reason: str = ""
+    heartbeat_gap_s: float | None = Field(default=None, description="the largest interval between safety heartbeats "
+                                          "as this driver received them, since its previous state message [s]")
+    clock_offset_s: float | None = Field(default=None, description="this driver's clock minus the safety monitor's, "
+                                         "from the heartbeats' stamps (upper bound: transport delay adds) [s]")
+    encodings: list[str] = Field(default_factory=lambda: ["json"], description="the `execute` payload encodings "
+                                 "this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)")
 
 
 class GridState(Message):
@@ -127,6 +154,12 @@ class GridState(Message):
     speed_scale: float
     trajectory_id: str | None = None
     reason: str = ""
+    heartbeat_gap_s: float | None = Field(default=None, description="the largest interval between safety heartbeats "
+                                          "as this driver received them, since its previous state message [s]")
+    clock_offset_s: float | None = Field(default=None, description="this driver's clock minus the safety monitor's, "
+                                         "from the heartbeats' stamps (upper bound: transport delay adds) [s]")
+    encodings: list[str] = Field(default_factory=lambda: ["json"], description="the `execute` payload encodings "
+                                 "this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)")
 
 
 class SuctionEvent(BaseModel):
@@ -243,7 +276,7 @@ class RgbdFrame(Message):
 M = TypeVar("M", bound=Message)
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
-    JointTrajectory, CobotState, GridTrajectory, GridState, Command, Ack, Progress, Humans, SafetyState,
+    JointTrajectory, JointTrajectoryFrame, CobotState, GridTrajectory, GridState, Command, Ack, Progress, Humans, SafetyState,
     CameraInfo, RgbdFrame,
 )
 
@@ -329,6 +362,45 @@ def decode_rgbd(payload: bytes):
     return header, color, depth
 
 
+FRAME_ENCODING = "f64le"  # the name a driver lists in its state's ``encodings`` when it reads frames
+
+
+def encode_trajectory_frame(header: JointTrajectoryFrame, q, dq, ddq) -> bytes:
+    """One binary ``execute`` payload: the header as a JSON line, then q, dq, ddq as little-endian
+    float64 (K × dof each). Arrays are numpy (imported here only)."""
+    import numpy as np
+
+    shape = (header.samples, len(header.joint_names))
+    arrays = [np.ascontiguousarray(a, dtype="<f8") for a in (q, dq, ddq)]
+    if any(a.shape != shape for a in arrays):
+        raise MessageError(f"JointTrajectoryFrame: arrays {[list(a.shape) for a in arrays]} do not match {list(shape)}")
+    return encode(header) + b"\n" + b"".join(a.tobytes() for a in arrays)
+
+
+def decode_joint_trajectory(payload: bytes) -> JointTrajectory:
+    """A ``JointTrajectory`` from an ``execute`` payload in either encoding: JSON, or a frame (a
+    ``JointTrajectoryFrame`` line and raw arrays). From a frame, ``q``, ``dq`` and ``ddq`` are
+    read-only numpy views of the payload, K × dof (no copy, no number parsing: decoding a
+    100,000-sample trajectory takes microseconds and never holds the interpreter for long);
+    MessageError when the header is bad or the byte count does not match it."""
+    cut = payload.find(b"\n") if payload else -1
+    if cut < 0 or b'"arrays"' not in payload[:cut]:
+        return decode(JointTrajectory, payload)
+    import numpy as np
+
+    header = decode(JointTrajectoryFrame, payload[:cut])
+    k, dof = header.samples, len(header.joint_names)
+    body = memoryview(payload)[cut + 1:]
+    expected = 3 * k * dof * 8
+    if dof == 0 or len(body) != expected:
+        raise MessageError(f"JointTrajectoryFrame: {len(body)} bytes after the header, expected {expected} "
+                           f"for 3 arrays of {k} × {dof} float64")
+    q, dq, ddq = (np.frombuffer(body, dtype="<f8", count=k * dof, offset=i * k * dof * 8).reshape(k, dof) for i in range(3))
+    fields = header.model_dump(exclude={"samples", "arrays", "dtype"})
+    fields["actions"] = header.actions
+    return JointTrajectory.model_construct(**fields, q=q, dq=dq, ddq=ddq)
+
+
 def describe() -> str:
     """The protocol's messages as markdown, generated from the models above (docs/protocol.md)."""
     lines = [
@@ -348,6 +420,18 @@ def describe() -> str:
         "- `JointTrajectory.start_at` and `GridTrajectory.start_at` (UNIX s, optional): accepted at once, started",
         "  at that time, so an arm and a grid tool start a synchronized motion together.",
         "- `world` is the cell frame, taken to be the `base` frame of the cell's arm.",
+        "- Trajectory encodings, negotiated: a cobot driver lists in every state's `encodings` the `execute`",
+        "  payloads it reads. `json` is a `JointTrajectory`; `f64le` is a `JointTrajectoryFrame` header line, a",
+        "  newline and the raw arrays (as the `rgbd` frames are sent). A sender uses `f64le` only with a driver",
+        "  that lists it, and JSON otherwise; a driver tells the two apart by the header line (`arrays` in it).",
+        "  Decoding and checking a trajectory never hold up the driver's heartbeat handling.",
+        "- Time and replay rules: a command's `t` must lie within `COMMAND_STALE_S` (2 s) of the driver's",
+        "  clock either way (too old or too far in the future: `stale`); a trajectory `id` is single-use: an",
+        "  id a driver accepted once is refused again (`replay`). Drivers report `clock_offset_s` (their clock",
+        "  minus the monitor's, from heartbeat stamps) and `heartbeat_gap_s` in every state, and log a skew",
+        "  beyond 0.25 s.",
+        "- The runtime holds a liveliness token `drapecell/<cell>/alive/runtime/<run id>` for the run; the safety",
+        "  monitor it started says `stop` for good once that token vanishes (the runtime died or hangs).",
         "",
     ]
     for kind in MESSAGE_TYPES:

@@ -1,22 +1,33 @@
 """Pieces every driver node shares: the safety-heartbeat watch, the fail-safe gate, command
-decoding, loop pacing.
+decoding, loop pacing, and ``DeviceNode`` — the protocol side of a moving device (arm or grid).
 
-Each kind of device has its own node (what it executes differs), but the fail-safe rules
-around it are one contract (PROTOCOL.md), so they are written once, here.
+Each kind of device has its own node (what it checks and executes differs), but the fail-safe
+rules around it are one contract (docs/protocol.md), so they are written once, here.
 """
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from drapecell.core.errors import MessageError
-from drapecell.core.messages import Command, SafetyState, decode
+from drapecell.core.limits import COMMAND_STALE_S, PROGRESS_RATE_HZ
+from drapecell.core.messages import Ack, Command, Progress, SafetyState, alive_key, decode, device_key, safety_state_key
+
+CLOCK_SKEW_REPORT_S = 0.25  # a monitor clock this far from the driver's (beyond transport delay) is reported
+SKEW_WINDOW = 200  # heartbeats (2 s at 100 Hz) over which the clock offset is estimated
+REMEMBERED_IDS = 100_000  # trajectory ids kept for the replay rule (far more than 2 s of commands)
 
 
 class HeartbeatWatch:
-    """The safety heartbeat as a driver sees it: the last ``SafetyState`` and when it arrived.
+    """The safety heartbeat as a driver sees it: the last ``SafetyState``, when it arrived, the
+    largest interval between arrivals (the driver's own view of heartbeat jitter) and the offset
+    between the monitor's clock and this host's.
 
     Not thread-safe on its own: the node calls it under the node's lock.
     """
@@ -25,6 +36,8 @@ class HeartbeatWatch:
         self.timeout_s = timeout_s
         self.state: SafetyState | None = None
         self.arrived: float | None = None  # monotonic
+        self.gap_s: float | None = None  # largest interval between arrivals since ``take_gap`` [s]
+        self._offsets: deque[float] = deque(maxlen=SKEW_WINDOW)
 
     @property
     def seen(self) -> bool:
@@ -34,14 +47,50 @@ class HeartbeatWatch:
     def speed_scale(self) -> float:
         return 0.0 if self.state is None else self.state.speed_scale
 
-    def receive(self, payload: bytes) -> SafetyState | None:
-        """Take a publication; a malformed one is no heartbeat (the timeout will stop the device)."""
+    @staticmethod
+    def parse(payload: bytes) -> SafetyState | None:
+        """A publication's SafetyState; None when malformed (no heartbeat: the timeout will stop the
+        device). Called before the node's lock is taken, so parsing never waits for it."""
         try:
-            state = decode(SafetyState, payload)
+            return decode(SafetyState, payload)
         except MessageError:
             return None
-        self.state, self.arrived = state, time.monotonic()
+
+    def receive(self, payload: bytes) -> SafetyState | None:
+        """Take a publication (parse and ``take`` in one, for callers without a lock to spare)."""
+        return self.take(self.parse(payload), time.monotonic(), time.time())
+
+    def take(self, state: SafetyState | None, arrived: float, wall: float) -> SafetyState | None:
+        """A parsed publication that arrived at monotonic ``arrived`` (wall clock ``wall``)."""
+        if state is None:
+            return None
+        if self.arrived is not None:
+            gap = arrived - self.arrived
+            self.gap_s = gap if self.gap_s is None else max(self.gap_s, gap)
+        self._offsets.append(wall - state.t)
+        self.state, self.arrived = state, arrived
         return state
+
+    def take_gap(self) -> float | None:
+        """The largest arrival interval since the last call (for the next state message), then restart."""
+        gap, self.gap_s = self.gap_s, None
+        return gap
+
+    @property
+    def clock_offset_s(self) -> float | None:
+        """This host's clock minus the monitor's [s], as far as the heartbeats show it: the smallest
+        receive − send difference over the last ``SKEW_WINDOW`` heartbeats (transport delay only
+        adds, so the smallest is the closest). None before the first heartbeat."""
+        return min(self._offsets) if self._offsets else None
+
+    def skew_problem(self) -> str:
+        """'' unless the clocks differ by more than ``CLOCK_SKEW_REPORT_S`` (then commands' times mean
+        little: stale or future ones may be refused, or let through, wrongly)."""
+        offset = self.clock_offset_s
+        if offset is None or abs(offset) <= CLOCK_SKEW_REPORT_S:
+            return ""
+        return (f"clock skew: this host's clock is {offset:+.3f} s from the safety monitor's "
+                f"(more than {CLOCK_SKEW_REPORT_S:.2f} s; synchronise the hosts' clocks, e.g. with PTP or NTP)")
 
     def problem(self, now: float) -> str:
         """'' while the heartbeat is fresh and says go; otherwise why the device must not move."""
@@ -206,3 +255,276 @@ def run_paced(period_s: float, cycle: Callable[[int], None], running: Callable[[
             time.sleep(delay)
         elif delay < -20 * period_s:
             next_at = time.perf_counter()
+
+
+def command_time_problem(sent: float, now: float) -> str:
+    """'' when a command's sender time ``sent`` lies within ``COMMAND_STALE_S`` of ``now`` either
+    way; a captured command replayed later is stale, one stamped ahead is refused the same way
+    (else it could be replayed until its time came)."""
+    age = now - sent
+    if not sent == sent or abs(sent) == float("inf"):
+        return f"stale: sender time {sent} is not a number"
+    if age > COMMAND_STALE_S:
+        return f"stale: sent {age:.2f} s ago (limit {COMMAND_STALE_S:.1f} s)"
+    if age < -COMMAND_STALE_S:
+        return (f"stale: sent {-age:.2f} s in the future of this driver's clock (limit {COMMAND_STALE_S:.1f} s; "
+                "are the hosts' clocks synchronised?)")
+    return ""
+
+
+class ExecutedIds:
+    """Trajectory ids this driver accepted: an id is single-use, so a captured command replayed
+    within the staleness window is refused. Bounded (the oldest are forgotten, long stale by then)."""
+
+    def __init__(self, limit: int = REMEMBERED_IDS) -> None:
+        self._ids: OrderedDict[str, None] = OrderedDict()
+        self._limit = limit
+
+    def __contains__(self, trajectory_id: str) -> bool:
+        return trajectory_id in self._ids
+
+    def add(self, trajectory_id: str) -> None:
+        self._ids[trajectory_id] = None
+        while len(self._ids) > self._limit:
+            self._ids.popitem(last=False)
+
+
+class DeviceNode:
+    """The protocol side of a device that executes trajectories (arm, grid tool): the commands,
+    the replay and clock rules, the control loop and the fail-safe stops, for any backend.
+
+    One control thread owns the motion; zenoh callbacks only change requests under the lock and
+    answer at once. A trajectory is decoded and checked *outside* the lock: the heartbeat callback
+    takes that lock, and a long trajectory's checks must not delay it (the heartbeat's arrival is
+    stamped before the lock is taken, so a delay would show in ``heartbeat_gap_s``).
+
+    A subclass sets ``kind`` and implements ``_decode`` (payload → message), ``_check`` (message,
+    device state → reason and what ``_begin`` needs), ``_begin`` (lock held: make it the active
+    trajectory), ``_step`` (one control cycle, lock held) and ``_state`` (the state message).
+    ``device`` has ``read()``, ``fault`` and ``clear_fault()``.
+    """
+
+    kind = ""
+    encodings: tuple[str, ...] = ("json",)  # execute payloads this node decodes (told in every state)
+
+    def __init__(self, bus, cell: str, name: str, device, *, safety_timeout_s: float, rate_hz: float,
+                 state_rate_hz: float, cycles_per_tick: int = 1) -> None:
+        self.bus, self.cell, self.name, self.device = bus, cell, name, device
+        self.safety_timeout_s = safety_timeout_s
+        self.rate_hz = rate_hz  # the backend's control rate [Hz]
+        self.cycle_s = 1.0 / rate_hz
+        self.state_rate_hz = state_rate_hz
+        # a simulated device may run faster than real time: this many control cycles per wall cycle
+        # (safety timing — heartbeat age, stale commands — stays in wall-clock time)
+        self.cycles_per_tick = max(1, int(cycles_per_tick))
+        self._lock = threading.RLock()
+        self.heartbeat = HeartbeatWatch(safety_timeout_s)
+        self.gate = MotionGate(self.heartbeat, "arm" if self.kind == "cobot" else self.kind)
+        self.executed = ExecutedIds()
+        self._accepted = 0  # trajectories accepted so far (a check that raced another acceptance is redone)
+        self._active: Any = None  # the trajectory being executed (has id, dt, samples, duration)
+        self._clock = None  # its PathClock
+        self._state_seq = 0
+        self._progress_seq = 0
+        self._running = False
+        self._thread: threading.Thread | None = None
+        self.tick_lateness_s: deque[float] = deque(maxlen=100_000)  # for the benchmark
+        self._reported_skew = ""
+        self._handles: list = []
+
+    def _key(self, leaf: str) -> str:
+        return device_key(self.cell, self.kind, self.name, leaf)
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def _warm(self) -> None:
+        """Run every code path the loop uses once before it runs: a first call that imports or
+        builds something must not stall the loop past the heartbeat timeout."""
+        HeartbeatWatch.parse(SafetyState(seq=0, speed_scale=1.0, stop=False, zone="clear",
+                                         separation_required=0.0).model_dump_json().encode())
+
+    def start(self) -> None:
+        self._warm()
+        self._state_pub = self.bus.publisher(self._key("state"))
+        self._progress_pub = self.bus.publisher(self._key("progress"))
+        self._handles = [
+            self.bus.subscribe(safety_state_key(self.cell), self._on_safety),
+            self.bus.serve(self._key("execute"), self._on_execute),
+            self.bus.serve(self._key("stop"), self._on_stop),
+            self.bus.serve(self._key("reset"), self._on_reset),
+            self.bus.serve(self._key("pause"), self._on_pause),
+            self.bus.serve(self._key("resume"), self._on_resume),
+        ]
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, name=f"{self.kind}-{self.name}", daemon=True)
+        self._thread.start()
+        self._handles.append(self.bus.token(alive_key(self.cell, self.kind, self.name)))
+
+    def shutdown(self, timeout_s: float = 5.0) -> None:
+        """Stop any motion (jerk-limited), then end the loop and withdraw from the bus."""
+        with self._lock:
+            self.gate.latch("driver shutting down", by_command=True)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._active is None:
+                    break
+            time.sleep(self.cycle_s)
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        with self._lock:
+            self._publish_state()  # the last word: where the device came to rest
+        for handle in reversed(self._handles):
+            handle.close()
+
+    # --- safety heartbeat ------------------------------------------------------------------
+    def _on_safety(self, _key: str, payload: bytes) -> None:
+        arrived, wall = time.monotonic(), time.time()  # before the lock: its arrival, not our wait
+        state = HeartbeatWatch.parse(payload)
+        with self._lock:
+            if self.gate.on_safety(self.heartbeat.take(state, arrived, wall)):
+                self._publish_state()  # react now, not at the next cycle, and tell everyone at once
+
+    # --- commands (zenoh threads) -----------------------------------------------------------
+    def _decode(self, payload: bytes):
+        raise NotImplementedError
+
+    def _check(self, message, now: tuple) -> tuple[str, Any]:
+        """('' and what ``_begin`` takes) when the device can run ``message`` from ``now`` (its
+        ``read()``); else (reason, None). Runs without the lock."""
+        raise NotImplementedError
+
+    def _begin(self, message, checked) -> None:
+        raise NotImplementedError
+
+    def _refusal(self, trajectory_id: str) -> str:
+        """Why no trajectory may be accepted now ('' = it may); lock held."""
+        if trajectory_id in self.executed:
+            return f"replay: trajectory {trajectory_id} was already executed by this driver (ids are single-use)"
+        return self.gate.busy_reason(self.device.fault, self._active.id if self._active is not None else None)
+
+    def _on_execute(self, payload: bytes) -> Ack:
+        try:
+            message = self._decode(payload)
+        except MessageError as exc:
+            return Ack(accepted=False, reason=str(exc))
+        with self._lock:
+            refusal = self._refusal(message.id)
+            if refusal:
+                return Ack(accepted=False, id=message.id, reason=refusal)
+            now, accepted_before = tuple(a.copy() for a in self.device.read()), self._accepted
+        reason, checked = self._check(message, now)
+        if reason:
+            return Ack(accepted=False, id=message.id, reason=reason)
+        with self._lock:
+            refusal = self._refusal(message.id)
+            if not refusal and self._accepted != accepted_before:
+                refusal = "busy: another trajectory was accepted while this one was checked"
+            if refusal:
+                return Ack(accepted=False, id=message.id, reason=refusal)
+            self._begin(message, checked)
+            self._accepted += 1
+            self.executed.add(message.id)
+            self.gate.started()
+            self._publish_progress("running")
+        return Ack(accepted=True, id=message.id)
+
+    def _on_stop(self, payload: bytes) -> Ack:
+        with self._lock:
+            self.gate.stop_requested(decode_command(payload))
+            self._publish_state()
+        return Ack(accepted=True)
+
+    def _on_reset(self, payload: bytes) -> Ack:
+        if decode_command(payload) is None:
+            return Ack(accepted=False, reason="malformed reset command")
+        with self._lock:
+            refusal = self.gate.reset(self._active is not None, self._stopped)
+            if refusal:
+                return Ack(accepted=False, reason=refusal)
+            self.device.clear_fault()
+        return Ack(accepted=True)
+
+    def _on_pause(self, payload: bytes) -> Ack:
+        with self._lock:
+            refusal = self.gate.pause(self._active is not None)
+            return Ack(accepted=False, reason=refusal) if refusal else Ack(accepted=True, id=self._active.id)
+
+    def _on_resume(self, payload: bytes) -> Ack:
+        with self._lock:
+            refusal = self.gate.resume(self._active is not None)
+            if refusal:
+                return Ack(accepted=False, reason=refusal)
+            self._publish_progress("running")
+            return Ack(accepted=True, id=self._active.id)
+
+    # --- the control loop ------------------------------------------------------------------
+    def _loop(self) -> None:
+        state_every = max(1, round(self.rate_hz / self.state_rate_hz))
+        progress_every = max(1, round(self.rate_hz / PROGRESS_RATE_HZ))
+
+        def cycle(tick: int) -> None:
+            with self._lock:
+                for _ in range(self.cycles_per_tick):
+                    self._step()
+                if tick % state_every == 0:
+                    self._publish_state()
+                if tick % progress_every == 0 and self._active is not None:
+                    self._publish_progress("paused" if self.gate.paused_reported else "running", self.gate.held_reason)
+
+        run_paced(self.cycle_s, cycle, lambda: self._running, self.tick_lateness_s.append)
+
+    def _step(self) -> None:
+        raise NotImplementedError
+
+    def _settle(self, where) -> None:
+        """After a cycle that did not end the trajectory: end it (a stop command brought it to rest
+        at ``where``) or report it held (a safety stop or a pause did)."""
+        settled = self.gate.settle(self._stopped)
+        if settled == "aborted":
+            self._hold = where
+            self._finish("aborted", self.gate.latched)
+        elif settled == "held":  # on the path: resumable after reset (safety) or resume (pause)
+            self._publish_progress("paused", self.gate.held_reason)
+            self._publish_state()  # a mode change is published at once, not at the next state period
+
+    def _finish(self, status: str, reason: str) -> None:
+        self._publish_progress(status, reason)
+        self._active, self._clock = None, None
+        self._publish_state()
+
+    @property
+    def _stopped(self) -> bool:
+        return self._clock is not None and self._clock.stopped
+
+    def _mode(self) -> str:
+        return self.gate.mode(self.device.fault, self._active is not None, self._stopped)
+
+    def _state_reason(self, mode: str) -> str:
+        return self.gate.state_reason(mode, self.device.fault)
+
+    def _state(self, mode: str, header: dict):
+        """The device's state message; ``header`` holds the fields every device reports."""
+        raise NotImplementedError
+
+    def _publish_state(self) -> None:
+        self._state_seq += 1
+        mode = self._mode()
+        skew = self.heartbeat.skew_problem()
+        if skew != self._reported_skew:  # in the driver's log once per change, and in every state
+            print(f"{self.kind} {self.name!r}: {skew or 'clock skew back within bounds'}", file=sys.stderr, flush=True)
+            self._reported_skew = skew
+        self._state_pub.put(self._state(mode, dict(
+            seq=self._state_seq, mode=mode, speed_scale=float(self._clock.rate if self._clock is not None else 0.0),
+            trajectory_id=self._active.id if self._active is not None else None, reason=self._state_reason(mode),
+            heartbeat_gap_s=self.heartbeat.take_gap(), clock_offset_s=self.heartbeat.clock_offset_s,
+            encodings=list(self.encodings))))
+
+    def _publish_progress(self, status: str, reason: str = "") -> None:
+        traj = self._active
+        if traj is None:
+            return
+        index = traj.samples if status == "succeeded" else min(int(self._clock.s / traj.dt) if self._clock else 0, traj.samples)
+        self._progress_seq += 1
+        self._progress_pub.put(Progress(seq=self._progress_seq, id=traj.id, index=index, total=traj.samples,
+                                        status=status, reason=reason))

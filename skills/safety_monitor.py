@@ -88,7 +88,7 @@ class SafetyMonitor:
         self._started = time.monotonic()
         self._runtime_seen = False
         self.runtime_lost = ""  # why the cell stays stopped: the runtime that ran it is gone
-        self._publisher = bus.publisher(safety_state_key(config.cell))
+        self._publisher = bus.publisher(safety_state_key(config.cell), urgent=True)
         self._handles = [
             bus.subscribe(f"drapecell/{config.cell}/cobot/*/state", self._on_arm),
             bus.subscribe(humans_key(config.cell), self._on_humans),

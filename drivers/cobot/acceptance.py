@@ -21,6 +21,8 @@ from drapecell.core.messages import JointTrajectory
 from drapecell.core.motion.trajectory import Trajectory
 from drapecell.core.motion.validate import structure_problem, validate_trajectory
 
+from ..protocol_parts import command_time_problem
+
 LIMIT_SLACK = 1e-9
 
 
@@ -38,9 +40,9 @@ def check(message: JointTrajectory, arm_limits: JointLimits, q_now: np.ndarray, 
           known_tools: frozenset[str] = frozenset(), now: float | None = None) -> tuple[str, Trajectory | None]:
     """('' and the trajectory) if the arm can run ``message`` from its present state, else (reason, None)."""
     now = time.time() if now is None else now
-    age = now - message.t
-    if not np.isfinite(message.t) or age > COMMAND_STALE_S:
-        return f"stale: sent {age:.2f} s ago (limit {COMMAND_STALE_S:.1f} s)", None
+    stale = command_time_problem(message.t, now)  # too old, or from too far in the future
+    if stale:
+        return stale, None
     if message.start_at is not None:
         ahead = message.start_at - now
         if not np.isfinite(message.start_at) or ahead > START_AT_HORIZON_S or ahead < -COMMAND_STALE_S:

@@ -20,6 +20,8 @@ from drapecell.core.messages import GridTrajectory
 
 from drapecell.core.draping.grid_model import GridModel, stroke_problem
 
+from ..protocol_parts import command_time_problem
+
 LIMIT_SLACK = 1e-6  # relative, for round-off on limits a planner aimed at exactly
 
 
@@ -62,9 +64,9 @@ def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: 
           now: float | None = None) -> tuple[str, Accepted | None]:
     """('' and the trajectory) if the grid can run ``message`` from its present state, else (reason, None)."""
     now = time.time() if now is None else now
-    age = now - message.t
-    if not np.isfinite(message.t) or age > COMMAND_STALE_S:
-        return f"stale: sent {age:.2f} s ago (limit {COMMAND_STALE_S:.1f} s)", None
+    stale = command_time_problem(message.t, now)  # too old, or from too far in the future
+    if stale:
+        return stale, None
     if (message.rows, message.cols) != (model.rows, model.cols):
         return f"rows × cols {message.rows} × {message.cols} do not match this grid's {model.rows} × {model.cols}", None
     if message.start_at is not None:

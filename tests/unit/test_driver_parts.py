@@ -117,3 +117,62 @@ def test_start_at_is_accepted_within_its_window_only():
     assert acceptance.check(ok, ROBOT.limits, HOME, np.zeros(6), now=now)[0] == ""
     far = to_message(traj, start_at=now + 60.0)
     assert "start_at is 60.00 s from now" in acceptance.check(far, ROBOT.limits, HOME, np.zeros(6), now=now)[0]
+
+
+def test_heartbeat_watch_measures_gaps_and_reports_clock_skew():
+    from drapecell.core.messages import SafetyState
+    from drapecell.drivers.protocol_parts import CLOCK_SKEW_REPORT_S, HeartbeatWatch
+
+    watch = HeartbeatWatch(0.1)
+    sent = 1_000_000.0
+    for k, (arrived, delay) in enumerate([(0.0, 0.002), (0.010, 0.001), (0.035, 0.003), (0.045, 0.002)]):
+        state = SafetyState(t=sent + arrived, seq=k, speed_scale=1.0, stop=False, zone="clear", separation_required=0.0)
+        watch.take(state, 50.0 + arrived, sent + arrived + delay)
+    assert watch.take_gap() == pytest.approx(0.025) and watch.take_gap() is None
+    assert watch.clock_offset_s == pytest.approx(0.001) and watch.skew_problem() == ""
+    late = SafetyState(t=sent, seq=9, speed_scale=1.0, stop=False, zone="clear", separation_required=0.0)
+    skewed = HeartbeatWatch(0.1)
+    skewed.take(late, 60.0, sent - 0.8)  # this host's clock runs 0.8 s behind the monitor's
+    assert skewed.clock_offset_s == pytest.approx(-0.8)
+    assert "clock skew" in skewed.skew_problem() and f"{CLOCK_SKEW_REPORT_S:.2f} s" in skewed.skew_problem()
+
+
+@pytest.mark.parametrize("offset_s,expected", [(3600.0, "in the future"), (-3600.0, "ago"), (1.5, ""), (-1.5, ""),
+                                                (float("nan"), "not a number")])
+def test_command_times_are_bounded_both_ways(offset_s, expected):
+    from drapecell.drivers.protocol_parts import command_time_problem
+
+    now = 1_000_000.0
+    problem = command_time_problem(now + offset_s, now)
+    assert (expected in problem and problem.startswith("stale")) if expected else problem == ""
+
+
+def test_executed_ids_are_single_use_and_bounded():
+    from drapecell.drivers.protocol_parts import ExecutedIds
+
+    ids = ExecutedIds(limit=3)
+    for name in "abcd":
+        ids.add(name)
+    assert "a" not in ids and all(n in ids for n in "bcd")
+
+
+def test_a_binary_frame_decodes_to_the_same_trajectory_and_bad_frames_are_refused():
+    from drapecell.core.cell import trajectory_payload
+    from drapecell.core.errors import MessageError
+    from drapecell.core.messages import decode_joint_trajectory, encode
+
+    traj = rest_to_rest(HOME, HOME + [0.2, 0, 0, 0, 0, 0], ROBOT.limits.scaled(0.5), 0.002)
+    frame = trajectory_payload(traj, None, ["json", "f64le"])
+    message = decode_joint_trajectory(frame)
+    assert message.id == traj.id and np.array_equal(message.q, traj.q) and np.array_equal(message.ddq, traj.ddq)
+    assert acceptance.check(message, ROBOT.limits, HOME, np.zeros(6))[0] == ""
+    as_json = decode_joint_trajectory(encode(to_message(traj)))
+    assert np.allclose(np.asarray(as_json.q), message.q)
+    with pytest.raises(MessageError, match="bytes after the header, expected"):
+        decode_joint_trajectory(frame[:-8])
+    with pytest.raises(MessageError, match="JointTrajectoryFrame.samples"):
+        decode_joint_trajectory(frame.replace(b'"samples":', b'"samples":-', 1))
+    nan = bytearray(frame)
+    nan[-8:] = np.array([np.nan]).tobytes()
+    reason = acceptance.check(decode_joint_trajectory(bytes(nan)), ROBOT.limits, HOME, np.zeros(6))[0]
+    assert "is not finite" in reason
