@@ -109,5 +109,5 @@ def test_a_100k_sample_trajectory_is_accepted_without_holding_up_the_heartbeat(a
     assert during - max(baseline, HEARTBEAT_PERIOD_S) < JITTER_LIMIT_S
     assert not any(s.mode in ("stopping", "protective_stop") for s in watch.states if s.t > sent_at)
     cell.cobot("arm").stop("test over")
-    rest = watch.wait(lambda s: s.mode == "idle" and s.t > moving.t, what="stopped and idle")
+    rest = watch.wait(lambda s: s.mode == "protective_stop" and s.trajectory_id is None, what="stopped, latched")
     assert max(abs(v) for v in rest.dq) < 1e-3
