@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from drapecell.core.limits import PERSON_SOURCE_TIMEOUT_S, ZENOH_LEASE_S
 
 pytestmark = pytest.mark.integration
 
@@ -95,10 +96,19 @@ def _alive(pid: int) -> bool:
         return False
 
 
+# how soon the arm must be stopping: a killed device's token goes at once; a suspended one's
+# lease expires (ZENOH_LEASE_S) — a camera's detector falls silent sooner (PERSON_SOURCE_TIMEOUT_S)
+STOPPING_WITHIN_S = {(signal.SIGKILL, "grid"): 0.5, (signal.SIGKILL, "camera"): 0.5,
+                     (signal.SIGSTOP, "grid"): ZENOH_LEASE_S + 1.0, (signal.SIGSTOP, "camera"): PERSON_SOURCE_TIMEOUT_S + 0.5}
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGSTOP], ids=["kill-9", "sigstop"])
 @pytest.mark.parametrize("recipe_name,kind", [("edge_panel_0_90.yaml", "grid"), ("demo_camera_person.yaml", "camera")])
-def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, recipe_name, kind):
-    """The grid tool or the person-detecting camera dies while the arm moves: the arm is stopping
-    within a fraction of a second (the runtime stops it; for the camera the monitor does too)."""
+def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, recipe_name, kind, how):
+    """The grid tool or the person-detecting camera dies (or hangs) while the arm moves: the arm is
+    stopping within a fraction of a second of a kill (the runtime stops it; for the camera the
+    monitor does too), within the liveliness lease of a hang (for the camera: within the person
+    detection timeout, the monitor stops it)."""
     process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(ROOT / "examples" / "recipes" / recipe_name),
                                 "--runs-dir", str(tmp_path / "runs")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -108,18 +118,27 @@ def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, rec
     pid = next(e["pid"] for e in events if e["event"] == "driver_started" and e["kind"] == kind)
     time.sleep(0.3)  # into the motion: the scenario, not synchronisation
     hit_at = time.time()
-    os.kill(pid, signal.SIGKILL)
-    output, _ = process.communicate(timeout=90)
+    os.kill(pid, how)
+    try:
+        if how == signal.SIGSTOP:  # let the runtime end the run, then let the suspended driver go
+            read_until(process, "run failed")
+            os.kill(pid, signal.SIGCONT)
+        output, _ = process.communicate(timeout=90)
+    finally:
+        if how == signal.SIGSTOP and _alive(pid):
+            os.kill(pid, signal.SIGCONT)
     assert process.returncode == 1, output
     finished = [json.loads(l) for l in (run_dir / "events.jsonl").read_text().splitlines()][-1]
-    assert finished["status"] == "failed" and "vanished" in finished["reason"], finished
+    assert finished["status"] == "failed", finished
+    assert "vanished" in finished["reason"] or (how == signal.SIGSTOP and "silent" in finished["reason"]), finished
     arm = np.load(run_dir / "executed_arm.npz")
     after = arm["t"] > hit_at
     stop = np.isin(arm["mode"], ["stopping", "protective_stop"]) & after
     assert stop.any(), "the arm was not stopped"
     first = int(np.argmax(stop))
-    print(f"\n{kind} kill -9: arm stopping {(arm['t'][first] - hit_at) * 1000:.0f} ms after the fault")
-    assert arm["t"][first] - hit_at < 0.5
+    print(f"\n{kind} {how.name}: arm stopping {(arm['t'][first] - hit_at) * 1000:.0f} ms after the fault "
+          f"({finished['reason']})")
+    assert arm["t"][first] - hit_at < STOPPING_WITHIN_S[how, kind]
     assert np.all(np.diff(arm["speed_scale"][first:]) <= 1e-9) and arm["speed_scale"][-1] == 0.0
 
 
