@@ -57,6 +57,7 @@ MEMORY_GROWTH_LIMIT = 0.05
 @dataclass
 class Totals:
     rounds: int = 0
+    moved: int = 0  # rounds in which the arm moved (a round that never did tests nothing)
     scenarios: dict[str, int] = field(default_factory=dict)
     outcomes: dict[str, int] = field(default_factory=dict)
     limit_violations: int = 0
@@ -178,6 +179,7 @@ def one_round(recipe: Path, runs_dir: Path, scenario: str, totals: Totals, timeo
         if run_dir is None or not moving.is_set():
             totals.notes.append(f"round {totals.rounds}: the run never moved: {''.join(lines[-3:]).strip()}")
             return
+        totals.moved += 1
         pids = _started(run_dir)
         driver = next(p for p, role in pids.items() if role == "driver-cobot")
         args = Path(f"/proc/{driver}/cmdline").read_bytes().split(b"\0")
@@ -296,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
               f"largest heartbeat gap {totals.largest_heartbeat_gap_s * 1e3:.0f} ms, orphans {totals.orphans}", flush=True)
     growth = max(totals.memory_growth.values(), default=0.0)
     kills = totals.monitor_kill_stopping_s
-    print(f"rounds {totals.rounds} {totals.scenarios}; outcomes {totals.outcomes}")
+    print(f"rounds {totals.rounds} {totals.scenarios}, {totals.moved} moved the arm; outcomes {totals.outcomes}")
     print(f"limit violations {totals.limit_violations}; spurious latches {totals.spurious_latches} {totals.spurious_reasons[:3]}; "
           f"people stops {totals.people_stops}")
     print(f"missed heartbeats {totals.missed_heartbeats} (largest interval {totals.largest_heartbeat_gap_s * 1e3:.1f} ms); "
@@ -313,7 +315,10 @@ def main(argv: list[str] | None = None) -> int:
             sum("heartbeat" not in r for r in totals.spurious_reasons)]
     if args.strict:
         real += [totals.missed_heartbeats, growth > MEMORY_GROWTH_LIMIT]
-    if totals.rounds == 0 or any(real):
+    if totals.moved == 0:
+        print("soak FAILED: no round got as far as moving the arm")
+        return 1
+    if any(real):
         print("soak FAILED")
         return 1
     print("soak passed")
