@@ -2,7 +2,10 @@
 published) to the cobot's state showing the stop, beside a bare zenoh publish → echo → receive
 round trip between two processes measured in the same run.
 
-    .venv/bin/python bench/bench_safety.py [--trials 200]
+    .venv/bin/python bench/bench_safety.py [--trials 200] [--beside-soak]
+
+``--beside-soak`` measures with a soak of the sim cell running beside it (bench/soak.py with the
+light recipe: a whole cell of processes planning, moving, being faulted), as a cell under load.
 
 Real processes: the sim cobot driver and the safety monitor, on a loopback session. The chain
 measured is detector message → monitor verdict → SafetyState → driver latch → CobotState.
@@ -12,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -44,7 +49,13 @@ def person(x: float) -> Humans:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--trials", type=int, default=200)
+    parser.add_argument("--beside-soak", action="store_true", help="run bench/soak.py (light recipe) beside the measurement")
     args = parser.parse_args()
+    soak = None
+    if args.beside_soak:  # its own process group: ended with everything it started
+        soak = subprocess.Popen([sys.executable, str(Path(__file__).with_name("soak.py")), "--minutes", "600", "--recipe",
+                                 str(Path(__file__).resolve().parents[1] / "examples" / "recipes" / "demo_person.yaml")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     bus = Bus.open(BusSettings.loopback())
     endpoint = bus.listen_endpoints()[0]
     workdir = Path(tempfile.mkdtemp())
@@ -122,7 +133,8 @@ def main() -> None:
                 if trial >= 10:
                     bare.append(pong_at[0] - t0)
         r, b = np.asarray(reactions) * 1e3, np.asarray(bare) * 1e3
-        print(f"reaction: person in the protective zone → cobot state shows the stop, {len(r)} trials (arm idle):")
+        beside = "; a soak of the sim cell running beside" if soak is not None else ""
+        print(f"reaction: person in the protective zone → cobot state shows the stop, {len(r)} trials (arm idle{beside}):")
         print(f"    p50 {np.percentile(r, 50):6.2f} ms   p99 {np.percentile(r, 99):6.2f} ms   max {r.max():6.2f} ms")
         print("bare zenoh publish → echo process → receive, same run:")
         print(f"    p50 {np.percentile(b, 50):6.2f} ms   p99 {np.percentile(b, 99):6.2f} ms   max {b.max():6.2f} ms"
@@ -131,6 +143,9 @@ def main() -> None:
               f"p99 {np.percentile(r, 99) * HUMAN_SPEED_M_S:.1f} mm, max {r.max() * HUMAN_SPEED_M_S:.1f} mm")
     finally:
         stop_flag.set()
+        if soak is not None:
+            os.killpg(soak.pid, signal.SIGTERM)
+            soak.wait(timeout=30)
         for child in children:
             child.terminate()
         for child in children:

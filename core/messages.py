@@ -1,10 +1,11 @@
 """The wire contract, version 1: key expressions and messages, in this one module.
 
-PROTOCOL.md is the specification; ``docs/protocol.md`` is generated from this module
+``docs/protocol.md`` is generated from this module
 (``python -m drapecell.core.messages > docs/protocol.md``) and a test keeps the two in step.
 Frames: ``world`` is the cell frame, which drapecell takes to be the ``base`` frame of the cell's
-arm (UR convention: at the home pose the arm reaches toward −x). Messages are JSON (UTF-8); every message carries ``v`` and ``t`` (sender clock, UNIX seconds),
-streams carry ``seq``. Decoding checks the version first so an old or new sender gets a clear
+arm (UR convention: at the home pose the arm reaches toward −x). Messages are JSON (UTF-8), except
+the binary payloads (``rgbd`` frames, trajectory frames): a JSON header line, then raw arrays.
+Every message carries ``v`` and ``t`` (sender clock, UNIX seconds); streams carry ``seq``. Decoding checks the version first so an old or new sender gets a clear
 reason, then the fields, and reports the first bad field by its path (``q[3][2]``).
 """
 
@@ -407,9 +408,9 @@ def describe() -> str:
         "# drapecell wire protocol, version 1 — messages",
         "",
         "Generated from `drapecell.core.messages` (`python -m drapecell.core.messages > docs/protocol.md`);",
-        "key expressions, sessions and rules are in the design's PROTOCOL.md and in the module docstring.",
+        "key expressions are in the module's docstring and functions; the rules below and in README.md.",
         "",
-        "Extensions to PROTOCOL.md:",
+        "Rules:",
         "",
         "- `…/<kind>/<name>/pause` and `…/resume` queryables (payload `Command`, reply `Ack`) carry the skill",
         "  contract's physical pause: a jerk-limited stop along the path, then hold; `resume` continues from the",

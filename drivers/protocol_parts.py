@@ -106,7 +106,7 @@ class HeartbeatWatch:
 
 @dataclass
 class MotionGate:
-    """Whether a device may move and why not: the latch, pause and hold rules of PROTOCOL.md.
+    """Whether a device may move and why not: the latch, pause and hold rules of docs/protocol.md.
 
     A *safety* stop (the heartbeat missing, or the monitor saying stop) latches and holds the
     trajectory where the jerk-limited ramp brought it to rest: after ``reset`` (only once the

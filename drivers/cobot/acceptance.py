@@ -1,4 +1,4 @@
-"""Whether the arm may execute a trajectory: the checks PROTOCOL.md requires, in order.
+"""Whether the arm may execute a trajectory: the checks the protocol requires, in order.
 
 Returns a reason string ('' when acceptable) instead of raising: a driver never crashes on
 input, and the sender learns exactly which field, sample and joint was wrong.

@@ -1,4 +1,4 @@
-"""Whether the grid may execute a trajectory: the checks PROTOCOL.md requires, in order.
+"""Whether the grid may execute a trajectory: the checks the protocol requires, in order.
 
 Returns a reason ('' when acceptable) instead of raising: a driver never crashes on input.
 A GridTrajectory carries strokes only, so speed, acceleration and jerk are its finite
