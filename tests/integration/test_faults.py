@@ -120,10 +120,7 @@ def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, rec
     hit_at = time.time()
     os.kill(pid, how)
     try:
-        if how == signal.SIGSTOP:  # let the runtime end the run, then let the suspended driver go
-            read_until(process, "run failed")
-            os.kill(pid, signal.SIGCONT)
-        output, _ = process.communicate(timeout=90)
+        output, _ = process.communicate(timeout=90)  # the runtime ends the suspended driver (SIGKILL after its grace)
     finally:
         if how == signal.SIGSTOP and _alive(pid):
             os.kill(pid, signal.SIGCONT)
