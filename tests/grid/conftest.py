@@ -60,11 +60,21 @@ def grid_model() -> GridModel:
     return GridModel(rows=ROWS, cols=COLS)
 
 
-@pytest.fixture
-def sim_grid(bus: Bus, tmp_path: Path):
+@pytest.fixture(params=["sim", "modbus"])
+def sim_grid(request, bus: Bus, tmp_path: Path):
+    """The driver process on either backend: ``sim``, or ``modbus`` against the simulated grid
+    controller (pymodbus's server, the sim grid's physics behind it) on a free loopback port."""
+    backend_args, controller = ["--backend", request.param], None
+    if request.param == "modbus":
+        from drapecell.drivers.grid.modbus_plc import SimulatedGridController
+        from drapecell.core.bus import free_port
+
+        port = free_port()
+        controller = SimulatedGridController(GridModel(rows=ROWS, cols=COLS), port=port).start()
+        backend_args += ["--option", "host=127.0.0.1", "--option", f"port={port}"]
     heartbeat = Heartbeat(bus)
     log = tmp_path / "grid.log"
-    process = start_process(["driver", "grid", "--backend", "sim", "--name", "grid", "--cell", "sim",
+    process = start_process(["driver", "grid", *backend_args, "--name", "grid", "--cell", "sim",
                              "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--rows", str(ROWS),
                              "--cols", str(COLS), "--connect", bus.listen_endpoints()[0]], log)
     cell = Cell(bus, "sim")
@@ -79,6 +89,8 @@ def sim_grid(bus: Bus, tmp_path: Path):
         watch.close()
         heartbeat.close()
         cell.close()
+        if controller is not None:
+            controller.stop()
 
 
 def strokes_between(model: GridModel, start: np.ndarray, goal: np.ndarray, dt: float = 0.01, fraction: float = 1.0):

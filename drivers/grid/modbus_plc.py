@@ -1,0 +1,211 @@
+"""A simulated grid controller: the register map of ``modbus`` served by pymodbus's own Modbus TCP
+server, with the sim grid's actuator physics (``SimGrid``) behind it.
+
+It is what the ``grid/modbus`` backend is tested against where no tool is at hand, and a way to
+try the backend: ``python -m drapecell.drivers.grid.modbus_plc --port 1502 --rows 3 --cols 4``.
+Like a real controller it checks nothing of the driver's plans; it follows setpoints and faults
+(brakes every actuator and latches) on a stroke end, a following error or a stretching
+interlink — the sim grid's rules — and on its own watchdog when the frames stop coming.
+
+Timing: it advances its actuators by one control period (``HR_PERIOD_US``) for every committed
+frame, so it follows the driver's clock exactly as the in-process sim grid does. A real
+controller runs its own cycle and takes the newest frame, using the velocity and acceleration
+feed-forward to bridge the gap; the map carries both for that reason. Its watchdog runs on
+its own clock, every millisecond.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import threading
+import time
+
+import numpy as np
+
+from drapecell.core.draping.grid_model import GridModel
+
+from . import modbus as m
+from .sim import SimGrid
+
+WATCHDOG_DEFAULT_MS = 100  # until the driver writes HR_WATCHDOG_MS
+WATCHDOG_TICK_S = 0.001
+
+
+class SimulatedGridController:
+    """The controller's state and its Modbus server, on an asyncio loop in a thread of its own."""
+
+    def __init__(self, model: GridModel, host: str = "127.0.0.1", port: int = 1502, unit_id: int = 1) -> None:
+        m.check_size(model)
+        self.model, self.host, self.port, self.unit_id = model, host, port, unit_id
+        self.grid = SimGrid(model, 1e-3 * 8)
+        self.fault_code = m.FAULT_NONE
+        self.frame = 0
+        self.frames_applied = 0
+        self.watchdog_s = WATCHDOG_DEFAULT_MS / 1000.0
+        self._last_frame_at: float | None = None  # monotonic; None: not armed (no frame since start or reset)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._server = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self.lock = threading.Lock()  # for a test reading the state from another thread
+
+    # --- what the registers mean (called on the server's loop) -------------------------------
+    def _apply_frame(self, holding: list[int]) -> None:
+        n = self.model.size
+        regs = holding[m.HR_SETPOINTS:m.HR_SETPOINTS + 3 * n]
+        period_us = holding[m.HR_PERIOD_US]
+        if period_us:
+            self.grid.cycle_s = period_us * 1e-6
+        with self.lock:
+            was = self.grid.fault
+            self.grid.servo(m.from_registers(regs[0::3], m.STROKE_LSB_M), m.from_registers(regs[1::3], m.VELOCITY_LSB_M_S),
+                            m.from_registers(regs[2::3], m.ACCELERATION_LSB_M_S2))
+            if self.grid.fault and not was:
+                self.fault_code = m.FAULT_TOOL
+            self.frame = holding[m.HR_FRAME]
+            self.frames_applied += 1
+            self._last_frame_at = time.monotonic()
+
+    def _reset(self) -> None:
+        with self.lock:
+            self.grid.clear_fault()
+            self.fault_code = m.FAULT_NONE
+            self._last_frame_at = None  # armed again by the next frame
+
+    def trip_watchdog(self, silent_s: float) -> None:
+        with self.lock:
+            if self.grid.fault:
+                return
+            self.grid.fault = f"controller watchdog: no setpoint frame for {silent_s * 1000:.0f} ms, braked"
+            s, _ = self.grid.read()
+            self.grid.servo(s, np.zeros_like(s), np.zeros_like(s))  # a faulted sim brakes: velocity 0
+            self.fault_code = m.FAULT_WATCHDOG
+
+    def input_registers(self) -> list[int]:
+        """Input registers 0 .. IR_ACTUATORS + 2N - 1 as they stand, and the fault text."""
+        with self.lock:
+            s, ds = self.grid.read()
+            fault, code, frame, valves = self.grid.fault, self.fault_code, self.frame, self.grid.suction.copy()
+        n = self.model.size
+        regs = [0] * (m.IR_ACTUATORS + 2 * n)
+        regs[m.IR_MAP_VERSION], regs[m.IR_ROWS], regs[m.IR_COLS] = m.MAP_VERSION, self.model.rows, self.model.cols
+        regs[m.IR_STATUS] = (m.STATUS_FAULT if fault else 0) | (m.STATUS_WATCHDOG if code == m.FAULT_WATCHDOG else 0)
+        regs[m.IR_FRAME_ECHO], regs[m.IR_FAULT_CODE] = frame, code if fault else m.FAULT_NONE
+        regs[m.IR_STROKE_LENGTH] = m.to_registers([self.model.stroke_m], m.STROKE_LSB_M)[0]
+        bits = m.pack_bits(valves)
+        regs[m.IR_VALVES:m.IR_VALVES + len(bits)] = bits
+        regs[m.IR_ACTUATORS::2] = m.to_registers(s, m.STROKE_LSB_M)
+        regs[m.IR_ACTUATORS + 1::2] = m.to_registers(ds, m.VELOCITY_LSB_M_S)
+        return regs + [0] * (m.IR_FAULT_TEXT - len(regs)) + m.text_to_registers(fault)
+
+    async def _action(self, function_code: int, start: int, address: int, count: int, registers: list[int],
+                      values) -> None:
+        """pymodbus calls this before it serves a request; ``registers`` is the addressed block,
+        updated in place (reads), ``values`` what a write will store."""
+        if function_code == 4:  # read input registers: fill the block from the controller's state
+            state = self.input_registers()
+            registers[: len(state)] = state
+        elif function_code in (6, 16) and values is not None:  # holding registers
+            holding = list(registers)
+            holding[address - start: address - start + len(values)] = values
+            if address <= m.HR_COMMAND < address + len(values) and holding[m.HR_COMMAND] == m.COMMAND_RESET:
+                self._reset()
+                values[m.HR_COMMAND - address] = 0  # a command reads back 0 once done
+            if address <= m.HR_WATCHDOG_MS < address + len(values):
+                self.watchdog_s = max(1, holding[m.HR_WATCHDOG_MS]) / 1000.0
+            if address == m.HR_FRAME:  # the commit
+                self._apply_frame(holding)
+        elif function_code in (5, 15) and values is not None:  # valve coils
+            cups = list(range(address, address + len(values)))
+            with self.lock:
+                for cup, on in zip(cups, values):
+                    if cup < self.model.size:
+                        self.grid.suction[cup] = bool(on)
+        return None
+
+    # --- the server ------------------------------------------------------------------------
+    def _device(self):
+        from pymodbus.simulator import DataType, SimData, SimDevice
+
+        n = self.model.size
+        coils = [SimData(0, count=n, values=False, datatype=DataType.BITS)]
+        discrete = [SimData(0, count=16, values=False, datatype=DataType.BITS)]  # unused, but a block is required
+        holding = [SimData(0, count=1 + 3 * n, values=0, datatype=DataType.REGISTERS),
+                   SimData(m.HR_WATCHDOG_MS, count=3, values=0, datatype=DataType.REGISTERS)]
+        inputs = [SimData(0, count=m.IR_FAULT_TEXT + m.FAULT_TEXT_REGISTERS, values=0, datatype=DataType.REGISTERS,
+                          readonly=True)]
+        return SimDevice(self.unit_id, simdata=(coils, discrete, holding, inputs), action=self._action)
+
+    async def _main(self) -> None:
+        from pymodbus.server import ModbusTcpServer
+
+        try:
+            self._server = ModbusTcpServer(self._device(), address=(self.host, self.port))
+            await self._server.serve_forever(background=True)
+        except BaseException as exc:  # noqa: BLE001 - reported by start()
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        while not self._server.serving.done():
+            armed = self._last_frame_at
+            if armed is not None and not self.grid.fault:
+                silent = time.monotonic() - armed
+                if silent > self.watchdog_s:
+                    self.trip_watchdog(silent)
+            await asyncio.sleep(WATCHDOG_TICK_S)
+
+    def start(self, timeout_s: float = 10.0) -> "SimulatedGridController":
+        def run() -> None:
+            self._loop = asyncio.new_event_loop()
+            try:
+                self._loop.run_until_complete(self._main())
+            finally:
+                self._loop.close()
+
+        self._thread = threading.Thread(target=run, name="modbus-grid-controller", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout_s):
+            raise RuntimeError(f"the simulated grid controller did not start on {self.host}:{self.port}")
+        if self._error is not None:
+            raise RuntimeError(f"the simulated grid controller cannot serve {self.host}:{self.port}: {self._error}")
+        return self
+
+    def stop(self) -> None:
+        if self._loop is not None and self._server is not None and self._thread is not None and self._thread.is_alive():
+            asyncio.run_coroutine_threadsafe(self._server.shutdown(), self._loop)
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> "SimulatedGridController":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=1502)
+    parser.add_argument("--unit-id", type=int, default=1)
+    parser.add_argument("--rows", type=int, default=None)
+    parser.add_argument("--cols", type=int, default=None)
+    args = parser.parse_args(argv)
+    kwargs = {k: v for k, v in (("rows", args.rows), ("cols", args.cols)) if v is not None}
+    controller = SimulatedGridController(GridModel(**kwargs), args.host, args.port, args.unit_id).start()
+    print(f"simulated grid controller ({controller.model.rows} × {controller.model.cols} cups) on "
+          f"{args.host}:{args.port}, unit {args.unit_id}; Ctrl-C ends it", flush=True)
+    stop = threading.Event()
+    try:
+        stop.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        controller.stop()
+
+
+if __name__ == "__main__":
+    main()
