@@ -223,6 +223,7 @@ class CameraInfo(Message):
     intrinsics: Intrinsics
     T_world_camera: list[list[float]] = Field(description="4 × 4, row-major; camera frame x right, y down, z forward")
     depth_noise: str = Field(default="", description="the depth noise model, in words")
+    serial: str = Field(default="", description="the device's serial number ('' for a simulated camera)")
 
 
 class RgbdFrame(Message):
@@ -238,6 +239,11 @@ class RgbdFrame(Message):
     T_world_camera: list[list[float]] = Field(description="4 × 4, row-major")
     color: Literal["rgb8"] = "rgb8"
     depth: Literal["u16"] = "u16"
+    frame_number: int | None = Field(default=None, description="the device's own frame counter (null: none)")
+    dropped: int = Field(default=0, ge=0, description="frames the device counted that never reached the bus, since "
+                         "the driver started")
+    t_capture: float | None = Field(default=None, description="when the device took the frame, UNIX s on the "
+                                    "sender's clock (null: the device has no clock in common with it)")
 
 
 M = TypeVar("M", bound=Message)

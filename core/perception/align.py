@@ -56,3 +56,39 @@ def align_color_to_depth(points_depth: np.ndarray, color: np.ndarray, color_intr
 def to_world(points_camera: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
     T = np.asarray(T_world_camera, dtype=np.float32)
     return points_camera @ T[:3, :3].T + T[:3, 3]
+
+
+class ColorLookup:
+    """``align_color_to_depth`` for one fixed pair of cameras (a live camera's every frame): the
+    depth pixels' rays are turned into the colour camera once, so a frame costs a scale, a shift
+    and a projection per pixel instead of a deprojection and a 3 × 3 transform. The same nearest
+    pixels as ``deproject`` + ``colors_at`` (up to float32 rounding at half-pixel ties)."""
+
+    def __init__(self, depth_intr: Intrinsics, color_intr: Intrinsics, T_depth_color: np.ndarray) -> None:
+        u = (np.arange(depth_intr.width, dtype=np.float32) - np.float32(depth_intr.cx)) / np.float32(depth_intr.fx)
+        v = (np.arange(depth_intr.height, dtype=np.float32) - np.float32(depth_intr.cy)) / np.float32(depth_intr.fy)
+        uu, vv = np.meshgrid(u, v)
+        rays = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size, dtype=np.float32)])
+        T_color_depth = np.linalg.inv(T_depth_color).astype(np.float32)
+        self.turned = np.ascontiguousarray(T_color_depth[:3, :3] @ rays)  # 3 × N
+        self.shift = T_color_depth[:3, 3]
+        self.depth_intr, self.color_intr = depth_intr, color_intr
+
+    def __call__(self, depth: np.ndarray, color: np.ndarray, depth_scale: float) -> np.ndarray:
+        """H × W × 3 uint8 colour for each depth pixel (0 where none or outside the colour image)."""
+        ci, di = self.color_intr, self.depth_intr
+        if color.shape[0] < ci.height or color.shape[1] < ci.width:
+            raise ValueError(f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' "
+                             f"{ci.width} x {ci.height}")
+        z = depth.reshape(-1).astype(np.float32) * np.float32(depth_scale)
+        z[z == 0] = np.nan
+        a = self.turned
+        x, y, w = a[0] * z + self.shift[0], a[1] * z + self.shift[1], a[2] * z + self.shift[2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.rint(x / w * np.float32(ci.fx) + np.float32(ci.cx))
+            v = np.rint(y / w * np.float32(ci.fy) + np.float32(ci.cy))
+        inside = (u >= 0) & (u < ci.width) & (v >= 0) & (v < ci.height)
+        flat = np.ascontiguousarray(color).reshape(-1, color.shape[2])
+        out = np.zeros((z.size, color.shape[2]), dtype=color.dtype)
+        out[inside] = np.take(flat, v[inside].astype(np.intp) * color.shape[1] + u[inside].astype(np.intp), axis=0)
+        return out.reshape(di.height, di.width, color.shape[2])

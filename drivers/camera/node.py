@@ -1,9 +1,11 @@
 """The camera driver's protocol side: ``info`` queryable, ``rgbd`` stream, liveliness.
 
 Backend-independent: it publishes whatever a ``source`` returns — an object with ``info()``
-(a ``CameraInfo``) and ``capture(t) -> (header fields, colour, depth)`` already aligned (colour to
-depth). One thread captures at the nominal rate, or as fast as the source allows when it is
-slower; it never blocks a zenoh callback.
+(a ``CameraInfo``) and ``capture(t) -> (colour, depth)`` or ``(colour, depth, header fields)``
+already aligned (colour to depth), or None when a live source had no frame yet. One thread
+captures at the nominal rate, or as fast as the source allows when it is slower; a source with
+``paced_by_device`` (a live camera, whose ``capture`` waits for the device) sets the pace
+itself. It never blocks a zenoh callback.
 """
 
 from __future__ import annotations
@@ -44,13 +46,18 @@ class CameraNode:
         next_at = t0
         while not self._stop.is_set():
             started = time.monotonic()
-            color, depth = self.source.capture(started - t0)
+            captured = self.source.capture(started - t0)
+            if captured is None:  # a live source that had no frame yet
+                continue
+            color, depth, fields = captured if len(captured) == 3 else (*captured, {})
             self._seq += 1
             header = RgbdFrame(seq=self._seq, width=self._info.width, height=self._info.height,
                                depth_scale=self._info.depth_scale, intrinsics=self._info.intrinsics,
-                               T_world_camera=self._info.T_world_camera)
+                               T_world_camera=self._info.T_world_camera, **fields)
             self.bus.put(key, encode_rgbd(header, color, depth))
             self.frame_times_s.append(time.monotonic() - started)
+            if getattr(self.source, "paced_by_device", False):
+                continue  # capture waited for the device's next frame
             next_at = max(next_at + period, time.monotonic())
             self._stop.wait(max(0.0, next_at - time.monotonic()))
 

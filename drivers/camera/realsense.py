@@ -1,0 +1,277 @@
+"""A live Intel RealSense (D4xx) as a camera driver: depth and colour at the configured mode,
+undistorted, aligned by the project's own code, with the device's intrinsics and serial.
+
+Streaming: the depth and colour sensors are opened at the mode asked for and started into one
+``rs.syncer``, which pairs their frames by timestamp; ``capture`` waits for the next pair, so the
+device sets the frame rate (``paced_by_device``). This is what ``rs.pipeline`` does inside, done
+by hand for two reasons: the same code then streams a ``rs.software_device`` (with pyrealsense2
+2.59.1 a software device added to a context is gone from it before a pipeline can find it: the
+context keeps only a weak reference, and ``query_devices()`` right after ``add_to`` is empty), so
+what is tested is what runs on a camera; and a recording (``record`` option) wraps the device in
+``rs.recorder`` the same way the recording tests do.
+
+Each pair: the depth (z16) and colour (rgb8) images are remapped to their pinhole models
+(``perception.lens``: the stream's own distortion model and coefficients), then colour is
+aligned to depth by ``perception.align`` (its ``ColorLookup``: the alignment of the simulated
+D455 and of a recording with the rays precomputed for the fixed pair of imagers), so every
+consumer (person detector, dataset) sees the same kind of frame. Frame drops are counted from the
+device's depth frame numbers (gaps, and depth frames that came without colour) and published
+with each frame, with the frame number and the device's capture time.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from drapecell.core.driver_api import BackendOptions, DriverBackend, DriverOptions
+from drapecell.core.errors import DrapecellError
+from drapecell.core.hookspecs import hookimpl
+from drapecell.core.messages import CameraInfo, Intrinsics as WireIntrinsics
+from drapecell.core.perception.align import ColorLookup
+from drapecell.core.perception.lens import Lens, Undistorter
+from drapecell.core.perception.realsense import _intrinsics, _pose_from_extrinsics, _to_rgb
+
+POLL_S = 0.1  # capture gives the node a chance to stop this often while no frame comes
+SYNC_QUEUE = 4  # framesets the syncer holds for a slow consumer before it drops the oldest
+_COLOR_FORMATS = ("rgb8", "bgr8", "rgba8", "bgra8")
+
+
+class RealSenseOptions(BackendOptions):
+    pose: str = Field(description="the depth camera's pose in the cell frame: x,y,z [m],roll,pitch,yaw [deg]")
+    serial: str | None = Field(default=None, description="the camera's serial number (none: the only one connected)")
+    width: int = Field(default=848, gt=0, description="depth and colour width [px]")
+    height: int = Field(default=480, gt=0, description="depth and colour height [px]")
+    fps: int = Field(default=30, gt=0, description="frames per second")
+    color_width: int | None = Field(default=None, gt=0, description="colour width if not the depth's [px]")
+    color_height: int | None = Field(default=None, gt=0, description="colour height if not the depth's [px]")
+    stall_s: float = Field(default=2.0, gt=0, description="no frame for this long is reported on stderr [s]")
+    record: Path | None = Field(default=None, description="also record the streams to this .db3 "
+                                "(drapecell dataset import reads it)")
+
+    @field_validator("pose")
+    @classmethod
+    def _pose_parses(cls, text: str) -> str:
+        from drapecell.core.learning.recordings import parse_pose
+
+        try:
+            parse_pose(text)
+        except DrapecellError as exc:
+            raise ValueError(str(exc)) from None
+        return text
+
+
+def find_device(rs, serial: str | None):
+    """The connected RealSense with ``serial``, or the only one; DrapecellError naming what is there."""
+    devices = list(rs.context().query_devices())
+    serials = [d.get_info(rs.camera_info.serial_number) for d in devices]
+    if serial is not None:
+        if serial not in serials:
+            raise DrapecellError(f"no RealSense with serial {serial}; connected: {', '.join(serials) or 'none'}")
+        return devices[serials.index(serial)]
+    if not devices:
+        raise DrapecellError("no RealSense camera connected (check the USB 3 cable and udev rules; "
+                             "rs-enumerate-devices lists what librealsense sees)")
+    if len(devices) > 1:
+        raise DrapecellError(f"{len(devices)} RealSense cameras connected ({', '.join(serials)}): choose one with "
+                             "--option serial=…")
+    return devices[0]
+
+
+def _fmt(profile) -> str:
+    return str(profile.format()).split(".")[-1]
+
+
+def _lens(rs_intr) -> Lens:
+    model = str(rs_intr.model).split(".")[-1]
+    try:
+        return Lens(model, tuple(float(c) for c in rs_intr.coeffs))
+    except ValueError as exc:
+        raise DrapecellError(f"RealSense stream: {exc}") from exc
+
+
+class RealSenseCamera:
+    """A ``CameraNode`` source on a RealSense device (a camera, or a software device in tests)."""
+
+    paced_by_device = True
+
+    def __init__(self, device, settings: RealSenseOptions, name: str, T_world_camera: np.ndarray) -> None:
+        import pyrealsense2 as rs
+
+        self.rs, self.settings, self.name = rs, settings, name
+        self.T_world_camera = np.asarray(T_world_camera, dtype=float)
+        self._recorder = None
+        if settings.record is not None:
+            settings.record.parent.mkdir(parents=True, exist_ok=True)
+            self._recorder = rs.recorder(str(settings.record), device)
+            device = self._recorder
+        self.device = device
+        self.serial = device.get_info(rs.camera_info.serial_number) if device.supports(rs.camera_info.serial_number) else ""
+        self.model = device.get_info(rs.camera_info.name) if device.supports(rs.camera_info.name) else "RealSense"
+        cw, ch = settings.color_width or settings.width, settings.color_height or settings.height
+        depth = color = None
+        modes: set[str] = set()
+        for sensor in device.query_sensors():
+            for profile in sensor.get_stream_profiles():
+                if not profile.is_video_stream_profile():
+                    continue
+                vp = profile.as_video_stream_profile()
+                size, fps, fmt = (vp.width(), vp.height()), profile.fps(), _fmt(profile)
+                modes.add(f"{profile.stream_name()} {size[0]}x{size[1]} {fmt} @ {fps}")
+                if depth is None and profile.stream_type() == rs.stream.depth and fmt == "z16" and \
+                        size == (settings.width, settings.height) and fps == settings.fps:
+                    depth = (sensor, profile)
+                elif color is None and profile.stream_type() == rs.stream.color and fmt in _COLOR_FORMATS and \
+                        size == (cw, ch) and fps == settings.fps:
+                    color = (sensor, profile)
+        if depth is None or color is None:
+            missing = "depth z16" if depth is None else "colour rgb8/bgr8"
+            raise DrapecellError(f"RealSense {self.serial}: no {missing} mode at {settings.width if depth is None else cw}"
+                                 f"x{settings.height if depth is None else ch} @ {settings.fps} fps; its modes: "
+                                 + "; ".join(sorted(modes)))
+        self._color_fmt = _fmt(color[1])
+        self.depth_intr, _, _ = _intrinsics(depth[1])
+        self.color_intr, _, _ = _intrinsics(color[1])
+        self.depth_lens = _lens(depth[1].as_video_stream_profile().get_intrinsics())
+        self.color_lens = _lens(color[1].as_video_stream_profile().get_intrinsics())
+        try:
+            self.T_depth_color = np.linalg.inv(_pose_from_extrinsics(depth[1].get_extrinsics_to(color[1])))
+        except RuntimeError as exc:
+            raise DrapecellError(f"RealSense {self.serial}: no depth-to-colour extrinsics ({exc})") from exc
+        self.depth_scale = float(depth[0].as_depth_sensor().get_depth_scale())
+        self._undistort_depth = Undistorter(self.depth_intr, self.depth_lens, nearest=True)
+        self._undistort_color = Undistorter(self.color_intr, self.color_lens, nearest=False)
+        self._lookup = ColorLookup(self.depth_intr, self.color_intr, self.T_depth_color)
+        self.frames = 0  # published pairs
+        self.dropped = 0  # depth frame numbers that never made a pair
+        self.unpaired_color = 0
+        self._last_number: int | None = None
+        self._last_frame_at = time.monotonic()
+        self._stalled = False
+        self._closed = False
+        self._syncer = rs.syncer(SYNC_QUEUE)
+        if depth[0] == color[0]:
+            self._sensors = [(depth[0], [depth[1], color[1]])]
+        else:
+            self._sensors = [(depth[0], [depth[1]]), (color[0], [color[1]])]
+        for sensor, profiles in self._sensors:
+            sensor.open(profiles if len(profiles) > 1 else profiles[0])
+        self._lock = threading.Lock()
+        self._new = threading.Condition(self._lock)
+        self._ready: deque = deque(maxlen=2)
+        for sensor, _ in self._sensors:
+            sensor.start(self._syncer)
+        self._worker = threading.Thread(target=self._work, name=f"realsense-{name}", daemon=True)
+        self._worker.start()
+
+    def info(self) -> CameraInfo:
+        d = self.depth_intr
+        lens = "pinhole" if self.color_lens.is_pinhole else f"{self.color_lens.model}, undistorted"
+        return CameraInfo(name=self.name, model=f"{self.model} (colour {lens})", serial=self.serial,
+                          width=d.width, height=d.height, fps=float(self.settings.fps), depth_scale=self.depth_scale,
+                          intrinsics=WireIntrinsics(**d.as_dict()), T_world_camera=self.T_world_camera.tolist(),
+                          depth_noise="a real stereo camera's")
+
+    def _count(self, number: int) -> None:
+        if self._last_number is not None and number > self._last_number + 1:
+            self.dropped += number - self._last_number - 1
+        self._last_number = number if self._last_number is None else max(self._last_number, number)
+
+    def _work(self) -> None:
+        """The worker: wait for the next pair, undistort, align, hand it to ``capture``. It runs
+        beside the node's thread (which encodes and publishes the previous frame), so a frame
+        costs the longer of the two, not their sum; numpy releases the GIL in both."""
+        rs = self.rs
+        while not self._closed:
+            ok, frames = self._syncer.try_wait_for_frames(int(POLL_S * 1000))
+            now = time.monotonic()
+            if not ok:
+                if not self._stalled and now - self._last_frame_at > self.settings.stall_s:
+                    self._stalled = True
+                    print(f"camera {self.name}: no frame from RealSense {self.serial} for "
+                          f"{self.settings.stall_s:.1f} s", file=sys.stderr, flush=True)
+                continue
+            depth_frame, color_frame = frames.get_depth_frame(), frames.get_color_frame()
+            if not depth_frame:
+                self.unpaired_color += 1
+                continue
+            number = int(depth_frame.get_frame_number())
+            with self._lock:
+                self._count(number)
+                if not color_frame:
+                    self.dropped += 1  # a depth frame without its colour is not published
+                    continue
+            if self._stalled:
+                print(f"camera {self.name}: frames again", file=sys.stderr, flush=True)
+            self._last_frame_at, self._stalled = now, False
+            domain = depth_frame.get_frame_timestamp_domain()
+            t_capture = (depth_frame.get_timestamp() / 1000.0
+                         if domain in (rs.timestamp_domain.system_time, rs.timestamp_domain.global_time) else None)
+            depth = self._undistort_depth(np.asanyarray(depth_frame.get_data()).copy())
+            color = self._undistort_color(np.ascontiguousarray(_to_rgb(np.asanyarray(color_frame.get_data()),
+                                                                       self._color_fmt)))
+            del frames, depth_frame, color_frame  # back to the SDK's pool
+            aligned = self._lookup(depth, color, self.depth_scale)
+            with self._lock:
+                if len(self._ready) == self._ready.maxlen:
+                    self.dropped += 1  # the node is behind: the oldest waiting frame goes
+                self._ready.append((aligned, depth, number, t_capture))
+                self._new.notify()
+
+    def capture(self, _t: float):
+        """The next aligned pair as (colour, depth, header fields), or None after ``POLL_S`` without one."""
+        with self._lock:
+            if not self._new.wait_for(lambda: self._ready or self._closed, timeout=POLL_S) or not self._ready:
+                return None
+            aligned, depth, number, t_capture = self._ready.popleft()
+            self.frames += 1
+            return aligned, depth, {"frame_number": number, "dropped": self.dropped, "t_capture": t_capture}
+
+    def close(self) -> None:
+        """Stop the sensors (a recording is complete once its recorder is released)."""
+        if self._closed:
+            return
+        with self._lock:
+            self._closed = True
+            self._new.notify_all()
+        self._worker.join(timeout=5.0)
+        for sensor, _ in self._sensors:
+            for step in (sensor.stop, sensor.close):
+                try:
+                    step()
+                except RuntimeError:
+                    pass
+        self._sensors, self._syncer = [], None
+        self.device = self._recorder = None
+
+
+def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
+    """Run a live RealSense as the camera driver until ``stop`` is set."""
+    import pyrealsense2 as rs
+
+    from drapecell.core.learning.recordings import parse_pose
+
+    from .node import CameraNode
+
+    settings: RealSenseOptions = options.backend_options
+    T_world_camera = parse_pose(settings.pose)
+    camera = RealSenseCamera(find_device(rs, settings.serial), settings, options.name, T_world_camera)
+    node = CameraNode(bus, options.cell, options.name, camera)
+    node.start()
+    try:
+        stop.wait()
+    finally:
+        node.shutdown()
+        camera.close()
+
+
+@hookimpl
+def drapecell_register_driver_backends() -> list[DriverBackend]:
+    return [DriverBackend("camera", "realsense", serve,
+                          "a live Intel RealSense D4xx (depth + colour, undistorted and aligned)", RealSenseOptions)]
