@@ -241,7 +241,7 @@ class RgbdFrame(Message):
     depth: Literal["u16"] = "u16"
     frame_number: int | None = Field(default=None, description="the device's own frame counter (null: none)")
     dropped: int = Field(default=0, ge=0, description="frames the device counted that never reached the bus, since "
-                         "the driver started")
+                         "the first that did")
     t_capture: float | None = Field(default=None, description="when the device took the frame, UNIX s on the "
                                     "sender's clock (null: the device has no clock in common with it)")
 

@@ -15,8 +15,9 @@ Each pair: the depth (z16) and colour (rgb8) images are remapped to their pinhol
 aligned to depth by ``perception.align`` (its ``ColorLookup``: the alignment of the simulated
 D455 and of a recording with the rays precomputed for the fixed pair of imagers), so every
 consumer (person detector, dataset) sees the same kind of frame. Frame drops are counted from the
-device's depth frame numbers (gaps, and depth frames that came without colour) and published
-with each frame, with the frame number and the device's capture time.
+device's depth frame numbers from the first complete pair on (gaps, depth frames that came
+without colour, frames the node was too slow to take) and published with each frame, with the
+frame number and the device's capture time.
 """
 
 from __future__ import annotations
@@ -203,6 +204,8 @@ class RealSenseCamera:
                 continue
             number = int(depth_frame.get_frame_number())
             with self._lock:
+                if self._last_number is None and not color_frame:
+                    continue  # the sensors start one after the other: counting starts at the first pair
                 self._count(number)
                 if not color_frame:
                     self.dropped += 1  # a depth frame without its colour is not published
