@@ -50,6 +50,7 @@ class SimulatedGridController:
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self.lock = threading.Lock()  # for a test reading the state from another thread
+        self.tripped = threading.Event()  # set when the watchdog braked the tool
 
     # --- what the registers mean (called on the server's loop) -------------------------------
     def _apply_frame(self, holding: list[int]) -> None:
@@ -73,6 +74,7 @@ class SimulatedGridController:
             self.grid.clear_fault()
             self.fault_code = m.FAULT_NONE
             self._last_frame_at = None  # armed again by the next frame
+        self.tripped.clear()
 
     def trip_watchdog(self, silent_s: float) -> None:
         with self.lock:
@@ -82,6 +84,7 @@ class SimulatedGridController:
             s, _ = self.grid.read()
             self.grid.servo(s, np.zeros_like(s), np.zeros_like(s))  # a faulted sim brakes: velocity 0
             self.fault_code = m.FAULT_WATCHDOG
+        self.tripped.set()
 
     def input_registers(self) -> list[int]:
         """Input registers 0 .. IR_ACTUATORS + 2N - 1 as they stand, and the fault text."""

@@ -135,7 +135,8 @@ class GridNode:
             refusal = self.gate.reset(self._active is not None, self._clock is not None and self._clock.stopped)
             if refusal:
                 return Ack(accepted=False, reason=refusal)
-            self.grid.clear_fault()
+            if not self.grid.clear_fault():  # a real tool's controller may refuse (its cause persists)
+                return Ack(accepted=False, reason=f"fault persists: {self.grid.fault}")
         return Ack(accepted=True)
 
     def _on_pause(self, payload: bytes) -> Ack:
