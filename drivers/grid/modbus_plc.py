@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import logging
 import threading
 import time
 
@@ -144,6 +145,7 @@ class SimulatedGridController:
     async def _main(self) -> None:
         from pymodbus.server import ModbusTcpServer
 
+        logging.getLogger("pymodbus").setLevel(logging.WARNING)  # not a line per request, whoever set DEBUG
         try:
             self._server = ModbusTcpServer(self._device(), address=(self.host, self.port))
             await self._server.serve_forever(background=True)

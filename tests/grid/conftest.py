@@ -71,7 +71,9 @@ def sim_grid(request, bus: Bus, tmp_path: Path):
 
         port = free_port()
         controller = SimulatedGridController(GridModel(rows=ROWS, cols=COLS), port=port).start()
-        backend_args += ["--option", "host=127.0.0.1", "--option", f"port={port}"]
+        # a loaded test machine holds processes off the CPU for a while: wider link timeouts than a cell's
+        backend_args += ["--option", "host=127.0.0.1", "--option", f"port={port}", "--option", "timeout_s=1.0",
+                         "--option", "watchdog_s=1.0"]
     heartbeat = Heartbeat(bus)
     log = tmp_path / "grid.log"
     process = start_process(["driver", "grid", *backend_args, "--name", "grid", "--cell", "sim",

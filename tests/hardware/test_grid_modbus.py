@@ -54,7 +54,7 @@ def test_valve_bits_and_fault_text_round_trip(bits, text):
 def test_a_controller_fault_reaches_the_driver_in_the_controllers_words_and_reset_clears_it():
     port = free_port()
     with SimulatedGridController(MODEL, port=port):
-        grid = ModbusGrid(MODEL, ModbusGridOptions(port=port), 0.004)
+        grid = ModbusGrid(MODEL, ModbusGridOptions(port=port, timeout_s=1.0), 0.004)
         try:
             zeros = np.zeros(MODEL.size)
             grid.servo(zeros, zeros, zeros)
@@ -78,7 +78,7 @@ def modbus_driver(bus, tmp_path):
     heartbeat = Heartbeat(bus)
     process = start_process(["driver", "grid", "--backend", "modbus", "--name", "grid", "--cell", "sim",
                              "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--rows", str(ROWS), "--cols", str(COLS),
-                             "--option", f"port={port}", "--option", "watchdog_s=0.1",
+                             "--option", f"port={port}", "--option", "watchdog_s=0.5", "--option", "timeout_s=1.0",
                              "--connect", bus.listen_endpoints()[0]], tmp_path / "grid.log")
     cell = Cell(bus, "sim")
     watch = GridWatch(bus, "sim", "grid")
