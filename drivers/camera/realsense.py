@@ -145,12 +145,12 @@ class RealSenseCamera:
             self.T_depth_color = np.linalg.inv(_pose_from_extrinsics(depth[1].get_extrinsics_to(color[1])))
         except RuntimeError as exc:
             raise DrapecellError(f"RealSense {self.serial}: no depth-to-colour extrinsics ({exc})") from exc
-        self.depth_scale = float(depth[0].as_depth_sensor().get_depth_scale())
+        self.depth_scale = self._depth_scale(depth[0])
         self._undistort_depth = Undistorter(self.depth_intr, self.depth_lens, nearest=True)
         self._undistort_color = Undistorter(self.color_intr, self.color_lens, nearest=False)
         self._lookup = ColorLookup(self.depth_intr, self.color_intr, self.T_depth_color)
         self.frames = 0  # published pairs
-        self.dropped = 0  # depth frame numbers that never made a pair
+        self._first: int | None = None  # the device number of the first published frame
         self.unpaired_color = 0
         self._last_number: int | None = None
         self._last_frame_at = time.monotonic()
@@ -171,6 +171,17 @@ class RealSenseCamera:
         self._worker = threading.Thread(target=self._work, name=f"realsense-{name}", daemon=True)
         self._worker.start()
 
+    def _depth_scale(self, sensor) -> float:
+        """[m] per depth unit: the depth sensor's, or its depth_units option (a sensor seen through
+        ``rs.recorder`` is not a depth sensor to the SDK, but keeps the option)."""
+        rs = self.rs
+        try:
+            return float(sensor.as_depth_sensor().get_depth_scale())
+        except RuntimeError:
+            if sensor.supports(rs.option.depth_units):
+                return float(sensor.get_option(rs.option.depth_units))
+        raise DrapecellError(f"RealSense {self.serial}: its depth sensor reports no depth units")
+
     def info(self) -> CameraInfo:
         d = self.depth_intr
         lens = "pinhole" if self.color_lens.is_pinhole else f"{self.color_lens.model}, undistorted"
@@ -179,10 +190,14 @@ class RealSenseCamera:
                           intrinsics=WireIntrinsics(**d.as_dict()), T_world_camera=self.T_world_camera.tolist(),
                           depth_noise="a real stereo camera's")
 
-    def _count(self, number: int) -> None:
-        if self._last_number is not None and number > self._last_number + 1:
-            self.dropped += number - self._last_number - 1
-        self._last_number = number if self._last_number is None else max(self._last_number, number)
+    @property
+    def dropped(self) -> int:
+        """Device frames numbered since the first published one (up to the newest seen) that were
+        not published: gaps in the numbers, depth without colour, frames the node was too slow for."""
+        with self._lock:
+            if self._first is None or self._last_number is None:
+                return 0
+            return max(0, self._last_number - self._first + 1 - self.frames)
 
     def _work(self) -> None:
         """The worker: wait for the next pair, undistort, align, hand it to ``capture``. It runs
@@ -204,12 +219,9 @@ class RealSenseCamera:
                 continue
             number = int(depth_frame.get_frame_number())
             with self._lock:
-                if self._last_number is None and not color_frame:
-                    continue  # the sensors start one after the other: counting starts at the first pair
-                self._count(number)
-                if not color_frame:
-                    self.dropped += 1  # a depth frame without its colour is not published
-                    continue
+                self._last_number = number if self._last_number is None else max(self._last_number, number)
+            if not color_frame:
+                continue  # a depth frame without its colour is not published (counted as dropped)
             if self._stalled:
                 print(f"camera {self.name}: frames again", file=sys.stderr, flush=True)
             self._last_frame_at, self._stalled = now, False
@@ -222,9 +234,7 @@ class RealSenseCamera:
             del frames, depth_frame, color_frame  # back to the SDK's pool
             aligned = self._lookup(depth, color, self.depth_scale)
             with self._lock:
-                if len(self._ready) == self._ready.maxlen:
-                    self.dropped += 1  # the node is behind: the oldest waiting frame goes
-                self._ready.append((aligned, depth, number, t_capture))
+                self._ready.append((aligned, depth, number, t_capture))  # full: the oldest waiting frame goes
                 self._new.notify()
 
     def capture(self, _t: float):
@@ -233,8 +243,11 @@ class RealSenseCamera:
             if not self._new.wait_for(lambda: self._ready or self._closed, timeout=POLL_S) or not self._ready:
                 return None
             aligned, depth, number, t_capture = self._ready.popleft()
+            if self._first is None:  # the sensors start one after the other: counting starts here
+                self._first = number
+            dropped = number - self._first - self.frames  # frames are published in device order
             self.frames += 1
-            return aligned, depth, {"frame_number": number, "dropped": self.dropped, "t_capture": t_capture}
+            return aligned, depth, {"frame_number": number, "dropped": dropped, "t_capture": t_capture}
 
     def close(self) -> None:
         """Stop the sensors (a recording is complete once its recorder is released)."""

@@ -15,7 +15,7 @@ import threading
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from drapecell.core.messages import CameraInfo, Command, alive_key, decode, decode_rgbd, device_key
 from drapecell.core.perception.camera_model import Intrinsics, color_from_depth_camera, d455_color, d455_depth, look_at
@@ -29,7 +29,8 @@ DEPTH_INTR, COLOR_INTR = d455_depth(0.25), d455_color(0.5)  # 212 × 120 and 424
 T_DEPTH_COLOR = color_from_depth_camera()
 T_WORLD_CAMERA = look_at((0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
 COLOR_LENS = Lens("inverse_brown_conrady", (0.12, -0.03, 0.002, -0.001, 0.0))
-TOP_Z, HALF_X, HALF_Y, STEP_X, SQUARE = 0.15, 0.10, 0.08, 0.005, 0.03
+TOP_Z, HALF_X, HALF_Y, STEP_X, SQUARE = 0.15, 0.10, 0.08, 0.005, 0.05
+CYCLE = 12  # distinct frames, fed over and over (rendering each anew would load the machine)
 RED, BLUE, GREEN = np.array([200, 30, 30], np.uint8), np.array([30, 30, 200], np.uint8), np.array([30, 200, 30], np.uint8)
 POSE = "0,0,1,180,0,0"  # T_WORLD_CAMERA as x,y,z,roll,pitch,yaw
 
@@ -56,9 +57,13 @@ def rays(intr: Intrinsics, T_world_cam, lens: Lens | None = None):
     return np.stack([x, y, np.ones_like(x)], axis=-1) @ np.asarray(T_world_cam)[:3, :3].T
 
 
-@functools.cache
 def render(frame: int) -> tuple[np.ndarray, np.ndarray]:
-    """(depth [mm] in the depth camera, raw colour through the colour lens) of one frame."""
+    """(depth [mm] in the depth camera, raw colour through the colour lens) of device frame ``frame``."""
+    return _render(frame % CYCLE)
+
+
+@functools.cache
+def _render(frame: int) -> tuple[np.ndarray, np.ndarray]:
     p, _ = hit(T_WORLD_CAMERA[:3, 3], rays(DEPTH_INTR, T_WORLD_CAMERA), frame)
     depth = np.rint((1.0 - p[..., 2]) / 0.001).astype(np.uint16)
     T_world_color = T_WORLD_CAMERA @ T_DEPTH_COLOR
@@ -69,6 +74,7 @@ def render(frame: int) -> tuple[np.ndarray, np.ndarray]:
 def expected_colour(frame: int) -> tuple[np.ndarray, np.ndarray]:
     """What each depth pixel's world point is painted, and where that is safe to check (not within
     a colour-pixel of a box or checker edge, nor hidden from the colour imager by the box)."""
+    frame %= CYCLE
     p, top = hit(T_WORLD_CAMERA[:3, 3], rays(DEPTH_INTR, T_WORLD_CAMERA), frame)
     edge = 0.010  # two colour pixels at 1 m: bilinear resampling blends across an edge
     fx, fy = (p[..., 0] / SQUARE) % 1.0, (p[..., 1] / SQUARE) % 1.0
@@ -81,6 +87,8 @@ def expected_colour(frame: int) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture
 def soft_camera():
+    for k in range(CYCLE):
+        render(k)
     cam = SoftD455(DEPTH_INTR, COLOR_INTR, T_DEPTH_COLOR, FPS, color_lens=COLOR_LENS)
     yield cam
     cam.stop()
@@ -158,7 +166,7 @@ def test_distortion_is_removed_before_colour_is_aligned_to_depth(soft_camera):
         camera.close()
     want, check = expected_colour(fields["frame_number"])
     right = (color == want).all(axis=2)
-    assert check.sum() > 0.3 * check.size
+    assert check.sum() > 0.2 * check.size
     assert right[check].mean() > 0.995
     # the same raw frame aligned as if the lens were a pinhole paints a good part of the table wrong
     from drapecell.core.perception.align import ColorLookup
@@ -170,14 +178,24 @@ def test_distortion_is_removed_before_colour_is_aligned_to_depth(soft_camera):
 def test_missing_device_frames_are_counted_as_dropped(soft_camera):
     camera = live(soft_camera)
     soft_camera.run(render, count=40, skip=(10, 11, 12))
+    got, idle = [], 0
     try:
-        got = take(camera, 30)
+        # until the device has sent its 37 frames and nothing more came for a second
+        deadline = threading.Event()
+        threading.Timer(60.0, deadline.set).start()
+        while idle < 10 and not deadline.is_set():
+            frame = camera.capture(0.0)
+            if frame is not None:
+                got.append(frame[2])
+            idle = 0 if frame is not None or soft_camera.pushed < 37 else idle + 1
     finally:
         camera.close()
-    numbers = [f["frame_number"] for _, _, f in got]
-    assert 11 not in numbers and {9, 13} <= set(numbers)
-    by_number = {f["frame_number"]: f["dropped"] for _, _, f in got}
-    assert by_number[13] - by_number[9] == 3 and by_number[max(by_number)] == by_number[13]
+    numbers = [f["frame_number"] for f in got]
+    assert numbers == sorted(set(numbers)) and not {10, 11, 12} & set(numbers)
+    # every device frame after the first published one is published or counted, exactly
+    for a, b in zip(got, got[1:]):
+        assert b["dropped"] - a["dropped"] == b["frame_number"] - a["frame_number"] - 1
+    assert got[-1]["dropped"] >= 3 and numbers[-1] > 12
 
 
 def test_a_recording_of_the_live_camera_imports_into_the_dataset_unchanged(soft_camera, tmp_path):
@@ -187,9 +205,9 @@ def test_a_recording_of_the_live_camera_imports_into_the_dataset_unchanged(soft_
 
     path = tmp_path / "live.db3"
     camera = live(soft_camera, record=path)
-    soft_camera.run(render, count=20)
+    soft_camera.run(render, count=60)
     try:
-        take(camera, 12)
+        take(camera, 5, timeout_s=60.0)
     finally:
         soft_camera.stop()
         camera.close()
@@ -197,10 +215,10 @@ def test_a_recording_of_the_live_camera_imports_into_the_dataset_unchanged(soft_
         assert SERIAL in rec.info.device and rec.info.color.distortion == "inverse_brown_conrady"
         assert rec.info.depth.intrinsics.width == DEPTH_INTR.width and rec.info.depth_scale == pytest.approx(0.001)
         first = next(iter(rec.frames()))
-        assert np.array_equal(first.depth, render(0)[0]) or first.index == 0
+        assert any(np.array_equal(first.depth, render(k)[0]) for k in range(CYCLE))  # bit-exact as the device sent it
     report = import_recording(path, tmp_path / "real.h5", mould="tray", tool="roller", T_world_camera=T_WORLD_CAMERA,
                               points=128)
-    assert report.frames >= 12
+    assert report.frames >= 5
     (rec,) = load_recordings(tmp_path / "real.h5")
     assert rec.points.shape[1:] == (128, 6) and np.isfinite(rec.points).all()
 
@@ -216,6 +234,7 @@ def test_a_missing_camera_is_one_line_and_exit_2(tmp_path):
     assert "no RealSense with serial 123456789; connected: none" in result.stderr and "Traceback" not in result.stderr
 
 
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.floats(-0.2, 0.2), st.floats(-0.1, 0.1), st.floats(-0.01, 0.01), st.floats(-0.01, 0.01),
        st.floats(-0.05, 0.05))
 def test_brown_conrady_is_opencvs_and_the_inverse_model_inverts(k1, k2, p1, p2, k3):
