@@ -31,9 +31,10 @@ BASELINE_FRAMES = 90
 
 def serve(args) -> None:
     """The driver side: a bare-payload baseline, then the camera for ``--seconds``."""
+    sys.path.insert(0, str(ROOT / "tests" / "hardware"))
     sys.path.insert(0, str(ROOT / "tests"))
-    from hardware.soft_d455 import SoftD455
-    from hardware.test_realsense_live import SQUARE, hit, paint, rays
+    from soft_d455 import SoftD455
+    from test_realsense_live import hit, paint, rays
 
     from drapecell.core.bus import Bus, BusSettings
     from drapecell.core.perception.camera_model import Intrinsics, color_from_depth_camera, look_at
@@ -41,7 +42,6 @@ def serve(args) -> None:
     from drapecell.drivers.camera.node import CameraNode
     from drapecell.drivers.camera.realsense import RealSenseCamera, RealSenseOptions
 
-    del SQUARE
     di = Intrinsics.from_fov(args.width, args.height, 87.0, 58.0)
     ci = Intrinsics.from_fov(args.width, args.height, 90.0, 65.0)
     lens = Lens("inverse_brown_conrady", (0.12, -0.03, 0.002, -0.001, 0.0))

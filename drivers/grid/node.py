@@ -137,6 +137,8 @@ class GridNode:
                 return Ack(accepted=False, reason=refusal)
             if not self.grid.clear_fault():  # a real tool's controller may refuse (its cause persists)
                 return Ack(accepted=False, reason=f"fault persists: {self.grid.fault}")
+            if self._active is None:  # a fault braked the tool where it was, not at the last reference
+                self._hold = self.grid.read()[0]
         return Ack(accepted=True)
 
     def _on_pause(self, payload: bytes) -> Ack:

@@ -22,7 +22,7 @@ from drapecell.core.perception.camera_model import Intrinsics, color_from_depth_
 from drapecell.core.perception.lens import Lens, _brown_conrady
 from drapecell.drivers.camera.realsense import RealSenseCamera, RealSenseOptions
 
-from .soft_d455 import SERIAL, SoftD455
+from soft_d455 import SERIAL, SoftD455
 
 FPS = 30
 DEPTH_INTR, COLOR_INTR = d455_depth(0.25), d455_color(0.5)  # 212 × 120 and 424 × 240: light on a shared machine
