@@ -121,10 +121,10 @@ def test_a_lost_link_faults_the_trajectory_and_reset_reconnects(modbus_driver):
     grid.send(message)
     watch.wait(lambda s: s.trajectory_id == message.id and max(s.velocity) > 0.02, what="moving")
     controller.stop()  # the cable is pulled
-    outcome = grid.follow(message.id, Control())
-    assert outcome.status is Status.FAILED and f"grid controller 127.0.0.1:{port}" in outcome.reason
     faulted = watch.wait(lambda s: s.mode == "fault", what="fault")
-    assert f"grid controller 127.0.0.1:{port}" in faulted.reason
+    assert f"grid controller 127.0.0.1:{port}" in faulted.reason and faulted.trajectory_id is None
+    assert np.allclose(faulted.velocity, 0.0)
+    assert grid.follow(message.id, Control()).status is Status.FAILED
     with pytest.raises(DriverError):
         grid.reset()  # nothing to reconnect to yet
     again = SimulatedGridController(MODEL, port=port).start()  # the cable is back (a fresh controller)
