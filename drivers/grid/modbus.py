@@ -87,10 +87,6 @@ def registers_to_text(registers) -> str:
     return b"".join(bytes((r >> 8, r & 0xFF)) for r in registers).split(b"\0", 1)[0].decode("ascii", "replace")
 
 
-def setpoint_count(cups: int) -> int:
-    return 3 * cups
-
-
 def check_size(model: GridModel) -> None:
     if model.size > MAX_CUPS:
         raise ValueError(f"the Modbus register map holds at most {MAX_CUPS} cups, this grid has {model.size}")

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from drapecell.core.messages import CameraInfo, Command, alive_key, decode, decode_rgbd, device_key
+from drapecell.core.messages import CameraInfo, Command, decode, decode_rgbd, device_key
 from drapecell.core.perception.camera_model import Intrinsics, color_from_depth_camera, d455_color, d455_depth, look_at
 from drapecell.core.perception.lens import Lens, _brown_conrady
 from drapecell.drivers.camera.realsense import RealSenseCamera, RealSenseOptions
