@@ -249,3 +249,19 @@ def test_brown_conrady_is_opencvs_and_the_inverse_model_inverts(k1, k2, p1, p2, 
     xi, yi = Lens("inverse_brown_conrady", coeffs).distort(x, y)
     back = _brown_conrady(xi, yi, np.asarray(coeffs), modified=False)
     assert np.allclose(back[0], x, atol=1e-7) and np.allclose(back[1], y, atol=1e-7)
+
+
+def test_the_precomputed_lookup_aligns_as_the_projects_alignment_does():
+    from scipy.spatial.transform import Rotation
+
+    from drapecell.core.perception.align import ColorLookup, align_color_to_depth, deproject
+
+    rng = np.random.default_rng(7)
+    depth = rng.integers(0, 3000, (DEPTH_INTR.height, DEPTH_INTR.width)).astype(np.uint16)
+    color = rng.integers(0, 255, (COLOR_INTR.height, COLOR_INTR.width, 3)).astype(np.uint8)
+    T = color_from_depth_camera()
+    T[:3, :3] = Rotation.from_euler("xy", [0.5, 1.5], degrees=True).as_matrix()
+    fast = ColorLookup(DEPTH_INTR, COLOR_INTR, T)(depth, color, 0.001)
+    reference = align_color_to_depth(deproject(depth, DEPTH_INTR, 0.001), color, COLOR_INTR, T)
+    assert (fast == reference).all(axis=2).mean() > 0.9999  # float32 ties at half a pixel may round apart
+    assert (fast[depth == 0] == 0).all()
