@@ -119,7 +119,12 @@ class ModbusGrid:
 
     One ``servo`` call is one frame: the setpoints (in pieces of at most 123 registers, the one
     holding ``HR_FRAME`` last, since writing it commits the frame) and one read of the state
-    (pieces of at most 125). A failed or refused request latches a link fault, which only
+    (pieces of at most 125). The requests run on an I/O thread of their own: ``servo`` and
+    ``set_suction`` only hand over what to send, and ``read`` gives the state read with the last
+    frame, because the node calls them holding the lock its heartbeat callback needs (measured:
+    with the requests in ``servo``, a 12 × 10 grid's seven requests a frame on a loaded machine
+    kept the heartbeat callback from the lock for 30 s). A frame not yet sent when the next
+    comes is replaced by it. A failed or refused request latches a link fault, which only
     ``clear_fault`` (the node's reset) clears, by reconnecting.
     """
 
@@ -138,7 +143,15 @@ class ModbusGrid:
         self._link = ""  # a communication fault, latched until clear_fault
         self._controller_fault = ""
         self._frame_echo, self._fault_code = 0, FAULT_NONE
+        self._io_lock = threading.Lock()  # one request at a time on the client
+        self._todo = threading.Condition()  # guards _pending, _valves_dirty, _busy, _closed
+        self._pending: list[int] | None = None
+        self._valves_dirty = False
+        self._busy = False
+        self._closed = False
         self._open()
+        self._io = threading.Thread(target=self._io_loop, name="modbus-grid-io", daemon=True)
+        self._io.start()
 
     # --- Modbus requests (each raises _LinkError) -------------------------------------------
     def _call(self, what: str, request, *args, **kwargs):
@@ -196,8 +209,7 @@ class ModbusGrid:
         self._fault_code = regs[IR_FAULT_CODE]
         self.suction = unpack_bits(regs[IR_VALVES:IR_ACTUATORS], n)
         actual = regs[IR_ACTUATORS:]
-        self.s = from_registers(actual[0::2], STROKE_LSB_M)
-        self.ds = from_registers(actual[1::2], VELOCITY_LSB_M_S)
+        self.s, self.ds = from_registers(actual[0::2], STROKE_LSB_M), from_registers(actual[1::2], VELOCITY_LSB_M_S)
         if regs[IR_STATUS] & STATUS_FAULT:
             if not self._controller_fault:
                 text = registers_to_text(self._read_inputs(IR_FAULT_TEXT, FAULT_TEXT_REGISTERS))
@@ -212,9 +224,11 @@ class ModbusGrid:
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """The strokes and velocities read with the last frame (no request)."""
-        return self.s.copy(), self.ds.copy()
+        s, ds = self.s, self.ds  # replaced whole by the I/O thread, never changed in place
+        return s.copy(), ds.copy()
 
     def servo(self, s_ref: np.ndarray, ds_ref: np.ndarray, dds_ref: np.ndarray) -> None:
+        """Hand one frame to the I/O thread (it replaces one not yet sent)."""
         if self._link:
             return
         n = self.model.size
@@ -222,48 +236,82 @@ class ModbusGrid:
         setpoints[0::3] = to_registers(s_ref, STROKE_LSB_M)
         setpoints[1::3] = to_registers(ds_ref, VELOCITY_LSB_M_S)
         setpoints[2::3] = to_registers(dds_ref, ACCELERATION_LSB_M_S2)
-        self._frame = self._frame % 65535 + 1
-        values = [self._frame, *setpoints.tolist()]
-        try:
-            for address, count in reversed(chunks(HR_FRAME, len(values), MAX_WRITE)):
-                self._write(address, values[address:address + count])  # the piece with HR_FRAME last
-            self._read_state()
-            if self._frame_echo != self._frame:
-                raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {self._frame} just sent")
-        except _LinkError as exc:
-            self._lose_link(str(exc))
+        with self._todo:
+            self._pending = setpoints.tolist()
+            self._todo.notify()
 
     def set_suction(self, cups: list[int], on: bool) -> None:
-        self._valves[np.asarray(cups, dtype=int)] = on
-        if self._link:
-            return
-        try:
-            self._call("writing the valve coils", self._client.write_coils, 0, [bool(v) for v in self._valves])
-        except _LinkError as exc:
-            self._lose_link(str(exc))
+        with self._todo:
+            self._valves[np.asarray(cups, dtype=int)] = on
+            self._valves_dirty = True
+            self._todo.notify()
+
+    def _io_loop(self) -> None:
+        while True:
+            with self._todo:
+                self._todo.wait_for(lambda: self._pending is not None or self._valves_dirty or self._closed)
+                if self._closed:
+                    return
+                setpoints, self._pending = self._pending, None
+                valves = [bool(v) for v in self._valves] if self._valves_dirty else None
+                self._valves_dirty, self._busy = False, True
+            try:
+                with self._io_lock:
+                    if self._link:
+                        continue
+                    if valves is not None:
+                        self._call("writing the valve coils", self._client.write_coils, 0, valves)
+                    if setpoints is not None:
+                        self._send_frame(setpoints)
+            except _LinkError as exc:
+                self._lose_link(str(exc))
+            finally:
+                with self._todo:
+                    self._busy = False
+                    self._todo.notify_all()
+
+    def _send_frame(self, setpoints: list[int]) -> None:
+        self._frame = self._frame % 65535 + 1
+        values = [self._frame, *setpoints]
+        for address, count in reversed(chunks(HR_FRAME, len(values), MAX_WRITE)):
+            self._write(address, values[address:address + count])  # the piece with HR_FRAME last
+        self._read_state()
+        if self._frame_echo != self._frame:
+            raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {self._frame} just sent")
+
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Wait until everything handed over has been sent and the state read after it."""
+        with self._todo:
+            return self._todo.wait_for(lambda: self._pending is None and not self._valves_dirty and not self._busy,
+                                       timeout=timeout_s)
 
     def clear_fault(self) -> bool:
         """The node's reset: reconnect after a link fault, or ask the controller to clear its latch."""
-        try:
-            if self._link:
-                self._client.close()
-                self._link = ""
-                self._controller_fault = ""
-                self._open()
-            if self._controller_fault:
-                self._write(HR_COMMAND, [COMMAND_RESET])
-                self._controller_fault = ""
-                self._read_state()
-        except _LinkError as exc:
-            self._lose_link(str(exc))
+        with self._io_lock:
+            try:
+                if self._link:
+                    self._client.close()
+                    self._link = ""
+                    self._controller_fault = ""
+                    self._open()
+                if self._controller_fault:
+                    self._write(HR_COMMAND, [COMMAND_RESET])
+                    self._controller_fault = ""
+                    self._read_state()
+            except _LinkError as exc:
+                self._lose_link(str(exc))
         return not self.fault
 
     def _lose_link(self, reason: str) -> None:
         self._link = reason
-        self.ds[:] = 0.0  # unknown; the controller's watchdog brakes the tool
+        self.ds = np.zeros_like(self.ds)  # unknown; the controller's watchdog brakes the tool
         self._client.close()
 
     def close(self) -> None:
+        with self._todo:
+            self._closed = True
+            self._todo.notify_all()
+        self._io.join(timeout=5.0)
         self._client.close()
 
 

@@ -58,14 +58,14 @@ def test_a_controller_fault_reaches_the_driver_in_the_controllers_words_and_rese
         try:
             zeros = np.zeros(MODEL.size)
             grid.servo(zeros, zeros, zeros)
-            assert grid.fault == ""
+            assert grid.flush() and grid.fault == ""
             jump = zeros.copy()
             jump[5] = 0.02  # 20 mm from where it stands: a following error
             grid.servo(jump, zeros, zeros)
-            assert grid.fault == f"following error 20.0 mm on {MODEL.label(5)}"
+            assert grid.flush() and grid.fault == f"following error 20.0 mm on {MODEL.label(5)}"
             grid.set_suction([0, 3], True)
             grid.servo(zeros, zeros, zeros)
-            assert grid.suction[[0, 3]].all() and not grid.suction[[1, 2]].any()
+            assert grid.flush() and grid.suction[[0, 3]].all() and not grid.suction[[1, 2]].any()
             assert grid.clear_fault() and grid.fault == ""
         finally:
             grid.close()
