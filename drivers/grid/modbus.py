@@ -37,7 +37,7 @@ VELOCITY_LSB_M_S = 1e-5  # 10 µm/s: ±0.32767 m/s
 ACCELERATION_LSB_M_S2 = 1e-4  # 0.1 mm/s²: ±3.2767 m/s²
 
 # holding registers: driver → controller (FC 16 write, FC 3 read)
-HR_FRAME = 0  # frame counter 1..65535 (wraps to 1); writing it commits the frame and feeds the watchdog
+HR_FRAME = 0  # control periods 1..65535 (wraps to 1); writing it commits the frame and feeds the watchdog
 HR_SETPOINTS = 1  # 1 + 3k, 2 + 3k, 3 + 3k: stroke target, velocity and acceleration feed-forward of actuator k
 HR_WATCHDOG_MS = 1000  # no committed frame for this long [ms]: the controller brakes and latches
 HR_PERIOD_US = 1001  # the driver's control period [µs]; a frame is the reference for the end of one period
@@ -236,8 +236,9 @@ class ModbusGrid:
         setpoints[0::3] = to_registers(s_ref, STROKE_LSB_M)
         setpoints[1::3] = to_registers(ds_ref, VELOCITY_LSB_M_S)
         setpoints[2::3] = to_registers(dds_ref, ACCELERATION_LSB_M_S2)
+        self._frame = self._frame % 65535 + 1  # counts control periods, sent or not
         with self._todo:
-            self._pending = setpoints.tolist()
+            self._pending = [self._frame, *setpoints.tolist()]
             self._todo.notify()
 
     def set_suction(self, cups: list[int], on: bool) -> None:
@@ -270,14 +271,14 @@ class ModbusGrid:
                     self._busy = False
                     self._todo.notify_all()
 
-    def _send_frame(self, setpoints: list[int]) -> None:
-        self._frame = self._frame % 65535 + 1
-        values = [self._frame, *setpoints]
+    def _send_frame(self, values: list[int]) -> None:
+        """``values``: FRAME and the setpoints. A frame replaced before it was sent shows as FRAME
+        advancing by more than one: the controller then knows how many periods passed."""
         for address, count in reversed(chunks(HR_FRAME, len(values), MAX_WRITE)):
             self._write(address, values[address:address + count])  # the piece with HR_FRAME last
         self._read_state()
-        if self._frame_echo != self._frame:
-            raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {self._frame} just sent")
+        if self._frame_echo != values[0]:
+            raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {values[0]} just sent")
 
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Wait until everything handed over has been sent and the state read after it."""

@@ -7,8 +7,9 @@ Like a real controller it checks nothing of the driver's plans; it follows setpo
 (brakes every actuator and latches) on a stroke end, a following error or a stretching
 interlink — the sim grid's rules — and on its own watchdog when the frames stop coming.
 
-Timing: it advances its actuators by one control period (``HR_PERIOD_US``) for every committed
-frame, so it follows the driver's clock exactly as the in-process sim grid does. A real
+Timing: it advances its actuators by one control period (``HR_PERIOD_US``) for every period the
+frame counter advanced (a frame the driver replaced before it was sent is filled in from the
+feed-forward terms), so it follows the driver's clock as the in-process sim grid does. A real
 controller runs its own cycle and takes the newest frame, using the velocity and acceleration
 feed-forward to bridge the gap; the map carries both for that reason. Its watchdog runs on
 its own clock, every millisecond.
@@ -60,13 +61,20 @@ class SimulatedGridController:
         period_us = holding[m.HR_PERIOD_US]
         if period_us:
             self.grid.cycle_s = period_us * 1e-6
+        s, ds, dds = (m.from_registers(regs[0::3], m.STROKE_LSB_M), m.from_registers(regs[1::3], m.VELOCITY_LSB_M_S),
+                      m.from_registers(regs[2::3], m.ACCELERATION_LSB_M_S2))
+        frame = holding[m.HR_FRAME]
+        # FRAME counts the driver's control periods; a frame the driver replaced before sending
+        # shows as a step of k > 1: the k periods are filled in from the feed-forward terms
+        k = 1 if self._last_frame_at is None or not self.frame else (frame - self.frame) % 65535
+        k = int(np.clip(k, 1, max(1, round(self.watchdog_s / self.grid.cycle_s))))
         with self.lock:
             was = self.grid.fault
-            self.grid.servo(m.from_registers(regs[0::3], m.STROKE_LSB_M), m.from_registers(regs[1::3], m.VELOCITY_LSB_M_S),
-                            m.from_registers(regs[2::3], m.ACCELERATION_LSB_M_S2))
+            for back in (np.arange(k - 1, -1, -1) * self.grid.cycle_s):
+                self.grid.servo(s - ds * back + 0.5 * dds * back * back, ds - dds * back, dds)
             if self.grid.fault and not was:
                 self.fault_code = m.FAULT_TOOL
-            self.frame = holding[m.HR_FRAME]
+            self.frame = frame
             self.frames_applied += 1
             self._last_frame_at = time.monotonic()
 
