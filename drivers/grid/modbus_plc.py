@@ -70,8 +70,9 @@ class SimulatedGridController:
         k = int(np.clip(k, 1, max(1, round(self.watchdog_s / self.grid.cycle_s))))
         with self.lock:
             was = self.grid.fault
-            for back in (np.arange(k - 1, -1, -1) * self.grid.cycle_s):
-                self.grid.servo(s - ds * back + 0.5 * dds * back * back, ds - dds * back, dds)
+            for back in (np.arange(k - 1, -1, -1) * self.grid.cycle_s):  # never outside the stroke
+                self.grid.servo(np.clip(s - ds * back + 0.5 * dds * back * back, 0.0, self.model.stroke_m),
+                                ds - dds * back, dds)
             if self.grid.fault and not was:
                 self.fault_code = m.FAULT_TOOL
             self.frame = frame
