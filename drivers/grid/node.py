@@ -61,6 +61,10 @@ class GridNode(DeviceNode):
         self._active: acceptance.Accepted | None = traj
         self._next_event = 0
 
+    def _after_reset(self) -> None:
+        if self._active is None:  # a fault braked the tool where it was, not at the last reference
+            self._hold = self.grid.read()[0]
+
     # --- the control cycle -----------------------------------------------------------------
     def _step(self) -> None:
         """One control cycle (lock held)."""
