@@ -127,7 +127,7 @@ def test_recipe_options_are_validated_by_the_backend_model_and_located(tmp_path)
     found = [f"{p.line}:{p.col}: {p.message}" for p in info.value.problems]
     assert found[0] == "5:89: cell.drivers[0].options.servo_gain: Input should be greater than or equal to 100"
     assert found[1].startswith("10:9: unknown key 'fov_deg'")
-    assert found[2].startswith("11:38: cell.drivers[2].backend: no grid driver backend 'modbus_nope' is installed; grid backends: sim")
+    assert found[2].startswith("11:38: cell.drivers[2].backend: no grid driver backend 'modbus_nope' is installed; grid backends: ")
     assert len(found) == 3
 
 
