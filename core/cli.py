@@ -92,8 +92,12 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
         runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
         connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0,
         monitor_zenoh: Annotated[Optional[Path], typer.Option(
-            help="the safety monitor's own zenoh config (its identity in a cell with access control)")] = None) -> None:
+            help="the safety monitor's own zenoh config (its identity in a cell with access control)")] = None,
+        plan_dir: Annotated[Optional[Path], typer.Option(
+            "--plan", help="execute this plan (a `drapecell plan --out` folder) instead of planning")] = None,
+        plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True) -> None:
     """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
+    from .progress_view import ConsoleProgress
     from .runtime import Runtime
     from .skill import Control
 
@@ -117,8 +121,10 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     signal.signal(signal.SIGUSR2, lambda *_: control.resume())
     runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control,
                       say=lambda m: out.print(m, markup=False, soft_wrap=True), connect_timeout_s=connect_timeout,
-                      monitor_zenoh=monitor_zenoh)
-    outcome = runtime.run()
+                      monitor_zenoh=monitor_zenoh, plan_dir=plan_dir, use_plan_cache=plan_cache)
+    with ConsoleProgress() as view:
+        runtime.on_progress = view
+        outcome = runtime.run()
     table = Table("step", "skill", "status", "planned [s]", "executed [s]", "notes")
     for s in outcome.steps:
         table.add_row(str(s.index), s.skill, s.status.value, f"{s.planned_s:.2f}", f"{s.executed_s:.2f}", s.reason or s.summary)
@@ -132,11 +138,14 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
 @app.command()
 @user_errors
 def plan(recipe: Annotated[Path, typer.Argument(help="recipe file")],
-         out_dir: Annotated[Path, typer.Option("--out", help="where trajectories, reports and pictures go")] = Path("plan")) -> None:
-    """Plan every step without a cell: trajectories, a validation report and pictures per step."""
+         out_dir: Annotated[Path, typer.Option("--out", help="where the plan file, reports and pictures go")] = Path("plan"),
+         plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True) -> None:
+    """Plan every step without a cell: the plan file `run --plan` executes, a validation report and a picture per step."""
     from .dry_run import dry_run
+    from .progress_view import ConsoleProgress
 
-    previews = dry_run(recipe, out_dir)
+    with ConsoleProgress() as view:
+        previews = dry_run(recipe, out_dir, use_cache=plan_cache, on_progress=view)
     table = Table("step", "skill", "trajectories", "duration [s]", "valid", "notes")
     for p in previews:
         count = str(p.trajectories) + (f" + {p.device_motions}" if p.device_motions else "")

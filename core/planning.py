@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from . import progress as planning_progress
 from .errors import DrapecellError, PlanningError
 from .plugins import PluginHost
 from .recipe import Recipe
@@ -65,19 +66,38 @@ def initial_joints(recipe: Recipe) -> np.ndarray:
     return HOME_JOINTS_RAD.copy() if joints is None else deg_to_rad(joints)
 
 
+@dataclass
+class PlanScene:
+    """What every step of one plan shares, loaded once: the recipe, its plugins' tools and
+    selectors, the bare robot model, the mould (mesh and features) and the ply's material. A plan
+    file refers to these by name rather than copying them (core/plan_file.py), so the plan that
+    is loaded again shares one scene too."""
+
+    recipe: Recipe
+    host: PluginHost
+    robot: Any
+    mould: MouldContext | None
+    tools: dict[str, Any]
+    selectors: dict[str, Any]
+    material: Any
+
+    @classmethod
+    def of(cls, recipe: Recipe, host: PluginHost) -> "PlanScene":
+        return cls(recipe, host, load_robot(recipe.model.cell.robot), load_mould(recipe), host.offered("tool"),
+                   host.offered("tool_selector"), material_of(recipe))
+
+
 def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost,
-               progress=lambda i, skill: None) -> list[Plan]:
+               progress=lambda i, skill: None, scene: PlanScene | None = None) -> list[Plan]:
     """Plan every step in order; each arm's next step starts where its previous plan ended."""
     skills = host.skills()
-    robot = load_robot(recipe.model.cell.robot)
-    mould = load_mould(recipe)
-    tools = host.offered("tool")
-    selectors = host.offered("tool_selector")
-    material = material_of(recipe)
+    scene = scene or PlanScene.of(recipe, host)
+    robot, mould, tools, selectors, material = scene.robot, scene.mould, scene.tools, scene.selectors, scene.material
     q_now = {name: np.asarray(q, dtype=float) for name, q in q_starts.items()}
     plans = []
     for i, (step, params) in enumerate(zip(recipe.model.steps, recipe.step_params)):
         progress(i, step.skill)
+        planning_progress.step_started(i, step.skill)
         arm = recipe.cobot_for(i)
         ctx = PlanContext(recipe=recipe, robot=robot, q_start=q_now[arm], named_poses=recipe.model.cell.poses,
                           dt=CONTROL_DT_S, step_index=i, cobot=arm, mould=mould, tools=tools, selectors=selectors,
@@ -89,4 +109,5 @@ def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost
         if plan.q_end is not None:
             q_now[arm] = plan.q_end
         plans.append(plan)
+        planning_progress.step_done()
     return plans

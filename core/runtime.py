@@ -19,6 +19,7 @@ from .cell import Cell
 from .errors import DrapecellError, DriverError, Interrupted, PlanningError
 from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
 from .messages import alive_key
+from . import progress
 from .planning import plan_steps
 from .plugins import PluginHost, load_plugins
 from .processes import Processes
@@ -70,7 +71,10 @@ class Runtime:
 
     def __init__(self, recipe_path: Path, *, zenoh_config: Path | None = None, runs_dir: Path = Path("runs"),
                  control: Control | None = None, say=print, connect_timeout_s: float = DRIVER_START_TIMEOUT_S,
-                 monitor_zenoh: Path | None = None) -> None:
+                 monitor_zenoh: Path | None = None, plan_dir: Path | None = None, use_plan_cache: bool = True) -> None:
+        self.plan_dir = None if plan_dir is None else Path(plan_dir)  # execute this plan file instead of planning
+        self.use_plan_cache = use_plan_cache
+        self.on_progress = lambda phase, data: None  # (phase, data): planning / executing / judging, for progress bars
         self.connect_timeout_s = connect_timeout_s
         self.monitor_zenoh = monitor_zenoh
         self.recipe_path = Path(recipe_path)
@@ -82,6 +86,7 @@ class Runtime:
     def run(self) -> RunOutcome:
         host = plugin_host_for(self.recipe_path)
         recipe = load_recipe(self.recipe_path, host.skills())
+        self._plan_inputs = self._check_plan_file(recipe, host)  # a --plan made from other inputs: exit 2, nothing started
         cell_id = recipe.model.cell.id
         remote_bus, remote_link = self._open_remote() if self.zenoh_config is not None else (None, [])
         record = RunRecord(self.runs_dir, recipe.model.name)
@@ -260,6 +265,7 @@ class Runtime:
         self._reports = reports
         arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
         q_starts = {name: np.asarray(cell.cobot(name).wait_state().q) for name in arms}
+        joint_names = {name: tuple(cell.cobot(name).wait_state().joint_names) for name in arms}
 
         def planning(i: int, skill: str) -> None:
             if i > 0:
@@ -270,10 +276,10 @@ class Runtime:
         self.control.planning = True  # before anyone is told planning began: a stop from then on ends it
         try:
             self.say(f"planning {len(steps)} step(s) …")
-            record.event("planning_priority", detail=defer_this_thread())
+            record.event("planning_priority", detail="planning runs in a child process at lowered priority")
             if self.control.abort_reason:
                 raise Interrupted(f"planning {self.control.abort_reason}")
-            plans = plan_steps(recipe, q_starts, host, planning)
+            plans = self._obtain_plans(recipe, host, q_starts, joint_names, record, planning)
         except (PlanningError, Interrupted) as exc:
             interrupted = isinstance(exc, Interrupted)
             for i, status in enumerate(statuses):
@@ -289,6 +295,7 @@ class Runtime:
             record.save_arrays(f"planned_step{i}.npz", **_trajectory_arrays(plan))
             record.event("step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary)
         self._plans = plans
+        watch = self._watch_progress(arms, cell, record)
 
         for i, plan in enumerate(plans):
             reason = self.control.abort_reason or cell.lost() or processes.first_dead()
@@ -321,8 +328,10 @@ class Runtime:
 
             self.control.status_listener = follow
             skill = host.skills()[plan.skill]
+            watch.update(step=i, ids={t.id: k for k, t in enumerate(plan.trajectories)}, seen=set())
             try:
-                result: StepResult = skill.execute(plan, cell, self.control)
+                with progress.phases(watch.phase):
+                    result: StepResult = skill.execute(plan, cell, self.control)
             except DriverError as exc:
                 result = StepResult(Status.FAILED, str(exc))
             status.to(result.status)
@@ -338,6 +347,106 @@ class Runtime:
                 return reports, "aborted" if result.status is Status.ABORTED else "failed", f"step {i} ({plan.skill}): {result.reason}"
         assert all(s.value in TERMINAL for s in statuses)
         return reports, "succeeded", ""
+
+    def _watch_progress(self, arms, cell: Cell, record: RunRecord) -> "_Watch":
+        """Execution progress (trajectories the arm has begun, from its state stream) and judging
+        progress (from the skill's judgement), as events and to ``on_progress``; returns the
+        mutable state the step loop points at the running step."""
+        import time
+
+        watch = _Watch(step=0, ids={}, seen=set(), t=0.0)
+
+        def report(phase: str, data: dict) -> None:
+            data = {"step": watch["step"], **data}
+            now = time.monotonic()
+            if phase != "judging" or data["done"] >= data["total"] or now - watch["t"] >= 1.0:
+                watch["t"] = now
+                record.event(f"{phase}_progress", **data)
+            self.on_progress(phase, data)
+
+        def on_state(state) -> None:
+            k = watch["ids"].get(state.trajectory_id)
+            if k is not None and k not in watch["seen"]:
+                watch["seen"].add(k)
+                report("executing", {"done": len(watch["seen"]), "total": len(watch["ids"]), "detail": "trajectories begun"})
+
+        for name in arms:
+            cell.cobot(name).add_state_listener(on_state)
+        watch["phase"] = report
+        return watch
+
+    # --- plans: a plan file, the plan cache, or planned in a child process ------------------
+    def _check_plan_file(self, recipe: Recipe, host: PluginHost) -> tuple[dict[str, str], str]:
+        """The recipe's plan hashes and key; with ``--plan``, its manifest checked against them first."""
+        from .plan_file import check_inputs, read_manifest
+        from .plan_hash import plan_inputs, plan_key
+
+        inputs = plan_inputs(recipe, host)
+        if self.plan_dir is not None:
+            check_inputs(self.plan_dir, read_manifest(self.plan_dir), inputs)
+        return inputs, plan_key(inputs)
+
+    def _obtain_plans(self, recipe: Recipe, host: PluginHost, q_starts: dict[str, np.ndarray],
+                      joint_names: dict[str, tuple], record: RunRecord, planning) -> list[Plan]:
+        """Every step's plan: from ``--plan`` (its arms must stand at its start), from the plan
+        cache (an unchanged recipe from the same start), else planned in a child process — the
+        runtime's process, with its zenoh session, never plans. A plan this run did not plan is
+        checked again against the connected arm (its joints and the robot model's limits)."""
+        from . import plan_cache
+        from .dry_run import cached_plans
+        from .plan_checks import recheck_for_arm
+        from .plan_file import load_plan, plan_file_of, start_mismatch
+        from .plan_process import plan_in_child
+        from .planning import PlanScene
+
+        inputs, key = self._plan_inputs
+        scene = PlanScene.of(recipe, host)
+        steps = recipe.model.steps
+        if self.plan_dir is not None:
+            manifest, plans = load_plan(self.plan_dir, scene, inputs)
+            problem = start_mismatch(manifest, q_starts, PLAN_START_TOLERANCE_RAD)
+            if problem:
+                raise PlanningError(f"--plan {self.plan_dir}: {problem}; move the arm there or plan again")
+            source = f"plan file {plan_file_of(self.plan_dir)}"
+        else:
+            hit = cached_plans(key, scene, inputs, q_starts, PLAN_START_TOLERANCE_RAD) if self.use_plan_cache else None
+            if hit is not None:
+                source, plans = f"plan cache {hit[0]}", hit[1]
+            else:
+                seen = {"step": -1, "done": -1, "t": 0.0}
+
+                def on_progress(data: dict) -> None:
+                    import time
+
+                    while seen["step"] < min(int(data.get("step", 0)), len(steps) - 1):
+                        seen["step"] += 1
+                        planning(seen["step"], steps[seen["step"]].skill)
+                    now = time.monotonic()
+                    if data.get("features_done") != seen["done"] or now - seen["t"] >= PROGRESS_EVENT_PERIOD_S:
+                        seen["done"], seen["t"] = data.get("features_done"), now
+                        record.event("planning_progress", **data)
+                    self.on_progress("planning", data)
+
+                path, cleanup = plan_in_child(recipe.path, q_starts, on_progress,
+                                              log_path=record.dir / "processes" / "planner.log")
+                try:
+                    _, plans = load_plan(path, scene, inputs)
+                    if self.use_plan_cache:
+                        plan_cache.store(key, path)
+                finally:
+                    cleanup()
+                source = "planned in a child process"
+                for i in range(seen["step"] + 1, len(steps)):
+                    planning(i, steps[i].skill)
+        if not source.startswith("planned"):
+            for i in range(len(steps)):
+                planning(i, steps[i].skill)
+            problem = recheck_for_arm(plans, scene.robot, scene.tools, joint_names)
+            if problem:
+                raise PlanningError(f"{source}: {problem}")
+        record.event("plan_source", source=source, key=key)
+        self.say(f"plan: {source}")
+        return plans
 
     def _reset_idle_latches(self, recipe: Recipe, cell: Cell, record: RunRecord) -> None:
         """A device that latched while standing idle between steps (a heartbeat gap while the next
@@ -381,6 +490,17 @@ class Runtime:
             "recipe": str(recipe.path), "recipe_sha256": recipe.sha256,
             "steps": [{**r.__dict__, "status": r.status.value} for r in outcome.steps],
         })
+
+
+PLAN_START_TOLERANCE_RAD = 1e-4  # a plan file or cached plan runs only with every arm standing this close to its start
+PROGRESS_EVENT_PERIOD_S = 2.0  # planning progress goes into events.jsonl at every feature and at least this often
+
+
+class _Watch(dict):
+    """The progress watch's state, with its reporter as ``phase``."""
+
+    def phase(self, name: str, data: dict) -> None:
+        self["phase"](name, data)
 
 
 def _trajectory_arrays(plan: Plan) -> dict[str, Any]:

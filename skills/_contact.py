@@ -326,6 +326,9 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
         at_face = validate_trajectory(traj, face.robot.limits, robot=face.robot, tcp_speed_limit=face_caps)
         if not at_face.ok:
             raise PlanningError(f"{label}: the face's own TCP moves too fast: {at_face.first_failure()}")
+    from drapecell.core.progress import stroke_planned  # the progress bars' stroke count
+
+    stroke_planned()
     return Stroke(feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n,
                   clearance.min_distance_m, validation, label)
 
@@ -508,7 +511,10 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
     by_face: dict[str, list[np.ndarray]] = {}
     per_stroke = []
     interrupted = None
-    for stroke in plan.strokes:
+    from drapecell.core.progress import judged  # the progress bars' strokes judged / total
+
+    for k, stroke in enumerate(plan.strokes):
+        judged(k, len(plan.strokes))
         interrupted = interrupted or stop()
         if interrupted:
             per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "judged": False})
@@ -539,6 +545,7 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
             "min_body_clearance_m": round(clearance.min_distance_m, 5),
             "force_profile_n": _resample(t, profile.force_n, FORCE_PROFILE_HZ),
         })
+    judged(len(plan.strokes), len(plan.strokes))
     features = []
     pts = [p for by_feature in touched.values() for p in by_feature]
     everywhere = np.vstack(pts) if pts else np.zeros((0, 3))

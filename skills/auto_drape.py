@@ -181,6 +181,8 @@ class AutoDrapeSkill:
         jobs, other, person = assign(decisions, tool, features)
         centre = 0.5 * (ctx.mould.mesh.vertices.min(axis=0) + ctx.mould.mesh.vertices.max(axis=0))
         jobs = drape_order(jobs, centre)
+        from drapecell.core import progress  # features planned / total, for the progress bars
+        progress.features_planned(len(jobs))
         faces: dict[str, Face] = {}
         strokes: list[Stroke] = []
         order = []
@@ -192,6 +194,7 @@ class AutoDrapeSkill:
             return faces[kind]
 
         for job in jobs:
+            progress.feature_started(job.feature.id)
             skipped = [] if finishes_with_roller(tool, job) else None
             try:
                 planned = plan_job(ws, face_of(job.face_kind), job, params, q, skipped)

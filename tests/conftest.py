@@ -28,6 +28,15 @@ settings.load_profile("drapecell")
 TEST_SAFETY_TIMEOUT_S = 0.3
 
 
+@pytest.fixture(autouse=True)
+def private_plan_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Every test plans into its own plan cache (child processes inherit it), so no test reuses a
+    plan another test, a benchmark or a person's run left in ~/.cache."""
+    cache = tmp_path / "plan-cache"
+    monkeypatch.setenv("DRAPECELL_PLAN_CACHE", str(cache))
+    return cache
+
+
 @pytest.fixture
 def bus() -> Iterator[Bus]:
     b = Bus.open(BusSettings.loopback())

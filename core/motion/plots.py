@@ -1,9 +1,13 @@
 """Pictures of a planned (or recorded) trajectory for `drapecell plan` and run records.
 
-Three PNGs, each answering one question a person asks before letting the arm move: are the joints
-inside their limits (q, dq, ddq, jerk against the limits), is the tool slow enough (TCP speed against
-its cap), and does the tool go where it should (the TCP path in 3D, over the mould if given).
-matplotlib's Agg backend is used explicitly, so this works without a display.
+Per trajectory, three PNGs, each answering one question a person asks before letting the arm move:
+are the joints inside their limits (q, dq, ddq, jerk against the limits), is the tool slow enough
+(TCP speed against its cap), and does the tool go where it should (the TCP path in 3D, over the
+mould if given). A step of hundreds of strokes gets one summary picture instead
+(``plot_step_summary``): every TCP path over the mould from above and from the side, and each
+trajectory's peak use of its joint and TCP-speed limits — drawing three pictures per stroke cost
+far more than planning the strokes. matplotlib's Agg backend is used explicitly, so this works
+without a display.
 """
 
 from __future__ import annotations
@@ -163,3 +167,92 @@ def write_motion_plots(
     written.append(plot_tcp_path(positions, speed, out / f"{prefix}tcp_path.png", reference=reference,
                                  mould_vertices=vertices, mould_triangles=mould_triangles))
     return written
+
+
+def limit_use(traj: Trajectory) -> dict[str, float]:
+    """The trajectory's peak |dq|, |ddq| and |jerk| as fractions of its declared limits (1 = at the limit)."""
+    limits = traj.limits
+    use = {"velocity": float(np.max(np.abs(traj.dq) / limits.max_velocity, initial=0.0)),
+           "acceleration": float(np.max(np.abs(traj.ddq) / limits.max_acceleration, initial=0.0))}
+    use["jerk"] = float(np.max(np.abs(traj.jerk()) / limits.max_jerk, initial=0.0)) if traj.samples > 1 else 0.0
+    return use
+
+
+def plot_step_summary(
+    path: Path,
+    title: str,
+    trajectories: list[Trajectory],
+    tcp_positions: list[np.ndarray],
+    speed_caps: list[float | np.ndarray | None],
+    *,
+    references: list[np.ndarray | None] | None = None,
+    mould_vertices: np.ndarray | None = None,
+    mould_triangles: np.ndarray | None = None,
+) -> Path:
+    """One picture of a whole step: TCP paths over the mould (top and side view, one colour per
+    trajectory in planned order, reference paths dashed) and, per trajectory, its peak use of the
+    joint limits and of its TCP-speed cap (a value over 1 breaks a limit).
+
+    Args:
+        tcp_positions: per trajectory, its TCP positions in ``base`` (K × 3) [m].
+        speed_caps: per trajectory, its TCP speed cap (scalar or per sample) [m/s], or None.
+        references: per trajectory, its reference path (M × 3 or M × 4 × 4) or None.
+        mould_vertices, mould_triangles: the mould in ``base`` (V × 3 [m], T × 3 indices).
+    """
+    from matplotlib import colormaps
+
+    figure = _figure(2, 2, figsize=(13, 10), layout="constrained")
+    (top, side), (joints, speed) = figure.subplots(2, 2)
+    n = len(trajectories)
+    colours = colormaps["viridis"](np.linspace(0.0, 1.0, max(n, 2)))
+    if mould_vertices is not None and mould_triangles is not None:
+        v = np.asarray(mould_vertices, dtype=float)
+        f = np.asarray(mould_triangles, dtype=int)
+        top.tripcolor(v[:, 0], v[:, 1], f, facecolors=np.zeros(len(f)), cmap="Greys", alpha=0.15, edgecolors="none")
+        side.scatter(v[:, 0], v[:, 2], s=0.3, color="0.75")
+    peaks = np.zeros(n)
+    for k, (traj, positions) in enumerate(zip(trajectories, tcp_positions)):
+        top.plot(positions[:, 0], positions[:, 1], color=colours[k], lw=0.6)
+        side.plot(positions[:, 0], positions[:, 2], color=colours[k], lw=0.6)
+        reference = (references or [None] * n)[k]
+        if reference is not None:
+            reference = np.asarray(reference, dtype=float)
+            reference = reference[:, :3, 3] if reference.ndim == 3 else reference
+            top.plot(reference[:, 0], reference[:, 1], color="k", ls="--", lw=0.3)
+        v = np.linalg.norm(np.diff(positions, axis=0), axis=1) / traj.dt if len(positions) > 1 else np.zeros(0)
+        cap = speed_caps[k]
+        if cap is not None and len(v):
+            c = np.broadcast_to(np.asarray(cap, dtype=float), (traj.samples,))
+            peaks[k] = float(np.max(v / np.maximum(np.maximum(c[:-1], c[1:]), 1e-9)))
+        else:
+            peaks[k] = np.nan
+    for ax, (a, b) in ((top, ("x", "y")), (side, ("x", "z"))):
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"{a} [m]")
+        ax.set_ylabel(f"{b} [m]")
+        ax.grid(True, alpha=0.3)
+    top.set_title(f"TCP paths from above ({n} trajectories; colour = order, dashed: reference)")
+    side.set_title("TCP paths from the side")
+    index = np.arange(n)
+    uses = [limit_use(t) for t in trajectories]
+    for name, marker in (("velocity", "o"), ("acceleration", "s"), ("jerk", "^")):
+        joints.plot(index, [u[name] for u in uses], marker, ms=3, label=name)
+    joints.axhline(1.0, color="r", ls="--", lw=0.8)
+    joints.set_title("peak joint use per trajectory (fraction of its limits)")
+    joints.set_xlabel("trajectory")
+    joints.legend(loc="upper right", fontsize=8)
+    joints.grid(True, alpha=0.3)
+    speed.plot(index, peaks, "o", ms=3, color="C3", label="peak TCP speed / cap")
+    speed.axhline(1.0, color="r", ls="--", lw=0.8)
+    twin = speed.twinx()
+    twin.bar(index, [t.duration for t in trajectories], color="0.6", alpha=0.4, width=0.8)
+    twin.set_ylabel("duration [s]")
+    speed.set_zorder(twin.get_zorder() + 1)
+    speed.patch.set_visible(False)
+    speed.set_title("TCP speed against its cap, and duration, per trajectory")
+    speed.set_xlabel("trajectory")
+    speed.grid(True, alpha=0.3)
+    total = sum(t.duration for t in trajectories)
+    figure.suptitle(f"{title}: {n} trajectories, {total:.1f} s of motion")
+    figure.savefig(path, dpi=90)
+    return path
