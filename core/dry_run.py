@@ -97,7 +97,10 @@ def dry_run(recipe_path: Path, out_dir: Path, *, use_cache: bool = True,
     try:
         previews = _write_folder(work, plans, scene, on_progress)
         (work / "plan.json").write_text(json.dumps([p.__dict__ for p in previews], indent=2) + "\n")
-        save_plan(work / PLAN_FILE, plans, scene, inputs, q_starts)
+        if hit is not None:  # the cached file itself: byte for byte the plan that was reviewed before
+            shutil.copyfile(hit[0], work / PLAN_FILE)
+        else:
+            save_plan(work / PLAN_FILE, plans, scene, inputs, q_starts)
         (work / "plan_source.txt").write_text(("plan cache: " + str(hit[0]) if hit else "planned") + f"\nkey {key}\n")
         _replace_dir(work, out_dir)
     finally:
