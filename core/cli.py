@@ -144,8 +144,12 @@ def plan(recipe: Annotated[Path, typer.Argument(help="recipe file")],
     from .dry_run import dry_run
     from .progress_view import ConsoleProgress
 
-    with ConsoleProgress() as view:
-        previews = dry_run(recipe, out_dir, use_cache=plan_cache, on_progress=view)
+    try:
+        with ConsoleProgress() as view:
+            previews = dry_run(recipe, out_dir, use_cache=plan_cache, on_progress=view)
+    except KeyboardInterrupt:  # the folder is renamed into place only when complete: nothing was written
+        err.print(f"plan interrupted (Ctrl-C): {out_dir} left as it was", markup=False)
+        raise typer.Exit(130) from None
     table = Table("step", "skill", "trajectories", "duration [s]", "valid", "notes")
     for p in previews:
         count = str(p.trajectories) + (f" + {p.device_motions}" if p.device_motions else "")

@@ -61,6 +61,11 @@ class Manifest:
         return cls(**{k: data[k] for k in cls.__dataclass_fields__})
 
 
+from .collision import MouldDistance as _MouldDistance  # noqa: E402  (the types a plan shares, named not copied)
+from .draping.surface import MeshSurface as _MeshSurface  # noqa: E402
+from .motion.ik import IkSolver as _IkSolver  # noqa: E402
+
+
 class _Pickler(pickle.Pickler):
     """Names the objects a plan shares with its scene instead of copying them."""
 
@@ -71,9 +76,6 @@ class _Pickler(pickle.Pickler):
         self._selectors = {id(v): k for k, v in scene.selectors.items()}
 
     def persistent_id(self, obj: Any):
-        from .collision import MouldDistance
-        from .motion.ik import IkSolver
-
         s = self.scene
         if obj is s.recipe:
             return ("recipe",)
@@ -87,10 +89,14 @@ class _Pickler(pickle.Pickler):
             return ("selectors",)
         if isinstance(obj, RobotModel):
             return ("robot", obj.name, np.asarray(obj.T_flange_tcp, dtype=float).tolist())
-        if isinstance(obj, IkSolver):
+        if isinstance(obj, _IkSolver):
             return ("ik", obj.robot, obj.settings)
-        if isinstance(obj, MouldDistance):
+        if isinstance(obj, _MouldDistance):
             return ("mould_distance",)
+        if s.mould is not None and obj is s.mould.mesh:
+            return ("mould_mesh",)
+        if isinstance(obj, _MeshSurface):  # a grid drape's surface: its ray-casting scene is rebuilt
+            return ("mesh_surface", obj.mesh)
         if id(obj) in self._tools and not isinstance(obj, (str, int, float)):
             return ("tool", self._tools[id(obj)])
         if id(obj) in self._selectors and not isinstance(obj, (str, int, float)):
@@ -107,6 +113,7 @@ class _Unpickler(pickle.Unpickler):
         self._robots: dict[bytes, RobotModel] = {}
         self._iks: dict[tuple, Any] = {}
         self._distance = None
+        self._surfaces: dict[int, tuple] = {}
 
     def persistent_load(self, pid):
         s = self.scene
@@ -141,6 +148,15 @@ class _Unpickler(pickle.Unpickler):
             if key not in self._iks:
                 self._iks[key] = IkSolver(robot, settings)
             return self._iks[key]
+        if kind == "mould_mesh":
+            return s.mould.mesh
+        if kind == "mesh_surface":
+            from .draping.surface import MeshSurface
+
+            mesh = pid[1]
+            if id(mesh) not in self._surfaces:
+                self._surfaces[id(mesh)] = (mesh, MeshSurface(mesh))
+            return self._surfaces[id(mesh)][1]
         if kind == "mould_distance":
             from .collision import MouldDistance
 

@@ -117,7 +117,6 @@ def _child(recipe_path: Path, out: Path, q_starts: dict[str, list[float]]) -> in
     from .recipe import load_recipe
     from .runtime import plugin_host_for
 
-    defer_this_thread()
     lock = threading.Lock()
     last = {"t": 0.0, "key": None}
 
@@ -139,6 +138,7 @@ def _child(recipe_path: Path, out: Path, q_starts: dict[str, list[float]]) -> in
         scene = PlanScene.of(recipe, host)
         inputs = plan_inputs(recipe, host)
         starts = {arm: np.asarray(q, dtype=float) for arm, q in q_starts.items()}
+        defer_this_thread()  # loaded at normal priority, as the runtime loads; planned deferring to the cell's processes
         with progress.tracking(report, len(recipe.model.steps)):
             plans = plan_steps(recipe, starts, host, scene=scene)
         save_plan(out, plans, scene, inputs, starts)
