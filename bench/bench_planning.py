@@ -1,27 +1,27 @@
-"""Planning benchmark: how long `drapecell plan` takes, what the plan folder costs, and how soon
-`drapecell run` moves when the recipe's plan is cached.
+"""Planning benchmark: `drapecell plan` before and now, a cached `plan`, and how soon `drapecell
+run` moves when the recipe's plan is cached.
 
 Run: .venv/bin/python bench/bench_planning.py [--recipes dome_auto_drape.yaml tray_auto_drape.yaml]
+                                              [--baseline-rev REV]
 
-For each recipe (planned once, in this process, as `drapecell plan` plans it):
+For each recipe, in this one run and on this machine's present load:
 
-- planning [s]: every step planned (core/planning.py);
-- the plan folder as it was written before (three PNGs per trajectory: joints, TCP speed, TCP
-  path over the mould; the baseline, measured here on the same plan) and as it is written now
-  (one summary picture per step, one trajectories.npz, the validation reports, the plan file);
-- a cached `plan`: the whole `dry_run` again with the plan in the cache;
-- the ratio of `plan` before (planning + the old folder) to `plan` now, first and cached.
+- before: `drapecell plan RECIPE` of the baseline revision (``--baseline-rev``, by default the
+  last revision before plan files: the same planner, three PNGs per trajectory), extracted from
+  this repository with `git archive` and run from there;
+- now: `drapecell plan RECIPE` of this tree, with an empty plan cache (it plans), and again
+  (the plan from the cache);
+- the ratios before / now and before / cached.
 
-Then, for the first recipe, `drapecell run` as a person starts it, with that plan in the cache:
-the time from starting the command to its "moving" line (the driver reports the first planned
-trajectory running; the sim cell's start-up included), after which the run is ended with SIGTERM
-(the arm stops on its path). Figures depend on machine load.
+Then, for the first recipe, `drapecell run` as a person starts it, with its plan cached: the time
+from starting the command to its "moving" line (the driver reports the first planned trajectory
+running; the sim cell's start-up included), after which the run is ended with SIGTERM (the arm
+stops on its path). Each `plan` runs as its own process, as a person runs it; wall-clock times.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import signal
@@ -31,92 +31,30 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
+BASELINE_REV = "1b4e6ed"  # the planner before plan files, progress and the one-picture plan folder
 
 
-def plan_once(recipe_path: Path, cache: Path) -> dict:
-    from drapecell.core import progress
-    from drapecell.core.dry_run import _write_folder, dry_run
-    from drapecell.core.motion.plots import write_motion_plots
-    from drapecell.core.plan_checks import RobotsByTcp
-    from drapecell.core.plan_file import save_plan
-    from drapecell.core.plan_hash import plan_inputs, plan_key
-    from drapecell.core import plan_cache
-    from drapecell.core.planning import PlanScene, initial_joints, plan_steps
-    from drapecell.core.recipe import load_recipe
-    from drapecell.core.runtime import plugin_host_for
+def baseline_tree(rev: str, into: Path) -> Path:
+    """The baseline revision's packages as an importable ``drapecell`` under ``into`` (PYTHONPATH)."""
+    package = into / "drapecell"
+    package.mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "core", "skills", "plugins", "drivers"],
+                             capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(package)], input=archive, check=True)
+    (package / "__init__.py").write_text("")
+    return into
 
-    host = plugin_host_for(recipe_path)
-    recipe = load_recipe(recipe_path, host.skills())
-    arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
-    q = {a: initial_joints(recipe) for a in arms}
-    scene = PlanScene.of(recipe, host)
-    t0 = time.perf_counter()
-    last = {"t": 0.0}
 
-    def show(p) -> None:
-        if time.perf_counter() - last["t"] > 10:
-            last["t"] = time.perf_counter()
-            print(f"  … {p.elapsed_s:.0f} s: step {p.step}, features {p.features_done}/{p.features}, {p.strokes_total} strokes",
-                  flush=True)
-
-    with progress.tracking(show, len(recipe.model.steps)):
-        plans = plan_steps(recipe, q, host, scene=scene)
-    planning_s = time.perf_counter() - t0
-    trajectories = sum(len(p.trajectories) for p in plans)
-
-    work = Path(tempfile.mkdtemp(prefix="bench-plan-"))
-    try:
-        # the baseline: the folder as written before, three pictures and one npz per trajectory
-        t0 = time.perf_counter()
-        robots = RobotsByTcp(scene.robot)
-        mould = scene.mould
-        for i, plan in enumerate(plans):
-            step_dir = work / "old" / f"step{i}_{plan.skill}"
-            step_dir.mkdir(parents=True)
-            for k, traj in enumerate(plan.trajectories):
-                extra = plan.validation[k] if k < len(plan.validation) else {}
-                np.savez_compressed(step_dir / f"trajectory{k}.npz", q=traj.q, dq=traj.dq, ddq=traj.ddq, dt=traj.dt,
-                                    joint_names=np.array(traj.joint_names))
-                write_motion_plots(step_dir, traj, robot=robots.at(plan.tcp_of(k, scene.tools)),
-                                   tcp_speed_limit=extra.get("tcp_speed_limit"), reference_path=extra.get("reference_path"),
-                                   mould_vertices=mould.mesh.vertices if mould is not None else None,
-                                   mould_triangles=mould.mesh.faces if mould is not None else None, prefix=f"trajectory{k}_")
-        old_pictures_s = time.perf_counter() - t0
-        # the validation the old folder had as well, timed on its own so the old folder's cost is complete
-        from drapecell.core.plan_checks import check_plan
-
-        t0 = time.perf_counter()
-        for plan in plans:
-            check_plan(plan, robots, scene.tools)
-        validation_s = time.perf_counter() - t0
-        old_files = sum(1 for p in (work / "old").rglob("*") if p.is_file())
-
-        t0 = time.perf_counter()
-        (work / "new").mkdir()
-        _write_folder(work / "new", plans, scene, lambda *a: None)
-        inputs = plan_inputs(recipe, host)
-        save_plan(work / "new" / "plan.drapecell", plans, scene, inputs, q)
-        new_folder_s = time.perf_counter() - t0
-        new_files = sum(1 for p in (work / "new").rglob("*") if p.is_file())
-        plan_size = (work / "new" / "plan.drapecell").stat().st_size
-
-        os.environ["DRAPECELL_PLAN_CACHE"] = str(cache)
-        plan_cache.store(plan_key(inputs), work / "new" / "plan.drapecell")
-        t0 = time.perf_counter()
-        dry_run(recipe_path, work / "cached")
-        cached_s = time.perf_counter() - t0
-        assert (work / "cached" / "plan_source.txt").read_text().startswith("plan cache")
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    before = planning_s + old_pictures_s + validation_s
-    now = planning_s + new_folder_s
-    return {"recipe": recipe_path.name, "steps": len(plans), "trajectories": trajectories, "planning_s": planning_s,
-            "old_folder_s": old_pictures_s + validation_s, "old_files": old_files, "new_folder_s": new_folder_s,
-            "new_files": new_files, "plan_file_mb": plan_size / 1e6, "plan_before_s": before, "plan_now_s": now,
-            "plan_cached_s": cached_s, "ratio_first": before / now, "ratio_cached": before / cached_s}
+def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float) -> tuple[float, str]:
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "plan", str(recipe), "--out", str(out)],
+                          capture_output=True, text=True, env=env, timeout=timeout_s)
+    wall = time.monotonic() - t0
+    if done.returncode not in (0, 1):  # 1: a step failed validation (reported, still a plan)
+        raise SystemExit(f"plan {recipe.name} failed ({done.returncode}): {done.stderr[-500:]}")
+    files = sum(1 for p in out.rglob("*") if p.is_file())
+    return wall, f"{files} files"
 
 
 def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> float:
@@ -158,28 +96,34 @@ def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recipes", nargs="+", default=["dome_auto_drape.yaml", "tray_auto_drape.yaml"])
+    parser.add_argument("--baseline-rev", default=BASELINE_REV, help="the revision whose `plan` is the baseline")
+    parser.add_argument("--timeout", type=float, default=3600.0, help="per `plan` [s]")
     args = parser.parse_args()
-    cache = Path(tempfile.mkdtemp(prefix="bench-plan-cache-"))
+    work = Path(tempfile.mkdtemp(prefix="bench-planning-"))
     try:
+        old_env = {**os.environ, "PYTHONPATH": str(baseline_tree(args.baseline_rev, work / "baseline"))}
+        cache = work / "cache"
+        new_env = {**os.environ, "DRAPECELL_PLAN_CACHE": str(cache)}
         rows = []
         for name in args.recipes:
-            path = ROOT / "examples" / "recipes" / name
-            print(f"planning {name} …", flush=True)
-            row = plan_once(path, cache)
-            rows.append(row)
-            print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+            recipe = ROOT / "examples" / "recipes" / name
+            print(f"{name}: baseline plan …", flush=True)
+            before, before_files = timed_plan(recipe, work / f"old-{name}", old_env, args.timeout)
+            print(f"{name}: plan …", flush=True)
+            now, now_files = timed_plan(recipe, work / f"new-{name}", new_env, args.timeout)
+            print(f"{name}: plan again (cached) …", flush=True)
+            cached, _ = timed_plan(recipe, work / f"cached-{name}", new_env, args.timeout)
+            rows.append((name, before, before_files, now, now_files, cached))
+            print(f"  before {before:.1f} s ({before_files}), now {now:.1f} s ({now_files}), cached {cached:.1f} s", flush=True)
         moved = first_motion(ROOT / "examples" / "recipes" / args.recipes[0], cache)
         print()
-        print(f"{'recipe':<26} {'trajs':>5} {'planning':>9} {'old folder':>10} {'files':>5} {'new folder':>10} {'files':>5} "
-              f"{'plan before':>11} {'plan now':>9} {'ratio':>6} {'cached':>7} {'ratio':>6}")
-        for r in rows:
-            print(f"{r['recipe']:<26} {r['trajectories']:>5} {r['planning_s']:>8.1f}s {r['old_folder_s']:>9.1f}s {r['old_files']:>5} "
-                  f"{r['new_folder_s']:>9.1f}s {r['new_files']:>5} {r['plan_before_s']:>10.1f}s {r['plan_now_s']:>8.1f}s "
-                  f"{r['ratio_first']:>5.2f}× {r['plan_cached_s']:>6.1f}s {r['ratio_cached']:>5.1f}×")
-        print(f"\n`drapecell run {args.recipes[0]}` with its plan cached: first motion {moved:.1f} s after the command started "
-              f"(without the cache: start-up + planning, {rows[0]['planning_s']:.0f} s of planning above)")
+        print(f"{'recipe':<26} {'before [s]':>10} {'files':>11} {'now [s]':>8} {'files':>9} {'ratio':>6} {'cached [s]':>10} {'ratio':>6}")
+        for name, before, before_files, now, now_files, cached in rows:
+            print(f"{name:<26} {before:>10.1f} {before_files:>11} {now:>8.1f} {now_files:>9} {before / now:>5.2f}× "
+                  f"{cached:>10.1f} {before / cached:>5.1f}×")
+        print(f"\n`drapecell run {args.recipes[0]}` with its plan cached: first motion {moved:.1f} s after the command started")
     finally:
-        shutil.rmtree(cache, ignore_errors=True)
+        shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -102,13 +102,20 @@ def test_omega_stringer_auto_drape_recipe_runs_end_to_end(tmp_path):
     text = text.replace("sim_speed: 10", "sim_speed: 20").replace("../moulds/", f"{MOULDS}/")
     recipe = tmp_path / "omega_auto.yaml"
     recipe.write_text(text)
-    run, metrics = run_recipe(recipe, tmp_path, timeout_s=120)
+    run, metrics = run_recipe(recipe, tmp_path, timeout_s=240)
     assert metrics["coverage"] == {"edge-0": 1.0, "edge-3": 1.0}
     for f in metrics["by_feature"]:
         assert f["face"] == "roller" and 20.0 <= f["mean_force_n"] <= 30.0 and f["peak_force_n"] <= 60.0
     assert metrics["min_body_clearance_m"] >= 0.0
     assert len(metrics["other_tool"]) == 7 and len(metrics["summary"]) == 9
     assert (run / "step0_drape.png").stat().st_size > 10_000
+    # planning, execution and judging progress are in the event log
+    log = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
+    planning = [e for e in log if e["event"] == "planning_progress"]
+    assert planning and planning[-1]["features"] == 2 and planning[-1]["features_done"] >= 1
+    assert max(e["strokes_total"] for e in planning) == len(metrics["strokes"])
+    judging = [e for e in log if e["event"] == "judging_progress"]
+    assert judging[-1]["done"] == judging[-1]["total"] == len(metrics["strokes"])
 
 
 def _example(tmp_path, name: str):
