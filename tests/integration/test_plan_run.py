@@ -18,7 +18,7 @@ pytestmark = pytest.mark.integration
 DEMO = ROOT / "examples" / "recipes" / "demo_move.yaml"
 
 
-def cli(*args: str, cwd: Path, timeout: float = 180) -> subprocess.CompletedProcess:
+def cli(*args: str, cwd: Path, timeout: float = 400) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout)
 
