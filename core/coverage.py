@@ -59,13 +59,20 @@ class Coverage:
                 "first_missed": None if not len(missed) else np.round(missed[0], 4).tolist()}
 
 
+def _tree(points: np.ndarray) -> cKDTree:
+    """A k-d tree over touched points (millions for a whole mould, most of them repeated by
+    neighbouring poses), built by sliding midpoints rather than medians: about four times faster
+    to build, and a nearest-point query is exact in either tree, so coverage is the same."""
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 def coverage(samples: FeatureSamples, touched: np.ndarray, radius: float = COVERAGE_RADIUS_M) -> Coverage:
     """The weighted share of ``samples`` within ``radius`` of any ``touched`` mould point."""
     touched = np.asarray(touched, dtype=float).reshape(-1, 3)
     if not len(touched):
         covered = np.zeros(len(samples.points), bool)
     else:
-        d, _ = cKDTree(touched).query(samples.points, distance_upper_bound=radius)
+        d, _ = _tree(touched).query(samples.points, distance_upper_bound=radius)
         covered = np.isfinite(d)
     total = float(samples.weight.sum())
     fraction = float(samples.weight[covered].sum() / total) if total > 0 else 0.0
@@ -80,6 +87,6 @@ def first_pressed_by(samples: FeatureSamples, touched_by_face: dict[str, np.ndar
     names = tuple(name for name, pts in touched_by_face.items() if len(pts))
     by = np.full(len(samples.points), -1, dtype=np.int64)
     for k, name in enumerate(names):
-        d, _ = cKDTree(np.asarray(touched_by_face[name]).reshape(-1, 3)).query(samples.points, distance_upper_bound=radius)
+        d, _ = _tree(np.asarray(touched_by_face[name]).reshape(-1, 3)).query(samples.points, distance_upper_bound=radius)
         by[(by < 0) & np.isfinite(d)] = k
     return names, by

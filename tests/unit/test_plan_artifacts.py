@@ -239,3 +239,16 @@ def test_a_planning_error_in_the_child_is_the_planners_message(tmp_path):
     with pytest.raises(DrapecellError) as caught:
         plan_in_child(path, {"arm": np.radians([0, -90, 90, -90, -90, 0])}, lambda d: None)
     assert "nowhere" in str(caught.value) and not isinstance(caught.value, PlanningError)
+
+
+def test_coverage_from_the_quickly_built_tree_is_the_exhaustive_one():
+    """The touched points' k-d tree is built by sliding midpoints (faster); which samples are
+    covered is the same as checking every sample against every touched point."""
+    from drapecell.core.coverage import COVERAGE_RADIUS_M, FeatureSamples, coverage
+
+    rng = np.random.default_rng(7)
+    samples = FeatureSamples("f", rng.uniform(0.0, 0.05, (400, 3)) * [1, 1, 0.02], np.ones(400))
+    touched = np.repeat(rng.uniform(0.0, 0.05, (300, 3)) * [1, 1, 0.02], 5, axis=0) + rng.normal(0, 1e-4, (1500, 3))
+    d = np.linalg.norm(samples.points[:, None] - touched[None], axis=2).min(axis=1)
+    got = coverage(samples, touched)
+    assert np.array_equal(got.covered, d <= COVERAGE_RADIUS_M) and 0 < got.covered.sum() < 400
