@@ -30,7 +30,7 @@ from pydantic import Field
 
 from drapecell.api import (HUMAN, AreaFeature, ContactPlan, Decision, Face, FeaturePlanner, Params, PlanContext, PlanningError,
                            StepResult, Stroke, Workspace, coverage, execute_contact, face_of, feature_problems, hookimpl,
-                           is_multi_face, make_face, make_plan, mounted_problems, planned_touch, planner_for, tool_faces)
+                           is_multi_face, make_face, make_plan, mounted_problems, planned_touch, planner_for, progress, tool_faces)
 
 
 class AutoDrapeParams(Params):
@@ -227,6 +227,7 @@ class AutoDrapeSkill:
         jobs, other, person = assign(decisions, tool, features, ctx.feature_planners)
         centre = 0.5 * (ctx.mould.mesh.vertices.min(axis=0) + ctx.mould.mesh.vertices.max(axis=0))
         jobs = drape_order(jobs, centre)
+        progress.features_planned(len(jobs))  # features planned / total, for the progress bars
         faces: dict[str, Face] = {}
         strokes: list[Stroke] = []
         order = []
@@ -239,6 +240,7 @@ class AutoDrapeSkill:
             return faces[kind]
 
         for job in jobs:
+            progress.feature_started(job.feature.id)
             finisher = finisher_of(tool, job, ctx.feature_planners)
             skipped: list[str] | None = [] if finisher is not None else None
             try:

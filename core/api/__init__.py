@@ -175,6 +175,8 @@ _WHERE: dict[str, str] = {
     "entries_in": "drapecell.core.learning.predictors",
     "ToolScorerEntry": "drapecell.core.learning.tool_scorer",
     "regions_of": "drapecell.core.learning.regions",
+    # progress of planning (features planned / total, for the progress bars and events)
+    "progress": "drapecell.core",
     # pictures: a fraction as a person reads it, never rounding a shortfall away
     "percent": "drapecell.core.plots",
     # the plugin host
@@ -277,6 +279,7 @@ if TYPE_CHECKING:
     from drapecell.core.draping.tool_kinematics import CupLayout, cup_positions
     from drapecell.core.draping.figures import shear_picture, wave_picture
     from drapecell.core.plots import percent
+    from drapecell.core import progress
     from drapecell.core.learning.predictors import PredictorEntry, entries_in
     from drapecell.core.learning.tool_scorer import ToolScorerEntry
     from drapecell.core.learning.regions import regions_of
@@ -425,6 +428,7 @@ __all__ = [
     "ToolScorerEntry",
     "regions_of",
     "percent",
+    "progress",
     "load_plugins",
 ]
 
