@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT
+ROOT = Path(__file__).resolve().parents[2]  # the checkout (tests/skills has a conftest of its own, so not `from conftest`)
 
 pytestmark = pytest.mark.integration
 
