@@ -159,6 +159,10 @@ def quadric_fits(
     ridge = 1e-3 * np.maximum(counts, 1)
     for i in range(3):
         ata[:, i, i] += ridge
+    # and a far lighter one on the rest: neighbours all on one line (a CAD strip's edge) leave the
+    # system singular, and a fit across them carries no curvature anyway
+    for i in range(3, 6):
+        ata[:, i, i] += 1e-9 * np.maximum(counts, 1)
     ok = counts >= min_neighbours
     ata[~ok] = np.eye(6)
     coef = np.linalg.solve(ata, atz[..., None])[..., 0]

@@ -45,6 +45,7 @@ class FeatureParams:
     filter_iterations: int = 6
     filter_sigma_deg: float = 15.0
     sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
+    max_scale_m: float = 0.008  # lines are traced at most this coarse, whatever the triangles
     seed: int = 0
 
 
@@ -155,9 +156,16 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
     bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
     edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
-    h = float(edge_len.mean())
+    # the length scale lines are traced and bands judged at: the mesh's edge length, but never
+    # coarser than the analysis size (a CAD export's slivers span whole faces)
+    h = min(float(edge_len.mean()), params.max_scale_m)
     abs_angle = np.abs(bends.angle)
-    min_angle = max(params.min_dihedral_deg * DEG, params.noise_factor * float(np.median(abs_angle)))
+    # the noise level is the typical bend over the surface that is not an edge (weighted by area, not
+    # counted per mesh edge): a mesher puts many small triangles on fillets, and a median over all
+    # edges would take their real bends for noise
+    calm = np.abs(bends.curvature) < 1.0 / params.edge_radius_max_m
+    noise = _weighted_median(abs_angle[calm], (bends.length * bends.across)[calm]) if calm.any() else 0.0
+    min_angle = max(params.min_dihedral_deg * DEG, params.noise_factor * noise)
     strong = (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m) & (abs_angle >= min_angle)
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
@@ -171,7 +179,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     is_area_comp = (comp_area >= params.min_area_m2) & (width >= params.min_area_width_m)
     band_face = ~is_area_comp[comp]
 
-    edges, claimed = _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params)
+    edges, claimed = _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, normals)
     _refit_bands(mesh, edges, band_face, claimed)
     face_label = np.full(nf, -1, dtype=np.int64)
     for i, e in enumerate(edges):
@@ -209,7 +217,7 @@ def _component_border_length(topo, comp: np.ndarray, edge_len: np.ndarray) -> np
     return out
 
 
-def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params):
+def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, raw_normals):
     """Group strongly bent mesh edges and band faces into outside and inside edge features.
 
     Bands are grouped regardless of sign and take the sign of their net bend: in a narrow
@@ -234,6 +242,34 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     f_lab = lab[fv[:, 0]]
     signed = bends.angle[strong] * bends.length[strong]
     net = np.bincount(e_lab, weights=signed, minlength=nv)
+    # the total turn across a band is the sum of every bend on and beside it, with the normals as the
+    # mesh has them: whatever the triangles, Σ dihedral × edge length over a fillet is its turn × its
+    # length (the discrete mean-curvature integral); filtered normals wobble and would add up more
+    band_of_face = np.full(nf, -1, dtype=np.int64)
+    band_of_face[bf] = lab[fv[:, 0]]
+    ba, bb = band_of_face[bends.faces[:, 0]], band_of_face[bends.faces[:, 1]]
+    # and two rings of faces beside it: a face that straddles a tangent line can fall to the area
+    # while it still carries part of the turn
+    for _ in range(2):
+        grow_a = (ba < 0) & (bb >= 0)
+        grow_b = (bb < 0) & (ba >= 0)
+        ring = band_of_face.copy()
+        ring[bends.faces[grow_a, 0]] = bb[grow_a]
+        ring[bends.faces[grow_b, 1]] = ba[grow_b]
+        band_of_face = ring
+        ba, bb = band_of_face[bends.faces[:, 0]], band_of_face[bends.faces[:, 1]]
+    raw_angle = raw_curvature * bends.across
+    on_band = np.maximum(ba, bb)
+    both = (ba >= 0) & (bb >= 0) & (ba != bb)
+    sel = (on_band >= 0) & ~both
+    net_all = np.bincount(on_band[sel], weights=(raw_angle * bends.length)[sel], minlength=nv)
+    strong_lab = np.full(len(bends.index), -1, dtype=np.int64)
+    strong_lab[strong] = e_lab
+    # strong edges between two area faces (a sharp crease) count with the band they form
+    lone = strong & (ba < 0) & (bb < 0)
+    net_all += np.bincount(strong_lab[lone], weights=(raw_angle * bends.length)[lone], minlength=nv)
+    peak = np.zeros(nv)
+    np.maximum.at(peak, strong_lab[strong], np.abs(raw_angle[strong]))
     # raw bends inside each band: the radius is read from these
     raw_k = np.abs(raw_curvature)
     raw_sel = raw_k >= 1.0 / params.edge_radius_max_m
@@ -247,36 +283,57 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
         band_area = float(face_area[faces].sum())
         pts = mesh.vertices[verts]
         step = max(2.0 * h, 0.004)
+        tri = mesh.vertices[mesh.faces[faces]]
+        longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+        big = faces[longest > step]
+        if len(big):
+            # faces larger than the scale (a CAD strip the length of the part) lend sample points
+            pts = np.vstack([pts, _sample_faces(mesh, big, 0.5 * h, params.seed)])
+        step = max(2.0 * h, 0.004)
         radius = max(3.0 * h, step)
+        mine = raw_kappa[raw_lab == c]
+        if len(mine) and len(pts) > 2:
+            # a wide fillet traced at the mesh's scale gives a line along each side: trace it at
+            # its own width (area over extent for a straight band, radius × a quarter turn at most)
+            c0 = pts - pts.mean(axis=0)
+            extent = float(np.ptp(c0 @ np.linalg.svd(c0, full_matrices=False)[2][0]))
+            guess = min(band_area / max(extent, 1e-9), 0.5 * math.pi / float(np.median(mine)))
+            radius = max(radius, 0.6 * guess + h)
         lines = trace_polylines(pts, step, radius)
         length = sum(polyline_length(p) for p in lines)
         if length > 0 and band_area / length > 1.2 * radius:
-            radius = 0.6 * band_area / length + h
-            lines = trace_polylines(pts, step, radius)
-            length = sum(polyline_length(p) for p in lines)
+            wider = trace_polylines(pts, step, 0.6 * band_area / length + h)
+            wider_length = sum(polyline_length(p) for p in wider)
+            # a wider walk that breaks up where the narrow one ran through is not kept
+            if len(wider) <= len(lines) and wider_length >= 0.9 * length:
+                lines, length = wider, wider_length
         if length < params.min_edge_length_m:
             continue
-        bend = abs(float(net[c])) / length
+        total = float(net_all[c]) if len(faces) else float(net[c])
+        if total * float(net[c]) <= 0:
+            total = float(net[c])
+        bend = abs(total) / length
         if bend < params.min_bend_deg * DEG:
             continue
         width = band_area / length
-        sharp = width < params.sharp_width_faces * h
-        # inside a fillet every face-to-face bend reads 1 / radius whatever the triangulation;
-        # the band's own width is blurred by the normal filter, so the radius comes from these
-        mine = raw_kappa[raw_lab == c]
+        # one mesh edge carrying most of the turn is a crease, however wide the faces beside it
+        sharp = width < params.sharp_width_faces * h or float(peak[c]) > 0.75 * bend
         if not sharp and len(mine) == 0:
             sharp = True
         radius_m = 0.0
         if not sharp:
-            # both reads err low (the filter narrows bands, tangent-line bends are half-bends), so
-            # the larger of the two is taken; chord = 4 r sin(bend / 4) from tangent line to tangent line
+            # the band's points lie on the fillet whatever the triangles: circles fitted across the
+            # line give its radius; where they cannot (too few points across), the bends between
+            # faces (1 / radius inside a fillet) and the band's width are read, the larger taken
+            # (both err low); chord = 4 r sin(bend / 4) from tangent line to tangent line
             chord = 4.0 * math.sin(bend / 4.0)
-            radius_m = max(float(1.0 / np.median(mine)), width / chord)
+            fitted = _circle_radius(pts, lines, h, bend)
+            radius_m = fitted if fitted > 0 else max(float(1.0 / np.median(mine)), width / chord)
             width = radius_m * chord
         edges.append(
             EdgeFeature(
                 id=f"edge-{len(edges)}",
-                kind="outside" if net[c] > 0 else "inside",
+                kind="outside" if total > 0 else "inside",
                 polylines=lines,
                 length_m=float(length),
                 bend_angle_rad=float(bend),
@@ -458,6 +515,81 @@ def _area_fits(points: np.ndarray, normals: np.ndarray, fit_radius: float) -> Qu
     centres = points[np.sort(first)]
     cnorm = normals[np.sort(first)]
     return quadric_fits(centres, cnorm, points, fit_radius)
+
+
+def _circle_radius(points: np.ndarray, lines: list[np.ndarray], h: float, bend: float) -> float:
+    """Median radius of circles fitted to ``points`` in planes across ``lines`` (0 when no station
+    has enough points spread round an arc), at stations 20 mm apart."""
+    tree = cKDTree(points)
+    radii = []
+    for line in lines:
+        st = _resample(line, 0.02)
+        if len(st) < 2:
+            continue
+        tang = np.gradient(st, axis=0)
+        for c, t in zip(st, tang):
+            nt = np.linalg.norm(t)
+            if nt <= 0:
+                continue
+            t = t / nt
+            idx = np.asarray(tree.query_ball_point(c, 0.1), dtype=np.int64)
+            if len(idx) < 6:
+                continue
+            rel = points[idx] - c
+            slab = np.abs(rel @ t) < max(2.0 * h, 0.004)
+            rel = rel[slab]
+            if len(rel) < 6:
+                continue
+            u = np.cross(t, [1.0, 0, 0] if abs(t[0]) < 0.9 else [0, 1.0, 0])
+            u /= np.linalg.norm(u)
+            w = np.cross(t, u)
+            xy = np.c_[rel @ u, rel @ w]
+            keep = np.ones(len(xy), dtype=bool)
+            r = 0.0
+            for _ in range(3):
+                if keep.sum() < 6:
+                    r = 0.0
+                    break
+                A = np.c_[xy[keep], np.ones(int(keep.sum()))]
+                b = -(xy[keep] ** 2).sum(axis=1)
+                sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+                centre = -0.5 * sol[:2]
+                r2 = centre @ centre - sol[2]
+                if r2 <= 0:
+                    r = 0.0
+                    break
+                r = math.sqrt(r2)
+                res = np.abs(np.linalg.norm(xy - centre, axis=1) - r)
+                keep = res <= max(3.0 * float(np.median(res[keep])), 2e-4)
+            if r <= 0:
+                continue
+            ang = np.arctan2(*(xy[keep] - centre).T[::-1])
+            span = float(np.ptp(np.unwrap(np.sort(ang))))
+            if span >= 0.6 * bend:
+                radii.append(r)
+    return float(np.median(radii)) if radii else 0.0
+
+
+def _sample_faces(mesh: Mesh, faces: np.ndarray, spacing: float, seed: int) -> np.ndarray:
+    """Points spread over ``faces``: about one per ``spacing``², and at least one per ``spacing`` of
+    each face's longest side; seeded."""
+    rng = np.random.default_rng(seed)
+    tri = mesh.vertices[mesh.faces[faces]]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    # a sliver gets points all along it, not only as many as its area asks for
+    n = np.maximum(np.ceil(longest / spacing), np.ceil(area / (spacing * spacing))).astype(np.int64)
+    n = np.minimum(n, 2000)
+    owner = np.repeat(np.arange(len(faces)), n)
+    r1, r2 = rng.random(len(owner)), rng.random(len(owner))
+    flip = r1 + r2 > 1
+    r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
+    t = tri[owner]
+    return t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
+
+
+def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    return _weighted_quantile(x, w, 0.5)
 
 
 def _weighted_quantile(x: np.ndarray, w: np.ndarray, q: float) -> float:

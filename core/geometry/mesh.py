@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,7 @@ MAX_MOULD_EXTENT_M = 20.0
 # A mould smaller than this (in metres) after declaring mm was most likely written in metres.
 MIN_MOULD_EXTENT_M = 0.01
 SUFFIXES = (".stl", ".obj", ".ply")
+CAD_SUFFIXES = (".step", ".stp", ".iges", ".igs")  # read through the CAD kernel (core/geometry/cad.py)
 
 
 @dataclass
@@ -33,6 +35,7 @@ class Mesh:
     faces: np.ndarray
     name: str = "mesh"
     notes: list[str] = field(default_factory=list)
+    cad: Any = None  # CadFaces when the mesh was made from a B-rep: exact data per CAD face
 
     def __post_init__(self) -> None:
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
@@ -56,23 +59,37 @@ class Mesh:
     def transformed(self, T: np.ndarray) -> "Mesh":
         """The mesh moved by a 4 × 4 rigid transform (a mould's pose in the cell)."""
         T = np.asarray(T, dtype=float)
-        return Mesh(self.vertices @ T[:3, :3].T + T[:3, 3], self.faces.copy(), self.name, list(self.notes))
+        cad = None if self.cad is None else self.cad.transformed(T[:3, :3])
+        return Mesh(self.vertices @ T[:3, :3].T + T[:3, 3], self.faces.copy(), self.name, list(self.notes), cad)
 
 
-def load_mesh(path: str | Path, *, units: str = "m", pose: np.ndarray | None = None) -> Mesh:
-    """Read a mould mesh, scale it to metres, check it, and place it at ``pose`` (4 × 4).
+def load_mesh(path: str | Path, *, units: str = "m", pose: np.ndarray | None = None, flip: bool = False) -> Mesh:
+    """Read a mould mesh (or a STEP / IGES file, meshed by the CAD kernel), scale it to metres,
+    check it, and place it at ``pose`` (4 × 4).
 
-    ``units`` is what the file's numbers mean (``m``, ``cm``, ``mm``, ``in``).
+    ``units`` is what a mesh file's numbers mean (``m``, ``cm``, ``mm``, ``in``); a CAD file says its
+    own units. The ply goes on the side the normals point to; ``flip`` drapes the other side.
     """
     path = Path(path)
     if units not in UNITS_M:
         raise MeshError(f"{path}: unknown units {units!r}; use one of {', '.join(UNITS_M)}")
     if not path.is_file():
         raise MeshError(f"{path}: no such file; check the path")
-    if path.suffix.lower() not in SUFFIXES:
-        raise MeshError(f"{path}: unsupported mesh format {path.suffix!r}; export it as STL, OBJ or PLY")
-    vertices, faces = _read(path)
-    mesh = Mesh(vertices * UNITS_M[units], faces, name=path.name)
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES + CAD_SUFFIXES:
+        raise MeshError(f"{path}: unsupported mould format {path.suffix!r}; export it as STEP, IGES, STL, OBJ or PLY")
+    if suffix in CAD_SUFFIXES:
+        from .cad import describe, load_cad
+
+        vertices, faces, cad = load_cad(path)
+        mesh = Mesh(vertices, faces, name=path.name, notes=[describe(cad)], cad=cad)
+        units = "m"
+    else:
+        vertices, faces = _read(path)
+        mesh = Mesh(vertices * UNITS_M[units], faces, name=path.name)
+    if flip:
+        mesh.faces = mesh.faces[:, [0, 2, 1]].copy()
+        mesh.notes.append("draped on the side opposite the file's normals (flip)")
     mesh = check_mesh(mesh, source=str(path), units=units)
     if pose is not None:
         mesh = mesh.transformed(pose)
@@ -112,9 +129,12 @@ def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
     _, areas = Mesh(v, f).face_normals()
     bad = repeated | (areas <= (extent * 1e-9) ** 2)
     notes = list(mesh.notes)
+    cad = mesh.cad
     if bad.any():
         notes.append(f"dropped {int(bad.sum())} degenerate faces")
         f = f[~bad]
+        if cad is not None:
+            cad = CadLike.keep(cad, ~bad)
         if len(f) == 0:
             raise MeshError(f"{source}: every triangle is degenerate; re-export the mesh")
     used = np.unique(f)
@@ -122,12 +142,111 @@ def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
         remap = np.full(len(v), -1, dtype=np.int64)
         remap[used] = np.arange(len(used))
         v, f = v[used], remap[f]
-    mesh = Mesh(v, f, mesh.name, notes)
+    mesh = Mesh(v, f, mesh.name, notes, cad)
+    mesh = repair_seams(mesh, tol_m=max(extent * 1e-6, 1e-7))
     topo = topology(mesh.faces, len(mesh.vertices))
     _check_topology(topo, source)
     if topo.is_closed and _signed_volume(mesh) < 0:
         mesh.faces = mesh.faces[:, [0, 2, 1]].copy()
         mesh.notes.append("closed mesh was inside out; faces turned so normals point outward")
+    return mesh
+
+
+class CadLike:
+    """Keeping a B-rep's per-triangle face index in step when triangles are dropped or split."""
+
+    @staticmethod
+    def keep(cad: Any, mask: np.ndarray) -> Any:
+        from dataclasses import replace
+
+        return replace(cad, face_of_triangle=cad.face_of_triangle[mask])
+
+    @staticmethod
+    def take(cad: Any, index: np.ndarray) -> Any:
+        from dataclasses import replace
+
+        return replace(cad, face_of_triangle=cad.face_of_triangle[index])
+
+
+def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
+    """Join what CAD exports leave apart along face seams: vertices within ``tol_m`` of each other
+    become one, and a border vertex lying on another triangle's border edge (a T-junction) splits
+    that triangle, so that neighbouring faces share edges and bends across seams can be read."""
+    from scipy.spatial import cKDTree
+
+    v, f = mesh.vertices, mesh.faces
+    notes = list(mesh.notes)
+    # weld: each vertex to the lowest index within tol
+    pairs = cKDTree(v).query_pairs(tol_m, output_type="ndarray")
+    if len(pairs):
+        import scipy.sparse as sp
+        from scipy.sparse.csgraph import connected_components
+
+        g = sp.csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(v), len(v)))
+        _, lab = connected_components(g, directed=False)
+        _, first, inv = np.unique(lab, return_index=True, return_inverse=True)
+        f = inv[f]
+        v = v[first]
+        keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+        f = f[keep]
+        cad = None if mesh.cad is None else CadLike.keep(mesh.cad, keep)
+        notes.append(f"joined {len(mesh.vertices) - len(v)} duplicated vertices along seams")
+        mesh = Mesh(v, f, mesh.name, notes, cad)
+    total = 0
+    for _ in range(8):  # a triangle with several T-vertices on one edge is split once per pass
+        topo = topology(mesh.faces, len(mesh.vertices))
+        border = np.flatnonzero(topo.edge_faces[:, 1] < 0)
+        if not len(border):
+            break
+        bv = np.unique(topo.edges[border])
+        a = mesh.vertices[topo.edges[border, 0]]
+        b = mesh.vertices[topo.edges[border, 1]]
+        mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
+        tree = cKDTree(mesh.vertices[bv])
+        near = tree.query_ball_point(mid, half + tol_m)
+        split_edge, split_vertex, split_t = [], [], []
+        for k, cand in enumerate(near):
+            if len(cand) <= 2:
+                continue
+            e = border[k]
+            i, j = topo.edges[e]
+            c = bv[np.asarray(cand)]
+            c = c[(c != i) & (c != j)]
+            if not len(c):
+                continue
+            d = b[k] - a[k]
+            t = (mesh.vertices[c] - a[k]) @ d / max(float(d @ d), 1e-300)
+            off = np.linalg.norm(mesh.vertices[c] - (a[k] + t[:, None] * d), axis=1)
+            ok = (t > 1e-6) & (t < 1 - 1e-6) & (off <= tol_m)
+            if ok.any():
+                best = int(np.argmin(np.abs(t[ok] - 0.5)))
+                split_edge.append(e)
+                split_vertex.append(int(c[ok][best]))
+                split_t.append(float(t[ok][best]))
+        if not split_edge:
+            break
+        f = mesh.faces
+        drop = np.zeros(len(f), dtype=bool)
+        new, src = [], []
+        for e, p in zip(split_edge, split_vertex):
+            face = int(topo.edge_faces[e, 0])
+            if drop[face]:
+                continue
+            i, j = topo.edges[e]
+            tri = f[face].tolist()
+            pi, pj = tri.index(i), tri.index(j)
+            if (pj - pi) % 3 != 1:
+                i, j = j, i
+            c = [x for x in tri if x != i and x != j][0]
+            new += [[i, p, c], [p, j, c]]
+            src += [face, face]
+            drop[face] = True
+        total += int(drop.sum())
+        index = np.r_[np.flatnonzero(~drop), np.asarray(src, dtype=np.int64)]
+        cad = None if mesh.cad is None else CadLike.take(mesh.cad, index)
+        mesh = Mesh(mesh.vertices, np.vstack([f[~drop], np.asarray(new, dtype=np.int64)]), mesh.name, mesh.notes, cad)
+    if total:
+        mesh.notes.append(f"split {total} triangles at T-junctions along seams")
     return mesh
 
 

@@ -117,3 +117,42 @@ def boundary_loops(faces: np.ndarray, n_vertices: int) -> list[np.ndarray]:
             loop.append(v)
         loops.append(np.array(loop, dtype=np.int64))
     return sorted(loops, key=len, reverse=True)
+
+
+def orient_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Faces rewound so that neighbours across every two-face edge agree (each connected piece
+    keeps the winding of its first face). A mesher meshes each CAD face in its own parametric
+    direction, so a shell's triangles need not agree until this is done."""
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+    faces = np.asarray(faces, dtype=np.int64).copy()
+    topo = topology(faces, n_vertices)
+    two = topo.interior
+    fa, fb = topo.edge_faces[two, 0], topo.edge_faces[two, 1]
+    # does each face traverse the edge from its lower to its higher vertex?
+    lo = topo.edges[two, 0]
+    fwd = []
+    for f_ in (fa, fb):
+        tri = faces[f_]
+        pos = np.argmax(tri == lo[:, None], axis=1)
+        fwd.append(tri[np.arange(len(tri)), (pos + 1) % 3] == topo.edges[two, 1])
+    same = (fwd[0] == fwd[1]).astype(np.int8)
+    nf = len(faces)
+    adj = sp.csr_matrix((np.r_[same, same] + 1, (np.r_[fa, fb], np.r_[fb, fa])), shape=(nf, nf))
+    n_comp, comp = connected_components(adj, directed=False)
+    flip = np.zeros(nf, dtype=bool)
+    seen = np.zeros(nf, dtype=bool)
+    _, starts = np.unique(comp, return_index=True)
+    for start in starts.tolist():
+        if seen[start]:
+            continue
+        order, pred = breadth_first_order(adj, start, directed=False, return_predecessors=True)
+        seen[order] = True
+        if len(order) < 2:
+            continue
+        rel = np.asarray(adj[pred[order[1:]], order[1:]]).ravel() == 2  # True: child must differ from parent
+        fl = flip
+        for child, parent, r in zip(order[1:].tolist(), pred[order[1:]].tolist(), rel.tolist()):
+            fl[child] = fl[parent] ^ r
+    faces[flip] = faces[flip][:, [0, 2, 1]]
+    return faces
