@@ -211,15 +211,16 @@ def driver(
 
 @app.command()
 @user_errors
-def analyze(mesh: Annotated[Path, typer.Argument(help="mould mesh (STL, OBJ or PLY)")],
+def analyze(mesh: Annotated[Path, typer.Argument(help="mould: STEP or IGES (units from the file), or a STL, OBJ or PLY mesh")],
             json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
             out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
             units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m",
-            selector: Annotated[str, typer.Option(help="tool selector: rules, or rules+predictor (learned scores)")] = "rules") -> None:
+            selector: Annotated[str, typer.Option(help="tool selector: rules, or rules+predictor (learned scores)")] = "rules",
+            flip: Annotated[bool, typer.Option("--flip", help="drape the side opposite the file's normals")] = False) -> None:
     """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
     from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
 
-    doc = run_analysis(mesh, units=units, out_dir=out_dir, selector=selector)
+    doc = run_analysis(mesh, units=units, out_dir=out_dir, selector=selector, flip=flip)
     out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
 
 

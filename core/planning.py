@@ -49,7 +49,7 @@ def load_mould(recipe: Recipe) -> MouldContext | None:
 
     T = pose_from_xyz_rpy(spec.pose.position, deg_to_rad(spec.pose.rpy_deg))
     path = recipe.resolve(spec.mesh)
-    return MouldContext(path, T, load_mesh(path, units=spec.units, pose=T))
+    return MouldContext(path, T, load_mesh(path, units=spec.units, pose=T, flip=spec.flip))
 
 
 def material_of(recipe: Recipe) -> Any:

@@ -91,9 +91,10 @@ class Placement(Strict):
 
 
 class MouldSpec(Strict):
-    mesh: Path = Field(description="STL, OBJ or PLY, relative to the recipe")
+    mesh: Path = Field(description="STEP, IGES, STL, OBJ or PLY, relative to the recipe")
     units: Literal["m", "cm", "mm", "in"] = "m"
     pose: Placement = Field(default_factory=Placement, description="the mould frame in the robot's base frame")
+    flip: bool = Field(default=False, description="drape the side opposite the file's normals")
 
 
 class MaterialSpec(Strict):
@@ -355,8 +356,8 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
         mesh = (path.parent / recipe.mould.mesh)
         if not mesh.is_file():
             problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: no file {mesh} (paths are relative to the recipe)"))
-        elif mesh.suffix.lower() not in {".stl", ".obj", ".ply"}:
-            problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: {mesh.name} is not STL, OBJ or PLY"))
+        elif mesh.suffix.lower() not in {".stl", ".obj", ".ply", ".step", ".stp", ".iges", ".igs"}:
+            problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: {mesh.name} is not STEP, IGES, STL, OBJ or PLY"))
     if cell is not None:
         cobots = [d.name for d in cell.drivers if d.kind == "cobot"]
         for i, step in enumerate(recipe.steps):

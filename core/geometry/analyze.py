@@ -27,6 +27,7 @@ def analyze(
     material: Material = Material(),
     params: FeatureParams = FeatureParams(),
     host: Any = None,
+    flip: bool = False,
 ) -> dict:
     """Extract features of the mesh at ``mesh_path``, choose tools, and (with ``out_dir``) write
     ``<stem>.analysis.json`` and ``<stem>.analysis.png`` there. Returns the JSON document."""
@@ -39,7 +40,7 @@ def analyze(
     if selector not in selectors:
         have = ", ".join(selectors) or "none"
         raise PluginError(selector, f"no tool selector of that name is installed (have: {have}); install its plugin or name another")
-    mesh = load_mesh(mesh_path, units=units)
+    mesh = load_mesh(mesh_path, units=units, flip=flip)
     features = extract_features(mesh, params)
     chooser = selectors[selector]
     # a selector that cuts regions out of the surface (rules+predictor) is handed the mesh too
@@ -47,6 +48,7 @@ def analyze(
     doc = {
         "mesh": str(mesh_path),
         "units_declared": units,
+        "flipped": flip,
         "material": {"name": material.name, "locking_angle_deg": float(np.degrees(material.locking_angle_rad))},
         "tools": sorted(tools),
         "features": features.as_dict(),

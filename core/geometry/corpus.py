@@ -229,8 +229,6 @@ def _pocket_mould(name: str, family: str, a, b, rc, depth, draft_deg, r_foot, r_
         d = sgn * dd
         z_abs = z
         kind = "inside" if c.turn > 0 else "outside"
-        if boss:
-            kind = "inside" if c.turn < 0 else "outside"
         loop = _rr_points(a + 2 * d, b + 2 * d, max(rc + d, 0.0), z_abs)
         m.edges.append(_edge(kind, c.radius, abs(c.turn), _rr_length(a + 2 * d, b + 2 * d, max(rc + d, 0.0)),
                              loop, True, max(rc + d, 1e-6)))
@@ -264,7 +262,9 @@ def _pockets(rng: np.random.Generator) -> list[CorpusMould]:
     for i in range(10):
         boss = i >= 6
         a, b = float(rng.uniform(0.2, 0.35)), float(rng.uniform(0.14, 0.2))
-        rc = float(rng.choice([0.02, 0.04, 0.06]))
+        # plan corners wider than the tightest bend an edge may have (50 mm), so that a wall's corner
+        # is a curved area, not an edge
+        rc = float(rng.choice([0.06, 0.08, 0.1]))
         depth = float(rng.uniform(0.03, 0.06))
         draft = float(rng.choice([3.0, 10.0, 20.0, 30.0]))
         r_foot = float(rng.choice([0.004, 0.008, 0.012, 0.02]))

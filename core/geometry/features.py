@@ -200,6 +200,8 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
         a.id = f"area-{j}"
         face_label[a.faces] = len(edges) + j
     notes = list(mesh.notes)
+    if mesh.cad is not None:
+        notes += _apply_cad(mesh, topo, face_area, edges, areas)
     notes.append(f"bends below {math.degrees(min_angle):.1f} deg between faces read as noise")
     return Features(mesh.name, nf, edges, areas, face_label, h, notes)
 
@@ -269,7 +271,12 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     lone = strong & (ba < 0) & (bb < 0)
     net_all += np.bincount(strong_lab[lone], weights=(raw_angle * bends.length)[lone], minlength=nv)
     peak = np.zeros(nv)
-    np.maximum.at(peak, strong_lab[strong], np.abs(raw_angle[strong]))
+    np.maximum.at(peak, strong_lab[strong], np.abs(bends.angle[strong]))
+    # the surface as points a scale length apart at most (large faces sampled, small ones by their
+    # centroid), each with its face's normal and a share of its area: what the side bends average
+    sample_pts, sample_face, sample_w = _surface_samples(mesh, face_area, max(2.0 * h, 0.004), params.seed)
+    tree = cKDTree(sample_pts)
+    centroids = (sample_pts, sample_face, sample_w)
     # raw bends inside each band: the radius is read from these
     raw_k = np.abs(raw_curvature)
     raw_sel = raw_k >= 1.0 / params.edge_radius_max_m
@@ -298,8 +305,16 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
             c0 = pts - pts.mean(axis=0)
             extent = float(np.ptp(c0 @ np.linalg.svd(c0, full_matrices=False)[2][0]))
             guess = min(band_area / max(extent, 1e-9), 0.5 * math.pi / float(np.median(mine)))
-            radius = max(radius, 0.6 * guess + h)
+            wide = max(radius, 0.6 * guess + h)
+        else:
+            wide = radius
         lines = trace_polylines(pts, step, radius)
+        if wide > radius:
+            # traced at the mesh's scale a wide fillet can zig-zag from side to side; traced at its
+            # width it can break up where the band narrows: the wider walk is kept unless it broke
+            other = trace_polylines(pts, step, wide)
+            if other and len(other) <= len(lines):
+                lines, radius = other, wide
         length = sum(polyline_length(p) for p in lines)
         if length > 0 and band_area / length > 1.2 * radius:
             wider = trace_polylines(pts, step, 0.6 * band_area / length + h)
@@ -313,10 +328,19 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
         if total * float(net[c]) <= 0:
             total = float(net[c])
         bend = abs(total) / length
+        fitted = _circle_radius(pts, lines, h, bend) if len(mine) else 0.0
+        # the strips read beside the band start past the fillet's tangent lines
+        half = max(0.5 * band_area / length, 0.5 * fitted * bend)
+        side = _side_bend(tree, centroids, raw_normals, lines, half, h)
+        if side is not None:
+            # the surface on either side, averaged over a strip beside the band, turns by this: it
+            # holds under noise, where sums of single bends do not
+            bend, total = abs(side), side * length
         if bend < params.min_bend_deg * DEG:
             continue
         width = band_area / length
-        # one mesh edge carrying most of the turn is a crease, however wide the faces beside it
+        # one line of mesh edges carrying most of the turn is a crease, however wide the faces beside
+        # it (read on the filtered normals, which keep creases and drop noise)
         sharp = width < params.sharp_width_faces * h or float(peak[c]) > 0.75 * bend
         if not sharp and len(mine) == 0:
             sharp = True
@@ -327,7 +351,6 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
             # faces (1 / radius inside a fillet) and the band's width are read, the larger taken
             # (both err low); chord = 4 r sin(bend / 4) from tangent line to tangent line
             chord = 4.0 * math.sin(bend / 4.0)
-            fitted = _circle_radius(pts, lines, h, bend)
             radius_m = fitted if fitted > 0 else max(float(1.0 / np.median(mine)), width / chord)
             width = radius_m * chord
         edges.append(
@@ -517,13 +540,105 @@ def _area_fits(points: np.ndarray, normals: np.ndarray, fit_radius: float) -> Qu
     return quadric_fits(centres, cnorm, points, fit_radius)
 
 
+def _apply_cad(mesh: Mesh, topo, face_area: np.ndarray, edges: list[EdgeFeature], areas: list[AreaFeature]) -> list[str]:
+    """Replace what the triangles measured by what the B-rep says: a fillet lying on round CAD
+    faces takes their radius, a bend between planes the angle of their normals, an area the exact
+    area of the CAD faces it covers (in the share of each that it holds)."""
+    cad = mesh.cad
+    owner = cad.face_of_triangle
+    n_cad = len(cad.kind)
+    per_face = np.bincount(owner, weights=face_area, minlength=n_cad)
+    exact = 0
+    for e in edges:
+        if not len(e.faces):
+            continue
+        w = np.bincount(owner[e.faces], weights=face_area[e.faces], minlength=n_cad)
+        rounds = np.array([k == "round" for k in cad.kind]) & (cad.radius_m > 0)
+        if not e.sharp and w[rounds].sum() >= 0.5 * w.sum():
+            e.radius_m = float((w[rounds] * cad.radius_m[rounds]).sum() / w[rounds].sum())
+            e.width_m = e.radius_m * 4.0 * math.sin(e.bend_angle_rad / 4.0)
+            exact += 1
+        # planes beside the band: faces sharing a vertex with it
+        touch = np.zeros(len(mesh.vertices), dtype=bool)
+        touch[mesh.faces[e.faces].ravel()] = True
+        near = np.flatnonzero(touch[mesh.faces].any(axis=1))
+        cw = np.bincount(owner[near], weights=face_area[near], minlength=n_cad)
+        planes = [k for k in np.argsort(-cw) if cw[k] > 0 and cad.kind[k] == "plane"]
+        if len(planes) >= 2:
+            a = planes[0]
+            angles = [math.acos(float(np.clip(cad.normal[a] @ cad.normal[b], -1, 1))) for b in planes[1:]]
+            angles = [x for x in angles if x > math.radians(5.0)]
+            if angles:
+                e.bend_angle_rad = float(np.median(angles))
+                if not e.sharp:
+                    e.width_m = e.radius_m * 4.0 * math.sin(e.bend_angle_rad / 4.0)
+    for a in areas:
+        w = np.bincount(owner[a.faces], weights=face_area[a.faces], minlength=n_cad)
+        share = w / np.maximum(per_face, 1e-300)
+        a.area_m2 = float((share * cad.area_m2).sum())
+    return [f"from the B-rep: {exact} fillet radii, bends between planes and areas taken exactly"]
+
+
+def _side_bend(tree, samples, normals, lines, half_width, h) -> float | None:
+    """Signed turn [rad] (convex positive) between the surface on the two sides of ``lines``: at
+    stations along them, the area-weighted mean normal of the surface 2 to 12 mm beyond the band
+    on each side; the median over stations (None where no station sees both sides)."""
+    total = sum(polyline_length(p) for p in lines)
+    spacing = max(0.02, total / 24.0)
+    # a strip no wider than an area must be (12 mm): wider would reach the next edge
+    g = min(h, 0.004)
+    inner, outer = half_width + 0.5 * g, half_width + 3.0 * g
+    out = []
+    for line in lines:
+        st = _resample(line, spacing)
+        if len(st) < 2:
+            continue
+        tang = np.gradient(st, axis=0)
+        for c, t in zip(st, tang):
+            nt = np.linalg.norm(t)
+            if nt <= 0:
+                continue
+            t = t / nt
+            idx = np.asarray(tree.query_ball_point(c, outer), dtype=np.int64)
+            if len(idx) < 4:
+                continue
+            rel = samples[0][idx] - c
+            along = rel @ t
+            lateral = rel - along[:, None] * t
+            dist = np.linalg.norm(lateral, axis=1)
+            sel = (np.abs(along) < max(2.0 * h, 0.004)) & (dist >= inner) & (dist <= outer)
+            if sel.sum() < 2:
+                continue
+            w = samples[2][idx[sel]]
+            n = normals[samples[1][idx[sel]]]
+            navg = (n * w[:, None]).sum(axis=0)
+            side_dir = np.cross(t, navg)
+            if np.linalg.norm(side_dir) < 1e-12:
+                continue
+            side = lateral[sel] @ side_dir > 0
+            if side.all() or not side.any():
+                continue
+            na = (n[side] * w[side, None]).sum(axis=0)
+            nb = (n[~side] * w[~side, None]).sum(axis=0)
+            pa = (lateral[sel][side] * w[side, None]).sum(axis=0) / w[side].sum()
+            pb = (lateral[sel][~side] * w[~side, None]).sum(axis=0) / w[~side].sum()
+            na, nb = na / np.linalg.norm(na), nb / np.linalg.norm(nb)
+            ang = math.atan2(float(np.linalg.norm(np.cross(na, nb))), float(na @ nb))
+            out.append(ang if float((nb - na) @ (pb - pa)) >= 0 else -ang)
+    if not out:
+        return None
+    return float(np.median(out))
+
+
 def _circle_radius(points: np.ndarray, lines: list[np.ndarray], h: float, bend: float) -> float:
     """Median radius of circles fitted to ``points`` in planes across ``lines`` (0 when no station
-    has enough points spread round an arc), at stations 20 mm apart."""
+    has enough points spread round an arc), at stations 20 mm apart (at most about 24 of them)."""
     tree = cKDTree(points)
     radii = []
+    total = sum(polyline_length(p) for p in lines)
+    spacing = max(0.02, total / 24.0)  # two dozen stations are plenty for a median
     for line in lines:
-        st = _resample(line, 0.02)
+        st = _resample(line, spacing)
         if len(st) < 2:
             continue
         tang = np.gradient(st, axis=0)
@@ -570,7 +685,24 @@ def _circle_radius(points: np.ndarray, lines: list[np.ndarray], h: float, bend: 
     return float(np.median(radii)) if radii else 0.0
 
 
-def _sample_faces(mesh: Mesh, faces: np.ndarray, spacing: float, seed: int) -> np.ndarray:
+def _surface_samples(mesh: Mesh, face_area: np.ndarray, spacing: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points on the surface no farther apart than ``spacing`` along any face: the centroid of each
+    face whose sides are all shorter, points spread over the others; with face index and area share."""
+    tri = mesh.vertices[mesh.faces]
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    small = np.flatnonzero(longest <= spacing)
+    big = np.flatnonzero(longest > spacing)
+    pts, face, w = [tri[small].mean(axis=1)], [small], [face_area[small]]
+    if len(big):
+        p, owner = _sample_faces(mesh, big, spacing, seed, with_owner=True)
+        counts = np.bincount(owner, minlength=len(big))
+        pts.append(p)
+        face.append(big[owner])
+        w.append(face_area[big][owner] / counts[owner])
+    return np.vstack(pts), np.concatenate(face), np.concatenate(w)
+
+
+def _sample_faces(mesh: Mesh, faces: np.ndarray, spacing: float, seed: int, with_owner: bool = False):
     """Points spread over ``faces``: about one per ``spacing``², and at least one per ``spacing`` of
     each face's longest side; seeded."""
     rng = np.random.default_rng(seed)
@@ -585,7 +717,8 @@ def _sample_faces(mesh: Mesh, faces: np.ndarray, spacing: float, seed: int) -> n
     flip = r1 + r2 > 1
     r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
     t = tri[owner]
-    return t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
+    pts = t[:, 0] + r1[:, None] * (t[:, 1] - t[:, 0]) + r2[:, None] * (t[:, 2] - t[:, 0])
+    return (pts, owner) if with_owner else pts
 
 
 def _weighted_median(x: np.ndarray, w: np.ndarray) -> float:

@@ -71,11 +71,14 @@ def test_empty_mesh_is_refused(tmp_path):
 def test_missing_and_unknown_files(tmp_path):
     with pytest.raises(MeshError, match="no such file"):
         load_mesh(tmp_path / "nope.stl")
-    (tmp_path / "m.step").write_text("x")
-    with pytest.raises(MeshError, match="export it as STL, OBJ or PLY"):
-        load_mesh(tmp_path / "m.step")
+    (tmp_path / "m.dxf").write_text("x")
+    with pytest.raises(MeshError, match="export it as STEP, IGES, STL, OBJ or PLY"):
+        load_mesh(tmp_path / "m.dxf")
     with pytest.raises(MeshError, match="unknown units"):
-        load_mesh(tmp_path / "m.step", units="furlong")
+        load_mesh(tmp_path / "m.dxf", units="furlong")
+    (tmp_path / "m.step").write_text("x")
+    with pytest.raises(MeshError, match="CAD kernel could not read it"):
+        load_mesh(tmp_path / "m.step")
 
 
 def test_non_manifold_mesh_is_refused(stringer):
