@@ -71,7 +71,8 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
         try:
             gmsh.model.occ.importShapes(str(path))
             gmsh.model.occ.synchronize()
-            if len(gmsh.model.getEntities(2)) > 1:
+            solids = len(gmsh.model.getEntities(3))
+            if len(gmsh.model.getEntities(2)) > 1 and not solids:
                 # faces written one by one are sewn to share their seams (sewing one face alone
                 # would cut its own seam open)
                 gmsh.clear()
@@ -81,11 +82,10 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
         except Exception as exc:  # the kernel says only "could not read"
             raise MeshError(f"{path}: the CAD kernel could not read it ({str(exc).strip() or 'no reason given'}); "
                             f"re-export it as STEP AP203/AP214/AP242 or IGES") from None
-        vols = gmsh.model.getEntities(3)
         faces = [t for _, t in gmsh.model.getEntities(2)]
-        if vols:
+        if solids:
             raise MeshError(
-                f"{path}: is a solid ({len(vols)} volume(s), {len(faces)} faces): a ply is draped on one skin of it, "
+                f"{path}: is a solid ({solids} volume(s), {len(faces)} faces): a ply is draped on one skin of it, "
                 f"and which one is not in the file; export only the faces of the drape side as a surface (sheet) body, "
                 f"normals towards the ply, and load that")
         if not faces:

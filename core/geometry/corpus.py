@@ -264,7 +264,7 @@ def _pockets(rng: np.random.Generator) -> list[CorpusMould]:
         a, b = float(rng.uniform(0.2, 0.35)), float(rng.uniform(0.14, 0.2))
         # plan corners wider than the tightest bend an edge may have (50 mm), so that a wall's corner
         # is a curved area, not an edge
-        rc = float(rng.choice([0.06, 0.08, 0.1]))
+        rc = min(float(rng.choice([0.06, 0.08, 0.1])), 0.45 * b)
         depth = float(rng.uniform(0.03, 0.06))
         draft = float(rng.choice([3.0, 10.0, 20.0, 30.0]))
         r_foot = float(rng.choice([0.004, 0.008, 0.012, 0.02]))
