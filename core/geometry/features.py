@@ -543,7 +543,7 @@ def _area_fits(points: np.ndarray, normals: np.ndarray, fit_radius: float) -> Qu
 def _apply_cad(mesh: Mesh, topo, face_area: np.ndarray, edges: list[EdgeFeature], areas: list[AreaFeature]) -> list[str]:
     """Replace what the triangles measured by what the B-rep says: a fillet lying on round CAD
     faces takes their radius, a bend between planes the angle of their normals, an area the exact
-    area of the CAD faces it covers (in the share of each that it holds)."""
+    area of the CAD faces it mostly covers."""
     cad = mesh.cad
     owner = cad.face_of_triangle
     n_cad = len(cad.kind)
@@ -574,8 +574,12 @@ def _apply_cad(mesh: Mesh, topo, face_area: np.ndarray, edges: list[EdgeFeature]
                     e.width_m = e.radius_m * 4.0 * math.sin(e.bend_angle_rad / 4.0)
     for a in areas:
         w = np.bincount(owner[a.faces], weights=face_area[a.faces], minlength=n_cad)
+        # an area is the CAD faces it mostly holds (slivers of a neighbouring fillet a refit gave
+        # it do not add that fillet's area)
         share = w / np.maximum(per_face, 1e-300)
-        a.area_m2 = float((share * cad.area_m2).sum())
+        exact_area = float(cad.area_m2[share >= 0.5].sum())
+        if exact_area > 0:
+            a.area_m2 = exact_area
     return [f"from the B-rep: {exact} fillet radii, bends between planes and areas taken exactly"]
 
 
