@@ -264,7 +264,7 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     on_band = np.maximum(ba, bb)
     both = (ba >= 0) & (bb >= 0) & (ba != bb)
     sel = (on_band >= 0) & ~both
-    net_all = np.bincount(on_band[sel], weights=(raw_angle * bends.length)[sel], minlength=nv)
+    net_all = np.bincount(on_band[sel], weights=(raw_angle * bends.length)[sel], minlength=nv).astype(float)
     strong_lab = np.full(len(bends.index), -1, dtype=np.int64)
     strong_lab[strong] = e_lab
     # strong edges between two area faces (a sharp crease) count with the band they form
