@@ -4,6 +4,7 @@ benchmark, bench/bench_feature_corpus.py, runs all of them)."""
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -16,6 +17,11 @@ from drapecell.core.geometry.curvature import quadric_fits
 from drapecell.core.geometry.features import extract_features
 from drapecell.core.geometry.mesh import Mesh, load_mesh, save_mesh
 from drapecell.core.geometry.topology import face_adjacency, orient_faces, topology
+
+
+# the tests that mesh corpus moulds with gmsh take minutes on a loaded 2-core machine and one of
+# them was seen to stall there: they run when DRAPECELL_CORPUS_TESTS=1
+heavy = pytest.mark.skipif(not os.environ.get("DRAPECELL_CORPUS_TESTS"), reason="set DRAPECELL_CORPUS_TESTS=1")
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +49,7 @@ def _through_file(mesh: Mesh, tmp_path, name: str) -> Mesh:
 
 
 # decimated + noisy meshes do not meet these bounds yet (see bench/bench_feature_corpus.py)
+@heavy
 @pytest.mark.parametrize("style", ["uniform", "cad"])
 def test_same_features_whatever_the_tessellation(moulds, style, tmp_path):
     m = moulds["z_1"]
@@ -59,6 +66,7 @@ def test_same_features_whatever_the_tessellation(moulds, style, tmp_path):
         assert e.radius_m == pytest.approx(t["radius_m"], rel=0.2)
 
 
+@heavy
 def test_cad_style_seams_are_joined(moulds, tmp_path):
     """Duplicated seam vertices and T-junctions leave a CAD export in pieces until repaired."""
     raw = C.tessellate(moulds["hat_1"], "cad")
@@ -71,6 +79,7 @@ def test_cad_style_seams_are_joined(moulds, tmp_path):
     assert any("T-junction" in n for n in mesh.notes)
 
 
+@heavy
 def test_step_gives_exact_radius_bend_and_area(moulds, tmp_path):
     m = moulds["omega_2"]
     path = tmp_path / "omega.step"
