@@ -40,8 +40,7 @@ def probe(endpoint: str, seconds: float) -> None:
     node = CobotNode(bus, "sim", "arm", SimArm(robot, HOME, 0.002), robot)
     node.start()
     done = threading.Event()
-    bus.serve("bench/report", lambda payload: Ack(accepted=True, reason=json.dumps(
-        list(node.tick_lateness_s)[-int(seconds * 500):])))
+    bus.serve("bench/report", lambda payload: Ack(accepted=True, reason=json.dumps(list(node.tick_lateness_s)[-int(seconds * 500) :])))
     bus.serve("bench/quit", lambda payload: (done.set(), Ack(accepted=True))[1])
     done.wait(600)
     node.shutdown()

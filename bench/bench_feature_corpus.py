@@ -40,15 +40,44 @@ def truth_features(truth: dict) -> Features:
     for i, e in enumerate(truth["edges"]):
         line = np.asarray(e["polyline"])
         lr = e.get("line_radius_m")
-        edges.append(EdgeFeature(f"true-edge-{i}", e["kind"], [line], e["length_m"], math.radians(e["bend_angle_deg"]),
-                                 0.0, e["radius_m"], 0.0, math.inf if lr is None else lr, np.zeros(0, int), np.zeros(0, int)))
+        edges.append(
+            EdgeFeature(
+                f"true-edge-{i}",
+                e["kind"],
+                [line],
+                e["length_m"],
+                math.radians(e["bend_angle_deg"]),
+                0.0,
+                e["radius_m"],
+                0.0,
+                math.inf if lr is None else lr,
+                np.zeros(0, int),
+                np.zeros(0, int),
+            )
+        )
     areas = []
     for i, a in enumerate(truth["areas"]):
         q = a.get("quadrant_gaussian", [a["gaussian_integral"] / 4] * 4)
-        areas.append(AreaFeature(f"true-area-{i}", a["kind"], a["area_m2"], np.asarray(a["point"]), np.array([0, 0, 1.0]),
-                                 np.eye(3)[:2], tuple(a["extent_m"]), a["inscribed_width_m"], a["max_curvature_per_m"],
-                                 0.0, a["gaussian_integral"], tuple(q), a["height_range_m"],
-                                 math.radians(a["max_normal_tilt_deg"]), {}, np.zeros(0, int)))
+        areas.append(
+            AreaFeature(
+                f"true-area-{i}",
+                a["kind"],
+                a["area_m2"],
+                np.asarray(a["point"]),
+                np.array([0, 0, 1.0]),
+                np.eye(3)[:2],
+                tuple(a["extent_m"]),
+                a["inscribed_width_m"],
+                a["max_curvature_per_m"],
+                0.0,
+                a["gaussian_integral"],
+                tuple(q),
+                a["height_range_m"],
+                math.radians(a["max_normal_tilt_deg"]),
+                {},
+                np.zeros(0, int),
+            )
+        )
     return Features(truth["mould"], 0, edges, areas, np.zeros(0, int))
 
 
@@ -128,9 +157,19 @@ def evaluate(path: Path, units: str, truth: dict, selector, tools, material) -> 
     tsel = {d.feature_id: d.tool_kind for d in selector.select(truth_features(truth), tools, material).decisions}
     fsel = {d.feature_id: d.tool_kind for d in selector.select(feats, tools, material).decisions}
     agree, total, bad = tool_agreement(truth, feats, tsel, fsel, mesh)
-    return {"true_len": sc.true_edge_length_m, "found_len": sc.found_fraction * sc.true_edge_length_m,
-            "false_len": sc.false_length_m, "radius_err": radius_err, "bend_err": bend_err, "area_err": area_err,
-            "agree": agree, "total": total, "bad_tools": bad, "seconds": seconds, "triangles": mesh.n_faces}
+    return {
+        "true_len": sc.true_edge_length_m,
+        "found_len": sc.found_fraction * sc.true_edge_length_m,
+        "false_len": sc.false_length_m,
+        "radius_err": radius_err,
+        "bend_err": bend_err,
+        "area_err": area_err,
+        "agree": agree,
+        "total": total,
+        "bad_tools": bad,
+        "seconds": seconds,
+        "triangles": mesh.n_faces,
+    }
 
 
 def _pct(x: list[float], q: float) -> float:
@@ -138,8 +177,10 @@ def _pct(x: list[float], q: float) -> float:
 
 
 def report(rows: dict[str, dict[str, dict]]) -> None:
-    print(f"\n{'form':10s} {'moulds':>6s} {'recall':>7s} {'false':>6s} {'R err p50/p95/max':>22s} {'R ok':>6s} "
-          f"{'bend p95/max':>13s} {'bend ok':>7s} {'area p95':>8s} {'tool':>6s} {'s/mould':>7s}")
+    print(
+        f"\n{'form':10s} {'moulds':>6s} {'recall':>7s} {'false':>6s} {'R err p50/p95/max':>22s} {'R ok':>6s} "
+        f"{'bend p95/max':>13s} {'bend ok':>7s} {'area p95':>8s} {'tool':>6s} {'s/mould':>7s}"
+    )
     for form in FORMS:
         r = {k: v[form] for k, v in rows.items() if form in v and isinstance(v[form], dict)}
         if not r:
@@ -153,26 +194,42 @@ def report(rows: dict[str, dict[str, dict]]) -> None:
         lim = 0.01 if form == "step" else 0.15
         agree = sum(x["agree"] for x in r.values())
         total = sum(x["total"] for x in r.values())
-        print(f"{form:10s} {len(r):6d} {fl / max(tl, 1e-12):7.1%} {fal / max(tl, 1e-12):6.1%} "
-              f"{_pct(re, 50):7.1%}/{_pct(re, 95):6.1%}/{_pct(re, 100):6.1%} "
-              f"{np.mean(np.abs(re) <= lim) if re else float('nan'):6.1%} {_pct(be, 95):5.1f}/{_pct(be, 100):5.1f}deg "
-              f"{np.mean(np.asarray(be) <= 3.0) if be else float('nan'):7.1%} {_pct(ae, 95):8.1%} {agree / max(total, 1):6.1%} "
-              f"{np.mean([x['seconds'] for x in r.values()]):7.2f}")
+        print(
+            f"{form:10s} {len(r):6d} {fl / max(tl, 1e-12):7.1%} {fal / max(tl, 1e-12):6.1%} "
+            f"{_pct(re, 50):7.1%}/{_pct(re, 95):6.1%}/{_pct(re, 100):6.1%} "
+            f"{np.mean(np.abs(re) <= lim) if re else float('nan'):6.1%} {_pct(be, 95):5.1f}/{_pct(be, 100):5.1f}deg "
+            f"{np.mean(np.asarray(be) <= 3.0) if be else float('nan'):7.1%} {_pct(ae, 95):8.1%} {agree / max(total, 1):6.1%} "
+            f"{np.mean([x['seconds'] for x in r.values()]):7.2f}"
+        )
         fails = {k: v[form] for k, v in rows.items() if isinstance(v.get(form), str)}
         if fails:
             print(f"{'':10s} refused: " + "; ".join(f"{k}: {v}" for k, v in list(fails.items())[:3]))
-        worst = sorted(r.items(), key=lambda kv: (kv[1]["found_len"] - kv[1]["false_len"]) / max(kv[1]["true_len"], 1e-9)
-                       - 0.01 * (kv[1]["total"] - kv[1]["agree"]))[:5]
-        print(f"{'':10s} worst: " + ", ".join(
-            f"{k} (recall {v['found_len'] / max(v['true_len'], 1e-9):.0%}, false {v['false_len'] / max(v['true_len'], 1e-9):.0%}, "
-            f"tools {v['agree']}/{v['total']})" for k, v in worst))
+        worst = sorted(
+            r.items(),
+            key=lambda kv: (
+                (kv[1]["found_len"] - kv[1]["false_len"]) / max(kv[1]["true_len"], 1e-9) - 0.01 * (kv[1]["total"] - kv[1]["agree"])
+            ),
+        )[:5]
+        print(
+            f"{'':10s} worst: "
+            + ", ".join(
+                f"{k} (recall {v['found_len'] / max(v['true_len'], 1e-9):.0%}, false {v['false_len'] / max(v['true_len'], 1e-9):.0%}, "
+                f"tools {v['agree']}/{v['total']})"
+                for k, v in worst
+            )
+        )
 
 
 def real_parts(real: Path, selector, tools, material) -> None:
     print("\nreal CAD exports (features a person sees: see the folder's README)")
-    cases = [("ncc_bent_sheet.stp", "m", False), ("ncc_bent_sheet.stp", "m", True), ("ncc_bent_sheet_tess.stl", "mm", True),
-             ("ncc_bent_sheet_fine_tess.stl", "mm", True), ("amr_motor_bracket.step", "m", False),
-             ("amr_motor_bracket_tess.stl", "mm", False)]
+    cases = [
+        ("ncc_bent_sheet.stp", "m", False),
+        ("ncc_bent_sheet.stp", "m", True),
+        ("ncc_bent_sheet_tess.stl", "mm", True),
+        ("ncc_bent_sheet_fine_tess.stl", "mm", True),
+        ("amr_motor_bracket.step", "m", False),
+        ("amr_motor_bracket_tess.stl", "mm", False),
+    ]
     for name, units, flip in cases:
         p = real / name
         if not p.is_file():
@@ -185,10 +242,13 @@ def real_parts(real: Path, selector, tools, material) -> None:
             print(f"  {name:30s} refused: {exc}")
             continue
         dt = time.perf_counter() - t0
-        edges = "; ".join(f"{e.kind} R{e.radius_m * 1000:.1f} {math.degrees(e.bend_angle_rad):.0f}deg {e.length_m * 1000:.0f}mm"
-                          for e in feats.edges)
+        edges = "; ".join(
+            f"{e.kind} R{e.radius_m * 1000:.1f} {math.degrees(e.bend_angle_rad):.0f}deg {e.length_m * 1000:.0f}mm" for e in feats.edges
+        )
         areas = ", ".join(f"{a.kind} {a.area_m2 * 1e6:.0f}mm2" for a in feats.areas)
-        print(f"  {name:30s}{' flipped' if flip else '        '} {mesh.n_faces:7d} tri {dt:5.2f}s  edges: {edges or 'none'}; areas: {areas}")
+        print(
+            f"  {name:30s}{' flipped' if flip else '        '} {mesh.n_faces:7d} tri {dt:5.2f}s  edges: {edges or 'none'}; areas: {areas}"
+        )
 
 
 def timing(cache: Path) -> None:
@@ -211,8 +271,10 @@ def timing(cache: Path) -> None:
         t0 = time.perf_counter()
         doc = analyze(path, units=units, host=host)
         dt = time.perf_counter() - t0
-        print(f"  analyze {path.name}: {doc['features']['triangles']} triangles, {dt:.2f} s "
-              f"({len(doc['features']['edges'])} edges, {len(doc['features']['areas'])} areas)")
+        print(
+            f"  analyze {path.name}: {doc['features']['triangles']} triangles, {dt:.2f} s "
+            f"({len(doc['features']['edges'])} edges, {len(doc['features']['areas'])} areas)"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:

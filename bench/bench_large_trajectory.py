@@ -69,8 +69,9 @@ def one(bus: Bus, cell: Cell, states: States, samples: int, encodings: list[str]
     idle = states.wait(lambda s: s.mode == "idle")
     start = np.asarray(idle.q)
     fraction = 0.0037 * 100_000 / samples
-    traj = rest_to_rest(start, start + np.array([0.4, -0.3, 0.3, 0.2, 0.2, -0.3]) * direction,
-                        robot.limits.scaled(min(1.0, fraction)), 0.002)
+    traj = rest_to_rest(
+        start, start + np.array([0.4, -0.3, 0.3, 0.2, 0.2, -0.3]) * direction, robot.limits.scaled(min(1.0, fraction)), 0.002
+    )
     t0 = time.time()
     states.wait(lambda s: s.t > t0 + 1.5)  # an idle window to compare with
     payload = trajectory_payload(traj, None, encodings)  # stamped now: encoding JSON takes seconds
@@ -88,9 +89,16 @@ def one(bus: Bus, cell: Cell, states: States, samples: int, encodings: list[str]
     states.wait(lambda s: s.mode in ("protective_stop", "idle") and s.trajectory_id is None)
     if states.states[-1].mode == "protective_stop":
         cell.cobot("arm").reset()  # a stop command, or a latch the JSON round caused
-    return {"encoding": "frame" if encodings != ["json"] else "json", "samples": traj.samples, "mb": len(payload) / 1e6,
-            "ack_s": acked - sent, "accepted": ack.accepted, "reason": ack.reason, "during_ms": during * 1e3,
-            "idle_ms": baseline * 1e3}
+    return {
+        "encoding": "frame" if encodings != ["json"] else "json",
+        "samples": traj.samples,
+        "mb": len(payload) / 1e6,
+        "ack_s": acked - sent,
+        "accepted": ack.accepted,
+        "reason": ack.reason,
+        "during_ms": during * 1e3,
+        "idle_ms": baseline * 1e3,
+    }
 
 
 def main() -> None:
@@ -103,24 +111,49 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="drapecell-bench-"))
     (tmp / "monitor.json").write_text(json.dumps({"cell": "sim"}))
     children = [
-        subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config", str(tmp / "monitor.json"),
-                          "--connect", endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
-        subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "driver", "cobot", "--name", "arm", "--cell", "sim",
-                          "--connect", endpoint, "--safety-timeout", "0.5"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+        subprocess.Popen(
+            [sys.executable, "-m", "drapecell.core.safety.monitor", "--config", str(tmp / "monitor.json"), "--connect", endpoint],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        ),
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drapecell.core.cli",
+                "driver",
+                "cobot",
+                "--name",
+                "arm",
+                "--cell",
+                "sim",
+                "--connect",
+                endpoint,
+                "--safety-timeout",
+                "0.5",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        ),
     ]
     cell = Cell(bus, "sim")
     states = States(bus)
     try:
         cell.wait_alive([alive_key("sim", "cobot", "arm"), alive_key("sim", "safety", "monitor")], 120.0)
         states.wait(lambda s: s.mode == "idle" and s.reason == "")
-        print(f"{'encoding':8} {'samples':>8} {'MB':>6} {'to Ack [s]':>10} {'gap while decoding [ms]':>24} "
-              f"{'idle before [ms]':>17} {'jitter [ms]':>12}  outcome")
+        print(
+            f"{'encoding':8} {'samples':>8} {'MB':>6} {'to Ack [s]':>10} {'gap while decoding [ms]':>24} "
+            f"{'idle before [ms]':>17} {'jitter [ms]':>12}  outcome"
+        )
         for k in range(2 * args.rounds):
             encodings = ["json"] if k % 2 == 0 else ["json", "f64le"]
             r = one(bus, cell, states, args.samples, encodings, 1.0 if k % 2 == 0 else -1.0)
-            print(f"{r['encoding']:8} {r['samples']:8d} {r['mb']:6.1f} {r['ack_s']:10.3f} {r['during_ms']:24.1f} "
-                  f"{r['idle_ms']:17.1f} {r['during_ms'] - PERIOD_S * 1e3:12.1f}  "
-                  f"{'accepted' if r['accepted'] else 'refused: ' + r['reason']}", flush=True)
+            print(
+                f"{r['encoding']:8} {r['samples']:8d} {r['mb']:6.1f} {r['ack_s']:10.3f} {r['during_ms']:24.1f} "
+                f"{r['idle_ms']:17.1f} {r['during_ms'] - PERIOD_S * 1e3:12.1f}  "
+                f"{'accepted' if r['accepted'] else 'refused: ' + r['reason']}",
+                flush=True,
+            )
     finally:
         for child in children:
             child.terminate()

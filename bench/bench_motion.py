@@ -91,8 +91,7 @@ def main() -> None:
     sample_caps = np.maximum(caps[interval], caps[interval + 1])
 
     def validate():
-        return validate_trajectory(traj, robot.limits, robot=robot, tcp_speed_limit=sample_caps,
-                                   reference_path=path.T)
+        return validate_trajectory(traj, robot.limits, robot=robot, tcp_speed_limit=sample_caps, reference_path=path.T)
 
     validate_ms, report = median_ms(validate, repeat)
 
@@ -100,8 +99,7 @@ def main() -> None:
         p = make_path()
         j = solve_path_ik(robot, p, seed, ik=ik)
         t = time_joint_path(j, robot.limits, tcp_speed_limit=caps)
-        return validate_trajectory(t.trajectory, robot.limits, robot=robot, tcp_speed_limit=sample_caps,
-                                   reference_path=p.T)
+        return validate_trajectory(t.trajectory, robot.limits, robot=robot, tcp_speed_limit=sample_caps, reference_path=p.T)
 
     total_ms, _ = median_ms(whole_plan, repeat)
 
@@ -122,13 +120,17 @@ def main() -> None:
     print(f"  timing (ruckig 1-DoF) {timing_ms:8.2f} ms   ({timed.rounds} check-and-adjust rounds, {traj.samples} samples)")
     print(f"  validation            {validate_ms:8.2f} ms   ({'ok' if report.ok else 'FAILED: ' + report.first_failure()})")
     print(f"  whole plan            {total_ms:8.2f} ms   (goal < 100 ms)")
-    print(f"  for comparison: placo, one warm-started solve per point (to its 1e-5 m / 1e-4 rad tolerance; "
-          f"path IK solves to 1e-9): {placo_ms / 100:.3f} ms per point -> {placo_ms * path.points / 100:.0f} ms "
-          f"for the path")
-    print(f"trajectory duration {traj.duration:.3f} s; lower bound from the TCP caps alone "
-          f"{timed.lower_bound:.3f} s (contact {COLLABORATIVE_TCP_SPEED_M_S} m/s, approach/retract "
-          f"{APPROACH_TCP_SPEED_M_S} m/s) = {traj.duration / timed.lower_bound:.2f}x; "
-          f"contact length / contact cap alone {contact_length / COLLABORATIVE_TCP_SPEED_M_S:.3f} s")
+    print(
+        f"  for comparison: placo, one warm-started solve per point (to its 1e-5 m / 1e-4 rad tolerance; "
+        f"path IK solves to 1e-9): {placo_ms / 100:.3f} ms per point -> {placo_ms * path.points / 100:.0f} ms "
+        f"for the path"
+    )
+    print(
+        f"trajectory duration {traj.duration:.3f} s; lower bound from the TCP caps alone "
+        f"{timed.lower_bound:.3f} s (contact {COLLABORATIVE_TCP_SPEED_M_S} m/s, approach/retract "
+        f"{APPROACH_TCP_SPEED_M_S} m/s) = {traj.duration / timed.lower_bound:.2f}x; "
+        f"contact length / contact cap alone {contact_length / COLLABORATIVE_TCP_SPEED_M_S:.3f} s"
+    )
     for check in report.checks:
         print(f"    {check.text()}")
 
@@ -150,8 +152,10 @@ def main() -> None:
     inp.max_jerk = limits.max_jerk.tolist()
     calc_ms, _ = median_ms(lambda: otg.calculate(inp, profile), repeat)
     move_ok = validate_trajectory(move, limits).ok
-    print(f"126-axis synchronised move: ruckig calculate {calc_ms:.3f} ms; with sampling at 500 Hz "
-          f"{move_ms:.2f} ms ({move.samples} samples, {move.duration:.2f} s, {'valid' if move_ok else 'INVALID'})")
+    print(
+        f"126-axis synchronised move: ruckig calculate {calc_ms:.3f} ms; with sampling at 500 Hz "
+        f"{move_ms:.2f} ms ({move.samples} samples, {move.duration:.2f} s, {'valid' if move_ok else 'INVALID'})"
+    )
 
 
 if __name__ == "__main__":

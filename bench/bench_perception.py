@@ -69,12 +69,13 @@ def preprocessing(frames_n: int = 30) -> dict:
     frames = [r.render([demo.tool.mesh.transformed(T)]) for T in demo.T_world_flange]
     box = Box.around(mesh.vertices)
     di = r.depth_intrinsics
-    print(f"1. preprocessing, {len(frames)} rendered frames {di.width} x {di.height} (tray, tool moving); "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(
+        f"1. preprocessing, {len(frames)} rendered frames {di.width} x {di.height} (tray, tool moving); "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
 
     def cloud(f):
-        return rgbd_to_cloud(f.depth, f.color, di, r.color_intrinsics, r.T_depth_color, r.T_world_camera,
-                             r.depth_scale, box, f.label)
+        return rgbd_to_cloud(f.depth, f.color, di, r.color_intrinsics, r.T_depth_color, r.T_world_camera, r.depth_scale, box, f.label)
 
     clouds, c_wall, c_cpu = [], [], []
     for f in frames:
@@ -99,29 +100,39 @@ def preprocessing(frames_n: int = 30) -> dict:
         tot_wall, tot_cpu = c_wall + s_wall, c_cpu + s_cpu
         print(f"   {f'voxel (8 mm) + exact FPS to M = {m}':44s} {ms(s_wall):>21s} {ms(s_cpu):>21s}")
         verdict = "met" if np.median(tot_cpu) < GOAL_S else "NOT met"
-        print(f"   {f'preprocessing per frame, M = {m}':44s} {ms(tot_wall):>21s} {ms(tot_cpu):>21s}"
-              f"   goal < 33 ms (CPU median): {verdict}")
+        print(f"   {f'preprocessing per frame, M = {m}':44s} {ms(tot_wall):>21s} {ms(tot_cpu):>21s}   goal < 33 ms (CPU median): {verdict}")
         result[m] = (tot_wall, tot_cpu)
 
     # the same cropped clouds (a few, the larger ones), other samplers, in the same run
     pick = np.argsort(sizes)[-5:]
-    print(f"\n2. samplers on the {len(pick)} largest cropped clouds ({sizes[pick].min()}-{sizes[pick].max()} points), "
-          "medians; coverage radius = largest distance from a cloud point to its nearest sample:")
+    print(
+        f"\n2. samplers on the {len(pick)} largest cropped clouds ({sizes[pick].min()}-{sizes[pick].max()} points), "
+        "medians; coverage radius = largest distance from a cloud point to its nearest sample:"
+    )
     for m in (2048, 512):
-        rows = {k: ([], []) for k in ("voxel 8 mm + exact FPS (ours, default)", "exact FPS of the whole cloud (ours)",
-                                      "open3d farthest_point_down_sample", "  FPS alone on the thinned cloud (ours)",
-                                      "  plain FPS loop, same thinned cloud")}
+        rows = {
+            k: ([], [])
+            for k in (
+                "voxel 8 mm + exact FPS (ours, default)",
+                "exact FPS of the whole cloud (ours)",
+                "open3d farthest_point_down_sample",
+                "  FPS alone on the thinned cloud (ours)",
+                "  plain FPS loop, same thinned cloud",
+            )
+        }
         same = True
         for i in pick:
             pts = clouds[i]
             xyz = pts[:, :3]
             thin = xyz[voxel_thin(xyz, 0.008)]
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
-            runs = [lambda pts=pts, m=m: sample_cloud(pts, m, rng=np.random.default_rng(1))[0][:, :3],
-                    lambda xyz=xyz, m=m: xyz[farthest_point_sample(xyz, m, 0)],
-                    lambda pcd=pcd, m=m: np.asarray(pcd.farthest_point_down_sample(m).points),
-                    lambda thin=thin, m=m: thin[farthest_point_sample(thin, m, 0)],
-                    lambda thin=thin, m=m: thin[_fps_loop(thin, m, 0)]]
+            runs = [
+                lambda pts=pts, m=m: sample_cloud(pts, m, rng=np.random.default_rng(1))[0][:, :3],
+                lambda xyz=xyz, m=m: xyz[farthest_point_sample(xyz, m, 0)],
+                lambda pcd=pcd, m=m: np.asarray(pcd.farthest_point_down_sample(m).points),
+                lambda thin=thin, m=m: thin[farthest_point_sample(thin, m, 0)],
+                lambda thin=thin, m=m: thin[_fps_loop(thin, m, 0)],
+            ]
             outs = []
             for (times, covers), fn, reps in zip(rows.values(), runs, (3, 1, 1, 3, 1)):
                 _, c, sample = timed(fn, reps)
@@ -148,8 +159,10 @@ def inference(points: int = 2048, repeats: int = 5) -> None:
     gen = torch.Generator().manual_seed(0)
     frames = torch.rand(1, FRAMES, points, 6, generator=gen) * torch.tensor([0.6, 0.4, 0.3, 1.0, 1.0, 1.0])
     mould = torch.rand(1, points, 6, generator=gen) * torch.tensor([0.6, 0.4, 0.05, 1.0, 1.0, 1.0])
-    print(f"\n3. model inference per step, M = {points}, batch 1, {FRAMES} frames, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} thread, inference_mode; median of {repeats}")
+    print(
+        f"\n3. model inference per step, M = {points}, batch 1, {FRAMES} frames, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} thread, inference_mode; median of {repeats}"
+    )
 
     def run(fn) -> tuple[np.ndarray, np.ndarray]:
         with torch.inference_mode():
@@ -162,7 +175,9 @@ def inference(points: int = 2048, repeats: int = 5) -> None:
     _, ident = run(lambda: torch.zeros_like(frames[:, -1, :, :3]))
     base_ms = 1000 * float(np.median(base))
     print(f"   {'method':28s} {'CPU ms':>8s} {'x one kNN':>10s}")
-    print(f"   {'identity (zero motion)':28s} {1000 * float(np.median(ident)):8.3f} {float(np.median(ident)) / float(np.median(base)):10.3f}")
+    print(
+        f"   {'identity (zero motion)':28s} {1000 * float(np.median(ident)):8.3f} {float(np.median(ident)) / float(np.median(base)):10.3f}"
+    )
     print(f"   {'one kNN, 2048 x 2048, k=16':28s} {base_ms:8.1f} {1.0:10.1f}")
     for extractor, with_mould in (("edgeconv", False), ("pointnet2", False), ("convpoint", False), ("edgeconv", True)):
         cfg = ModelConfig(extractor=extractor, mould=with_mould)
@@ -180,8 +195,10 @@ def aruco(tilts=(0, 10, 20, 30, 45, 60), heights=(0.35, 0.2, 0.05), yaws=(0.4, 2
     tools = default_tools()
     tool = tools["squeegee"]
     by_marker = {t.marker_id: t for t in tools.values()}
-    print("\n4. ArUco tool pose against the truth (squeegee, full-resolution colour and depth), per distance and tilt "
-          f"(yaws {', '.join(f'{y:.1f}' for y in yaws)} rad): worst flange error, position mm / rotation deg")
+    print(
+        "\n4. ArUco tool pose against the truth (squeegee, full-resolution colour and depth), per distance and tilt "
+        f"(yaws {', '.join(f'{y:.1f}' for y in yaws)} rad): worst flange error, position mm / rotation deg"
+    )
     print(f"   {'distance':>8s} {'tilt':>5s} {'found':>5s} {'corners only':>16s} {'with depth':>16s} {'plane points':>12s}")
     worst = {"corners": [0.0, 0.0], "depth": [0.0, 0.0]}
     for h in heights:
@@ -209,10 +226,14 @@ def aruco(tilts=(0, 10, 20, 30, 45, 60), heights=(0.35, 0.2, 0.05), yaws=(0.4, 2
                     cells.append(f"{mm:6.1f} / {deg:5.1f}")
                 else:
                     cells.append(f"{'-':>14s}")
-            print(f"   {np.mean(dist):7.2f}m {tilt:4d}° {found:2d}/{len(yaws):<2d} {cells[0]:>16s} {cells[1]:>16s} "
-                  f"{(min(npts) if npts else 0):12d}")
-    print(f"   worst over the sweep: corners only {worst['corners'][0]:.1f} mm / {worst['corners'][1]:.1f} deg; "
-          f"with depth {worst['depth'][0]:.1f} mm / {worst['depth'][1]:.1f} deg")
+            print(
+                f"   {np.mean(dist):7.2f}m {tilt:4d}° {found:2d}/{len(yaws):<2d} {cells[0]:>16s} {cells[1]:>16s} "
+                f"{(min(npts) if npts else 0):12d}"
+            )
+    print(
+        f"   worst over the sweep: corners only {worst['corners'][0]:.1f} mm / {worst['corners'][1]:.1f} deg; "
+        f"with depth {worst['depth'][0]:.1f} mm / {worst['depth'][1]:.1f} deg"
+    )
 
 
 def tilted_flange(tilt_deg: float, yaw_rad: float, height_m: float) -> np.ndarray:

@@ -39,8 +39,9 @@ def baseline_tree(rev: str, into: Path) -> Path:
     """The baseline revision's packages as an importable ``drapecell`` under ``into`` (PYTHONPATH)."""
     package = into / "drapecell"
     package.mkdir(parents=True)
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "core", "skills", "plugins", "drivers"],
-                             capture_output=True, check=True).stdout
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", rev, "core", "skills", "plugins", "drivers"], capture_output=True, check=True
+    ).stdout
     subprocess.run(["tar", "-x", "-C", str(package)], input=archive, check=True)
     (package / "__init__.py").write_text("")
     return into
@@ -48,8 +49,13 @@ def baseline_tree(rev: str, into: Path) -> Path:
 
 def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float) -> tuple[float, str]:
     t0 = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "plan", str(recipe), "--out", str(out)],
-                          capture_output=True, text=True, env=env, timeout=timeout_s)
+    done = subprocess.run(
+        [sys.executable, "-m", "drapecell.core.cli", "plan", str(recipe), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout_s,
+    )
     wall = time.monotonic() - t0
     if done.returncode not in (0, 1):  # 1: a step failed validation (reported, still a plan)
         raise SystemExit(f"plan {recipe.name} failed ({done.returncode}): {done.stderr[-500:]}")
@@ -65,8 +71,13 @@ def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> fl
     runs = Path(tempfile.mkdtemp(prefix="bench-runs-"))
     env = {**os.environ, "DRAPECELL_PLAN_CACHE": str(cache), "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
-    process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe_path), "--runs-dir", str(runs)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(recipe_path), "--runs-dir", str(runs)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
     timer = threading.Timer(timeout_s, process.kill)
     timer.start()
     source = ""
@@ -119,8 +130,10 @@ def main() -> None:
         print()
         print(f"{'recipe':<26} {'before [s]':>10} {'files':>11} {'now [s]':>8} {'files':>9} {'ratio':>6} {'cached [s]':>10} {'ratio':>6}")
         for name, before, before_files, now, now_files, cached in rows:
-            print(f"{name:<26} {before:>10.1f} {before_files:>11} {now:>8.1f} {now_files:>9} {before / now:>5.2f}× "
-                  f"{cached:>10.1f} {before / cached:>5.1f}×")
+            print(
+                f"{name:<26} {before:>10.1f} {before_files:>11} {now:>8.1f} {now_files:>9} {before / now:>5.2f}× "
+                f"{cached:>10.1f} {before / cached:>5.1f}×"
+            )
         print(f"\n`drapecell run {args.recipes[0]}` with its plan cached: first motion {moved:.1f} s after the command started")
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -104,8 +104,20 @@ def main() -> None:
 
     with Bus.open(BusSettings.loopback()) as bus:
         handles = [bus.subscribe("bench/raw", on_raw), bus.subscribe(device_key("bench", "camera", "top", "rgbd"), on_frame)]
-        cmd = [sys.executable, __file__, "--serve", bus.listen_endpoints()[0], "--seconds", str(args.seconds),
-               "--width", str(args.width), "--height", str(args.height), "--fps", str(args.fps)]
+        cmd = [
+            sys.executable,
+            __file__,
+            "--serve",
+            bus.listen_endpoints()[0],
+            "--seconds",
+            str(args.seconds),
+            "--width",
+            str(args.width),
+            "--height",
+            str(args.height),
+            "--fps",
+            str(args.fps),
+        ]
         result = subprocess.run(cmd, capture_output=True, text=True, timeout=args.seconds + 300)
         for h in handles:
             h.close()
@@ -122,17 +134,24 @@ def main() -> None:
     base = np.array(raw) * 1000.0
     gaps = int(np.sum(np.diff(numbers) - 1))
     fps = (len(frames) - 1) / (t[-1] - t[0])
-    print(f"live RealSense backend, {args.width} x {args.height} @ {args.fps} fps for {args.seconds:.0f} s "
-          f"(software device, colour undistorted and aligned, {args.width * args.height * 5 / 1e6:.1f} MB a frame)")
-    print(f"  frames: pushed by the device {driver['pushed']}, on the bus {len(frames)} "
-          f"({fps:.2f} fps sustained at the subscriber)")
-    print(f"  dropped: {frames[-1][2]} counted by the driver (frame-number gaps, unpaired, node behind), "
-          f"{gaps} gaps seen at the subscriber, {driver['pushed'] - len(frames)} pushed but not received")
-    print(f"  latency device -> bus: p50 {np.percentile(latency, 50):.1f} ms, p99 {np.percentile(latency, 99):.1f} ms, "
-          f"max {latency.max():.1f} ms")
-    print(f"  baseline, bare zenoh put of the same payload: p50 {np.percentile(base, 50):.1f} ms, "
-          f"p99 {np.percentile(base, 99):.1f} ms ({len(base)} payloads); the driver's own share at p50: "
-          f"{np.percentile(latency, 50) - np.percentile(base, 50):.1f} ms")
+    print(
+        f"live RealSense backend, {args.width} x {args.height} @ {args.fps} fps for {args.seconds:.0f} s "
+        f"(software device, colour undistorted and aligned, {args.width * args.height * 5 / 1e6:.1f} MB a frame)"
+    )
+    print(f"  frames: pushed by the device {driver['pushed']}, on the bus {len(frames)} ({fps:.2f} fps sustained at the subscriber)")
+    print(
+        f"  dropped: {frames[-1][2]} counted by the driver (frame-number gaps, unpaired, node behind), "
+        f"{gaps} gaps seen at the subscriber, {driver['pushed'] - len(frames)} pushed but not received"
+    )
+    print(
+        f"  latency device -> bus: p50 {np.percentile(latency, 50):.1f} ms, p99 {np.percentile(latency, 99):.1f} ms, "
+        f"max {latency.max():.1f} ms"
+    )
+    print(
+        f"  baseline, bare zenoh put of the same payload: p50 {np.percentile(base, 50):.1f} ms, "
+        f"p99 {np.percentile(base, 99):.1f} ms ({len(base)} payloads); the driver's own share at p50: "
+        f"{np.percentile(latency, 50) - np.percentile(base, 50):.1f} ms"
+    )
 
 
 if __name__ == "__main__":

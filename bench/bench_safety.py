@@ -53,9 +53,19 @@ def main() -> None:
     args = parser.parse_args()
     soak = None
     if args.beside_soak:  # its own process group: ended with everything it started
-        soak = subprocess.Popen([sys.executable, str(Path(__file__).with_name("soak.py")), "--minutes", "600", "--recipe",
-                                 str(Path(__file__).resolve().parents[1] / "examples" / "recipes" / "demo_person.yaml")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        soak = subprocess.Popen(
+            [
+                sys.executable,
+                str(Path(__file__).with_name("soak.py")),
+                "--minutes",
+                "600",
+                "--recipe",
+                str(Path(__file__).resolve().parents[1] / "examples" / "recipes" / "demo_person.yaml"),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
     bus = Bus.open(BusSettings.loopback())
     endpoint = bus.listen_endpoints()[0]
     workdir = Path(tempfile.mkdtemp())
@@ -137,10 +147,14 @@ def main() -> None:
         print(f"reaction: person in the protective zone → cobot state shows the stop, {len(r)} trials (arm idle{beside}):")
         print(f"    p50 {np.percentile(r, 50):6.2f} ms   p99 {np.percentile(r, 99):6.2f} ms   max {r.max():6.2f} ms")
         print("bare zenoh publish → echo process → receive, same run:")
-        print(f"    p50 {np.percentile(b, 50):6.2f} ms   p99 {np.percentile(b, 99):6.2f} ms   max {b.max():6.2f} ms"
-              f"   (reaction/bare median ratio {np.median(r) / np.median(b):.1f}×)")
-        print(f"separation that latency costs at {HUMAN_SPEED_M_S} m/s: p50 {np.percentile(r, 50) * HUMAN_SPEED_M_S:.1f} mm, "
-              f"p99 {np.percentile(r, 99) * HUMAN_SPEED_M_S:.1f} mm, max {r.max() * HUMAN_SPEED_M_S:.1f} mm")
+        print(
+            f"    p50 {np.percentile(b, 50):6.2f} ms   p99 {np.percentile(b, 99):6.2f} ms   max {b.max():6.2f} ms"
+            f"   (reaction/bare median ratio {np.median(r) / np.median(b):.1f}×)"
+        )
+        print(
+            f"separation that latency costs at {HUMAN_SPEED_M_S} m/s: p50 {np.percentile(r, 50) * HUMAN_SPEED_M_S:.1f} mm, "
+            f"p99 {np.percentile(r, 99) * HUMAN_SPEED_M_S:.1f} mm, max {r.max() * HUMAN_SPEED_M_S:.1f} mm"
+        )
     finally:
         stop_flag.set()
         if soak is not None:

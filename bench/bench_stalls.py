@@ -78,8 +78,10 @@ def summary(run: dict, seconds: float) -> str:
     lengths = sorted(l for _, l in run["stalls"])
     worst = lengths[-1] if lengths else 0.0
     over = sum(l > SAFETY_TIMEOUT_S for l in lengths)
-    return (f"{len(lengths):4d} wake-ups > {REPORT_S * 1e3:.0f} ms, {over:3d} > the {SAFETY_TIMEOUT_S:.1f} s timeout "
-            f"({over / seconds * 60:.2f}/min), worst {worst * 1e3:6.1f} ms = {worst / SAFETY_TIMEOUT_S:.2f} × timeout")
+    return (
+        f"{len(lengths):4d} wake-ups > {REPORT_S * 1e3:.0f} ms, {over:3d} > the {SAFETY_TIMEOUT_S:.1f} s timeout "
+        f"({over / seconds * 60:.2f}/min), worst {worst * 1e3:6.1f} ms = {worst / SAFETY_TIMEOUT_S:.2f} × timeout"
+    )
 
 
 def main() -> None:
@@ -99,8 +101,7 @@ def main() -> None:
     cpus = sorted(os.sched_getaffinity(0))
     me = [sys.executable, __file__]
     loads = [subprocess.Popen(me + ["--busy", str(args.seconds + 2)]) for _ in range(args.load)]
-    probes = [subprocess.Popen(me + ["--probe", str(c), str(args.seconds), "1"], stdout=subprocess.PIPE, text=True)
-              for c in cpus]
+    probes = [subprocess.Popen(me + ["--probe", str(c), str(args.seconds), "1"], stdout=subprocess.PIPE, text=True) for c in cpus]
     for rt in ("1", "0"):  # as the monitor and drivers run (any CPU, real-time), and the baseline
         probes.append(subprocess.Popen(me + ["--probe", "-", str(args.seconds), rt], stdout=subprocess.PIPE, text=True))
     print(f"{len(cpus)} CPUs, {args.seconds:.0f} s, {args.load} busy processes beside the probes …", flush=True)
@@ -114,8 +115,10 @@ def main() -> None:
     print(f"baseline, any cpu, normal priority: {summary(baseline, args.seconds)}")
     together = coincident(pinned)
     worst = max((l for _, l in together), default=0.0)
-    print(f"whole-machine pauses (every pinned probe stalled at once): {len(together)}, worst {worst * 1e3:.1f} ms; "
-          f"{sum(l > SAFETY_TIMEOUT_S for _, l in together)} longer than the timeout")
+    print(
+        f"whole-machine pauses (every pinned probe stalled at once): {len(together)}, worst {worst * 1e3:.1f} ms; "
+        f"{sum(l > SAFETY_TIMEOUT_S for _, l in together)} longer than the timeout"
+    )
 
 
 if __name__ == "__main__":

@@ -52,13 +52,32 @@ def planned_trajectories() -> list:
 def start_cell(flavour: str, q0, bus: Bus, log: Path):
     controller = ControllerProcess(flavour, q0=list(map(float, q0)), unlock_delay_s=0.3)
     heartbeat = Heartbeat(bus)
-    process = start_process(["driver", "cobot", "--backend", "ur_rtde", "--name", "arm", "--cell", "sim",
-                             "--option", f"host={controller.host}", "--option", f"lookahead_time_s={LOOKAHEAD_S}",
-                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--connect", bus.listen_endpoints()[0]], log)
+    process = start_process(
+        [
+            "driver",
+            "cobot",
+            "--backend",
+            "ur_rtde",
+            "--name",
+            "arm",
+            "--cell",
+            "sim",
+            "--option",
+            f"host={controller.host}",
+            "--option",
+            f"lookahead_time_s={LOOKAHEAD_S}",
+            "--safety-timeout",
+            str(TEST_SAFETY_TIMEOUT_S),
+            "--connect",
+            bus.listen_endpoints()[0],
+        ],
+        log,
+    )
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
-    cell.wait_alive([alive_key("sim", "cobot", "arm")], 120.0,
-                    lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}")
+    cell.wait_alive(
+        [alive_key("sim", "cobot", "arm")], 120.0, lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}"
+    )
     watch.wait(lambda s: s.mode == "idle" and s.reason == "", timeout_s=30.0, what="idle")
     return controller, heartbeat, process, cell, watch
 
@@ -88,8 +107,12 @@ def tracking(samples, lookahead_s: float) -> dict[str, float]:
     idx = np.searchsorted(t, t - lookahead_s)
     ok = idx > 0
     lagged = np.max(np.abs(q[ok] - target[idx[ok] - 1]), axis=1) if ok.any() else np.zeros(1)
-    return {"raw_p99_rad": float(np.percentile(raw, 99)), "raw_max_rad": float(raw.max()),
-            "lagged_p99_rad": float(np.percentile(lagged, 99)), "lagged_max_rad": float(lagged.max())}
+    return {
+        "raw_p99_rad": float(np.percentile(raw, 99)),
+        "raw_max_rad": float(raw.max()),
+        "lagged_p99_rad": float(np.percentile(lagged, 99)),
+        "lagged_max_rad": float(lagged.max()),
+    }
 
 
 def stream(flavour: str, trajectories, q0, tmp: Path) -> None:
@@ -116,18 +139,27 @@ def stream(flavour: str, trajectories, q0, tmp: Path) -> None:
                 begin = end
             intervals = np.concatenate([np.diff(s) for s in stretches if len(s) > 1])
             jitter = np.abs(intervals - period)
-            stats = {"n": intervals.size, "mean_period_s": float(intervals.mean()), "jitter_max_s": float(jitter.max()),
-                     "jitter_p50_s": float(np.percentile(jitter, 50)), "jitter_p99_s": float(np.percentile(jitter, 99))}
+            stats = {
+                "n": intervals.size,
+                "mean_period_s": float(intervals.mean()),
+                "jitter_max_s": float(jitter.max()),
+                "jitter_p50_s": float(np.percentile(jitter, 50)),
+                "jitter_p99_s": float(np.percentile(jitter, 99)),
+            }
             track = tracking(controller.samples(t0), LOOKAHEAD_S)
             total = sum(t.duration for t in trajectories)
-            print(f"{flavour}: {len(trajectories)} trajectories of {RECIPE.name} ({total:.2f} s), {stats['n']} servoJ "
-                  f"intervals at {controller.rate_hz:.0f} Hz: mean period {stats['mean_period_s'] * 1e3:.3f} ms, "
-                  f"jitter p50 {stats['jitter_p50_s'] * 1e3:.3f} ms p99 {stats['jitter_p99_s'] * 1e3:.3f} ms "
-                  f"max {stats['jitter_max_s'] * 1e3:.1f} ms")
-            print(f"  following error to the servoJ target p99 {track['raw_p99_rad'] * 1e3:.2f} mrad "
-                  f"(max {track['raw_max_rad'] * 1e3:.2f}); to the target {LOOKAHEAD_S:g} s earlier p99 "
-                  f"{track['lagged_p99_rad'] * 1e3:.2f} mrad (max {track['lagged_max_rad'] * 1e3:.2f}); "
-                  f"end error max {max(end_errors) * 1e3:.3f} mrad")
+            print(
+                f"{flavour}: {len(trajectories)} trajectories of {RECIPE.name} ({total:.2f} s), {stats['n']} servoJ "
+                f"intervals at {controller.rate_hz:.0f} Hz: mean period {stats['mean_period_s'] * 1e3:.3f} ms, "
+                f"jitter p50 {stats['jitter_p50_s'] * 1e3:.3f} ms p99 {stats['jitter_p99_s'] * 1e3:.3f} ms "
+                f"max {stats['jitter_max_s'] * 1e3:.1f} ms"
+            )
+            print(
+                f"  following error to the servoJ target p99 {track['raw_p99_rad'] * 1e3:.2f} mrad "
+                f"(max {track['raw_max_rad'] * 1e3:.2f}); to the target {LOOKAHEAD_S:g} s earlier p99 "
+                f"{track['lagged_p99_rad'] * 1e3:.2f} mrad (max {track['lagged_max_rad'] * 1e3:.2f}); "
+                f"end error max {max(end_errors) * 1e3:.3f} mrad"
+            )
         finally:
             stop_process(process)
             watch.close()
@@ -144,8 +176,9 @@ def stops(q0, tmp: Path) -> None:
     with Bus.open(BusSettings.loopback()) as bus:
         controller, heartbeat, process, cell, watch = start_cell("e-series", q0, bus, tmp / "driver-stops.log")
         seen: list[tuple[float, CobotState]] = []
-        handle = bus.subscribe(device_key("sim", "cobot", "arm", "state"),
-                               lambda _k, p: seen.append((time.monotonic(), decode(CobotState, p))))
+        handle = bus.subscribe(
+            device_key("sim", "cobot", "arm", "state"), lambda _k, p: seen.append((time.monotonic(), decode(CobotState, p)))
+        )
         try:
             arm = cell.cobot("arm")
             traj = rest_to_rest(q0, np.asarray(q0) + [1.0, 0, 0, 0, 0, 0], limits, 0.002)
@@ -157,8 +190,10 @@ def stops(q0, tmp: Path) -> None:
             runner.join(30.0)
             state = watch.wait(lambda s: s.mode == "fault", what="fault")
             t_seen = next(t for t, s in seen if s.seq == state.seq)
-            print(f"protective stop: on the bus {(t_seen - sent) * 1e3:.1f} ms after the controller sent it "
-                  f"({(t_seen - sent) * controller.rate_hz:.1f} periods of {1e3 / controller.rate_hz:.0f} ms)")
+            print(
+                f"protective stop: on the bus {(t_seen - sent) * 1e3:.1f} ms after the controller sent it "
+                f"({(t_seen - sent) * controller.rate_hz:.1f} periods of {1e3 / controller.rate_hz:.0f} ms)"
+            )
             for _ in range(60):
                 try:
                     arm.reset()
@@ -174,9 +209,11 @@ def stops(q0, tmp: Path) -> None:
             heartbeat.go_silent()
             stop = controller.wait_event("servo_stop", after=silent)
             runner.join(30.0)
-            print(f"heartbeat loss: servoStop {(stop.t - silent) * 1e3:.0f} ms after the last heartbeat (timeout "
-                  f"{TEST_SAFETY_TIMEOUT_S * 1e3:.0f} ms + the stop ramp + settling), arm speed then "
-                  f"{stop.data['dq']:.4f} rad/s")
+            print(
+                f"heartbeat loss: servoStop {(stop.t - silent) * 1e3:.0f} ms after the last heartbeat (timeout "
+                f"{TEST_SAFETY_TIMEOUT_S * 1e3:.0f} ms + the stop ramp + settling), arm speed then "
+                f"{stop.data['dq']:.4f} rad/s"
+            )
         finally:
             handle.close()
             stop_process(process)

@@ -46,8 +46,9 @@ def one_run(workdir: Path, view: bool) -> dict:
     if view:
         args += ["--view", "--view-to", str(workdir / f"view_{time.monotonic_ns()}.rrd")]
     cpu0 = children_cpu_s()
-    process = subprocess.Popen(args, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    process = subprocess.Popen(
+        args, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
     arrivals: dict[str, list[float]] = {"safety": [], "state": []}
     lock = threading.Lock()
     probe = None
@@ -62,6 +63,7 @@ def one_run(workdir: Path, view: bool) -> dict:
                     now = time.monotonic()
                     with lock:
                         arrivals[kind].append(now)
+
                 return on
 
             probe.subscribe(safety_state_key("sim"), arrived("safety"))
@@ -98,8 +100,10 @@ def describe(intervals_ms: np.ndarray, nominal_ms: float) -> str:
     if len(intervals_ms) < 2:
         return "no samples"
     jitter = intervals_ms - nominal_ms
-    return (f"n={len(intervals_ms):5d}  std {np.std(jitter):5.2f} ms  p99 {np.percentile(intervals_ms, 99):6.2f} ms  "
-            f"max {intervals_ms.max():6.1f} ms  > 20 ms: {int((intervals_ms > 20).sum())}")
+    return (
+        f"n={len(intervals_ms):5d}  std {np.std(jitter):5.2f} ms  p99 {np.percentile(intervals_ms, 99):6.2f} ms  "
+        f"max {intervals_ms.max():6.1f} ms  > 20 ms: {int((intervals_ms > 20).sum())}"
+    )
 
 
 def main() -> None:
@@ -121,15 +125,18 @@ def main() -> None:
         runs = results[view]
         joined = {k: np.concatenate([r[k] for r in runs]) for k in ("safety", "state", "sent")}
         each = ", ".join(f"{r['cpu_s']:.1f}" for r in runs)
-        print(f"{'with the view   ' if view else 'without the view'}: CPU per run "
-              f"{np.mean([r['cpu_s'] for r in runs]):5.1f} s (runs: {each})")
+        print(
+            f"{'with the view   ' if view else 'without the view'}: CPU per run {np.mean([r['cpu_s'] for r in runs]):5.1f} s (runs: {each})"
+        )
         print(f"  heartbeat at a probe      {describe(joined['safety'], 10.0)}")
         print(f"  heartbeat sent (monitor)  {describe(joined['sent'], 10.0)}")
         print(f"  arm state at a probe      {describe(joined['state'], 8.0)}")
         lags = [r["lag_ms"] for r in runs if r["lag_ms"]]
         if lags:
-            print(f"  view lag: median {np.mean([l[0] for l in lags]):.0f} ms, p99 {np.mean([l[1] for l in lags]):.0f} ms "
-                  "(a state's age when the viewer draws it; it draws in 0.1 s batches)")
+            print(
+                f"  view lag: median {np.mean([l[0] for l in lags]):.0f} ms, p99 {np.mean([l[1] for l in lags]):.0f} ms "
+                "(a state's age when the viewer draws it; it draws in 0.1 s batches)"
+            )
     plain = np.mean([r["cpu_s"] for r in results[False]])
     viewed = np.mean([r["cpu_s"] for r in results[True]])
     print(f"the view's CPU: {viewed - plain:+.1f} s per run ({(viewed / plain - 1) * 100:+.0f} % of the run without it)")

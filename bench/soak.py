@@ -108,8 +108,7 @@ def with_person(recipe: Path, out: Path) -> Path:
     data = yaml.load(recipe.read_text(encoding="utf-8"))
     safety = data.setdefault("safety", {})
     if "scripted_person" not in safety:
-        safety["scripted_person"] = {"path": [[-5.0, 0.4], [-1.5, 0.4]], "speed_m_s": 1.2, "start_after_s": 0.5,
-                                     "dwell_s": 2.0}
+        safety["scripted_person"] = {"path": [[-5.0, 0.4], [-1.5, 0.4]], "speed_m_s": 1.2, "start_after_s": 0.5, "dwell_s": 2.0}
     mould = data.get("mould")
     if mould is not None and "mesh" in mould:
         mould["mesh"] = str((recipe.parent / mould["mesh"]).resolve())
@@ -155,9 +154,13 @@ def one_round(recipe: Path, runs_dir: Path, scenario: str, totals: Totals, timeo
     from drapecell.core.robot import load_robot
 
     limits = load_robot("ur10").limits
-    process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs_dir)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    process = subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs_dir)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     lines: list[str] = []
     moving = threading.Event()
 
@@ -247,9 +250,15 @@ def one_round(recipe: Path, runs_dir: Path, scenario: str, totals: Totals, timeo
         latched = s.mode in ("stopping", "protective_stop")
         if latched and not latched_before:
             reason = s.reason
-            explained = ("protective" in reason or "person" in reason or "separation" in reason
-                         or "stop requested" in reason or "shutting down" in reason or "runtime vanished" in reason
-                         or (scenario == "monitor-restart" and injected_at is not None and s.t >= injected_at))
+            explained = (
+                "protective" in reason
+                or "person" in reason
+                or "separation" in reason
+                or "stop requested" in reason
+                or "shutting down" in reason
+                or "runtime vanished" in reason
+                or (scenario == "monitor-restart" and injected_at is not None and s.t >= injected_at)
+            )
             if "safety stop" in reason and "heartbeat" not in reason:
                 explained = True  # the monitor said stop: a person close, by the SSM verdict
                 totals.people_stops += 1
@@ -293,26 +302,34 @@ def main(argv: list[str] | None = None) -> int:
         one_round(recipe, work / "runs", scenario, totals, args.round_timeout)
         totals.rounds += 1
         totals.scenarios[scenario] = totals.scenarios.get(scenario, 0) + 1
-        print(f"round {totals.rounds} ({scenario}, {time.monotonic() - started:.0f} s): outcomes {totals.outcomes}, "
-              f"violations {totals.limit_violations}, spurious latches {totals.spurious_latches}, "
-              f"largest heartbeat gap {totals.largest_heartbeat_gap_s * 1e3:.0f} ms, orphans {totals.orphans}", flush=True)
+        print(
+            f"round {totals.rounds} ({scenario}, {time.monotonic() - started:.0f} s): outcomes {totals.outcomes}, "
+            f"violations {totals.limit_violations}, spurious latches {totals.spurious_latches}, "
+            f"largest heartbeat gap {totals.largest_heartbeat_gap_s * 1e3:.0f} ms, orphans {totals.orphans}",
+            flush=True,
+        )
     growth = max(totals.memory_growth.values(), default=0.0)
     kills = totals.monitor_kill_stopping_s
     print(f"rounds {totals.rounds} {totals.scenarios}, {totals.moved} moved the arm; outcomes {totals.outcomes}")
-    print(f"limit violations {totals.limit_violations}; spurious latches {totals.spurious_latches} {totals.spurious_reasons[:3]}; "
-          f"people stops {totals.people_stops}")
-    print(f"missed heartbeats {totals.missed_heartbeats} (largest interval {totals.largest_heartbeat_gap_s * 1e3:.1f} ms); "
-          f"slow stops {totals.slow_stops}; monitor kill → arm stopping "
-          f"{', '.join(f'{s * 1e3:.0f}' for s in kills) or '-'} ms")
-    print("memory growth per process (first → last sample of a round, worst round): "
-          + ", ".join(f"{role} {g * 100:+.1f} %" for role, g in sorted(totals.memory_growth.items())))
+    print(
+        f"limit violations {totals.limit_violations}; spurious latches {totals.spurious_latches} {totals.spurious_reasons[:3]}; "
+        f"people stops {totals.people_stops}"
+    )
+    print(
+        f"missed heartbeats {totals.missed_heartbeats} (largest interval {totals.largest_heartbeat_gap_s * 1e3:.1f} ms); "
+        f"slow stops {totals.slow_stops}; monitor kill → arm stopping "
+        f"{', '.join(f'{s * 1e3:.0f}' for s in kills) or '-'} ms"
+    )
+    print(
+        "memory growth per process (first → last sample of a round, worst round): "
+        + ", ".join(f"{role} {g * 100:+.1f} %" for role, g in sorted(totals.memory_growth.items()))
+    )
     print(f"orphans {totals.orphans}")
     for note in totals.notes:
         print(f"note: {note}")
     if args.json is not None:
         args.json.write_text(json.dumps(asdict(totals), indent=2))
-    real = [totals.limit_violations, totals.slow_stops, totals.orphans,
-            sum("heartbeat" not in r for r in totals.spurious_reasons)]
+    real = [totals.limit_violations, totals.slow_stops, totals.orphans, sum("heartbeat" not in r for r in totals.spurious_reasons)]
     if args.strict:
         real += [totals.missed_heartbeats, growth > MEMORY_GROWTH_LIMIT]
     if totals.moved == 0:

@@ -177,8 +177,11 @@ class Bus:
         """``urgent``: the safety heartbeat — zenoh's real-time priority, sent at once (not batched),
         so it overtakes a large command travelling on the same link instead of queueing behind it."""
         if urgent:
-            return Publisher(self._session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
-                                                             priority=zenoh.Priority.REAL_TIME, express=True))
+            return Publisher(
+                self._session.declare_publisher(
+                    key, encoding=zenoh.Encoding.APPLICATION_JSON, priority=zenoh.Priority.REAL_TIME, express=True
+                )
+            )
         return Publisher(self._session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON))
 
     def put(self, key: str, message: Message | bytes) -> None:

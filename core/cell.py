@@ -19,18 +19,34 @@ from .device_proxy import DeviceProxy
 from .errors import DriverError, MessageError
 from .limits import SAFETY_TIMEOUT_S
 from .messages import (
-    FRAME_ENCODING, CobotState, JointTrajectory, JointTrajectoryFrame, SafetyState, alive_key, alive_prefix,
-    decode, encode_trajectory_frame, safety_state_key,
+    FRAME_ENCODING,
+    CobotState,
+    JointTrajectory,
+    JointTrajectoryFrame,
+    SafetyState,
+    alive_key,
+    alive_prefix,
+    decode,
+    encode_trajectory_frame,
+    safety_state_key,
 )
 from .motion.trajectory import Trajectory
 from .skill import Control, Status
 
+
 def to_message(traj: Trajectory, start_at: float | None = None) -> JointTrajectory:
-    return JointTrajectory(start_at=start_at,
-        id=traj.id, joint_names=list(traj.joint_names), dt=traj.dt,
-        q=traj.q.tolist(), dq=traj.dq.tolist(), ddq=traj.ddq.tolist(),
-        max_dq=traj.limits.max_velocity.tolist(), max_ddq=traj.limits.max_acceleration.tolist(),
-        max_dddq=traj.limits.max_jerk.tolist(), actions=traj.actions,
+    return JointTrajectory(
+        start_at=start_at,
+        id=traj.id,
+        joint_names=list(traj.joint_names),
+        dt=traj.dt,
+        q=traj.q.tolist(),
+        dq=traj.dq.tolist(),
+        ddq=traj.ddq.tolist(),
+        max_dq=traj.limits.max_velocity.tolist(),
+        max_ddq=traj.limits.max_acceleration.tolist(),
+        max_dddq=traj.limits.max_jerk.tolist(),
+        actions=traj.actions,
     )
 
 
@@ -39,10 +55,17 @@ def trajectory_payload(traj: Trajectory, start_at: float | None, encodings: list
     ``encodings`` (no number formatting here, no parsing there), JSON to any other."""
     if FRAME_ENCODING not in encodings:
         return to_message(traj, start_at)
-    header = JointTrajectoryFrame(start_at=start_at, id=traj.id, joint_names=list(traj.joint_names), dt=traj.dt,
-                                  samples=traj.samples, max_dq=traj.limits.max_velocity.tolist(),
-                                  max_ddq=traj.limits.max_acceleration.tolist(), max_dddq=traj.limits.max_jerk.tolist(),
-                                  actions=traj.actions)
+    header = JointTrajectoryFrame(
+        start_at=start_at,
+        id=traj.id,
+        joint_names=list(traj.joint_names),
+        dt=traj.dt,
+        samples=traj.samples,
+        max_dq=traj.limits.max_velocity.tolist(),
+        max_ddq=traj.limits.max_acceleration.tolist(),
+        max_dddq=traj.limits.max_jerk.tolist(),
+        actions=traj.actions,
+    )
     return encode_trajectory_frame(header, traj.q, traj.dq, traj.ddq)
 
 
@@ -178,8 +201,13 @@ class CobotProxy(DeviceProxy):
                 self._changed.wait(left)
             return self.state
 
-    def execute(self, traj: Trajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None,
-                start_at: float | None = None) -> Outcome:
+    def execute(
+        self,
+        traj: Trajectory,
+        control: Control,
+        on_status: Callable[..., None] = lambda status, reason="": None,
+        start_at: float | None = None,
+    ) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
         With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""
         encodings = self.state.encodings if self.state is not None else ["json"]
@@ -204,7 +232,12 @@ def execute_trajectories(plan, cell: Cell, control: Control):
             return StepResult(Status.ABORTED, control.abort_reason, done, time.monotonic() - started)
         outcome = arm.execute(traj, control, control.status_listener)
         if outcome.status is not Status.SUCCEEDED:
-            return StepResult(outcome.status, outcome.reason, done, time.monotonic() - started,
-                              {"stopped_at_sample": outcome.index, "of_samples": outcome.total})
+            return StepResult(
+                outcome.status,
+                outcome.reason,
+                done,
+                time.monotonic() - started,
+                {"stopped_at_sample": outcome.index, "of_samples": outcome.total},
+            )
         done += 1
     return StepResult(Status.SUCCEEDED, "", done, time.monotonic() - started)

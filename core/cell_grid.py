@@ -24,16 +24,17 @@ class GridProxy(DeviceProxy):
     kind = "grid"
     State = GridState
 
-    def wait_state(self, predicate: Callable[[GridState], bool] = lambda s: True, timeout_s: float = 5.0,
-                   after_seq: int = -1) -> GridState:
+    def wait_state(self, predicate: Callable[[GridState], bool] = lambda s: True, timeout_s: float = 5.0, after_seq: int = -1) -> GridState:
         """The first state newer than ``after_seq`` that satisfies ``predicate`` (DriverError on timeout)."""
         deadline = time.monotonic() + timeout_s
         with self._changed:
             while self.state is None or self.state.seq <= after_seq or not predicate(self.state):
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise DriverError(f"grid {self.name!r}: no matching state within {timeout_s:.1f} s (last: "
-                                      f"{self.state.mode + ' ' + self.state.reason if self.state else 'none'})")
+                    raise DriverError(
+                        f"grid {self.name!r}: no matching state within {timeout_s:.1f} s (last: "
+                        f"{self.state.mode + ' ' + self.state.reason if self.state else 'none'})"
+                    )
                 self._changed.wait(min(left, 0.1))
             return self.state
 
@@ -41,26 +42,40 @@ class GridProxy(DeviceProxy):
         """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
         send_trajectory(self, self._key("execute"), message, message.id)
 
-    def follow(self, trajectory_id: str, control: Control,
-               on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
+    def follow(self, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
         """Wait for ``trajectory_id`` to end, honouring ``control`` (``device_follow.follow``)."""
         return follow(self, trajectory_id, control, on_status)
 
-    def execute(self, message: GridTrajectory, control: Control,
-                on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
+    def execute(
+        self, message: GridTrajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None
+    ) -> Outcome:
         self.send(message)
         on_status(Status.RUNNING)
         return self.follow(message.id, control, on_status)
 
 
-def grid_message(trajectory_id: str, rows: int, cols: int, dt: float, stroke: np.ndarray,
-                 suction: list[tuple[int, list[int], bool]], max_dq: np.ndarray, max_ddq: np.ndarray,
-                 max_dddq: np.ndarray, start_at: float | None = None) -> GridTrajectory:
+def grid_message(
+    trajectory_id: str,
+    rows: int,
+    cols: int,
+    dt: float,
+    stroke: np.ndarray,
+    suction: list[tuple[int, list[int], bool]],
+    max_dq: np.ndarray,
+    max_ddq: np.ndarray,
+    max_dddq: np.ndarray,
+    start_at: float | None = None,
+) -> GridTrajectory:
     """The wire form of a planned grid trajectory (strokes K × rows·cols, suction (sample, cups, on))."""
     return GridTrajectory(
-        id=trajectory_id, rows=rows, cols=cols, dt=dt, stroke=np.asarray(stroke).tolist(),
+        id=trajectory_id,
+        rows=rows,
+        cols=cols,
+        dt=dt,
+        stroke=np.asarray(stroke).tolist(),
         suction=[SuctionEvent(at=int(at), cups=[int(c) for c in cups], on=bool(on)) for at, cups, on in suction],
-        max_dq=np.asarray(max_dq).tolist(), max_ddq=np.asarray(max_ddq).tolist(), max_dddq=np.asarray(max_dddq).tolist(),
+        max_dq=np.asarray(max_dq).tolist(),
+        max_ddq=np.asarray(max_ddq).tolist(),
+        max_dddq=np.asarray(max_dddq).tolist(),
         start_at=start_at,
     )
-

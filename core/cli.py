@@ -24,8 +24,12 @@ from .realtime import claim_realtime
 REALTIME_KINDS = ("cobot", "grid")
 MAX_SAFETY_TIMEOUT_S = 0.5  # a driver that trusts a silent monitor longer than this is not fail-safe
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="drapecell: skills for human-robot collaborative draping of composite plies.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="drapecell: skills for human-robot collaborative draping of composite plies.",
+)
 out = Console(highlight=False, soft_wrap=True)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
@@ -81,8 +85,9 @@ def plugins() -> None:
         table.add_column(column, overflow="fold")
     for r in host.records:
         status = r.status if r.status == "loaded" else f"{r.status}: {r.error}"
-        table.add_row(r.name, ", ".join(r.kinds) or "-", ", ".join(o.split(":", 1)[1] for o in r.offers) or "-",
-                      r.distribution, r.version, status)
+        table.add_row(
+            r.name, ", ".join(r.kinds) or "-", ", ".join(o.split(":", 1)[1] for o in r.offers) or "-", r.distribution, r.version, status
+        )
     out.print(table)
 
 
@@ -125,18 +130,24 @@ def schema(out_file: Annotated[Optional[Path], typer.Option("--out", help="write
 
 @app.command()
 @user_errors
-def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: ZenohOption = None,
-        runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
-        connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0,
-        monitor_zenoh: Annotated[Optional[Path], typer.Option(
-            help="the safety monitor's own zenoh config (its identity in a cell with access control)")] = None,
-        view: Annotated[bool, typer.Option("--view", help="start `drapecell view` beside the run")] = False,
-        view_to: Annotated[str, typer.Option(help="with --view: viewer (native), web, or FILE.rrd")] = "viewer",
-        record_camera_hz: Annotated[float, typer.Option(min=0.0, max=30.0, help=(
-            "camera frames kept in the run record per second (0: none)"))] = 1.0,
-        plan_dir: Annotated[Optional[Path], typer.Option(
-            "--plan", help="execute this plan (a `drapecell plan --out` folder) instead of planning")] = None,
-        plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True) -> None:
+def run(
+    recipe: Annotated[Path, typer.Argument(help="recipe file")],
+    zenoh: ZenohOption = None,
+    runs_dir: Annotated[Path, typer.Option(help="where run records go")] = Path("runs"),
+    connect_timeout: Annotated[float, typer.Option(help="how long to wait for the cell's devices [s]")] = 30.0,
+    monitor_zenoh: Annotated[
+        Optional[Path], typer.Option(help="the safety monitor's own zenoh config (its identity in a cell with access control)")
+    ] = None,
+    view: Annotated[bool, typer.Option("--view", help="start `drapecell view` beside the run")] = False,
+    view_to: Annotated[str, typer.Option(help="with --view: viewer (native), web, or FILE.rrd")] = "viewer",
+    record_camera_hz: Annotated[
+        float, typer.Option(min=0.0, max=30.0, help=("camera frames kept in the run record per second (0: none)"))
+    ] = 1.0,
+    plan_dir: Annotated[
+        Optional[Path], typer.Option("--plan", help="execute this plan (a `drapecell plan --out` folder) instead of planning")
+    ] = None,
+    plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True,
+) -> None:
     """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
     from .progress_view import ConsoleProgress
     from .runtime import Runtime
@@ -166,10 +177,19 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
     signal.signal(signal.SIGTERM, on_interrupt)
     signal.signal(signal.SIGUSR1, lambda *_: control.pause())
     signal.signal(signal.SIGUSR2, lambda *_: control.resume())
-    runtime = Runtime(recipe, zenoh_config=zenoh, runs_dir=runs_dir, control=control,
-                      say=lambda m: out.print(m, markup=False, soft_wrap=True), connect_timeout_s=connect_timeout,
-                      monitor_zenoh=monitor_zenoh, view=view_args, camera_record_hz=record_camera_hz,
-                      plan_dir=plan_dir, use_plan_cache=plan_cache)
+    runtime = Runtime(
+        recipe,
+        zenoh_config=zenoh,
+        runs_dir=runs_dir,
+        control=control,
+        say=lambda m: out.print(m, markup=False, soft_wrap=True),
+        connect_timeout_s=connect_timeout,
+        monitor_zenoh=monitor_zenoh,
+        view=view_args,
+        camera_record_hz=record_camera_hz,
+        plan_dir=plan_dir,
+        use_plan_cache=plan_cache,
+    )
     with ConsoleProgress() as bars:
         runtime.on_progress = bars
         outcome = runtime.run()
@@ -185,9 +205,11 @@ def run(recipe: Annotated[Path, typer.Argument(help="recipe file")], zenoh: Zeno
 
 @app.command()
 @user_errors
-def plan(recipe: Annotated[Path, typer.Argument(help="recipe file")],
-         out_dir: Annotated[Path, typer.Option("--out", help="where the plan file, reports and pictures go")] = Path("plan"),
-         plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True) -> None:
+def plan(
+    recipe: Annotated[Path, typer.Argument(help="recipe file")],
+    out_dir: Annotated[Path, typer.Option("--out", help="where the plan file, reports and pictures go")] = Path("plan"),
+    plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True,
+) -> None:
     """Plan every step without a cell: the plan file `run --plan` executes, a validation report and a picture per step."""
     from .dry_run import dry_run
     from .progress_view import ConsoleProgress
@@ -271,10 +293,20 @@ def driver(
         except ValueError as exc:
             raise DrapecellError(f"--initial-joints-deg: expected comma-separated numbers, got {initial_joints_deg!r}") from exc
     if safety_timeout is not None and not 0.0 < safety_timeout <= MAX_SAFETY_TIMEOUT_S:
-        raise DrapecellError(f"--safety-timeout {safety_timeout}: must be in (0, {MAX_SAFETY_TIMEOUT_S}] s "
-                             f"(PROTOCOL default {SAFETY_TIMEOUT_S} s)")
-    options = DriverOptions(cell=cell, name=name, robot=robot, initial_joints=joints, safety_timeout_s=safety_timeout,
-                            rows=rows, cols=cols, sim_speed=sim_speed, backend_options=backend_options)
+        raise DrapecellError(
+            f"--safety-timeout {safety_timeout}: must be in (0, {MAX_SAFETY_TIMEOUT_S}] s (PROTOCOL default {SAFETY_TIMEOUT_S} s)"
+        )
+    options = DriverOptions(
+        cell=cell,
+        name=name,
+        robot=robot,
+        initial_joints=joints,
+        safety_timeout_s=safety_timeout,
+        rows=rows,
+        cols=cols,
+        sim_speed=sim_speed,
+        backend_options=backend_options,
+    )
     # motion drivers sleep between short cycles and must never miss the heartbeat: real-time; a
     # camera renders or encodes for tens of ms a frame and would starve the others at that class
     scheduling = claim_realtime() if kind in REALTIME_KINDS else "normal priority (compute-heavy device)"
@@ -300,12 +332,14 @@ def _print_backends(backends: dict, kind: Optional[str]) -> None:
 
 @app.command()
 @user_errors
-def analyze(mesh: Annotated[Path, typer.Argument(help="mould: STEP or IGES (units from the file), or a STL, OBJ or PLY mesh")],
-            json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
-            out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
-            units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m",
-            selector: Annotated[str, typer.Option(help="tool selector: rules, or rules+predictor (learned scores)")] = "rules",
-            flip: Annotated[bool, typer.Option("--flip", help="drape the side opposite the file's normals")] = False) -> None:
+def analyze(
+    mesh: Annotated[Path, typer.Argument(help="mould: STEP or IGES (units from the file), or a STL, OBJ or PLY mesh")],
+    json_out: Annotated[bool, typer.Option("--json", help="print the full analysis as JSON")] = False,
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="write <mesh>.analysis.json and .png here")] = None,
+    units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m",
+    selector: Annotated[str, typer.Option(help="tool selector: rules, or rules+predictor (learned scores)")] = "rules",
+    flip: Annotated[bool, typer.Option("--flip", help="drape the side opposite the file's normals")] = False,
+) -> None:
     """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
     from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
 
@@ -323,16 +357,21 @@ def router(zenoh: Annotated[Path, typer.Option("--zenoh", help="the router's zen
     # as they are (a router at normal priority on a loaded machine forwarded one late and the arm stopped)
     scheduling = claim_realtime()
     with Bus.open(BusSettings(config_file=zenoh)) as bus:
-        err.print(f"zenoh router {bus.id} from {zenoh}, listening on {', '.join(bus.listen_endpoints()) or 'nothing'}, "
-                  f"{scheduling}", markup=False)
+        err.print(
+            f"zenoh router {bus.id} from {zenoh}, listening on {', '.join(bus.listen_endpoints()) or 'nothing'}, {scheduling}", markup=False
+        )
         _serve_until_signalled(lambda stop: stop.wait())
 
 
 @app.command("person-detector", hidden=True)
 @user_errors
-def person_detector(camera: Annotated[str, typer.Option(help="camera driver name")] = "top",
-                    cell: Annotated[str, typer.Option()] = "sim", robot: Annotated[str, typer.Option()] = "ur10",
-                    zenoh: ZenohOption = None, connect: Annotated[Optional[str], typer.Option()] = None) -> None:
+def person_detector(
+    camera: Annotated[str, typer.Option(help="camera driver name")] = "top",
+    cell: Annotated[str, typer.Option()] = "sim",
+    robot: Annotated[str, typer.Option()] = "ur10",
+    zenoh: ZenohOption = None,
+    connect: Annotated[Optional[str], typer.Option()] = None,
+) -> None:
     """People from a depth camera, published on perception/humans (the runtime starts it)."""
     from .bus import Bus
     from .safety.camera_detector import serve_camera_detector
@@ -343,10 +382,16 @@ def person_detector(camera: Annotated[str, typer.Option(help="camera driver name
 
 @app.command("scripted-person", hidden=True)
 @user_errors
-def scripted_person(cell: Annotated[str, typer.Option()] = "sim", path_json: Annotated[str, typer.Option()] = "[]",
-                    speed: Annotated[float, typer.Option()] = 1.0, start_after: Annotated[float, typer.Option()] = 1.0,
-                    dwell: Annotated[float, typer.Option()] = 2.0, leave: Annotated[bool, typer.Option()] = True,
-                    zenoh: ZenohOption = None, connect: Annotated[Optional[str], typer.Option()] = None) -> None:
+def scripted_person(
+    cell: Annotated[str, typer.Option()] = "sim",
+    path_json: Annotated[str, typer.Option()] = "[]",
+    speed: Annotated[float, typer.Option()] = 1.0,
+    start_after: Annotated[float, typer.Option()] = 1.0,
+    dwell: Annotated[float, typer.Option()] = 2.0,
+    leave: Annotated[bool, typer.Option()] = True,
+    zenoh: ZenohOption = None,
+    connect: Annotated[Optional[str], typer.Option()] = None,
+) -> None:
     """Simulated person + perfect detector publishing Humans (the runtime starts it for sim recipes)."""
     import json
 
@@ -354,22 +399,22 @@ def scripted_person(cell: Annotated[str, typer.Option()] = "sim", path_json: Ann
     from .safety.scripted_person import serve_scripted_person
 
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
-        _serve_until_signalled(lambda stop: serve_scripted_person(bus, cell, json.loads(path_json), speed, start_after,
-                                                                  dwell, leave, stop))
+        _serve_until_signalled(lambda stop: serve_scripted_person(bus, cell, json.loads(path_json), speed, start_after, dwell, leave, stop))
 
 
 @app.command()
 @user_errors
-def view(run_dir: Annotated[Optional[Path], typer.Argument(help="a run record to replay (runs/<id>); without it, "
-                                                                 "join a running cell")] = None,
-         zenoh: ZenohOption = None,
-         connect: Annotated[Optional[str], typer.Option(help="the sim cell's endpoint (drapecell run prints it)")] = None,
-         cell: Annotated[str, typer.Option(help="cell id")] = "sim",
-         robot: Annotated[str, typer.Option(help="the cell's arm: ur3 | ur5 | ur10")] = "ur10",
-         to: Annotated[str, typer.Option(help="viewer (native, here), web (served for another machine), or FILE.rrd")] = "viewer",
-         web_port: Annotated[int, typer.Option(help="the web viewer's HTTP port")] = 9090,
-         grpc_port: Annotated[int, typer.Option(help="the port the web viewer reads the stream from")] = 9876,
-         follow_record: Annotated[Optional[Path], typer.Option(help="live: draw the plans of this run record as they are made")] = None) -> None:
+def view(
+    run_dir: Annotated[Optional[Path], typer.Argument(help="a run record to replay (runs/<id>); without it, join a running cell")] = None,
+    zenoh: ZenohOption = None,
+    connect: Annotated[Optional[str], typer.Option(help="the sim cell's endpoint (drapecell run prints it)")] = None,
+    cell: Annotated[str, typer.Option(help="cell id")] = "sim",
+    robot: Annotated[str, typer.Option(help="the cell's arm: ur3 | ur5 | ur10")] = "ur10",
+    to: Annotated[str, typer.Option(help="viewer (native, here), web (served for another machine), or FILE.rrd")] = "viewer",
+    web_port: Annotated[int, typer.Option(help="the web viewer's HTTP port")] = 9090,
+    grpc_port: Annotated[int, typer.Option(help="the port the web viewer reads the stream from")] = 9876,
+    follow_record: Annotated[Optional[Path], typer.Option(help="live: draw the plans of this run record as they are made")] = None,
+) -> None:
     """See the cell in rerun: live from a running cell, or a run record replayed (seekable)."""
     from .view.sink import Target, close_recording, open_recording
 
@@ -387,8 +432,10 @@ def view(run_dir: Annotated[Optional[Path], typer.Argument(help="a run record to
             _serve_until_signalled(lambda stop: stop.wait())
         return
     if zenoh is None and connect is None:
-        raise DrapecellError("view: give a RUN_DIR to replay, or --zenoh CONFIG / --connect ENDPOINT to join a cell "
-                             "(drapecell run prints its sim cell's endpoint)")
+        raise DrapecellError(
+            "view: give a RUN_DIR to replay, or --zenoh CONFIG / --connect ENDPOINT to join a cell "
+            "(drapecell run prints its sim cell's endpoint)"
+        )
     from .bus import Bus
     from .view.live import LiveView
 
@@ -408,9 +455,11 @@ app.add_typer(record_app, name="record")
 
 @record_app.command("export")
 @user_errors
-def record_export(run_dir: Annotated[Path, typer.Argument(help="a run record (runs/<id>)")],
-                  to: Annotated[str, typer.Option("--to", help="rrd (rerun) or mcap (Foxglove, ROS 2 tools)")],
-                  out_file: Annotated[Optional[Path], typer.Option("--out", help="output file (default: RUN_DIR/run.<fmt>)")] = None) -> None:
+def record_export(
+    run_dir: Annotated[Path, typer.Argument(help="a run record (runs/<id>)")],
+    to: Annotated[str, typer.Option("--to", help="rrd (rerun) or mcap (Foxglove, ROS 2 tools)")],
+    out_file: Annotated[Optional[Path], typer.Option("--out", help="output file (default: RUN_DIR/run.<fmt>)")] = None,
+) -> None:
     """Export a run record as rerun's .rrd or as MCAP with ROS 2 message schemas."""
     from .record_export import export_mcap, export_rrd
     from .view.replay import check_run_dir

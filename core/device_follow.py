@@ -103,8 +103,7 @@ def resume_after_pause(proxy) -> None:
         proxy._command("resume")
 
 
-def follow(proxy, trajectory_id: str, control: Control,
-           on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
+def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
     """Wait for an accepted trajectory to end, honouring ``control``; returns how it ended."""
     stop_sent = pause_sent = paused = held = False
     clear_since: float | None = None

@@ -149,8 +149,11 @@ def option_error_lines(exc: ValidationError, model: type[BackendOptions], where:
         name = ".".join(loc) or "options"
         if item["type"] == "extra_forbidden":
             hint = difflib.get_close_matches(loc[-1], known, n=1)
-            lines.append(f"{where} {name}: unknown option" + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                         + f"; options: {', '.join(known) or 'none'}")
+            lines.append(
+                f"{where} {name}: unknown option"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                + f"; options: {', '.join(known) or 'none'}"
+            )
         elif item["type"] == "missing":
             lines.append(f"{where} {name}: required")
         else:

@@ -55,8 +55,9 @@ def _count_by_device(checks: list[dict]) -> str:
     return ", ".join(f"{names.count(name)} {name}" for name in dict.fromkeys(names))
 
 
-def cached_plans(key: str, scene: PlanScene, inputs: dict[str, str], q_starts: dict[str, np.ndarray],
-                 tolerance_rad: float = START_TOLERANCE_RAD):
+def cached_plans(
+    key: str, scene: PlanScene, inputs: dict[str, str], q_starts: dict[str, np.ndarray], tolerance_rad: float = START_TOLERANCE_RAD
+):
     """(plan file, plans) from the plan cache when an entry for ``key`` starts where ``q_starts``
     stand; else None (a damaged or stale entry is ignored)."""
     from .plan_file import start_mismatch
@@ -73,8 +74,9 @@ def cached_plans(key: str, scene: PlanScene, inputs: dict[str, str], q_starts: d
         return None
 
 
-def dry_run(recipe_path: Path, out_dir: Path, *, use_cache: bool = True,
-            on_progress: Callable[[str, dict], None] = lambda phase, data: None) -> list[StepPreview]:
+def dry_run(
+    recipe_path: Path, out_dir: Path, *, use_cache: bool = True, on_progress: Callable[[str, dict], None] = lambda phase, data: None
+) -> list[StepPreview]:
     host = plugin_host_for(recipe_path)
     recipe = load_recipe(recipe_path, host=host)
     arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
@@ -139,19 +141,40 @@ def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> list[S
         if plan.trajectories:
             arrays["joint_names"] = np.array(plan.trajectories[0].joint_names)
             np.savez_compressed(step_dir / "trajectories.npz", **arrays)
-            plot_step_summary(step_dir / "summary.png", f"step {i} ({plan.skill})", plan.trajectories, positions, caps,
-                              references=references, mould_vertices=mould.mesh.vertices if mould is not None else None,
-                              mould_triangles=mould.mesh.faces if mould is not None else None)
+            plot_step_summary(
+                step_dir / "summary.png",
+                f"step {i} ({plan.skill})",
+                plan.trajectories,
+                positions,
+                caps,
+                references=references,
+                mould_vertices=mould.mesh.vertices if mould is not None else None,
+                mould_triangles=mould.mesh.faces if mould is not None else None,
+            )
         (step_dir / "validation.json").write_text(json.dumps(reports, indent=2, default=float) + "\n")
         devices = plan.device_checks()
         if devices:
             (step_dir / "devices.json").write_text(json.dumps(devices, indent=2) + "\n")
         failures = [c for r in reports for c in r["checks"] if not c["ok"]]
-        worst = "" if not failures else f"{failures[0]['name']}: {failures[0]['worst']:.4g} > {failures[0]['limit']:.4g} at sample {failures[0]['sample']}"
+        worst = (
+            ""
+            if not failures
+            else f"{failures[0]['name']}: {failures[0]['worst']:.4g} > {failures[0]['limit']:.4g} at sample {failures[0]['sample']}"
+        )
         refused = [d for d in devices if not d["ok"]]
         if refused and not worst:
             worst = f"{refused[0]['device']} {refused[0]['motion']}: {refused[0]['problem']}"
-        previews.append(StepPreview(i, plan.skill, len(plan.trajectories), plan.duration, not failures and not refused,
-                                    worst, plan.summary, _count_by_device(devices)))
+        previews.append(
+            StepPreview(
+                i,
+                plan.skill,
+                len(plan.trajectories),
+                plan.duration,
+                not failures and not refused,
+                worst,
+                plan.summary,
+                _count_by_device(devices),
+            )
+        )
         on_progress("checking", {"step": i, "done": len(plan.trajectories), "total": len(plan.trajectories)})
     return previews

@@ -97,8 +97,9 @@ class JointTrajectory(Message):
     max_ddq: list[float] = Field(description="acceleration limits it was planned for [rad/s²]")
     max_dddq: list[float] = Field(description="jerk limits it was planned for [rad/s³]")
     actions: list[ToolAction] = Field(default_factory=list)
-    start_at: float | None = Field(default=None, description="UNIX time [s] to start at (null: at once), so "
-                                   "several devices can start together")
+    start_at: float | None = Field(
+        default=None, description="UNIX time [s] to start at (null: at once), so several devices can start together"
+    )
 
 
 class JointTrajectoryFrame(Message):
@@ -112,8 +113,7 @@ class JointTrajectoryFrame(Message):
     joint_names: list[str]
     dt: float = Field(description="sample period [s]")
     samples: int = Field(ge=1, description="K, samples per array")
-    arrays: Literal["q,dq,ddq"] = Field(default="q,dq,ddq", description="the arrays after the header, in order "
-                                        "([rad], [rad/s], [rad/s²])")
+    arrays: Literal["q,dq,ddq"] = Field(default="q,dq,ddq", description="the arrays after the header, in order ([rad], [rad/s], [rad/s²])")
     dtype: Literal["<f8"] = Field(default="<f8", description="little-endian IEEE 754 float64")
     max_dq: list[float] = Field(description="velocity limits it was planned for [rad/s]")
     max_ddq: list[float] = Field(description="acceleration limits it was planned for [rad/s²]")
@@ -134,12 +134,18 @@ class CobotState(Message):
     speed_scale: float = Field(description="as applied, 0..1")
     trajectory_id: str | None = None
     reason: str = ""
-    heartbeat_gap_s: float | None = Field(default=None, description="the largest interval between safety heartbeats "
-                                          "as this driver received them, since its previous state message [s]")
-    clock_offset_s: float | None = Field(default=None, description="this driver's clock minus the safety monitor's, "
-                                         "from the heartbeats' stamps (upper bound: transport delay adds) [s]")
-    encodings: list[str] = Field(default_factory=lambda: ["json"], description="the `execute` payload encodings "
-                                 "this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)")
+    heartbeat_gap_s: float | None = Field(
+        default=None,
+        description="the largest interval between safety heartbeats as this driver received them, since its previous state message [s]",
+    )
+    clock_offset_s: float | None = Field(
+        default=None,
+        description="this driver's clock minus the safety monitor's, from the heartbeats' stamps (upper bound: transport delay adds) [s]",
+    )
+    encodings: list[str] = Field(
+        default_factory=lambda: ["json"],
+        description="the `execute` payload encodings this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)",
+    )
 
 
 class GridState(Message):
@@ -155,12 +161,18 @@ class GridState(Message):
     speed_scale: float
     trajectory_id: str | None = None
     reason: str = ""
-    heartbeat_gap_s: float | None = Field(default=None, description="the largest interval between safety heartbeats "
-                                          "as this driver received them, since its previous state message [s]")
-    clock_offset_s: float | None = Field(default=None, description="this driver's clock minus the safety monitor's, "
-                                         "from the heartbeats' stamps (upper bound: transport delay adds) [s]")
-    encodings: list[str] = Field(default_factory=lambda: ["json"], description="the `execute` payload encodings "
-                                 "this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)")
+    heartbeat_gap_s: float | None = Field(
+        default=None,
+        description="the largest interval between safety heartbeats as this driver received them, since its previous state message [s]",
+    )
+    clock_offset_s: float | None = Field(
+        default=None,
+        description="this driver's clock minus the safety monitor's, from the heartbeats' stamps (upper bound: transport delay adds) [s]",
+    )
+    encodings: list[str] = Field(
+        default_factory=lambda: ["json"],
+        description="the `execute` payload encodings this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)",
+    )
 
 
 class SuctionEvent(BaseModel):
@@ -183,8 +195,9 @@ class GridTrajectory(Message):
     max_dq: list[float]
     max_ddq: list[float]
     max_dddq: list[float]
-    start_at: float | None = Field(default=None, description="UNIX time [s] to start at (null: at once), so "
-                                   "the grid and the arm can start together")
+    start_at: float | None = Field(
+        default=None, description="UNIX time [s] to start at (null: at once), so the grid and the arm can start together"
+    )
 
 
 class Command(Message):
@@ -274,17 +287,28 @@ class RgbdFrame(Message):
     color: Literal["rgb8"] = "rgb8"
     depth: Literal["u16"] = "u16"
     frame_number: int | None = Field(default=None, description="the device's own frame counter (null: none)")
-    dropped: int = Field(default=0, ge=0, description="frames the device counted that never reached the bus, since "
-                         "the first that did")
-    t_capture: float | None = Field(default=None, description="when the device took the frame, UNIX s on the "
-                                    "sender's clock (null: the device has no clock in common with it)")
+    dropped: int = Field(default=0, ge=0, description="frames the device counted that never reached the bus, since the first that did")
+    t_capture: float | None = Field(
+        default=None,
+        description="when the device took the frame, UNIX s on the sender's clock (null: the device has no clock in common with it)",
+    )
 
 
 M = TypeVar("M", bound=Message)
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (
-    JointTrajectory, JointTrajectoryFrame, CobotState, GridTrajectory, GridState, Command, Ack, Progress, Humans, SafetyState,
-    CameraInfo, RgbdFrame,
+    JointTrajectory,
+    JointTrajectoryFrame,
+    CobotState,
+    GridTrajectory,
+    GridState,
+    Command,
+    Ack,
+    Progress,
+    Humans,
+    SafetyState,
+    CameraInfo,
+    RgbdFrame,
 )
 
 
@@ -361,11 +385,11 @@ def decode_rgbd(payload: bytes):
         raise MessageError("RgbdFrame: no header line")
     header = decode(RgbdFrame, payload[:cut])
     h, w = header.height, header.width
-    body = memoryview(payload)[cut + 1:]
+    body = memoryview(payload)[cut + 1 :]
     if len(body) != h * w * 5:
         raise MessageError(f"RgbdFrame: {len(body)} bytes after the header, expected {h * w * 5} for {w} × {h}")
     color = np.frombuffer(body[: h * w * 3], dtype=np.uint8).reshape(h, w, 3)
-    depth = np.frombuffer(body[h * w * 3:], dtype="<u2").reshape(h, w)
+    depth = np.frombuffer(body[h * w * 3 :], dtype="<u2").reshape(h, w)
     return header, color, depth
 
 
@@ -397,11 +421,12 @@ def decode_joint_trajectory(payload: bytes) -> JointTrajectory:
 
     header = decode(JointTrajectoryFrame, payload[:cut])
     k, dof = header.samples, len(header.joint_names)
-    body = memoryview(payload)[cut + 1:]
+    body = memoryview(payload)[cut + 1 :]
     expected = 3 * k * dof * 8
     if dof == 0 or len(body) != expected:
-        raise MessageError(f"JointTrajectoryFrame: {len(body)} bytes after the header, expected {expected} "
-                           f"for 3 arrays of {k} × {dof} float64")
+        raise MessageError(
+            f"JointTrajectoryFrame: {len(body)} bytes after the header, expected {expected} for 3 arrays of {k} × {dof} float64"
+        )
     q, dq, ddq = (np.frombuffer(body, dtype="<f8", count=k * dof, offset=i * k * dof * 8).reshape(k, dof) for i in range(3))
     fields = header.model_dump(exclude={"samples", "arrays", "dtype"})
     fields["actions"] = header.actions

@@ -46,8 +46,7 @@ def first_failure(reports: list[dict]) -> str:
     for r in reports:
         for c in r["checks"]:
             if not c["ok"]:
-                return (f"trajectory {r['trajectory']}: {c['name']}: {c['worst']:.4g} > {c['limit']:.4g} "
-                        f"at sample {c['sample']}")
+                return f"trajectory {r['trajectory']}: {c['name']}: {c['worst']:.4g} > {c['limit']:.4g} at sample {c['sample']}"
     return ""
 
 
@@ -59,11 +58,16 @@ def recheck_for_arm(plans: list[Plan], robot: RobotModel, tools: dict[str, Any],
         names = joint_names.get(plan.device)
         for k, traj in enumerate(plan.trajectories):
             if names is not None and tuple(traj.joint_names) != tuple(names):
-                return (f"step {i} ({plan.skill}) trajectory {k}: planned for joints {list(traj.joint_names)}, "
-                        f"arm {plan.device!r} has {list(names)}")
-            if tuple(traj.limits.names) != tuple(robot.limits.names) or np.any(traj.limits.max_velocity > robot.limits.max_velocity + 1e-12) \
-                    or np.any(traj.limits.max_acceleration > robot.limits.max_acceleration + 1e-12) \
-                    or np.any(traj.limits.max_jerk > robot.limits.max_jerk + 1e-12):
+                return (
+                    f"step {i} ({plan.skill}) trajectory {k}: planned for joints {list(traj.joint_names)}, "
+                    f"arm {plan.device!r} has {list(names)}"
+                )
+            if (
+                tuple(traj.limits.names) != tuple(robot.limits.names)
+                or np.any(traj.limits.max_velocity > robot.limits.max_velocity + 1e-12)
+                or np.any(traj.limits.max_acceleration > robot.limits.max_acceleration + 1e-12)
+                or np.any(traj.limits.max_jerk > robot.limits.max_jerk + 1e-12)
+            ):
                 return f"step {i} ({plan.skill}) trajectory {k}: planned for limits beyond the arm's ({robot.name})"
         failure = first_failure(check_plan(plan, robots, tools))
         if failure:

@@ -137,8 +137,11 @@ class _Unpickler(pickle.Unpickler):
             key = pid[1].encode() + T.tobytes()
             if key not in self._robots:
                 bare = s.robot
-                self._robots[key] = bare if np.allclose(T, bare.T_flange_tcp, atol=0.0) and pid[1] == bare.name else \
-                    RobotModel(pid[1], bare.urdf, T_flange_tcp=T)
+                self._robots[key] = (
+                    bare
+                    if np.allclose(T, bare.T_flange_tcp, atol=0.0) and pid[1] == bare.name
+                    else RobotModel(pid[1], bare.urdf, T_flange_tcp=T)
+                )
             return self._robots[key]
         if kind == "ik":
             from .motion.ik import IkSolver
@@ -190,15 +193,29 @@ def _atomic_write(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def save_plan(path: Path, plans: list[Plan], scene: PlanScene, inputs: dict[str, str],
-              q_starts: dict[str, np.ndarray]) -> Manifest:
+def save_plan(path: Path, plans: list[Plan], scene: PlanScene, inputs: dict[str, str], q_starts: dict[str, np.ndarray]) -> Manifest:
     """Write the plan file at ``path`` (atomically) and return its manifest."""
     data = dumps_plans(plans, scene)
-    manifest = Manifest(FORMAT, plan_key(inputs), dict(inputs),
-                        {arm: [float(v) for v in q] for arm, q in q_starts.items()},
-                        [{"index": i, "skill": p.skill, "device": p.device, "trajectories": len(p.trajectories),
-                          "duration_s": round(p.duration, 4), "summary": p.summary} for i, p in enumerate(plans)],
-                        drapecell_version(), time.time(), hashlib.sha256(data).hexdigest())
+    manifest = Manifest(
+        FORMAT,
+        plan_key(inputs),
+        dict(inputs),
+        {arm: [float(v) for v in q] for arm, q in q_starts.items()},
+        [
+            {
+                "index": i,
+                "skill": p.skill,
+                "device": p.device,
+                "trajectories": len(p.trajectories),
+                "duration_s": round(p.duration, 4),
+                "summary": p.summary,
+            }
+            for i, p in enumerate(plans)
+        ],
+        drapecell_version(),
+        time.time(),
+        hashlib.sha256(data).hexdigest(),
+    )
 
     def write(f) -> None:
         with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
@@ -235,8 +252,10 @@ def check_inputs(location: Path, manifest: Manifest, inputs: dict[str, str]) -> 
     """Raise :class:`PlanMismatch` naming every part that changed since the plan was made."""
     changed = what_changed(manifest.inputs, inputs)
     if changed:
-        raise PlanMismatch(f"{plan_file_of(location)}: the plan was made from another {', '.join(changed)} "
-                           f"than the present one; re-plan with drapecell plan")
+        raise PlanMismatch(
+            f"{plan_file_of(location)}: the plan was made from another {', '.join(changed)} "
+            f"than the present one; re-plan with drapecell plan"
+        )
 
 
 def load_plan(location: Path, scene: PlanScene, inputs: dict[str, str]) -> tuple[Manifest, list[Plan]]:
@@ -259,6 +278,8 @@ def start_mismatch(manifest: Manifest, q_starts: dict[str, np.ndarray], toleranc
         d = np.abs(np.asarray(q_starts[arm], dtype=float) - np.asarray(q_plan, dtype=float))
         if d.max() > tolerance_rad:
             j = int(np.argmax(d))
-            return (f"arm {arm!r} stands {np.degrees(d[j]):.2f}° from the plan's start at joint {j} "
-                    f"(the plan starts at {np.round(np.degrees(q_plan), 2).tolist()} deg)")
+            return (
+                f"arm {arm!r} stands {np.degrees(d[j]):.2f}° from the plan's start at joint {j} "
+                f"(the plan starts at {np.round(np.degrees(q_plan), 2).tolist()} deg)"
+            )
     return ""

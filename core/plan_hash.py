@@ -41,8 +41,7 @@ def canonical(value: Any) -> Any:
     """A JSON-able form of a tool spec (frozen dataclasses of floats, arrays and nested specs) that
     is the same for equal specs in any process: floats as their exact repr, arrays as lists."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {"__type__": type(value).__qualname__,
-                **{f.name: canonical(getattr(value, f.name)) for f in dataclasses.fields(value)}}
+        return {"__type__": type(value).__qualname__, **{f.name: canonical(getattr(value, f.name)) for f in dataclasses.fields(value)}}
     if isinstance(value, np.ndarray):
         return [canonical(v) for v in value.tolist()]
     if isinstance(value, (list, tuple)):

@@ -32,18 +32,29 @@ from .errors import DrapecellError, PlanningError
 PROGRESS_PERIOD_S = 0.25  # the child reports at most this often (and at every step and feature change)
 
 
-def plan_in_child(recipe_path: Path, q_starts: dict[str, np.ndarray], on_progress: Callable[[dict], None],
-                  *, log_path: Path | None = None) -> tuple[Path, Callable[[], None]]:
+def plan_in_child(
+    recipe_path: Path, q_starts: dict[str, np.ndarray], on_progress: Callable[[dict], None], *, log_path: Path | None = None
+) -> tuple[Path, Callable[[], None]]:
     """Plan ``recipe_path`` in a child process; returns (the plan file, a cleanup to call once it
     has been read). Raises PlanningError with the planner's message, DrapecellError when the
     child failed otherwise; any exception (an interrupt) ends the child at once and cleans up."""
     work = Path(tempfile.mkdtemp(prefix="drapecell-plan-"))
     out = work / "plan.drapecell"
     log = open(log_path or work / "planner.log", "w")
-    args = [sys.executable, "-m", "drapecell.core.plan_process", "--recipe", str(recipe_path), "--out", str(out),
-            "--q-starts", json.dumps({arm: [float(v) for v in q] for arm, q in q_starts.items()})]
-    child = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    args = [
+        sys.executable,
+        "-m",
+        "drapecell.core.plan_process",
+        "--recipe",
+        str(recipe_path),
+        "--out",
+        str(out),
+        "--q-starts",
+        json.dumps({arm: [float(v) for v in q] for arm, q in q_starts.items()}),
+    ]
+    child = subprocess.Popen(
+        args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
 
     def cleanup() -> None:
         shutil.rmtree(work, ignore_errors=True)
@@ -99,6 +110,7 @@ def _end(child: subprocess.Popen) -> None:
 
 def _exit_with_parent() -> None:
     """Exit at once when the parent closes our stdin (it finished with us, or it died)."""
+
     def watch() -> None:
         try:
             sys.stdin.read()

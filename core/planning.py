@@ -90,12 +90,20 @@ class PlanScene:
 
     @classmethod
     def of(cls, recipe: Recipe, host: PluginHost) -> "PlanScene":
-        return cls(recipe, host, load_robot(recipe.model.cell.robot), load_mould(recipe), host.offered("tool"),
-                   host.offered("tool_selector"), material_of(recipe))
+        return cls(
+            recipe,
+            host,
+            load_robot(recipe.model.cell.robot),
+            load_mould(recipe),
+            host.offered("tool"),
+            host.offered("tool_selector"),
+            material_of(recipe),
+        )
 
 
-def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost,
-               progress=lambda i, skill: None, scene: PlanScene | None = None) -> list[Plan]:
+def plan_steps(
+    recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost, progress=lambda i, skill: None, scene: PlanScene | None = None
+) -> list[Plan]:
     """Plan every step in order; each arm's next step starts where its previous plan ended."""
     skills = host.skills()
     scene = scene or PlanScene.of(recipe, host)
@@ -106,9 +114,20 @@ def plan_steps(recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost
         progress(i, step.skill)
         planning_progress.step_started(i, step.skill)
         arm = recipe.cobot_for(i)
-        ctx = PlanContext(recipe=recipe, robot=robot, q_start=q_now[arm], named_poses=recipe.model.cell.poses,
-                          dt=CONTROL_DT_S, step_index=i, cobot=arm, mould=mould, tools=tools, selectors=selectors,
-                          material=material, feature_planners=host.offered("feature_planner"))
+        ctx = PlanContext(
+            recipe=recipe,
+            robot=robot,
+            q_start=q_now[arm],
+            named_poses=recipe.model.cell.poses,
+            dt=CONTROL_DT_S,
+            step_index=i,
+            cobot=arm,
+            mould=mould,
+            tools=tools,
+            selectors=selectors,
+            material=material,
+            feature_planners=host.offered("feature_planner"),
+        )
         try:
             plan = skills[step.skill].plan(ctx, params)
         except DrapecellError as exc:

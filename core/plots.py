@@ -39,7 +39,7 @@ def percent(fraction: float, digits: int = 1) -> str:
     shown = round(value, d)
     while (shown >= 100.0 or (shown <= 0.0 < value)) and d < 12:
         d += 1
-        scale = 10.0 ** d
+        scale = 10.0**d
         shown = math.floor(value * scale) / scale if value > 50.0 else math.ceil(value * scale) / scale
     return f"{shown:.{d}f} %"
 
@@ -51,8 +51,14 @@ def derivatives(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.gradient(x, t, axis=0)
 
 
-def plot_joint_motion(path: Path, joint_names: tuple[str, ...], planned: list[Trajectory],
-                      executed: dict[str, np.ndarray] | None, title: str, state_period_s: float) -> Path:
+def plot_joint_motion(
+    path: Path,
+    joint_names: tuple[str, ...],
+    planned: list[Trajectory],
+    executed: dict[str, np.ndarray] | None,
+    title: str,
+    state_period_s: float,
+) -> Path:
     """Four rows (position, velocity, acceleration, jerk), one colour per joint; solid = executed,
     dotted = planned, each planned trajectory placed where the arm started executing it.
 

@@ -59,9 +59,7 @@ class PluginHost:
     def register_module(self, name: str, module: Any, record: PluginRecord) -> None:
         """Register one plugin object; unknown hooks and failing registration hooks reject it."""
         unknown = [
-            attr
-            for attr in dir(module)
-            if attr.startswith("drapecell_") and callable(getattr(module, attr)) and attr not in _known_hooks()
+            attr for attr in dir(module) if attr.startswith("drapecell_") and callable(getattr(module, attr)) and attr not in _known_hooks()
         ]
         if unknown:
             hint = difflib.get_close_matches(unknown[0], _known_hooks(), n=1)
@@ -195,8 +193,5 @@ def load_plugins(
             record.status, record.error = "failed", f"plugin {ep.name!r}: import failed: {type(exc).__name__}: {exc}"
     missing = sorted(allow_set - seen)
     for name in missing:
-        host.records.append(
-            PluginRecord(name, "?", "?", "?", status="failed", error=f"plugin {name!r}: allowed but not installed")
-        )
+        host.records.append(PluginRecord(name, "?", "?", "?", status="failed", error=f"plugin {name!r}: allowed but not installed"))
     return host
-

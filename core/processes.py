@@ -73,8 +73,14 @@ class Processes:
         log = self.log_dir / f"{name}.log"
         handle = open(log, "w", encoding="utf-8")
         env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(extra_env or {})}
-        process = subprocess.Popen([sys.executable, "-m", module, *args], stdout=handle,
-                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        process = subprocess.Popen(
+            [sys.executable, "-m", module, *args],
+            stdout=handle,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+        )
         handle.close()
         child = Child(name, process, log)
         self.children.append(child)

@@ -25,9 +25,17 @@ class ConsoleProgress:
 
     def __enter__(self) -> "ConsoleProgress":
         if self.enabled:
-            self._progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                      TextColumn("{task.fields[detail]}"), TimeElapsedColumn(), TextColumn("ETA"),
-                                      TimeRemainingColumn(), console=self.console, transient=False)
+            self._progress = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[detail]}"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=self.console,
+                transient=False,
+            )
             self._progress.start()
         return self
 
@@ -50,10 +58,19 @@ class ConsoleProgress:
             task = self._task(phase, "planning", max(int(data.get("features") or 1), 1))
             steps = data.get("steps") or 1
             feature = f" {data['feature']}" if data.get("feature") else ""
-            self._progress.update(task, total=max(int(data.get("features") or 1), 1), completed=data.get("features_done", 0),
-                                  description=f"planning step {data.get('step', 0) + 1}/{steps} ({data.get('skill', '')}) features",
-                                  detail=f"{data.get('strokes_total', 0)} strokes{feature}")
+            self._progress.update(
+                task,
+                total=max(int(data.get("features") or 1), 1),
+                completed=data.get("features_done", 0),
+                description=f"planning step {data.get('step', 0) + 1}/{steps} ({data.get('skill', '')}) features",
+                detail=f"{data.get('strokes_total', 0)} strokes{feature}",
+            )
             return
         task = self._task(phase, phase, max(int(data.get("total") or 1), 1))
-        self._progress.update(task, total=max(int(data.get("total") or 1), 1), completed=data.get("done", 0),
-                              description=f"{phase} step {data.get('step', 0) + 1}", detail=data.get("detail", ""))
+        self._progress.update(
+            task,
+            total=max(int(data.get("total") or 1), 1),
+            completed=data.get("done", 0),
+            description=f"{phase} step {data.get('step', 0) + 1}",
+            detail=data.get("detail", ""),
+        )

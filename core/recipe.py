@@ -61,10 +61,15 @@ class PoseSpec(Strict):
 
 class CellSpec(Strict):
     id: str = Field(default="sim", pattern=r"^[A-Za-z0-9_.-]+$")
-    robot: str = Field(default="ur10", description="a known robot (drapecell: ur3, ur5, ur10, ur3e, ur5e, ur10e), a URDF "
-                                                   "path relative to the recipe, or a package:// URL")
-    robot_calibration: Path | None = Field(default=None, description="the UR's factory calibration, relative to the recipe: "
-                                                                    "calibration.conf from the controller, or the kinematics YAML of UR's ROS calibration tool")
+    robot: str = Field(
+        default="ur10",
+        description="a known robot (drapecell: ur3, ur5, ur10, ur3e, ur5e, ur10e), a URDF path relative to the recipe, or a package:// URL",
+    )
+    robot_calibration: Path | None = Field(
+        default=None,
+        description="the UR's factory calibration, relative to the recipe: "
+        "calibration.conf from the controller, or the kinematics YAML of UR's ROS calibration tool",
+    )
     drivers: list[DriverSpec] = Field(min_length=1)
     initial_joints_deg: list[float] | None = Field(default=None, min_length=6, max_length=6, description="where the sim arm starts")
     tool: str | None = Field(default=None, description="the tool mounted on the arm: a tool plugin's name (drapecell plugins)")
@@ -75,8 +80,7 @@ class CellSpec(Strict):
     @classmethod
     def known_robot(cls, robot: str) -> str:
         if robot not in KNOWN_ROBOTS and not is_robot_file(robot):
-            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} "
-                             "(or a URDF path / package:// URL)")
+            raise ValueError(f"unknown robot {robot!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} (or a URDF path / package:// URL)")
         return robot
 
     @field_validator("drivers")
@@ -116,7 +120,9 @@ class PlySpec(Strict):
 class ScriptedPersonSpec(Strict):
     """A simulated person (and the detector that sees them) for trying the safety chain in sim."""
 
-    path: list[list[float]] = Field(min_length=2, description="[[x, y], …] in the cell frame (the arm's base) [m]: walked in, then back out")
+    path: list[list[float]] = Field(
+        min_length=2, description="[[x, y], …] in the cell frame (the arm's base) [m]: walked in, then back out"
+    )
     speed_m_s: float = Field(default=1.0, gt=0.0, le=2.5)
     start_after_s: float = Field(default=1.0, ge=0.0, description="after the arm first moves")
     dwell_s: float = Field(default=2.0, ge=0.0, description="how long they stand at the path's end")
@@ -140,8 +146,17 @@ class SafetySpec(Strict):
     scripted_person: ScriptedPersonSpec | None = None
 
     def ssm_overrides(self) -> dict[str, float]:
-        return {name: getattr(self, name) for name in ("human_speed_m_s", "reaction_time_s", "intrusion_distance_m",
-                                                        "sensor_uncertainty_m", "robot_uncertainty_m", "reduced_zone_margin_m")}
+        return {
+            name: getattr(self, name)
+            for name in (
+                "human_speed_m_s",
+                "reaction_time_s",
+                "intrusion_distance_m",
+                "sensor_uncertainty_m",
+                "robot_uncertainty_m",
+                "reduced_zone_margin_m",
+            )
+        }
 
 
 class PluginsSpec(Strict):
@@ -216,14 +231,16 @@ class _Budget:
         self.nodes += 1
         where = (self.file, at[0] + 1, at[1] + 1)
         if self.nodes > MAX_RECIPE_NODES:
-            raise RecipeError([Problem(*where, f"YAML: the document expands to more than {MAX_RECIPE_NODES} values "
-                                       "(aliases repeating aliases?)")])
+            raise RecipeError(
+                [Problem(*where, f"YAML: the document expands to more than {MAX_RECIPE_NODES} values (aliases repeating aliases?)")]
+            )
         if depth > MAX_RECIPE_DEPTH:
             raise RecipeError([Problem(*where, f"YAML: nested more than {MAX_RECIPE_DEPTH} levels deep")])
 
 
-def _positions(node: Any, loc: Loc, keys: dict[Loc, tuple[int, int]], values: dict[Loc, tuple[int, int]],
-               budget: _Budget, at: tuple[int, int] = (0, 0)) -> Any:
+def _positions(
+    node: Any, loc: Loc, keys: dict[Loc, tuple[int, int]], values: dict[Loc, tuple[int, int]], budget: _Budget, at: tuple[int, int] = (0, 0)
+) -> Any:
     """Plain Python data from ``node``, recording 0-based positions of every key and value."""
     budget.enter(node, at, len(loc))
     if isinstance(node, CommentedMap):
@@ -262,8 +279,9 @@ def read_yaml_text(path: Path, shown: str) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line, col = _line_col(raw, exc.start)
-        raise RecipeError([Problem(shown, line, col, f"not UTF-8 text: byte 0x{raw[exc.start]:02x} ({exc.reason}); "
-                                   "save the recipe as UTF-8")]) from exc
+        raise RecipeError(
+            [Problem(shown, line, col, f"not UTF-8 text: byte 0x{raw[exc.start]:02x} ({exc.reason}); save the recipe as UTF-8")]
+        ) from exc
 
 
 def _deep_nesting_at(text: str, limit: int) -> int:
@@ -292,8 +310,11 @@ def parse_yaml(text: str, shown: str) -> Any:
         position = getattr(exc, "position", None)
         line, col = _line_col(text, position) if isinstance(position, int) else (1, 1)
         character = getattr(exc, "character", None)
-        what = (f"character {character!r} (#x{ord(character):04x}) is not allowed in YAML"
-                if isinstance(character, str) and len(character) == 1 else str(exc).splitlines()[0])
+        what = (
+            f"character {character!r} (#x{ord(character):04x}) is not allowed in YAML"
+            if isinstance(character, str) and len(character) == 1
+            else str(exc).splitlines()[0]
+        )
         raise RecipeError([Problem(shown, line, col, f"YAML: {what}")]) from exc
     except RecursionError as exc:
         line, col = _line_col(text, _deep_nesting_at(text, MAX_RECIPE_DEPTH))
@@ -366,8 +387,9 @@ def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Lo
             suggestion = f" (did you mean {hint[0]!r}?)" if hint else (f"; known keys: {', '.join(known)}" if known else "")
             problems.append(locator.problem(full, f"unknown key {loc[-1]!r}{suggestion}", at_key=True))
         elif item["type"] == "missing":
-            problems.append(locator.problem(full[:-1], f"missing required key {loc[-1]!r}" + (
-                f" in {dotted(full[:-1])}" if full[:-1] else "")))
+            problems.append(
+                locator.problem(full[:-1], f"missing required key {loc[-1]!r}" + (f" in {dotted(full[:-1])}" if full[:-1] else ""))
+            )
         else:
             message = item["msg"].removeprefix("Value error, ")
             field = dotted(full)
@@ -380,8 +402,7 @@ def schema_problems(error: ValidationError, model: type[BaseModel], locator: _Lo
 # ---------------------------------------------------------------------------------------------
 
 
-def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: Any = None,
-                backends: dict[str, Any] | None = None) -> Recipe:
+def load_recipe(path: str | Path, skills: dict[str, Any] | None = None, host: Any = None, backends: dict[str, Any] | None = None) -> Recipe:
     """Parse and validate a recipe file; raises RecipeError with every problem found.
 
     ``skills`` maps skill names to skill objects (from the plugin host); when given, each step's
@@ -450,8 +471,7 @@ def _check_context(sections: Any, path: Path, host: Any, mould_ok: bool) -> Any:
             raise MouldUnreadable(str(exc)) from exc
 
     offered = (lambda kind: host.offered(kind)) if host is not None else (lambda kind: {})
-    return CheckContext(sections, offered("tool"), offered("tool_selector"), offered("feature_planner"),
-                        offered("driver_backend"), load)
+    return CheckContext(sections, offered("tool"), offered("tool_selector"), offered("feature_planner"), offered("driver_backend"), load)
 
 
 def _registry_problems(recipe: Any, ctx: Any, locator: _Locator) -> list[Problem]:
@@ -462,9 +482,14 @@ def _registry_problems(recipe: Any, ctx: Any, locator: _Locator) -> list[Problem
         return problems
     if cell.tool is not None and cell.tool not in ctx.tools:
         hint = difflib.get_close_matches(cell.tool, list(ctx.tools), n=1)
-        problems.append(locator.problem(("cell", "tool"), f"cell.tool: no tool {cell.tool!r} is offered by any tool plugin"
-                                        + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                                        + f"; tools: {', '.join(sorted(ctx.tools)) or 'none'}"))
+        problems.append(
+            locator.problem(
+                ("cell", "tool"),
+                f"cell.tool: no tool {cell.tool!r} is offered by any tool plugin"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                + f"; tools: {', '.join(sorted(ctx.tools)) or 'none'}",
+            )
+        )
     return problems
 
 
@@ -494,7 +519,7 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
     problems = []
     cell = recipe.cell
     if recipe.mould is not None:
-        mesh = (path.parent / recipe.mould.mesh)
+        mesh = path.parent / recipe.mould.mesh
         if not mesh.is_file():
             problems.append(locator.problem(("mould", "mesh"), f"mould.mesh: no file {mesh} (paths are relative to the recipe)"))
         elif mesh.suffix.lower() not in {".stl", ".obj", ".ply", ".step", ".stp", ".iges", ".igs"}:
@@ -505,9 +530,16 @@ def _semantic_problems(recipe: Any, path: Path, locator: _Locator) -> list[Probl
             if step is None:
                 continue
             if step.cobot is not None and step.cobot not in cobots:
-                problems.append(locator.problem(("steps", i, "cobot"), f"steps[{i}].cobot: no cobot driver named {step.cobot!r}; cobots: {', '.join(cobots) or 'none'}"))
+                problems.append(
+                    locator.problem(
+                        ("steps", i, "cobot"),
+                        f"steps[{i}].cobot: no cobot driver named {step.cobot!r}; cobots: {', '.join(cobots) or 'none'}",
+                    )
+                )
             elif step.cobot is None and len(cobots) != 1:
-                problems.append(locator.problem(("steps", i), f"steps[{i}]: the cell has {len(cobots)} cobots; say which one with 'cobot:'"))
+                problems.append(
+                    locator.problem(("steps", i), f"steps[{i}]: the cell has {len(cobots)} cobots; say which one with 'cobot:'")
+                )
     if recipe.ply is not None:
         for j, point in enumerate(recipe.ply.outline):
             if len(point) != 2:
@@ -531,11 +563,18 @@ def _resolve_robot(cell: CellSpec, path: Path, locator: _Locator) -> list[Proble
     if cell.robot_calibration is not None:
         calibration = (path.parent / cell.robot_calibration).resolve()
         if robot not in UR_MODELS:
-            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: applies to a UR model by "
-                                    f"name ({', '.join(sorted(UR_MODELS))}), not {cell.robot!r}")]
+            return [
+                locator.problem(
+                    ("cell", "robot_calibration"),
+                    f"cell.robot_calibration: applies to a UR model by name ({', '.join(sorted(UR_MODELS))}), not {cell.robot!r}",
+                )
+            ]
         if not calibration.is_file():
-            return [locator.problem(("cell", "robot_calibration"), f"cell.robot_calibration: no file {calibration} "
-                                    "(paths are relative to the recipe)")]
+            return [
+                locator.problem(
+                    ("cell", "robot_calibration"), f"cell.robot_calibration: no file {calibration} (paths are relative to the recipe)"
+                )
+            ]
         try:
             from .robot import calibrated_robot
 
@@ -565,8 +604,13 @@ def _driver_problems(data: dict, backends: dict[str, Any] | None, locator: _Loca
         backend = backends.get(f"{entry['kind']}/{backend_name}")
         if backend is None:
             known = ", ".join(sorted(b.split("/", 1)[1] for b in backends if b.startswith(f"{entry['kind']}/"))) or "none"
-            problems.append(locator.problem((*where, "backend"), f"cell.drivers[{i}].backend: no {entry['kind']} driver backend "
-                                            f"{backend_name!r} is installed; {entry['kind']} backends: {known}"))
+            problems.append(
+                locator.problem(
+                    (*where, "backend"),
+                    f"cell.drivers[{i}].backend: no {entry['kind']} driver backend "
+                    f"{backend_name!r} is installed; {entry['kind']} backends: {known}",
+                )
+            )
             continue
         if backend.options is None:
             if options:
@@ -579,8 +623,9 @@ def _driver_problems(data: dict, backends: dict[str, Any] | None, locator: _Loca
     return problems
 
 
-def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator, ctx: Any,
-                   out_params: list | None = None, host: Any = None) -> list[Problem]:
+def _step_problems(
+    steps: list, skills: dict[str, Any] | None, locator: _Locator, ctx: Any, out_params: list | None = None, host: Any = None
+) -> list[Problem]:
     """Each step's skill must exist and its params validate; then the skill's own ``check`` runs
     (given the recipe, or the sections of it that validated) when the cell section is valid."""
     if skills is None:
@@ -593,9 +638,14 @@ def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator
         skill = skills.get(name)
         if skill is None:
             hint = difflib.get_close_matches(name, list(skills), n=1)
-            problems.append(locator.problem(("steps", i, "skill"),
-                                            f"unknown skill {name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
-                                            + f"; known skills: {', '.join(sorted(skills)) or 'none'}"))
+            problems.append(
+                locator.problem(
+                    ("steps", i, "skill"),
+                    f"unknown skill {name!r}"
+                    + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                    + f"; known skills: {', '.join(sorted(skills)) or 'none'}",
+                )
+            )
             continue
         raw = step.get("params") or {}
         if not isinstance(raw, dict):
@@ -616,8 +666,12 @@ def _step_problems(steps: list, skills: dict[str, Any] | None, locator: _Locator
                 found = []
             except Exception as exc:  # a plugin's own bug: name it, keep validating the rest
                 owner = host.owner("skill", name) if host is not None else None
-                problems.append(locator.problem(("steps", i, "skill"), f"steps[{i}].skill: plugin {owner or name!r} raised "
-                                                f"{type(exc).__name__} in the check of skill {name!r}: {exc}"))
+                problems.append(
+                    locator.problem(
+                        ("steps", i, "skill"),
+                        f"steps[{i}].skill: plugin {owner or name!r} raised {type(exc).__name__} in the check of skill {name!r}: {exc}",
+                    )
+                )
                 found = []
             for loc, message in found:
                 loc = tuple(loc)

@@ -67,8 +67,19 @@ class RunRecord:
         samples = self._states.setdefault(device, [])
 
         def listen(state: CobotState) -> None:
-            samples.append((state.t, state.seq, state.q, state.dq, state.mode, state.speed_scale, state.trajectory_id or "",
-                            state.tcp, state.joint_names))
+            samples.append(
+                (
+                    state.t,
+                    state.seq,
+                    state.q,
+                    state.dq,
+                    state.mode,
+                    state.speed_scale,
+                    state.trajectory_id or "",
+                    state.tcp,
+                    state.joint_names,
+                )
+            )
 
         return listen
 
@@ -88,11 +99,14 @@ class RunRecord:
         if not samples:
             return None
         points = [pt for s in samples for _, pts in s[3] for pt in pts]
-        return {"t": np.array([s[0] for s in samples]), "seq": np.array([s[1] for s in samples]),
-                "sensor": np.array([s[2] for s in samples]),
-                "count": np.array([sum(len(pts) for _, pts in s[3]) for s in samples], dtype=np.int64),
-                "points": np.array(points, dtype=float).reshape(-1, 3),
-                "person": np.array([pid for s in samples for pid, pts in s[3] for _ in pts], dtype=str)}
+        return {
+            "t": np.array([s[0] for s in samples]),
+            "seq": np.array([s[1] for s in samples]),
+            "sensor": np.array([s[2] for s in samples]),
+            "count": np.array([sum(len(pts) for _, pts in s[3]) for s in samples], dtype=np.int64),
+            "points": np.array(points, dtype=float).reshape(-1, 3),
+            "person": np.array([pid for s in samples for pid, pts in s[3] for _ in pts], dtype=str),
+        }
 
     def camera_listener(self, name: str, period_s: float):
         """Frames of camera ``name`` kept at most once per ``period_s`` (sender clock): a run record
@@ -114,19 +128,31 @@ class RunRecord:
             return None
         h0 = frames[0][0]
         frames = [f for f in frames if (f[0].width, f[0].height) == (h0.width, h0.height)]
-        return {"t": np.array([f[0].t for f in frames]), "seq": np.array([f[0].seq for f in frames]),
-                "color": np.stack([f[1] for f in frames]), "depth": np.stack([f[2] for f in frames]),
-                "depth_scale": np.array([f[0].depth_scale for f in frames]),
-                "intrinsics": np.array([[f[0].intrinsics.fx, f[0].intrinsics.fy, f[0].intrinsics.cx, f[0].intrinsics.cy]
-                                        for f in frames]),
-                "T_world_camera": np.array([f[0].T_world_camera for f in frames], dtype=float)}
+        return {
+            "t": np.array([f[0].t for f in frames]),
+            "seq": np.array([f[0].seq for f in frames]),
+            "color": np.stack([f[1] for f in frames]),
+            "depth": np.stack([f[2] for f in frames]),
+            "depth_scale": np.array([f[0].depth_scale for f in frames]),
+            "intrinsics": np.array([[f[0].intrinsics.fx, f[0].intrinsics.fy, f[0].intrinsics.cx, f[0].intrinsics.cy] for f in frames]),
+            "T_world_camera": np.array([f[0].T_world_camera for f in frames], dtype=float),
+        }
 
     def safety_listener(self):
         samples = self._states.setdefault("__safety__", [])
 
         def listen(state) -> None:
-            samples.append((state.t, state.seq, state.zone, state.speed_scale, state.stop,
-                            np.nan if state.min_distance is None else state.min_distance, state.separation_required))
+            samples.append(
+                (
+                    state.t,
+                    state.seq,
+                    state.zone,
+                    state.speed_scale,
+                    state.stop,
+                    np.nan if state.min_distance is None else state.min_distance,
+                    state.separation_required,
+                )
+            )
 
         return listen
 
@@ -135,9 +161,15 @@ class RunRecord:
         if not samples:
             return None
         columns = list(zip(*samples))
-        return {"t": np.array(columns[0]), "seq": np.array(columns[1]), "zone": np.array(columns[2]),
-                "speed_scale": np.array(columns[3]), "stop": np.array(columns[4]),
-                "min_distance": np.array(columns[5], dtype=float), "separation_required": np.array(columns[6])}
+        return {
+            "t": np.array(columns[0]),
+            "seq": np.array(columns[1]),
+            "zone": np.array(columns[2]),
+            "speed_scale": np.array(columns[3]),
+            "stop": np.array(columns[4]),
+            "min_distance": np.array(columns[5], dtype=float),
+            "separation_required": np.array(columns[6]),
+        }
 
     def executed(self, device: str) -> dict[str, np.ndarray] | None:
         samples = list(self._states.get(device, []))

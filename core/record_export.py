@@ -34,37 +34,65 @@ _TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec"
 _HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id"
 # ROS 2 message definitions (the interfaces' fields, with their dependencies, as rosbag2 stores them)
 MSGDEFS = {
-    "sensor_msgs/msg/JointState": _SEP.join([
-        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort",
-        _HEADER, _TIME]),
-    "geometry_msgs/msg/PoseStamped": _SEP.join([
-        "std_msgs/Header header\ngeometry_msgs/Pose pose", _HEADER, _TIME,
-        "MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation",
-        "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z",
-        "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"]),
-    "trajectory_msgs/msg/JointTrajectory": _SEP.join([
-        "std_msgs/Header header\nstring[] joint_names\ntrajectory_msgs/JointTrajectoryPoint[] points", _HEADER, _TIME,
-        "MSG: trajectory_msgs/JointTrajectoryPoint\nfloat64[] positions\nfloat64[] velocities\nfloat64[] accelerations\n"
-        "float64[] effort\nbuiltin_interfaces/Duration time_from_start",
-        "MSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec"]),
-    "sensor_msgs/msg/PointCloud2": _SEP.join([
-        "std_msgs/Header header\nuint32 height\nuint32 width\nsensor_msgs/PointField[] fields\nbool is_bigendian\n"
-        "uint32 point_step\nuint32 row_step\nuint8[] data\nbool is_dense", _HEADER, _TIME,
-        "MSG: sensor_msgs/PointField\nuint8 INT8 = 1\nuint8 UINT8 = 2\nuint8 INT16 = 3\nuint8 UINT16 = 4\n"
-        "uint8 INT32 = 5\nuint8 UINT32 = 6\nuint8 FLOAT32 = 7\nuint8 FLOAT64 = 8\n"
-        "string name\nuint32 offset\nuint8 datatype\nuint32 count"]),
-    "sensor_msgs/msg/Image": _SEP.join([
-        "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\n"
-        "uint8[] data", _HEADER, _TIME]),
+    "sensor_msgs/msg/JointState": _SEP.join(
+        ["std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort", _HEADER, _TIME]
+    ),
+    "geometry_msgs/msg/PoseStamped": _SEP.join(
+        [
+            "std_msgs/Header header\ngeometry_msgs/Pose pose",
+            _HEADER,
+            _TIME,
+            "MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation",
+            "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z",
+            "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1",
+        ]
+    ),
+    "trajectory_msgs/msg/JointTrajectory": _SEP.join(
+        [
+            "std_msgs/Header header\nstring[] joint_names\ntrajectory_msgs/JointTrajectoryPoint[] points",
+            _HEADER,
+            _TIME,
+            "MSG: trajectory_msgs/JointTrajectoryPoint\nfloat64[] positions\nfloat64[] velocities\nfloat64[] accelerations\n"
+            "float64[] effort\nbuiltin_interfaces/Duration time_from_start",
+            "MSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec",
+        ]
+    ),
+    "sensor_msgs/msg/PointCloud2": _SEP.join(
+        [
+            "std_msgs/Header header\nuint32 height\nuint32 width\nsensor_msgs/PointField[] fields\nbool is_bigendian\n"
+            "uint32 point_step\nuint32 row_step\nuint8[] data\nbool is_dense",
+            _HEADER,
+            _TIME,
+            "MSG: sensor_msgs/PointField\nuint8 INT8 = 1\nuint8 UINT8 = 2\nuint8 INT16 = 3\nuint8 UINT16 = 4\n"
+            "uint8 INT32 = 5\nuint8 UINT32 = 6\nuint8 FLOAT32 = 7\nuint8 FLOAT64 = 8\n"
+            "string name\nuint32 offset\nuint8 datatype\nuint32 count",
+        ]
+    ),
+    "sensor_msgs/msg/Image": _SEP.join(
+        [
+            "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data",
+            _HEADER,
+            _TIME,
+        ]
+    ),
 }
 JSON_SCHEMAS = {
-    "drapecell.SafetyState": {"type": "object", "properties": {
-        "seq": {"type": "integer"}, "zone": {"type": "string", "enum": ["clear", "reduced", "protective"]},
-        "speed_scale": {"type": "number"}, "stop": {"type": "boolean"},
-        "min_distance": {"type": ["number", "null"], "description": "[m], null when nobody is seen"},
-        "separation_required": {"type": "number", "description": "[m]"}}},
-    "drapecell.Event": {"type": "object", "properties": {"event": {"type": "string"}, "t": {"type": "number"}},
-                        "additionalProperties": True},
+    "drapecell.SafetyState": {
+        "type": "object",
+        "properties": {
+            "seq": {"type": "integer"},
+            "zone": {"type": "string", "enum": ["clear", "reduced", "protective"]},
+            "speed_scale": {"type": "number"},
+            "stop": {"type": "boolean"},
+            "min_distance": {"type": ["number", "null"], "description": "[m], null when nobody is seen"},
+            "separation_required": {"type": "number", "description": "[m]"},
+        },
+    },
+    "drapecell.Event": {
+        "type": "object",
+        "properties": {"event": {"type": "string"}, "t": {"type": "number"}},
+        "additionalProperties": True,
+    },
 }
 POINT_FIELDS = [{"name": n, "offset": 4 * i, "datatype": 7, "count": 1} for i, n in enumerate("xyz")]  # FLOAT32
 
@@ -105,11 +133,11 @@ class _McapOut:
     def write(self, topic: str, schema: str, message: dict, t: float) -> None:
         schema_id, encode = self._schema(schema)
         if topic not in self._channels:
-            self._channels[topic] = self.writer.register_channel(
-                topic, "cdr" if schema in MSGDEFS else "json", schema_id)
+            self._channels[topic] = self.writer.register_channel(topic, "cdr" if schema in MSGDEFS else "json", schema_id)
             self.counts[topic] = 0
-        self.writer.add_message(self._channels[topic], log_time=_ns(t), data=encode(message), publish_time=_ns(t),
-                                sequence=self.counts[topic])
+        self.writer.add_message(
+            self._channels[topic], log_time=_ns(t), data=encode(message), publish_time=_ns(t), sequence=self.counts[topic]
+        )
         self.counts[topic] += 1
 
     def finish(self) -> None:
@@ -131,19 +159,25 @@ def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
 def _write_mcap(run_dir: Path, mcap: _McapOut) -> None:
     events = read_events(run_dir)
     for path in sorted(run_dir.glob("executed_*.npz")):
-        arm = path.stem[len("executed_"):]
+        arm = path.stem[len("executed_") :]
         ex = load_arrays(path)
         names = [str(n) for n in ex["joint_names"]] if "joint_names" in ex else [f"joint{j}" for j in range(ex["q"].shape[1])]
         for k, t in enumerate(ex["t"]):
             header = {"stamp": _stamp(t), "frame_id": "base"}
-            mcap.write(f"/{arm}/joint_states", "sensor_msgs/msg/JointState",
-                       {"header": header, "name": names, "position": ex["q"][k].tolist(), "velocity": ex["dq"][k].tolist(),
-                        "effort": []}, t)
+            mcap.write(
+                f"/{arm}/joint_states",
+                "sensor_msgs/msg/JointState",
+                {"header": header, "name": names, "position": ex["q"][k].tolist(), "velocity": ex["dq"][k].tolist(), "effort": []},
+                t,
+            )
             if "tcp" in ex:
                 x, y, z, qx, qy, qz, qw = (float(v) for v in ex["tcp"][k])
-                mcap.write(f"/{arm}/tcp_pose", "geometry_msgs/msg/PoseStamped",
-                           {"header": header, "pose": {"position": {"x": x, "y": y, "z": z},
-                                                       "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}}, t)
+                mcap.write(
+                    f"/{arm}/tcp_pose",
+                    "geometry_msgs/msg/PoseStamped",
+                    {"header": header, "pose": {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}},
+                    t,
+                )
     ready = {int(e["index"]): float(e["t"]) for e in events if e.get("event") == "step_ready"}
     for index in sorted(ready):
         planned = load_arrays(run_dir / f"planned_step{index}.npz")
@@ -154,43 +188,88 @@ def _write_mcap(run_dir: Path, mcap: _McapOut) -> None:
         while f"q{k}" in planned:
             q, dq, ddq, dt = planned[f"q{k}"], planned[f"dq{k}"], planned[f"ddq{k}"], float(planned[f"dt{k}"])
             names = [str(n) for n in planned[f"joint_names{k}"]] if f"joint_names{k}" in planned else []
-            points = [{"positions": q[i].tolist(), "velocities": dq[i].tolist(), "accelerations": ddq[i].tolist(),
-                       "effort": [], "time_from_start": _stamp(i * dt)} for i in range(len(q))]
-            mcap.write(f"/{device}/planned", "trajectory_msgs/msg/JointTrajectory",
-                       {"header": {"stamp": _stamp(ready[index]), "frame_id": "base"}, "joint_names": names,
-                        "points": points}, ready[index])
+            points = [
+                {
+                    "positions": q[i].tolist(),
+                    "velocities": dq[i].tolist(),
+                    "accelerations": ddq[i].tolist(),
+                    "effort": [],
+                    "time_from_start": _stamp(i * dt),
+                }
+                for i in range(len(q))
+            ]
+            mcap.write(
+                f"/{device}/planned",
+                "trajectory_msgs/msg/JointTrajectory",
+                {"header": {"stamp": _stamp(ready[index]), "frame_id": "base"}, "joint_names": names, "points": points},
+                ready[index],
+            )
             k += 1
     safety = load_arrays(run_dir / "safety.npz")
     if safety is not None:
         for k, t in enumerate(safety["t"]):
             distance = float(safety["min_distance"][k])
-            mcap.write("/safety/state", "drapecell.SafetyState",
-                       {"seq": int(safety["seq"][k]), "zone": str(safety["zone"][k]),
-                        "speed_scale": float(safety["speed_scale"][k]), "stop": bool(safety["stop"][k]),
-                        "min_distance": None if np.isnan(distance) else distance,
-                        "separation_required": float(safety["separation_required"][k])}, t)
+            mcap.write(
+                "/safety/state",
+                "drapecell.SafetyState",
+                {
+                    "seq": int(safety["seq"][k]),
+                    "zone": str(safety["zone"][k]),
+                    "speed_scale": float(safety["speed_scale"][k]),
+                    "stop": bool(safety["stop"][k]),
+                    "min_distance": None if np.isnan(distance) else distance,
+                    "separation_required": float(safety["separation_required"][k]),
+                },
+                t,
+            )
     humans = load_arrays(run_dir / "humans.npz")
     if humans is not None:
         ends = np.cumsum(humans["count"])
         for k, t in enumerate(humans["t"]):
-            pts = humans["points"][ends[k] - humans["count"][k]:ends[k]].astype("<f4")
-            mcap.write("/perception/humans", "sensor_msgs/msg/PointCloud2",
-                       {"header": {"stamp": _stamp(t), "frame_id": "world"}, "height": 1, "width": len(pts),
-                        "fields": POINT_FIELDS, "is_bigendian": False, "point_step": 12, "row_step": 12 * len(pts),
-                        "data": pts.tobytes(), "is_dense": True}, t)
+            pts = humans["points"][ends[k] - humans["count"][k] : ends[k]].astype("<f4")
+            mcap.write(
+                "/perception/humans",
+                "sensor_msgs/msg/PointCloud2",
+                {
+                    "header": {"stamp": _stamp(t), "frame_id": "world"},
+                    "height": 1,
+                    "width": len(pts),
+                    "fields": POINT_FIELDS,
+                    "is_bigendian": False,
+                    "point_step": 12,
+                    "row_step": 12 * len(pts),
+                    "data": pts.tobytes(),
+                    "is_dense": True,
+                },
+                t,
+            )
     for path in sorted(run_dir.glob("camera_*.npz")):
-        name = path.stem[len("camera_"):]
+        name = path.stem[len("camera_") :]
         frames = load_arrays(path)
         for k, t in enumerate(frames["t"]):
             color, depth = frames["color"][k], frames["depth"][k].astype("<u2")
             h, w = depth.shape
             header = {"stamp": _stamp(t), "frame_id": f"camera_{name}"}
-            mcap.write(f"/camera/{name}/color", "sensor_msgs/msg/Image",
-                       {"header": header, "height": h, "width": w, "encoding": "rgb8", "is_bigendian": 0,
-                        "step": 3 * w, "data": np.ascontiguousarray(color, dtype=np.uint8).tobytes()}, t)
-            mcap.write(f"/camera/{name}/depth", "sensor_msgs/msg/Image",
-                       {"header": header, "height": h, "width": w, "encoding": "16UC1", "is_bigendian": 0,
-                        "step": 2 * w, "data": depth.tobytes()}, t)
+            mcap.write(
+                f"/camera/{name}/color",
+                "sensor_msgs/msg/Image",
+                {
+                    "header": header,
+                    "height": h,
+                    "width": w,
+                    "encoding": "rgb8",
+                    "is_bigendian": 0,
+                    "step": 3 * w,
+                    "data": np.ascontiguousarray(color, dtype=np.uint8).tobytes(),
+                },
+                t,
+            )
+            mcap.write(
+                f"/camera/{name}/depth",
+                "sensor_msgs/msg/Image",
+                {"header": header, "height": h, "width": w, "encoding": "16UC1", "is_bigendian": 0, "step": 2 * w, "data": depth.tobytes()},
+                t,
+            )
     for e in events:
         mcap.write("/events", "drapecell.Event", e, float(e["t"]))
 

@@ -74,8 +74,7 @@ def robot_urdf(name: str) -> Path:
             raise DrapecellError(f"robot {name}: no such URDF file")
         return path
     if name not in KNOWN_ROBOTS:
-        raise DrapecellError(f"unknown robot {name!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} "
-                             "(or a URDF path / package:// URL)")
+        raise DrapecellError(f"unknown robot {name!r}; known robots: {', '.join(sorted(KNOWN_ROBOTS))} (or a URDF path / package:// URL)")
     path = robots_share_dir() / "example-robot-data" / "robots" / "ur_description" / "urdf" / EXAMPLE_ROBOT_DATA[name]
     if not path.is_file():
         raise DrapecellError(f"robot {name!r}: URDF not found at {path}")
@@ -110,8 +109,10 @@ class RobotModel:
         self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
         for frame in (FLANGE_FRAME, BASE_FRAME):
             if not self.model.existFrame(frame):
-                raise DrapecellError(f"robot {self.name}: {self.urdf} has no frame {frame!r} (drapecell needs "
-                                     f"{BASE_FRAME!r}, the controller's base, and {FLANGE_FRAME!r}, the flange)")
+                raise DrapecellError(
+                    f"robot {self.name}: {self.urdf} has no frame {frame!r} (drapecell needs "
+                    f"{BASE_FRAME!r}, the controller's base, and {FLANGE_FRAME!r}, the flange)"
+                )
         self._flange_id = self.model.getFrameId(FLANGE_FRAME)
         self._base_id = self.model.getFrameId(BASE_FRAME)
         pin.framesForwardKinematics(self.model, self.data, np.zeros(self.model.nq))

@@ -28,6 +28,7 @@ from .record import RunRecord
 from .robot import load_robot
 from .skill import TERMINAL, Control, Plan, Status, StepResult, StepStatus
 
+
 @dataclass
 class StepReport:
     index: int
@@ -68,10 +69,21 @@ def plugin_host_for(path: Path) -> PluginHost:
 class Runtime:
     """One run of one recipe. ``control`` lets another thread (a signal handler) pause or abort."""
 
-    def __init__(self, recipe_path: Path, *, zenoh_config: Path | None = None, runs_dir: Path = Path("runs"),
-                 control: Control | None = None, say=print, connect_timeout_s: float = DRIVER_START_TIMEOUT_S,
-                 monitor_zenoh: Path | None = None, view: list[str] | None = None,
-                 camera_record_hz: float = 1.0, plan_dir: Path | None = None, use_plan_cache: bool = True) -> None:
+    def __init__(
+        self,
+        recipe_path: Path,
+        *,
+        zenoh_config: Path | None = None,
+        runs_dir: Path = Path("runs"),
+        control: Control | None = None,
+        say=print,
+        connect_timeout_s: float = DRIVER_START_TIMEOUT_S,
+        monitor_zenoh: Path | None = None,
+        view: list[str] | None = None,
+        camera_record_hz: float = 1.0,
+        plan_dir: Path | None = None,
+        use_plan_cache: bool = True,
+    ) -> None:
         self.view = view  # `drapecell view` options (where the picture goes) to start a viewer beside the run; None: none
         self.camera_record_hz = camera_record_hz  # camera frames kept in the record per second (0: none)
         self.plan_dir = None if plan_dir is None else Path(plan_dir)  # execute this plan file instead of planning
@@ -96,8 +108,14 @@ class Runtime:
         record.write_text("recipe.yaml", recipe.text)
         record.write_text("recipe.sha256", f"{recipe.sha256}  {recipe.path.name}\n")
         record.write_json("plugins.json", [r.as_dict() for r in host.records])
-        record.event("run_created", run_id=record.id, recipe=str(recipe.path), sha256=recipe.sha256,
-                     cell=cell_id, zenoh=str(self.zenoh_config) if self.zenoh_config else "embedded loopback")
+        record.event(
+            "run_created",
+            run_id=record.id,
+            recipe=str(recipe.path),
+            sha256=recipe.sha256,
+            cell=cell_id,
+            zenoh=str(self.zenoh_config) if self.zenoh_config else "embedded loopback",
+        )
         for failure in host.failures():
             record.event("plugin_failed", plugin=failure.name, error=failure.error)
         outcome = RunOutcome(record.id, record.dir, "failed", "")
@@ -108,8 +126,7 @@ class Runtime:
             if self.zenoh_config is None:
                 bus = Bus.open(BusSettings.loopback())
                 endpoint = bus.listen_endpoints()[0]
-                self.say(f"sim cell {cell_id!r} on zenoh {endpoint} (watch it: drapecell view --connect {endpoint} "
-                         f"--cell {cell_id})")
+                self.say(f"sim cell {cell_id!r} on zenoh {endpoint} (watch it: drapecell view --connect {endpoint} --cell {cell_id})")
                 record.event("sim_cell_endpoint", endpoint=endpoint)
                 view_link = ["--connect", endpoint]
             else:
@@ -123,8 +140,20 @@ class Runtime:
                 self._start_safety(recipe, host, processes, remote_link, record)
                 view_link = remote_link
             if self.view is not None:
-                child = viewers.start("viewer", ["view", "--cell", cell_id, "--robot", recipe.model.cell.robot,
-                                                 "--follow-record", str(record.dir), *view_link, *self.view])
+                child = viewers.start(
+                    "viewer",
+                    [
+                        "view",
+                        "--cell",
+                        cell_id,
+                        "--robot",
+                        recipe.model.cell.robot,
+                        "--follow-record",
+                        str(record.dir),
+                        *view_link,
+                        *self.view,
+                    ],
+                )
                 record.event("viewer_started", pid=child.process.pid, options=self.view)
             cell = Cell(bus, cell_id)
             self._connect(recipe, cell, processes, record)
@@ -165,16 +194,16 @@ class Runtime:
         endpoints = bus.listen_endpoints()
         if not endpoints:
             bus.close()
-            raise DrapecellError(f"{self.zenoh_config}: the runtime's session must listen on a fixed endpoint "
-                                 "(listen/endpoints, not port 0) so the safety monitor beside it can connect, "
-                                 "or give the monitor its own config with --monitor-zenoh")
+            raise DrapecellError(
+                f"{self.zenoh_config}: the runtime's session must listen on a fixed endpoint "
+                "(listen/endpoints, not port 0) so the safety monitor beside it can connect, "
+                "or give the monitor its own config with --monitor-zenoh"
+            )
         return bus, ["--zenoh", str(self.zenoh_config)] + [a for e in endpoints for a in ("--connect", e)]
 
-    def _start_safety(self, recipe: Recipe, host: PluginHost, processes: Processes, link: list[str],
-                      record: RunRecord) -> None:
+    def _start_safety(self, recipe: Recipe, host: PluginHost, processes: Processes, link: list[str], record: RunRecord) -> None:
         """The safety monitor: started here, by the runtime itself, for every run — not a plugin."""
         import json
-
 
         safety = recipe.model.safety
         cell = recipe.model.cell
@@ -195,24 +224,45 @@ class Runtime:
             sources.append("scripted")
         if person_by_camera and not sources:
             sources = [f"camera:{name}" for name in cameras]
-        config = {"cell": cell.id, "robot": cell.robot, "T_flange_tcp": T_flange_tcp.ravel().tolist(),
-                  "contact_tool": contact, "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s, "tcp_points_flange": tcp_points,
-                  "ssm": safety.ssm_overrides(), "person_sources": sources,
-                  "runtime_alive": self._alive_key(cell.id, record)}
+        config = {
+            "cell": cell.id,
+            "robot": cell.robot,
+            "T_flange_tcp": T_flange_tcp.ravel().tolist(),
+            "contact_tool": contact,
+            "contact_tcp_speed_m_s": safety.contact_tcp_speed_m_s,
+            "tcp_points_flange": tcp_points,
+            "ssm": safety.ssm_overrides(),
+            "person_sources": sources,
+            "runtime_alive": self._alive_key(cell.id, record),
+        }
         path = record.write_json("safety_monitor.json", config)
         child = processes.start_module("safety-monitor", "drapecell.core.safety.monitor", ["--config", str(path), *link])
         record.event("safety_started", pid=child.process.pid, person_sources=sources, contact_tool=contact)
         for source in sources:
             if source.startswith("camera:"):  # detection is heavy: its own process, reporting Humans
                 camera = source.split(":", 1)[1]
-                child = processes.start(f"person-detector-{camera}", ["person-detector", "--camera", camera, "--cell", cell.id,
-                                                                     "--robot", cell.robot, *link[:4]])
+                child = processes.start(
+                    f"person-detector-{camera}",
+                    ["person-detector", "--camera", camera, "--cell", cell.id, "--robot", cell.robot, *link[:4]],
+                )
                 record.event("person_detector_started", camera=camera, pid=child.process.pid)
         if safety.scripted_person is not None and not person_by_camera:
             person = safety.scripted_person
-            args = ["scripted-person", "--cell", cell.id, "--path-json", json.dumps(person.path), "--speed",
-                    str(person.speed_m_s), "--start-after", str(person.start_after_s), "--dwell", str(person.dwell_s),
-                    "--leave" if person.leave else "--no-leave", *link]
+            args = [
+                "scripted-person",
+                "--cell",
+                cell.id,
+                "--path-json",
+                json.dumps(person.path),
+                "--speed",
+                str(person.speed_m_s),
+                "--start-after",
+                str(person.start_after_s),
+                "--dwell",
+                str(person.dwell_s),
+                "--leave" if person.leave else "--no-leave",
+                *link,
+            ]
             child = processes.start("scripted-person", args)
             record.event("scripted_person_started", pid=child.process.pid, path=person.path)
 
@@ -226,8 +276,19 @@ class Runtime:
         self._start_safety(recipe, host, processes, link, record)
         cell = recipe.model.cell
         for driver in cell.drivers:
-            args = ["driver", driver.kind, "--backend", driver.backend, "--name", driver.name, "--cell", cell.id, *link,
-                    "--safety-timeout", str(recipe.model.safety.heartbeat_timeout_s)]
+            args = [
+                "driver",
+                driver.kind,
+                "--backend",
+                driver.backend,
+                "--name",
+                driver.name,
+                "--cell",
+                cell.id,
+                *link,
+                "--safety-timeout",
+                str(recipe.model.safety.heartbeat_timeout_s),
+            ]
             options = dict(driver.options)
             if driver.kind == "cobot":
                 args += ["--robot", cell.robot, "--sim-speed", str(cell.sim_speed)]
@@ -247,10 +308,13 @@ class Runtime:
         centre = list(model.mould.pose.position) if model.mould is not None else [-0.75, 0.0, 0.0]
         scene: dict[str, Any] = {
             "mould": str(recipe.resolve(model.mould.mesh)) if model.mould is not None else "tray",
-            "mould_xyz": centre, "mould_rpy_deg": list(model.mould.pose.rpy_deg) if model.mould is not None else [0, 0, 0],
+            "mould_xyz": centre,
+            "mould_rpy_deg": list(model.mould.pose.rpy_deg) if model.mould is not None else [0, 0, 0],
             "camera_eye": [centre[0] - 0.4, centre[1] + 1.8, centre[2] + 1.8],
             "camera_target": [centre[0] - 0.1, centre[1], centre[2] - 0.3],
-            "resolution_scale": 0.5, "fps": 15.0, "robot": model.cell.robot,
+            "resolution_scale": 0.5,
+            "fps": 15.0,
+            "robot": model.cell.robot,
             "robot_name": next(d.name for d in model.cell.drivers if d.kind == "cobot"),
         }
         person = model.safety.scripted_person
@@ -313,8 +377,9 @@ class Runtime:
             cell.bus.subscribe(device_key(cell.id, "camera", driver.name, "rgbd"), on_frame)
 
     # --- steps -----------------------------------------------------------------------------
-    def _plan_and_execute(self, recipe: Recipe, host: PluginHost, cell: Cell, processes: Processes,
-                          record: RunRecord) -> tuple[list[StepReport], str, str]:
+    def _plan_and_execute(
+        self, recipe: Recipe, host: PluginHost, cell: Cell, processes: Processes, record: RunRecord
+    ) -> tuple[list[StepReport], str, str]:
         steps = recipe.model.steps
         statuses = [StepStatus() for _ in steps]
         reports = [StepReport(i, s.skill, Status.PENDING) for i, s in enumerate(steps)]
@@ -341,7 +406,7 @@ class Runtime:
             for i, status in enumerate(statuses):
                 status.to(Status.FAILED if status.value is Status.PLANNING and not interrupted else Status.ABORTED)
                 reports[i].status = status.value
-                reports[i].reason = (str(exc) if status.value is Status.FAILED or interrupted else "not run: planning failed")
+                reports[i].reason = str(exc) if status.value is Status.FAILED or interrupted else "not run: planning failed"
             raise
         finally:
             self.control.planning = False
@@ -349,8 +414,9 @@ class Runtime:
         for i, plan in enumerate(plans):
             reports[i].planned_s, reports[i].summary = plan.duration, plan.summary
             record.save_arrays(f"planned_step{i}.npz", **_trajectory_arrays(plan))
-            record.event("step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary,
-                         metrics=plan.metrics_record())
+            record.event(
+                "step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary, metrics=plan.metrics_record()
+            )
         self._plans = plans
         watch = self._watch_progress(arms, cell, record)
 
@@ -396,8 +462,15 @@ class Runtime:
                 result = StepResult(Status.FAILED, f"plugin {owner!r} raised {type(exc).__name__} while executing: {exc}")
             status.to(result.status)
             reports[i].status, reports[i].reason, reports[i].executed_s = result.status, result.reason, result.duration_s
-            record.event("step_finished", index=i, skill=plan.skill, status=result.status.value, reason=result.reason,
-                         duration_s=result.duration_s, metrics=result.metrics)
+            record.event(
+                "step_finished",
+                index=i,
+                skill=plan.skill,
+                status=result.status.value,
+                reason=result.reason,
+                duration_s=result.duration_s,
+                metrics=result.metrics,
+            )
             for message in host.notify("drapecell_step_finished", run_id=record.id, index=i, skill=plan.skill, result=result):
                 record.event("plugin_error", message=message)
             if result.status is not Status.SUCCEEDED:
@@ -446,8 +519,9 @@ class Runtime:
             check_inputs(self.plan_dir, read_manifest(self.plan_dir), inputs)
         return inputs, plan_key(inputs)
 
-    def _obtain_plans(self, recipe: Recipe, host: PluginHost, q_starts: dict[str, np.ndarray],
-                      joint_names: dict[str, tuple], record: RunRecord, planning) -> list[Plan]:
+    def _obtain_plans(
+        self, recipe: Recipe, host: PluginHost, q_starts: dict[str, np.ndarray], joint_names: dict[str, tuple], record: RunRecord, planning
+    ) -> list[Plan]:
         """Every step's plan: from ``--plan`` (its arms must stand at its start), from the plan
         cache (an unchanged recipe from the same start), else planned in a child process — the
         runtime's process, with its zenoh session, never plans. A plan this run did not plan is
@@ -487,8 +561,7 @@ class Runtime:
                         record.event("planning_progress", **data)
                     self.on_progress("planning", data)
 
-                path, cleanup = plan_in_child(recipe.path, q_starts, on_progress,
-                                              log_path=record.dir / "processes" / "planner.log")
+                path, cleanup = plan_in_child(recipe.path, q_starts, on_progress, log_path=record.dir / "processes" / "planner.log")
                 try:
                     _, plans = load_plan(path, scene, inputs)
                     if self.use_plan_cache:
@@ -528,7 +601,7 @@ class Runtime:
     # --- results ---------------------------------------------------------------------------
     def _write_results(self, recipe: Recipe, record: RunRecord, outcome: RunOutcome) -> None:
         from .plots import plot_joint_motion
-        
+
         joint_names = load_robot(recipe.model.cell.robot).joint_names
         safety = record.safety()
         if safety is not None:
@@ -549,14 +622,25 @@ class Runtime:
                 record.save_arrays(f"executed_{driver.name}.npz", **executed)
             planned = [t for p in plans if p.device == driver.name for t in p.trajectories]
             if executed is not None or planned:
-                plot_joint_motion(record.dir / f"joints_{driver.name}.png", joint_names, planned, executed,
-                                  f"{recipe.model.name}: arm {driver.name!r} ({outcome.status})",
-                                  (recipe.model.cell.sim_speed if self.zenoh_config is None else 1) / COBOT_STATE_RATE_HZ)
-        record.write_json("summary.json", {
-            "run_id": outcome.run_id, "status": outcome.status, "reason": outcome.reason,
-            "recipe": str(recipe.path), "recipe_sha256": recipe.sha256,
-            "steps": [{**r.__dict__, "status": r.status.value} for r in outcome.steps],
-        })
+                plot_joint_motion(
+                    record.dir / f"joints_{driver.name}.png",
+                    joint_names,
+                    planned,
+                    executed,
+                    f"{recipe.model.name}: arm {driver.name!r} ({outcome.status})",
+                    (recipe.model.cell.sim_speed if self.zenoh_config is None else 1) / COBOT_STATE_RATE_HZ,
+                )
+        record.write_json(
+            "summary.json",
+            {
+                "run_id": outcome.run_id,
+                "status": outcome.status,
+                "reason": outcome.reason,
+                "recipe": str(recipe.path),
+                "recipe_sha256": recipe.sha256,
+                "steps": [{**r.__dict__, "status": r.status.value} for r in outcome.steps],
+            },
+        )
 
 
 PLAN_START_TOLERANCE_RAD = 1e-4  # a plan file or cached plan runs only with every arm standing this close to its start

@@ -99,8 +99,7 @@ def _check_common(spec) -> None:
             )
         if spec.limits.max_force_n > COLLABORATIVE_MAX_FORCE_N + 1e-12:
             raise ValueError(
-                f"tool {spec.name!r}: max force {spec.limits.max_force_n} N exceeds the collaborative cap "
-                f"{COLLABORATIVE_MAX_FORCE_N} N"
+                f"tool {spec.name!r}: max force {spec.limits.max_force_n} N exceeds the collaborative cap {COLLABORATIVE_MAX_FORCE_N} N"
             )
 
 

@@ -55,19 +55,73 @@ class URSpec:
 
 
 UR_MODELS: dict[str, URSpec] = {
-    "ur3e": URSpec(0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921,
-                   (180, 180, 180, 360, 360, 360), (56, 56, 28, 12, 12, 12), (1.98, 3.4445, 1.437, 0.871, 0.805, 0.261)),
-    "ur5e": URSpec(0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996,
-                   (180, 180, 180, 180, 180, 180), (150, 150, 150, 28, 28, 28), (3.761, 8.058, 2.846, 1.37, 1.3, 0.365)),
-    "ur10e": URSpec(0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655,
-                    (120, 120, 180, 180, 180, 180), (330, 330, 150, 56, 56, 56), (7.369, 13.051, 3.989, 2.1, 1.98, 0.615)),
+    "ur3e": URSpec(
+        0.15185,
+        -0.24355,
+        -0.2132,
+        0.13105,
+        0.08535,
+        0.0921,
+        (180, 180, 180, 360, 360, 360),
+        (56, 56, 28, 12, 12, 12),
+        (1.98, 3.4445, 1.437, 0.871, 0.805, 0.261),
+    ),
+    "ur5e": URSpec(
+        0.1625,
+        -0.425,
+        -0.3922,
+        0.1333,
+        0.0997,
+        0.0996,
+        (180, 180, 180, 180, 180, 180),
+        (150, 150, 150, 28, 28, 28),
+        (3.761, 8.058, 2.846, 1.37, 1.3, 0.365),
+    ),
+    "ur10e": URSpec(
+        0.1807,
+        -0.6127,
+        -0.57155,
+        0.17415,
+        0.11985,
+        0.11655,
+        (120, 120, 180, 180, 180, 180),
+        (330, 330, 150, 56, 56, 56),
+        (7.369, 13.051, 3.989, 2.1, 1.98, 0.615),
+    ),
     # the CB3 chains, for calibrating a CB3 (its uncalibrated models come from example-robot-data)
-    "ur3": URSpec(0.1519, -0.24365, -0.21325, 0.11235, 0.08535, 0.0819,
-                  (180, 180, 180, 360, 360, 360), (56, 56, 28, 12, 12, 12), (2.0, 3.42, 1.26, 0.8, 0.8, 0.35)),
-    "ur5": URSpec(0.089159, -0.425, -0.39225, 0.10915, 0.09465, 0.0823,
-                  (180, 180, 180, 180, 180, 180), (150, 150, 150, 28, 28, 28), (3.7, 8.393, 2.275, 1.219, 1.219, 0.1879)),
-    "ur10": URSpec(0.1273, -0.612, -0.5723, 0.163941, 0.1157, 0.0922,
-                   (120, 120, 180, 180, 180, 180), (330, 330, 150, 56, 56, 56), (7.1, 12.7, 4.27, 2.0, 2.0, 0.365)),
+    "ur3": URSpec(
+        0.1519,
+        -0.24365,
+        -0.21325,
+        0.11235,
+        0.08535,
+        0.0819,
+        (180, 180, 180, 360, 360, 360),
+        (56, 56, 28, 12, 12, 12),
+        (2.0, 3.42, 1.26, 0.8, 0.8, 0.35),
+    ),
+    "ur5": URSpec(
+        0.089159,
+        -0.425,
+        -0.39225,
+        0.10915,
+        0.09465,
+        0.0823,
+        (180, 180, 180, 180, 180, 180),
+        (150, 150, 150, 28, 28, 28),
+        (3.7, 8.393, 2.275, 1.219, 1.219, 0.1879),
+    ),
+    "ur10": URSpec(
+        0.1273,
+        -0.612,
+        -0.5723,
+        0.163941,
+        0.1157,
+        0.0922,
+        (120, 120, 180, 180, 180, 180),
+        (330, 330, 150, 56, 56, 56),
+        (7.1, 12.7, 4.27, 2.0, 2.0, 0.365),
+    ),
 }
 
 
@@ -127,8 +181,12 @@ def calibrated_dh(model: str, calibration_conf: str) -> list[DHRow]:
         if len(values) != 6:
             raise DrapecellError(f"calibration.conf: {key} has {len(values)} values, a UR arm has 6 joints")
         deltas[key] = values
-    return [DHRow(r.theta + deltas["delta_theta"][i], r.d + deltas["delta_d"][i], r.a + deltas["delta_a"][i],
-                  r.alpha + deltas["delta_alpha"][i]) for i, r in enumerate(nominal_dh(model))]
+    return [
+        DHRow(
+            r.theta + deltas["delta_theta"][i], r.d + deltas["delta_d"][i], r.a + deltas["delta_a"][i], r.alpha + deltas["delta_alpha"][i]
+        )
+        for i, r in enumerate(nominal_dh(model))
+    ]
 
 
 def origins_from_kinematics_yaml(data: object) -> list[np.ndarray]:
@@ -152,30 +210,39 @@ def origins_from_kinematics_yaml(data: object) -> list[np.ndarray]:
 
 def _origin_xml(T: np.ndarray) -> str:
     rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz")
-    return (f'<origin xyz="{T[0, 3]:.9g} {T[1, 3]:.9g} {T[2, 3]:.9g}" '
-            f'rpy="{rpy[0]:.12g} {rpy[1]:.12g} {rpy[2]:.12g}"/>')
+    return f'<origin xyz="{T[0, 3]:.9g} {T[1, 3]:.9g} {T[2, 3]:.9g}" rpy="{rpy[0]:.12g} {rpy[1]:.12g} {rpy[2]:.12g}"/>'
 
 
 def urdf_text(model: str, origins: list[np.ndarray], tool0: np.ndarray, note: str) -> str:
     """A kinematic URDF of ``model`` with the given joint origins (ROS names, as example-robot-data)."""
     spec = UR_MODELS[model]
-    parts = [f'<?xml version="1.0"?>\n<!-- drapecell: {model} generated from UR\'s DH parameters; {note} -->',
-             f'<robot name="{model}">', '  <link name="base_link"/>', '  <link name="base"/>',
-             '  <joint name="base_link-base_fixed_joint" type="fixed"><parent link="base_link"/><child link="base"/>'
-             '<origin xyz="0 0 0" rpy="0 0 3.14159265358979"/></joint>']
+    parts = [
+        f'<?xml version="1.0"?>\n<!-- drapecell: {model} generated from UR\'s DH parameters; {note} -->',
+        f'<robot name="{model}">',
+        '  <link name="base_link"/>',
+        '  <link name="base"/>',
+        '  <joint name="base_link-base_fixed_joint" type="fixed"><parent link="base_link"/><child link="base"/>'
+        '<origin xyz="0 0 0" rpy="0 0 3.14159265358979"/></joint>',
+    ]
     parent = "base"
     for i, (joint, link) in enumerate(zip(JOINTS, LINKS)):
         speed = math.radians(spec.speed_deg_s[i])
-        parts.append(f'  <link name="{link}"><inertial><mass value="{spec.mass_kg[i]}"/><origin xyz="0 0 0" rpy="0 0 0"/>'
-                     '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>')
-        parts.append(f'  <joint name="{joint}" type="revolute"><parent link="{parent}"/><child link="{link}"/>'
-                     f'{_origin_xml(origins[i])}<axis xyz="0 0 1"/>'
-                     f'<limit lower="{-2 * math.pi:.9f}" upper="{2 * math.pi:.9f}" effort="{spec.effort_nm[i]}" '
-                     f'velocity="{speed:.6f}"/></joint>')
+        parts.append(
+            f'  <link name="{link}"><inertial><mass value="{spec.mass_kg[i]}"/><origin xyz="0 0 0" rpy="0 0 0"/>'
+            '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>'
+        )
+        parts.append(
+            f'  <joint name="{joint}" type="revolute"><parent link="{parent}"/><child link="{link}"/>'
+            f'{_origin_xml(origins[i])}<axis xyz="0 0 1"/>'
+            f'<limit lower="{-2 * math.pi:.9f}" upper="{2 * math.pi:.9f}" effort="{spec.effort_nm[i]}" '
+            f'velocity="{speed:.6f}"/></joint>'
+        )
         parent = link
     parts.append('  <link name="tool0"/>')
-    parts.append(f'  <joint name="wrist_3-tool0_fixed_joint" type="fixed"><parent link="wrist_3_link"/><child link="tool0"/>'
-                 f'{_origin_xml(tool0)}</joint>')
+    parts.append(
+        f'  <joint name="wrist_3-tool0_fixed_joint" type="fixed"><parent link="wrist_3_link"/><child link="tool0"/>'
+        f"{_origin_xml(tool0)}</joint>"
+    )
     parts.append("</robot>\n")
     return "\n".join(parts)
 

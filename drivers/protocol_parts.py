@@ -89,8 +89,10 @@ class HeartbeatWatch:
         offset = self.clock_offset_s
         if offset is None or abs(offset) <= CLOCK_SKEW_REPORT_S:
             return ""
-        return (f"clock skew: this host's clock is {offset:+.3f} s from the safety monitor's "
-                f"(more than {CLOCK_SKEW_REPORT_S:.2f} s; synchronise the hosts' clocks, e.g. with PTP or NTP)")
+        return (
+            f"clock skew: this host's clock is {offset:+.3f} s from the safety monitor's "
+            f"(more than {CLOCK_SKEW_REPORT_S:.2f} s; synchronise the hosts' clocks, e.g. with PTP or NTP)"
+        )
 
     def problem(self, now: float) -> str:
         """'' while the heartbeat is fresh and says go; otherwise why the device must not move."""
@@ -238,8 +240,9 @@ def decode_command(payload: bytes) -> Command | None:
         return None
 
 
-def run_paced(period_s: float, cycle: Callable[[int], None], running: Callable[[], bool],
-              lateness: Callable[[float], None] = lambda s: None) -> None:
+def run_paced(
+    period_s: float, cycle: Callable[[int], None], running: Callable[[], bool], lateness: Callable[[float], None] = lambda s: None
+) -> None:
     """Call ``cycle(tick)`` every ``period_s`` until ``running()`` is false, recording how late each
     tick started; after a long stall (a suspended process) it resynchronises instead of bursting."""
     tick = 0
@@ -267,8 +270,10 @@ def command_time_problem(sent: float, now: float) -> str:
     if age > COMMAND_STALE_S:
         return f"stale: sent {age:.2f} s ago (limit {COMMAND_STALE_S:.1f} s)"
     if age < -COMMAND_STALE_S:
-        return (f"stale: sent {-age:.2f} s in the future of this driver's clock (limit {COMMAND_STALE_S:.1f} s; "
-                "are the hosts' clocks synchronised?)")
+        return (
+            f"stale: sent {-age:.2f} s in the future of this driver's clock (limit {COMMAND_STALE_S:.1f} s; "
+            "are the hosts' clocks synchronised?)"
+        )
     return ""
 
 
@@ -307,8 +312,9 @@ class DeviceNode:
     kind = ""
     encodings: tuple[str, ...] = ("json",)  # execute payloads this node decodes (told in every state)
 
-    def __init__(self, bus, cell: str, name: str, device, *, safety_timeout_s: float, rate_hz: float,
-                 state_rate_hz: float, cycles_per_tick: int = 1) -> None:
+    def __init__(
+        self, bus, cell: str, name: str, device, *, safety_timeout_s: float, rate_hz: float, state_rate_hz: float, cycles_per_tick: int = 1
+    ) -> None:
         self.bus, self.cell, self.name, self.device = bus, cell, name, device
         self.safety_timeout_s = safety_timeout_s
         self.rate_hz = rate_hz  # the backend's control rate [Hz]
@@ -339,8 +345,9 @@ class DeviceNode:
     def _warm(self) -> None:
         """Run every code path the loop uses once before it runs: a first call that imports or
         builds something must not stall the loop past the heartbeat timeout."""
-        HeartbeatWatch.parse(SafetyState(seq=0, speed_scale=1.0, stop=False, zone="clear",
-                                         separation_required=0.0).model_dump_json().encode())
+        HeartbeatWatch.parse(
+            SafetyState(seq=0, speed_scale=1.0, stop=False, zone="clear", separation_required=0.0).model_dump_json().encode()
+        )
 
     def start(self) -> None:
         self._warm()
@@ -521,11 +528,21 @@ class DeviceNode:
         if skew != self._reported_skew:  # in the driver's log once per change, and in every state
             print(f"{self.kind} {self.name!r}: {skew or 'clock skew back within bounds'}", file=sys.stderr, flush=True)
             self._reported_skew = skew
-        self._state_pub.put(self._state(mode, dict(
-            seq=self._state_seq, mode=mode, speed_scale=float(self._clock.rate if self._clock is not None else 0.0),
-            trajectory_id=self._active.id if self._active is not None else None, reason=self._state_reason(mode),
-            heartbeat_gap_s=self.heartbeat.take_gap(), clock_offset_s=self.heartbeat.clock_offset_s,
-            encodings=list(self.encodings))))
+        self._state_pub.put(
+            self._state(
+                mode,
+                dict(
+                    seq=self._state_seq,
+                    mode=mode,
+                    speed_scale=float(self._clock.rate if self._clock is not None else 0.0),
+                    trajectory_id=self._active.id if self._active is not None else None,
+                    reason=self._state_reason(mode),
+                    heartbeat_gap_s=self.heartbeat.take_gap(),
+                    clock_offset_s=self.heartbeat.clock_offset_s,
+                    encodings=list(self.encodings),
+                ),
+            )
+        )
 
     def _publish_progress(self, status: str, reason: str = "") -> None:
         traj = self._active
@@ -533,5 +550,4 @@ class DeviceNode:
             return
         index = traj.samples if status == "succeeded" else min(int(self._clock.s / traj.dt) if self._clock else 0, traj.samples)
         self._progress_seq += 1
-        self._progress_pub.put(Progress(seq=self._progress_seq, id=traj.id, index=index, total=traj.samples,
-                                        status=status, reason=reason))
+        self._progress_pub.put(Progress(seq=self._progress_seq, id=traj.id, index=index, total=traj.samples, status=status, reason=reason))

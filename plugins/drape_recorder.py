@@ -44,8 +44,10 @@ def triangle_faces(mesh, coverages: dict, faces_by_feature: dict[str, str]):
     from scipy.spatial import cKDTree
 
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    names = sorted({n for cov in coverages.values() for n in getattr(cov, "faces", ())}
-                   | {n for name in faces_by_feature.values() for n in name.split(" + ")})
+    names = sorted(
+        {n for cov in coverages.values() for n in getattr(cov, "faces", ())}
+        | {n for name in faces_by_feature.values() for n in name.split(" + ")}
+    )
     by_face = np.full(len(f), -1, dtype=np.int64)
     covered = np.full(len(f), -1, dtype=np.int64)
     tree = cKDTree(v[f].mean(axis=1))

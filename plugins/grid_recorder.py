@@ -30,8 +30,13 @@ def drapecell_step_finished(run_id: str, index: int, skill: str, result) -> None
     wave_picture(design, out / f"step{index}_wave.png")
     shear_picture(design, out / f"step{index}_shear.png")
     (out / f"step{index}_quality.json").write_text(json.dumps(result.metrics, indent=2, default=float) + "\n")
-    arrays = {"targets": design.targets, "cup_uv": design.cup_uv, "active": design.active,
-              "touch_strokes": design.preshape.touch, "pre_strokes": design.preshape.pre}
+    arrays = {
+        "targets": design.targets,
+        "cup_uv": design.cup_uv,
+        "active": design.active,
+        "touch_strokes": design.preshape.touch,
+        "pre_strokes": design.preshape.pre,
+    }
     if getattr(result, "achieved", None) is not None:
         arrays["achieved"] = result.achieved
     np.savez_compressed(out / f"step{index}_cups.npz", **arrays)

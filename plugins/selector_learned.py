@@ -27,8 +27,21 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
-from drapecell.api import (HUMAN, AreaFeature, Check, Decision, EdgeFeature, Features, Material, PluginError, Selection,
-                           face_of, hookimpl, is_multi_face, predicted_max_shear_rad)
+from drapecell.api import (
+    HUMAN,
+    AreaFeature,
+    Check,
+    Decision,
+    EdgeFeature,
+    Features,
+    Material,
+    PluginError,
+    Selection,
+    face_of,
+    hookimpl,
+    is_multi_face,
+    predicted_max_shear_rad,
+)
 
 # The kinds the learned scorer knows (the demonstrations' hand tools), in its score order.
 SCORED_KINDS = ("squeegee", "roller", "stamp")
@@ -68,8 +81,11 @@ class RulesPredictorSelector:
 
             offered = load_plugins().offered("tool_scorer")
             if not offered:
-                raise PluginError(self.name, "no tool scorer is installed (drapecell_register_tool_scorers); the built-in "
-                                             "one ships with drapecell.plugins.predictors (drapecell tools ship)")
+                raise PluginError(
+                    self.name,
+                    "no tool scorer is installed (drapecell_register_tool_scorers); the built-in "
+                    "one ships with drapecell.plugins.predictors (drapecell tools ship)",
+                )
             self._scorer = next(iter(offered.values()))
         return self._scorer
 
@@ -94,8 +110,13 @@ class RulesPredictorSelector:
             checks += [c for c in r._stamp_checks(tool, feature) if c.rule not in KIND_RULES]
         else:  # blade or roller sweep a strip as wide as themselves (the rules' narrow-strip check)
             width = tool.blade_width_m if kind == "squeegee" else tool.width_m
-            checks.append(Check(f"{kind} fits the area", width <= max(feature.inscribed_width_m, 1e-9) * 2.0,
-                                f"area {_mm(feature.inscribed_width_m)} wide inside vs {kind} {_mm(width)}"))
+            checks.append(
+                Check(
+                    f"{kind} fits the area",
+                    width <= max(feature.inscribed_width_m, 1e-9) * 2.0,
+                    f"area {_mm(feature.inscribed_width_m)} wide inside vs {kind} {_mm(width)}",
+                )
+            )
         return checks
 
     def feasible(self, feature, tools: dict, material: Material) -> dict[str, tuple[Any, list[Check]]]:
@@ -113,8 +134,9 @@ class RulesPredictorSelector:
         return [k for k, (_, checks) in self.feasible(feature, tools, material).items() if all(c.passed for c in checks)]
 
     # --- choices -------------------------------------------------------------------------------
-    def region_choices(self, features: Features, regions: list, scores: np.ndarray, tools: dict,
-                       material: Material = Material()) -> list[str]:
+    def region_choices(
+        self, features: Features, regions: list, scores: np.ndarray, tools: dict, material: Material = Material()
+    ) -> list[str]:
         """The tool kind for each region: the best-scoring kind its feature's constraints allow;
         the rules' suction grid where they chose it; ``human`` where nothing is allowed."""
         by_id = {f.id: f for f in features.all()}
@@ -129,14 +151,22 @@ class RulesPredictorSelector:
             out.append(max(ok, key=lambda k: s[SCORED_KINDS.index(k)]) if ok else HUMAN)
         return out
 
-    def select(self, features: Features, tools: dict, material: Material = Material(), mesh: Any = None,
-               regions: list | None = None, region_scores: np.ndarray | None = None) -> Selection:
+    def select(
+        self,
+        features: Features,
+        tools: dict,
+        material: Material = Material(),
+        mesh: Any = None,
+        regions: list | None = None,
+        region_scores: np.ndarray | None = None,
+    ) -> Selection:
         """One decision per feature. ``mesh`` (the mould, as ``features`` were extracted from it) is
         needed unless ``regions`` (and optionally their ``region_scores``) are given."""
         if regions is None:
             if mesh is None:
-                raise ValueError("the rules+predictor selector scores regions of the mould's surface: "
-                                 "call select(features, tools, material, mesh=mesh)")
+                raise ValueError(
+                    "the rules+predictor selector scores regions of the mould's surface: call select(features, tools, material, mesh=mesh)"
+                )
             from drapecell.api import regions_of
 
             regions = regions_of(mesh, features, features.mesh_name, self.spacing_m)
@@ -147,16 +177,18 @@ class RulesPredictorSelector:
         for feat in features.all():
             idx = [i for i, r in enumerate(regions) if r.feature_id == feat.id]
             d_rules = rule_sel.for_feature(feat.id)
-            decisions.append(self._decide(feat, d_rules, scores[idx] if idx else None, [choices[i] for i in idx],
-                                          tools, material))
+            decisions.append(self._decide(feat, d_rules, scores[idx] if idx else None, [choices[i] for i in idx], tools, material))
             op = decisions[-1].opinions
             if not op["agree"]:
-                disagree.append(f"{feat.id} ({feat.kind}): rules {op['rules']}, predictor {op['predictor']}"
-                                + (f" ({op['scores'][op['predictor']]:.0%})" if op["predictor"] in op["scores"] else ""))
+                disagree.append(
+                    f"{feat.id} ({feat.kind}): rules {op['rules']}, predictor {op['predictor']}"
+                    + (f" ({op['scores'][op['predictor']]:.0%})" if op["predictor"] in op["scores"] else "")
+                )
         if disagree:
             notes.append("rules and predictor disagree on " + "; ".join(disagree))
-        changed = [f"{d.feature_id} → {d.tool_kind} (rules: {d.opinions['rules']})" for d in decisions
-                   if d.tool_kind != d.opinions["rules"]]
+        changed = [
+            f"{d.feature_id} → {d.tool_kind} (rules: {d.opinions['rules']})" for d in decisions if d.tool_kind != d.opinions["rules"]
+        ]
         if changed:
             notes.append("chosen differently from the rules: " + "; ".join(changed))
         human = [d.feature_id for d in decisions if d.tool == HUMAN]
@@ -164,40 +196,61 @@ class RulesPredictorSelector:
             notes.append(f"for the human: {', '.join(human)}")
         return Selection(self.name, decisions, notes)
 
-    def _decide(self, feat, d_rules: Decision, scores: np.ndarray | None, region_choices: list[str], tools: dict,
-                material: Material) -> Decision:
+    def _decide(
+        self, feat, d_rules: Decision, scores: np.ndarray | None, region_choices: list[str], tools: dict, material: Material
+    ) -> Decision:
         feasible = self.feasible(feat, tools, material)
         mean = {k: float(v) for k, v in zip(SCORED_KINDS, scores.mean(axis=0))} if scores is not None and len(scores) else {}
         predictor = max(mean, key=mean.get) if mean else "none"
         opinions: dict[str, Any] = {
-            "rules": d_rules.tool_kind, "predictor": predictor, "agree": d_rules.tool_kind == predictor,
-            "scores": {k: round(v, 4) for k, v in mean.items()}, "regions": len(region_choices),
+            "rules": d_rules.tool_kind,
+            "predictor": predictor,
+            "agree": d_rules.tool_kind == predictor,
+            "scores": {k: round(v, 4) for k, v in mean.items()},
+            "regions": len(region_choices),
             "region_choices": dict(Counter(region_choices)),
             "allowed": [k for k, (_, c) in feasible.items() if all(x.passed for x in c)],
         }
         all_checks = [Check(f"{k}: {c.rule}", c.passed, c.detail) for k, (_, cs) in feasible.items() for c in cs]
         if d_rules.tool_kind not in SCORED_KINDS and d_rules.tool_kind != HUMAN:  # the suction grid
-            return Decision(feat.id, feat.kind, d_rules.tool, d_rules.tool_kind,
-                            f"rules: {d_rules.reason}; the predictor knows only hand tools (it scores {predictor} best)",
-                            d_rules.checks, d_rules.alternative, opinions)
+            return Decision(
+                feat.id,
+                feat.kind,
+                d_rules.tool,
+                d_rules.tool_kind,
+                f"rules: {d_rules.reason}; the predictor knows only hand tools (it scores {predictor} best)",
+                d_rules.checks,
+                d_rules.alternative,
+                opinions,
+            )
         allowed = opinions["allowed"]
         if not allowed or not mean:
             why = "no tool the rules allow" if not allowed else "no region to score"
-            return Decision(feat.id, feat.kind, HUMAN, HUMAN,
-                            f"{why}: " + "; ".join(dict.fromkeys(c.detail for c in all_checks if not c.passed)), all_checks,
-                            None, opinions)
+            return Decision(
+                feat.id,
+                feat.kind,
+                HUMAN,
+                HUMAN,
+                f"{why}: " + "; ".join(dict.fromkeys(c.detail for c in all_checks if not c.passed)),
+                all_checks,
+                None,
+                opinions,
+            )
         kind = max(allowed, key=mean.get)
         tool, checks = feasible[kind]
         ranked = ", ".join(f"{k} {mean[k]:.0%}" for k in sorted(mean, key=mean.get, reverse=True))
         ruled_out = [k for k in SCORED_KINDS if k not in allowed]
-        reason = (f"{kind}: predictor scores {ranked}"
-                  + (f"; rules rule out {', '.join(ruled_out)}" if ruled_out else "")
-                  + f"; rules would take {d_rules.tool_kind}" + ("" if opinions["agree"] else " (disagree)")
-                  + "; " + "; ".join(c.detail for c in checks))
+        reason = (
+            f"{kind}: predictor scores {ranked}"
+            + (f"; rules rule out {', '.join(ruled_out)}" if ruled_out else "")
+            + f"; rules would take {d_rules.tool_kind}"
+            + ("" if opinions["agree"] else " (disagree)")
+            + "; "
+            + "; ".join(c.detail for c in checks)
+        )
         if len(opinions["region_choices"]) > 1:  # a laminator would switch tools within this feature
             reason += "; by region: " + ", ".join(f"{k} {n}" for k, n in sorted(opinions["region_choices"].items()))
-        return Decision(feat.id, feat.kind, tool.name, kind, reason, checks, self._combined_face(feat, kind, tools, material),
-                        opinions)
+        return Decision(feat.id, feat.kind, tool.name, kind, reason, checks, self._combined_face(feat, kind, tools, material), opinions)
 
     def _combined_face(self, feat, kind: str, tools: dict, material: Material) -> str | None:
         for c in tools.values():

@@ -12,8 +12,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drapecell.api import (HUMAN, AreaFeature, Check, Decision, EdgeFeature, Features, Material, RollerSpec, Selection,
-                           SqueegeeSpec, StampSpec, SuctionGridSpec, face_of, hookimpl, is_multi_face, predicted_max_shear_rad)
+from drapecell.api import (
+    HUMAN,
+    AreaFeature,
+    Check,
+    Decision,
+    EdgeFeature,
+    Features,
+    Material,
+    RollerSpec,
+    Selection,
+    SqueegeeSpec,
+    StampSpec,
+    SuctionGridSpec,
+    face_of,
+    hookimpl,
+    is_multi_face,
+    predicted_max_shear_rad,
+)
 
 
 @dataclass(frozen=True)
@@ -56,22 +72,37 @@ class RuleSelector:
 
     def _roller_checks(self, tool: RollerSpec, edge: EdgeFeature) -> list[Check]:
         if edge.sharp:
-            fit = Check("roller fits the fillet", False,
-                        f"the inside edge is sharp (no fillet resolved; mesh resolves radii above {_mm(edge.resolution_m)}); no roller reaches its bottom")
+            fit = Check(
+                "roller fits the fillet",
+                False,
+                f"the inside edge is sharp (no fillet resolved; mesh resolves radii above {_mm(edge.resolution_m)}); no roller reaches its bottom",
+            )
         else:
-            fit = Check("roller fits the fillet", tool.radius_m <= edge.radius_m,
-                        f"roller radius {_mm(tool.radius_m)} vs fillet radius {_mm(edge.radius_m)}")
-        return [Check("edge is inside", edge.kind == "inside", f"edge bends {'towards' if edge.kind == 'inside' else 'away from'} the ply"),
-                fit, self._course(tool.width_m, edge)]
+            fit = Check(
+                "roller fits the fillet",
+                tool.radius_m <= edge.radius_m,
+                f"roller radius {_mm(tool.radius_m)} vs fillet radius {_mm(edge.radius_m)}",
+            )
+        return [
+            Check("edge is inside", edge.kind == "inside", f"edge bends {'towards' if edge.kind == 'inside' else 'away from'} the ply"),
+            fit,
+            self._course(tool.width_m, edge),
+        ]
 
     def _stamp_checks(self, tool: StampSpec, area: AreaFeature) -> list[Check]:
         return [
             Check("area is flat or single-curved", area.family == "flat_or_single_curved", f"area is {area.kind.replace('_', '-')}"),
-            Check("stamp fits in the area", area.inscribed_width_m >= tool.working_width_m,
-                  f"area {_mm(area.inscribed_width_m)} wide inside vs stamp {_mm(tool.working_width_m)}"),
-            Check("stamp rolls off on the curvature", area.max_curvature_per_m * tool.rolloff_radius_m <= 1.0,
-                  f"tightest area radius {_mm(math.inf if area.max_curvature_per_m <= 0 else 1 / area.max_curvature_per_m)} "
-                  f"vs roll-off radius {_mm(tool.rolloff_radius_m)}"),
+            Check(
+                "stamp fits in the area",
+                area.inscribed_width_m >= tool.working_width_m,
+                f"area {_mm(area.inscribed_width_m)} wide inside vs stamp {_mm(tool.working_width_m)}",
+            ),
+            Check(
+                "stamp rolls off on the curvature",
+                area.max_curvature_per_m * tool.rolloff_radius_m <= 1.0,
+                f"tightest area radius {_mm(math.inf if area.max_curvature_per_m <= 0 else 1 / area.max_curvature_per_m)} "
+                f"vs roll-off radius {_mm(tool.rolloff_radius_m)}",
+            ),
         ]
 
     def _grid_checks(self, grid: SuctionGridSpec, area: AreaFeature, material: Material) -> list[Check]:
@@ -84,24 +115,42 @@ class RuleSelector:
         shear = predicted_max_shear_rad(area)
         allowed = self.params.shear_margin * material.locking_angle_rad
         return [
-            Check("ply fits the grid", length <= reach_long and width <= reach_short,
-                  f"ply {_mm(length)} × {_mm(width)} vs grid reach {_mm(reach_long)} × {_mm(reach_short)}"),
-            Check("ply spans enough cups", width >= need,
-                  f"ply {_mm(width)} wide needs {_mm(need)} for {self.params.grid_min_cups} cups across"),
-            Check("height within the actuator stroke", area.height_range_m <= grid.stroke_m,
-                  f"height range {_mm(area.height_range_m)} vs stroke {_mm(grid.stroke_m)}"),
-            Check("cups tilt to the surface", area.max_normal_tilt_rad <= grid.cup_tilt_max_rad,
-                  f"surface tilts {_deg(area.max_normal_tilt_rad)} vs cup joints ±{_deg(grid.cup_tilt_max_rad)}"),
-            Check("curvature gentle for the cup pitch", sag <= self.params.contour_tolerance_m,
-                  f"at radius {_mm(r_min)} the ply sags {_mm(sag)} between cups {_mm(grid.pitch_m)} apart "
-                  f"(tolerance {_mm(self.params.contour_tolerance_m)})"),
+            Check(
+                "ply fits the grid",
+                length <= reach_long and width <= reach_short,
+                f"ply {_mm(length)} × {_mm(width)} vs grid reach {_mm(reach_long)} × {_mm(reach_short)}",
+            ),
+            Check(
+                "ply spans enough cups",
+                width >= need,
+                f"ply {_mm(width)} wide needs {_mm(need)} for {self.params.grid_min_cups} cups across",
+            ),
+            Check(
+                "height within the actuator stroke",
+                area.height_range_m <= grid.stroke_m,
+                f"height range {_mm(area.height_range_m)} vs stroke {_mm(grid.stroke_m)}",
+            ),
+            Check(
+                "cups tilt to the surface",
+                area.max_normal_tilt_rad <= grid.cup_tilt_max_rad,
+                f"surface tilts {_deg(area.max_normal_tilt_rad)} vs cup joints ±{_deg(grid.cup_tilt_max_rad)}",
+            ),
+            Check(
+                "curvature gentle for the cup pitch",
+                sag <= self.params.contour_tolerance_m,
+                f"at radius {_mm(r_min)} the ply sags {_mm(sag)} between cups {_mm(grid.pitch_m)} apart "
+                f"(tolerance {_mm(self.params.contour_tolerance_m)})",
+            ),
             self._shear_check(area, material, shear, allowed),
         ]
 
     def _shear_check(self, area: AreaFeature, material: Material, shear: float, allowed: float) -> Check:
-        return Check("drapable without wrinkles", shear <= allowed,
-                     f"predicted shear {_deg(shear)} (∫K = {area.gaussian_integral:.3f} sr) vs "
-                     f"{self.params.shear_margin:.0%} of the {material.name} locking angle {_deg(material.locking_angle_rad)}")
+        return Check(
+            "drapable without wrinkles",
+            shear <= allowed,
+            f"predicted shear {_deg(shear)} (∫K = {area.gaussian_integral:.3f} sr) vs "
+            f"{self.params.shear_margin:.0%} of the {material.name} locking angle {_deg(material.locking_angle_rad)}",
+        )
 
     # --- the selector --------------------------------------------------------------------------
     def select(self, features: Features, tools: dict, material: Material = Material()) -> Selection:
@@ -129,8 +178,9 @@ class RuleSelector:
                 alt = self._combined_face(kind, check, combined)
                 return Decision(feature.id, feature.kind, tool.name, kind, f"{kind}: " + "; ".join(c.detail for c in checks), checks, alt)
             tried += [Check(f"{tool.name}: {c.rule}", c.passed, c.detail) for c in checks]
-        return Decision(feature.id, feature.kind, HUMAN, HUMAN,
-                        "no tool suits: " + "; ".join(c.detail for c in tried if not c.passed), tried)
+        return Decision(
+            feature.id, feature.kind, HUMAN, HUMAN, "no tool suits: " + "; ".join(c.detail for c in tried if not c.passed), tried
+        )
 
     def _combined_face(self, kind: str, check, combined: list) -> str | None:
         for c in combined:
@@ -141,10 +191,22 @@ class RuleSelector:
 
     def _edge(self, edge: EdgeFeature, by_kind: dict, combined: list) -> Decision:
         if edge.kind == "outside":
-            return self._pick(edge, "squeegee", by_kind.get("squeegee", []), lambda t: self._squeegee_checks(t, edge), combined,
-                              [] if by_kind.get("squeegee") else [Check("a squeegee is available", False, "no squeegee offered")])
-        return self._pick(edge, "roller", by_kind.get("roller", []), lambda t: self._roller_checks(t, edge), combined,
-                          [] if by_kind.get("roller") else [Check("a roller is available", False, "no roller offered")])
+            return self._pick(
+                edge,
+                "squeegee",
+                by_kind.get("squeegee", []),
+                lambda t: self._squeegee_checks(t, edge),
+                combined,
+                [] if by_kind.get("squeegee") else [Check("a squeegee is available", False, "no squeegee offered")],
+            )
+        return self._pick(
+            edge,
+            "roller",
+            by_kind.get("roller", []),
+            lambda t: self._roller_checks(t, edge),
+            combined,
+            [] if by_kind.get("roller") else [Check("a roller is available", False, "no roller offered")],
+        )
 
     def _area(self, area: AreaFeature, by_kind: dict, combined: list, material: Material) -> Decision:
         if area.family == "flat_or_single_curved":
@@ -154,8 +216,11 @@ class RuleSelector:
             # narrower than the stamp: the squeegee blade sweeps a narrow strip flat
             strip = lambda t: [  # noqa: E731
                 Check("area is flat or single-curved", True, f"area is {area.kind.replace('_', '-')}"),
-                Check("blade fits the strip", t.blade_width_m <= max(area.inscribed_width_m, 1e-9) * 2.0,
-                      f"strip {_mm(area.inscribed_width_m)} wide, too narrow for the stamp; blade {_mm(t.blade_width_m)}"),
+                Check(
+                    "blade fits the strip",
+                    t.blade_width_m <= max(area.inscribed_width_m, 1e-9) * 2.0,
+                    f"strip {_mm(area.inscribed_width_m)} wide, too narrow for the stamp; blade {_mm(t.blade_width_m)}",
+                ),
             ]
             d2 = self._pick(area, "squeegee", by_kind.get("squeegee", []), strip, combined, d.checks)
             return d2
@@ -163,11 +228,17 @@ class RuleSelector:
         allowed = self.params.shear_margin * material.locking_angle_rad
         if shear > allowed:
             check = self._shear_check(area, material, shear, allowed)
-            return Decision(area.id, area.kind, HUMAN, HUMAN,
-                            f"no tool suits: {check.detail}; the ply must be darted or draped by hand", [check])
-        return self._pick(area, "suction_grid", by_kind.get("suction_grid", []),
-                          lambda t: self._grid_checks(t, area, material), [],
-                          [] if by_kind.get("suction_grid") else [Check("a suction grid is available", False, "no grid offered")])
+            return Decision(
+                area.id, area.kind, HUMAN, HUMAN, f"no tool suits: {check.detail}; the ply must be darted or draped by hand", [check]
+            )
+        return self._pick(
+            area,
+            "suction_grid",
+            by_kind.get("suction_grid", []),
+            lambda t: self._grid_checks(t, area, material),
+            [],
+            [] if by_kind.get("suction_grid") else [Check("a suction grid is available", False, "no grid offered")],
+        )
 
 
 @hookimpl

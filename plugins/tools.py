@@ -11,8 +11,7 @@ import math
 
 import numpy as np
 
-from drapecell.api import (CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec, SuctionGridSpec, ToolLimits, hookimpl,
-                           tcp_offset)
+from drapecell.api import CombinedToolSpec, RollerSpec, SqueegeeSpec, StampSpec, SuctionGridSpec, ToolLimits, hookimpl, tcp_offset
 
 # pressing hard enough to consolidate a prepreg ply, well below the 140 N hand limit
 CONTACT_LIMITS = ToolLimits(max_speed_m_s=0.15, max_force_n=60.0, min_force_n=10.0)
@@ -20,8 +19,9 @@ STAMP_LIMITS = ToolLimits(max_speed_m_s=0.10, max_force_n=100.0, min_force_n=20.
 
 
 def squeegee() -> SqueegeeSpec:
-    return SqueegeeSpec("squeegee", blade_width_m=0.04, blade_thickness_m=0.004, tip_radius_m=0.001,
-                        tcp_from_flange=tcp_offset(0.16), limits=CONTACT_LIMITS)
+    return SqueegeeSpec(
+        "squeegee", blade_width_m=0.04, blade_thickness_m=0.004, tip_radius_m=0.001, tcp_from_flange=tcp_offset(0.16), limits=CONTACT_LIMITS
+    )
 
 
 def roller() -> RollerSpec:
@@ -29,8 +29,7 @@ def roller() -> RollerSpec:
 
 
 def stamp() -> StampSpec:
-    return StampSpec("stamp", length_m=0.10, width_m=0.07, rolloff_radius_m=0.10,
-                     tcp_from_flange=tcp_offset(0.14), limits=STAMP_LIMITS)
+    return StampSpec("stamp", length_m=0.10, width_m=0.07, rolloff_radius_m=0.10, tcp_from_flange=tcp_offset(0.14), limits=STAMP_LIMITS)
 
 
 FACE_TURN_RAD = math.radians(60.0)  # the combined tool's squeegee and roller faces, turned from the stamp's
@@ -55,10 +54,10 @@ def combined() -> CombinedToolSpec:
     return CombinedToolSpec(
         "combined",
         faces=(
-            SqueegeeSpec("combined.squeegee", 0.03, 0.004, 0.001, tcp_from_flange=turned(tcp_offset(0.17), FACE_TURN_RAD),
-                         limits=CONTACT_LIMITS),
-            RollerSpec("combined.roller", 0.008, 0.025, tcp_from_flange=turned(tcp_offset(0.16), -FACE_TURN_RAD),
-                       limits=CONTACT_LIMITS),
+            SqueegeeSpec(
+                "combined.squeegee", 0.03, 0.004, 0.001, tcp_from_flange=turned(tcp_offset(0.17), FACE_TURN_RAD), limits=CONTACT_LIMITS
+            ),
+            RollerSpec("combined.roller", 0.008, 0.025, tcp_from_flange=turned(tcp_offset(0.16), -FACE_TURN_RAD), limits=CONTACT_LIMITS),
             StampSpec("combined.stamp", 0.06, 0.05, 0.10, tcp_from_flange=tcp_offset(0.15), limits=STAMP_LIMITS),
         ),
     )

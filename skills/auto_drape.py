@@ -28,9 +28,33 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.api import (HUMAN, AreaFeature, ContactPlan, Decision, Face, FeaturePlanner, Params, PlanContext, PlanningError,
-                           StepResult, Stroke, Workspace, coverage, execute_contact, face_of, feature_problems, hookimpl,
-                           is_multi_face, make_face, make_plan, mounted_problems, planned_touch, planner_for, progress, tool_faces)
+from drapecell.api import (
+    HUMAN,
+    AreaFeature,
+    ContactPlan,
+    Decision,
+    Face,
+    FeaturePlanner,
+    Params,
+    PlanContext,
+    PlanningError,
+    StepResult,
+    Stroke,
+    Workspace,
+    coverage,
+    execute_contact,
+    face_of,
+    feature_problems,
+    hookimpl,
+    is_multi_face,
+    make_face,
+    make_plan,
+    mounted_problems,
+    planned_touch,
+    planner_for,
+    progress,
+    tool_faces,
+)
 
 
 class AutoDrapeParams(Params):
@@ -38,8 +62,7 @@ class AutoDrapeParams(Params):
     squeegee_force_n: float | None = Field(None, gt=0.0, description="squeegee pressing force [N] (default: its planner's, 25 N)")
     roller_force_n: float | None = Field(None, gt=0.0, description="roller pressing force [N] (default: its planner's, 25 N)")
     stamp_force_n: float | None = Field(None, gt=0.0, description="stamp pressing force [N] (default: its planner's, 40 N)")
-    force_n: dict[str, float] = Field(default_factory=dict,
-                                      description="pressing force [N] by tool kind, for any kind (a plugin's too)")
+    force_n: dict[str, float] = Field(default_factory=dict, description="pressing force [N] by tool kind, for any kind (a plugin's too)")
     features: list[str] | None = Field(None, description="only these feature ids (default: every feature)")
 
     def force_for(self, planner: FeaturePlanner) -> float:
@@ -67,6 +90,7 @@ def feature_centre(feature) -> np.ndarray:
 
 def drape_order(jobs: list[Job], centre: np.ndarray) -> list[Job]:
     """Areas before edges; within each, centre outwards (ties: larger first)."""
+
     def key(job: Job):
         f = job.feature
         size = f.area_m2 if isinstance(f, AreaFeature) else f.length_m
@@ -76,8 +100,9 @@ def drape_order(jobs: list[Job], centre: np.ndarray) -> list[Job]:
     return sorted(jobs, key=key)
 
 
-def assign(decisions: list[Decision], tool, features: dict,
-           planners: dict[str, FeaturePlanner]) -> tuple[list[Job], list[dict], list[dict]]:
+def assign(
+    decisions: list[Decision], tool, features: dict, planners: dict[str, FeaturePlanner]
+) -> tuple[list[Job], list[dict], list[dict]]:
     """(jobs for the mounted tool, features for another tool, features for the person), each with a reason."""
     jobs, other, person = [], [], []
     for d in decisions:
@@ -94,32 +119,41 @@ def assign(decisions: list[Decision], tool, features: dict,
             if face is not None and d.alternative == face.name:
                 job = Job(feature, d, d.tool_kind, face.name, planner)
             else:
-                other.append({"feature": d.feature_id, "tool": d.tool,
-                              "reason": f"needs the {d.tool}: the {tool.name} tool's {d.tool_kind} face does not suit it"})
+                other.append(
+                    {
+                        "feature": d.feature_id,
+                        "tool": d.tool,
+                        "reason": f"needs the {d.tool}: the {tool.name} tool's {d.tool_kind} face does not suit it",
+                    }
+                )
                 continue
         elif d.tool == tool.name:
             job = Job(feature, d, d.tool_kind, tool.name, planner)
         else:
-            other.append({"feature": d.feature_id, "tool": d.tool,
-                          "reason": f"needs the {d.tool} ({d.tool_kind}); the mounted tool is {tool.name}"})
+            other.append(
+                {"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.tool_kind}); the mounted tool is {tool.name}"}
+            )
             continue
         if feature.kind not in planner.feature_kinds:
-            person.append({"feature": d.feature_id, "reason": f"the selector gave it the {job.face_name}, but the "
-                           f"{d.tool_kind} planner drapes only {', '.join(planner.feature_kinds)} features, not {feature.kind}"})
+            person.append(
+                {
+                    "feature": d.feature_id,
+                    "reason": f"the selector gave it the {job.face_name}, but the "
+                    f"{d.tool_kind} planner drapes only {', '.join(planner.feature_kinds)} features, not {feature.kind}",
+                }
+            )
             continue
         jobs.append(job)
     return jobs, other, person
 
 
-def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np.ndarray,
-             skipped: list[str] | None = None) -> list[Stroke]:
+def plan_job(ws: Workspace, face: Face, job: Job, params: AutoDrapeParams, q: np.ndarray, skipped: list[str] | None = None) -> list[Stroke]:
     """The feature's strokes, planned by its tool kind's registered planner (``skipped``: parts left
     to the same tool's finisher face, see FeaturePlanner)."""
     planner = job.planner
     assert planner is not None and planner.plan is not None
     options = {} if skipped is None else {"skipped": skipped}
-    return planner.plan(ws, face, job.feature, q, force_n=params.force_for(planner), skill=f"auto_drape ({job.face_kind})",
-                        **options)
+    return planner.plan(ws, face, job.feature, q, force_n=params.force_for(planner), skill=f"auto_drape ({job.face_kind})", **options)
 
 
 def finisher_of(tool, job: Job, planners: dict[str, FeaturePlanner]) -> FeaturePlanner | None:
@@ -135,8 +169,16 @@ def finisher_of(tool, job: Job, planners: dict[str, FeaturePlanner]) -> FeatureP
     return finisher if finisher is not None and finisher.finish_area is not None else None
 
 
-def area_finish(ws: Workspace, face: Face, job: Job, finisher: FeaturePlanner, params: AutoDrapeParams,
-                done: list[Stroke], q: np.ndarray, failed: list[str]) -> list[Stroke]:
+def area_finish(
+    ws: Workspace,
+    face: Face,
+    job: Job,
+    finisher: FeaturePlanner,
+    params: AutoDrapeParams,
+    done: list[Stroke],
+    q: np.ndarray,
+    failed: list[str],
+) -> list[Stroke]:
     """The finisher's passes over the samples of the job's area that ``done`` does not press (the
     passes no holding can run are named in ``failed``; the coverage reports what they leave)."""
     samples = ws.samples(job.feature)
@@ -144,8 +186,16 @@ def area_finish(ws: Workspace, face: Face, job: Job, finisher: FeaturePlanner, p
     if not len(missed):
         return []
     assert finisher.finish_area is not None
-    return finisher.finish_area(ws, face, job.feature, missed, q, force_n=params.force_for(finisher),
-                                skill=f"auto_drape ({finisher.tool_kind} finish)", failed=failed)
+    return finisher.finish_area(
+        ws,
+        face,
+        job.feature,
+        missed,
+        q,
+        force_n=params.force_for(finisher),
+        skill=f"auto_drape ({finisher.tool_kind} finish)",
+        failed=failed,
+    )
 
 
 def mounted_tool(ctx: PlanContext):
@@ -168,8 +218,13 @@ def tool_problems(ctx, name: str | None) -> list:
     missing = sorted({f.kind for f in tool_faces(tool) if f.kind not in ctx.feature_planners})
     if not missing:
         return []
-    return [(("/", "cell", "tool"), f"no feature planner for tool kind {missing[0]!r} of {name!r} "
-             f"(registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}); auto_drape cannot plan with it")]
+    return [
+        (
+            ("/", "cell", "tool"),
+            f"no feature planner for tool kind {missing[0]!r} of {name!r} "
+            f"(registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}); auto_drape cannot plan with it",
+        )
+    ]
 
 
 def summary_lines(features: list[dict], other: list[dict], person: list[dict]) -> list[str]:
@@ -178,8 +233,10 @@ def summary_lines(features: list[dict], other: list[dict], person: list[dict]) -
     for f in features:
         cov = f.get("coverage")
         cov_txt = "not executed" if cov is None else f"{cov:.1%}"
-        lines.append(f"{f['feature']:<8} {f['face']:<18} {f['strokes']:>3} strokes  coverage {cov_txt:>8}"
-                     + (f"  force peak {f['peak_force_n']:.1f} N mean {f['mean_force_n']:.1f} N" if "peak_force_n" in f else ""))
+        lines.append(
+            f"{f['feature']:<8} {f['face']:<18} {f['strokes']:>3} strokes  coverage {cov_txt:>8}"
+            + (f"  force peak {f['peak_force_n']:.1f} N mean {f['mean_force_n']:.1f} N" if "peak_force_n" in f else "")
+        )
     for o in other:
         lines.append(f"{o['feature']:<8} another tool: {o['reason']}")
     for p in person:
@@ -200,8 +257,13 @@ class AutoDrapeSkill:
             found.append((("selector",), f"no tool selector {params.selector!r}; selectors: {', '.join(sorted(ctx.selectors)) or 'none'}"))
         unknown_kinds = sorted(set(params.force_n) - set(ctx.feature_planners))
         if unknown_kinds:
-            found.append((("force_n", unknown_kinds[0]), f"no feature planner for tool kind {unknown_kinds[0]!r}; "
-                          f"registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}"))
+            found.append(
+                (
+                    ("force_n", unknown_kinds[0]),
+                    f"no feature planner for tool kind {unknown_kinds[0]!r}; "
+                    f"registered: {', '.join(sorted(ctx.feature_planners)) or 'none'}",
+                )
+            )
         if params.features is not None:
             found += feature_problems(ctx, params.features, ("features",), self.name)
         elif getattr(ctx.recipe, "mould", None) is None:
@@ -232,6 +294,7 @@ class AutoDrapeSkill:
         strokes: list[Stroke] = []
         order = []
         q = ctx.q_start
+
         def working_face(kind: str) -> Face:
             if kind not in faces:
                 spec = face_of(tool, kind)
@@ -251,17 +314,36 @@ class AutoDrapeSkill:
             entry = {"feature": job.feature.id, "face": job.face_name, "strokes": len(planned), "reason": job.decision.reason}
             if skipped and finisher is not None:
                 failed: list[str] = []
-                finish = area_finish(ws, working_face(finisher.tool_kind), job, finisher, params, planned,
-                                     planned[-1].trajectory.q[-1] if planned else q, failed)
+                finish = area_finish(
+                    ws,
+                    working_face(finisher.tool_kind),
+                    job,
+                    finisher,
+                    params,
+                    planned,
+                    planned[-1].trajectory.q[-1] if planned else q,
+                    failed,
+                )
                 kind = finisher.tool_kind
-                entry.update(face=f"{job.face_name} + {face_of(tool, kind).name}", strokes=len(planned) + len(finish),
-                             **{f"tiles_left_to_{kind}": len(skipped), f"{kind}_passes": len(finish),
-                                "first_tile_left": skipped[0], f"{kind}_passes_not_planned": len(failed)},
-                             **({"first_pass_not_planned": failed[0]} if failed else {}))
+                entry.update(
+                    face=f"{job.face_name} + {face_of(tool, kind).name}",
+                    strokes=len(planned) + len(finish),
+                    **{
+                        f"tiles_left_to_{kind}": len(skipped),
+                        f"{kind}_passes": len(finish),
+                        "first_tile_left": skipped[0],
+                        f"{kind}_passes_not_planned": len(failed),
+                    },
+                    **({"first_pass_not_planned": failed[0]} if failed else {}),
+                )
                 planned = planned + finish
             if not planned:
-                person.append({"feature": job.feature.id, "reason": f"the robot could not plan any of it with {job.face_name}: "
-                               f"{skipped[0] if skipped else 'no strokes'}"})
+                person.append(
+                    {
+                        "feature": job.feature.id,
+                        "reason": f"the robot could not plan any of it with {job.face_name}: {skipped[0] if skipped else 'no strokes'}",
+                    }
+                )
                 continue
             strokes += planned
             q = planned[-1].trajectory.q[-1]
@@ -270,23 +352,42 @@ class AutoDrapeSkill:
             raise PlanningError("auto_drape: the mould has no features")
         targets = {o["feature"]: ws.samples(features[o["feature"]]) for o in order}
         switches = sum(1 for a, b in zip(strokes, strokes[1:]) if a.face.spec.name != b.face.spec.name)
-        summary = (f"{len(order)} features with {tool.name} ({len(strokes)} strokes, {switches} face switches"
-                   f"{', no tool change' if is_multi_face(tool) else ''}); "
-                   f"{len(other)} for another tool, {len(person)} for the person")
+        summary = (
+            f"{len(order)} features with {tool.name} ({len(strokes)} strokes, {switches} face switches"
+            f"{', no tool change' if is_multi_face(tool) else ''}); "
+            f"{len(other)} for another tool, {len(person)} for the person"
+        )
         if not strokes:
-            summary = (f"nothing draped by the robot: no feature of this mould is for {tool.name}; "
-                       f"{len(other)} for another tool, {len(person)} for the person")
-        return make_plan(self.name, ws, strokes, targets, summary,
-                         {"order": order, "other_tool": other, "human": person, "face_switches": switches,
-                          "mounted_tool": tool.name, "selection_notes": selection.notes})
+            summary = (
+                f"nothing draped by the robot: no feature of this mould is for {tool.name}; "
+                f"{len(other)} for another tool, {len(person)} for the person"
+            )
+        return make_plan(
+            self.name,
+            ws,
+            strokes,
+            targets,
+            summary,
+            {
+                "order": order,
+                "other_tool": other,
+                "human": person,
+                "face_switches": switches,
+                "mounted_tool": tool.name,
+                "selection_notes": selection.notes,
+            },
+        )
 
     def _plan_ply(self, ctx: PlanContext, tool, planner: FeaturePlanner, decisions: list[Decision], selection):
         """The whole ply with a tool that drapes it at once (the suction grid), when the selector gives it an area."""
         kind = planner.tool_kind
         grid_areas = [d for d in decisions if d.tool_kind == kind]
         person = [{"feature": d.feature_id, "reason": d.reason} for d in decisions if d.tool == HUMAN]
-        other = [{"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.reason})"}
-                 for d in decisions if d.tool != HUMAN and d.tool_kind != kind]
+        other = [
+            {"feature": d.feature_id, "tool": d.tool, "reason": f"needs the {d.tool} ({d.reason})"}
+            for d in decisions
+            if d.tool != HUMAN and d.tool_kind != kind
+        ]
         if not grid_areas:
             reasons = "; ".join(f"{x['feature']}: {x['reason']}" for x in other + person)
             raise PlanningError(f"auto_drape: the selector gives the {tool.name} no area of this mould: {reasons}")
@@ -296,9 +397,15 @@ class AutoDrapeSkill:
         plan.metrics["ply_planner"] = kind
         self._ply_executors[kind] = planner.execute_ply
         plan.summary = f"{', '.join(d.feature_id for d in grid_areas)} with {tool.name}: {plan.summary}"
-        plan.metrics.update({"order": [{"feature": d.feature_id, "face": tool.name, "reason": d.reason} for d in grid_areas],
-                             "other_tool": other, "human": person, "mounted_tool": tool.name,
-                             "selection_notes": selection.notes})
+        plan.metrics.update(
+            {
+                "order": [{"feature": d.feature_id, "face": tool.name, "reason": d.reason} for d in grid_areas],
+                "other_tool": other,
+                "human": person,
+                "mounted_tool": tool.name,
+                "selection_notes": selection.notes,
+            }
+        )
         return plan
 
     def execute(self, plan, cell, control) -> StepResult:

@@ -20,9 +20,30 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from drapecell.api import (GRID_START_TOLERANCE_M, Control, CupLayout, DrapeDesign, DrapeRequest, FeaturePlanner, GridModel,
-                           MeshSurface, Params, Plan, PlanContext, PlanningError, RobotModel, Status, StepResult,
-                           assess, cup_positions, design_drape, grid_message, hookimpl, stroke_problem, time_drape)
+from drapecell.api import (
+    GRID_START_TOLERANCE_M,
+    Control,
+    CupLayout,
+    DrapeDesign,
+    DrapeRequest,
+    FeaturePlanner,
+    GridModel,
+    MeshSurface,
+    Params,
+    Plan,
+    PlanContext,
+    PlanningError,
+    RobotModel,
+    Status,
+    StepResult,
+    assess,
+    cup_positions,
+    design_drape,
+    grid_message,
+    hookimpl,
+    stroke_problem,
+    time_drape,
+)
 
 START_LEAD_S = 0.2  # the grid starts this long after its trajectory is sent; the arm's goes at that instant
 
@@ -32,8 +53,12 @@ class GridWaveParams(Params):
     tool: str = Field("suction_grid", description="the grid tool's spec (drapecell plugins)")
     strategy: Literal["auto", "square", "skewed"] = Field("auto", description="auto: square for 0/90 plies, skewed for ±45")
     front_angle_deg: float | None = Field(None, description="skewed wave: front direction in the tool plane (default: along a fibre)")
-    start_on_mould_m: list[float] = Field(default_factory=lambda: [0.0, 0.0], min_length=2, max_length=2,
-                                          description="where the ply's start point goes: [x, y] in the mould frame, projected onto it")
+    start_on_mould_m: list[float] = Field(
+        default_factory=lambda: [0.0, 0.0],
+        min_length=2,
+        max_length=2,
+        description="where the ply's start point goes: [x, y] in the mould frame, projected onto it",
+    )
     start_on_ply_m: list[float] | None = Field(None, min_length=2, max_length=2, description="default: the outline's centroid")
     clearance_m: float = Field(0.02, gt=0.0, le=0.05, description="preshape: the ply this far above the mould")
     wave_speed_m_s: float = Field(0.1, gt=0.0, le=0.3)
@@ -55,8 +80,7 @@ class GridWavePlan(Plan):
         if self.design is None or len(self.design.grid) != 3 or len(self.trajectories) != 3:
             return super().duration
         arm, grid = self.trajectories, self.design.grid
-        return float(max(arm[0].duration, grid[0].duration) + arm[1].duration + grid[1].duration
-                     + grid[2].duration + arm[2].duration)
+        return float(max(arm[0].duration, grid[0].duration) + arm[1].duration + grid[1].duration + grid[2].duration + arm[2].duration)
 
     def device_checks(self) -> list[dict[str, Any]]:
         """Each grid motion against the grid's limits (the driver's own stroke check), its suction
@@ -80,10 +104,20 @@ class GridWavePlan(Plan):
                 jump = np.abs(motion.stroke[0] - previous.stroke[-1])
                 i = int(np.argmax(jump))
                 if jump[i] > GRID_START_TOLERANCE_M:
-                    problem = (f"starts {jump[i] * 1000:.2f} mm from where {previous.name} ended on {model.label(i)} "
-                               f"(the driver allows {GRID_START_TOLERANCE_M * 1000:.2f} mm)")
-            checks.append({"device": self.grid_name, "motion": motion.name, "samples": int(len(motion.stroke)),
-                           "duration_s": float(motion.duration), "ok": not problem, "problem": problem})
+                    problem = (
+                        f"starts {jump[i] * 1000:.2f} mm from where {previous.name} ended on {model.label(i)} "
+                        f"(the driver allows {GRID_START_TOLERANCE_M * 1000:.2f} mm)"
+                    )
+            checks.append(
+                {
+                    "device": self.grid_name,
+                    "motion": motion.name,
+                    "samples": int(len(motion.stroke)),
+                    "duration_s": float(motion.duration),
+                    "ok": not problem,
+                    "problem": problem,
+                }
+            )
             previous = motion
         return checks
 
@@ -105,14 +139,19 @@ def _ply_request(ctx: PlanContext, params: GridWaveParams) -> DrapeRequest:
     x, y = params.start_on_mould_m
     above = T @ np.array([x, y, 10.0, 1.0])
     return DrapeRequest(
-        outline=outline, fibre_angle_rad=math.radians(recipe.ply.fibre_angle_deg),
+        outline=outline,
+        fibre_angle_rad=math.radians(recipe.ply.fibre_angle_deg),
         locking_angle_rad=ctx.material.locking_angle_rad,
         start_on_ply=np.asarray(params.start_on_ply_m, dtype=float) if params.start_on_ply_m else _centroid(outline),
-        start_on_mould=above[:3] - T[:3, 2] * 10.0, reference=T[:3, 0].copy(),
+        start_on_mould=above[:3] - T[:3, 2] * 10.0,
+        reference=T[:3, 0].copy(),
         strategy=None if params.strategy == "auto" else params.strategy,
         front_angle_rad=None if params.front_angle_deg is None else math.radians(params.front_angle_deg),
-        net_spacing_m=params.net_spacing_m, clearance_m=params.clearance_m, approach_m=params.approach_m,
-        wave_speed_m_s=params.wave_speed_m_s, speed_fraction=params.speed_fraction,
+        net_spacing_m=params.net_spacing_m,
+        clearance_m=params.clearance_m,
+        approach_m=params.approach_m,
+        wave_speed_m_s=params.wave_speed_m_s,
+        speed_fraction=params.speed_fraction,
         free_move_tcp_speed_m_s=recipe.safety.free_move_tcp_speed_m_s,
     )
 
@@ -148,13 +187,20 @@ class GridWaveDrapeSkill:
         cap = request.free_move_tcp_speed_m_s
         summary = design.summary()
         return GridWavePlan(
-            self.name, ctx.cobot, design.arm, tool=params.tool,
-            summary=(f"{summary['strategy']} wave over {summary['active_cups']} cups, max shear "
-                     f"{summary['max_shear_deg']:.1f}° (locks at {math.degrees(request.locking_angle_rad):.0f}°), "
-                     f"wave {summary['wave_s']:.1f} s"),
+            self.name,
+            ctx.cobot,
+            design.arm,
+            tool=params.tool,
+            summary=(
+                f"{summary['strategy']} wave over {summary['active_cups']} cups, max shear "
+                f"{summary['max_shear_deg']:.1f}° (locks at {math.degrees(request.locking_angle_rad):.0f}°), "
+                f"wave {summary['wave_s']:.1f} s"
+            ),
             metrics={"design": summary},
             validation=[{"tcp_speed_limit": cap}, {"tcp_speed_limit": cap}, {"tcp_speed_limit": cap}],
-            design=design, grid_name=params.grid, robot=robot,
+            design=design,
+            grid_name=params.grid,
+            robot=robot,
         )
 
     def execute(self, plan: GridWavePlan, cell, control: Control) -> StepResult:
@@ -168,13 +214,27 @@ class GridWaveDrapeSkill:
         limits = model.limits()
 
         def message(motion, start_at=None):
-            return grid_message(f"{plan.grid_name}-{motion.name}-{time.monotonic_ns()}", model.rows, model.cols, motion.dt,
-                                motion.stroke, motion.suction, limits.max_velocity, limits.max_acceleration,
-                                limits.max_jerk, start_at=start_at)
+            return grid_message(
+                f"{plan.grid_name}-{motion.name}-{time.monotonic_ns()}",
+                model.rows,
+                model.cols,
+                motion.dt,
+                motion.stroke,
+                motion.suction,
+                limits.max_velocity,
+                limits.max_acceleration,
+                limits.max_jerk,
+                start_at=start_at,
+            )
 
         def fail(outcome, done, phase):
-            return StepResult(outcome.status, f"{phase}: {outcome.reason}", done, time.monotonic() - started,
-                              {"stopped_at_sample": outcome.index, "of_samples": outcome.total})
+            return StepResult(
+                outcome.status,
+                f"{phase}: {outcome.reason}",
+                done,
+                time.monotonic() - started,
+                {"stopped_at_sample": outcome.index, "of_samples": outcome.total},
+            )
 
         # 1. approach + preshape, started together
         first = message(design.grid[0], start_at=time.time() + START_LEAD_S)
@@ -202,8 +262,16 @@ class GridWaveDrapeSkill:
         final_arm = arm.wait_state()
         T = plan.robot.fk(np.asarray(final_arm.q))
         achieved = cup_positions(design.layout, T, np.asarray(final_grid.stroke), design.preshape.axes)[design.active]
-        report = assess(design.net, design.surface, design.request.outline, design.request.reference, design.cup_uv,
-                        design.targets, achieved, design.request.locking_angle_rad)
+        report = assess(
+            design.net,
+            design.surface,
+            design.request.outline,
+            design.request.reference,
+            design.cup_uv,
+            design.targets,
+            achieved,
+            design.request.locking_angle_rad,
+        )
         # 4. lift off, 5. retract
         outcome = grid.execute(message(design.grid[2]), control, control.status_listener)
         if outcome.status is not Status.SUCCEEDED:
@@ -211,12 +279,21 @@ class GridWaveDrapeSkill:
         outcome = arm.execute(design.arm[2], control, control.status_listener)
         if outcome.status is not Status.SUCCEEDED:
             return fail(outcome, 4, "retract")
-        metrics = {"quality": report.as_dict(), "design": plan.metrics.get("design", {}),
-                   "suction_released": int(sum(len(e[1]) for e in design.grid[1].suction)),
-                   "released_now": int(np.sum(~np.asarray(final_grid.suction)[design.active]))}
+        metrics = {
+            "quality": report.as_dict(),
+            "design": plan.metrics.get("design", {}),
+            "suction_released": int(sum(len(e[1]) for e in design.grid[1].suction)),
+            "released_now": int(np.sum(~np.asarray(final_grid.suction)[design.active])),
+        }
         status = Status.SUCCEEDED if report.ok else Status.FAILED
-        reason = "" if report.ok else "drape out of tolerance: " + ", ".join(
-            k for k, ok in (("contour", report.contour_ok), ("fibre angle", report.fibre_ok), ("shear", report.shear_ok)) if not ok)
+        reason = (
+            ""
+            if report.ok
+            else "drape out of tolerance: "
+            + ", ".join(
+                k for k, ok in (("contour", report.contour_ok), ("fibre angle", report.fibre_ok), ("shear", report.shear_ok)) if not ok
+            )
+        )
         return GridWaveResult(status, reason, 5, time.monotonic() - started, metrics, design=design, achieved=achieved)
 
 
@@ -231,16 +308,19 @@ def plan_whole_ply(ctx: PlanContext, tool, decisions: list) -> Plan:
 def execute_whole_ply(plan: Plan, cell, control: Control) -> StepResult:
     """Run a plan of :func:`plan_whole_ply`; the step's summary says who did what."""
     result = GridWaveDrapeSkill().execute(plan, cell, control)
-    result.metrics["summary"] = ([f"{o['feature']:<8} {o['face']}: {plan.summary}" for o in plan.metrics["order"]]
-                                 + [f"{o['feature']:<8} another tool: {o['reason']}" for o in plan.metrics["other_tool"]]
-                                 + [f"{p['feature']:<8} person: {p['reason']}" for p in plan.metrics["human"]])
+    result.metrics["summary"] = (
+        [f"{o['feature']:<8} {o['face']}: {plan.summary}" for o in plan.metrics["order"]]
+        + [f"{o['feature']:<8} another tool: {o['reason']}" for o in plan.metrics["other_tool"]]
+        + [f"{p['feature']:<8} person: {p['reason']}" for p in plan.metrics["human"]]
+    )
     return result
 
 
 @hookimpl
 def drapecell_register_feature_planners() -> list:
-    return [FeaturePlanner("suction_grid", ("double_curved", "single_curved", "flat"), plan_ply=plan_whole_ply,
-                           execute_ply=execute_whole_ply)]
+    return [
+        FeaturePlanner("suction_grid", ("double_curved", "single_curved", "flat"), plan_ply=plan_whole_ply, execute_ply=execute_whole_ply)
+    ]
 
 
 @hookimpl

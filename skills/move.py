@@ -12,8 +12,20 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.api import (IkSolver, Params, Plan, PlanContext, PlanningError, StepResult, deg_to_rad,
-                           execute_trajectories, hookimpl, pose_from_xyz_rpy, through_waypoints, validate_trajectory)
+from drapecell.api import (
+    IkSolver,
+    Params,
+    Plan,
+    PlanContext,
+    PlanningError,
+    StepResult,
+    deg_to_rad,
+    execute_trajectories,
+    hookimpl,
+    pose_from_xyz_rpy,
+    through_waypoints,
+    validate_trajectory,
+)
 
 
 class MoveParams(Params):
@@ -30,7 +42,8 @@ class MoveSkill:
         known = recipe.cell.poses
         return [
             (("through", i), f"unknown pose {name!r}; poses in cell.poses: {', '.join(sorted(known)) or 'none'}")
-            for i, name in enumerate(params.through) if name not in known
+            for i, name in enumerate(params.through)
+            if name not in known
         ]
 
     def plan(self, ctx: PlanContext, params: MoveParams) -> Plan:
@@ -56,11 +69,15 @@ class MoveSkill:
             report = validate_trajectory(traj, robot.limits, robot=robot, tcp_speed_limit=cap)
             speed = next(c for c in report.checks if c.name == "TCP speed")
             if report.ok:
-                return Plan(self.name, ctx.cobot, [traj], validation=[{"tcp_speed_limit": cap}],
-                            summary=f"through {', '.join(params.through)} in {traj.duration:.2f} s "
-                                    f"(peak TCP speed {speed.worst:.2f} m/s, cap {cap:.2f})",
-                            metrics={"speed_fraction": fraction, "peak_tcp_speed_m_s": speed.worst,
-                                     "validation": report.as_dict()})
+                return Plan(
+                    self.name,
+                    ctx.cobot,
+                    [traj],
+                    validation=[{"tcp_speed_limit": cap}],
+                    summary=f"through {', '.join(params.through)} in {traj.duration:.2f} s "
+                    f"(peak TCP speed {speed.worst:.2f} m/s, cap {cap:.2f})",
+                    metrics={"speed_fraction": fraction, "peak_tcp_speed_m_s": speed.worst, "validation": report.as_dict()},
+                )
             if speed.ok:
                 raise PlanningError(f"move: planned motion fails validation: {report.first_failure()}")
             fraction *= 0.98 * cap / speed.worst

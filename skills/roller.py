@@ -25,10 +25,30 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from drapecell.api import (PRESSING_TOLERANCE_M, EdgeFeature, Face, FeaturePlanner, Params, PlanContext, PlanningError, Stroke,
-                           Workspace, execute_contact, feature_problems, first_holding, hookimpl, make_face, make_plan,
-                           mounted_face, mounted_problems, plan_stroke, pressing_depth, regulate_depth, stamp_tiles,
-                           surface_path)
+from drapecell.api import (
+    PRESSING_TOLERANCE_M,
+    EdgeFeature,
+    Face,
+    FeaturePlanner,
+    Params,
+    PlanContext,
+    PlanningError,
+    Stroke,
+    Workspace,
+    execute_contact,
+    feature_problems,
+    first_holding,
+    hookimpl,
+    make_face,
+    make_plan,
+    mounted_face,
+    mounted_problems,
+    plan_stroke,
+    pressing_depth,
+    regulate_depth,
+    stamp_tiles,
+    surface_path,
+)
 
 SEGMENT_M = 0.3  # longest single pass; closed or longer edges are run in overlapping segments
 SEGMENT_OVERLAP_M = 0.02  # each way, between neighbouring segments
@@ -59,8 +79,14 @@ class RollerParams(Params):
     overlap: float = Field(0.2, ge=0.0, lt=0.9, description="share of a pass's pressed arc neighbouring passes overlap")
 
 
-def pass_angles(fillet_radius: float, roller_radius: float, bend_rad: float, overlap: float,
-                tolerance: float = PRESSING_TOLERANCE_M, band_half_rad: float = 0.0) -> np.ndarray:
+def pass_angles(
+    fillet_radius: float,
+    roller_radius: float,
+    bend_rad: float,
+    overlap: float,
+    tolerance: float = PRESSING_TOLERANCE_M,
+    band_half_rad: float = 0.0,
+) -> np.ndarray:
     """Angles (about the edge, from the fillet's middle) of the passes that press the whole fillet arc.
 
     ``band_half_rad``: how far (seen from the fillet's axis) the edge's band of faces reaches each
@@ -138,8 +164,7 @@ class FilletFrames:
     band_reach_rad: float = 0.0  # how far the edge's faces reach, seen from the axis (past the fillet onto a surface)
 
     def piece(self, run: np.ndarray) -> "FilletFrames":
-        return FilletFrames(self.axis[run], self.tangent[run], self.middle[run], self.radius_m, self.half_band_rad,
-                            self.band_reach_rad)
+        return FilletFrames(self.axis[run], self.tangent[run], self.middle[run], self.radius_m, self.half_band_rad, self.band_reach_rad)
 
     def halves(self) -> tuple["FilletFrames", "FilletFrames"]:
         """Two halves overlapping by SEGMENT_OVERLAP_M."""
@@ -211,8 +236,9 @@ def fillet_frames(ws: Workspace, feature, pts: np.ndarray, closed: bool) -> Fill
     return FilletFrames(axis, tangent, middle, radius, float(np.median(half_band)), float(np.percentile(reach, 95)))
 
 
-def _between_neighbours(ws: Workspace, axis: np.ndarray, tangent: np.ndarray, guess: np.ndarray,
-                        radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _between_neighbours(
+    ws: Workspace, axis: np.ndarray, tangent: np.ndarray, guess: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(middle normal, half bend) per cross-section, from the two surfaces the fillet joins: every
     mould face across the line within ``radius`` + NEIGHBOUR_REACH_M of the axis, whose normals turn
     (about the tangent) from one surface's to the other's; the middle is halfway between the two
@@ -283,18 +309,21 @@ def about_axis(untilted, tilted, radius: float):
     return ToolPath(T, s, tilted.stops.copy(), tilted.kind.copy())
 
 
-def plan_feature(ws: Workspace, face: Face, feature, params: RollerParams, q_now: np.ndarray,
-                 skill: str = "roller") -> list[Stroke]:
+def plan_feature(ws: Workspace, face: Face, feature, params: RollerParams, q_now: np.ndarray, skill: str = "roller") -> list[Stroke]:
     """All passes of the roller in one inside edge's fillet."""
     if not isinstance(feature, EdgeFeature) or feature.kind != "inside":
         raise PlanningError(f"{skill}: {feature.id} is not an inside edge; the roller drapes inside edges")
     r = face.spec.radius_m
     if feature.sharp:
-        raise PlanningError(f"{skill}: inside edge {feature.id} is sharp (no fillet above {feature.resolution_m * 1000:.1f} mm "
-                            f"resolved); the {r * 1000:.1f} mm roller cannot reach its bottom")
+        raise PlanningError(
+            f"{skill}: inside edge {feature.id} is sharp (no fillet above {feature.resolution_m * 1000:.1f} mm "
+            f"resolved); the {r * 1000:.1f} mm roller cannot reach its bottom"
+        )
     if feature.radius_m < r:
-        raise PlanningError(f"{skill}: the fillet of {feature.id} has radius {feature.radius_m * 1000:.1f} mm, smaller than "
-                            f"the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom")
+        raise PlanningError(
+            f"{skill}: the fillet of {feature.id} has radius {feature.radius_m * 1000:.1f} mm, smaller than "
+            f"the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom"
+        )
     strokes: list[Stroke] = []
     q = q_now
     todo = []
@@ -304,22 +333,33 @@ def plan_feature(ws: Workspace, face: Face, feature, params: RollerParams, q_now
             pts = pts[2:-2]  # a mould's border bends the normals; the roller's width still covers the ends
         frames = fillet_frames(ws, feature, pts, closed)
         if frames.radius_m < r:
-            raise PlanningError(f"{skill}: the fillet of {feature.id} has radius {frames.radius_m * 1000:.1f} mm (fitted to its "
-                                f"faces), smaller than the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom")
+            raise PlanningError(
+                f"{skill}: the fillet of {feature.id} has radius {frames.radius_m * 1000:.1f} mm (fitted to its "
+                f"faces), smaller than the roller's {r * 1000:.1f} mm; the roller cannot press into its bottom"
+            )
         bend = 2 * frames.half_band_rad if frames.half_band_rad > 0 else feature.bend_angle_rad
         angles = pass_angles(frames.radius_m, r, bend, params.overlap, band_half_rad=frames.band_reach_rad)
         todo += [(frames.piece(run), a) for run in segments(len(pts), closed) for a in angles]
     holdings: list[tuple[float, float]] = []  # the (tilt, yaw) that planned last, tried first next
     for k, (frames, angle) in enumerate(todo):
-        for stroke in plan_pass(ws, face, feature, params, frames, angle, q, f"{skill}: {feature.id} pass {k + 1}/{len(todo)}",
-                                holdings):
+        for stroke in plan_pass(ws, face, feature, params, frames, angle, q, f"{skill}: {feature.id} pass {k + 1}/{len(todo)}", holdings):
             strokes.append(stroke)
             q = stroke.trajectory.q[-1]
     return strokes
 
 
-def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: FilletFrames, angle: float,
-              q: np.ndarray, label: str, holdings: list[tuple[float, float]], yaws: tuple[float, ...] = YAWS_RAD) -> list[Stroke]:
+def plan_pass(
+    ws: Workspace,
+    face: Face,
+    feature,
+    params: RollerParams,
+    frames: FilletFrames,
+    angle: float,
+    q: np.ndarray,
+    label: str,
+    holdings: list[tuple[float, float]],
+    yaws: tuple[float, ...] = YAWS_RAD,
+) -> list[Stroke]:
     """One pass along a segment (its fillet frames) at ``angle`` across the fillet: the first holding
     of the roller (tilt about its axis, either way round) that plans, or — when none runs the whole
     segment, as on a closed fillet where the wrist meets a singularity somewhere round the loop —
@@ -330,19 +370,21 @@ def plan_pass(ws: Workspace, face: Face, feature, params: RollerParams, frames: 
     tried = [h for h in holdings[-1:] if h[1] in yaws] + [(t, y) for t in TILTS_RAD for y in yaws if (t, y) not in holdings[-1:]]
 
     def attempt(tilt: float, yaw: float, branches: int = 1) -> Stroke:
-        flat = about_axis(surface_path(points, n_k, yaw_rad=yaw, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
-                          surface_path(points, n_k, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M,
-                                       smoothing=PATH_SMOOTHING_M), r)
+        flat = about_axis(
+            surface_path(points, n_k, yaw_rad=yaw, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
+            surface_path(points, n_k, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M, smoothing=PATH_SMOOTHING_M),
+            r,
+        )
         depth = pressing_depth(ws, face, flat, params.force_n, label)
         path = regulate_depth(ws, face, flat, depth, params.force_n)
-        stroke = plan_stroke(ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth,
-                             contact_speed=params.speed_m_s, branches=branches)
+        stroke = plan_stroke(
+            ws, face, path, q, feature_id=feature.id, label=label, depth_m=depth, contact_speed=params.speed_m_s, branches=branches
+        )
         holdings.append((tilt, yaw))
         return stroke
 
     try:
-        return [first_holding(attempt, tried,
-                              lambda tilt, yaw: f"tilt {math.degrees(tilt):+.0f}°{'' if yaw == yaws[0] else ' turned'}")]
+        return [first_holding(attempt, tried, lambda tilt, yaw: f"tilt {math.degrees(tilt):+.0f}°{'' if yaw == yaws[0] else ' turned'}")]
     except PlanningError:
         if len(frames.axis) * LINE_STEP_M / 2 < SHORTEST_SEGMENT_M:
             raise
@@ -404,7 +446,7 @@ def area_lines(ws: Workspace, area, missed: np.ndarray, width: float, overlap: f
         for r, _ in _runs(~tight, closed):
             ends = [r[0] > 0 or closed, r[-1] < len(pts) - 1 or closed]  # cut at a turn (not where the run ends)
             trim = 3  # the smoothed line still turns this many points into the piece
-            piece = pts[r][trim if ends[0] else 0: len(r) - (trim if ends[1] else 0)]
+            piece = pts[r][trim if ends[0] else 0 : len(r) - (trim if ends[1] else 0)]
             if len(piece) < 3:
                 continue
             span = min(5, len(piece) - 1)  # the direction it runs on in: its last 20 mm
@@ -444,8 +486,16 @@ def _run_straight(raster, end: np.ndarray, direction: np.ndarray, nearest: float
     return ahead[: int(np.argmin(ok)) if not ok.all() else len(ok)]
 
 
-def plan_area_passes(ws: Workspace, face: Face, area, missed: np.ndarray, params: RollerParams, q_now: np.ndarray,
-                     skill: str = "roller", failed: list[str] | None = None) -> list[Stroke]:
+def plan_area_passes(
+    ws: Workspace,
+    face: Face,
+    area,
+    missed: np.ndarray,
+    params: RollerParams,
+    q_now: np.ndarray,
+    skill: str = "roller",
+    failed: list[str] | None = None,
+) -> list[Stroke]:
     """Passes rolling the roller over what another face missed on a flat area, its axis across the
     pass (it rolls, pressing a band its width wide). Passes no holding can run are left out (named
     in ``failed``): the coverage reports what stays unpressed."""
@@ -462,8 +512,9 @@ def plan_area_passes(ws: Workspace, face: Face, area, missed: np.ndarray, params
         n = np.repeat(normal[None], len(pts), axis=0)
         frames = FilletFrames(pts + r * n, tangent, n, r, 0.0)
         try:
-            planned = plan_pass(ws, face, area, params, frames, 0.0, q, f"{skill}: {area.id} pass {k + 1}/{len(pieces)}",
-                                holdings, yaws=(0.0, math.pi))
+            planned = plan_pass(
+                ws, face, area, params, frames, 0.0, q, f"{skill}: {area.id} pass {k + 1}/{len(pieces)}", holdings, yaws=(0.0, math.pi)
+            )
         except PlanningError as exc:
             if failed is not None:
                 failed.append(str(exc))
@@ -486,8 +537,13 @@ class RollerSkill:
         feature = ws.feature(params.feature, self.name)
         face = make_face(ctx, tool, spec)
         strokes = plan_feature(ws, face, feature, params, ctx.q_start, self.name)
-        return make_plan(self.name, ws, strokes, {feature.id: ws.samples(feature)},
-                         f"{len(strokes)} passes in {feature.id} with {spec.name} at {params.force_n:.0f} N")
+        return make_plan(
+            self.name,
+            ws,
+            strokes,
+            {feature.id: ws.samples(feature)},
+            f"{len(strokes)} passes in {feature.id} with {spec.name} at {params.force_n:.0f} N",
+        )
 
     def execute(self, plan, cell, control):
         return execute_contact(plan, cell, control)
@@ -498,13 +554,15 @@ def drapecell_register_skills() -> list:
     return [RollerSkill()]
 
 
-def _plan_for_auto_drape(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
-                         skipped: list[str] | None = None) -> list[Stroke]:
+def _plan_for_auto_drape(
+    ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str, skipped: list[str] | None = None
+) -> list[Stroke]:
     return plan_feature(ws, face, feature, RollerParams(feature=feature.id, force_n=force_n), q_now, skill)
 
 
-def _finish_area(ws: Workspace, face: Face, area, missed: np.ndarray, q_now: np.ndarray, *, force_n: float, skill: str,
-                 failed: list[str]) -> list[Stroke]:
+def _finish_area(
+    ws: Workspace, face: Face, area, missed: np.ndarray, q_now: np.ndarray, *, force_n: float, skill: str, failed: list[str]
+) -> list[Stroke]:
     return plan_area_passes(ws, face, area, missed, RollerParams(feature=area.id, force_n=force_n), q_now, skill, failed)
 
 

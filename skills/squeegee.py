@@ -18,9 +18,30 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from drapecell.api import (EdgeFeature, Face, FeaturePlanner, Params, PlanContext, PlanningError, Stroke, Workspace,
-                           deg_to_rad, execute_contact, feature_problems, first_holding, hookimpl, make_face, make_plan,
-                           mounted_face, mounted_problems, plan_stroke, pressing_depth, regulate_depth, stations, surface_path)
+from drapecell.api import (
+    EdgeFeature,
+    Face,
+    FeaturePlanner,
+    Params,
+    PlanContext,
+    PlanningError,
+    Stroke,
+    Workspace,
+    deg_to_rad,
+    execute_contact,
+    feature_problems,
+    first_holding,
+    hookimpl,
+    make_face,
+    make_plan,
+    mounted_face,
+    mounted_problems,
+    plan_stroke,
+    pressing_depth,
+    regulate_depth,
+    stations,
+    surface_path,
+)
 
 PROFILE_STEP_M = 0.002  # spacing of the cross-section points a stroke follows
 NORMAL_SMOOTHING_M = 0.008  # the blade turns over a crest within about ± this (a sharp edge has no normal)
@@ -81,8 +102,7 @@ def cross_section(ws: Workspace, p: np.ndarray, t: np.ndarray, run_in: float, ru
     hits, faces = ws.mould.cast_down(origins, -n_e)
     ok = faces >= 0
     if not ok[: int(round(run_in / PROFILE_STEP_M)) + 1].all():
-        raise PlanningError(f"{label}: the adjoining surface is missing within {run_in * 1000:.0f} mm of the edge",
-                            position=tuple(p))
+        raise PlanningError(f"{label}: the adjoining surface is missing within {run_in * 1000:.0f} mm of the edge", position=tuple(p))
     last = len(ok) if ok.all() else int(np.argmin(ok))
     hits, faces = hits[:last], faces[:last]
     normals = _smooth_normals(ws.mould.face_normals[faces], PROFILE_STEP_M, NORMAL_SMOOTHING_M)
@@ -106,7 +126,7 @@ def strip_lines(ws: Workspace, area, width: float, overlap: float, label: str):
         if on.sum() < 2:
             continue
         idx = np.flatnonzero(on)
-        hits, ids = hits[idx[0]:idx[-1] + 1], ids[idx[0]:idx[-1] + 1]
+        hits, ids = hits[idx[0] : idx[-1] + 1], ids[idx[0] : idx[-1] + 1]
         if np.any(ids < 0):
             raise PlanningError(f"{label}: the strip has a hole at {s:.3f} m along it", position=tuple(origins[0]))
         normals = _smooth_normals(ws.mould.face_normals[ids], PROFILE_STEP_M, NORMAL_SMOOTHING_M)
@@ -155,19 +175,21 @@ def plan_line(ws: Workspace, face: Face, points, normals, q_now, *, feature_id, 
     The blade is symmetric about its width, so it may also be held turned half round about the
     normal (the same stroke, the holder on the other side): on a combined tool that swings the
     other faces to the other side, which often clears a wall they would otherwise touch."""
+
     def attempt(yaw: float, tilt: float, branches: int = 1) -> Stroke:
         flat = surface_path(points, normals, yaw_rad=yaw, tilt_rad=tilt, clearance=APPROACH_M, spacing=0.001)
         depth = pressing_depth(ws, face, flat, force_n, label)
         path = regulate_depth(ws, face, flat, depth, force_n)
-        return plan_stroke(ws, face, path, q_now, feature_id=feature_id, label=label, depth_m=depth, contact_speed=speed,
-                           branches=branches)
+        return plan_stroke(ws, face, path, q_now, feature_id=feature_id, label=label, depth_m=depth, contact_speed=speed, branches=branches)
 
-    return first_holding(attempt, [(yaw, tilt) for yaw in (0.0, np.pi) for tilt in tilts],
-                         lambda yaw, tilt: f"tilt {np.degrees(tilt):+.0f}°{' turned' if yaw else ''}")
+    return first_holding(
+        attempt,
+        [(yaw, tilt) for yaw in (0.0, np.pi) for tilt in tilts],
+        lambda yaw, tilt: f"tilt {np.degrees(tilt):+.0f}°{' turned' if yaw else ''}",
+    )
 
 
-def plan_feature(ws: Workspace, face: Face, feature, params: SqueegeeParams, q_now: np.ndarray,
-                 skill: str = "squeegee") -> list[Stroke]:
+def plan_feature(ws: Workspace, face: Face, feature, params: SqueegeeParams, q_now: np.ndarray, skill: str = "squeegee") -> list[Stroke]:
     """All strokes of the squeegee on one outside edge or strip area, from ``q_now``."""
     attack = deg_to_rad(params.attack_angle_deg)
     tilts = [attack, -attack, attack / 2, -attack / 2, 0.0] if attack > 0 else [0.0]
@@ -187,20 +209,34 @@ def plan_feature(ws: Workspace, face: Face, feature, params: SqueegeeParams, q_n
             label = f"{skill}: {feature.id} stroke {k + 1}/{len(todo)}"
             p, t = _at(line, s_line, s)
             points, normals, _ = cross_section(ws, p, t, params.run_in_m, params.run_out_m, label)
-            stroke = plan_line(ws, face, points, normals, q, feature_id=feature.id, label=label,
-                               force_n=params.force_n, speed=params.speed_m_s, tilts=tilts)
+            stroke = plan_line(
+                ws,
+                face,
+                points,
+                normals,
+                q,
+                feature_id=feature.id,
+                label=label,
+                force_n=params.force_n,
+                speed=params.speed_m_s,
+                tilts=tilts,
+            )
             strokes.append(stroke)
             q = stroke.trajectory.q[-1]
         return strokes
     loops = is_ring(ws, feature)
-    lines = (ring_lines(ws, feature, loops, width, params.overlap, f"{skill}: {feature.id}") if loops
-             else strip_lines(ws, feature, width, params.overlap, f"{skill}: {feature.id}"))
+    lines = (
+        ring_lines(ws, feature, loops, width, params.overlap, f"{skill}: {feature.id}")
+        if loops
+        else strip_lines(ws, feature, width, params.overlap, f"{skill}: {feature.id}")
+    )
     if not lines:
         raise PlanningError(f"{skill}: no stroke line lies on area {feature.id}")
     for k, (points, normals) in enumerate(lines):
         label = f"{skill}: {feature.id} stroke {k + 1}/{len(lines)}"
-        stroke = plan_line(ws, face, points, normals, q, feature_id=feature.id, label=label,
-                           force_n=params.force_n, speed=params.speed_m_s, tilts=tilts)
+        stroke = plan_line(
+            ws, face, points, normals, q, feature_id=feature.id, label=label, force_n=params.force_n, speed=params.speed_m_s, tilts=tilts
+        )
         strokes.append(stroke)
         q = stroke.trajectory.q[-1]
     return strokes
@@ -219,8 +255,13 @@ class SqueegeeSkill:
         feature = ws.feature(params.feature, self.name)
         face = make_face(ctx, tool, spec)
         strokes = plan_feature(ws, face, feature, params, ctx.q_start, self.name)
-        return make_plan(self.name, ws, strokes, {feature.id: ws.samples(feature)},
-                         f"{len(strokes)} strokes on {feature.id} with {spec.name} at {params.force_n:.0f} N")
+        return make_plan(
+            self.name,
+            ws,
+            strokes,
+            {feature.id: ws.samples(feature)},
+            f"{len(strokes)} strokes on {feature.id} with {spec.name} at {params.force_n:.0f} N",
+        )
 
     def execute(self, plan, cell, control):
         return execute_contact(plan, cell, control)
@@ -231,8 +272,9 @@ def drapecell_register_skills() -> list:
     return [SqueegeeSkill()]
 
 
-def _plan_for_auto_drape(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
-                         skipped: list[str] | None = None) -> list[Stroke]:
+def _plan_for_auto_drape(
+    ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str, skipped: list[str] | None = None
+) -> list[Stroke]:
     return plan_feature(ws, face, feature, SqueegeeParams(feature=feature.id, force_n=force_n), q_now, skill)
 
 

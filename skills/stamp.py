@@ -19,10 +19,34 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from drapecell.api import (APPROACH, CONTACT, RETRACT, AreaFeature, Face, FeaturePlanner, Params, PlanContext, PlanningError,
-                           Stroke, ToolPath, Workspace, analytic_solutions, coverage, execute_contact, feature_problems,
-                           first_holding, hookimpl, make_face, make_plan, mounted_face, mounted_problems, plan_stroke,
-                           planned_touch, pressing_depth, stations)
+from drapecell.api import (
+    APPROACH,
+    CONTACT,
+    RETRACT,
+    AreaFeature,
+    Face,
+    FeaturePlanner,
+    Params,
+    PlanContext,
+    PlanningError,
+    Stroke,
+    ToolPath,
+    Workspace,
+    analytic_solutions,
+    coverage,
+    execute_contact,
+    feature_problems,
+    first_holding,
+    hookimpl,
+    make_face,
+    make_plan,
+    mounted_face,
+    mounted_problems,
+    plan_stroke,
+    planned_touch,
+    pressing_depth,
+    stations,
+)
 from drapecell.api import stamp_tiles as _stamp_tiles
 
 ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps the contact off the face's rim)
@@ -66,6 +90,7 @@ def rolloff_poses(spec, points: np.ndarray, normals: np.ndarray, depth: float) -
 
 def tile_path(poses: np.ndarray, normals: np.ndarray, clearance: float = APPROACH_M) -> ToolPath:
     """Approach along the first normal, the roll, retract along the last normal."""
+
     def straight(T, n, outward):
         k = max(int(math.ceil(clearance / STEP_M)), 1)
         f = np.linspace(1.0, 0.0, k + 1)[:-1] if not outward else np.linspace(0.0, 1.0, k + 1)[1:]
@@ -129,13 +154,13 @@ def tile_lines(ws: Workspace, face: Face, area: AreaFeature, overlap: float):
     if area.kind == "flat":
         axes = np.asarray(area.axes, dtype=float)
         mesh = ws.ctx.mould.mesh
-        raster = _stamp_tiles.plane_raster(mesh.vertices, mesh.faces, np.asarray(area.faces), area.centroid, axes,
-                                           area.normal, reach=0.25)
+        raster = _stamp_tiles.plane_raster(mesh.vertices, mesh.faces, np.asarray(area.faces), area.centroid, axes, area.normal, reach=0.25)
         # the tool's widest point from the face's axis: nearer a border than that, the tile may have to run along it
         reach = float(np.linalg.norm(face.whole.points[:, :2], axis=1).max()) + spec.width_m
         chosen, _ = _stamp_tiles.cover(raster, 2 * half_roll, spec.width_m, overlap, border_reach=reach)
-        lines = [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes, None if t.border_uv is None else t.border_uv @ axes)
-                 for t in chosen]
+        lines = [
+            (t.roll_uv @ axes, area.centroid + t.centre_uv @ axes, None if t.border_uv is None else t.border_uv @ axes) for t in chosen
+        ]
     else:
         roll, across, centres, _ = tiles(ws, face, area, overlap)
         lines, raster = [(roll, area.centroid + a * roll + b * across, None) for a, b in centres], None
@@ -173,8 +198,9 @@ def _centre_outwards(lines: list, area: AreaFeature, ring: float) -> list:
     return sorted(lines, key=key)
 
 
-def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now: np.ndarray,
-                 skill: str = "stamp", skipped: list[str] | None = None) -> list[Stroke]:
+def plan_feature(
+    ws: Workspace, face: Face, feature, params: StampParams, q_now: np.ndarray, skill: str = "stamp", skipped: list[str] | None = None
+) -> list[Stroke]:
     """The area's tiles and touch-ups. A tile none of whose ways plans fails the area, unless
     ``skipped`` is given: then its label and reason go there and the tile is left out (auto_drape
     finishes what the stamp cannot reach with another face)."""
@@ -184,15 +210,24 @@ def plan_feature(ws: Workspace, face: Face, feature, params: StampParams, q_now:
     strokes = _press(ws, face, feature, params, lines, half_roll, q_now, skill, skipped=skipped)
     patch = touch_up_lines(ws, face, feature, raster, strokes, half_roll)
     if patch:
-        strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], skill + " (touch-up)",
-                          required=False)
+        strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], skill + " (touch-up)", required=False)
     if not strokes:
         raise PlanningError(f"{skill}: no tile's roll line lies on {feature.id}")
     return strokes
 
 
-def _press(ws: Workspace, face: Face, feature, params: StampParams, lines: list, half_roll: float, q_now: np.ndarray,
-           skill: str, required: bool = True, skipped: list[str] | None = None) -> list[Stroke]:
+def _press(
+    ws: Workspace,
+    face: Face,
+    feature,
+    params: StampParams,
+    lines: list,
+    half_roll: float,
+    q_now: np.ndarray,
+    skill: str,
+    required: bool = True,
+    skipped: list[str] | None = None,
+) -> list[Stroke]:
     """Each tile's stroke, rolled whichever way round plans; a tile none of whose ways plans fails
     the area, or (a touch-up, ``required`` False) is left out and coverage reports the spot, or
     (``skipped`` given) is left out and named there."""
@@ -213,9 +248,15 @@ def _press(ws: Workspace, face: Face, feature, params: StampParams, lines: list,
         variants.sort(key=lambda v: _reach_cost(face, lines_of[v[0]], q))
         ways = [(name,) for name, _ in variants if lines_of[name] is not None]
         try:
-            stroke = first_holding(lambda name, branches=1: _plan_tile(ws, face, params, lines_of[name], q, feature.id,
-                                                                       label + name, branches),
-                                   ways, lambda name: name.strip() or "as laid") if ways else None
+            stroke = (
+                first_holding(
+                    lambda name, branches=1: _plan_tile(ws, face, params, lines_of[name], q, feature.id, label + name, branches),
+                    ways,
+                    lambda name: name.strip() or "as laid",
+                )
+                if ways
+                else None
+            )
         except PlanningError as exc:
             errors.append(str(exc))
             stroke = None
@@ -242,14 +283,16 @@ def _reach_cost(face: Face, line, q_now: np.ndarray) -> float:
     return float(np.abs(solutions[0] - q_now).sum()) if solutions else 1e3
 
 
-def _plan_tile(ws: Workspace, face: Face, params: StampParams, line, q: np.ndarray, feature_id: str, label: str,
-               branches: int = 1) -> Stroke:
+def _plan_tile(
+    ws: Workspace, face: Face, params: StampParams, line, q: np.ndarray, feature_id: str, label: str, branches: int = 1
+) -> Stroke:
     points, normals = line
     flat = tile_path(rolloff_poses(face.spec, points, normals, 0.0), normals)
     depth = pressing_depth(ws, face, flat, params.force_n, label)
     path = tile_path(rolloff_poses(face.spec, points, normals, depth), normals)
-    return plan_stroke(ws, face, path, q, feature_id=feature_id, label=label, depth_m=depth, contact_speed=params.speed_m_s,
-                       branches=branches)
+    return plan_stroke(
+        ws, face, path, q, feature_id=feature_id, label=label, depth_m=depth, contact_speed=params.speed_m_s, branches=branches
+    )
 
 
 def roll_axis(spec) -> np.ndarray:
@@ -272,8 +315,13 @@ class StampSkill:
         feature = ws.feature(params.feature, self.name)
         face = make_face(ctx, tool, spec, roll_axis(spec))
         strokes = plan_feature(ws, face, feature, params, ctx.q_start, self.name)
-        return make_plan(self.name, ws, strokes, {feature.id: ws.samples(feature)},
-                         f"{len(strokes)} roll-off tiles on {feature.id} with {spec.name} at {params.force_n:.0f} N")
+        return make_plan(
+            self.name,
+            ws,
+            strokes,
+            {feature.id: ws.samples(feature)},
+            f"{len(strokes)} roll-off tiles on {feature.id} with {spec.name} at {params.force_n:.0f} N",
+        )
 
     def execute(self, plan, cell, control):
         return execute_contact(plan, cell, control)
@@ -284,13 +332,23 @@ def drapecell_register_skills() -> list:
     return [StampSkill()]
 
 
-def _plan_for_auto_drape(ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str,
-                         skipped: list[str] | None = None) -> list[Stroke]:
+def _plan_for_auto_drape(
+    ws: Workspace, face: Face, feature, q_now: np.ndarray, *, force_n: float, skill: str, skipped: list[str] | None = None
+) -> list[Stroke]:
     return plan_feature(ws, face, feature, StampParams(feature=feature.id, force_n=force_n), q_now, skill, skipped=skipped)
 
 
 @hookimpl
 def drapecell_register_feature_planners() -> list:
     # what the stamp cannot press of a flat area (beside the walls) the same tool's roller face finishes
-    return [FeaturePlanner("stamp", ("flat", "single_curved"), _plan_for_auto_drape, default_force_n=40.0,
-                           planning_tcp=roll_axis, finisher="roller", finish_feature_kinds=("flat",))]
+    return [
+        FeaturePlanner(
+            "stamp",
+            ("flat", "single_curved"),
+            _plan_for_auto_drape,
+            default_force_n=40.0,
+            planning_tcp=roll_axis,
+            finisher="roller",
+            finish_feature_kinds=("flat",),
+        )
+    ]

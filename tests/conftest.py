@@ -61,8 +61,16 @@ class Heartbeat:
         while not self._end.is_set():
             if not self._silent.is_set():
                 seq += 1
-                self._pub.put(SafetyState(seq=seq, speed_scale=self.speed_scale, stop=self.stop, zone="clear",
-                                          separation_required=0.0, reason="test heartbeat"))
+                self._pub.put(
+                    SafetyState(
+                        seq=seq,
+                        speed_scale=self.speed_scale,
+                        stop=self.stop,
+                        zone="clear",
+                        separation_required=0.0,
+                        reason="test heartbeat",
+                    )
+                )
             self._end.wait(0.01)
 
     def go_silent(self) -> None:
@@ -115,8 +123,12 @@ class StateWatch:
 
 def start_process(args: list[str], log: Path) -> subprocess.Popen:
     handle = open(log, "w")
-    return subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", *args], stdout=handle,
-                            stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.cli", *args],
+        stdout=handle,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
 
 
 def stop_process(process: subprocess.Popen) -> None:
@@ -133,14 +145,31 @@ def stop_process(process: subprocess.Popen) -> None:
 def sim_arm(bus: Bus, tmp_path: Path):
     """A real sim cobot driver process on the test's loopback session, with a test heartbeat."""
     heartbeat = Heartbeat(bus)
-    process = start_process(["driver", "cobot", "--backend", "sim", "--name", "arm", "--cell", "sim",
-                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S),
-                             "--connect", bus.listen_endpoints()[0]], tmp_path / "driver.log")
+    process = start_process(
+        [
+            "driver",
+            "cobot",
+            "--backend",
+            "sim",
+            "--name",
+            "arm",
+            "--cell",
+            "sim",
+            "--safety-timeout",
+            str(TEST_SAFETY_TIMEOUT_S),
+            "--connect",
+            bus.listen_endpoints()[0],
+        ],
+        tmp_path / "driver.log",
+    )
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
     try:
-        cell.wait_alive([alive_key("sim", "cobot", "arm")], 30.0,
-                        lambda: "" if process.poll() is None else f"driver exited: {(tmp_path / 'driver.log').read_text()}")
+        cell.wait_alive(
+            [alive_key("sim", "cobot", "arm")],
+            30.0,
+            lambda: "" if process.poll() is None else f"driver exited: {(tmp_path / 'driver.log').read_text()}",
+        )
         watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle with a heartbeat")
         yield cell, watch, heartbeat, process
     finally:

@@ -154,8 +154,7 @@ def squeegee_geometry(spec: SqueegeeSpec) -> ToolGeometry:
         areas.append(np.full(Z.size, SAMPLE_SPACING_M * w / ys.size))
         work.append(Z.ravel() <= BLADE_WORKING_HEIGHT_M)
     hp, ha = _holder(-BLADE_HEIGHT_M, _flange_z(spec))
-    return ToolGeometry(spec.name, np.vstack([*pts, hp]), np.concatenate([*areas, ha]),
-                        np.concatenate([*work, np.zeros(len(hp), bool)]))
+    return ToolGeometry(spec.name, np.vstack([*pts, hp]), np.concatenate([*areas, ha]), np.concatenate([*work, np.zeros(len(hp), bool)]))
 
 
 def roller_geometry(spec: RollerSpec) -> ToolGeometry:
@@ -228,8 +227,12 @@ def stamp_geometry(spec: StampSpec) -> ToolGeometry:
     body_p.append(hp)
     body_a.append(ha)
     body = np.vstack(body_p)
-    return ToolGeometry(spec.name, np.vstack([face, body]), np.concatenate([np.full(len(face), dA), *body_a]),
-                        np.concatenate([np.ones(len(face), bool), np.zeros(len(body), bool)]))
+    return ToolGeometry(
+        spec.name,
+        np.vstack([face, body]),
+        np.concatenate([np.full(len(face), dA), *body_a]),
+        np.concatenate([np.ones(len(face), bool), np.zeros(len(body), bool)]),
+    )
 
 
 def face_geometry(spec) -> ToolGeometry:
@@ -257,12 +260,21 @@ def _coarse_body(geometry: ToolGeometry) -> ToolGeometry:
     smallest example fillet), a flat body panel sampled every s can dip between its samples by
     s²/8R: 0.2 mm at 4 mm is the body check's resolution.
     """
-    work = ToolGeometry(geometry.name, geometry.points[geometry.working], geometry.area[geometry.working],
-                        geometry.working[geometry.working])
-    body = coarse(ToolGeometry(geometry.name, geometry.points[~geometry.working], geometry.area[~geometry.working],
-                               geometry.working[~geometry.working]), BODY_SPACING_M)
-    return ToolGeometry(geometry.name, np.vstack([work.points, body.points]), np.concatenate([work.area, body.area]),
-                        np.concatenate([work.working, body.working]))
+    work = ToolGeometry(
+        geometry.name, geometry.points[geometry.working], geometry.area[geometry.working], geometry.working[geometry.working]
+    )
+    body = coarse(
+        ToolGeometry(
+            geometry.name, geometry.points[~geometry.working], geometry.area[~geometry.working], geometry.working[~geometry.working]
+        ),
+        BODY_SPACING_M,
+    )
+    return ToolGeometry(
+        geometry.name,
+        np.vstack([work.points, body.points]),
+        np.concatenate([work.area, body.area]),
+        np.concatenate([work.working, body.working]),
+    )
 
 
 def tool_geometry(tool, face) -> ToolGeometry:
@@ -281,8 +293,12 @@ def tool_geometry(tool, face) -> ToolGeometry:
         g = coarse(face_geometry(other), BODY_SPACING_M)
         g = g.moved(T_tcp_flange @ np.asarray(other.tcp_from_flange, dtype=float))
         parts.append(ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool)))
-    return ToolGeometry(tool.name + ":" + face.name, np.vstack([p.points for p in parts]),
-                        np.concatenate([p.area for p in parts]), np.concatenate([p.working for p in parts]))
+    return ToolGeometry(
+        tool.name + ":" + face.name,
+        np.vstack([p.points for p in parts]),
+        np.concatenate([p.area for p in parts]),
+        np.concatenate([p.working for p in parts]),
+    )
 
 
 def _border_edges_by_face(faces: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -385,8 +401,9 @@ class Clearance:
 VERDICT_PAIRS = 512  # (pose, cluster) pairs checked at a time when only the verdict is asked
 
 
-def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000,
-                   exact_m: float = CLEARANCE_EXACT_M) -> Clearance:
+def body_clearance(
+    geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000, exact_m: float = CLEARANCE_EXACT_M
+) -> Clearance:
     """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base).
 
     The body's samples are grouped in small clusters with bounding spheres. Only clusters whose
@@ -407,11 +424,11 @@ def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistan
     must = np.empty((len(poses), C), bool)
     step = max(chunk // max(C, 1), 1)
     for start in range(0, len(poses), step):
-        P = poses[start:start + step]
+        P = poses[start : start + step]
         centres = np.einsum("kij,nj->kni", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
         d_c, _, _, border = mould.query_border(centres.reshape(-1, 3))
-        bound[start:start + len(P)] = d_c.reshape(len(P), C) - clusters.radii
-        must[start:start + len(P)] = (bound[start:start + len(P)] <= 0.0) | border.reshape(len(P), C)
+        bound[start : start + len(P)] = d_c.reshape(len(P), C) - clusters.radii
+        must[start : start + len(P)] = (bound[start : start + len(P)] <= 0.0) | border.reshape(len(P), C)
     best = (np.inf, 0, np.zeros(3))
     pairs = np.argwhere(must)
     done = must.copy()
@@ -420,7 +437,7 @@ def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistan
             # the verdict only: the likeliest pairs first, and done at the first point inside
             pairs = pairs[np.argsort(bound[pairs[:, 0], pairs[:, 1]], kind="stable")]
             for a in range(0, len(pairs), VERDICT_PAIRS):
-                best = min(best, _exact_pairs(clusters, poses, pairs[a:a + VERDICT_PAIRS], mould, chunk), key=lambda b: b[0])
+                best = min(best, _exact_pairs(clusters, poses, pairs[a : a + VERDICT_PAIRS], mould, chunk), key=lambda b: b[0])
                 if best[0] < 0.0:
                     return Clearance(float(best[0]), int(best[1]), best[2])
         elif len(pairs):
@@ -440,8 +457,9 @@ def body_clearance(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistan
         done[pairs[:, 0], pairs[:, 1]] = True
 
 
-def _exact_pairs(clusters: BodyClusters, poses: np.ndarray, pairs: np.ndarray, mould: MouldDistance,
-                 chunk: int) -> tuple[float, int, np.ndarray]:
+def _exact_pairs(
+    clusters: BodyClusters, poses: np.ndarray, pairs: np.ndarray, mould: MouldDistance, chunk: int
+) -> tuple[float, int, np.ndarray]:
     """(smallest signed distance, its pose index, its body point in base) over the samples of the
     (pose, cluster) ``pairs``."""
     near_k, near_c = pairs[:, 0], pairs[:, 1]
@@ -452,6 +470,6 @@ def _exact_pairs(clusters: BodyClusters, poses: np.ndarray, pairs: np.ndarray, m
     world = np.einsum("nij,nj->ni", poses[k_of, :3, :3], clusters.points[idx]) + poses[k_of, :3, 3]
     exact = np.empty(len(world))
     for a in range(0, len(world), chunk):
-        exact[a:a + chunk] = mould.query(world[a:a + chunk])[0]
+        exact[a : a + chunk] = mould.query(world[a : a + chunk])[0]
     i = int(np.argmin(exact))
     return float(exact[i]), int(k_of[i]), world[i]

@@ -54,9 +54,13 @@ class Coverage:
 
     def as_dict(self) -> dict:
         missed = self.samples.points[~self.covered]
-        return {"feature": self.feature_id, "fraction": self.fraction, "samples": int(self.covered.size),
-                "missed": int((~self.covered).sum()),
-                "first_missed": None if not len(missed) else np.round(missed[0], 4).tolist()}
+        return {
+            "feature": self.feature_id,
+            "fraction": self.fraction,
+            "samples": int(self.covered.size),
+            "missed": int((~self.covered).sum()),
+            "first_missed": None if not len(missed) else np.round(missed[0], 4).tolist(),
+        }
 
 
 def _tree(points: np.ndarray) -> cKDTree:
@@ -79,8 +83,9 @@ def coverage(samples: FeatureSamples, touched: np.ndarray, radius: float = COVER
     return Coverage(samples.feature_id, fraction, covered, samples)
 
 
-def first_pressed_by(samples: FeatureSamples, touched_by_face: dict[str, np.ndarray],
-                     radius: float = COVERAGE_RADIUS_M) -> tuple[tuple[str, ...], np.ndarray]:
+def first_pressed_by(
+    samples: FeatureSamples, touched_by_face: dict[str, np.ndarray], radius: float = COVERAGE_RADIUS_M
+) -> tuple[tuple[str, ...], np.ndarray]:
     """(face names, per sample the index of the first of them whose touched points cover it, -1 for
     none): which face pressed which part of a feature that two faces share (a tray's floor: the
     stamp in its middle, the roller round it)."""

@@ -80,8 +80,14 @@ class ContactProfile:
         return np.vstack(self.touched) if self.touched else np.zeros((0, 3))
 
 
-def face_contact(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, stiffness: float,
-                 tolerance: float = PRESSING_TOLERANCE_M, chunk: int = 300_000) -> ContactProfile:
+def face_contact(
+    geometry: ToolGeometry,
+    poses: np.ndarray,
+    mould: MouldDistance,
+    stiffness: float,
+    tolerance: float = PRESSING_TOLERANCE_M,
+    chunk: int = 300_000,
+) -> ContactProfile:
     """Force, penetration and touched mould points of the working face at TCP ``poses`` (K × 4 × 4, base)."""
     face = geometry.face
     area = geometry.area[geometry.working]
@@ -98,7 +104,7 @@ def face_contact(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance
     active = np.flatnonzero((d_c <= radius + tolerance) | border)
     step = max(chunk // max(len(face), 1), 1)
     for start in range(0, len(active), step):
-        ks = active[start:start + step]
+        ks = active[start : start + step]
         P = poses[ks]
         world = np.einsum("kij,nj->kni", P[:, :3, :3], face) + P[:, None, :3, 3]
         d, closest, _ = mould.query(world.reshape(-1, 3))
@@ -113,9 +119,15 @@ def face_contact(geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance
     return ContactProfile(forces, depth, touched)
 
 
-def depth_for_force(geometry: ToolGeometry, pose_at_surface: np.ndarray, pressing_direction: np.ndarray,
-                    mould: MouldDistance, stiffness: float, force_n: float,
-                    max_depth: float = MAX_PRESSING_DEPTH_M) -> float:
+def depth_for_force(
+    geometry: ToolGeometry,
+    pose_at_surface: np.ndarray,
+    pressing_direction: np.ndarray,
+    mould: MouldDistance,
+    stiffness: float,
+    force_n: float,
+    max_depth: float = MAX_PRESSING_DEPTH_M,
+) -> float:
     """How far to press the face along ``pressing_direction`` (unit, into the mould) for ``force_n``.
 
     ``pose_at_surface`` is the TCP pose with the face just touching (depth 0). The force grows
@@ -130,8 +142,7 @@ def depth_for_force(geometry: ToolGeometry, pose_at_surface: np.ndarray, pressin
         return float(face_contact(geometry, T[None], mould, stiffness).force_n[0])
 
     if force(max_depth) < force_n:
-        raise ValueError(f"pressing {max_depth * 1000:.1f} mm deep gives only {force(max_depth):.1f} N "
-                         f"of the {force_n:.1f} N asked for")
+        raise ValueError(f"pressing {max_depth * 1000:.1f} mm deep gives only {force(max_depth):.1f} N of the {force_n:.1f} N asked for")
     lo, hi = 0.0, max_depth
     while hi - lo > 1e-6:
         mid = 0.5 * (lo + hi)

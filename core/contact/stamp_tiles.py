@@ -74,8 +74,9 @@ def _fill(shape, triangles_px: np.ndarray) -> np.ndarray:
     return image.astype(bool)
 
 
-def plane_raster(vertices: np.ndarray, faces: np.ndarray, area_faces: np.ndarray, origin3: np.ndarray,
-                 axes: np.ndarray, normal: np.ndarray, reach: float) -> PlaneRaster:
+def plane_raster(
+    vertices: np.ndarray, faces: np.ndarray, area_faces: np.ndarray, origin3: np.ndarray, axes: np.ndarray, normal: np.ndarray, reach: float
+) -> PlaneRaster:
     """Rasterise the area and the other faces near its plane (within ``reach`` of it, above or below)."""
     import cv2
 
@@ -109,8 +110,15 @@ def _footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float
     return centre + A.reshape(-1, 1) * roll + B.reshape(-1, 1) * across
 
 
-def _lattice(raster: PlaneRaster, direction: np.ndarray, length: float, width: float, pitch_along: float,
-             pitch_across: float, rolls: tuple[np.ndarray, ...]) -> list[Tile]:
+def _lattice(
+    raster: PlaneRaster,
+    direction: np.ndarray,
+    length: float,
+    width: float,
+    pitch_along: float,
+    pitch_across: float,
+    rolls: tuple[np.ndarray, ...],
+) -> list[Tile]:
     """Tiles in rows along ``direction`` over the area, first and last flush with its extent, no
     farther apart than the pitches; one set per roll direction given."""
     rows, cols = np.nonzero(raster.well_inside)
@@ -122,8 +130,9 @@ def _lattice(raster: PlaneRaster, direction: np.ndarray, length: float, width: f
         along_roll = abs(float(roll @ direction)) > 0.5
         # the roll line must stay on the area; a side may overhang its open rim by the credit margin
         m = COVER_MARGIN_M
-        (la, pa, ma), (lb, pb, mb) = (((length, pitch_along, 0.0), (width, pitch_across, m)) if along_roll
-                                      else ((width, pitch_across, m), (length, pitch_along, 0.0)))
+        (la, pa, ma), (lb, pb, mb) = (
+            ((length, pitch_along, 0.0), (width, pitch_across, m)) if along_roll else ((width, pitch_across, m), (length, pitch_along, 0.0))
+        )
         # a pixel in from the extent: a border not along the pixel grid is a pixel nearer in some rows
         ma, mb = ma - PIXEL_M if ma == 0.0 else ma, mb - PIXEL_M if mb == 0.0 else mb
         for x in _flush(a.min() - ma, a.max() + ma, la, pa):
@@ -203,8 +212,11 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
     rounds = [
         (_along_borders(raster, width, pitch_l), 0.3),
         (_lattice(raster, direction, length, width, pitch_l, pitch_w, (direction,)), 0.25),
-        (_lattice(raster, direction, length, width, LATTICE_STEP_M, LATTICE_STEP_M, (direction, across))
-         + _fine_along_borders(raster, width, BORDER_STEP_M), 0.0),
+        (
+            _lattice(raster, direction, length, width, LATTICE_STEP_M, LATTICE_STEP_M, (direction, across))
+            + _fine_along_borders(raster, width, BORDER_STEP_M),
+            0.0,
+        ),
     ]
     covered = np.zeros(rows.size, dtype=bool)
     chosen: list[Tile] = []
@@ -234,7 +246,7 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
     gy, gx = np.gradient(raster.to_blocked)
     border_reach = length if border_reach is None else border_reach
     for tile in chosen:  # the direction along the nearest border, for tiles within the tool's reach of one
-        (row, col), = raster.pixel(tile.centre_uv[None])
+        ((row, col),) = raster.pixel(tile.centre_uv[None])
         if 0 <= row < gy.shape[0] and 0 <= col < gy.shape[1] and raster.to_blocked[row, col] < border_reach:
             g = np.array([gx[row, col], gy[row, col]])
             if np.linalg.norm(g) > 1e-9:
@@ -251,8 +263,9 @@ def feasible(raster: PlaneRaster, tile: Tile, length: float, width: float) -> bo
     return bool(raster.lookup(raster.to_blocked, foot, -1.0).min() >= -BLOCKED_TOLERANCE_M)
 
 
-def patches(raster: PlaneRaster, missed_uv: np.ndarray, directions: list[np.ndarray], length: float,
-            width: float, reach: float = 0.008) -> list[Tile]:
+def patches(
+    raster: PlaneRaster, missed_uv: np.ndarray, directions: list[np.ndarray], length: float, width: float, reach: float = 0.008
+) -> list[Tile]:
     """Tiles for what the pressed tiles missed (the contact model's verdict, not the raster's: a
     corner, a sliver between a ring and a row): for each missed point not within ``reach`` of an
     earlier patch's middle, the first feasible tile with the point just inside one end of its roll

@@ -86,8 +86,17 @@ def make_face(ctx: PlanContext, tool, spec, T_tcp_plan: np.ndarray | None = None
     T_tcp_plan = np.eye(4) if T_tcp_plan is None else np.asarray(T_tcp_plan, dtype=float)
     plan_robot = robot if np.allclose(T_tcp_plan, np.eye(4)) else RobotModel(bare.name, bare.urdf, T_flange_tcp=T_flange_tcp @ T_tcp_plan)
     ik = IkSolver(robot)
-    return Face(tool, spec, tool_geometry(tool, spec), robot, ik, area_stiffness(spec), T_tcp_plan, plan_robot,
-                ik if plan_robot is robot else IkSolver(plan_robot))
+    return Face(
+        tool,
+        spec,
+        tool_geometry(tool, spec),
+        robot,
+        ik,
+        area_stiffness(spec),
+        T_tcp_plan,
+        plan_robot,
+        ik if plan_robot is robot else IkSolver(plan_robot),
+    )
 
 
 @dataclass
@@ -103,8 +112,7 @@ class Workspace:
     def of(cls, ctx: PlanContext, skill: str) -> "Workspace":
         if ctx.mould is None:
             raise PlanningError(f"{skill}: the recipe has no mould")
-        return cls(ctx, MouldDistance(ctx.mould.mesh), ctx.mould.features(),
-                   float(ctx.recipe.model.safety.free_move_tcp_speed_m_s))
+        return cls(ctx, MouldDistance(ctx.mould.mesh), ctx.mould.features(), float(ctx.recipe.model.safety.free_move_tcp_speed_m_s))
 
     def feature(self, feature_id: str, skill: str):
         for f in self.features.all():
@@ -234,13 +242,25 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
         clearance, idx = motion_clearance(face, traj.q, ws.mould)
         if clearance.ok:
             return traj
-    raise FreeMoveBlocked(f"{label}: the free move touches the mould with the tool even lifted "
-                        f"{LIFT_M * 1000:.0f} mm above its top ({clearance.min_distance_m * 1000:.1f} mm at "
-                        f"{np.round(clearance.point, 3).tolist()})")
+    raise FreeMoveBlocked(
+        f"{label}: the free move touches the mould with the tool even lifted "
+        f"{LIFT_M * 1000:.0f} mm above its top ({clearance.min_distance_m * 1000:.1f} mm at "
+        f"{np.round(clearance.point, 3).tolist()})"
+    )
 
 
-def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *, feature_id: str, label: str,
-                depth_m: float, contact_speed: float, branches: int = 1) -> Stroke:
+def plan_stroke(
+    ws: Workspace,
+    face: Face,
+    path: ToolPath,
+    q_now: np.ndarray,
+    *,
+    feature_id: str,
+    label: str,
+    depth_m: float,
+    contact_speed: float,
+    branches: int = 1,
+) -> Stroke:
     """IK, timing and validation of ``path`` (planning-TCP poses in base, pressed already), the free move
     to it from ``q_now``, the collision check of the tool body along both and the force check of the face.
 
@@ -255,21 +275,32 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
     cap_force = force_cap(face.spec)
     if prediction.peak_force_n > cap_force:
         k = int(np.argmax(prediction.force_n))
-        raise PlanningError(f"{label}: predicted pressing force {prediction.peak_force_n:.1f} N exceeds the cap "
-                            f"{cap_force:.0f} N of {face.spec.name}", index=int(np.flatnonzero(contact)[k]),
-                            position=tuple(face_poses[contact][k][:3, 3]))
+        raise PlanningError(
+            f"{label}: predicted pressing force {prediction.peak_force_n:.1f} N exceeds the cap {cap_force:.0f} N of {face.spec.name}",
+            index=int(np.flatnonzero(contact)[k]),
+            position=tuple(face_poses[contact][k][:3, 3]),
+        )
     clearance = body_clearance(face.geometry, face_poses, ws.mould)
     if not clearance.ok:
-        raise PlanningError(f"{label}: the tool body ({face.geometry.name}) would enter the mould by "
-                            f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
-                            index=clearance.pose_index)
+        raise PlanningError(
+            f"{label}: the tool body ({face.geometry.name}) would enter the mould by "
+            f"{-clearance.min_distance_m * 1000:.1f} mm at {np.round(clearance.point, 4).tolist()}",
+            index=clearance.pose_index,
+        )
     planned = move = None
     tried: list[np.ndarray] = []
     move_error = error = None
     for seed in ik_seeds(ws.ctx.q_start, q_now, face.plan_robot, path.T[0]):
         try:
-            candidate = plan_tool_path(face.plan_robot, path, seed, contact_speed=cap_speed,
-                                       approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2), dt=ws.ctx.dt, ik=face.plan_ik)
+            candidate = plan_tool_path(
+                face.plan_robot,
+                path,
+                seed,
+                contact_speed=cap_speed,
+                approach_speed=min(APPROACH_TCP_SPEED_M_S, cap_speed * 2),
+                dt=ws.ctx.dt,
+                ik=face.plan_ik,
+            )
         except PlanningError as exc:
             error = exc
             continue
@@ -313,8 +344,9 @@ def plan_stroke(ws: Workspace, face: Face, path: ToolPath, q_now: np.ndarray, *,
     from drapecell.core.progress import stroke_planned  # the progress bars' stroke count
 
     stroke_planned()
-    return Stroke(feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n,
-                  clearance.min_distance_m, validation, label)
+    return Stroke(
+        feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n, clearance.min_distance_m, validation, label
+    )
 
 
 def first_holding(attempt, holdings: list, name) -> Stroke:
@@ -344,8 +376,10 @@ def pressing_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, force_n
     if force_n > cap:
         raise PlanningError(f"{label}: asked for {force_n:.0f} N, more than the {cap:.0f} N cap of {face.spec.name}")
     if force_n < face.spec.limits.min_force_n:
-        raise PlanningError(f"{label}: asked for {force_n:.0f} N, less than the {face.spec.limits.min_force_n:.0f} N "
-                            f"{face.spec.name} needs to consolidate the ply")
+        raise PlanningError(
+            f"{label}: asked for {force_n:.0f} N, less than the {face.spec.limits.min_force_n:.0f} N "
+            f"{face.spec.name} needs to consolidate the ply"
+        )
     contact = np.flatnonzero(path_at_surface.kind == CONTACT)
     T = path_at_surface.T[contact[len(contact) // 2]] @ np.linalg.inv(face.T_tcp_plan)
     try:
@@ -354,8 +388,9 @@ def pressing_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, force_n
         raise PlanningError(f"{label}: {exc}", position=tuple(T[:3, 3])) from exc
 
 
-def regulate_depth(ws: Workspace, face: Face, path_at_surface: ToolPath, depth: float, force_n: float,
-                   iterations: int = 6, smoothing_points: int = 3) -> ToolPath:
+def regulate_depth(
+    ws: Workspace, face: Face, path_at_surface: ToolPath, depth: float, force_n: float, iterations: int = 6, smoothing_points: int = 3
+) -> ToolPath:
     """The unpressed path pressed in point by point so the predicted force stays near ``force_n``.
 
     A constant depth presses harder where the surface bulges under the face (over a crest) and
@@ -398,13 +433,15 @@ class ContactPlan(Plan):
 
 def planned_touch(ws: Workspace, strokes: list[Stroke]) -> np.ndarray:
     """Every mould point the strokes' planned contact presses within the pressing tolerance (N × 3)."""
-    touched = [face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points()
-               for s in strokes]
+    touched = [
+        face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points() for s in strokes
+    ]
     return np.vstack(touched) if touched else np.zeros((0, 3))
 
 
-def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[str, FeatureSamples],
-              summary: str, metrics: dict | None = None) -> ContactPlan:
+def make_plan(
+    skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[str, FeatureSamples], summary: str, metrics: dict | None = None
+) -> ContactPlan:
     """The plan of ``strokes``, with the planned coverage of every target in its metrics.
 
     A feature counts as pressed wherever any of the plan's strokes presses it: the roller in a
@@ -423,12 +460,21 @@ def make_plan(skill: str, ws: Workspace, strokes: list[Stroke], targets: dict[st
         "faces": sorted({s.face.spec.name for s in strokes}),
         **(metrics or {}),
     }
-    return ContactPlan(skill, ws.ctx.cobot, [s.trajectory for s in strokes], summary,
-                       tool_paths=[s.face_poses for s in strokes], metrics=plan_metrics,
-                       tool=tool.name if tool is not None else None, validation=[s.validation for s in strokes],
-                       tcps=[s.tcp_from_flange for s in strokes],
-                       strokes=strokes, workspace=ws, targets=targets,
-                       assignments=face_names(strokes))
+    return ContactPlan(
+        skill,
+        ws.ctx.cobot,
+        [s.trajectory for s in strokes],
+        summary,
+        tool_paths=[s.face_poses for s in strokes],
+        metrics=plan_metrics,
+        tool=tool.name if tool is not None else None,
+        validation=[s.validation for s in strokes],
+        tcps=[s.tcp_from_flange for s in strokes],
+        strokes=strokes,
+        workspace=ws,
+        targets=targets,
+        assignments=face_names(strokes),
+    )
 
 
 def face_names(strokes: list[Stroke]) -> dict[str, str]:
@@ -476,11 +522,11 @@ def follow_plan(states, planned: np.ndarray) -> np.ndarray:
     for k in range(len(q) - 1):
         i0, i1 = index[k], index[k + 1]
         if i1 <= i0:
-            out.append(q[k + 1:k + 2])
+            out.append(q[k + 1 : k + 2])
             continue
         u = ((np.arange(i0 + 1, i1 + 1) - i0) / (i1 - i0))[:, None]
         e0, e1 = q[k] - planned[i0], q[k + 1] - planned[i1]
-        out.append(planned[i0 + 1:i1 + 1] + (1 - u) * e0 + u * e1)
+        out.append(planned[i0 + 1 : i1 + 1] + (1 - u) * e0 + u * e1)
     return np.vstack(out)
 
 
@@ -520,15 +566,20 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         touched.setdefault(stroke.feature_id, []).append(profile.touched_points())  # by whichever stroke (see make_plan)
         by_face.setdefault(stroke.face.spec.name, []).append(touched[stroke.feature_id][-1])
         pressing = profile.force_n > 0
-        per_stroke.append({
-            "label": stroke.label, "feature": stroke.feature_id, "face": stroke.face.spec.name,
-            "executed_states": len(states), "depth_m": stroke.depth_m,
-            "planned_peak_force_n": round(float(stroke.planned_force_n.max()), 2),
-            "peak_force_n": round(profile.peak_force_n, 2),
-            "mean_contact_force_n": round(float(profile.force_n[pressing].mean()), 2) if pressing.any() else 0.0,
-            "min_body_clearance_m": round(clearance.min_distance_m, 5),
-            "force_profile_n": _resample(t, profile.force_n, FORCE_PROFILE_HZ),
-        })
+        per_stroke.append(
+            {
+                "label": stroke.label,
+                "feature": stroke.feature_id,
+                "face": stroke.face.spec.name,
+                "executed_states": len(states),
+                "depth_m": stroke.depth_m,
+                "planned_peak_force_n": round(float(stroke.planned_force_n.max()), 2),
+                "peak_force_n": round(profile.peak_force_n, 2),
+                "mean_contact_force_n": round(float(profile.force_n[pressing].mean()), 2) if pressing.any() else 0.0,
+                "min_body_clearance_m": round(clearance.min_distance_m, 5),
+                "force_profile_n": _resample(t, profile.force_n, FORCE_PROFILE_HZ),
+            }
+        )
     judged(len(plan.strokes), len(plan.strokes))
     features = []
     pts = [p for by_feature in touched.values() for p in by_feature]
@@ -542,9 +593,14 @@ def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = Non
         features.append({**cov.as_dict(), "tool": plan.assignments.get(fid)})
     peaks = [s["peak_force_n"] for s in per_stroke if "peak_force_n" in s]
     clear = [s["min_body_clearance_m"] for s in per_stroke if "min_body_clearance_m" in s]
-    return {"coverage": {f["feature"]: f["fraction"] for f in features}, "features": features,
-            "peak_force_n": max(peaks) if peaks else 0.0, "min_body_clearance_m": min(clear) if clear else None,
-            "strokes": per_stroke, **({"judgement_interrupted": interrupted} if interrupted else {})}
+    return {
+        "coverage": {f["feature"]: f["fraction"] for f in features},
+        "features": features,
+        "peak_force_n": max(peaks) if peaks else 0.0,
+        "min_body_clearance_m": min(clear) if clear else None,
+        "strokes": per_stroke,
+        **({"judgement_interrupted": interrupted} if interrupted else {}),
+    }
 
 
 def execute_contact(plan: ContactPlan, cell, control) -> StepResult:

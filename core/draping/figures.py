@@ -59,9 +59,13 @@ def shear_picture(design, path: Path) -> Path:
     sc = ax.scatter(uv[on][:, 0], uv[on][:, 1], c=np.degrees(shear[on]), s=4, cmap="coolwarm", marker="s")
     ax.plot(*np.vstack([outline, outline[:1]]).T, color="k", lw=1)
     fig.colorbar(sc, ax=ax, label="shear [°]")
-    ax.set(title=f"shear map: max |shear| {np.degrees(np.abs(shear[on]).max()):.2f}° "
-                 f"(locking angle {math.degrees(design.request.locking_angle_rad):.0f}°)",
-           xlabel="ply u [m]", ylabel="ply v [m]", aspect="equal")
+    ax.set(
+        title=f"shear map: max |shear| {np.degrees(np.abs(shear[on]).max()):.2f}° "
+        f"(locking angle {math.degrees(design.request.locking_angle_rad):.0f}°)",
+        xlabel="ply u [m]",
+        ylabel="ply v [m]",
+        aspect="equal",
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

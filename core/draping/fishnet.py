@@ -76,8 +76,12 @@ class FibreNet:
         and projected back onto the surface when it is given."""
         i, j, a, b = self._cell(np.atleast_2d(uv))
         p = self.nodes
-        out = ((1 - a) * (1 - b))[:, None] * p[i, j] + (a * (1 - b))[:, None] * p[i + 1, j] \
-            + ((1 - a) * b)[:, None] * p[i, j + 1] + (a * b)[:, None] * p[i + 1, j + 1]
+        out = (
+            ((1 - a) * (1 - b))[:, None] * p[i, j]
+            + (a * (1 - b))[:, None] * p[i + 1, j]
+            + ((1 - a) * b)[:, None] * p[i, j + 1]
+            + (a * b)[:, None] * p[i + 1, j + 1]
+        )
         return surface.project(out).points if surface is not None else out
 
     def fibre_directions(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,9 +133,17 @@ def _geodesics(surface: MeshSurface, start: np.ndarray, directions: np.ndarray, 
     return out
 
 
-def drape(surface: MeshSurface, start: np.ndarray, reference: np.ndarray, fibre_angle_rad: float, d: float,
-          i_range: tuple[int, int], j_range: tuple[int, int], q0: np.ndarray = np.zeros(2),
-          wanted: np.ndarray | None = None) -> FibreNet:
+def drape(
+    surface: MeshSurface,
+    start: np.ndarray,
+    reference: np.ndarray,
+    fibre_angle_rad: float,
+    d: float,
+    i_range: tuple[int, int],
+    j_range: tuple[int, int],
+    q0: np.ndarray = np.zeros(2),
+    wanted: np.ndarray | None = None,
+) -> FibreNet:
     """Lay a fibre net of cell size ``d`` [m] with warp at ``fibre_angle_rad`` from ``reference``
     (a direction at ``start``, made tangent there), nodes i in [i_range], j in [j_range] (both
     ranges include 0: the start point). With ``wanted`` (I, J bool), only those nodes and the
@@ -154,10 +166,10 @@ def drape(surface: MeshSurface, start: np.ndarray, reference: np.ndarray, fibre_
     steps = max(imax, -imin, jmax, -jmin)
     arms = _geodesics(surface, s0, np.array([warp, -warp, weft, -weft]), d, steps)
     nodes[i0, j0] = s0
-    nodes[i0 + 1:, j0] = arms[0, 1:imax + 1]
-    nodes[:i0, j0] = arms[1, 1:-imin + 1][::-1]
-    nodes[i0, j0 + 1:] = arms[2, 1:jmax + 1]
-    nodes[i0, :j0] = arms[3, 1:-jmin + 1][::-1]
+    nodes[i0 + 1 :, j0] = arms[0, 1 : imax + 1]
+    nodes[:i0, j0] = arms[1, 1 : -imin + 1][::-1]
+    nodes[i0, j0 + 1 :] = arms[2, 1 : jmax + 1]
+    nodes[i0, :j0] = arms[3, 1 : -jmin + 1][::-1]
     # every node off the generators, anti-diagonal by anti-diagonal over all four quadrants
     ii, jj = np.meshgrid(np.arange(imin, imax + 1), np.arange(jmin, jmax + 1), indexing="ij")
     ring = np.abs(ii) + np.abs(jj)
@@ -180,8 +192,10 @@ def drape(surface: MeshSurface, start: np.ndarray, reference: np.ndarray, fibre_
     final = surface.project(nodes[placed])
     nodes[placed], normals[placed], extended[placed] = final.points, final.normals, final.extended
     with np.errstate(invalid="ignore"):
-        residual = max(float(np.nanmax(np.abs(np.linalg.norm(np.diff(nodes, axis=0), axis=2) - d))),
-                       float(np.nanmax(np.abs(np.linalg.norm(np.diff(nodes, axis=1), axis=2) - d))))
+        residual = max(
+            float(np.nanmax(np.abs(np.linalg.norm(np.diff(nodes, axis=0), axis=2) - d))),
+            float(np.nanmax(np.abs(np.linalg.norm(np.diff(nodes, axis=1), axis=2) - d))),
+        )
     return FibreNet(nodes, normals, i0, j0, d, fibre_angle_rad, np.asarray(q0, dtype=float), extended, residual)
 
 
@@ -208,8 +222,13 @@ def _sphere_meet(surface: MeshSurface, a: np.ndarray, b: np.ndarray, c: np.ndarr
         e1, e2 = _tangent_basis(n)
         ra, rb = p - a, p - b
         f = np.c_[np.einsum("ij,ij->i", ra, ra) - d * d, np.einsum("ij,ij->i", rb, rb) - d * d]
-        J = 2.0 * np.stack([np.c_[np.einsum("ij,ij->i", ra, e1), np.einsum("ij,ij->i", ra, e2)],
-                            np.c_[np.einsum("ij,ij->i", rb, e1), np.einsum("ij,ij->i", rb, e2)]], axis=1)
+        J = 2.0 * np.stack(
+            [
+                np.c_[np.einsum("ij,ij->i", ra, e1), np.einsum("ij,ij->i", ra, e2)],
+                np.c_[np.einsum("ij,ij->i", rb, e1), np.einsum("ij,ij->i", rb, e2)],
+            ],
+            axis=1,
+        )
         det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
         det = np.where(np.abs(det) < 1e-12, 1e-12, det)
         da = -(J[:, 1, 1] * f[:, 0] - J[:, 0, 1] * f[:, 1]) / det
@@ -220,8 +239,9 @@ def _sphere_meet(surface: MeshSurface, a: np.ndarray, b: np.ndarray, c: np.ndarr
     return surface.project(p).points
 
 
-def net_for_outline(surface: MeshSurface, outline_uv: np.ndarray, q0: np.ndarray, start: np.ndarray,
-                    reference: np.ndarray, fibre_angle_rad: float, d: float) -> FibreNet:
+def net_for_outline(
+    surface: MeshSurface, outline_uv: np.ndarray, q0: np.ndarray, start: np.ndarray, reference: np.ndarray, fibre_angle_rad: float, d: float
+) -> FibreNet:
     """The net that covers a ply outline (polygon, ply plane [m]) laid from ply point ``q0`` at mould point ``start``."""
     c, s = math.cos(fibre_angle_rad), math.sin(fibre_angle_rad)
     w = np.asarray(outline_uv, dtype=float) - q0

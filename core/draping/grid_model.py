@@ -13,8 +13,15 @@ from functools import cached_property
 import numpy as np
 
 from drapecell.core.limits import (
-    GRID_ACTUATOR_ACCELERATION_M_S2, GRID_ACTUATOR_JERK_M_S3, GRID_ACTUATOR_SPEED_M_S, GRID_COLS,
-    GRID_INTERLINK_LENGTH_M, GRID_PITCH_M, GRID_ROWS, GRID_STROKE_M, JointLimits,
+    GRID_ACTUATOR_ACCELERATION_M_S2,
+    GRID_ACTUATOR_JERK_M_S3,
+    GRID_ACTUATOR_SPEED_M_S,
+    GRID_COLS,
+    GRID_INTERLINK_LENGTH_M,
+    GRID_PITCH_M,
+    GRID_ROWS,
+    GRID_STROKE_M,
+    JointLimits,
 )
 
 
@@ -58,8 +65,14 @@ class GridModel:
 
     def limits(self) -> JointLimits:
         n = self.size
-        return JointLimits(self.names(), np.zeros(n), np.full(n, self.stroke_m), np.full(n, self.max_speed_m_s),
-                           np.full(n, self.max_acceleration_m_s2), np.full(n, self.max_jerk_m_s3))
+        return JointLimits(
+            self.names(),
+            np.zeros(n),
+            np.full(n, self.stroke_m),
+            np.full(n, self.max_speed_m_s),
+            np.full(n, self.max_acceleration_m_s2),
+            np.full(n, self.max_jerk_m_s3),
+        )
 
     def label(self, index: int) -> str:
         return f"cup {index} (row {index // self.cols}, col {index % self.cols})"
@@ -73,12 +86,21 @@ class GridModel:
         if not over.any():
             return ""
         k, p = np.argwhere(over)[0]
-        return (f"interlink between {self.label(int(a[p]))} and {self.label(int(b[p]))} would stretch at sample {k}: "
-                f"stroke difference {diff[k, p] * 1000:.1f} mm > {self.max_stroke_difference_m * 1000:.1f} mm allowed")
+        return (
+            f"interlink between {self.label(int(a[p]))} and {self.label(int(b[p]))} would stretch at sample {k}: "
+            f"stroke difference {diff[k, p] * 1000:.1f} mm > {self.max_stroke_difference_m * 1000:.1f} mm allowed"
+        )
 
 
-def stroke_problem(s: np.ndarray, dt: float, model: GridModel, max_speed: np.ndarray, max_acceleration: np.ndarray,
-                   max_jerk: np.ndarray, slack: float = 1e-6) -> str:
+def stroke_problem(
+    s: np.ndarray,
+    dt: float,
+    model: GridModel,
+    max_speed: np.ndarray,
+    max_acceleration: np.ndarray,
+    max_jerk: np.ndarray,
+    slack: float = 1e-6,
+) -> str:
     """'' if sampled strokes (K × N) keep the stroke range, the given speed, acceleration and jerk
     bounds (finite differences, which never exceed a bound the sampled profile keeps) and every
     interlink; else the first problem, naming sample and cup. The planner and the driver both use it."""
@@ -86,14 +108,17 @@ def stroke_problem(s: np.ndarray, dt: float, model: GridModel, max_speed: np.nda
     if outside.size:
         k, i = outside[0]
         return f"stroke[{k}][{i}] = {s[k, i] * 1000:.1f} mm is outside the stroke 0..{model.stroke_m * 1000:.0f} mm ({model.label(int(i))})"
-    for order, (bound, what, unit) in enumerate(((max_speed, "speed", "mm/s"), (max_acceleration, "acceleration", "mm/s²"),
-                                                 (max_jerk, "jerk", "mm/s³")), 1):
+    for order, (bound, what, unit) in enumerate(
+        ((max_speed, "speed", "mm/s"), (max_acceleration, "acceleration", "mm/s²"), (max_jerk, "jerk", "mm/s³")), 1
+    ):
         if s.shape[0] <= order:
             break
         values = np.abs(np.diff(s, n=order, axis=0)) / dt**order
         ratio = values / np.asarray(bound, dtype=float)
         k, i = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         if ratio[k, i] > 1 + slack:
-            return (f"{what} {values[k, i] * 1000:.4g} {unit} at sample {k} on {model.label(int(i))} exceeds "
-                    f"the stated limit {bound[i] * 1000:.4g} {unit}")
+            return (
+                f"{what} {values[k, i] * 1000:.4g} {unit} at sample {k} on {model.label(int(i))} exceeds "
+                f"the stated limit {bound[i] * 1000:.4g} {unit}"
+            )
     return model.interlink_problem(s)

@@ -69,9 +69,12 @@ class DrapeDesign:
     def summary(self) -> dict:
         shear = np.abs(ply_cell_shear(self.net, self.request.outline))
         return {
-            "strategy": self.wave.strategy, "first_cup": int(np.flatnonzero(self.active)[self.wave.first_cup]),
-            "active_cups": int(self.active.sum()), "net_nodes": int(np.isfinite(self.net.nodes[..., 0]).sum()),
-            "net_nodes_on_rim_extension": int(self.net.extended.sum()), "net_residual_m": self.net.residual_m,
+            "strategy": self.wave.strategy,
+            "first_cup": int(np.flatnonzero(self.active)[self.wave.first_cup]),
+            "active_cups": int(self.active.sum()),
+            "net_nodes": int(np.isfinite(self.net.nodes[..., 0]).sum()),
+            "net_nodes_on_rim_extension": int(self.net.extended.sum()),
+            "net_residual_m": self.net.residual_m,
             "max_shear_deg": float(np.degrees(shear.max())),
             "cells_over_locking": int((shear > self.request.locking_angle_rad).sum()),
             "max_tilt_deg": float(np.degrees(self.preshape.tilt.max())),
@@ -107,12 +110,21 @@ def design_drape(surface: MeshSurface, request: DrapeRequest, model: GridModel, 
     if surface.project(targets).extended.any():
         raise PlanningError("grid drape: part of the ply falls off the mould (a cup target lies past the mould's rim)")
     start = surface.project(net.map(r.start_on_ply[None], surface))
-    pre = plan_preshape(surface, layout, model, active, targets, start.points[0], start.normals[0], r.reference,
-                        r.clearance_m, r.lowest_touch_stroke_m)
+    pre = plan_preshape(
+        surface, layout, model, active, targets, start.points[0], start.normals[0], r.reference, r.clearance_m, r.lowest_touch_stroke_m
+    )
     strategy = r.strategy or strategy_for(r.fibre_angle_rad)
     rows_cols = np.c_[np.flatnonzero(active) // model.cols, np.flatnonzero(active) % model.cols]
-    wave = plan_wave(strategy, rows_cols, layout.positions[active, :2], pre.touch[active], model.pitch_m,
-                     r.wave_speed_m_s, r.fibre_angle_rad, r.front_angle_rad)
+    wave = plan_wave(
+        strategy,
+        rows_cols,
+        layout.positions[active, :2],
+        pre.touch[active],
+        model.pitch_m,
+        r.wave_speed_m_s,
+        r.fibre_angle_rad,
+        r.front_angle_rad,
+    )
     return DrapeDesign(net, surface, r, model, layout, active, cup_uv, targets, pre, wave, np.zeros(0, dtype=int))
 
 
@@ -131,8 +143,9 @@ def _timed(move, robot: RobotModel, cap: float, fraction: float) -> Trajectory:
     raise PlanningError(f"grid drape: could not meet the TCP speed cap {cap} m/s")
 
 
-def time_drape(design: DrapeDesign, robot: RobotModel, q_start: np.ndarray, arm_dt: float,
-               s_start: np.ndarray | None = None) -> DrapeDesign:
+def time_drape(
+    design: DrapeDesign, robot: RobotModel, q_start: np.ndarray, arm_dt: float, s_start: np.ndarray | None = None
+) -> DrapeDesign:
     """Add the timed arm and grid motions to ``design`` (robot: the arm with the grid as its tool)."""
     r, model, pre = design.request, design.model, design.preshape
     s_start = np.zeros(model.size) if s_start is None else s_start
@@ -147,9 +160,14 @@ def time_drape(design: DrapeDesign, robot: RobotModel, q_start: np.ndarray, arm_
         raise PlanningError(f"grid drape: the hover pose over the mould is out of reach: {exc}") from exc
     grid_limits = model.limits()
     arm_limits = robot.limits
-    approach, preshape = _timed(lambda f: synchronized(q_start, q_approach, arm_limits.scaled(f), s_start, pre.pre,
-                                                       grid_limits.scaled(min(1.0, f * 2)), arm_dt, GRID_TRAJECTORY_DT_S),
-                                robot, r.free_move_tcp_speed_m_s, r.speed_fraction)
+    approach, preshape = _timed(
+        lambda f: synchronized(
+            q_start, q_approach, arm_limits.scaled(f), s_start, pre.pre, grid_limits.scaled(min(1.0, f * 2)), arm_dt, GRID_TRAJECTORY_DT_S
+        ),
+        robot,
+        r.free_move_tcp_speed_m_s,
+        r.speed_fraction,
+    )
     descend = _timed(lambda f: rest_to_rest(q_approach, q_hover, arm_limits.scaled(f), arm_dt), robot, APPROACH_TCP_SPEED_M_S, 0.3)
     retract = _timed(lambda f: rest_to_rest(q_hover, q_approach, arm_limits.scaled(f), arm_dt), robot, APPROACH_TCP_SPEED_M_S, 0.3)
     cups = [int(c) for c in np.flatnonzero(design.active)]
@@ -157,8 +175,9 @@ def time_drape(design: DrapeDesign, robot: RobotModel, q_start: np.ndarray, arm_
     wave, land = wave_motion(pre.pre, pre.touch, design.active, design.wave.touchdown_s, grid_limits, GRID_TRAJECTORY_DT_S)
     from ..motion.joint_moves import state_to_state
 
-    lift = GridMotion("lift-off", GRID_TRAJECTORY_DT_S, state_to_state(pre.touch, np.zeros(model.size), grid_limits,
-                                                                       GRID_TRAJECTORY_DT_S).q)
+    lift = GridMotion(
+        "lift-off", GRID_TRAJECTORY_DT_S, state_to_state(pre.touch, np.zeros(model.size), grid_limits, GRID_TRAJECTORY_DT_S).q
+    )
     for motion in (g_pre, wave, lift):
         check_grid(motion, model, grid_limits)
     design.arm, design.grid, design.land_sample, design.q_hover = [approach, descend, retract], [g_pre, wave, lift], land, q_hover

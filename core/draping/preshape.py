@@ -43,9 +43,18 @@ def hover_frame(origin: np.ndarray, normal: np.ndarray, u_axis: np.ndarray) -> n
     return T
 
 
-def plan_preshape(surface: MeshSurface, layout: CupLayout, model: GridModel, active: np.ndarray, targets: np.ndarray,
-                  centre: np.ndarray, normal: np.ndarray, u_axis: np.ndarray, clearance_m: float,
-                  lowest_touch_stroke_m: float) -> Preshape:
+def plan_preshape(
+    surface: MeshSurface,
+    layout: CupLayout,
+    model: GridModel,
+    active: np.ndarray,
+    targets: np.ndarray,
+    centre: np.ndarray,
+    normal: np.ndarray,
+    u_axis: np.ndarray,
+    clearance_m: float,
+    lowest_touch_stroke_m: float,
+) -> Preshape:
     """Hover pose and strokes for cups ``active`` (N bool) with base-frame ``targets`` (A, 3)."""
     T = hover_frame(centre + normal * 0.3, normal, u_axis)
     for _ in range(3):  # the stroke depends almost linearly on the height: two corrections converge
@@ -60,12 +69,16 @@ def plan_preshape(surface: MeshSurface, layout: CupLayout, model: GridModel, act
     touch[active], axes[active], tilt[active] = strokes, axes_a, tilt_a
     worst = int(np.argmax(tilt))
     if tilt[worst] > layout.max_tilt_rad:
-        raise PlanningError(f"preshape: {model.label(worst)} would tilt {np.degrees(tilt[worst]):.1f}° "
-                            f"(its joints allow {np.degrees(layout.max_tilt_rad):.0f}°)")
+        raise PlanningError(
+            f"preshape: {model.label(worst)} would tilt {np.degrees(tilt[worst]):.1f}° "
+            f"(its joints allow {np.degrees(layout.max_tilt_rad):.0f}°)"
+        )
     if touch[active].max() > model.stroke_m:
         i = int(np.flatnonzero(active)[np.argmax(touch[active])])
-        raise PlanningError(f"preshape: {model.label(i)} needs a {touch[i] * 1000:.0f} mm stroke; the actuators have "
-                            f"{model.stroke_m * 1000:.0f} mm (the mould is too deep under this ply)")
+        raise PlanningError(
+            f"preshape: {model.label(i)} needs a {touch[i] * 1000:.0f} mm stroke; the actuators have "
+            f"{model.stroke_m * 1000:.0f} mm (the mould is too deep under this ply)"
+        )
     pre = touch.copy()
     pre[active] -= clearance_m
     inactive = _follow_interlinks(model, active, touch, pre)
@@ -73,8 +86,10 @@ def plan_preshape(surface: MeshSurface, layout: CupLayout, model: GridModel, act
     squeezed = np.flatnonzero(~active & (inactive > room))
     if squeezed.size:
         i = int(squeezed[0])
-        raise PlanningError(f"preshape: {model.label(i)} (no ply) must extend {inactive[i] * 1000:.0f} mm to keep its "
-                            f"interlinks but would come within {INACTIVE_CLEARANCE_M * 1000:.0f} mm of the mould")
+        raise PlanningError(
+            f"preshape: {model.label(i)} (no ply) must extend {inactive[i] * 1000:.0f} mm to keep its "
+            f"interlinks but would come within {INACTIVE_CLEARANCE_M * 1000:.0f} mm of the mould"
+        )
     touch[~active] = pre[~active] = inactive[~active]
     return Preshape(T, touch, pre, axes, tilt)
 

@@ -49,8 +49,12 @@ class QualityReport:
         return self.contour_ok and self.fibre_ok and self.shear_ok
 
     def as_dict(self) -> dict:
-        return {**asdict(self), "ok": self.ok, "contour_tolerance_mm": CONTOUR_TOLERANCE_M * 1000,
-                "fibre_tolerance_deg": math.degrees(FIBRE_ANGLE_TOLERANCE_RAD)}
+        return {
+            **asdict(self),
+            "ok": self.ok,
+            "contour_tolerance_mm": CONTOUR_TOLERANCE_M * 1000,
+            "fibre_tolerance_deg": math.degrees(FIBRE_ANGLE_TOLERANCE_RAD),
+        }
 
 
 def densify(outline: np.ndarray, spacing: float = CONTOUR_SPACING_M) -> np.ndarray:
@@ -108,8 +112,16 @@ def _signed_angle(a: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.arctan2(np.einsum("ij,ij->i", np.cross(a, b), n), np.einsum("ij,ij->i", a, b))
 
 
-def assess(net: FibreNet, surface, outline: np.ndarray, reference: np.ndarray, cup_uv: np.ndarray, targets: np.ndarray,
-           achieved: np.ndarray, locking_angle_rad: float) -> QualityReport:
+def assess(
+    net: FibreNet,
+    surface,
+    outline: np.ndarray,
+    reference: np.ndarray,
+    cup_uv: np.ndarray,
+    targets: np.ndarray,
+    achieved: np.ndarray,
+    locking_angle_rad: float,
+) -> QualityReport:
     """Judge the drape: cups at ``achieved`` (A, 3) against their ``targets`` (A, 3), both in base."""
     normals = surface.project(targets).normals
     error = achieved - targets
@@ -133,13 +145,17 @@ def assess(net: FibreNet, surface, outline: np.ndarray, reference: np.ndarray, c
     design_error = np.abs(_signed_angle(nominal, design_dir, n_at))
     shear = np.abs(ply_cell_shear(net, outline))
     return QualityReport(
-        contour_offset_max_mm=float(offsets.max() * 1000), contour_offset_rms_mm=float(np.sqrt(np.mean(offsets**2)) * 1000),
-        cup_error_max_mm=float(np.linalg.norm(error, axis=1).max() * 1000), cup_gap_max_mm=float(np.abs(gap).max() * 1000),
+        contour_offset_max_mm=float(offsets.max() * 1000),
+        contour_offset_rms_mm=float(np.sqrt(np.mean(offsets**2)) * 1000),
+        cup_error_max_mm=float(np.linalg.norm(error, axis=1).max() * 1000),
+        cup_gap_max_mm=float(np.abs(gap).max() * 1000),
         fibre_angle_error_max_deg=float(np.degrees(draped_error.max())),
         nominal_drift_max_deg=float(np.degrees(design_error.max())),
         nominal_drift_ok=bool(design_error.max() <= FIBRE_ANGLE_TOLERANCE_RAD),
-        max_shear_deg=float(np.degrees(shear.max())), locking_angle_deg=float(np.degrees(locking_angle_rad)),
-        cells_over_locking=int((shear > locking_angle_rad).sum()), checkpoints=len(points),
+        max_shear_deg=float(np.degrees(shear.max())),
+        locking_angle_deg=float(np.degrees(locking_angle_rad)),
+        cells_over_locking=int((shear > locking_angle_rad).sum()),
+        checkpoints=len(points),
         contour_ok=bool(offsets.max() <= CONTOUR_TOLERANCE_M),
         fibre_ok=bool(draped_error.max() <= FIBRE_ANGLE_TOLERANCE_RAD),
         shear_ok=bool(shear.max() <= locking_angle_rad),

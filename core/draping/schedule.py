@@ -39,8 +39,16 @@ class GridMotion:
         return (self.stroke.shape[0] - 1) * self.dt
 
 
-def synchronized(q0: np.ndarray, q1: np.ndarray, arm_limits: JointLimits, s0: np.ndarray, s1: np.ndarray,
-                 grid_limits: JointLimits, arm_dt: float, grid_dt: float) -> tuple[Trajectory, np.ndarray]:
+def synchronized(
+    q0: np.ndarray,
+    q1: np.ndarray,
+    arm_limits: JointLimits,
+    s0: np.ndarray,
+    s1: np.ndarray,
+    grid_limits: JointLimits,
+    arm_dt: float,
+    grid_dt: float,
+) -> tuple[Trajectory, np.ndarray]:
     """The arm from q0 to q1 and the actuators from s0 to s1 as one time-synchronized ruckig move;
     returns the arm's part at ``arm_dt`` and the strokes at ``grid_dt`` (same duration)."""
     limits = stack_limits(arm_limits, grid_limits)
@@ -53,13 +61,13 @@ def synchronized(q0: np.ndarray, q1: np.ndarray, arm_limits: JointLimits, s0: np
 
 def clearance_profile(distance_m: float, limits: JointLimits, dt: float) -> np.ndarray:
     """Samples (K,) of one actuator's jerk-limited rest-to-rest move over ``distance_m`` (from 0)."""
-    one = JointLimits(("a",), np.array([-1.0]), np.array([1.0]), limits.max_velocity[:1], limits.max_acceleration[:1],
-                      limits.max_jerk[:1])
+    one = JointLimits(("a",), np.array([-1.0]), np.array([1.0]), limits.max_velocity[:1], limits.max_acceleration[:1], limits.max_jerk[:1])
     return rest_to_rest(np.zeros(1), np.array([distance_m]), one, dt).q[:, 0]
 
 
-def wave_motion(pre: np.ndarray, touch: np.ndarray, active: np.ndarray, touchdown_s: np.ndarray,
-                limits: JointLimits, dt: float, settle_s: float = 0.2) -> tuple[GridMotion, np.ndarray]:
+def wave_motion(
+    pre: np.ndarray, touch: np.ndarray, active: np.ndarray, touchdown_s: np.ndarray, limits: JointLimits, dt: float, settle_s: float = 0.2
+) -> tuple[GridMotion, np.ndarray]:
     """Every active cup from its preshape to its touchdown stroke, landing at ``touchdown_s``
     (A,) after the first lands; suction off at each landing. Returns the motion and the landing
     sample of each active cup."""
@@ -86,5 +94,3 @@ def check_grid(motion: GridMotion, model: GridModel, limits: JointLimits) -> Non
     problem = stroke_problem(motion.stroke, motion.dt, model, limits.max_velocity, limits.max_acceleration, limits.max_jerk)
     if problem:
         raise PlanningError(f"grid {motion.name}: {problem}")
-
-

@@ -59,8 +59,16 @@ def first_contact(strategy: str, rc: np.ndarray, touch_strokes: np.ndarray) -> i
     return int(candidates[np.argmin(np.round(touch_strokes[candidates], 6))])
 
 
-def plan_wave(strategy: str, rc: np.ndarray, xy: np.ndarray, touch_strokes: np.ndarray, pitch_m: float,
-              speed_m_s: float, fibre_angle_rad: float, front_angle_rad: float | None = None) -> Wave:
+def plan_wave(
+    strategy: str,
+    rc: np.ndarray,
+    xy: np.ndarray,
+    touch_strokes: np.ndarray,
+    pitch_m: float,
+    speed_m_s: float,
+    fibre_angle_rad: float,
+    front_angle_rad: float | None = None,
+) -> Wave:
     """The wave for active cups at grid (row, col) ``rc`` and tool-plane ``xy``; the skewed front
     runs along the fibres by default (so the drape advances across one fibre family at a time)."""
     if strategy not in STRATEGIES:
@@ -69,9 +77,11 @@ def plan_wave(strategy: str, rc: np.ndarray, xy: np.ndarray, touch_strokes: np.n
     if strategy == "square":
         return Wave(strategy, first, square_wave(rc, first, pitch_m / speed_m_s))
     if front_angle_rad is None:  # the fibre family whose line through the corner leaves every cup on one side
+
         def spill(angle: float) -> float:
             normal = np.array([-math.sin(angle), math.cos(angle)])
             distance = (xy - xy[first]) @ normal
             return float(min(-distance.min(), distance.max()))
+
         front_angle_rad = min((fibre_angle_rad, fibre_angle_rad + math.pi / 2), key=spill)
     return Wave(strategy, first, skewed_wave(xy, first, front_angle_rad, speed_m_s), front_angle_rad)

@@ -41,8 +41,7 @@ class CadFaces:
     face_of_triangle: np.ndarray
 
     def transformed(self, R: np.ndarray) -> "CadFaces":
-        return CadFaces(self.kind, self.surface_type, self.area_m2, self.normal @ np.asarray(R).T, self.radius_m,
-                        self.face_of_triangle)
+        return CadFaces(self.kind, self.surface_type, self.area_m2, self.normal @ np.asarray(R).T, self.radius_m, self.face_of_triangle)
 
 
 @contextmanager
@@ -80,17 +79,22 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
                 gmsh.model.occ.importShapes(str(path))
                 gmsh.model.occ.synchronize()
         except Exception as exc:  # the kernel says only "could not read"
-            raise MeshError(f"{path}: the CAD kernel could not read it ({str(exc).strip() or 'no reason given'}); "
-                            f"re-export it as STEP AP203/AP214/AP242 or IGES") from None
+            raise MeshError(
+                f"{path}: the CAD kernel could not read it ({str(exc).strip() or 'no reason given'}); "
+                f"re-export it as STEP AP203/AP214/AP242 or IGES"
+            ) from None
         faces = [t for _, t in gmsh.model.getEntities(2)]
         if solids:
             raise MeshError(
                 f"{path}: is a solid ({solids} volume(s), {len(faces)} faces): a ply is draped on one skin of it, "
                 f"and which one is not in the file; export only the faces of the drape side as a surface (sheet) body, "
-                f"normals towards the ply, and load that")
+                f"normals towards the ply, and load that"
+            )
         if not faces:
-            raise MeshError(f"{path}: has no faces (only {len(gmsh.model.getEntities(1))} curves and "
-                            f"{len(gmsh.model.getEntities(0))} points); export the mould's surface, not its sketch")
+            raise MeshError(
+                f"{path}: has no faces (only {len(gmsh.model.getEntities(1))} curves and "
+                f"{len(gmsh.model.getEntities(0))} points); export the mould's surface, not its sketch"
+            )
         o = gmsh.option
         o.setNumber("Mesh.MeshSizeMax", size_m)
         o.setNumber("Mesh.MeshSizeMin", 0.0)
@@ -110,8 +114,11 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
         face_normal = []
         for k, s in enumerate(faces):
             etypes, _, enodes = gmsh.model.mesh.getElements(2, s)
-            f = np.vstack([index[np.asarray(n, dtype=np.int64).reshape(-1, 3)] for t, n in zip(etypes, enodes) if t == 2]) \
-                if any(t == 2 for t in etypes) else np.zeros((0, 3), dtype=np.int64)
+            f = (
+                np.vstack([index[np.asarray(n, dtype=np.int64).reshape(-1, 3)] for t, n in zip(etypes, enodes) if t == 2])
+                if any(t == 2 for t in etypes)
+                else np.zeros((0, 3), dtype=np.int64)
+            )
             tris.append(f)
             owner.append(np.full(len(f), k))
             stype = gmsh.model.getType(2, s)
@@ -162,8 +169,10 @@ def describe(cad: CadFaces) -> str:
         counts[t] = counts.get(t, 0) + 1
     rounds = cad.radius_m[cad.radius_m > 0]
     radii = ", ".join(f"R{r * 1000:.1f}" for r in sorted(set(np.round(rounds, 5)))) if len(rounds) else "none"
-    return (f"B-rep: {len(cad.kind)} faces ({', '.join(f'{n} {t}' for t, n in sorted(counts.items()))}); "
-            f"round radii {radii} mm; meshed at {MESH_SIZE_M * 1000:.0f} mm, at most {360 / ELEMENTS_PER_CIRCLE:.0f} deg a triangle on rounds")
+    return (
+        f"B-rep: {len(cad.kind)} faces ({', '.join(f'{n} {t}' for t, n in sorted(counts.items()))}); "
+        f"round radii {radii} mm; meshed at {MESH_SIZE_M * 1000:.0f} mm, at most {360 / ELEMENTS_PER_CIRCLE:.0f} deg a triangle on rounds"
+    )
 
 
 def bend_between(n_a: np.ndarray, n_b: np.ndarray) -> float:

@@ -54,8 +54,15 @@ class CorpusMould:
     areas: list[dict] = field(default_factory=list)
 
     def truth(self) -> dict:
-        return {"mould": self.name, "family": self.family, "description": self.description, "units": "m",
-                "params": self.params, "edges": self.edges, "areas": self.areas}
+        return {
+            "mould": self.name,
+            "family": self.family,
+            "description": self.description,
+            "units": "m",
+            "params": self.params,
+            "edges": self.edges,
+            "areas": self.areas,
+        }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -82,8 +89,9 @@ def gmsh_session():
 # ---------------------------------------------------------------------------------------------
 
 
-def _profile_mould(name: str, family: str, corners: list[tuple[float, float]], radii: list[float], length: float,
-                   description: str) -> CorpusMould:
+def _profile_mould(
+    name: str, family: str, corners: list[tuple[float, float]], radii: list[float], length: float, description: str
+) -> CorpusMould:
     """A profile in the (x, z) plane extruded along +y; traversed so that the drape side's normal is
     the profile tangent turned +90° (up on a floor run in +x)."""
     segments, built = filleted_profile(corners, radii)
@@ -96,21 +104,42 @@ def _profile_mould(name: str, family: str, corners: list[tuple[float, float]], r
         if seg.kind != "line":
             continue
         mid = 0.5 * (np.array(seg.p0) + np.array(seg.p1))
-        m.areas.append(_area("flat", seg.length * length, [float(mid[0]), 0.5 * length, float(mid[1])],
-                             inscribed=min(seg.length, length), extent=(length, seg.length)))
+        m.areas.append(
+            _area(
+                "flat",
+                seg.length * length,
+                [float(mid[0]), 0.5 * length, float(mid[1])],
+                inscribed=min(seg.length, length),
+                extent=(length, seg.length),
+            )
+        )
     return m
 
 
 def _edge(kind, radius, bend, length, polyline, closed, line_radius) -> dict:
-    return {"kind": kind, "radius_m": float(radius), "bend_angle_deg": math.degrees(bend), "length_m": float(length),
-            "closed": closed, "line_radius_m": None if math.isinf(line_radius) else float(line_radius),
-            "polyline": np.round(np.asarray(polyline, dtype=float), 6).tolist()}
+    return {
+        "kind": kind,
+        "radius_m": float(radius),
+        "bend_angle_deg": math.degrees(bend),
+        "length_m": float(length),
+        "closed": closed,
+        "line_radius_m": None if math.isinf(line_radius) else float(line_radius),
+        "polyline": np.round(np.asarray(polyline, dtype=float), 6).tolist(),
+    }
 
 
 def _area(kind, area, point, *, inscribed, extent, max_curvature=0.0, gaussian=0.0, height=0.0, tilt_deg=0.0) -> dict:
-    return {"kind": kind, "area_m2": float(area), "point": [float(x) for x in point], "inscribed_width_m": float(inscribed),
-            "extent_m": [float(max(extent)), float(min(extent))], "max_curvature_per_m": float(max_curvature),
-            "gaussian_integral": float(gaussian), "height_range_m": float(height), "max_normal_tilt_deg": float(tilt_deg)}
+    return {
+        "kind": kind,
+        "area_m2": float(area),
+        "point": [float(x) for x in point],
+        "inscribed_width_m": float(inscribed),
+        "extent_m": [float(max(extent)), float(min(extent))],
+        "max_curvature_per_m": float(max_curvature),
+        "gaussian_integral": float(gaussian),
+        "height_range_m": float(height),
+        "max_normal_tilt_deg": float(tilt_deg),
+    }
 
 
 def _wall(height: float, angle_deg: float) -> float:
@@ -148,14 +177,25 @@ def _profiles(rng: np.random.Generator) -> list[CorpusMould]:
         f, h, top, ang, L = u(0.04, 0.07), u(0.03, 0.07), u(0.04, 0.08), [90.0, 80.0, 70.0, 60.0, 75.0, 85.0][i], u(0.2, 0.45)
         run = _wall(h, ang)
         c = [(0, 0), (f, 0), (f + run, h), (f + run + top, h), (f + 2 * run + top, 0), (2 * f + 2 * run + top, 0)]
-        out.append(_profile_mould(f"hat_{i}", "hat", c, fit(c, [r(), r(), r(), r()]), L,
-                                  f"hat section, walls at {ang:.0f} deg, {h * 1000:.0f} mm high"))
+        out.append(
+            _profile_mould(
+                f"hat_{i}", "hat", c, fit(c, [r(), r(), r(), r()]), L, f"hat section, walls at {ang:.0f} deg, {h * 1000:.0f} mm high"
+            )
+        )
     for i in range(6):
         f, h, bot, ang, L = u(0.04, 0.07), u(0.03, 0.06), u(0.04, 0.08), [60.0, 45.0, 70.0, 50.0, 65.0, 55.0][i], u(0.2, 0.45)
         run = _wall(h, ang)
         c = [(0, 0), (f, 0), (f + run, -h), (f + run + bot, -h), (f + 2 * run + bot, 0), (2 * f + 2 * run + bot, 0)]
-        out.append(_profile_mould(f"omega_{i}", "omega", c, fit(c, [r(), r(), r(), r()]), L,
-                                  f"omega (sunk channel), walls at {ang:.0f} deg, {h * 1000:.0f} mm deep"))
+        out.append(
+            _profile_mould(
+                f"omega_{i}",
+                "omega",
+                c,
+                fit(c, [r(), r(), r(), r()]),
+                L,
+                f"omega (sunk channel), walls at {ang:.0f} deg, {h * 1000:.0f} mm deep",
+            )
+        )
     for i in range(6):
         a, h, ang, L = u(0.05, 0.1), u(0.03, 0.08), [90.0, 75.0, 60.0, 45.0, 80.0, 70.0][i], u(0.2, 0.45)
         run = _wall(h, ang)
@@ -166,23 +206,24 @@ def _profiles(rng: np.random.Generator) -> list[CorpusMould]:
         lean = [0.0, 0.0, 5.0, 10.0, 0.0, 15.0][i]
         run = h * math.tan(math.radians(lean))
         c = [(-lip - run, h), (-run, h), (0, 0), (w, 0), (w + run, h), (w + run + lip, h)]
-        out.append(_profile_mould(f"c_{i}", "c", c, fit(c, [r(), r(), r(), r()]), L,
-                                  f"C channel with lips, walls {lean:.0f} deg off vertical"))
+        out.append(
+            _profile_mould(f"c_{i}", "c", c, fit(c, [r(), r(), r(), r()]), L, f"C channel with lips, walls {lean:.0f} deg off vertical")
+        )
     for i in range(6):
         a, h, ang, L = u(0.05, 0.1), u(0.04, 0.08), [90.0, 80.0, 60.0, 90.0, 70.0, 100.0][i], u(0.2, 0.45)
         if i % 2 == 0:  # leg rising: inside edge
             c = [(0, 0), (a, 0), (a + h * math.cos(math.radians(ang)), h * math.sin(math.radians(ang)))]
         else:  # leg falling: outside edge
             c = [(0, 0), (a, 0), (a + h * math.cos(math.radians(ang)), -h * math.sin(math.radians(ang)))]
-        out.append(_profile_mould(f"l_{i}", "l", c, fit(c, [r()]), L,
-                                  f"L section, {'inside' if i % 2 == 0 else 'outside'} edge at {ang:.0f} deg"))
+        out.append(
+            _profile_mould(f"l_{i}", "l", c, fit(c, [r()]), L, f"L section, {'inside' if i % 2 == 0 else 'outside'} edge at {ang:.0f} deg")
+        )
     for i in range(6):
         a, h, ang, L = u(0.06, 0.1), u(0.015, 0.03), [30.0, 45.0, 40.0, 35.0, 50.0, 25.0][i], u(0.2, 0.45)
         run = _wall(h, ang)
         rr = float(rng.choice([0.01, 0.015, 0.02, 0.025, 0.03]))
         c = [(0, 0), (a, 0), (a + run, h), (2 * a + run, h)]
-        out.append(_profile_mould(f"step_{i}", "step", c, fit(c, [rr, rr]), L,
-                                  f"joggle step {h * 1000:.0f} mm at {ang:.0f} deg"))
+        out.append(_profile_mould(f"step_{i}", "step", c, fit(c, [rr, rr]), L, f"joggle step {h * 1000:.0f} mm at {ang:.0f} deg"))
     return out
 
 
@@ -219,10 +260,22 @@ def _pocket_mould(name: str, family: str, a, b, rc, depth, draft_deg, r_foot, r_
         corners = [(run + margin, 0.0), (run, 0.0), (0.0, depth), (-0.5 * min(a, b), depth)]
         corners = [(-d, z) for d, z in corners]  # traversed outward-in as -d so that the tangent turns stay signed
     segments, built = filleted_profile(corners, [r_foot, r_rim])
-    m = CorpusMould(name, family, f"{'boss' if boss else 'pocket'} {a * 1000:.0f} x {b * 1000:.0f} mm, "
-                    f"{depth * 1000:.0f} mm, draft {draft_deg:.0f} deg", {
-                        "kind": "boss" if boss else "pocket", "a": a, "b": b, "rc": rc, "depth": depth,
-                        "draft_deg": draft_deg, "r_foot": r_foot, "r_rim": r_rim, "margin": margin})
+    m = CorpusMould(
+        name,
+        family,
+        f"{'boss' if boss else 'pocket'} {a * 1000:.0f} x {b * 1000:.0f} mm, {depth * 1000:.0f} mm, draft {draft_deg:.0f} deg",
+        {
+            "kind": "boss" if boss else "pocket",
+            "a": a,
+            "b": b,
+            "rc": rc,
+            "depth": depth,
+            "draft_deg": draft_deg,
+            "r_foot": r_foot,
+            "r_rim": r_rim,
+            "margin": margin,
+        },
+    )
     sgn = -1.0 if boss else 1.0
     for c in built:
         dd, z = profile_at(segments, np.array([c.s]))[0]
@@ -230,8 +283,9 @@ def _pocket_mould(name: str, family: str, a, b, rc, depth, draft_deg, r_foot, r_
         z_abs = z
         kind = "inside" if c.turn > 0 else "outside"
         loop = _rr_points(a + 2 * d, b + 2 * d, max(rc + d, 0.0), z_abs)
-        m.edges.append(_edge(kind, c.radius, abs(c.turn), _rr_length(a + 2 * d, b + 2 * d, max(rc + d, 0.0)),
-                             loop, True, max(rc + d, 1e-6)))
+        m.edges.append(
+            _edge(kind, c.radius, abs(c.turn), _rr_length(a + 2 * d, b + 2 * d, max(rc + d, 0.0)), loop, True, max(rc + d, 1e-6))
+        )
     lines = [s for s in segments if s.kind == "line"]
     # pocket: floor, wall, plate; boss: plate, wall, top (in d)
     d_in = [sgn * x for x in (lines[0].p1[0], lines[1].p0[0], lines[1].p1[0], lines[2].p0[0])]
@@ -248,12 +302,21 @@ def _pocket_mould(name: str, family: str, a, b, rc, depth, draft_deg, r_foot, r_
     z_in = -depth if not boss else depth
     ring = 0.5 * min(plate_a - (a + 2 * outer_d), plate_b - (b + 2 * outer_d))
     m.areas.append(_area("flat", inner_area, [0.0, 0.0, z_in], inscribed=min(inner_a, inner_b), extent=(inner_a, inner_b)))
-    m.areas.append(_area("single_curved" if rc + d_mid < 0.2 else "flat", wall_area, [0.0, b / 2 + d_mid, z_mid],
-                         inscribed=wall.length, extent=(0.5 * wall_area / wall.length, wall.length),
-                         max_curvature=math.cos(math.radians(draft_deg)) / max(rc + d_mid, 1e-6), height=depth,
-                         tilt_deg=90.0 - draft_deg))
-    m.areas.append(_area("flat", outer_area, [0.0, 0.5 * (b / 2 + outer_d + plate_b / 2), 0.0], inscribed=2 * ring,
-                         extent=(plate_a, plate_b)))
+    m.areas.append(
+        _area(
+            "single_curved" if rc + d_mid < 0.2 else "flat",
+            wall_area,
+            [0.0, b / 2 + d_mid, z_mid],
+            inscribed=wall.length,
+            extent=(0.5 * wall_area / wall.length, wall.length),
+            max_curvature=math.cos(math.radians(draft_deg)) / max(rc + d_mid, 1e-6),
+            height=depth,
+            tilt_deg=90.0 - draft_deg,
+        )
+    )
+    m.areas.append(
+        _area("flat", outer_area, [0.0, 0.5 * (b / 2 + outer_d + plate_b / 2), 0.0], inscribed=2 * ring, extent=(plate_a, plate_b))
+    )
     return m
 
 
@@ -281,12 +344,27 @@ def _shells(rng: np.random.Generator) -> list[CorpusMould]:
         R = float(rng.uniform(0.3, 0.8))
         a = float(rng.uniform(0.12, 0.2))
         hc = R - math.sqrt(R * R - a * a)
-        m = CorpusMould(f"shell_{i}", "shell", f"spherical shell R {R * 1000:.0f} mm over a {2 * a * 1000:.0f} mm disc",
-                        {"kind": "shell", "R": R, "a": a})
+        m = CorpusMould(
+            f"shell_{i}",
+            "shell",
+            f"spherical shell R {R * 1000:.0f} mm over a {2 * a * 1000:.0f} mm disc",
+            {"kind": "shell", "R": R, "a": a},
+        )
         area = 2 * math.pi * R * hc
         tilt = math.degrees(math.asin(math.sqrt(0.95) * a / R))
-        m.areas.append(_area("double_curved", area, [0.0, 0.0, hc], inscribed=2 * a, extent=(2 * a, 2 * a),
-                             max_curvature=1 / R, gaussian=area / R**2, height=hc, tilt_deg=tilt))
+        m.areas.append(
+            _area(
+                "double_curved",
+                area,
+                [0.0, 0.0, hc],
+                inscribed=2 * a,
+                extent=(2 * a, 2 * a),
+                max_curvature=1 / R,
+                gaussian=area / R**2,
+                height=hc,
+                tilt_deg=tilt,
+            )
+        )
         m.areas[-1]["quadrant_gaussian"] = [area / R**2 / 4] * 4
         out.append(m)
     return out
@@ -376,8 +454,12 @@ def _pocket_brep(occ, p: dict, gmsh, k: float) -> None:
     occ.synchronize()
     vol = [t for d, t in res if d == 3][0]
     # the fillets: the foot (where the wall meets floor or plate) and the rim
-    curves = [t for _, t in gmsh.model.getBoundary([(2, f) for _, f in gmsh.model.getBoundary([(3, vol)], oriented=False)],
-                                                      combined=False, oriented=False)]
+    curves = [
+        t
+        for _, t in gmsh.model.getBoundary(
+            [(2, f) for _, f in gmsh.model.getBoundary([(3, vol)], oriented=False)], combined=False, oriented=False
+        )
+    ]
     curves = sorted(set(abs(c) for c in curves))
     foot_z = -depth if p["kind"] == "pocket" else 0.0
     rim_z = 0.0 if p["kind"] == "pocket" else depth
@@ -387,19 +469,35 @@ def _pocket_brep(occ, p: dict, gmsh, k: float) -> None:
         out = []
         for c in curves:
             x0, y0, z0_, x1, y1, z1 = gmsh.model.getBoundingBox(1, c)
-            if abs(z0_ - z0) < 1e-6 * k and abs(z1 - z0) < 1e-6 * k and max(abs(x0), abs(x1)) < A / 2 - 1e-4 * k and max(abs(y0), abs(y1)) < inner:
+            if (
+                abs(z0_ - z0) < 1e-6 * k
+                and abs(z1 - z0) < 1e-6 * k
+                and max(abs(x0), abs(x1)) < A / 2 - 1e-4 * k
+                and max(abs(y0), abs(y1)) < inner
+            ):
                 out.append(c)
         return out
 
     vols = occ.fillet([vol], on(foot_z), [p["r_foot"]], removeVolume=True)
     occ.synchronize()
     vol = vols[0][1]
-    curves = sorted(set(abs(c) for _, c in gmsh.model.getBoundary(
-        [(2, f) for _, f in gmsh.model.getBoundary([(3, vol)], oriented=False)], combined=False, oriented=False)))
+    curves = sorted(
+        set(
+            abs(c)
+            for _, c in gmsh.model.getBoundary(
+                [(2, f) for _, f in gmsh.model.getBoundary([(3, vol)], oriented=False)], combined=False, oriented=False
+            )
+        )
+    )
     rim = []
     for c in curves:
         x0, y0, z0_, x1, y1, z1 = gmsh.model.getBoundingBox(1, c)
-        if abs(z0_ - rim_z) < 1e-6 * k and abs(z1 - rim_z) < 1e-6 * k and max(abs(x0), abs(x1)) < A / 2 - 1e-4 * k and max(abs(y0), abs(y1)) < inner:
+        if (
+            abs(z0_ - rim_z) < 1e-6 * k
+            and abs(z1 - rim_z) < 1e-6 * k
+            and max(abs(x0), abs(x1)) < A / 2 - 1e-4 * k
+            and max(abs(y0), abs(y1)) < inner
+        ):
             rim.append(c)
     vols = occ.fillet([vol], rim, [p["r_rim"]], removeVolume=True)
     occ.synchronize()

@@ -38,9 +38,7 @@ class EdgeBends:
         return self.angle / np.maximum(self.across, 1e-12)
 
 
-def bilateral_normals(
-    topo: Topology, normals: np.ndarray, areas: np.ndarray, iterations: int, sigma_rad: float
-) -> np.ndarray:
+def bilateral_normals(topo: Topology, normals: np.ndarray, areas: np.ndarray, iterations: int, sigma_rad: float) -> np.ndarray:
     """Face normals after ``iterations`` passes of area- and similarity-weighted averaging with
     edge neighbours; neighbours across a bend much larger than ``sigma_rad`` barely count."""
     inner = topo.interior
@@ -66,7 +64,9 @@ def bilateral_normals(
     return n.astype(np.float64)
 
 
-def edge_bends(mesh: Mesh, topo: Topology, normals: np.ndarray, raw_normals: np.ndarray | None = None) -> tuple[EdgeBends, np.ndarray | None]:
+def edge_bends(
+    mesh: Mesh, topo: Topology, normals: np.ndarray, raw_normals: np.ndarray | None = None
+) -> tuple[EdgeBends, np.ndarray | None]:
     """Signed dihedral angles and centroid distances of every interior edge (and, given
     ``raw_normals``, the signed curvature the same edges show with those normals)."""
     idx = topo.interior
@@ -79,6 +79,7 @@ def edge_bends(mesh: Mesh, topo: Topology, normals: np.ndarray, raw_normals: np.
     dc = c[fb] - c[fa]
     across_vec = dc - np.einsum("ij,ij->i", dc, t)[:, None] * t
     across = np.linalg.norm(across_vec, axis=1)
+
     def signed(nrm: np.ndarray) -> np.ndarray:
         na, nb = nrm[fa], nrm[fb]
         angle = np.arctan2(np.linalg.norm(np.cross(na, nb), axis=1), np.einsum("ij,ij->i", na, nb))

@@ -116,14 +116,9 @@ def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
         raise MeshError(f"{source}: mesh has non-finite vertex coordinates; re-export it")
     extent = float(np.ptp(v, axis=0).max())
     if extent > MAX_MOULD_EXTENT_M:
-        raise MeshError(
-            f"{source}: mesh spans {extent:.1f} m, which looks like millimetres declared as {units!r}; "
-            f"declare units='mm'"
-        )
+        raise MeshError(f"{source}: mesh spans {extent:.1f} m, which looks like millimetres declared as {units!r}; declare units='mm'")
     if units == "mm" and extent < MIN_MOULD_EXTENT_M:
-        raise MeshError(
-            f"{source}: mesh spans {extent * 1000:.3f} mm, which looks like metres declared as 'mm'; declare units='m'"
-        )
+        raise MeshError(f"{source}: mesh spans {extent * 1000:.3f} mm, which looks like metres declared as 'mm'; declare units='m'")
     # faces with repeated corners or no area carry no normal; they are dropped, not refused
     repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
     _, areas = Mesh(v, f).face_normals()

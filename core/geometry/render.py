@@ -73,8 +73,14 @@ def _panel(ax, mesh: Mesh, face_colours: np.ndarray, lines: list[tuple[np.ndarra
     ax.set_aspect("equal")
     ax.set_axis_off()
     ax.set_title(title)
-    ax.legend(handles=[Patch(color=c, label=k) for k, c in legend.items()], loc="lower center", ncol=3, fontsize=8,
-              bbox_to_anchor=(0.5, -0.18), frameon=False)
+    ax.legend(
+        handles=[Patch(color=c, label=k) for k, c in legend.items()],
+        loc="lower center",
+        ncol=3,
+        fontsize=8,
+        bbox_to_anchor=(0.5, -0.18),
+        frameon=False,
+    )
 
 
 def render(mesh: Mesh, features: Features, tool_kind_of: dict[str, str], path: Path, title: str) -> None:
@@ -95,7 +101,14 @@ def render(mesh: Mesh, features: Features, tool_kind_of: dict[str, str], path: P
     used_f = {k: FEATURE_COLOURS[k] for k in FEATURE_COLOURS if k in set(kinds[:-1])}
     used_t = {k: TOOL_COLOURS[k] for k in TOOL_COLOURS if k in set(tools[:-1])}
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5), dpi=110)
-    _panel(axes[0], mesh, f_col, f_lines, "features", {k.replace("_", "-") + (" edge" if k in ("outside", "inside") else ""): c for k, c in used_f.items()})
+    _panel(
+        axes[0],
+        mesh,
+        f_col,
+        f_lines,
+        "features",
+        {k.replace("_", "-") + (" edge" if k in ("outside", "inside") else ""): c for k, c in used_f.items()},
+    )
     _panel(axes[1], mesh, t_col, t_lines, "tool choice", {k.replace("_", " "): c for k, c in used_t.items()})
     fig.suptitle(title)
     fig.tight_layout()

@@ -22,8 +22,9 @@ class AugmentParams:
 
     @classmethod
     def draw(cls, rng: np.random.Generator, scale_range: tuple[float, float] = (0.8, 1.2)) -> "AugmentParams":
-        return cls(float(rng.uniform(0.0, 2.0 * np.pi)), int(rng.choice([-1, 1])), int(rng.choice([-1, 1])),
-                   float(rng.uniform(*scale_range)))
+        return cls(
+            float(rng.uniform(0.0, 2.0 * np.pi)), int(rng.choice([-1, 1])), int(rng.choice([-1, 1])), float(rng.uniform(*scale_range))
+        )
 
     def matrix(self) -> np.ndarray:
         """R_z(θ) · F(a, b) · S(v), as in the paper's equation (1)."""

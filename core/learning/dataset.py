@@ -35,7 +35,14 @@ import numpy as np
 from ..perception.aruco import detect_tools, pose_error
 from ..perception.cloud import Box, farthest_point_sample, rgbd_to_cloud, sample_cloud
 from .demos import (
-    TEST_MOULD, TRAIN_MOULDS, Surface, default_tools, demo_renderer, load_mould, mould_features, plan_demonstration,
+    TEST_MOULD,
+    TRAIN_MOULDS,
+    Surface,
+    default_tools,
+    demo_renderer,
+    load_mould,
+    mould_features,
+    plan_demonstration,
     record,
 )
 
@@ -84,9 +91,11 @@ def build_command(cfg: dict, out: str | Path) -> str:
     for key, value in fixed.items():
         if (list(cfg[key]) if key == "train_moulds" else cfg[key]) != value:
             raise ValueError(f"`drapecell dataset build` has no option for {key} (config has {cfg[key]!r})")
-    return (f"drapecell dataset build {out} --recordings-per-mould {cfg['recordings_per_mould']} "
-            f"--heldout-recordings {cfg['heldout_recordings']} --frames {cfg['frames']} --points {cfg['points']} "
-            f"--resolution-scale {cfg['resolution_scale']} --seed {cfg['seed']}")
+    return (
+        f"drapecell dataset build {out} --recordings-per-mould {cfg['recordings_per_mould']} "
+        f"--heldout-recordings {cfg['heldout_recordings']} --frames {cfg['frames']} --points {cfg['points']} "
+        f"--resolution-scale {cfg['resolution_scale']} --seed {cfg['seed']}"
+    )
 
 
 def split_of(index: int, count: int) -> str:
@@ -108,8 +117,9 @@ def mould_cad_cloud(mesh, m: int, seed: int = 0) -> np.ndarray:
     return np.concatenate([pts, np.tile([0.62, 0.6, 0.55], (m, 1))], axis=1).astype(np.float32)
 
 
-def build_dataset(path: str | Path, cfg: BuildConfig = BuildConfig(),
-                  progress: Callable[[int, int, str], None] = lambda done, total, what: None) -> BuildReport:
+def build_dataset(
+    path: str | Path, cfg: BuildConfig = BuildConfig(), progress: Callable[[int, int, str], None] = lambda done, total, what: None
+) -> BuildReport:
     """Generate, render, preprocess and write every recording; ``progress(done, total, what)`` per frame."""
     import time
 
@@ -124,8 +134,14 @@ def build_dataset(path: str | Path, cfg: BuildConfig = BuildConfig(),
     splits: Counter[str] = Counter()
     t_err, r_err = [], []
     with h5py.File(path, "w") as f:
-        f.attrs.update(points=cfg.points, fps=30.0, split_rule=SPLIT_RULE, config=json.dumps(asdict(cfg)),
-                       train_moulds=json.dumps(list(cfg.train_moulds)), test_mould=cfg.test_mould)
+        f.attrs.update(
+            points=cfg.points,
+            fps=30.0,
+            split_rule=SPLIT_RULE,
+            config=json.dumps(asdict(cfg)),
+            train_moulds=json.dumps(list(cfg.train_moulds)),
+            test_mould=cfg.test_mould,
+        )
         for mould, count in plan:
             mesh = load_mould(mould)
             surface = Surface(mesh)
@@ -147,9 +163,17 @@ def build_dataset(path: str | Path, cfg: BuildConfig = BuildConfig(),
                 aruco = np.full((cfg.frames, 4, 4), np.nan)
                 votes: Counter[str] = Counter()
                 for i, frame in enumerate(record(demo, renderer)):
-                    cloud, lab = rgbd_to_cloud(frame.depth, frame.color, renderer.depth_intrinsics,
-                                               renderer.color_intrinsics, renderer.T_depth_color,
-                                               renderer.T_world_camera, renderer.depth_scale, box, frame.label)
+                    cloud, lab = rgbd_to_cloud(
+                        frame.depth,
+                        frame.color,
+                        renderer.depth_intrinsics,
+                        renderer.color_intrinsics,
+                        renderer.T_depth_color,
+                        renderer.T_world_camera,
+                        renderer.depth_scale,
+                        box,
+                        frame.label,
+                    )
                     clouds[i], labels[i] = sample_cloud(cloud, cfg.points, cfg.voxel_m, rng, lab)
                     for marker in detect_tools(frame.color, renderer.color_intrinsics, renderer.T_world_color, by_marker):
                         if marker.tool is None:
@@ -172,13 +196,30 @@ def build_dataset(path: str | Path, cfg: BuildConfig = BuildConfig(),
                 rg.create_dataset("label", data=labels, compression="gzip")
                 rg["T_world_flange"], rg["T_world_tcp"], rg["aruco_T_world_flange"] = demo.T_world_flange, demo.T_world_tcp, aruco
                 rg["t"] = demo.t
-                rg.attrs.update(mould=mould, tool=tool, tool_truth=demo.tool.name, face=demo.face, feature=feature.id,
-                                feature_kind=feature.kind, split=split, speed_m_s=demo.style.speed_m_s)
+                rg.attrs.update(
+                    mould=mould,
+                    tool=tool,
+                    tool_truth=demo.tool.name,
+                    face=demo.face,
+                    feature=feature.id,
+                    feature_kind=feature.kind,
+                    split=split,
+                    speed_m_s=demo.style.speed_m_s,
+                )
                 n_rec += 1
     te, re_ = np.asarray(t_err) * 1000.0, np.degrees(np.asarray(r_err))
     stats = lambda a: {"median": float(np.median(a)), "p90": float(np.percentile(a, 90))} if len(a) else {}  # noqa: E731
-    return BuildReport(str(path), n_rec, done, dict(splits), seen / max(done, 1), identified / max(n_rec, 1),
-                       stats(te), stats(re_), time.perf_counter() - started)
+    return BuildReport(
+        str(path),
+        n_rec,
+        done,
+        dict(splits),
+        seen / max(done, 1),
+        identified / max(n_rec, 1),
+        stats(te),
+        stats(re_),
+        time.perf_counter() - started,
+    )
 
 
 @dataclass
@@ -205,8 +246,20 @@ def load_recordings(path: str | Path, splits: tuple[str, ...] | None = None) -> 
             a = g.attrs
             if splits is not None and a["split"] not in splits:
                 continue
-            out.append(Recording(rid, a["mould"], a["tool"], a["tool_truth"], a["face"], a["feature_kind"], a["split"],
-                                 g["points"][()], g["label"][()], g["T_world_flange"][()]))
+            out.append(
+                Recording(
+                    rid,
+                    a["mould"],
+                    a["tool"],
+                    a["tool_truth"],
+                    a["face"],
+                    a["feature_kind"],
+                    a["split"],
+                    g["points"][()],
+                    g["label"][()],
+                    g["T_world_flange"][()],
+                )
+            )
     return out
 
 

@@ -29,8 +29,7 @@ FPS = 30.0
 TRAIN_MOULDS = ("tray", "omega_stringer", "propeller_blade")
 TEST_MOULD = "dome"
 # Which tool kind the expert takes for each feature kind (RWTH section 3.1).
-EXPERT_TOOL = {"outside": "squeegee", "inside": "roller", "flat": "stamp", "single_curved": "stamp",
-               "double_curved": "stamp"}
+EXPERT_TOOL = {"outside": "squeegee", "inside": "roller", "flat": "stamp", "single_curved": "stamp", "double_curved": "stamp"}
 
 
 @dataclass
@@ -45,10 +44,14 @@ class Feature:
 def mould_features(name: str) -> list[Feature]:
     """The features of an example mould from its ``.truth.json`` (its construction, not a fit)."""
     truth = json.loads((MOULDS_DIR / f"{name}.truth.json").read_text())
-    out = [Feature(f"{name}.edge{i}", e["kind"], np.asarray(e["polyline"], dtype=float), bool(e.get("closed")))
-           for i, e in enumerate(truth["edges"])]
-    out += [Feature(f"{name}.area{i}", a["kind"], np.asarray(a["point"], dtype=float)[None, :], area_m2=a["area_m2"])
-            for i, a in enumerate(truth["areas"])]
+    out = [
+        Feature(f"{name}.edge{i}", e["kind"], np.asarray(e["polyline"], dtype=float), bool(e.get("closed")))
+        for i, e in enumerate(truth["edges"])
+    ]
+    out += [
+        Feature(f"{name}.area{i}", a["kind"], np.asarray(a["point"], dtype=float)[None, :], area_m2=a["area_m2"])
+        for i, a in enumerate(truth["areas"])
+    ]
     return out
 
 
@@ -70,8 +73,7 @@ class Surface:
         self.tree = cKDTree(self.centroids)
         self.smoothing_m = smoothing_m
         self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-                                 o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+        self.scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
         self._o3d = o3d
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,10 +112,16 @@ class Style:
 
     @classmethod
     def draw(cls, rng: np.random.Generator) -> "Style":
-        return cls(speed_m_s=rng.uniform(0.05, 0.15), press_m=rng.uniform(0.0, 0.002),
-                   tilt_rad=np.radians(rng.uniform(5.0, 25.0)), tremor_m=rng.uniform(0.0003, 0.001),
-                   wander_m=rng.uniform(0.001, 0.003), reverse=bool(rng.random() < 0.5),
-                   approach_s=rng.uniform(0.4, 0.8), retract_s=rng.uniform(0.3, 0.6))
+        return cls(
+            speed_m_s=rng.uniform(0.05, 0.15),
+            press_m=rng.uniform(0.0, 0.002),
+            tilt_rad=np.radians(rng.uniform(5.0, 25.0)),
+            tremor_m=rng.uniform(0.0003, 0.001),
+            wander_m=rng.uniform(0.001, 0.003),
+            reverse=bool(rng.random() < 0.5),
+            approach_s=rng.uniform(0.4, 0.8),
+            retract_s=rng.uniform(0.3, 0.6),
+        )
 
 
 def _resample(line: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
@@ -124,8 +132,9 @@ def _resample(line: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
     return np.column_stack([np.interp(grid, s, pts[:, k]) for k in range(3)])
 
 
-def stroke_path(feature: Feature, surface: Surface, tool: ToolModel, length_m: float,
-                rng: np.random.Generator, reverse: bool) -> np.ndarray:
+def stroke_path(
+    feature: Feature, surface: Surface, tool: ToolModel, length_m: float, rng: np.random.Generator, reverse: bool
+) -> np.ndarray:
     """The TCP's path on the surface (K × 3, about 2 mm apart) for one stroke of ``length_m``."""
     spacing = 0.002
     if feature.kind in ("inside", "outside"):
@@ -178,7 +187,7 @@ def _frames(path: np.ndarray, normals: np.ndarray, tilt: float) -> np.ndarray:
 
 def _min_jerk(tau: np.ndarray) -> np.ndarray:
     tau = np.clip(tau, 0.0, 1.0)
-    return tau ** 3 * (10 - 15 * tau + 6 * tau * tau)
+    return tau**3 * (10 - 15 * tau + 6 * tau * tau)
 
 
 def _tremor(t: np.ndarray, style: Style, rng: np.random.Generator) -> np.ndarray:
@@ -187,8 +196,9 @@ def _tremor(t: np.ndarray, style: Style, rng: np.random.Generator) -> np.ndarray
         f1, f2 = rng.uniform(8.0, 12.0, 2)
         w = rng.uniform(0.5, 1.5)
         p = rng.uniform(0, 2 * np.pi, 3)
-        out[:, k] = (style.tremor_m * 0.5 * (np.sin(2 * np.pi * f1 * t + p[0]) + np.sin(2 * np.pi * f2 * t + p[1]))
-                     + style.wander_m * np.sin(2 * np.pi * w * t + p[2]))
+        out[:, k] = style.tremor_m * 0.5 * (
+            np.sin(2 * np.pi * f1 * t + p[0]) + np.sin(2 * np.pi * f2 * t + p[1])
+        ) + style.wander_m * np.sin(2 * np.pi * w * t + p[2])
     return out
 
 
@@ -207,8 +217,15 @@ class Demonstration:
     T_world_mould: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
-def plan_demonstration(mould: str, feature: Feature, surface: Surface, tools: dict[str, ToolModel],
-                       rng: np.random.Generator, n_frames: int = 90, combined_share: float = 0.15) -> Demonstration:
+def plan_demonstration(
+    mould: str,
+    feature: Feature,
+    surface: Surface,
+    tools: dict[str, ToolModel],
+    rng: np.random.Generator,
+    n_frames: int = 90,
+    combined_share: float = 0.15,
+) -> Demonstration:
     """The expert's motion for one recording of ``n_frames`` at 30 fps: approach, stroke, retract."""
     face = EXPERT_TOOL[feature.kind]
     tool = tools["combined"] if ("combined" in tools and rng.random() < combined_share) else tools[face]
@@ -252,8 +269,13 @@ def demo_renderer(mesh: Mesh, *, scale: float = 1.0, seed: int = 0, camera_heigh
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
     c = (lo + hi) / 2.0
     T = look_at((c[0], c[1] - 0.05, hi[2] + camera_height_m), (c[0], c[1], lo[2]))
-    return Renderer([mould_element(mesh.vertices, mesh.faces), table_element(c[:2], (2.0, 1.6), lo[2] - 0.001)], T,
-                    depth_intrinsics=d455_depth(scale), color_intrinsics=d455_color(scale), seed=seed)
+    return Renderer(
+        [mould_element(mesh.vertices, mesh.faces), table_element(c[:2], (2.0, 1.6), lo[2] - 0.001)],
+        T,
+        depth_intrinsics=d455_depth(scale),
+        color_intrinsics=d455_color(scale),
+        seed=seed,
+    )
 
 
 def record(demo: Demonstration, renderer: Renderer) -> Iterator[RawFrame]:

@@ -62,8 +62,11 @@ def _predictions(ws: list[Window], models: dict[str, MotionPredictor], moulds: d
     frames = torch.from_numpy(np.stack([w.frames for w in ws]))
     last = frames[:, -1, :, :3]
     oracle = torch.from_numpy(np.stack([w.tool_future for w in ws]))
-    preds = {"identity": [last] * horizon, "constant velocity": constant_velocity(frames, horizon),
-             "oracle (floor)": list(oracle.unbind(1))}
+    preds = {
+        "identity": [last] * horizon,
+        "constant velocity": constant_velocity(frames, horizon),
+        "oracle (floor)": list(oracle.unbind(1)),
+    }
     with torch.no_grad():
         for name, model in models.items():
             cad = torch.from_numpy(np.stack([moulds[w.mould] for w in ws])) if model.cfg.mould else None
@@ -71,8 +74,12 @@ def _predictions(ws: list[Window], models: dict[str, MotionPredictor], moulds: d
     return preds, oracle
 
 
-def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalConfig | None = None,
-             progress: Callable[[int, int], None] = lambda done, total: None) -> EvalResult:
+def evaluate(
+    dataset: str | Path,
+    models: dict[str, MotionPredictor],
+    cfg: EvalConfig | None = None,
+    progress: Callable[[int, int], None] = lambda done, total: None,
+) -> EvalResult:
     cfg = cfg or EvalConfig()
     started = time.perf_counter()
     recs = load_recordings(dataset, (cfg.split,))
@@ -85,7 +92,7 @@ def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalC
     windows = [cut(r, t, H) for r in recs for t in window_starts(len(r.points), H, cfg.stride)]
     sums: dict[str, dict[str, dict[int, float]]] = {"cd": {}, "emd": {}, "epe": {}}
     for i in range(0, len(windows), cfg.batch):
-        ws = windows[i:i + cfg.batch]
+        ws = windows[i : i + cfg.batch]
         preds, oracle = _predictions(ws, models, moulds, H)
         tool = torch.from_numpy(np.stack([w.tool for w in ws]))
         for h in cfg.horizons:
@@ -96,8 +103,7 @@ def evaluate(dataset: str | Path, models: dict[str, MotionPredictor], cfg: EvalC
                 # per window: mean over its tool points (windows without tool points count 0 tool points)
                 n_tool = tool.sum(-1).clamp(min=1)
                 epe = ((err * tool).sum(-1) / n_tool)[tool.any(-1)]
-                for key, val in (("cd", chamfer(p_h, target).sum()), ("emd", emd_exact(p_h, target).sum()),
-                                 ("epe", epe.sum())):
+                for key, val in (("cd", chamfer(p_h, target).sum()), ("emd", emd_exact(p_h, target).sum()), ("epe", epe.sum())):
                     sums[key].setdefault(name, {}).setdefault(h, 0.0)
                     sums[key][name][h] += float(val)
         progress(min(i + cfg.batch, len(windows)), len(windows))
@@ -123,18 +129,28 @@ def reproducible_subset(dataset: str | Path, model: MotionPredictor, cfg: EvalCo
         ids = sorted(k for k, g in f["recordings"].items() if g.attrs["split"] == cfg.split)[:count]
         sha = {k: hashlib.sha256(f["recordings"][k]["points"][()].tobytes()).hexdigest() for k in ids}
     res = evaluate(dataset, {"shipped": model}, replace(cfg, recordings=tuple(ids)))
-    return {"recordings": ids, "points_sha256": sha, "eval_config": asdict(cfg) | {"recordings": ids},
-            **{k: v for k, v in asdict(res).items() if k != "seconds"}}
+    return {
+        "recordings": ids,
+        "points_sha256": sha,
+        "eval_config": asdict(cfg) | {"recordings": ids},
+        **{k: v for k, v in asdict(res).items() if k != "seconds"},
+    }
 
 
 def markdown(res: EvalResult, title: str = "Held-out mould") -> str:
     hs = sorted(next(iter(res.cd_mm2.values())))
-    head = "| method | " + " | ".join(f"CD h={h} [mm²]" for h in hs) + " | " + " | ".join(
-        f"EMD h={h} [mm²]" for h in hs) + " | " + " | ".join(f"tool EPE h={h} [mm]" for h in hs) + " |"
+    head = (
+        "| method | "
+        + " | ".join(f"CD h={h} [mm²]" for h in hs)
+        + " | "
+        + " | ".join(f"EMD h={h} [mm²]" for h in hs)
+        + " | "
+        + " | ".join(f"tool EPE h={h} [mm]" for h in hs)
+        + " |"
+    )
     rows = [f"### {title} ({res.windows} windows)", "", head, "|" + "---|" * (1 + 3 * len(hs))]
     for m in res.cd_mm2:
-        cells = [f"{res.cd_mm2[m][h]:.2f}" for h in hs] + [f"{res.emd_mm2[m][h]:.2f}" for h in hs] + [
-            f"{res.epe_mm[m][h]:.2f}" for h in hs]
+        cells = [f"{res.cd_mm2[m][h]:.2f}" for h in hs] + [f"{res.emd_mm2[m][h]:.2f}" for h in hs] + [f"{res.epe_mm[m][h]:.2f}" for h in hs]
         rows.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
 
@@ -164,8 +180,7 @@ def plot(res: EvalResult, path: str | Path, ratio_limits: tuple[float, float] = 
         ax.set_title(metric + (f"\n(off scale: {'; '.join(off)})" if off else ""), fontsize=9)
     for m, d in res.epe_mm.items():
         hs = sorted(d)
-        axes[2].plot(hs, [d[h] for h in hs], marker="o", label=m, color=colour[m],
-                     linestyle="--" if m == "oracle (floor)" else "-")
+        axes[2].plot(hs, [d[h] for h in hs], marker="o", label=m, color=colour[m], linestyle="--" if m == "oracle (floor)" else "-")
     axes[2].set_xlabel("horizon [frames, 30 fps]")
     axes[2].set_ylabel("tool end-point error [mm]")
     axes[2].set_title("tool end-point error", fontsize=9)

@@ -68,8 +68,14 @@ def correspondence_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
     return (pred - true).pow(2).sum(-1).mean()
 
 
-def motion_loss(pred: torch.Tensor, target: torch.Tensor, alpha: float = 1.0, beta: float = 0.02,
-                emd_points: int = 1024, generator: torch.Generator | None = None) -> torch.Tensor:
+def motion_loss(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    alpha: float = 1.0,
+    beta: float = 0.02,
+    emd_points: int = 1024,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """α·CD + β·EMD, batch mean [m²]; the weights are Deng & Zakhor's (1.0, 0.02)."""
     loss = alpha * chamfer(pred, target).mean()
     if beta:

@@ -47,15 +47,21 @@ class ProposedMotion:
         return np.linalg.norm(np.diff(self.path, axis=0), axis=1)
 
     def as_dict(self) -> dict:
-        return {"region": self.region, "tool": self.tool, "start_tcp": self.start_tcp.round(5).tolist(),
-                "path": self.path.round(5).tolist(),
-                "tcp_path": self.tcp_path.round(5).tolist(), "tool_points": self.tool_points,
-                "predicted_travel_mm": float(self.step_m[1:].sum() * 1000.0), "seconds": self.seconds}
+        return {
+            "region": self.region,
+            "tool": self.tool,
+            "start_tcp": self.start_tcp.round(5).tolist(),
+            "path": self.path.round(5).tolist(),
+            "tcp_path": self.tcp_path.round(5).tolist(),
+            "tool_points": self.tool_points,
+            "predicted_travel_mm": float(self.step_m[1:].sum() * 1000.0),
+            "seconds": self.seconds,
+        }
 
 
 def _min_jerk(tau: float) -> float:
     tau = min(max(tau, 0.0), 1.0)
-    return tau ** 3 * (10 - 15 * tau + 6 * tau * tau)
+    return tau**3 * (10 - 15 * tau + 6 * tau * tau)
 
 
 def start_poses(region: Region, frames: int = 4, fps: float = 30.0) -> np.ndarray:
@@ -75,8 +81,16 @@ def start_poses(region: Region, frames: int = 4, fps: float = 30.0) -> np.ndarra
     return out
 
 
-def propose_motion(model, region: Region, tool_kind: str, horizon: int = 10, points: int = 512,
-                   resolution_scale: float = 0.5, voxel_m: float = 0.008, seed: int = 0) -> ProposedMotion:
+def propose_motion(
+    model,
+    region: Region,
+    tool_kind: str,
+    horizon: int = 10,
+    points: int = 512,
+    resolution_scale: float = 0.5,
+    voxel_m: float = 0.008,
+    seed: int = 0,
+) -> ProposedMotion:
     """Roll ``model`` (a ``MotionPredictor``) out ``horizon`` frames from the start scene of
     ``tool_kind`` on ``region``. ``points``, ``resolution_scale`` and ``voxel_m`` should be the
     model's dataset build settings (its card's ``dataset.config``)."""
@@ -99,8 +113,17 @@ def propose_motion(model, region: Region, tool_kind: str, horizon: int = 10, poi
     for i, T in enumerate(T_tcp):
         T_flange = T @ np.linalg.inv(tool.T_flange_tcp[tool_kind])
         frame = renderer.render([tool.mesh.transformed(T_flange)], i / 30.0)
-        cloud, lab = rgbd_to_cloud(frame.depth, frame.color, renderer.depth_intrinsics, renderer.color_intrinsics,
-                                   renderer.T_depth_color, renderer.T_world_camera, renderer.depth_scale, box, frame.label)
+        cloud, lab = rgbd_to_cloud(
+            frame.depth,
+            frame.color,
+            renderer.depth_intrinsics,
+            renderer.color_intrinsics,
+            renderer.T_depth_color,
+            renderer.T_world_camera,
+            renderer.depth_scale,
+            box,
+            frame.label,
+        )
         c, lb = sample_cloud(cloud, points, voxel_m, rng, lab)
         clouds.append(c)
         labels.append(lb)
@@ -114,5 +137,4 @@ def propose_motion(model, region: Region, tool_kind: str, horizon: int = 10, poi
         path = np.stack([p[on_tool].mean(axis=0) for p in seen]).astype(float)
     else:  # the tool hid from the camera: no proposal beyond where it should be
         path = np.repeat(T_tcp[-1, :3, 3][None], horizon + 1, axis=0)
-    return ProposedMotion(region.id, tool.name, T_tcp[-1, :3, 3].copy(), path, int(on_tool.sum()),
-                          time.perf_counter() - started)
+    return ProposedMotion(region.id, tool.name, T_tcp[-1, :3, 3].copy(), path, int(on_tool.sum()), time.perf_counter() - started)

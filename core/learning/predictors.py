@@ -35,8 +35,7 @@ def sha256(path: Path) -> str:
 
 def entries_in(folder: Path) -> list[PredictorEntry]:
     """Every ``<name>.pt`` with a ``<name>.json`` card in ``folder``."""
-    return [PredictorEntry(p.stem, p, p.with_suffix(".json")) for p in sorted(Path(folder).glob("*.pt"))
-            if p.with_suffix(".json").exists()]
+    return [PredictorEntry(p.stem, p, p.with_suffix(".json")) for p in sorted(Path(folder).glob("*.pt")) if p.with_suffix(".json").exists()]
 
 
 def ship(checkpoint: Path, dataset: Path, dest: Path, name: str, commands: list[str], evaluation: dict[str, Any]) -> PredictorEntry:
@@ -52,10 +51,18 @@ def ship(checkpoint: Path, dataset: Path, dest: Path, name: str, commands: list[
     shutil.copyfile(checkpoint, target)
     ckpt = torch.load(target, map_location="cpu", weights_only=True)
     with h5py.File(dataset, "r") as f:
-        data = {"config": json.loads(f.attrs["config"]), "split_rule": str(f.attrs["split_rule"]),
-                "test_mould": str(f.attrs["test_mould"])}
-    card = {"name": name, "commands": commands, "model": ckpt["model"], "train": json.loads(ckpt["train"]),
-            "dataset": data, "sha256": sha256(target), "bytes": target.stat().st_size,
-            "train_seconds": ckpt["seconds"], "val_chamfer_m2": ckpt["val_chamfer"], "heldout_evaluation": evaluation}
+        data = {"config": json.loads(f.attrs["config"]), "split_rule": str(f.attrs["split_rule"]), "test_mould": str(f.attrs["test_mould"])}
+    card = {
+        "name": name,
+        "commands": commands,
+        "model": ckpt["model"],
+        "train": json.loads(ckpt["train"]),
+        "dataset": data,
+        "sha256": sha256(target),
+        "bytes": target.stat().st_size,
+        "train_seconds": ckpt["seconds"],
+        "val_chamfer_m2": ckpt["val_chamfer"],
+        "heldout_evaluation": evaluation,
+    }
     target.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
     return PredictorEntry(name, target, target.with_suffix(".json"))

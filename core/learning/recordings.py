@@ -96,10 +96,21 @@ def _example_mould(mould: str):
     return load_mould(mould)
 
 
-def import_recording(recording: str | Path, dataset: str | Path, *, mould: str, tool: str, T_world_camera: np.ndarray,
-                     split: str = "train", points: int | None = None, recording_id: str | None = None,
-                     feature_kind: str = "", voxel_m: float = 0.008, seed: int = 0,
-                     progress: Callable[[int, str], None] = lambda done, what: None) -> ImportReport:
+def import_recording(
+    recording: str | Path,
+    dataset: str | Path,
+    *,
+    mould: str,
+    tool: str,
+    T_world_camera: np.ndarray,
+    split: str = "train",
+    points: int | None = None,
+    recording_id: str | None = None,
+    feature_kind: str = "",
+    voxel_m: float = 0.008,
+    seed: int = 0,
+    progress: Callable[[int, str], None] = lambda done, what: None,
+) -> ImportReport:
     """Append a RealSense recording to ``dataset`` (created if missing) as one recording group.
 
     ``T_world_camera``: the depth camera's pose in the mould frame. ``points`` (M) defaults to
@@ -141,8 +152,10 @@ def import_recording(recording: str | Path, dataset: str | Path, *, mould: str, 
         for frame in rec.frames():
             cloud = rec.cloud(frame, T_world_camera, box)
             if len(cloud) == 0:
-                raise DrapecellError(f"{recording}: frame {frame.index} has no depth inside mould {mould!r}'s box; "
-                                     "check --camera-pose (the depth camera in the mould frame)")
+                raise DrapecellError(
+                    f"{recording}: frame {frame.index} has no depth inside mould {mould!r}'s box; "
+                    "check --camera-pose (the depth camera in the mould frame)"
+                )
             sizes.append(len(cloud))
             clouds.append(sample_cloud(cloud, points, voxel_m, rng)[0])
             T_marker = np.full((4, 4), np.nan)
@@ -160,9 +173,14 @@ def import_recording(recording: str | Path, dataset: str | Path, *, mould: str, 
     vote = votes.most_common(1)[0][0] if votes else ""
     with h5py.File(dataset, "a") as f:
         if "points" not in f.attrs:  # a new file: the build's attributes, with no simulated moulds
-            f.attrs.update(points=points, fps=rec.info.depth.fps, split_rule=SPLIT_RULE,
-                           config=json.dumps({"source": "realsense import", "points": points, "voxel_m": voxel_m}),
-                           train_moulds=json.dumps([]), test_mould="")
+            f.attrs.update(
+                points=points,
+                fps=rec.info.depth.fps,
+                split_rule=SPLIT_RULE,
+                config=json.dumps({"source": "realsense import", "points": points, "voxel_m": voxel_m}),
+                train_moulds=json.dumps([]),
+                test_mould="",
+            )
         if mesh is not None:
             mg = f.require_group(f"moulds/{mould}")
             mg["cad"] = mould_cad_cloud(mesh, points)
@@ -175,9 +193,19 @@ def import_recording(recording: str | Path, dataset: str | Path, *, mould: str, 
         g["aruco_T_world_flange"] = np.stack(aruco)
         g["t"] = np.asarray(t)
         g["T_world_camera"] = T_world_camera
-        g.attrs.update(mould=mould, tool=vote, tool_truth=tool, face="", feature="", feature_kind=feature_kind,
-                       split=split, source="realsense", ground_truth=False, recording=str(recording),
-                       device=rec.info.device, unpaired_frames=rec.unpaired)
+        g.attrs.update(
+            mould=mould,
+            tool=vote,
+            tool_truth=tool,
+            face="",
+            feature="",
+            feature_kind=feature_kind,
+            split=split,
+            source="realsense",
+            ground_truth=False,
+            recording=str(recording),
+            device=rec.info.device,
+            unpaired_frames=rec.unpaired,
+        )
     seen = float(np.mean([np.isfinite(a[0, 0]) for a in aruco]))
-    return ImportReport(str(dataset), rid, n, points, rec.unpaired, seen, vote, int(np.median(sizes)),
-                        time.perf_counter() - started)
+    return ImportReport(str(dataset), rid, n, points, rec.unpaired, seen, vote, int(np.median(sizes)), time.perf_counter() - started)

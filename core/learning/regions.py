@@ -76,8 +76,7 @@ class MouldSurface:
         """The nearest surface sample to ``p`` (a centre line can lie off the surface of a fillet)."""
         return self.xyz[int(self.tree.query(p)[1])]
 
-    def cloud(self, centre: np.ndarray, rng: np.random.Generator, k: int = REGION_POINTS,
-              radius_m: float = REGION_RADIUS_M) -> np.ndarray:
+    def cloud(self, centre: np.ndarray, rng: np.random.Generator, k: int = REGION_POINTS, radius_m: float = REGION_RADIUS_M) -> np.ndarray:
         """K × 6 samples within ``radius_m`` of ``centre`` (drawn with replacement when fewer)."""
         idx = np.asarray(self.tree.query_ball_point(centre, radius_m), dtype=np.int64)
         if len(idx) == 0:
@@ -108,8 +107,9 @@ def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return v / n if n > 1e-12 else fallback
 
 
-def regions_of(mesh: Mesh, features: Features, mould: str, spacing_m: float = 0.05, seed: int = 0,
-               surface: MouldSurface | None = None) -> list[Region]:
+def regions_of(
+    mesh: Mesh, features: Features, mould: str, spacing_m: float = 0.05, seed: int = 0, surface: MouldSurface | None = None
+) -> list[Region]:
     """Regions on every feature of ``mesh``: edge centres ``spacing_m`` apart along each centre line,
     area centres spread by FPS over the area's faces, about one per ``spacing_m``². Deterministic
     for a given ``seed`` (it fixes the surface samples and each region's points)."""
@@ -136,7 +136,7 @@ def regions_of(mesh: Mesh, features: Features, mould: str, spacing_m: float = 0.
         else:
             assert isinstance(feat, AreaFeature)
             faces = np.asarray(feat.faces, dtype=np.int64)
-            count = max(1, math.ceil(feat.area_m2 / spacing_m ** 2))
+            count = max(1, math.ceil(feat.area_m2 / spacing_m**2))
             pick = farthest_point_sample(face_centroid[faces], min(count, len(faces)))
             centres = [surface.snap(c) for c in face_centroid[faces[np.unique(pick)]]]
             tangents = [np.asarray(feat.axes[0], dtype=float)] * len(centres)
@@ -150,8 +150,22 @@ def regions_of(mesh: Mesh, features: Features, mould: str, spacing_m: float = 0.
             t = tangents[i] - np.dot(tangents[i], nrm) * nrm
             t = _unit(t, _unit(np.cross(nrm, up), np.array([1.0, 0.0, 0.0])))
             slope = float(np.arccos(np.clip(np.dot(nrm, up), -1.0, 1.0)))
-            out.append(Region(f"{feat.id}/{i}", mould, feat.id, feat.kind, np.asarray(c, dtype=float), nrm, t, slope,
-                              float(border[i]), fillet, surface.cloud(c, rng).astype(np.float32), mesh))
+            out.append(
+                Region(
+                    f"{feat.id}/{i}",
+                    mould,
+                    feat.id,
+                    feat.kind,
+                    np.asarray(c, dtype=float),
+                    nrm,
+                    t,
+                    slope,
+                    float(border[i]),
+                    fillet,
+                    surface.cloud(c, rng).astype(np.float32),
+                    mesh,
+                )
+            )
     return out
 
 

@@ -141,8 +141,9 @@ class ToolTrainReport:
     train_accuracy: float
 
 
-def train_tool_classifier(out: str | Path, cfg: ToolTrainConfig | None = None,
-                          progress: Callable[[int, int, float], None] = lambda s, t, loss: None) -> ToolTrainReport:
+def train_tool_classifier(
+    out: str | Path, cfg: ToolTrainConfig | None = None, progress: Callable[[int, int, float], None] = lambda s, t, loss: None
+) -> ToolTrainReport:
     """Train on the training moulds' regions and save ``out`` (weights, configs, label counts)."""
     cfg = cfg or ToolTrainConfig()
     started = time.perf_counter()
@@ -176,11 +177,22 @@ def train_tool_classifier(out: str | Path, cfg: ToolTrainConfig | None = None,
     label_counts = {k: int(c) for k, c in zip(TOOL_KINDS, counts)}
     seconds = time.perf_counter() - started
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"model": asdict(cfg.model), "state_dict": model.state_dict(), "classes": list(TOOL_KINDS),
-                "train": json.dumps(asdict(cfg)), "label_counts": label_counts, "regions": len(data.regions),
-                "train_accuracy": train_acc, "seconds": seconds}, out)
-    return ToolTrainReport(str(out), len(data.regions), label_counts, sum(p.numel() for p in model.parameters()),
-                           seconds, losses, train_acc)
+    torch.save(
+        {
+            "model": asdict(cfg.model),
+            "state_dict": model.state_dict(),
+            "classes": list(TOOL_KINDS),
+            "train": json.dumps(asdict(cfg)),
+            "label_counts": label_counts,
+            "regions": len(data.regions),
+            "train_accuracy": train_acc,
+            "seconds": seconds,
+        },
+        out,
+    )
+    return ToolTrainReport(
+        str(out), len(data.regions), label_counts, sum(p.numel() for p in model.parameters()), seconds, losses, train_acc
+    )
 
 
 def load_tool_classifier(path: str | Path) -> ToolClassifier:
@@ -215,8 +227,9 @@ class ToolEvaluation:
     seconds: float = 0.0
 
 
-def evaluate_tool_choice(mould: str, rules, combined, tools: dict, material, scorer, spacing_m: float = 0.05,
-                         seed: int = 0) -> ToolEvaluation:
+def evaluate_tool_choice(
+    mould: str, rules, combined, tools: dict, material, scorer, spacing_m: float = 0.05, seed: int = 0
+) -> ToolEvaluation:
     """Tool-choice accuracy per region on ``mould`` for the rules, the predictor alone and both.
 
     * rules: the rule selector's tool for the region's feature;
@@ -240,22 +253,31 @@ def evaluate_tool_choice(mould: str, rules, combined, tools: dict, material, sco
         idx = [i for i, r in enumerate(regions) if r.feature_id == fid]
         by_feature[fid] = {m: accuracy([truth[i] for i in idx], [p[i] for i in idx]) for m, p in methods.items()}
     sel = combined.select(features, tools, material, mesh=mesh, regions=regions, region_scores=s)
-    return ToolEvaluation(mould, len(regions), dict(Counter(truth)), {m: accuracy(truth, p) for m, p in methods.items()},
-                          by_feature, {m: dict(Counter(p)) for m, p in methods.items()},
-                          [d.feature_id for d in sel.decisions if d.opinions and not d.opinions.get("agree", True)],
-                          time.perf_counter() - started)
+    return ToolEvaluation(
+        mould,
+        len(regions),
+        dict(Counter(truth)),
+        {m: accuracy(truth, p) for m, p in methods.items()},
+        by_feature,
+        {m: dict(Counter(p)) for m, p in methods.items()},
+        [d.feature_id for d in sel.decisions if d.opinions and not d.opinions.get("agree", True)],
+        time.perf_counter() - started,
+    )
 
 
 def markdown_table(ev: ToolEvaluation) -> str:
     """The accuracy table: overall and per feature, with what each method chose."""
     methods = list(ev.accuracy)
-    lines = [f"Tool choice on {ev.mould} ({ev.regions} regions; expert's tools: "
-             + ", ".join(f"{k} {v}" for k, v in sorted(ev.truth_counts.items())) + ")", "",
-             "| method | accuracy | " + " | ".join(ev.by_feature) + " | chose |",
-             "|---|---|" + "---|" * len(ev.by_feature) + "---|"]
+    lines = [
+        f"Tool choice on {ev.mould} ({ev.regions} regions; expert's tools: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(ev.truth_counts.items()))
+        + ")",
+        "",
+        "| method | accuracy | " + " | ".join(ev.by_feature) + " | chose |",
+        "|---|---|" + "---|" * len(ev.by_feature) + "---|",
+    ]
     for m in methods:
         chose = ", ".join(f"{k} {v}" for k, v in sorted(ev.chosen_counts[m].items()))
-        lines.append(f"| {m} | {ev.accuracy[m]:.1%} | " + " | ".join(f"{ev.by_feature[f][m]:.0%}" for f in ev.by_feature)
-                     + f" | {chose} |")
+        lines.append(f"| {m} | {ev.accuracy[m]:.1%} | " + " | ".join(f"{ev.by_feature[f][m]:.0%}" for f in ev.by_feature) + f" | {chose} |")
     lines += ["", "rules and predictor disagree on: " + (", ".join(ev.disagreements) or "nothing")]
     return "\n".join(lines) + "\n"

@@ -34,9 +34,14 @@ def _evaluate(checkpoint: Path, mould: str, spacing_m: float, seed: int):
 
 
 @tools_app.command("train")
-def train(out: Annotated[Path, typer.Option(help="checkpoint to write")] = DEFAULT_CKPT,
-          steps: int = 800, batch: int = 32, spacing: Annotated[float, typer.Option(help="region spacing [m]")] = 0.03,
-          seed: int = 0, threads: int = 1) -> None:
+def train(
+    out: Annotated[Path, typer.Option(help="checkpoint to write")] = DEFAULT_CKPT,
+    steps: int = 800,
+    batch: int = 32,
+    spacing: Annotated[float, typer.Option(help="region spacing [m]")] = 0.03,
+    seed: int = 0,
+    threads: int = 1,
+) -> None:
     """Train the tool classifier on the training moulds' regions, labelled with the expert's tools
     (800 steps: about 2–3 minutes on 2 cores)."""
     import torch
@@ -46,16 +51,21 @@ def train(out: Annotated[Path, typer.Option(help="checkpoint to write")] = DEFAU
     torch.set_num_threads(threads)
     cfg = ToolTrainConfig(steps=steps, batch=batch, spacing_m=spacing, seed=seed)
     report = train_tool_classifier(out, cfg)
-    typer.echo(f"{report.regions} regions {report.label_counts}, {report.parameters} parameters, {steps} steps in "
-               f"{report.seconds:.0f} s, training-mould accuracy {report.train_accuracy:.1%} → {out}")
+    typer.echo(
+        f"{report.regions} regions {report.label_counts}, {report.parameters} parameters, {steps} steps in "
+        f"{report.seconds:.0f} s, training-mould accuracy {report.train_accuracy:.1%} → {out}"
+    )
 
 
 @tools_app.command("evaluate")
-def evaluate(checkpoint: Annotated[Path, typer.Argument(help="tool classifier checkpoint")] = DEFAULT_CKPT,
-             mould: Annotated[str, typer.Option(help="example mould to score (default: the held-out one)")] = "dome",
-             out: Annotated[Path, typer.Option(help="folder for tools.md and tools.json")] = Path("runs/learning/tools_eval"),
-             spacing: Annotated[float, typer.Option(help="region spacing [m]")] = 0.05, seed: int = 0,
-             threads: int = 1) -> None:
+def evaluate(
+    checkpoint: Annotated[Path, typer.Argument(help="tool classifier checkpoint")] = DEFAULT_CKPT,
+    mould: Annotated[str, typer.Option(help="example mould to score (default: the held-out one)")] = "dome",
+    out: Annotated[Path, typer.Option(help="folder for tools.md and tools.json")] = Path("runs/learning/tools_eval"),
+    spacing: Annotated[float, typer.Option(help="region spacing [m]")] = 0.05,
+    seed: int = 0,
+    threads: int = 1,
+) -> None:
     """Tool-choice accuracy per region on the held-out mould for the rules, the predictor and both;
     writes a markdown table."""
     import torch
@@ -72,8 +82,12 @@ def evaluate(checkpoint: Annotated[Path, typer.Argument(help="tool classifier ch
 
 
 @tools_app.command("ship")
-def ship(checkpoint: Annotated[Path, typer.Argument(help="tool classifier checkpoint")] = DEFAULT_CKPT,
-         name: str = "tool_classifier", motion_predictor: str = "edgeconv_M", threads: int = 1) -> None:
+def ship(
+    checkpoint: Annotated[Path, typer.Argument(help="tool classifier checkpoint")] = DEFAULT_CKPT,
+    name: str = "tool_classifier",
+    motion_predictor: str = "edgeconv_M",
+    threads: int = 1,
+) -> None:
     """Copy the checkpoint into plugins/predictors/tool_checkpoints and write its card (commands,
     seed, data, sha256, held-out accuracy)."""
     import shutil
@@ -92,29 +106,50 @@ def ship(checkpoint: Annotated[Path, typer.Argument(help="tool classifier checkp
     ev = _evaluate(target, "dome", 0.05, 0)
     card = {
         "name": name,
-        "commands": [f"drapecell tools train --out {checkpoint} --steps {train_cfg['steps']} --seed {train_cfg['seed']}",
-                     f"drapecell tools evaluate {checkpoint}", f"drapecell tools ship {checkpoint}"],
-        "model": ckpt["model"], "classes": ckpt["classes"], "train": train_cfg,
-        "data": {"train_moulds": train_cfg["moulds"], "test_mould": "dome", "regions": ckpt["regions"],
-                 "label_counts": ckpt["label_counts"],
-                 "labels": "tool_expert.expert_tool on regions of the training moulds (the expert's tool-choice demonstrations)"},
-        "train_seconds": ckpt["seconds"], "train_accuracy": ckpt["train_accuracy"],
-        "sha256": sha256(target), "bytes": target.stat().st_size, "motion_predictor": motion_predictor,
-        "heldout_evaluation": {"mould": ev.mould, "spacing_m": 0.05, "seed": 0, "regions": ev.regions,
-                               "truth_counts": ev.truth_counts, "accuracy": ev.accuracy, "by_feature": ev.by_feature,
-                               "disagreements": ev.disagreements},
+        "commands": [
+            f"drapecell tools train --out {checkpoint} --steps {train_cfg['steps']} --seed {train_cfg['seed']}",
+            f"drapecell tools evaluate {checkpoint}",
+            f"drapecell tools ship {checkpoint}",
+        ],
+        "model": ckpt["model"],
+        "classes": ckpt["classes"],
+        "train": train_cfg,
+        "data": {
+            "train_moulds": train_cfg["moulds"],
+            "test_mould": "dome",
+            "regions": ckpt["regions"],
+            "label_counts": ckpt["label_counts"],
+            "labels": "tool_expert.expert_tool on regions of the training moulds (the expert's tool-choice demonstrations)",
+        },
+        "train_seconds": ckpt["seconds"],
+        "train_accuracy": ckpt["train_accuracy"],
+        "sha256": sha256(target),
+        "bytes": target.stat().st_size,
+        "motion_predictor": motion_predictor,
+        "heldout_evaluation": {
+            "mould": ev.mould,
+            "spacing_m": 0.05,
+            "seed": 0,
+            "regions": ev.regions,
+            "truth_counts": ev.truth_counts,
+            "accuracy": ev.accuracy,
+            "by_feature": ev.by_feature,
+            "disagreements": ev.disagreements,
+        },
     }
     target.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
-    typer.echo(f"{target} ({card['bytes']} bytes), held-out accuracy "
-               + ", ".join(f"{m} {a:.1%}" for m, a in ev.accuracy.items()))
+    typer.echo(f"{target} ({card['bytes']} bytes), held-out accuracy " + ", ".join(f"{m} {a:.1%}" for m, a in ev.accuracy.items()))
 
 
 @tools_app.command("propose")
-def propose(mould: Annotated[str, typer.Argument(help="example mould")] = "dome",
-            feature: Annotated[str, typer.Option(help="feature id (drapecell analyze lists them)")] = "area-0",
-            region: Annotated[int, typer.Option(help="region index on the feature")] = 0,
-            tool: Annotated[str | None, typer.Option(help="tool kind (default: the best-scoring)")] = None,
-            horizon: int = 10, threads: int = 1) -> None:
+def propose(
+    mould: Annotated[str, typer.Argument(help="example mould")] = "dome",
+    feature: Annotated[str, typer.Option(help="feature id (drapecell analyze lists them)")] = "area-0",
+    region: Annotated[int, typer.Option(help="region index on the feature")] = 0,
+    tool: Annotated[str | None, typer.Option(help="tool kind (default: the best-scoring)")] = None,
+    horizon: int = 10,
+    threads: int = 1,
+) -> None:
     """The shipped scorer's tool scores and proposed motion for one region of a mould."""
     import torch
 
@@ -132,6 +167,9 @@ def propose(mould: Annotated[str, typer.Argument(help="example mould")] = "dome"
         r = next(x for x in regions if x.id == f"{feature}/{region}")
     except StopIteration:
         raise typer.BadParameter(f"no region {feature}/{region} on {mould}") from None
-    doc = {"scores": scorer.tool_scores(r), "motion": scorer.propose_motion(r, tool, horizon).as_dict(),
-           "seconds": time.perf_counter() - started}
+    doc = {
+        "scores": scorer.tool_scores(r),
+        "motion": scorer.propose_motion(r, tool, horizon).as_dict(),
+        "seconds": time.perf_counter() - started,
+    }
     typer.echo(json.dumps(doc, indent=1))

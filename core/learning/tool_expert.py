@@ -45,13 +45,16 @@ def expert_tool(region: Region, prefs: LaminatorPrefs = LaminatorPrefs()) -> tup
         return "squeegee", "outside edge: the blade pulls the ply round it"
     if region.feature_kind == "inside":
         if region.fillet_radius_m >= prefs.roller_radius_m:
-            return "roller", (f"inside edge, fillet {region.fillet_radius_m * 1000:.1f} mm ≥ roller radius "
-                              f"{prefs.roller_radius_m * 1000:.1f} mm")
+            return "roller", (
+                f"inside edge, fillet {region.fillet_radius_m * 1000:.1f} mm ≥ roller radius {prefs.roller_radius_m * 1000:.1f} mm"
+            )
         return "squeegee", f"inside edge tighter than the roller (fillet {region.fillet_radius_m * 1000:.1f} mm): the blade's tip"
     slope = math.degrees(region.slope_rad)
     if slope > prefs.steep_slope_deg:
         return "roller", f"wall at {slope:.0f}° > {prefs.steep_slope_deg:.0f}°: a stamp would slide, so it is rolled"
     if region.border_m < prefs.stamp_runout_m:
-        return "squeegee", (f"{region.border_m * 1000:.0f} mm from the border < {prefs.stamp_runout_m * 1000:.0f} mm: "
-                            "no room to roll the stamp off, swept with the blade")
+        return "squeegee", (
+            f"{region.border_m * 1000:.0f} mm from the border < {prefs.stamp_runout_m * 1000:.0f} mm: "
+            "no room to roll the stamp off, swept with the blade"
+        )
     return "stamp", f"open area ({slope:.0f}°, {region.border_m * 1000:.0f} mm from the border): the stamp"

@@ -65,5 +65,13 @@ class ToolScorerEntry:
             s = self.tool_scores(region)
             tool_kind = max(s, key=s.get)
         data = self.motion.card()["dataset"]["config"]
-        return propose_motion(self._motion_model, region, tool_kind, horizon, points=data["points"],
-                              resolution_scale=data["resolution_scale"], voxel_m=data["voxel_m"], seed=data["seed"])
+        return propose_motion(
+            self._motion_model,
+            region,
+            tool_kind,
+            horizon,
+            points=data["points"],
+            resolution_scale=data["resolution_scale"],
+            voxel_m=data["voxel_m"],
+            seed=data["seed"],
+        )

@@ -89,8 +89,7 @@ def _stack(windows: list, moulds: dict[str, np.ndarray], params: list[AugmentPar
     return frames, target, true_future, tool, cad
 
 
-def validation(model: MotionPredictor, recs: list[Recording], moulds: dict[str, np.ndarray], n: int,
-               seed: int) -> tuple[float, float]:
+def validation(model: MotionPredictor, recs: list[Recording], moulds: dict[str, np.ndarray], n: int, seed: int) -> tuple[float, float]:
     """(mean one-step CD [m²], mean one-step tool end-point error [m]) over ``n`` fixed windows of
     ``recs`` (seeded: the same windows each time, whatever the training seed)."""
     rng = np.random.default_rng(seed)
@@ -99,7 +98,7 @@ def validation(model: MotionPredictor, recs: list[Recording], moulds: dict[str, 
     cd, epe, n_tool = 0.0, 0.0, 0
     with torch.no_grad():
         for i in range(0, len(chosen), 8):
-            ws = [cut(r, t, 1) for r, t in chosen[i:i + 8]]
+            ws = [cut(r, t, 1) for r, t in chosen[i : i + 8]]
             frames, target, true_future, tool, cad = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
             pred = frames[:, -1, :, :3] + model(frames, cad)
             cd += float(chamfer(pred, target[:, 0]).sum())
@@ -128,8 +127,15 @@ def learning_rate(cfg: TrainConfig, step: int) -> float:
     return float(cfg.lr * 0.5 * (1.0 + np.cos(np.pi * min(progress, 1.0))))
 
 
-def training_loss(model: MotionPredictor, frames: torch.Tensor, target: torch.Tensor, true_future: torch.Tensor,
-                  cad: torch.Tensor | None, cfg: TrainConfig, gen: torch.Generator) -> torch.Tensor:
+def training_loss(
+    model: MotionPredictor,
+    frames: torch.Tensor,
+    target: torch.Tensor,
+    true_future: torch.Tensor,
+    cad: torch.Tensor | None,
+    cfg: TrainConfig,
+    gen: torch.Generator,
+) -> torch.Tensor:
     """α·CD + β·EMD + γ·correspondence averaged over ``target.shape[1]`` rolled-out steps [m²]
     (gradients flow through the whole rollout, as the predictions feed the later steps)."""
     preds = rollout(model, frames, target.shape[1], cad)
@@ -143,8 +149,12 @@ def training_loss(model: MotionPredictor, frames: torch.Tensor, target: torch.Te
     return total / len(preds)
 
 
-def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
-          progress: Callable[[int, int, float], None] = lambda step, total, loss: None) -> TrainReport:
+def train(
+    dataset: str | Path,
+    out: str | Path,
+    cfg: TrainConfig | None = None,
+    progress: Callable[[int, int, float], None] = lambda step, total, loss: None,
+) -> TrainReport:
     """Train and save ``out`` (a torch checkpoint: weights, model and train config, history)."""
     cfg = cfg or TrainConfig()
     started = time.perf_counter()
@@ -162,7 +172,7 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
     # Gradients of a loss in m² (about 1e-6 here) are so small that Adam's ε (1e-8) swamps its
     # normalisation and the steps shrink far below lr (measured: a fixed batch barely fits in 60 steps
     # at 1e-3). So the loss is back-propagated in the head's own unit (1 cm)²; it is reported in m².
-    loss_scale = 1.0 / cfg.model.motion_scale_m ** 2
+    loss_scale = 1.0 / cfg.model.motion_scale_m**2
     cd0, epe0 = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
     losses, val, val_epe = [], [(0, cd0)], [(0, epe0)]
     for step in range(1, cfg.steps + 1):
@@ -188,12 +198,23 @@ def train(dataset: str | Path, out: str | Path, cfg: TrainConfig | None = None,
             cd, epe = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
             val.append((step, cd))
             val_epe.append((step, epe))
-    report = TrainReport(str(out), cfg.model.name, sum(p.numel() for p in model.parameters()), cfg.steps,
-                         time.perf_counter() - started, losses, val, val_epe)
+    report = TrainReport(
+        str(out), cfg.model.name, sum(p.numel() for p in model.parameters()), cfg.steps, time.perf_counter() - started, losses, val, val_epe
+    )
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"model": asdict(cfg.model), "state_dict": model.state_dict(), "train": json.dumps(asdict(cfg)),
-                "dataset": str(dataset), "val_chamfer": val, "val_epe": val_epe, "seconds": report.seconds,
-                "threads": torch.get_num_threads()}, out)
+    torch.save(
+        {
+            "model": asdict(cfg.model),
+            "state_dict": model.state_dict(),
+            "train": json.dumps(asdict(cfg)),
+            "dataset": str(dataset),
+            "val_chamfer": val,
+            "val_epe": val_epe,
+            "seconds": report.seconds,
+            "threads": torch.get_num_threads(),
+        },
+        out,
+    )
     return report
 
 
@@ -207,10 +228,12 @@ def train_command(cfg: TrainConfig, dataset: str | Path, out: str | Path, thread
             raise ValueError(f"`drapecell train` has no option for {key} (config has {getattr(cfg, key)!r})")
     if asdict(cfg.model) != asdict(ModelConfig(cfg.model.extractor, cfg.model.mould)):
         raise ValueError(f"`drapecell train` sets only extractor and mould of the model, config has {cfg.model}")
-    return (f"drapecell train {dataset} --out {out} --extractor {cfg.model.extractor} "
-            f"{'--mould' if cfg.model.mould else '--no-mould'} --steps {cfg.steps} --batch {cfg.batch} --lr {cfg.lr:g} "
-            f"--lr-schedule {cfg.lr_schedule} --warmup-steps {cfg.warmup_steps} --alpha {cfg.alpha:g} --beta {cfg.beta:g} "
-            f"--correspondence {cfg.correspondence:g} --unroll {cfg.unroll} --seed {cfg.seed} --threads {threads}")
+    return (
+        f"drapecell train {dataset} --out {out} --extractor {cfg.model.extractor} "
+        f"{'--mould' if cfg.model.mould else '--no-mould'} --steps {cfg.steps} --batch {cfg.batch} --lr {cfg.lr:g} "
+        f"--lr-schedule {cfg.lr_schedule} --warmup-steps {cfg.warmup_steps} --alpha {cfg.alpha:g} --beta {cfg.beta:g} "
+        f"--correspondence {cfg.correspondence:g} --unroll {cfg.unroll} --seed {cfg.seed} --threads {threads}"
+    )
 
 
 def load_config(path: str | Path) -> TrainConfig:

@@ -38,7 +38,7 @@ def cut(rec: Recording, t: int, horizon: int, params: AugmentParams | None = Non
     with one transform (the motion is transformed with it: A · T · A⁻¹)."""
     if t < FRAMES - 1 or t + horizon >= len(rec.points):
         raise ValueError(f"window at t={t}, horizon {horizon} does not fit recording {rec.id} of {len(rec.points)} frames")
-    pts = rec.points[t - FRAMES + 1:t + horizon + 1]
+    pts = rec.points[t - FRAMES + 1 : t + horizon + 1]
     tool = rec.label[t] == 1
     last = rec.points[t, :, :3].astype(np.float64)
     future = np.repeat(last[None], horizon, 0)
@@ -48,8 +48,7 @@ def cut(rec: Recording, t: int, horizon: int, params: AugmentParams | None = Non
     if params is not None:
         pts = params.apply(pts)
         future = future @ params.matrix().T
-    return Window(pts[:FRAMES].astype(np.float32), pts[FRAMES:].astype(np.float32), tool,
-                  future.astype(np.float32), rec.mould)
+    return Window(pts[:FRAMES].astype(np.float32), pts[FRAMES:].astype(np.float32), tool, future.astype(np.float32), rec.mould)
 
 
 def window_starts(length: int, horizon: int, stride: int) -> list[int]:

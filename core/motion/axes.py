@@ -29,9 +29,7 @@ def stack_limits(*groups: JointLimits) -> JointLimits:
     )
 
 
-def uniform_limits(names: tuple[str, ...], lower: float, upper: float, velocity: float,
-                   acceleration: float, jerk: float) -> JointLimits:
+def uniform_limits(names: tuple[str, ...], lower: float, upper: float, velocity: float, acceleration: float, jerk: float) -> JointLimits:
     """The same limits for every axis of a group (e.g. identical grid actuators) [m or rad, per s...]."""
     n = len(names)
-    return JointLimits(tuple(names), np.full(n, lower), np.full(n, upper), np.full(n, velocity),
-                       np.full(n, acceleration), np.full(n, jerk))
+    return JointLimits(tuple(names), np.full(n, lower), np.full(n, upper), np.full(n, velocity), np.full(n, acceleration), np.full(n, jerk))

@@ -25,8 +25,7 @@ def _check_inside(label: str, q: np.ndarray, limits: JointLimits) -> None:
     if outside.size:
         j = outside[0]
         raise PlanningError(
-            f"joint move {label}: {limits.names[j]} = {q[j]:.4f} rad is outside "
-            f"[{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]"
+            f"joint move {label}: {limits.names[j]} = {q[j]:.4f} rad is outside [{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]"
         )
 
 
@@ -85,9 +84,7 @@ def state_to_state(
     return sample_profile(profile, dof, dt, limits, at_rest=at_rest)
 
 
-def sample_profile(
-    profile: RuckigTrajectory, dof: int, dt: float, limits: JointLimits, *, at_rest: bool = True
-) -> Trajectory:
+def sample_profile(profile: RuckigTrajectory, dof: int, dt: float, limits: JointLimits, *, at_rest: bool = True) -> Trajectory:
     """Sample a ruckig profile every ``dt``; the last sample is the profile's end state."""
     duration = profile.duration
     count = max(int(np.ceil(duration / dt - 1e-9)), 0) + 1

@@ -138,19 +138,31 @@ def solve_path_ik(
         close = np.flatnonzero(sigma < settings.singularity_margin)
         if close.size:
             i = int(close[0])
-            found.append((i, 0, f"too close to a singularity (smallest Jacobian singular value {sigma[i]:.4f} "
-                                f"< margin {settings.singularity_margin})"))
+            found.append(
+                (
+                    i,
+                    0,
+                    f"too close to a singularity (smallest Jacobian singular value {sigma[i]:.4f} < margin {settings.singularity_margin})",
+                )
+            )
         outside = np.argwhere((q[:upto] < limits.lower) | (q[:upto] > limits.upper))
         if outside.size:
             i, j = (int(v) for v in outside[0])
-            found.append((i, 1, f"{limits.names[j]} = {q[i, j]:.4f} rad is beyond its limits "
-                                f"[{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]"))
+            found.append(
+                (i, 1, f"{limits.names[j]} = {q[i, j]:.4f} rad is beyond its limits [{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]")
+            )
         jumps = np.abs(np.diff(q[:upto], axis=0))
         over = np.argwhere(jumps > settings.max_joint_step)
         if over.size:
             i, j = (int(v) for v in over[0])
-            found.append((i + 1, 2, f"{limits.names[j]} would jump by {jumps[i, j]:.3f} rad between neighbouring "
-                                    f"points (more than {settings.max_joint_step} rad: a branch flip or a singularity)"))
+            found.append(
+                (
+                    i + 1,
+                    2,
+                    f"{limits.names[j]} would jump by {jumps[i, j]:.3f} rad between neighbouring "
+                    f"points (more than {settings.max_joint_step} rad: a branch flip or a singularity)",
+                )
+            )
         if not found:
             return None
         i, _, message = min(found)
@@ -191,8 +203,9 @@ def solve_path_ik(
     position_error = np.linalg.norm(poses[:, :3, 3] - path.T[:, :3, 3], axis=1)
     R_error = np.einsum("kji,kjl->kil", poses[:, :3, :3], path.T[:, :3, :3])
     rotation_error = 0.5 * np.linalg.norm(
-        np.stack([R_error[:, 2, 1] - R_error[:, 1, 2], R_error[:, 0, 2] - R_error[:, 2, 0],
-                  R_error[:, 1, 0] - R_error[:, 0, 1]], axis=1), axis=1)
+        np.stack([R_error[:, 2, 1] - R_error[:, 1, 2], R_error[:, 0, 2] - R_error[:, 2, 0], R_error[:, 1, 0] - R_error[:, 0, 1]], axis=1),
+        axis=1,
+    )
     for i in np.flatnonzero((position_error > settings.tolerance) | (rotation_error > settings.tolerance)):
         q[i] = solve_hard(int(i), q[i])
 

@@ -122,11 +122,13 @@ def _zones(seg_index: int, seg: _Segment, limits: JointLimits, settings: TimingS
     vmax, amax, jmax = limits.max_velocity, limits.max_acceleration, limits.max_jerk
     tiny = 1e-12
     v_hard = np.minimum(seg.tcp_cap * TCP_SPEED_MARGIN, np.min(vmax / np.maximum(seg.d1, tiny), axis=1))
-    v_interval = np.minimum.reduce([
-        v_hard,
-        np.min(np.sqrt(0.5 * amax / np.maximum(seg.d2, tiny)), axis=1),
-        np.min(np.cbrt(jmax / (3.0 * np.maximum(seg.d3, tiny))), axis=1),
-    ])
+    v_interval = np.minimum.reduce(
+        [
+            v_hard,
+            np.min(np.sqrt(0.5 * amax / np.maximum(seg.d2, tiny)), axis=1),
+            np.min(np.cbrt(jmax / (3.0 * np.maximum(seg.d3, tiny))), axis=1),
+        ]
+    )
     n = len(v_interval)
     zones = []
     start = 0
@@ -142,8 +144,21 @@ def _zones(seg_index: int, seg: _Segment, limits: JointLimits, settings: TimingS
         v = float(v_interval[start:stop].min())
         a = float(np.min(np.minimum(0.5 * amax / np.maximum(d1, tiny), jmax / (9.0 * v * np.maximum(d2, tiny)))))
         j = float(np.min(jmax / (3.0 * np.maximum(d1, tiny))))
-        zones.append(_Zone(seg_index, float(seg.s[start]), float(seg.s[stop] - seg.s[start]), v, a, j,
-                           d1, d2, d3, float(seg.tcp_cap[start:stop].min()), float(v_hard[start:stop].min())))
+        zones.append(
+            _Zone(
+                seg_index,
+                float(seg.s[start]),
+                float(seg.s[stop] - seg.s[start]),
+                v,
+                a,
+                j,
+                d1,
+                d2,
+                d3,
+                float(seg.tcp_cap[start:stop].min()),
+                float(v_hard[start:stop].min()),
+            )
+        )
         start = stop
     return zones
 

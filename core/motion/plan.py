@@ -125,6 +125,15 @@ def plan_surface_stroke(
     The surface-path options are those of :func:`surface_path`; ``planning`` goes to
     :func:`plan_tool_path` (speeds, limits, dt, tolerances, a reusable ``ik``).
     """
-    path = surface_path(points, normals, T_world_mould=T_world_mould, depth=depth, yaw_rad=yaw_rad,
-                        tilt_rad=tilt_rad, clearance=clearance, spacing=spacing, smoothing=smoothing)
+    path = surface_path(
+        points,
+        normals,
+        T_world_mould=T_world_mould,
+        depth=depth,
+        yaw_rad=yaw_rad,
+        tilt_rad=tilt_rad,
+        clearance=clearance,
+        spacing=spacing,
+        smoothing=smoothing,
+    )
     return plan_tool_path(robot, path, q_seed, T_world_base=T_world_base, **planning)

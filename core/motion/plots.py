@@ -164,16 +164,21 @@ def write_motion_plots(
         vertices = np.asarray(mould_vertices, dtype=float)
         if T_base_world is not None:
             vertices = vertices @ np.asarray(T_base_world)[:3, :3].T + np.asarray(T_base_world)[:3, 3]
-    written.append(plot_tcp_path(positions, speed, out / f"{prefix}tcp_path.png", reference=reference,
-                                 mould_vertices=vertices, mould_triangles=mould_triangles))
+    written.append(
+        plot_tcp_path(
+            positions, speed, out / f"{prefix}tcp_path.png", reference=reference, mould_vertices=vertices, mould_triangles=mould_triangles
+        )
+    )
     return written
 
 
 def limit_use(traj: Trajectory) -> dict[str, float]:
     """The trajectory's peak |dq|, |ddq| and |jerk| as fractions of its declared limits (1 = at the limit)."""
     limits = traj.limits
-    use = {"velocity": float(np.max(np.abs(traj.dq) / limits.max_velocity, initial=0.0)),
-           "acceleration": float(np.max(np.abs(traj.ddq) / limits.max_acceleration, initial=0.0))}
+    use = {
+        "velocity": float(np.max(np.abs(traj.dq) / limits.max_velocity, initial=0.0)),
+        "acceleration": float(np.max(np.abs(traj.ddq) / limits.max_acceleration, initial=0.0)),
+    }
     use["jerk"] = float(np.max(np.abs(traj.jerk()) / limits.max_jerk, initial=0.0)) if traj.samples > 1 else 0.0
     return use
 

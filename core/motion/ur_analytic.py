@@ -96,8 +96,10 @@ def _geometry_for(urdf: str, name: str) -> UrGeometry:
     best = None
     for A in _base_turns():
         B = np.linalg.inv(dh_fk(g0, q_a)) @ np.linalg.inv(A) @ robot.fk(q_a)
-        error = max(float(np.abs(A @ dh_fk(g0, q) @ B - robot.fk(q)).max())
-                    for q in (np.array([-0.8, -2.0, 0.7, 1.3, -0.6, 2.0]), np.array([1.9, -0.4, -1.5, 0.2, 2.2, -1.0])))
+        error = max(
+            float(np.abs(A @ dh_fk(g0, q) @ B - robot.fk(q)).max())
+            for q in (np.array([-0.8, -2.0, 0.7, 1.3, -0.6, 2.0]), np.array([1.9, -0.4, -1.5, 0.2, 2.2, -1.0]))
+        )
         if best is None or error < best[0]:
             best = (error, A, B)
     error, A, B = best

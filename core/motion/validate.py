@@ -133,8 +133,15 @@ def validate_trajectory(
     excess = np.maximum(below, above)
     i, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
     report.checks.append(
-        Check("joint position", bool(excess[i, j] <= 1e-9), float(q[i, j]),
-              float(limits.upper[j] if above[i, j] >= below[i, j] else limits.lower[j]), "rad", int(i), names[j])
+        Check(
+            "joint position",
+            bool(excess[i, j] <= 1e-9),
+            float(q[i, j]),
+            float(limits.upper[j] if above[i, j] >= below[i, j] else limits.lower[j]),
+            "rad",
+            int(i),
+            names[j],
+        )
     )
     report.checks.append(_worst(dq, limits.max_velocity, names, "joint velocity", "rad/s"))
     report.checks.append(_worst(ddq, limits.max_acceleration, names, "joint acceleration", "rad/s^2"))
@@ -160,13 +167,10 @@ def validate_trajectory(
         cap = np.broadcast_to(np.asarray(tcp_speed_limit, dtype=float), (traj.samples,))
         cap = np.maximum(cap[:-1], cap[1:])
         k = int(np.argmax(speed / cap))
-        report.checks.append(
-            Check("TCP speed", bool(speed[k] <= cap[k] * (1 + 1e-3)), float(speed[k]), float(cap[k]), "m/s", k + 1)
-        )
+        report.checks.append(Check("TCP speed", bool(speed[k] <= cap[k] * (1 + 1e-3)), float(speed[k]), float(cap[k]), "m/s", k + 1))
     if reference_path is not None:
         report.checks.extend(
-            _deviation_checks(poses, np.asarray(reference_path, dtype=float), path_tolerance,
-                              orientation_tolerance, reference_samples)
+            _deviation_checks(poses, np.asarray(reference_path, dtype=float), path_tolerance, orientation_tolerance, reference_samples)
         )
     return report
 
@@ -192,10 +196,17 @@ def _deviation_checks(poses, reference, tolerance, angle_tolerance, samples) -> 
         reference_rotations=reference[:, :3, :3] if with_rotations else None,
     )
     k = int(np.argmax(dev.distance))
-    checks = [Check("path deviation", bool(dev.distance[k] <= tolerance), float(dev.distance[k]),
-                    float(tolerance), "m", int(selected[k]))]
+    checks = [Check("path deviation", bool(dev.distance[k] <= tolerance), float(dev.distance[k]), float(tolerance), "m", int(selected[k]))]
     if dev.angle is not None:
         k = int(np.argmax(dev.angle))
-        checks.append(Check("path orientation", bool(dev.angle[k] <= angle_tolerance), float(dev.angle[k]),
-                            float(angle_tolerance), "rad", int(selected[k])))
+        checks.append(
+            Check(
+                "path orientation",
+                bool(dev.angle[k] <= angle_tolerance),
+                float(dev.angle[k]),
+                float(angle_tolerance),
+                "rad",
+                int(selected[k]),
+            )
+        )
     return checks

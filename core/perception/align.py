@@ -23,8 +23,7 @@ def deproject(depth: np.ndarray, intr: Intrinsics, depth_scale: float) -> np.nda
     return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
 
 
-def colors_at(points_depth_T: np.ndarray, color: np.ndarray, color_intr: Intrinsics,
-              T_depth_color: np.ndarray) -> np.ndarray:
+def colors_at(points_depth_T: np.ndarray, color: np.ndarray, color_intr: Intrinsics, T_depth_color: np.ndarray) -> np.ndarray:
     """N × 3 uint8 colour of 3 × N depth-camera points [m] (0 where one projects outside the
     colour image): each point is projected into the colour camera and its nearest pixel read."""
     T_color_depth = np.linalg.inv(T_depth_color).astype(np.float32)
@@ -34,8 +33,9 @@ def colors_at(points_depth_T: np.ndarray, color: np.ndarray, color_intr: Intrins
         v = np.rint(p[1] / p[2] * color_intr.fy + color_intr.cy)
     inside = (u >= 0) & (u < color_intr.width) & (v >= 0) & (v < color_intr.height)  # NaN fails every test
     if color.shape[0] < color_intr.height or color.shape[1] < color_intr.width:
-        raise ValueError(f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' "
-                         f"{color_intr.width} x {color_intr.height}")
+        raise ValueError(
+            f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' {color_intr.width} x {color_intr.height}"
+        )
     stride = color.shape[1]
     flat = np.ascontiguousarray(color).reshape(-1, color.shape[2])
     if inside.all():
@@ -45,8 +45,7 @@ def colors_at(points_depth_T: np.ndarray, color: np.ndarray, color_intr: Intrins
     return out
 
 
-def align_color_to_depth(points_depth: np.ndarray, color: np.ndarray, color_intr: Intrinsics,
-                         T_depth_color: np.ndarray) -> np.ndarray:
+def align_color_to_depth(points_depth: np.ndarray, color: np.ndarray, color_intr: Intrinsics, T_depth_color: np.ndarray) -> np.ndarray:
     """H × W × 3 uint8 colour for each depth pixel (0 where it projects outside the colour image)."""
     pts = np.asarray(points_depth, dtype=np.float32)
     rgb = colors_at(np.ascontiguousarray(pts.reshape(-1, 3).T), color, color_intr, T_depth_color)
@@ -78,8 +77,7 @@ class ColorLookup:
         """H × W × 3 uint8 colour for each depth pixel (0 where none or outside the colour image)."""
         ci, di = self.color_intr, self.depth_intr
         if color.shape[0] < ci.height or color.shape[1] < ci.width:
-            raise ValueError(f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' "
-                             f"{ci.width} x {ci.height}")
+            raise ValueError(f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' {ci.width} x {ci.height}")
         z = depth.reshape(-1).astype(np.float32) * np.float32(depth_scale)
         z[z == 0] = np.nan
         a = self.turned

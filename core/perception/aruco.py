@@ -69,8 +69,9 @@ def _detector():
 _DETECTOR = None
 
 
-def detect_tools(color: np.ndarray, intr: Intrinsics, T_world_camera: np.ndarray,
-                 tools: dict[int, ToolModel], depth: DepthView | None = None) -> list[MarkerPose]:
+def detect_tools(
+    color: np.ndarray, intr: Intrinsics, T_world_camera: np.ndarray, tools: dict[int, ToolModel], depth: DepthView | None = None
+) -> list[MarkerPose]:
     """Every marker in an RGB image (taken by a camera with ``intr`` at ``T_world_camera``);
     with ``depth``, each pose is chosen and corrected by the marker's plane measured in depth."""
     import cv2
@@ -116,8 +117,9 @@ def _pose(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     return T
 
 
-def marker_plane(depth: DepthView, quad_px: np.ndarray, color_intr: Intrinsics, T_color_marker: np.ndarray,
-                 length_m: float) -> tuple[np.ndarray, np.ndarray, int] | None:
+def marker_plane(
+    depth: DepthView, quad_px: np.ndarray, color_intr: Intrinsics, T_color_marker: np.ndarray, length_m: float
+) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(unit normal towards the camera, a point on it, points used) of the marker's plane in the
     colour camera's frame, from the depth pixels that land inside the detected quad; None when
     fewer than ``MIN_PLANE_POINTS`` do."""
@@ -141,8 +143,7 @@ def marker_plane(depth: DepthView, quad_px: np.ndarray, color_intr: Intrinsics, 
     pd = np.column_stack([(uu + u0 - di.cx) / di.fx * z, (vv + v0 - di.cy) / di.fy * z, z])
     pc = pd @ T_cd[:3, :3].T + T_cd[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
-        px = np.column_stack([pc[:, 0] / pc[:, 2] * color_intr.fx + color_intr.cx,
-                              pc[:, 1] / pc[:, 2] * color_intr.fy + color_intr.cy])
+        px = np.column_stack([pc[:, 0] / pc[:, 2] * color_intr.fx + color_intr.cx, pc[:, 1] / pc[:, 2] * color_intr.fy + color_intr.cy])
     centre = quad_px.mean(axis=0)
     pts = pc[_inside_convex(px, centre + QUAD_SHRINK * (quad_px - centre))]
     # the depth camera sees past the plate's edges (parallax): keep points near the marker
@@ -213,8 +214,9 @@ def onto_plane(T_color_marker: np.ndarray, normal: np.ndarray, point: np.ndarray
     return T
 
 
-def fit_on_plane(obj: np.ndarray, img: np.ndarray, intr: Intrinsics, normal: np.ndarray, point: np.ndarray,
-                 fallback: np.ndarray) -> np.ndarray:
+def fit_on_plane(
+    obj: np.ndarray, img: np.ndarray, intr: Intrinsics, normal: np.ndarray, point: np.ndarray, fallback: np.ndarray
+) -> np.ndarray:
     """The marker pose from its corners' lines of sight cut with the measured plane: the model's
     corners ``obj`` fitted to those four 3-D points (Kabsch). Depth fixes the plane, the image
     the corners' places in it; ``fallback`` where a line of sight misses the plane."""

@@ -98,9 +98,11 @@ class DepthNoise:
     max_range_m: float = 6.0
 
     def describe(self) -> str:
-        return (f"sigma_z = z^2 * {self.subpixel_px} px / (fx * {self.baseline_m} m); no depth beyond "
-                f"{self.max_incidence_deg} deg incidence, outside {self.min_range_m}-{self.max_range_m} m, "
-                f"and at {self.dropout:.1%} random pixels; quantised to the depth unit")
+        return (
+            f"sigma_z = z^2 * {self.subpixel_px} px / (fx * {self.baseline_m} m); no depth beyond "
+            f"{self.max_incidence_deg} deg incidence, outside {self.min_range_m}-{self.max_range_m} m, "
+            f"and at {self.dropout:.1%} random pixels; quantised to the depth unit"
+        )
 
     def apply(self, z: np.ndarray, cos_incidence: np.ndarray, fx: float, rng: np.random.Generator) -> np.ndarray:
         """Noisy z [m] (NaN where the camera returns nothing) from true z [m] and |cos| of incidence."""

@@ -65,8 +65,7 @@ class CellScene:
         return load_mesh(path, pose=self.T_world_mould())
 
     def person_model(self) -> ScriptedPerson | None:
-        return None if not self.person else ScriptedPerson(np.asarray(self.person), reach=self.person_reach,
-                                                             floor_z=-FLOOR_BELOW_TABLE_M)
+        return None if not self.person else ScriptedPerson(np.asarray(self.person), reach=self.person_reach, floor_z=-FLOOR_BELOW_TABLE_M)
 
     def renderer(self) -> Renderer:
         mesh = self.mould_mesh()
@@ -74,6 +73,10 @@ class CellScene:
         T = look_at(self.camera_eye, self.camera_target)
         floor = table_element(centre, (12.0, 12.0), top_z=-FLOOR_BELOW_TABLE_M)
         floor.colors[:] = (0.45, 0.42, 0.4)
-        return Renderer([mould_element(mesh.vertices, mesh.faces), table_element(centre, (1.6, 1.2)), floor], T,
-                        depth_intrinsics=d455_depth(self.resolution_scale),
-                        color_intrinsics=d455_color(self.resolution_scale), seed=self.seed)
+        return Renderer(
+            [mould_element(mesh.vertices, mesh.faces), table_element(centre, (1.6, 1.2)), floor],
+            T,
+            depth_intrinsics=d455_depth(self.resolution_scale),
+            color_intrinsics=d455_color(self.resolution_scale),
+            seed=self.seed,
+        )

@@ -115,9 +115,17 @@ def box_pixel_window(box: Box, intr: Intrinsics, T_world_camera: np.ndarray, dep
     return PixelWindow(v0, max(v0, v1), u0, max(u0, u1), float(d_lo), float(d_hi))
 
 
-def rgbd_to_cloud(depth: np.ndarray, color: np.ndarray, depth_intr: Intrinsics, color_intr: Intrinsics | None,
-                  T_depth_color: np.ndarray | None, T_world_camera: np.ndarray, depth_scale: float,
-                  box: Box | None = None, extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+def rgbd_to_cloud(
+    depth: np.ndarray,
+    color: np.ndarray,
+    depth_intr: Intrinsics,
+    color_intr: Intrinsics | None,
+    T_depth_color: np.ndarray | None,
+    T_world_camera: np.ndarray,
+    depth_scale: float,
+    box: Box | None = None,
+    extra: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """N × 6 float32 cloud (world XYZ, RGB 0..1) of the valid, unique depth pixels inside ``box``.
 
     ``color`` is the colour camera's image (aligned here) or, when ``color_intr`` is None,
@@ -129,7 +137,7 @@ def rgbd_to_cloud(depth: np.ndarray, color: np.ndarray, depth_intr: Intrinsics, 
         win = PixelWindow(0, depth.shape[0], 0, depth.shape[1], 0.0, np.inf)
     else:
         win = box_pixel_window(box, depth_intr, T_world_camera, depth_scale)
-    sub = depth[win.v0:win.v1, win.u0:win.u1]
+    sub = depth[win.v0 : win.v1, win.u0 : win.u1]
     if np.issubdtype(sub.dtype, np.integer):  # compare in the image's own integer type (fast)
         info = np.iinfo(sub.dtype)
         d_lo = max(1, int(np.floor(win.d_lo)))
@@ -165,8 +173,13 @@ def rgbd_to_cloud(depth: np.ndarray, color: np.ndarray, depth_intr: Intrinsics, 
 
 def _deproject_rows(u: np.ndarray, v: np.ndarray, z: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """3 × N camera-frame points [m] of pixels (u, v) at depth z (float32)."""
-    return np.stack([(u.astype(np.float32) - np.float32(intr.cx)) * (z / np.float32(intr.fx)),
-                     (v.astype(np.float32) - np.float32(intr.cy)) * (z / np.float32(intr.fy)), z])
+    return np.stack(
+        [
+            (u.astype(np.float32) - np.float32(intr.cx)) * (z / np.float32(intr.fx)),
+            (v.astype(np.float32) - np.float32(intr.cy)) * (z / np.float32(intr.fy)),
+            z,
+        ]
+    )
 
 
 UNIQUE_RESOLUTION_M = 1e-4  # points closer than this (per axis cell) count as duplicates
@@ -221,8 +234,9 @@ def voxel_thin(xyz: np.ndarray, voxel_m: float) -> np.ndarray:
     return _first_per_cell(xyz, voxel_m)
 
 
-def _sq_dist(x: np.ndarray, y: np.ndarray, z: np.ndarray, sx: np.ndarray | np.floating, sy: np.ndarray | np.floating,
-             sz: np.ndarray | np.floating) -> np.ndarray:
+def _sq_dist(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray, sx: np.ndarray | np.floating, sy: np.ndarray | np.floating, sz: np.ndarray | np.floating
+) -> np.ndarray:
     """Squared distances in float32, always rounded as (dx² + dy²) + dz², so that every path of the
     FPS (and a brute-force ``((p − s)**2).sum(-1)``) compares identical numbers."""
     d = x - sx
@@ -310,7 +324,7 @@ def farthest_point_sample(xyz: np.ndarray, m: int, start: int = 0, candidates: i
         np.minimum(best, _sq_dist(x, y, z, x[j], y[j], z[j]), out=best)
     while k < m:
         part = np.argpartition(best, n - candidates - 1)
-        C = np.sort(part[n - candidates:])  # ascending index: argmax breaks ties as the loop does
+        C = np.sort(part[n - candidates :])  # ascending index: argmax breaks ties as the loop does
         tau = best[part[n - candidates - 1]]
         v = best[C]
         reach = float(v.max())
@@ -338,9 +352,21 @@ def farthest_point_sample(xyz: np.ndarray, m: int, start: int = 0, candidates: i
     return out
 
 
-def _apply_samples(best: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, S: np.ndarray, reach: float,
-                   h: float, nx: int, ny: int, cx: np.ndarray, cy: np.ndarray, by_cell: np.ndarray,
-                   cell_start: np.ndarray) -> None:
+def _apply_samples(
+    best: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    S: np.ndarray,
+    reach: float,
+    h: float,
+    nx: int,
+    ny: int,
+    cx: np.ndarray,
+    cy: np.ndarray,
+    by_cell: np.ndarray,
+    cell_start: np.ndarray,
+) -> None:
     """best ← min(best, distance² to each sample in S), visiting only the grid cells within
     √reach of a sample (a superset of the points that can change: each has best ≤ reach).
 
@@ -376,8 +402,9 @@ def _apply_samples(best: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray
     np.minimum.at(best, idx, _sq_dist(x[idx], y[idx], z[idx], x[who], y[who], z[who]))
 
 
-def sample_cloud(cloud: np.ndarray, m: int, voxel_m: float | None = 0.008, rng: np.random.Generator | None = None,
-                 extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+def sample_cloud(
+    cloud: np.ndarray, m: int, voxel_m: float | None = 0.008, rng: np.random.Generator | None = None, extra: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
     """M × 6 by voxel thinning then exact FPS from a random start (independent per frame, as in
     the paper); ``voxel_m=None`` is exact FPS of the whole cloud."""
     idx = np.arange(len(cloud)) if voxel_m is None else voxel_thin(cloud[:, :3], voxel_m)

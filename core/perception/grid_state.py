@@ -79,8 +79,7 @@ def simulate_scan(positions: np.ndarray, normals: np.ndarray, camera: Camera = C
     extrinsic = np.eye(4)
     extrinsic[:3, :3], extrinsic[:3, 3] = R, -R @ c
     K = np.array([[camera.focal_px, 0, camera.width / 2], [0, camera.focal_px, camera.height / 2], [0, 0, 1]])
-    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(o3d.core.Tensor(K), o3d.core.Tensor(extrinsic),
-                                                              camera.width, camera.height)
+    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(o3d.core.Tensor(K), o3d.core.Tensor(extrinsic), camera.width, camera.height)
     hit = scene.cast_rays(rays)
     t = hit["t_hit"].numpy().ravel()
     r = rays.numpy().reshape(-1, 6)
@@ -124,8 +123,13 @@ def estimate_cup(cell_points: np.ndarray, noise_m: float = 0.0, seed: int = 0):
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(20))
     cloud.orient_normals_towards_camera_location(face.mean(axis=0) + normal)
     result = o3d.pipelines.registration.registration_icp(
-        model, cloud, max(2e-3, 3 * noise_m), init, o3d.pipelines.registration.TransformationEstimationPointToPlane(),
-        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=50))
+        model,
+        cloud,
+        max(2e-3, 3 * noise_m),
+        init,
+        o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=50),
+    )
     T = np.asarray(result.transformation)
     # the face's plane fit (thousands of points) fixes the normal and the distance along it; ICP
     # (the cup's rim and sides) fixes where on that plane the cup is
@@ -140,8 +144,9 @@ def estimate_cups(points: np.ndarray, nominal_xy: np.ndarray, pitch_m: float, no
     """Every cup's pose from one scan (RANSAC plane → initial pose → point-to-plane ICP)."""
     cells = segment(points, nominal_xy, pitch_m)
     out = [estimate_cup(c, noise_m, seed=i) for i, c in enumerate(cells)]
-    return CupEstimate(np.array([o[0] for o in out]), np.array([o[1] for o in out]),
-                       np.array([len(c) for c in cells]), np.array([o[2] for o in out]))
+    return CupEstimate(
+        np.array([o[0] for o in out]), np.array([o[1] for o in out]), np.array([len(c) for c in cells]), np.array([o[2] for o in out])
+    )
 
 
 def errors(estimate: CupEstimate, positions: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,8 +156,9 @@ def errors(estimate: CupEstimate, positions: np.ndarray, normals: np.ndarray) ->
     return position, np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def random_tool_state(nominal: np.ndarray, seed: int = 0, max_offset_m: float = 0.003, max_tilt_deg: float = 5.0,
-                      max_stroke_m: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+def random_tool_state(
+    nominal: np.ndarray, seed: int = 0, max_offset_m: float = 0.003, max_tilt_deg: float = 5.0, max_stroke_m: float = 0.03
+) -> tuple[np.ndarray, np.ndarray]:
     """True cup poses of an underactuated grid without a ply: offsets, tilts and strokes at random."""
     rng = np.random.default_rng(seed)
     n = len(nominal)

@@ -64,8 +64,7 @@ def _brown_conrady(x: np.ndarray, y: np.ndarray, c: np.ndarray, modified: bool) 
     f = 1.0 + c[0] * r2 + c[1] * r2 * r2 + c[4] * r2 * r2 * r2
     xr, yr = x * f, y * f
     tx, ty = (xr, yr) if modified else (x, y)  # RealSense's modified variant applies tangential terms after radial
-    return (xr + 2.0 * c[2] * tx * ty + c[3] * (r2 + 2.0 * tx * tx),
-            yr + 2.0 * c[3] * tx * ty + c[2] * (r2 + 2.0 * ty * ty))
+    return (xr + 2.0 * c[2] * tx * ty + c[3] * (r2 + 2.0 * tx * tx), yr + 2.0 * c[3] * tx * ty + c[2] * (r2 + 2.0 * ty * ty))
 
 
 def remap_grid(intr: Intrinsics, lens: Lens) -> tuple[np.ndarray, np.ndarray]:

@@ -50,8 +50,9 @@ def box(size, color, T: np.ndarray | None = None, label: int = LABEL_STATIC) -> 
     """An axis-aligned box of ``size`` (x, y, z) [m] centred at the origin, then moved by ``T``."""
     hx, hy, hz = np.asarray(size, dtype=float) / 2.0
     v = np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    f = np.array(
+        [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    )
     mesh = SceneMesh(v, f, _paint(f, color), label)
     return mesh.transformed(T) if T is not None else mesh
 
@@ -77,8 +78,12 @@ def cylinder(p0, p1, radius: float, color, segments: int = 16, label: int = LABE
     i = np.arange(segments)
     j = (i + 1) % segments
     side = np.concatenate([np.column_stack([i, j, j + segments]), np.column_stack([i, j + segments, i + segments])])
-    caps = np.concatenate([np.column_stack([np.full(segments, 2 * segments), j, i]),
-                           np.column_stack([np.full(segments, 2 * segments + 1), i + segments, j + segments])])
+    caps = np.concatenate(
+        [
+            np.column_stack([np.full(segments, 2 * segments), j, i]),
+            np.column_stack([np.full(segments, 2 * segments + 1), i + segments, j + segments]),
+        ]
+    )
     f = np.concatenate([side, caps])
     return SceneMesh(v, f, _paint(f, color), label)
 

@@ -102,14 +102,19 @@ def _check_path(path: Path) -> None:
     if not path.is_file():
         raise RecordingError(f"{path}: not a file (a RealSense recording is one .db3 file)")
     if path.suffix.lower() not in SUFFIXES:
-        raise RecordingError(f"{path}: not a RealSense recording by its extension {path.suffix or '(none)'!r}; "
-                             "recordings are .db3 (ROS 2), or .bag (ROS 1) from older SDKs")
+        raise RecordingError(
+            f"{path}: not a RealSense recording by its extension {path.suffix or '(none)'!r}; "
+            "recordings are .db3 (ROS 2), or .bag (ROS 1) from older SDKs"
+        )
 
 
 def _intrinsics(profile) -> tuple[Intrinsics, str, tuple[float, ...]]:
     i = profile.as_video_stream_profile().get_intrinsics()
-    return (Intrinsics(int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.ppx), float(i.ppy)),
-            str(i.model).split(".")[-1], tuple(float(c) for c in i.coeffs))
+    return (
+        Intrinsics(int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.ppx), float(i.ppy)),
+        str(i.model).split(".")[-1],
+        tuple(float(c) for c in i.coeffs),
+    )
 
 
 def _stream(profile, fmt: str) -> StreamInfo:
@@ -141,8 +146,9 @@ class RealSenseRecording:
     Use it as a context manager, or call :meth:`close`; :func:`open_recording` makes one.
     """
 
-    def __init__(self, path: Path, device, info: RecordingInfo, depth_sensor, color_sensor, depth_profile,
-                 color_profile, one_sensor: bool = False) -> None:
+    def __init__(
+        self, path: Path, device, info: RecordingInfo, depth_sensor, color_sensor, depth_profile, color_profile, one_sensor: bool = False
+    ) -> None:
         self.path, self.info = path, info
         self._device, self._playback = device, device.as_playback()
         self._rs = _import_rs()
@@ -249,8 +255,16 @@ class RealSenseRecording:
 
         ``T_world_camera`` is the depth camera's pose in the world (the mould frame for the dataset).
         """
-        cloud, _ = rgbd_to_cloud(frame.depth, frame.color, self.info.depth.intrinsics, self.info.color.intrinsics,
-                                 self.info.T_depth_color, T_world_camera, frame.depth_scale, box)
+        cloud, _ = rgbd_to_cloud(
+            frame.depth,
+            frame.color,
+            self.info.depth.intrinsics,
+            self.info.color.intrinsics,
+            self.info.T_depth_color,
+            T_world_camera,
+            frame.depth_scale,
+            box,
+        )
         return cloud
 
     def close(self) -> None:
@@ -286,8 +300,7 @@ def open_recording(path: str | Path) -> RealSenseRecording:
     except RuntimeError as exc:
         hint = ""
         if path.suffix.lower() == ".bag":
-            hint = ("; if it is an old ROS 1 recording, convert it once with "
-                    "pyrealsense2.context().convert_bag_to_db3(BAG, DB3)")
+            hint = "; if it is an old ROS 1 recording, convert it once with pyrealsense2.context().convert_bag_to_db3(BAG, DB3)"
         raise RecordingError(f"{path}: not a RealSense recording ({str(exc).splitlines()[0]}){hint}") from exc
     depth = color = None
     for k, sensor in enumerate(device.query_sensors()):
@@ -297,27 +310,36 @@ def open_recording(path: str | Path) -> RealSenseRecording:
                 depth = (sensor, profile, fmt, k)
             elif color is None and profile.stream_type() == rs.stream.color and fmt in _COLOR_FORMATS:
                 color = (sensor, profile, fmt, k)
-    found = ", ".join(sorted({f"{p.stream_name()} {str(p.format()).split('.')[-1]}"
-                              for s in device.query_sensors() for p in s.get_stream_profiles()})) or "none"
+    found = (
+        ", ".join(
+            sorted({f"{p.stream_name()} {str(p.format()).split('.')[-1]}" for s in device.query_sensors() for p in s.get_stream_profiles()})
+        )
+        or "none"
+    )
     if depth is None:
         raise RecordingError(f"{path}: the recording has no depth stream (z16); its streams: {found}")
     if color is None:
-        raise RecordingError(f"{path}: the recording has no colour stream ({', '.join(_COLOR_FORMATS)}); "
-                             f"its streams: {found}")
+        raise RecordingError(f"{path}: the recording has no colour stream ({', '.join(_COLOR_FORMATS)}); its streams: {found}")
     try:
         e = depth[1].get_extrinsics_to(color[1])
     except RuntimeError as exc:
-        raise RecordingError(f"{path}: the recording has no depth-to-colour extrinsics, so colour cannot be "
-                             "aligned to depth") from exc
+        raise RecordingError(f"{path}: the recording has no depth-to-colour extrinsics, so colour cannot be aligned to depth") from exc
     T_color_depth = _pose_from_extrinsics(e)
     try:
         scale = float(depth[0].as_depth_sensor().get_depth_scale())
     except RuntimeError as exc:
         raise RecordingError(f"{path}: the depth sensor recorded no depth units (option depth_units)") from exc
 
-    device_name = " ".join(device.get_info(k) for k in (rs.camera_info.name, rs.camera_info.serial_number)
-                           if device.supports(k)) or "unnamed device"
-    info = RecordingInfo(str(path), device_name,
-                         _stream(depth[1], depth[2]), _stream(color[1], color[2]), scale,
-                         np.linalg.inv(T_color_depth), device.as_playback().get_duration().total_seconds())
+    device_name = (
+        " ".join(device.get_info(k) for k in (rs.camera_info.name, rs.camera_info.serial_number) if device.supports(k)) or "unnamed device"
+    )
+    info = RecordingInfo(
+        str(path),
+        device_name,
+        _stream(depth[1], depth[2]),
+        _stream(color[1], color[2]),
+        scale,
+        np.linalg.inv(T_color_depth),
+        device.as_playback().get_duration().total_seconds(),
+    )
     return RealSenseRecording(path, device, info, depth[0], color[0], depth[1], color[1], depth[3] == color[3])

@@ -44,8 +44,7 @@ def _scene(mesh: SceneMesh):
 
     scene = o3d.t.geometry.RaycastingScene()
     if len(mesh.faces):
-        scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-                            o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+        scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
     return scene
 
 
@@ -55,10 +54,18 @@ class Renderer:
     ``T_world_camera`` is the depth camera's pose; the colour camera is ``T_depth_color`` from it.
     """
 
-    def __init__(self, static: list[SceneMesh], T_world_camera: np.ndarray, *,
-                 depth_intrinsics: Intrinsics | None = None, color_intrinsics: Intrinsics | None = None,
-                 T_depth_color: np.ndarray | None = None, noise: DepthNoise | None = DepthNoise(),
-                 depth_scale: float = 0.001, seed: int = 0) -> None:
+    def __init__(
+        self,
+        static: list[SceneMesh],
+        T_world_camera: np.ndarray,
+        *,
+        depth_intrinsics: Intrinsics | None = None,
+        color_intrinsics: Intrinsics | None = None,
+        T_depth_color: np.ndarray | None = None,
+        noise: DepthNoise | None = DepthNoise(),
+        depth_scale: float = 0.001,
+        seed: int = 0,
+    ) -> None:
         import open3d as o3d
 
         self._o3d = o3d
@@ -72,8 +79,7 @@ class Renderer:
         self.static = merge(static)
         self._static_scene = _scene(self.static)
         self._depth_rays = o3d.core.Tensor(pixel_rays(self.depth_intrinsics, self.T_world_camera).reshape(-1, 6))
-        self._color_rays = o3d.core.Tensor(
-            pixel_rays(self.color_intrinsics, self.T_world_camera @ self.T_depth_color).reshape(-1, 6))
+        self._color_rays = o3d.core.Tensor(pixel_rays(self.color_intrinsics, self.T_world_camera @ self.T_depth_color).reshape(-1, 6))
 
     @property
     def T_world_color(self) -> np.ndarray:

@@ -15,7 +15,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .primitives import (
-    LABEL_PERSON, LABEL_ROBOT, LABEL_STATIC, LABEL_TOOL, SceneMesh, box, capsule, cylinder, merge,
+    LABEL_PERSON,
+    LABEL_ROBOT,
+    LABEL_STATIC,
+    LABEL_TOOL,
+    SceneMesh,
+    box,
+    capsule,
+    cylinder,
+    merge,
 )
 
 ARUCO_DICTIONARY = "DICT_6X6_50"
@@ -48,8 +56,15 @@ def marker_plate(marker_id: int, length_m: float = MARKER_LENGTH_M, label: int =
     half = n * cell / 2.0
     r, c = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     x0, y0 = -half + c.ravel() * cell, half - r.ravel() * cell
-    quads = np.stack([np.column_stack([x0, y0]), np.column_stack([x0 + cell, y0]),
-                      np.column_stack([x0 + cell, y0 - cell]), np.column_stack([x0, y0 - cell])], axis=1)
+    quads = np.stack(
+        [
+            np.column_stack([x0, y0]),
+            np.column_stack([x0 + cell, y0]),
+            np.column_stack([x0 + cell, y0 - cell]),
+            np.column_stack([x0, y0 - cell]),
+        ],
+        axis=1,
+    )
     v = np.concatenate([quads.reshape(-1, 2), np.zeros((quads.size // 2, 1))], axis=1)
     base = 4 * np.arange(n * n)[:, None]
     f = np.concatenate([base + [0, 2, 1], base + [0, 3, 2]])
@@ -178,8 +193,10 @@ class ScriptedPerson:
         p = lambda lateral, forward, z: np.array([xy[0], xy[1], self.floor_z]) + side * lateral + fwd * forward + [0, 0, z * s]  # noqa: E731
         arm = 0.6 * s
         parts = [
-            (p(0.1, 0, 0.08), p(0.1, 0, 0.88), 0.075 * s), (p(-0.1, 0, 0.08), p(-0.1, 0, 0.88), 0.075 * s),
-            (p(0, 0, 0.95), p(0, 0, 1.4), 0.16 * s), (p(0, 0, 1.63), p(0, 0, 1.63), 0.11 * s),
+            (p(0.1, 0, 0.08), p(0.1, 0, 0.88), 0.075 * s),
+            (p(-0.1, 0, 0.08), p(-0.1, 0, 0.88), 0.075 * s),
+            (p(0, 0, 0.95), p(0, 0, 1.4), 0.16 * s),
+            (p(0, 0, 1.63), p(0, 0, 1.63), 0.11 * s),
         ]
         for lateral in (0.2, -0.2):
             shoulder = p(lateral, 0, 1.42)
@@ -191,16 +208,18 @@ class ScriptedPerson:
         return merge([capsule(a, b, r, self.color, label=LABEL_PERSON) for a, b, r in self.capsules(t)], LABEL_PERSON)
 
 
-def robot_capsules(robot, q: np.ndarray, T_world_base: np.ndarray | None = None,
-                   radius_m: float = 0.055) -> list[tuple[np.ndarray, np.ndarray, float]]:
+def robot_capsules(
+    robot, q: np.ndarray, T_world_base: np.ndarray | None = None, radius_m: float = 0.055
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """The arm as capsules between consecutive joint origins and on to the flange (world frame)."""
     import pinocchio as pin
 
     pin.framesForwardKinematics(robot.model, robot.data, np.asarray(q, dtype=float))
     to_base = np.linalg.inv(robot.T_world_base)
     points = [(to_base @ robot.data.oMi[j].homogeneous)[:3, 3] for j in range(1, robot.model.njoints)]
-    points.append(robot.fk(q)[:3, 3] if np.allclose(robot.T_flange_tcp, np.eye(4)) else
-                  (robot.fk(q) @ np.linalg.inv(robot.T_flange_tcp))[:3, 3])
+    points.append(
+        robot.fk(q)[:3, 3] if np.allclose(robot.T_flange_tcp, np.eye(4)) else (robot.fk(q) @ np.linalg.inv(robot.T_flange_tcp))[:3, 3]
+    )
     points.insert(0, (to_base @ robot.T_world_base)[:3, 3])
     T = np.eye(4) if T_world_base is None else np.asarray(T_world_base, dtype=float)
     world = [T[:3, :3] @ pt + T[:3, 3] for pt in points]
@@ -208,11 +227,23 @@ def robot_capsules(robot, q: np.ndarray, T_world_base: np.ndarray | None = None,
 
 
 def robot_mesh(robot, q: np.ndarray, T_world_base: np.ndarray | None = None) -> SceneMesh:
-    return merge([capsule(a, b, r, (0.75, 0.75, 0.78), label=LABEL_ROBOT) for a, b, r in robot_capsules(robot, q, T_world_base)],
-                 LABEL_ROBOT)
+    return merge(
+        [capsule(a, b, r, (0.75, 0.75, 0.78), label=LABEL_ROBOT) for a, b, r in robot_capsules(robot, q, T_world_base)], LABEL_ROBOT
+    )
 
 
 __all__ = [
-    "ARUCO_DICTIONARY", "MARKER_IDS", "ScriptedPerson", "ToolModel", "aruco_bits", "marker_corners", "marker_plate",
-    "mould_element", "robot_capsules", "robot_mesh", "table_element", "tool_model", "LABEL_STATIC",
+    "ARUCO_DICTIONARY",
+    "MARKER_IDS",
+    "ScriptedPerson",
+    "ToolModel",
+    "aruco_bits",
+    "marker_corners",
+    "marker_plate",
+    "mould_element",
+    "robot_capsules",
+    "robot_mesh",
+    "table_element",
+    "tool_model",
+    "LABEL_STATIC",
 ]

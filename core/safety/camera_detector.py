@@ -47,8 +47,7 @@ def serve_camera_detector(bus: Bus, cell: str, camera: str, robot_name: str, sto
             header, _color, depth = decode_rgbd(payload)
             with lock:
                 skeletons = [robot.body_points(q) for q in arms.values()]
-            people = detector.update(depth, header.depth_scale, header.intrinsics, np.asarray(header.T_world_camera),
-                                     skeletons)
+            people = detector.update(depth, header.depth_scale, header.intrinsics, np.asarray(header.T_world_camera), skeletons)
             if people is None:
                 return  # learning the empty cell
             reported = []
@@ -66,8 +65,10 @@ def serve_camera_detector(bus: Bus, cell: str, camera: str, robot_name: str, sto
         finally:
             busy.release()
 
-    handles = [bus.subscribe(f"drapecell/{cell}/cobot/*/state", on_arm),
-               bus.subscribe(device_key(cell, "camera", camera, "rgbd"), on_frame)]
+    handles = [
+        bus.subscribe(f"drapecell/{cell}/cobot/*/state", on_arm),
+        bus.subscribe(device_key(cell, "camera", camera, "rgbd"), on_frame),
+    ]
     try:
         stop.wait()
     finally:

@@ -52,8 +52,9 @@ class DepthPeopleDetector:
         T = np.asarray(T_world_camera, dtype=float)
         return camera @ T[:3, :3].T + T[:3, 3]
 
-    def update(self, depth: np.ndarray, depth_scale: float, intrinsics, T_world_camera: np.ndarray,
-               skeletons: list[np.ndarray]) -> list[np.ndarray] | None:
+    def update(
+        self, depth: np.ndarray, depth_scale: float, intrinsics, T_world_camera: np.ndarray, skeletons: list[np.ndarray]
+    ) -> list[np.ndarray] | None:
         """People (each an array of its points in world) in this frame; None while still learning."""
         p = self.params
         z = depth[:: p.stride, :: p.stride].astype(np.float64) * depth_scale

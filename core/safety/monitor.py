@@ -31,7 +31,13 @@ from drapecell.core.bus import Bus, BusSettings
 from drapecell.core.errors import DrapecellError, MessageError
 from drapecell.core.limits import HEARTBEAT_RATE_HZ, PERSON_SOURCE_TIMEOUT_S
 from drapecell.core.messages import (
-    CobotState, Humans, SafetyState, alive_key, decode, humans_key, safety_state_key,
+    CobotState,
+    Humans,
+    SafetyState,
+    alive_key,
+    decode,
+    humans_key,
+    safety_state_key,
 )
 from drapecell.core.realtime import claim_realtime
 from drapecell.core.robot import RobotModel, load_robot
@@ -145,14 +151,21 @@ class SafetyMonitor:
     def evaluate(self) -> SafetyState:
         now = time.monotonic()
         if self.runtime_lost:
-            return SafetyState(seq=0, speed_scale=0.0, stop=True, zone="protective", min_distance=None,
-                               separation_required=0.0, reason=self.runtime_lost)
+            return SafetyState(
+                seq=0, speed_scale=0.0, stop=True, zone="protective", min_distance=None, separation_required=0.0, reason=self.runtime_lost
+            )
         for sensor in self.config.person_sources:
             arrived = self._people.get(sensor, (self._started, None))[0]
             if now - arrived > PERSON_SOURCE_TIMEOUT_S:
-                return SafetyState(seq=0, speed_scale=0.0, stop=True, zone="protective", min_distance=None,
-                                   separation_required=0.0,
-                                   reason=f"person detection {sensor!r} silent for {now - arrived:.2f} s")
+                return SafetyState(
+                    seq=0,
+                    speed_scale=0.0,
+                    stop=True,
+                    zone="protective",
+                    min_distance=None,
+                    separation_required=0.0,
+                    reason=f"person detection {sensor!r} silent for {now - arrived:.2f} s",
+                )
         points = [pts for arrived, pts in self._people.values() if now - arrived <= PERSON_SOURCE_TIMEOUT_S and len(pts)]
         people = np.vstack(points) if points else np.zeros((0, 3))
         distance, speed, tcp_speed, applied = None, 0.0, 0.0, 1.0
@@ -177,8 +190,15 @@ class SafetyMonitor:
                 scale, reason = cap, reason + f"; contact tool capped at {self.config.contact_tcp_speed_m_s:.2f} m/s"
         if not self.config.person_sources and not self._people:
             reason = "no person detection configured: the cell must be guarded (fenced) by other means"
-        return SafetyState(seq=0, speed_scale=float(max(0.0, min(1.0, scale))), stop=verdict.stop, zone=verdict.zone,
-                           min_distance=distance, separation_required=verdict.separation_required_m, reason=reason)
+        return SafetyState(
+            seq=0,
+            speed_scale=float(max(0.0, min(1.0, scale))),
+            stop=verdict.stop,
+            zone=verdict.zone,
+            min_distance=distance,
+            separation_required=verdict.separation_required_m,
+            reason=reason,
+        )
 
     def run(self, stop: threading.Event) -> None:
         token = self.bus.token(alive_key(self.config.cell, "safety", "monitor"))
@@ -208,12 +228,18 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = MonitorConfig.from_json(args.config.read_text())
         scheduling = claim_realtime()
-        settings = BusSettings.loopback(connect=args.connect) if args.zenoh is None else \
-            BusSettings(config_file=args.zenoh, connect=args.connect, listen=[])
+        settings = (
+            BusSettings.loopback(connect=args.connect)
+            if args.zenoh is None
+            else BusSettings(config_file=args.zenoh, connect=args.connect, listen=[])
+        )
         with Bus.open(settings) as bus:
             monitor = SafetyMonitor(bus, config)
-            print(f"safety monitor on cell {config.cell!r}: {scheduling}; sources {config.person_sources or 'none'}; "
-                  f"{monitor.params}{'; ' + ends_with if ends_with else ''}", flush=True)
+            print(
+                f"safety monitor on cell {config.cell!r}: {scheduling}; sources {config.person_sources or 'none'}; "
+                f"{monitor.params}{'; ' + ends_with if ends_with else ''}",
+                flush=True,
+            )
             stop = threading.Event()
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, lambda *_: stop.set())

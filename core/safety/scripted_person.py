@@ -48,8 +48,7 @@ def position_at(path: np.ndarray, speed: float, dwell_s: float, leave: bool, t: 
     return path[k] + u * (path[k + 1] - path[k])
 
 
-def timeline(path: list[list[float]], speed_m_s: float, start_after_s: float, dwell_s: float,
-             leave: bool) -> list[list[float]]:
+def timeline(path: list[list[float]], speed_m_s: float, start_after_s: float, dwell_s: float, leave: bool) -> list[list[float]]:
     """The same walk as (t, x, y) rows — for a camera that renders the person instead."""
     points = np.asarray(path, dtype=float)[:, :2]
     rows, t = [], 0.0
@@ -69,8 +68,9 @@ def timeline(path: list[list[float]], speed_m_s: float, start_after_s: float, dw
     return rows
 
 
-def serve_scripted_person(bus: Bus, cell: str, path: list[list[float]], speed_m_s: float, start_after_s: float,
-                          dwell_s: float, leave: bool, stop: threading.Event) -> None:
+def serve_scripted_person(
+    bus: Bus, cell: str, path: list[list[float]], speed_m_s: float, start_after_s: float, dwell_s: float, leave: bool, stop: threading.Event
+) -> None:
     waypoints = np.asarray(path, dtype=float)[:, :2]
     moving_since: list[float] = []
 

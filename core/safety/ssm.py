@@ -40,8 +40,15 @@ class SsmParams:
 
 
 FLOORS = SsmParams()
-FLOORED = ("human_speed_m_s", "reaction_time_s", "stopping_time_s", "intrusion_distance_m",
-           "sensor_uncertainty_m", "robot_uncertainty_m", "reduced_zone_margin_m")
+FLOORED = (
+    "human_speed_m_s",
+    "reaction_time_s",
+    "stopping_time_s",
+    "intrusion_distance_m",
+    "sensor_uncertainty_m",
+    "robot_uncertainty_m",
+    "reduced_zone_margin_m",
+)
 
 
 def tuned(**overrides: float) -> SsmParams:
@@ -54,8 +61,12 @@ def tuned(**overrides: float) -> SsmParams:
 
 def constant_part(p: SsmParams) -> float:
     """S_h + C + Z_d + Z_r: the part of S_p that does not depend on the robot's speed [m]."""
-    return p.human_speed_m_s * (p.reaction_time_s + p.stopping_time_s) + p.intrusion_distance_m + \
-        p.sensor_uncertainty_m + p.robot_uncertainty_m
+    return (
+        p.human_speed_m_s * (p.reaction_time_s + p.stopping_time_s)
+        + p.intrusion_distance_m
+        + p.sensor_uncertainty_m
+        + p.robot_uncertainty_m
+    )
 
 
 def separation_required(p: SsmParams, robot_speed_m_s: float) -> float:
@@ -87,8 +98,9 @@ def judge(p: SsmParams, distance_m: float | None, robot_speed_m_s: float) -> Ver
         return Verdict("clear", 1.0, False, required, f"nearest person {distance_m:.2f} m away")
     v = allowed_speed(p, distance_m)
     if v <= 0.0 or v < robot_speed_m_s:  # closer than S_p at the speed the robot has now
-        return Verdict("protective", 0.0, True, required,
-                       f"person at {distance_m:.2f} m, inside the protective separation {required:.2f} m")
+        return Verdict(
+            "protective", 0.0, True, required, f"person at {distance_m:.2f} m, inside the protective separation {required:.2f} m"
+        )
     # reduced zone: slow linearly from full speed at the clear boundary to the SSM limit near S_p
     ramp = (distance_m - separation_required(p, 0.0)) / (clear_beyond - separation_required(p, 0.0))
     scale = max(0.0, min(1.0, v / p.nominal_tcp_speed_m_s, ramp))

@@ -90,9 +90,15 @@ class LiveView:
     def _flush_safety(self) -> None:
         batch, self._safety = self._safety, []
         if batch:
-            self.picture.log_safety([s.t for s in batch], [s.zone for s in batch], [s.speed_scale for s in batch],
-                                    [s.min_distance for s in batch], [s.separation_required for s in batch],
-                                    [s.reason for s in batch], device=next(iter(self._states), "arm"))
+            self.picture.log_safety(
+                [s.t for s in batch],
+                [s.zone for s in batch],
+                [s.speed_scale for s in batch],
+                [s.min_distance for s in batch],
+                [s.separation_required for s in batch],
+                [s.reason for s in batch],
+                device=next(iter(self._states), "arm"),
+            )
 
     def _on_humans(self, _key: str, payload: bytes) -> None:
         try:
@@ -117,8 +123,7 @@ class LiveView:
             return
         i = header.intrinsics
         with self._lock:
-            self.picture.log_depth_cloud(header.t, name, color, depth, header.depth_scale, (i.fx, i.fy, i.cx, i.cy),
-                                         header.T_world_camera)
+            self.picture.log_depth_cloud(header.t, name, color, depth, header.depth_scale, (i.fx, i.fy, i.cx, i.cy), header.T_world_camera)
             self.counts["camera"] += 1
 
     def _follow(self) -> None:

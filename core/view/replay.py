@@ -93,7 +93,7 @@ def replay(run_dir: Path, rec) -> CellPicture:
         picture.log_mould(*mould)
     events = read_events(run_dir)
     kinematics = load_robot(robot)
-    arms = sorted(p.name[len("executed_"):-4] for p in run_dir.glob("executed_*.npz"))
+    arms = sorted(p.name[len("executed_") : -4] for p in run_dir.glob("executed_*.npz"))
     executed = {arm: load_arrays(run_dir / f"executed_{arm}.npz") for arm in arms}
     for arm, ex in executed.items():
         if "tcp" not in ex:  # a record from before the TCP pose was kept: the bare flange's
@@ -105,12 +105,18 @@ def replay(run_dir: Path, rec) -> CellPicture:
         ends = np.cumsum(humans["count"])
         for k in range(len(humans["t"])):
             start = ends[k] - humans["count"][k]
-            sparse.append((float(humans["t"][k]), 1, "people", (str(humans["sensor"][k]), humans["points"][start:ends[k]],
-                                                               [str(p) for p in humans["person"][start:ends[k]]])))
+            sparse.append(
+                (
+                    float(humans["t"][k]),
+                    1,
+                    "people",
+                    (str(humans["sensor"][k]), humans["points"][start : ends[k]], [str(p) for p in humans["person"][start : ends[k]]]),
+                )
+            )
     for path in sorted(run_dir.glob("camera_*.npz")):
         frames = load_arrays(path)
         for k in range(len(frames["t"])):
-            sparse.append((float(frames["t"][k]), 2, "camera", (path.stem[len("camera_"):], frames, k)))
+            sparse.append((float(frames["t"][k]), 2, "camera", (path.stem[len("camera_") :], frames, k)))
     sparse.sort(key=lambda item: (item[0], item[1]))
     times = [ex["t"] for ex in executed.values()] + ([safety["t"]] if safety is not None else [])
     times += [np.array([item[0] for item in sparse])]
@@ -123,8 +129,7 @@ def replay(run_dir: Path, rec) -> CellPicture:
     window = lambda t: np.floor((np.asarray(t, dtype=float) - t_min) / BATCH_S).astype(np.int64)  # noqa: E731
     windows = np.unique(window(every))
     order = {arm: np.argsort(ex["t"], kind="stable") for arm, ex in executed.items()}
-    executed = {arm: {k: (v if k == "joint_names" else v[order[arm]]) for k, v in ex.items()}
-                for arm, ex in executed.items()}
+    executed = {arm: {k: (v if k == "joint_names" else v[order[arm]]) for k, v in ex.items()} for arm, ex in executed.items()}
     ids = {arm: window(ex["t"]) for arm, ex in executed.items()}  # non-decreasing: the times are sorted
     safety_ids = window(safety["t"]) if safety is not None else None
     sparse_ids = window([item[0] for item in sparse])
@@ -137,9 +142,14 @@ def replay(run_dir: Path, rec) -> CellPicture:
         if safety is not None:
             a, b = np.searchsorted(safety_ids, [w, w + 1])
             if b > a:
-                picture.log_safety(safety["t"][a:b], safety["zone"][a:b], safety["speed_scale"][a:b],
-                                   [None if np.isnan(d) else float(d) for d in safety["min_distance"][a:b]],
-                                   safety["separation_required"][a:b], device=arms[0] if arms else "arm")
+                picture.log_safety(
+                    safety["t"][a:b],
+                    safety["zone"][a:b],
+                    safety["speed_scale"][a:b],
+                    [None if np.isnan(d) else float(d) for d in safety["min_distance"][a:b]],
+                    safety["separation_required"][a:b],
+                    device=arms[0] if arms else "arm",
+                )
         while k_sparse < len(sparse) and sparse_ids[k_sparse] <= w:
             t, _, kind, item = sparse[k_sparse]
             k_sparse += 1
@@ -147,8 +157,15 @@ def replay(run_dir: Path, rec) -> CellPicture:
                 picture.log_people(t, *item)
             elif kind == "camera":
                 name, frames, k = item
-                picture.log_depth_cloud(t, name, frames["color"][k], frames["depth"][k], float(frames["depth_scale"][k]),
-                                        tuple(frames["intrinsics"][k]), frames["T_world_camera"][k])
+                picture.log_depth_cloud(
+                    t,
+                    name,
+                    frames["color"][k],
+                    frames["depth"][k],
+                    float(frames["depth_scale"][k]),
+                    tuple(frames["intrinsics"][k]),
+                    frames["T_world_camera"][k],
+                )
             else:
                 log_record_event(picture, run_dir, item, kinematics)
     picture.finish()
@@ -166,5 +183,6 @@ def log_record_event(picture: CellPicture, run_dir: Path, event: dict, kinematic
     detail = {k: v for k, v in event.items() if k not in ("t", "event")}
     brief = ", ".join(f"{k}={v}" for k, v in detail.items() if isinstance(v, (str, int, float, bool)))
     failed = name in ("run_error", "step_failed", "stop_not_acknowledged") or (
-        name in ("run_finished", "step_finished") and detail.get("status") not in (None, "succeeded"))
+        name in ("run_finished", "step_finished") and detail.get("status") not in (None, "succeeded")
+    )
     picture.log_event(t, f"{name}: {brief}"[:500], level="ERROR" if failed else "INFO")

@@ -48,8 +48,9 @@ class ArmModel:
         self._pin = pin
         self.robot = robot
         self.kinematics = load_robot(robot)
-        self._geometry = pin.buildGeomFromUrdf(self.kinematics.model, str(self.kinematics.urdf),
-                                               pin.GeometryType.COLLISION, package_dirs=[str(robots_share_dir())])
+        self._geometry = pin.buildGeomFromUrdf(
+            self.kinematics.model, str(self.kinematics.urdf), pin.GeometryType.COLLISION, package_dirs=[str(robots_share_dir())]
+        )
         self._geometry_data = self._geometry.createData()
         self._data = self.kinematics.model.createData()
         self.links = [g for g in self._geometry.geometryObjects if str(g.meshPath).endswith(".stl")]
@@ -113,14 +114,19 @@ class CellPicture:
     def log_arm_meshes(self, device: str) -> None:
         rr = _rr()
         for g in self._arm.links:
-            self.rec.log(f"world/{device}/{g.name}", rr.Asset3D(path=str(g.meshPath),
-                                                             albedo_factor=(150, 160, 175, 255)), static=True)
+            self.rec.log(f"world/{device}/{g.name}", rr.Asset3D(path=str(g.meshPath), albedo_factor=(150, 160, 175, 255)), static=True)
 
     def log_mould(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         rr = _rr()
-        self.rec.log("world/mould", rr.Mesh3D(vertex_positions=np.asarray(vertices, dtype=np.float32),
-                                              triangle_indices=np.asarray(faces, dtype=np.uint32),
-                                              albedo_factor=(90, 110, 140, 255)), static=True)
+        self.rec.log(
+            "world/mould",
+            rr.Mesh3D(
+                vertex_positions=np.asarray(vertices, dtype=np.float32),
+                triangle_indices=np.asarray(faces, dtype=np.uint32),
+                albedo_factor=(90, 110, 140, 255),
+            ),
+            static=True,
+        )
 
     # --- the arm ---------------------------------------------------------------------------
     def log_states(self, device: str, t, q, tcp) -> None:
@@ -138,8 +144,11 @@ class CellPicture:
         poses = np.array([self._arm.link_poses(row) for row in q])  # N × links × 4 × 4
         index = [rr.TimeColumn("time", timestamp=t)]
         for k, g in enumerate(self._arm.links):
-            self.rec.send_columns(f"world/{device}/{g.name}", indexes=index, columns=rr.Transform3D.columns(
-                translation=poses[:, k, :3, 3], quaternion=_quaternions(poses[:, k, :3, :3])))
+            self.rec.send_columns(
+                f"world/{device}/{g.name}",
+                indexes=index,
+                columns=rr.Transform3D.columns(translation=poses[:, k, :3, 3], quaternion=_quaternions(poses[:, k, :3, :3])),
+            )
         self.rec.send_columns("world/tcp", indexes=index, columns=rr.Points3D.columns(positions=tcp))
         strip = self._strips.setdefault(device, [])
         for time_s, point in zip(t, tcp):
@@ -154,8 +163,10 @@ class CellPicture:
             return
         t0 = strip[0][0]
         self._time(strip[-1][0])
-        self.rec.log(f"world/executed/{device}_{int(round(t0 * 1000))}",
-                     rr.LineStrips3D([np.array([p for _, p in strip])], radii=0.003, colors=(20, 200, 255)))
+        self.rec.log(
+            f"world/executed/{device}_{int(round(t0 * 1000))}",
+            rr.LineStrips3D([np.array([p for _, p in strip])], radii=0.003, colors=(20, 200, 255)),
+        )
         self._strips[device] = strip[-1:]  # the next strip starts where this one ends
 
     def finish(self) -> None:
@@ -168,12 +179,20 @@ class CellPicture:
         rr = _rr()
         self._time(t)
         if tcp_paths:
-            self.rec.log(f"world/plan/step{index}/tcp", rr.LineStrips3D([np.asarray(p)[:, :3] for p in tcp_paths],
-                                                                        radii=0.002, colors=(255, 140, 0),
-                                                                        labels=[f"step {index} ({skill})"] * len(tcp_paths)))
+            self.rec.log(
+                f"world/plan/step{index}/tcp",
+                rr.LineStrips3D(
+                    [np.asarray(p)[:, :3] for p in tcp_paths],
+                    radii=0.002,
+                    colors=(255, 140, 0),
+                    labels=[f"step {index} ({skill})"] * len(tcp_paths),
+                ),
+            )
         if tool_paths:
-            self.rec.log(f"world/plan/step{index}/tool", rr.LineStrips3D([np.asarray(p)[:, :3] for p in tool_paths],
-                                                                         radii=0.002, colors=(240, 60, 200)))
+            self.rec.log(
+                f"world/plan/step{index}/tool",
+                rr.LineStrips3D([np.asarray(p)[:, :3] for p in tool_paths], radii=0.002, colors=(240, 60, 200)),
+            )
 
     def log_event(self, t: float, text: str, level: str = "INFO") -> None:
         rr = _rr()
@@ -186,11 +205,11 @@ class CellPicture:
         self._time(t)
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         safe = "".join(c if c.isalnum() or c in "_-" else "_" for c in sensor)
-        self.rec.log(f"world/people/{safe}", rr.Points3D(points, radii=0.03, colors=(230, 30, 30),
-                                                         labels=list(person_ids) if len(points) else None))
+        self.rec.log(
+            f"world/people/{safe}", rr.Points3D(points, radii=0.03, colors=(230, 30, 30), labels=list(person_ids) if len(points) else None)
+        )
 
-    def log_safety(self, t, zone, speed_scale, min_distance, separation_required, reasons=None,
-                   device: str = "arm") -> None:
+    def log_safety(self, t, zone, speed_scale, min_distance, separation_required, reasons=None, device: str = "arm") -> None:
         """Heartbeats (N of them, in time order): the verdict as time series (``safety/*``), a text
         line at every change of zone, and the zones round the arm where it stood (at most every
         ZONE_PERIOD_S)."""
@@ -200,23 +219,26 @@ class CellPicture:
             return
         zone = [str(z) for z in zone]
         index = [rr.TimeColumn("time", timestamp=t)]
-        self.rec.send_columns("safety/zone", indexes=index, columns=rr.Scalars.columns(
-            scalars=[ZONE_CODES.get(z, -1) for z in zone]))
-        self.rec.send_columns("safety/speed_scale", indexes=index, columns=rr.Scalars.columns(
-            scalars=np.asarray(speed_scale, dtype=float)))
-        self.rec.send_columns("safety/separation_required", indexes=index, columns=rr.Scalars.columns(
-            scalars=np.asarray(separation_required, dtype=float)))
+        self.rec.send_columns("safety/zone", indexes=index, columns=rr.Scalars.columns(scalars=[ZONE_CODES.get(z, -1) for z in zone]))
+        self.rec.send_columns("safety/speed_scale", indexes=index, columns=rr.Scalars.columns(scalars=np.asarray(speed_scale, dtype=float)))
+        self.rec.send_columns(
+            "safety/separation_required", indexes=index, columns=rr.Scalars.columns(scalars=np.asarray(separation_required, dtype=float))
+        )
         distance = np.array([np.nan if d is None else d for d in min_distance], dtype=float)
         seen = np.isfinite(distance)
         if seen.any():
-            self.rec.send_columns("safety/min_distance", indexes=[rr.TimeColumn("time", timestamp=t[seen])],
-                                  columns=rr.Scalars.columns(scalars=distance[seen]))
+            self.rec.send_columns(
+                "safety/min_distance",
+                indexes=[rr.TimeColumn("time", timestamp=t[seen])],
+                columns=rr.Scalars.columns(scalars=distance[seen]),
+            )
         for k, z in enumerate(zone):
             if z != self._zone:
                 reason = reasons[k] if reasons is not None else ""
                 self._time(t[k])
-                self.rec.log("events", rr.TextLog(f"safety: {z}{' — ' + reason if reason else ''}",
-                                                  level="WARN" if z != "clear" else "INFO"))
+                self.rec.log(
+                    "events", rr.TextLog(f"safety: {z}{' — ' + reason if reason else ''}", level="WARN" if z != "clear" else "INFO")
+                )
                 self._zone = z
         for k in range(len(t)):
             if t[k] - self._last_zone_t >= ZONE_PERIOD_S and device in self._last_q:
@@ -235,23 +257,42 @@ class CellPicture:
         a, b, lengths = a[keep], b[keep], lengths[keep]
         quats = _z_to(b - a)
         radius = ROBOT_BODY_RADIUS_M + float(separation_required)
-        self.rec.log("world/zones/protective", rr.Capsules3D(lengths=lengths, radii=np.full(len(a), radius),
-                                                            translations=a, quaternions=quats,
-                                                            colors=ZONE_COLOURS["protective"]))
+        self.rec.log(
+            "world/zones/protective",
+            rr.Capsules3D(
+                lengths=lengths, radii=np.full(len(a), radius), translations=a, quaternions=quats, colors=ZONE_COLOURS["protective"]
+            ),
+        )
         if self.reduced_margin_m is not None:
-            self.rec.log("world/zones/reduced", rr.Capsules3D(
-                lengths=lengths, radii=np.full(len(a), ROBOT_BODY_RADIUS_M + self.reduced_margin_m),
-                translations=a, quaternions=quats, colors=ZONE_COLOURS["reduced"]))
+            self.rec.log(
+                "world/zones/reduced",
+                rr.Capsules3D(
+                    lengths=lengths,
+                    radii=np.full(len(a), ROBOT_BODY_RADIUS_M + self.reduced_margin_m),
+                    translations=a,
+                    quaternions=quats,
+                    colors=ZONE_COLOURS["reduced"],
+                ),
+            )
 
     # --- cameras ---------------------------------------------------------------------------
-    def log_depth_cloud(self, t: float, name: str, color: np.ndarray, depth: np.ndarray, depth_scale: float,
-                        intrinsics: tuple[float, float, float, float], T_world_camera: np.ndarray, stride: int = 4) -> None:
+    def log_depth_cloud(
+        self,
+        t: float,
+        name: str,
+        color: np.ndarray,
+        depth: np.ndarray,
+        depth_scale: float,
+        intrinsics: tuple[float, float, float, float],
+        T_world_camera: np.ndarray,
+        stride: int = 4,
+    ) -> None:
         """A depth frame deprojected into ``world`` (every ``stride``-th pixel), coloured by its colour frame."""
         rr = _rr()
         self._time(t)
         fx, fy, cx, cy = intrinsics
         z = depth[::stride, ::stride].astype(float) * depth_scale
-        v, u = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+        v, u = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
         valid = z > 0
         x = (u[valid] - cx) / fx * z[valid]
         y = (v[valid] - cy) / fy * z[valid]

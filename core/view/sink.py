@@ -36,8 +36,7 @@ class Target:
         raise DrapecellError(f"--to {text!r}: expected viewer, web or a FILE.rrd path")
 
 
-def open_recording(target: Target, name: str, *, web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT,
-                   say=print):
+def open_recording(target: Target, name: str, *, web_port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT, say=print):
     """A rerun RecordingStream sending to ``target``; says where to look."""
     import rerun as rr
 
@@ -51,8 +50,10 @@ def open_recording(target: Target, name: str, *, web_port: int = DEFAULT_WEB_POR
             rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
         except Exception as exc:  # rerun raises its own error types for a port in use
             raise DrapecellError(f"view: cannot serve the web viewer on ports {web_port}/{grpc_port}: {exc}") from exc
-        say(f"view: web viewer at http://127.0.0.1:{web_port}/?url={quote(grpc_url, safe='')} "
-            f"(from another machine: this machine's address instead of 127.0.0.1)")
+        say(
+            f"view: web viewer at http://127.0.0.1:{web_port}/?url={quote(grpc_url, safe='')} "
+            f"(from another machine: this machine's address instead of 127.0.0.1)"
+        )
     else:
         if shutil.which("rerun") is None:  # the viewer comes with rerun-sdk, beside this Python
             os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])

@@ -51,9 +51,15 @@ class CameraNode:
                 continue
             color, depth, fields = captured if len(captured) == 3 else (*captured, {})
             self._seq += 1
-            header = RgbdFrame(seq=self._seq, width=self._info.width, height=self._info.height,
-                               depth_scale=self._info.depth_scale, intrinsics=self._info.intrinsics,
-                               T_world_camera=self._info.T_world_camera, **fields)
+            header = RgbdFrame(
+                seq=self._seq,
+                width=self._info.width,
+                height=self._info.height,
+                depth_scale=self._info.depth_scale,
+                intrinsics=self._info.intrinsics,
+                T_world_camera=self._info.T_world_camera,
+                **fields,
+            )
             self.bus.put(key, encode_rgbd(header, color, depth))
             self.frame_times_s.append(time.monotonic() - started)
             if getattr(self.source, "paced_by_device", False):

@@ -53,8 +53,7 @@ class RealSenseOptions(BackendOptions):
     color_width: int | None = Field(default=None, gt=0, description="colour width if not the depth's [px]")
     color_height: int | None = Field(default=None, gt=0, description="colour height if not the depth's [px]")
     stall_s: float = Field(default=2.0, gt=0, description="no frame for this long is reported on stderr [s]")
-    record: Path | None = Field(default=None, description="also record the streams to this .db3 "
-                                "(drapecell dataset import reads it)")
+    record: Path | None = Field(default=None, description="also record the streams to this .db3 (drapecell dataset import reads it)")
 
     @field_validator("pose")
     @classmethod
@@ -77,11 +76,11 @@ def find_device(rs, serial: str | None):
             raise DrapecellError(f"no RealSense with serial {serial}; connected: {', '.join(serials) or 'none'}")
         return devices[serials.index(serial)]
     if not devices:
-        raise DrapecellError("no RealSense camera connected (check the USB 3 cable and udev rules; "
-                             "rs-enumerate-devices lists what librealsense sees)")
+        raise DrapecellError(
+            "no RealSense camera connected (check the USB 3 cable and udev rules; rs-enumerate-devices lists what librealsense sees)"
+        )
     if len(devices) > 1:
-        raise DrapecellError(f"{len(devices)} RealSense cameras connected ({', '.join(serials)}): choose one with "
-                             "--option serial=…")
+        raise DrapecellError(f"{len(devices)} RealSense cameras connected ({', '.join(serials)}): choose one with --option serial=…")
     return devices[0]
 
 
@@ -125,17 +124,28 @@ class RealSenseCamera:
                 vp = profile.as_video_stream_profile()
                 size, fps, fmt = (vp.width(), vp.height()), profile.fps(), _fmt(profile)
                 modes.add(f"{profile.stream_name()} {size[0]}x{size[1]} {fmt} @ {fps}")
-                if depth is None and profile.stream_type() == rs.stream.depth and fmt == "z16" and \
-                        size == (settings.width, settings.height) and fps == settings.fps:
+                if (
+                    depth is None
+                    and profile.stream_type() == rs.stream.depth
+                    and fmt == "z16"
+                    and size == (settings.width, settings.height)
+                    and fps == settings.fps
+                ):
                     depth = (sensor, profile)
-                elif color is None and profile.stream_type() == rs.stream.color and fmt in _COLOR_FORMATS and \
-                        size == (cw, ch) and fps == settings.fps:
+                elif (
+                    color is None
+                    and profile.stream_type() == rs.stream.color
+                    and fmt in _COLOR_FORMATS
+                    and size == (cw, ch)
+                    and fps == settings.fps
+                ):
                     color = (sensor, profile)
         if depth is None or color is None:
             missing = "depth z16" if depth is None else "colour rgb8/bgr8"
-            raise DrapecellError(f"RealSense {self.serial}: no {missing} mode at {settings.width if depth is None else cw}"
-                                 f"x{settings.height if depth is None else ch} @ {settings.fps} fps; its modes: "
-                                 + "; ".join(sorted(modes)))
+            raise DrapecellError(
+                f"RealSense {self.serial}: no {missing} mode at {settings.width if depth is None else cw}"
+                f"x{settings.height if depth is None else ch} @ {settings.fps} fps; its modes: " + "; ".join(sorted(modes))
+            )
         self._color_fmt = _fmt(color[1])
         self.depth_intr, _, _ = _intrinsics(depth[1])
         self.color_intr, _, _ = _intrinsics(color[1])
@@ -185,10 +195,18 @@ class RealSenseCamera:
     def info(self) -> CameraInfo:
         d = self.depth_intr
         lens = "pinhole" if self.color_lens.is_pinhole else f"{self.color_lens.model}, undistorted"
-        return CameraInfo(name=self.name, model=f"{self.model} (colour {lens})", serial=self.serial,
-                          width=d.width, height=d.height, fps=float(self.settings.fps), depth_scale=self.depth_scale,
-                          intrinsics=WireIntrinsics(**d.as_dict()), T_world_camera=self.T_world_camera.tolist(),
-                          depth_noise="a real stereo camera's")
+        return CameraInfo(
+            name=self.name,
+            model=f"{self.model} (colour {lens})",
+            serial=self.serial,
+            width=d.width,
+            height=d.height,
+            fps=float(self.settings.fps),
+            depth_scale=self.depth_scale,
+            intrinsics=WireIntrinsics(**d.as_dict()),
+            T_world_camera=self.T_world_camera.tolist(),
+            depth_noise="a real stereo camera's",
+        )
 
     @property
     def dropped(self) -> int:
@@ -210,8 +228,11 @@ class RealSenseCamera:
             if not ok:
                 if not self._stalled and now - self._last_frame_at > self.settings.stall_s:
                     self._stalled = True
-                    print(f"camera {self.name}: no frame from RealSense {self.serial} for "
-                          f"{self.settings.stall_s:.1f} s", file=sys.stderr, flush=True)
+                    print(
+                        f"camera {self.name}: no frame from RealSense {self.serial} for {self.settings.stall_s:.1f} s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 continue
             depth_frame, color_frame = frames.get_depth_frame(), frames.get_color_frame()
             if not depth_frame:
@@ -226,11 +247,13 @@ class RealSenseCamera:
                 print(f"camera {self.name}: frames again", file=sys.stderr, flush=True)
             self._last_frame_at, self._stalled = now, False
             domain = depth_frame.get_frame_timestamp_domain()
-            t_capture = (depth_frame.get_timestamp() / 1000.0
-                         if domain in (rs.timestamp_domain.system_time, rs.timestamp_domain.global_time) else None)
+            t_capture = (
+                depth_frame.get_timestamp() / 1000.0
+                if domain in (rs.timestamp_domain.system_time, rs.timestamp_domain.global_time)
+                else None
+            )
             depth = self._undistort_depth(np.asanyarray(depth_frame.get_data()).copy())
-            color = self._undistort_color(np.ascontiguousarray(_to_rgb(np.asanyarray(color_frame.get_data()),
-                                                                       self._color_fmt)))
+            color = self._undistort_color(np.ascontiguousarray(_to_rgb(np.asanyarray(color_frame.get_data()), self._color_fmt)))
             del frames, depth_frame, color_frame  # back to the SDK's pool
             aligned = self._lookup(depth, color, self.depth_scale)
             with self._lock:
@@ -289,5 +312,8 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 
 @hookimpl
 def drapecell_register_driver_backends() -> list[DriverBackend]:
-    return [DriverBackend("camera", "realsense", serve,
-                          "a live Intel RealSense D4xx (depth + colour, undistorted and aligned)", RealSenseOptions)]
+    return [
+        DriverBackend(
+            "camera", "realsense", serve, "a live Intel RealSense D4xx (depth + colour, undistorted and aligned)", RealSenseOptions
+        )
+    ]

@@ -23,10 +23,11 @@ from drapecell.core.perception.cell_scene import CellScene
 from drapecell.core.perception.scene import robot_mesh
 
 
-
 class SimCameraOptions(BackendOptions):
-    scene: Path | None = Field(default=None, description="JSON CellScene file (mould, camera pose, arm, person); "
-                                                        "none: the tray mould under a camera 1.1 m above it")
+    scene: Path | None = Field(
+        default=None,
+        description="JSON CellScene file (mould, camera pose, arm, person); none: the tray mould under a camera 1.1 m above it",
+    )
 
 
 class SimCamera:
@@ -58,10 +59,17 @@ class SimCamera:
     def info(self) -> CameraInfo:
         r = self.renderer
         di = r.depth_intrinsics
-        return CameraInfo(name=self.name, model="sim D455 (ray cast)", width=di.width, height=di.height,
-                          fps=self.scene.fps, depth_scale=r.depth_scale,
-                          intrinsics=Intrinsics(**di.as_dict()), T_world_camera=r.T_world_camera.tolist(),
-                          depth_noise=r.noise.describe() if r.noise else "none")
+        return CameraInfo(
+            name=self.name,
+            model="sim D455 (ray cast)",
+            width=di.width,
+            height=di.height,
+            fps=self.scene.fps,
+            depth_scale=r.depth_scale,
+            intrinsics=Intrinsics(**di.as_dict()),
+            T_world_camera=r.T_world_camera.tolist(),
+            depth_noise=r.noise.describe() if r.noise else "none",
+        )
 
     def capture(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         moving = []
@@ -104,5 +112,4 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 
 @hookimpl
 def drapecell_register_driver_backends() -> list[DriverBackend]:
-    return [DriverBackend("camera", "sim", serve, "ray-cast D455 (mould, arm, scripted person), aligned RGB-D at 30 fps",
-                          SimCameraOptions)]
+    return [DriverBackend("camera", "sim", serve, "ray-cast D455 (mould, arm, scripted person), aligned RGB-D at 30 fps", SimCameraOptions)]

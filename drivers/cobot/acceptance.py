@@ -29,15 +29,32 @@ LIMIT_SLACK = 1e-9
 def to_trajectory(message: JointTrajectory, arm_limits: JointLimits) -> Trajectory:
     """The message's samples as a Trajectory carrying the limits it states it was planned for."""
     stated = JointLimits(
-        tuple(message.joint_names), arm_limits.lower, arm_limits.upper,
-        np.asarray(message.max_dq), np.asarray(message.max_ddq), np.asarray(message.max_dddq),
+        tuple(message.joint_names),
+        arm_limits.lower,
+        arm_limits.upper,
+        np.asarray(message.max_dq),
+        np.asarray(message.max_ddq),
+        np.asarray(message.max_dddq),
     )
-    return Trajectory(tuple(message.joint_names), message.dt, np.asarray(message.q, dtype=float),
-                      np.asarray(message.dq, dtype=float), np.asarray(message.ddq, dtype=float), stated, id=message.id)
+    return Trajectory(
+        tuple(message.joint_names),
+        message.dt,
+        np.asarray(message.q, dtype=float),
+        np.asarray(message.dq, dtype=float),
+        np.asarray(message.ddq, dtype=float),
+        stated,
+        id=message.id,
+    )
 
 
-def check(message: JointTrajectory, arm_limits: JointLimits, q_now: np.ndarray, dq_now: np.ndarray,
-          known_tools: frozenset[str] = frozenset(), now: float | None = None) -> tuple[str, Trajectory | None]:
+def check(
+    message: JointTrajectory,
+    arm_limits: JointLimits,
+    q_now: np.ndarray,
+    dq_now: np.ndarray,
+    known_tools: frozenset[str] = frozenset(),
+    now: float | None = None,
+) -> tuple[str, Trajectory | None]:
     """('' and the trajectory) if the arm can run ``message`` from its present state, else (reason, None)."""
     now = time.time() if now is None else now
     stale = command_time_problem(message.t, now)  # too old, or from too far in the future
@@ -50,8 +67,7 @@ def check(message: JointTrajectory, arm_limits: JointLimits, q_now: np.ndarray, 
     if tuple(message.joint_names) != tuple(arm_limits.names):
         return f"joint_names {message.joint_names} do not match this arm's {list(arm_limits.names)}", None
     dof = len(arm_limits.names)
-    for field, mine in (("max_dq", arm_limits.max_velocity), ("max_ddq", arm_limits.max_acceleration),
-                        ("max_dddq", arm_limits.max_jerk)):
+    for field, mine in (("max_dq", arm_limits.max_velocity), ("max_ddq", arm_limits.max_acceleration), ("max_dddq", arm_limits.max_jerk)):
         stated = np.asarray(getattr(message, field), dtype=float)
         if stated.shape != (dof,) or not np.all(np.isfinite(stated)) or np.any(stated <= 0):
             return f"{field} must be {dof} positive numbers, got {getattr(message, field)}", None
@@ -77,12 +93,16 @@ def check(message: JointTrajectory, arm_limits: JointLimits, q_now: np.ndarray, 
     start_error = np.abs(traj.q[0] - q_now)
     j = int(np.argmax(start_error))
     if start_error[j] > START_POSITION_TOLERANCE_RAD:
-        return (f"discontinuous with the arm: q[0] {arm_limits.names[j]} = {traj.q[0][j]:.4f} rad but the arm is "
-                f"at {q_now[j]:.4f} rad"), None
+        return (
+            f"discontinuous with the arm: q[0] {arm_limits.names[j]} = {traj.q[0][j]:.4f} rad but the arm is at {q_now[j]:.4f} rad"
+        ), None
     velocity_error = np.abs(traj.dq[0] - dq_now)
     j = int(np.argmax(velocity_error))
     if velocity_error[j] > START_VELOCITY_TOLERANCE_RAD_S:
-        return f"discontinuous with the arm: dq[0] {arm_limits.names[j]} = {traj.dq[0][j]:.4f} rad/s but the arm moves at {dq_now[j]:.4f}", None
+        return (
+            f"discontinuous with the arm: dq[0] {arm_limits.names[j]} = {traj.dq[0][j]:.4f} rad/s but the arm moves at {dq_now[j]:.4f}",
+            None,
+        )
     if np.max(np.abs(traj.dq[-1])) > START_VELOCITY_TOLERANCE_RAD_S or np.max(np.abs(traj.ddq[-1])) > 1e-3:
         return "does not end at rest (dq and ddq of the last sample must be zero)", None
     return "", traj

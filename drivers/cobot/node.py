@@ -38,12 +38,29 @@ class CobotNode(DeviceNode):
     kind = "cobot"
     encodings = ("json", FRAME_ENCODING)
 
-    def __init__(self, bus: Bus, cell: str, name: str, arm, robot: RobotModel,
-                 *, safety_timeout_s: float = SAFETY_TIMEOUT_S, rate_hz: float = COBOT_CONTROL_RATE_HZ,
-                 sim_speed: int = 1) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        cell: str,
+        name: str,
+        arm,
+        robot: RobotModel,
+        *,
+        safety_timeout_s: float = SAFETY_TIMEOUT_S,
+        rate_hz: float = COBOT_CONTROL_RATE_HZ,
+        sim_speed: int = 1,
+    ) -> None:
         # ``rate_hz``: the backend's servo rate (the sim arm integrates at COBOT_CONTROL_RATE_HZ)
-        super().__init__(bus, cell, name, arm, safety_timeout_s=safety_timeout_s, rate_hz=rate_hz,
-                         state_rate_hz=COBOT_STATE_RATE_HZ, cycles_per_tick=sim_speed)
+        super().__init__(
+            bus,
+            cell,
+            name,
+            arm,
+            safety_timeout_s=safety_timeout_s,
+            rate_hz=rate_hz,
+            state_rate_hz=COBOT_STATE_RATE_HZ,
+            cycles_per_tick=sim_speed,
+        )
         self.arm, self.robot = arm, robot
         self.sim_speed = self.cycles_per_tick
         self._start_at: float | None = None  # UNIX time the active trajectory starts (None: at once)
@@ -102,5 +119,6 @@ class CobotNode(DeviceNode):
 
     def _state(self, mode: str, header: dict) -> CobotState:
         q, dq = self.arm.read()
-        return CobotState(joint_names=list(self.arm.joint_names), q=q.tolist(), dq=dq.tolist(),
-                          tcp=pose_to_wire(self.robot.fk(q)), **header)
+        return CobotState(
+            joint_names=list(self.arm.joint_names), q=q.tolist(), dq=dq.tolist(), tcp=pose_to_wire(self.robot.fk(q)), **header
+        )

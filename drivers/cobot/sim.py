@@ -17,7 +17,11 @@ from drapecell.core.driver_api import DriverBackend, DriverOptions
 from drapecell.core.errors import DrapecellError
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.limits import (
-    COBOT_CONTROL_RATE_HZ, SAFETY_TIMEOUT_S, SIM_ACTUATOR_MARGIN, SIM_SERVO_BANDWIDTH_HZ, SIM_TRACKING_FAULT_RAD,
+    COBOT_CONTROL_RATE_HZ,
+    SAFETY_TIMEOUT_S,
+    SIM_ACTUATOR_MARGIN,
+    SIM_SERVO_BANDWIDTH_HZ,
+    SIM_TRACKING_FAULT_RAD,
 )
 from drapecell.core.robot import HOME_JOINTS_RAD as HOME
 from drapecell.core.robot import RobotModel, load_robot

@@ -48,31 +48,57 @@ from drapecell.core.robot import RobotModel, load_robot
 E_SERIES_RATE_HZ, CB3_RATE_HZ = 500.0, 125.0
 # RTDE's safety_status_bits and modes (UR's RTDE guide)
 BIT_PROTECTIVE_STOPPED, BIT_SAFEGUARD_STOPPED, BIT_EMERGENCY_STOPPED = 2, 4, 7
-SAFETY_MODES = {1: "normal", 2: "reduced", 3: "protective stop", 4: "recovery", 5: "safeguard stop",
-                6: "system emergency stop", 7: "robot emergency stop", 8: "violation", 9: "fault",
-                10: "validate joint id", 11: "undefined safety mode", 12: "automatic mode safeguard stop",
-                13: "three-position enabling stop"}
+SAFETY_MODES = {
+    1: "normal",
+    2: "reduced",
+    3: "protective stop",
+    4: "recovery",
+    5: "safeguard stop",
+    6: "system emergency stop",
+    7: "robot emergency stop",
+    8: "violation",
+    9: "fault",
+    10: "validate joint id",
+    11: "undefined safety mode",
+    12: "automatic mode safeguard stop",
+    13: "three-position enabling stop",
+}
 SAFETY_OK = {1, 2}  # normal and reduced mode move
-ROBOT_MODES = {-1: "no controller", 0: "disconnected", 1: "confirm safety", 2: "booting", 3: "power off",
-               4: "power on", 5: "idle (brakes on)", 6: "backdrive", 7: "running", 8: "updating firmware"}
+ROBOT_MODES = {
+    -1: "no controller",
+    0: "disconnected",
+    1: "confirm safety",
+    2: "booting",
+    3: "power off",
+    4: "power on",
+    5: "idle (brakes on)",
+    6: "backdrive",
+    7: "running",
+    8: "updating firmware",
+}
 ROBOT_RUNNING = 7
 RUNTIME_PLAYING = 2
 SETTLED_RAD, SETTLED_RAD_S = 2e-3, 1e-2  # the arm is on its resting reference: servoStop may end the servo
 RESTING_RAD = 1e-9  # a reference that moves less than this per cycle (and its rates) is at rest
-RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode", "safety_status_bits",
-                     "runtime_state"]
+RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode", "safety_status_bits", "runtime_state"]
 
 
 class URRtdeOptions(BackendOptions):
     host: str = Field(description="the controller's address (robot or URSim)")
-    lookahead_time_s: float = Field(default=0.1, ge=0.03, le=0.2,
-                                    description="servoJ lookahead: smooths the stream; the arm trails the reference by about this long")
+    lookahead_time_s: float = Field(
+        default=0.1, ge=0.03, le=0.2, description="servoJ lookahead: smooths the stream; the arm trails the reference by about this long"
+    )
     servo_gain: float = Field(default=300.0, ge=100.0, le=2000.0, description="servoJ proportional gain")
-    tracking_tolerance_rad: float = Field(default=0.05, gt=0.0, le=0.5,
-                                          description="largest joint error outside where the reference was over the last two lookahead times before the driver faults")
+    tracking_tolerance_rad: float = Field(
+        default=0.05,
+        gt=0.0,
+        le=0.5,
+        description="largest joint error outside where the reference was over the last two lookahead times before the driver faults",
+    )
     stop_deceleration_rad_s2: float = Field(default=10.0, gt=0.0, le=40.0, description="servoStop's joint deceleration")
-    settle_timeout_s: float = Field(default=1.0, gt=0.0, le=5.0,
-                                    description="how long a resting reference is streamed for the arm to settle before servoStop")
+    settle_timeout_s: float = Field(
+        default=1.0, gt=0.0, le=5.0, description="how long a resting reference is streamed for the arm to settle before servoStop"
+    )
 
 
 def control_rate_hz(polyscope_version: str) -> float:
@@ -104,8 +130,9 @@ class URArm:
             self.receive = rtde_receive.RTDEReceiveInterface(host, self.rate_hz, RECEIVE_VARIABLES)
             refusal = self._controller_fault()
             if refusal:
-                raise DrapecellError(f"cobot/ur_rtde: the arm at {host} is not ready ({refusal}); clear it at the "
-                                     "teach pendant, then start the driver again")
+                raise DrapecellError(
+                    f"cobot/ur_rtde: the arm at {host} is not ready ({refusal}); clear it at the teach pendant, then start the driver again"
+                )
             self.control = rtde_control.RTDEControlInterface(host, self.rate_hz)
         except (RuntimeError, ValueError) as exc:  # ur-rtde's connection and protocol errors
             raise DrapecellError(f"cobot/ur_rtde: cannot take control of the arm at {host}: {exc}") from exc
@@ -158,16 +185,21 @@ class URArm:
             return
         q_ref = np.asarray(q_ref, dtype=float)
         q, dq = self.read()
-        resting = ((self._last_ref is None or np.max(np.abs(q_ref - self._last_ref)) < RESTING_RAD)
-                   and np.max(np.abs(dq_ref)) < RESTING_RAD and np.max(np.abs(ddq_ref)) < RESTING_RAD)
+        resting = (
+            (self._last_ref is None or np.max(np.abs(q_ref - self._last_ref)) < RESTING_RAD)
+            and np.max(np.abs(dq_ref)) < RESTING_RAD
+            and np.max(np.abs(ddq_ref)) < RESTING_RAD
+        )
         self._last_ref = q_ref.copy()
         self._history.append((now, q_ref.copy()))
         error = self._tracking_error(now, q)
         if error is not None and np.max(np.abs(error)) > self.options.tracking_tolerance_rad:
             j = int(np.argmax(np.abs(error)))
             self._end_servo()
-            self._latch(f"following error {abs(error[j]):.3f} rad on {self.joint_names[j]} "
-                        f"(beyond servoJ's {self.options.lookahead_time_s:g} s lookahead lag)")
+            self._latch(
+                f"following error {abs(error[j]):.3f} rad on {self.joint_names[j]} "
+                f"(beyond servoJ's {self.options.lookahead_time_s:g} s lookahead lag)"
+            )
             return
         if not resting:
             self._resting_since = None
@@ -326,6 +358,8 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 
 @hookimpl
 def drapecell_register_driver_backends() -> list[DriverBackend]:
-    return [DriverBackend("cobot", "ur_rtde", serve,
-                          "Universal Robots arm over RTDE (ur-rtde): servoJ at 500 Hz e-Series / 125 Hz CB3",
-                          URRtdeOptions)]
+    return [
+        DriverBackend(
+            "cobot", "ur_rtde", serve, "Universal Robots arm over RTDE (ur-rtde): servoJ at 500 Hz e-Series / 125 Hz CB3", URRtdeOptions
+        )
+    ]

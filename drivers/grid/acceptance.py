@@ -14,7 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from drapecell.core.limits import (
-    COMMAND_STALE_S, START_AT_HORIZON_S, GRID_START_TOLERANCE_M, GRID_START_VELOCITY_TOLERANCE_M_S,
+    COMMAND_STALE_S,
+    START_AT_HORIZON_S,
+    GRID_START_TOLERANCE_M,
+    GRID_START_VELOCITY_TOLERANCE_M_S,
 )
 from drapecell.core.messages import GridTrajectory
 
@@ -60,8 +63,9 @@ def _derivatives(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return v, a
 
 
-def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: np.ndarray,
-          now: float | None = None) -> tuple[str, Accepted | None]:
+def check(
+    message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: np.ndarray, now: float | None = None
+) -> tuple[str, Accepted | None]:
     """('' and the trajectory) if the grid can run ``message`` from its present state, else (reason, None)."""
     now = time.time() if now is None else now
     stale = command_time_problem(message.t, now)  # too old, or from too far in the future
@@ -104,8 +108,10 @@ def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: 
     start_error = np.abs(s[0] - s_now)
     i = int(np.argmax(start_error))
     if start_error[i] > GRID_START_TOLERANCE_M:
-        return (f"discontinuous with the grid: stroke[0] of {model.label(i)} is {s[0, i] * 1000:.1f} mm but the "
-                f"actuator is at {s_now[i] * 1000:.1f} mm"), None
+        return (
+            f"discontinuous with the grid: stroke[0] of {model.label(i)} is {s[0, i] * 1000:.1f} mm but the "
+            f"actuator is at {s_now[i] * 1000:.1f} mm"
+        ), None
     if np.max(np.abs(ds_now)) > GRID_START_VELOCITY_TOLERANCE_M_S:
         return "the grid is still moving; send trajectories from rest", None
     if s.shape[0] >= 2:
@@ -124,5 +130,15 @@ def check(message: GridTrajectory, model: GridModel, s_now: np.ndarray, ds_now: 
         events.append((event.at, [int(c) for c in cups], event.on))
     events.sort(key=lambda e: e[0])
     v, a = _derivatives(s, dt)
-    return "", Accepted(message.id, dt, s, v, a, events, message.start_at, np.max(np.abs(v), axis=0) if v.size else np.zeros(n),
-                        stated["max_ddq"], stated["max_dddq"])
+    return "", Accepted(
+        message.id,
+        dt,
+        s,
+        v,
+        a,
+        events,
+        message.start_at,
+        np.max(np.abs(v), axis=0) if v.size else np.zeros(n),
+        stated["max_ddq"],
+        stated["max_dddq"],
+    )

@@ -106,9 +106,13 @@ class ModbusGridOptions(BackendOptions):
     host: str = Field("127.0.0.1", description="the grid controller's address")
     port: int = Field(502, ge=1, le=65535, description="its Modbus TCP port")
     unit_id: int = Field(1, ge=0, le=255, description="its Modbus unit (device) id")
-    rate_hz: float = Field(GRID_CONTROL_RATE_HZ, ge=50, le=1000,
-                           description="setpoint frames per second (the sim grid's rate; a frame of a 12 × 10 grid "
-                                       "takes 7 requests, so a slow link wants less)")
+    rate_hz: float = Field(
+        GRID_CONTROL_RATE_HZ,
+        ge=50,
+        le=1000,
+        description="setpoint frames per second (the sim grid's rate; a frame of a 12 × 10 grid "
+        "takes 7 requests, so a slow link wants less)",
+    )
     watchdog_s: float = Field(0.2, ge=0.01, le=10.0, description="the controller brakes after this long without a frame [s]")
     timeout_s: float = Field(0.1, gt=0, le=10.0, description="a request unanswered this long is a link fault [s]")
 
@@ -168,13 +172,11 @@ class ModbusGrid:
     def _read_inputs(self, address: int, count: int) -> list[int]:
         out: list[int] = []
         for a, c in chunks(address, count, MAX_READ):
-            out += self._call(f"reading input registers {a}..{a + c - 1}", self._client.read_input_registers, a,
-                              count=c).registers
+            out += self._call(f"reading input registers {a}..{a + c - 1}", self._client.read_input_registers, a, count=c).registers
         return out
 
     def _write(self, address: int, values: list[int]) -> None:
-        self._call(f"writing holding registers {address}..{address + len(values) - 1}", self._client.write_registers,
-                   address, values)
+        self._call(f"writing holding registers {address}..{address + len(values) - 1}", self._client.write_registers, address, values)
 
     def _open(self) -> None:
         """Connect, check that the controller is this grid, configure its watchdog, read the state."""
@@ -182,18 +184,21 @@ class ModbusGrid:
             raise _LinkError(f"{self.where}: cannot connect")
         head = self._read_inputs(0, IR_STROKE_LENGTH + 1)
         if head[IR_MAP_VERSION] != MAP_VERSION:
-            raise _LinkError(f"{self.where} speaks register map version {head[IR_MAP_VERSION]}, "
-                             f"this driver version {MAP_VERSION} (docs/grid_modbus.md)")
+            raise _LinkError(
+                f"{self.where} speaks register map version {head[IR_MAP_VERSION]}, this driver version {MAP_VERSION} (docs/grid_modbus.md)"
+            )
         rows, cols = head[IR_ROWS], head[IR_COLS]
         if (rows, cols) != (self.model.rows, self.model.cols):
-            raise _LinkError(f"{self.where} drives {rows} × {cols} cups, the driver was started for "
-                             f"{self.model.rows} × {self.model.cols} (--rows, --cols)")
+            raise _LinkError(
+                f"{self.where} drives {rows} × {cols} cups, the driver was started for "
+                f"{self.model.rows} × {self.model.cols} (--rows, --cols)"
+            )
         stroke = float(from_registers([head[IR_STROKE_LENGTH]], STROKE_LSB_M)[0])
         if abs(stroke - self.model.stroke_m) > STROKE_LSB_M:
-            raise _LinkError(f"{self.where} reports a {stroke * 1000:.2f} mm stroke, the grid model has "
-                             f"{self.model.stroke_m * 1000:.2f} mm")
-        self._write(HR_WATCHDOG_MS, [max(1, round(self.settings.watchdog_s * 1000)),
-                                     min(65535, round(self.cycle_s * 1e6))])
+            raise _LinkError(
+                f"{self.where} reports a {stroke * 1000:.2f} mm stroke, the grid model has {self.model.stroke_m * 1000:.2f} mm"
+            )
+        self._write(HR_WATCHDOG_MS, [max(1, round(self.settings.watchdog_s * 1000)), min(65535, round(self.cycle_s * 1e6))])
         self._read_state()
         if self._controller_fault and self._fault_code == FAULT_WATCHDOG:
             # a trip left by the previous session (its end was the cause, and it is gone): a new
@@ -275,7 +280,7 @@ class ModbusGrid:
         """``values``: FRAME and the setpoints. A frame replaced before it was sent shows as FRAME
         advancing by more than one: the controller then knows how many periods passed."""
         for address, count in reversed(chunks(HR_FRAME, len(values), MAX_WRITE)):
-            self._write(address, values[address:address + count])  # the piece with HR_FRAME last
+            self._write(address, values[address : address + count])  # the piece with HR_FRAME last
         self._read_state()
         if self._frame_echo != values[0]:
             raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {values[0]} just sent")
@@ -283,8 +288,7 @@ class ModbusGrid:
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Wait until everything handed over has been sent and the state read after it."""
         with self._todo:
-            return self._todo.wait_for(lambda: self._pending is None and not self._valves_dirty and not self._busy,
-                                       timeout=timeout_s)
+            return self._todo.wait_for(lambda: self._pending is None and not self._valves_dirty and not self._busy, timeout=timeout_s)
 
     def clear_fault(self) -> bool:
         """The node's reset: reconnect after a link fault, or ask the controller to clear its latch."""
@@ -348,6 +352,8 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 
 @hookimpl
 def drapecell_register_driver_backends() -> list[DriverBackend]:
-    return [DriverBackend("grid", "modbus", serve,
-                          "a grid tool's controller over Modbus TCP (register map: docs/grid_modbus.md)",
-                          ModbusGridOptions)]
+    return [
+        DriverBackend(
+            "grid", "modbus", serve, "a grid tool's controller over Modbus TCP (register map: docs/grid_modbus.md)", ModbusGridOptions
+        )
+    ]

@@ -57,12 +57,15 @@ class SimulatedGridController:
     # --- what the registers mean (called on the server's loop) -------------------------------
     def _apply_frame(self, holding: list[int]) -> None:
         n = self.model.size
-        regs = holding[m.HR_SETPOINTS:m.HR_SETPOINTS + 3 * n]
+        regs = holding[m.HR_SETPOINTS : m.HR_SETPOINTS + 3 * n]
         period_us = holding[m.HR_PERIOD_US]
         if period_us:
             self.grid.cycle_s = period_us * 1e-6
-        s, ds, dds = (m.from_registers(regs[0::3], m.STROKE_LSB_M), m.from_registers(regs[1::3], m.VELOCITY_LSB_M_S),
-                      m.from_registers(regs[2::3], m.ACCELERATION_LSB_M_S2))
+        s, ds, dds = (
+            m.from_registers(regs[0::3], m.STROKE_LSB_M),
+            m.from_registers(regs[1::3], m.VELOCITY_LSB_M_S),
+            m.from_registers(regs[2::3], m.ACCELERATION_LSB_M_S2),
+        )
         frame = holding[m.HR_FRAME]
         # FRAME counts the driver's control periods; a frame the driver replaced before sending
         # shows as a step of k > 1: the k periods are filled in from the feed-forward terms
@@ -70,9 +73,8 @@ class SimulatedGridController:
         k = int(np.clip(k, 1, max(1, round(self.watchdog_s / self.grid.cycle_s))))
         with self.lock:
             was = self.grid.fault
-            for back in (np.arange(k - 1, -1, -1) * self.grid.cycle_s):  # never outside the stroke
-                self.grid.servo(np.clip(s - ds * back + 0.5 * dds * back * back, 0.0, self.model.stroke_m),
-                                ds - dds * back, dds)
+            for back in np.arange(k - 1, -1, -1) * self.grid.cycle_s:  # never outside the stroke
+                self.grid.servo(np.clip(s - ds * back + 0.5 * dds * back * back, 0.0, self.model.stroke_m), ds - dds * back, dds)
             if self.grid.fault and not was:
                 self.fault_code = m.FAULT_TOOL
             self.frame = frame
@@ -108,13 +110,12 @@ class SimulatedGridController:
         regs[m.IR_FRAME_ECHO], regs[m.IR_FAULT_CODE] = frame, code if fault else m.FAULT_NONE
         regs[m.IR_STROKE_LENGTH] = m.to_registers([self.model.stroke_m], m.STROKE_LSB_M)[0]
         bits = m.pack_bits(valves)
-        regs[m.IR_VALVES:m.IR_VALVES + len(bits)] = bits
-        regs[m.IR_ACTUATORS::2] = m.to_registers(s, m.STROKE_LSB_M)
-        regs[m.IR_ACTUATORS + 1::2] = m.to_registers(ds, m.VELOCITY_LSB_M_S)
+        regs[m.IR_VALVES : m.IR_VALVES + len(bits)] = bits
+        regs[m.IR_ACTUATORS :: 2] = m.to_registers(s, m.STROKE_LSB_M)
+        regs[m.IR_ACTUATORS + 1 :: 2] = m.to_registers(ds, m.VELOCITY_LSB_M_S)
         return regs + [0] * (m.IR_FAULT_TEXT - len(regs)) + m.text_to_registers(fault)
 
-    async def _action(self, function_code: int, start: int, address: int, count: int, registers: list[int],
-                      values) -> None:
+    async def _action(self, function_code: int, start: int, address: int, count: int, registers: list[int], values) -> None:
         """pymodbus calls this before it serves a request; ``registers`` is the addressed block,
         updated in place (reads), ``values`` what a write will store."""
         if function_code == 4:  # read input registers: fill the block from the controller's state
@@ -122,7 +123,7 @@ class SimulatedGridController:
             registers[: len(state)] = state
         elif function_code in (6, 16) and values is not None:  # holding registers
             holding = list(registers)
-            holding[address - start: address - start + len(values)] = values
+            holding[address - start : address - start + len(values)] = values
             if address <= m.HR_COMMAND < address + len(values) and holding[m.HR_COMMAND] == m.COMMAND_RESET:
                 self._reset()
                 values[m.HR_COMMAND - address] = 0  # a command reads back 0 once done
@@ -145,10 +146,11 @@ class SimulatedGridController:
         n = self.model.size
         coils = [SimData(0, count=n, values=False, datatype=DataType.BITS)]
         discrete = [SimData(0, count=16, values=False, datatype=DataType.BITS)]  # unused, but a block is required
-        holding = [SimData(0, count=1 + 3 * n, values=0, datatype=DataType.REGISTERS),
-                   SimData(m.HR_WATCHDOG_MS, count=3, values=0, datatype=DataType.REGISTERS)]
-        inputs = [SimData(0, count=m.IR_FAULT_TEXT + m.FAULT_TEXT_REGISTERS, values=0, datatype=DataType.REGISTERS,
-                          readonly=True)]
+        holding = [
+            SimData(0, count=1 + 3 * n, values=0, datatype=DataType.REGISTERS),
+            SimData(m.HR_WATCHDOG_MS, count=3, values=0, datatype=DataType.REGISTERS),
+        ]
+        inputs = [SimData(0, count=m.IR_FAULT_TEXT + m.FAULT_TEXT_REGISTERS, values=0, datatype=DataType.REGISTERS, readonly=True)]
         return SimDevice(self.unit_id, simdata=(coils, discrete, holding, inputs), action=self._action)
 
     async def _main(self) -> None:
@@ -210,8 +212,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     kwargs = {k: v for k, v in (("rows", args.rows), ("cols", args.cols)) if v is not None}
     controller = SimulatedGridController(GridModel(**kwargs), args.host, args.port, args.unit_id).start()
-    print(f"simulated grid controller ({controller.model.rows} × {controller.model.cols} cups) on "
-          f"{args.host}:{args.port}, unit {args.unit_id}; Ctrl-C ends it", flush=True)
+    print(
+        f"simulated grid controller ({controller.model.rows} × {controller.model.cols} cups) on "
+        f"{args.host}:{args.port}, unit {args.unit_id}; Ctrl-C ends it",
+        flush=True,
+    )
     stop = threading.Event()
     try:
         stop.wait()

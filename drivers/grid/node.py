@@ -35,10 +35,18 @@ from . import acceptance
 class GridNode(DeviceNode):
     kind = "grid"
 
-    def __init__(self, bus: Bus, cell: str, name: str, grid, model: GridModel,
-                 *, safety_timeout_s: float = SAFETY_TIMEOUT_S, rate_hz: float = GRID_CONTROL_RATE_HZ) -> None:
-        super().__init__(bus, cell, name, grid, safety_timeout_s=safety_timeout_s, rate_hz=rate_hz,
-                         state_rate_hz=GRID_STATE_RATE_HZ)
+    def __init__(
+        self,
+        bus: Bus,
+        cell: str,
+        name: str,
+        grid,
+        model: GridModel,
+        *,
+        safety_timeout_s: float = SAFETY_TIMEOUT_S,
+        rate_hz: float = GRID_CONTROL_RATE_HZ,
+    ) -> None:
+        super().__init__(bus, cell, name, grid, safety_timeout_s=safety_timeout_s, rate_hz=rate_hz, state_rate_hz=GRID_STATE_RATE_HZ)
         self.grid, self.model = grid, model
         self._next_event = 0
         s, _ = grid.read()
@@ -100,5 +108,11 @@ class GridNode(DeviceNode):
 
     def _state(self, mode: str, header: dict) -> GridState:
         s, ds = self.grid.read()
-        return GridState(rows=self.model.rows, cols=self.model.cols, stroke=s.tolist(), velocity=ds.tolist(),
-                         suction=[bool(x) for x in self.grid.suction], **header)
+        return GridState(
+            rows=self.model.rows,
+            cols=self.model.cols,
+            stroke=s.tolist(),
+            velocity=ds.tolist(),
+            suction=[bool(x) for x in self.grid.suction],
+            **header,
+        )

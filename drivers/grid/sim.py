@@ -17,7 +17,11 @@ from drapecell.core.driver_api import DriverBackend, DriverOptions
 from drapecell.core.errors import DrapecellError
 from drapecell.core.hookspecs import hookimpl
 from drapecell.core.limits import (
-    GRID_CONTROL_RATE_HZ, GRID_SIM_TRACKING_FAULT_M, SAFETY_TIMEOUT_S, SIM_ACTUATOR_MARGIN, SIM_SERVO_BANDWIDTH_HZ,
+    GRID_CONTROL_RATE_HZ,
+    GRID_SIM_TRACKING_FAULT_M,
+    SAFETY_TIMEOUT_S,
+    SIM_ACTUATOR_MARGIN,
+    SIM_SERVO_BANDWIDTH_HZ,
 )
 
 from drapecell.core.draping.grid_model import GridModel
@@ -58,8 +62,9 @@ class SimGrid:
         dt = self.cycle_s
         s_pred = self.s + self.ds * dt + 0.5 * dds_ref * dt * dt
         ds_pred = self.ds + dds_ref * dt
-        acceleration = np.clip(dds_ref + self._kp * (s_ref - s_pred) + self._kd * (ds_ref - ds_pred),
-                               -self._max_acceleration, self._max_acceleration)
+        acceleration = np.clip(
+            dds_ref + self._kp * (s_ref - s_pred) + self._kd * (ds_ref - ds_pred), -self._max_acceleration, self._max_acceleration
+        )
         ds_next = np.clip(self.ds + acceleration * dt, -self._max_velocity, self._max_velocity)
         s_next = self.s + 0.5 * (self.ds + ds_next) * dt
         outside = np.flatnonzero((s_next < -1e-4) | (s_next > self.model.stroke_m + 1e-4))

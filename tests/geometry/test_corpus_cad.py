@@ -59,8 +59,10 @@ def test_same_features_whatever_the_tessellation(moulds, style, tmp_path):
     sc = score(feats, truth, mesh.vertices, mesh.faces)
     assert sc.found_fraction >= 0.98
     assert sc.false_length_m <= 0.02 * sc.true_edge_length_m
-    for e, t in zip(sorted(feats.edges, key=lambda e: e.polylines[0][:, 2].mean()),
-                    sorted(truth["edges"], key=lambda e: np.mean(np.asarray(e["polyline"])[:, 2]))):
+    for e, t in zip(
+        sorted(feats.edges, key=lambda e: e.polylines[0][:, 2].mean()),
+        sorted(truth["edges"], key=lambda e: np.mean(np.asarray(e["polyline"])[:, 2])),
+    ):
         assert e.kind == t["kind"]
         assert abs(math.degrees(e.bend_angle_rad) - t["bend_angle_deg"]) <= 3.0
         assert e.radius_m == pytest.approx(t["radius_m"], rel=0.2)

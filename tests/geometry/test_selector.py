@@ -46,8 +46,11 @@ def test_the_dome_goes_to_the_human_because_it_would_shear_past_locking(host, fe
     # a fabric that shears further (hypothetically 85°) would make the cap a grid candidate, and the
     # grid then fails on its own checks (the cap's tilt is beyond the cups' ±40°)
     loose = Material.from_deg("loose weave", 85.0)
-    cap2 = next(d for d in host.offered("tool_selector")["rules"].select(features["dome"], host.offered("tool"), loose).decisions
-                if d.feature_kind == "double_curved")
+    cap2 = next(
+        d
+        for d in host.offered("tool_selector")["rules"].select(features["dome"], host.offered("tool"), loose).decisions
+        if d.feature_kind == "double_curved"
+    )
     assert cap2.tool == HUMAN and "cup joints" in cap2.reason
 
 

@@ -72,18 +72,44 @@ def sim_grid(request, bus: Bus, tmp_path: Path):
         port = free_port()
         controller = SimulatedGridController(GridModel(rows=ROWS, cols=COLS), port=port).start()
         # a loaded test machine holds processes off the CPU for a while: wider link timeouts than a cell's
-        backend_args += ["--option", "host=127.0.0.1", "--option", f"port={port}", "--option", "timeout_s=1.0",
-                         "--option", "watchdog_s=1.0"]
+        backend_args += [
+            "--option",
+            "host=127.0.0.1",
+            "--option",
+            f"port={port}",
+            "--option",
+            "timeout_s=1.0",
+            "--option",
+            "watchdog_s=1.0",
+        ]
     heartbeat = Heartbeat(bus)
     log = tmp_path / "grid.log"
-    process = start_process(["driver", "grid", *backend_args, "--name", "grid", "--cell", "sim",
-                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--rows", str(ROWS),
-                             "--cols", str(COLS), "--connect", bus.listen_endpoints()[0]], log)
+    process = start_process(
+        [
+            "driver",
+            "grid",
+            *backend_args,
+            "--name",
+            "grid",
+            "--cell",
+            "sim",
+            "--safety-timeout",
+            str(TEST_SAFETY_TIMEOUT_S),
+            "--rows",
+            str(ROWS),
+            "--cols",
+            str(COLS),
+            "--connect",
+            bus.listen_endpoints()[0],
+        ],
+        log,
+    )
     cell = Cell(bus, "sim")
     watch = GridWatch(bus, "sim", "grid")
     try:
-        cell.wait_alive([alive_key("sim", "grid", "grid")], 30.0,
-                        lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}")
+        cell.wait_alive(
+            [alive_key("sim", "grid", "grid")], 30.0, lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}"
+        )
         watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle with a heartbeat")
         yield cell, watch, heartbeat, process
     finally:

@@ -53,8 +53,7 @@ def test_cylinder_is_developable_no_shear_and_arc_lengths_kept(angle_deg):
 
     surface = MeshSurface(sheet(cylinder, np.linspace(-0.4, 0.4, 81), np.linspace(-0.6, 0.6, 241)))
     outline = np.array([[-0.25, -0.2], [0.25, -0.2], [0.25, 0.2], [-0.25, 0.2]])
-    net = net_for_outline(surface, outline, np.zeros(2), np.array([0, 0, radius]), np.array([1.0, 0, 0]),
-                          math.radians(angle_deg), 0.01)
+    net = net_for_outline(surface, outline, np.zeros(2), np.array([0, 0, radius]), np.array([1.0, 0, 0]), math.radians(angle_deg), 0.01)
     assert np.nanmax(np.abs(np.degrees(net.cell_shear()))) < 0.3  # a faceted cylinder (5 mm facets)
     # a ply point (u, v) lands at arc length v round the cylinder, u along its axis
     uv = np.array([[0.2, 0.15], [-0.1, -0.18], [0.0, 0.1]])

@@ -22,8 +22,18 @@ pytestmark = pytest.mark.integration
 
 def message_for(model, stroke, suction=(), start_at=None, dt=0.01):
     limits = model.limits()
-    return grid_message(f"g{time.monotonic_ns()}", model.rows, model.cols, dt, stroke, list(suction),
-                        limits.max_velocity, limits.max_acceleration, limits.max_jerk, start_at=start_at)
+    return grid_message(
+        f"g{time.monotonic_ns()}",
+        model.rows,
+        model.cols,
+        dt,
+        stroke,
+        list(suction),
+        limits.max_velocity,
+        limits.max_acceleration,
+        limits.max_jerk,
+        start_at=start_at,
+    )
 
 
 def send(cell, payload: bytes) -> Ack:

@@ -26,16 +26,26 @@ def _rs_intrinsics(intr: Intrinsics, lens: Lens) -> rs.intrinsics:
 
 
 class SoftD455:
-    def __init__(self, depth_intr: Intrinsics, color_intr: Intrinsics, T_depth_color: np.ndarray, fps: int = 30,
-                 *, color_lens: Lens = Lens(), depth_scale: float = 0.001, serial: str = SERIAL) -> None:
+    def __init__(
+        self,
+        depth_intr: Intrinsics,
+        color_intr: Intrinsics,
+        T_depth_color: np.ndarray,
+        fps: int = 30,
+        *,
+        color_lens: Lens = Lens(),
+        depth_scale: float = 0.001,
+        serial: str = SERIAL,
+    ) -> None:
         self.fps, self.serial = fps, serial
         self.device = rs.software_device()
         self.device.register_info(rs.camera_info.name, "Intel RealSense D455 (software device)")
         self.device.register_info(rs.camera_info.serial_number, serial)
         self._streams = []
         for name, kind, uid, bpp, fmt, intr, lens in (
-                ("Stereo Module", rs.stream.depth, 0, 2, rs.format.z16, depth_intr, Lens("brown_conrady")),
-                ("RGB Camera", rs.stream.color, 1, 3, rs.format.rgb8, color_intr, color_lens)):
+            ("Stereo Module", rs.stream.depth, 0, 2, rs.format.z16, depth_intr, Lens("brown_conrady")),
+            ("RGB Camera", rs.stream.color, 1, 3, rs.format.rgb8, color_intr, color_lens),
+        ):
             sensor = self.device.add_sensor(name)
             vs = rs.video_stream()
             vs.type, vs.index, vs.uid, vs.fps, vs.bpp, vs.fmt = kind, 0, uid, fps, bpp, fmt
@@ -64,9 +74,11 @@ class SoftD455:
             sensor.on_video_frame(f)
         self.pushed += 1
 
-    def run(self, frame: Callable[[int], tuple[np.ndarray, np.ndarray]], count: int | None = None,
-            skip: tuple[int, ...] = ()) -> "SoftD455":
+    def run(
+        self, frame: Callable[[int], tuple[np.ndarray, np.ndarray]], count: int | None = None, skip: tuple[int, ...] = ()
+    ) -> "SoftD455":
         """Feed ``frame(k)`` at the frame rate from a thread (frame numbers in ``skip`` are not sent)."""
+
         def loop() -> None:
             t0, k = time.perf_counter(), 0
             while not self._stop.is_set() and (count is None or k < count):

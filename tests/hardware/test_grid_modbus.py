@@ -43,8 +43,7 @@ def test_values_survive_the_registers_to_half_an_lsb_and_saturate_outside_the_ra
         assert all(0 <= r <= 0xFFFF for r in m.to_registers(values, lsb))
 
 
-@given(st.lists(st.booleans(), min_size=1, max_size=m.MAX_CUPS), st.text(st.characters(min_codepoint=32, max_codepoint=126),
-                                                                        max_size=128))
+@given(st.lists(st.booleans(), min_size=1, max_size=m.MAX_CUPS), st.text(st.characters(min_codepoint=32, max_codepoint=126), max_size=128))
 def test_valve_bits_and_fault_text_round_trip(bits, text):
     assert m.unpack_bits(m.pack_bits(bits), len(bits)).tolist() == bits
     assert m.registers_to_text(m.text_to_registers(text)) == text
@@ -76,15 +75,39 @@ def modbus_driver(bus, tmp_path):
     port = free_port()
     controller = SimulatedGridController(MODEL, port=port).start()
     heartbeat = Heartbeat(bus)
-    process = start_process(["driver", "grid", "--backend", "modbus", "--name", "grid", "--cell", "sim",
-                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--rows", str(ROWS), "--cols", str(COLS),
-                             "--option", f"port={port}", "--option", "watchdog_s=0.5", "--option", "timeout_s=1.0",
-                             "--connect", bus.listen_endpoints()[0]], tmp_path / "grid.log")
+    process = start_process(
+        [
+            "driver",
+            "grid",
+            "--backend",
+            "modbus",
+            "--name",
+            "grid",
+            "--cell",
+            "sim",
+            "--safety-timeout",
+            str(TEST_SAFETY_TIMEOUT_S),
+            "--rows",
+            str(ROWS),
+            "--cols",
+            str(COLS),
+            "--option",
+            f"port={port}",
+            "--option",
+            "watchdog_s=0.5",
+            "--option",
+            "timeout_s=1.0",
+            "--connect",
+            bus.listen_endpoints()[0],
+        ],
+        tmp_path / "grid.log",
+    )
     cell = Cell(bus, "sim")
     watch = GridWatch(bus, "sim", "grid")
     try:
-        cell.wait_alive([alive_key("sim", "grid", "grid")], 90.0,
-                        lambda: "" if process.poll() is None else (tmp_path / "grid.log").read_text())
+        cell.wait_alive(
+            [alive_key("sim", "grid", "grid")], 90.0, lambda: "" if process.poll() is None else (tmp_path / "grid.log").read_text()
+        )
         watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle with a heartbeat")
         yield cell, watch, controller, process, port
     finally:
@@ -135,22 +158,47 @@ def test_a_lost_link_faults_the_trajectory_and_reset_reconnects(modbus_driver):
         again.stop()
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--rows", "2"], "drives 3 × 4 cups, the driver was started for 2 × 4 (--rows, --cols)"),
-    (["--option", "unit_id=300"], "unit_id: Input should be less than or equal to 255"),
-    (["--option", "prot=502"], "prot: unknown option (did you mean 'port'?)"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--rows", "2"], "drives 3 × 4 cups, the driver was started for 2 × 4 (--rows, --cols)"),
+        (["--option", "unit_id=300"], "unit_id: Input should be less than or equal to 255"),
+        (["--option", "prot=502"], "prot: unknown option (did you mean 'port'?)"),
+    ],
+)
 def test_a_driver_for_another_grid_or_a_bad_option_is_one_line_and_exit_2(tmp_path, args, message):
     port = free_port()
     with SimulatedGridController(MODEL, port=port):
-        result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "driver", "grid", "--backend", "modbus",
-                                 "--rows", str(ROWS), "--cols", str(COLS), "--option", f"port={port}", *args],
-                                capture_output=True, text=True, timeout=60)
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "drapecell.core.cli",
+                "driver",
+                "grid",
+                "--backend",
+                "modbus",
+                "--rows",
+                str(ROWS),
+                "--cols",
+                str(COLS),
+                "--option",
+                f"port={port}",
+                *args,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
 
 
 def test_no_controller_at_the_address_is_one_line_and_exit_2():
-    result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "driver", "grid", "--backend", "modbus",
-                             "--option", f"port={free_port()}"], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "drapecell.core.cli", "driver", "grid", "--backend", "modbus", "--option", f"port={free_port()}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "cannot connect" in result.stderr and "Traceback" not in result.stderr

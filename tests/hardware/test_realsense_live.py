@@ -95,8 +95,15 @@ def soft_camera():
 
 
 def live(cam: SoftD455, **options) -> RealSenseCamera:
-    settings = RealSenseOptions(pose=POSE, width=DEPTH_INTR.width, height=DEPTH_INTR.height, fps=FPS,
-                                color_width=COLOR_INTR.width, color_height=COLOR_INTR.height, **options)
+    settings = RealSenseOptions(
+        pose=POSE,
+        width=DEPTH_INTR.width,
+        height=DEPTH_INTR.height,
+        fps=FPS,
+        color_width=COLOR_INTR.width,
+        color_height=COLOR_INTR.height,
+        **options,
+    )
     return RealSenseCamera(cam.device, settings, "top", T_WORLD_CAMERA)
 
 
@@ -216,8 +223,7 @@ def test_a_recording_of_the_live_camera_imports_into_the_dataset_unchanged(soft_
         assert rec.info.depth.intrinsics.width == DEPTH_INTR.width and rec.info.depth_scale == pytest.approx(0.001)
         first = next(iter(rec.frames()))
         assert any(np.array_equal(first.depth, render(k)[0]) for k in range(CYCLE))  # bit-exact as the device sent it
-    report = import_recording(path, tmp_path / "real.h5", mould="tray", tool="roller", T_world_camera=T_WORLD_CAMERA,
-                              points=128)
+    report = import_recording(path, tmp_path / "real.h5", mould="tray", tool="roller", T_world_camera=T_WORLD_CAMERA, points=128)
     assert report.frames >= 5
     (rec,) = load_recordings(tmp_path / "real.h5")
     assert rec.points.shape[1:] == (128, 6) and np.isfinite(rec.points).all()
@@ -227,16 +233,32 @@ def test_a_missing_camera_is_one_line_and_exit_2(tmp_path):
     import subprocess
     import sys
 
-    result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "driver", "camera", "--backend", "realsense",
-                             "--option", f"pose={POSE}", "--option", "serial=123456789", "--name", "top"],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drapecell.core.cli",
+            "driver",
+            "camera",
+            "--backend",
+            "realsense",
+            "--option",
+            f"pose={POSE}",
+            "--option",
+            "serial=123456789",
+            "--name",
+            "top",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2
     assert "no RealSense with serial 123456789; connected: none" in result.stderr and "Traceback" not in result.stderr
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.floats(-0.2, 0.2), st.floats(-0.1, 0.1), st.floats(-0.01, 0.01), st.floats(-0.01, 0.01),
-       st.floats(-0.05, 0.05))
+@given(st.floats(-0.2, 0.2), st.floats(-0.1, 0.1), st.floats(-0.01, 0.01), st.floats(-0.01, 0.01), st.floats(-0.05, 0.05))
 def test_brown_conrady_is_opencvs_and_the_inverse_model_inverts(k1, k2, p1, p2, k3):
     import cv2
 

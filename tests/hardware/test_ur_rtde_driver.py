@@ -55,15 +55,34 @@ def ur_arm(request, bus, tmp_path):
     controller = ControllerProcess(request.param, q0=HOME.tolist(), unlock_delay_s=0.3)
     heartbeat = Heartbeat(bus)
     log = tmp_path / "driver.log"
-    process = start_process(["driver", "cobot", "--backend", "ur_rtde", "--name", "arm", "--cell", "sim",
-                             "--option", f"host={controller.host}", "--option", f"lookahead_time_s={LOOKAHEAD_S}",
-                             "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S), "--connect", bus.listen_endpoints()[0]], log)
+    process = start_process(
+        [
+            "driver",
+            "cobot",
+            "--backend",
+            "ur_rtde",
+            "--name",
+            "arm",
+            "--cell",
+            "sim",
+            "--option",
+            f"host={controller.host}",
+            "--option",
+            f"lookahead_time_s={LOOKAHEAD_S}",
+            "--safety-timeout",
+            str(TEST_SAFETY_TIMEOUT_S),
+            "--connect",
+            bus.listen_endpoints()[0],
+        ],
+        log,
+    )
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
     timed = TimedStates(bus)
     try:
-        cell.wait_alive([alive_key("sim", "cobot", "arm")], 60.0,
-                        lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}")
+        cell.wait_alive(
+            [alive_key("sim", "cobot", "arm")], 60.0, lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}"
+        )
         watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle with a heartbeat")
         yield cell, watch, heartbeat, controller, process, timed
     finally:
@@ -194,7 +213,10 @@ def test_an_emergency_stop_needs_a_person_and_exit_ends_the_program(ur_arm, tmp_
     idle = watch.wait(lambda s: s.mode == "idle", what="idle after the reset")
     after = move_from(np.asarray(idle.q), [0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
     outcome = cell.cobot("arm").execute(after, Control())
-    assert outcome.status is Status.SUCCEEDED, (outcome.reason, [(e.kind, e.data) for e in controller.events() if e.kind not in ("servoj", "dashboard")])
+    assert outcome.status is Status.SUCCEEDED, (
+        outcome.reason,
+        [(e.kind, e.data) for e in controller.events() if e.kind not in ("servoj", "dashboard")],
+    )
     t0 = time.monotonic()
     stop_process(process)
     assert process.returncode == 0

@@ -50,8 +50,18 @@ HEADER = struct.Struct(">HB")
 REQUEST_PROTOCOL_VERSION, GET_URCONTROL_VERSION, TEXT_MESSAGE = ord("V"), ord("v"), ord("M")
 DATA_PACKAGE, SETUP_OUTPUTS, SETUP_INPUTS, START, PAUSE = ord("U"), ord("O"), ord("I"), ord("S"), ord("P")
 
-FORMATS = {"DOUBLE": "d", "UINT32": "I", "INT32": "i", "UINT64": "Q", "VECTOR6D": "6d", "VECTOR3D": "3d",
-           "VECTOR6INT32": "6i", "VECTOR6UINT32": "6I", "BOOL": "?", "UINT8": "B"}
+FORMATS = {
+    "DOUBLE": "d",
+    "UINT32": "I",
+    "INT32": "i",
+    "UINT64": "Q",
+    "VECTOR6D": "6d",
+    "VECTOR3D": "3d",
+    "VECTOR6INT32": "6i",
+    "VECTOR6UINT32": "6I",
+    "BOOL": "?",
+    "UINT8": "B",
+}
 
 # robot modes, safety modes, runtime states as the RTDE guide numbers them
 ROBOT_POWER_OFF, ROBOT_IDLE, ROBOT_RUNNING = 3, 5, 7
@@ -73,11 +83,23 @@ FOLLOWING_ERROR_RAD = 0.5  # a servo target this far from the arm is refused wit
 
 
 def _variable_types() -> dict[str, str]:
-    types = {"timestamp": "DOUBLE", "target_q": "VECTOR6D", "target_qd": "VECTOR6D", "target_qdd": "VECTOR6D",
-             "actual_q": "VECTOR6D", "actual_qd": "VECTOR6D", "robot_mode": "INT32", "joint_mode": "VECTOR6INT32",
-             "safety_mode": "INT32", "safety_status_bits": "UINT32", "runtime_state": "UINT32",
-             "robot_status_bits": "UINT32", "speed_scaling": "DOUBLE", "target_speed_fraction": "DOUBLE",
-             "actual_execution_time": "DOUBLE"}
+    types = {
+        "timestamp": "DOUBLE",
+        "target_q": "VECTOR6D",
+        "target_qd": "VECTOR6D",
+        "target_qdd": "VECTOR6D",
+        "actual_q": "VECTOR6D",
+        "actual_qd": "VECTOR6D",
+        "robot_mode": "INT32",
+        "joint_mode": "VECTOR6INT32",
+        "safety_mode": "INT32",
+        "safety_status_bits": "UINT32",
+        "runtime_state": "UINT32",
+        "robot_status_bits": "UINT32",
+        "speed_scaling": "DOUBLE",
+        "target_speed_fraction": "DOUBLE",
+        "actual_execution_time": "DOUBLE",
+    }
     for i in range(48):
         types[f"output_int_register_{i}"] = "INT32"
         types[f"output_double_register_{i}"] = "DOUBLE"
@@ -139,7 +161,7 @@ class _RtdeConnection:
                         return
                     buf += chunk
                 size, kind = HEADER.unpack_from(buf)
-                self.handle(kind, buf[HEADER.size:size])
+                self.handle(kind, buf[HEADER.size : size])
                 buf = buf[size:]
         except OSError:
             return
@@ -191,15 +213,16 @@ class _RtdeConnection:
             if recipe is None or not self.started:
                 c.event("rtde_input_refused", recipe=payload[0])
                 return
-            values = recipe.fmt.unpack(payload[1:1 + recipe.fmt.size])
+            values = recipe.fmt.unpack(payload[1 : 1 + recipe.fmt.size])
             c._write_inputs(recipe.names, values)
 
 
 class URController:
     """The stand-in controller; ``flavour`` is ``E_SERIES`` (500 Hz) or ``CB3`` (125 Hz)."""
 
-    def __init__(self, flavour: dict = E_SERIES, q0: np.ndarray | None = None, *, unlock_delay_s: float = 5.0,
-                 host: str | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, flavour: dict = E_SERIES, q0: np.ndarray | None = None, *, unlock_delay_s: float = 5.0, host: str | None = None, seed: int = 0
+    ) -> None:
         self.flavour = flavour
         self.rate_hz = float(flavour["rate_hz"])
         self.dt = 1.0 / self.rate_hz
@@ -255,8 +278,11 @@ class URController:
 
     def start(self) -> "URController":
         self._running = True
-        for port, handler in ((RTDE_PORT, self._serve_rtde), (DASHBOARD_PORT, self._serve_dashboard),
-                              *((p, self._serve_script) for p in SCRIPT_PORTS)):
+        for port, handler in (
+            (RTDE_PORT, self._serve_rtde),
+            (DASHBOARD_PORT, self._serve_dashboard),
+            *((p, self._serve_script) for p in SCRIPT_PORTS),
+        ):
             s = socket.socket()
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             s.bind((self.host, port))
@@ -332,8 +358,13 @@ class URController:
                     self.in_double[int(name.rsplit("_", 1)[1])] = value
             cmd = self.in_int[0]
             if cmd == CMD_SERVOJ and names[0] == "input_int_register_0":
-                self.events.append(Event(now, "servoj", {"q": list(self.in_double[:6]), "t": self.in_double[8],
-                                                         "lookahead": self.in_double[9], "gain": self.in_double[10]}))
+                self.events.append(
+                    Event(
+                        now,
+                        "servoj",
+                        {"q": list(self.in_double[:6]), "t": self.in_double[8], "lookahead": self.in_double[9], "gain": self.in_double[10]},
+                    )
+                )
             elif cmd not in (CMD_NONE, CMD_WATCHDOG):
                 self.events.append(Event(now, "command", {"cmd": cmd}))
 
@@ -364,12 +395,12 @@ class URController:
         end = text.find("\nend\n", start)
         if end < 0:
             return None, text
-        return text[start:end + 5], text[end + 5:]
+        return text[start : end + 5], text[end + 5 :]
 
     def _load_program(self, program: str) -> None:
         with self._lock:
             self.scripts.append(program)
-            name = program[4:program.find("(")]
+            name = program[4 : program.find("(")]
             if self.robot_mode != ROBOT_RUNNING or self.safety_mode != SAFETY_NORMAL:
                 self.event("program_refused", name=name, reason="robot not running or not in normal safety mode")
                 return
@@ -398,8 +429,11 @@ class URController:
     def _dashboard(self, line: str) -> str:
         with self._lock:
             self.event("dashboard", command=line)
-            safety_names = {SAFETY_NORMAL: "NORMAL", SAFETY_PROTECTIVE_STOP: "PROTECTIVE_STOP",
-                            SAFETY_ROBOT_EMERGENCY_STOP: "ROBOT_EMERGENCY_STOP"}
+            safety_names = {
+                SAFETY_NORMAL: "NORMAL",
+                SAFETY_PROTECTIVE_STOP: "PROTECTIVE_STOP",
+                SAFETY_ROBOT_EMERGENCY_STOP: "ROBOT_EMERGENCY_STOP",
+            }
             robot_names = {ROBOT_POWER_OFF: "POWER_OFF", ROBOT_IDLE: "IDLE", ROBOT_RUNNING: "RUNNING"}
             if line == "PolyscopeVersion":
                 return self.flavour["polyscope"]
@@ -421,8 +455,10 @@ class URController:
                 if self.safety_mode != SAFETY_PROTECTIVE_STOP:
                     return "Cannot unlock protective stop: the robot is not in protective stop"
                 if time.monotonic() - self.protective_since < self.unlock_delay_s:
-                    return (f"Cannot unlock protective stop until {self.unlock_delay_s:g}s after occurrence. "
-                            "Always inspect cause of protective stop before unlocking")
+                    return (
+                        f"Cannot unlock protective stop until {self.unlock_delay_s:g}s after occurrence. "
+                        "Always inspect cause of protective stop before unlocking"
+                    )
                 self.safety_mode, self.protective_since = SAFETY_NORMAL, None
                 self.runtime_state = RUNTIME_STOPPED
                 self.event("protective_stop_unlocked")
@@ -479,8 +515,9 @@ class URController:
             while not predicate(self):
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise AssertionError(f"test controller: timed out waiting for {what or predicate}; "
-                                         f"last events: {[e.kind for e in self.events[-10:]]}")
+                    raise AssertionError(
+                        f"test controller: timed out waiting for {what or predicate}; last events: {[e.kind for e in self.events[-10:]]}"
+                    )
                 self._changed.wait(min(left, 0.05))
 
     def first(self, kind: str, after: float = 0.0) -> Event | None:
@@ -572,11 +609,20 @@ class URController:
         status = (1 if self.robot_mode != ROBOT_POWER_OFF else 0) | (2 if self.runtime_state == RUNTIME_PLAYING else 0)
         target = self.servo_filtered if self.servo_target is not None else self.q
         values: dict[str, object] = {
-            "timestamp": self._tick * self.dt, "actual_q": self.q.tolist(), "actual_qd": self.dq.tolist(),
-            "target_q": list(map(float, target)), "target_qd": self.dq.tolist(), "target_qdd": [0.0] * 6,
-            "robot_mode": self.robot_mode, "joint_mode": [253 if self.robot_mode == ROBOT_RUNNING else 236] * 6,
-            "safety_mode": self.safety_mode, "safety_status_bits": bits, "runtime_state": self.runtime_state,
-            "robot_status_bits": status, "speed_scaling": 1.0, "target_speed_fraction": 1.0,
+            "timestamp": self._tick * self.dt,
+            "actual_q": self.q.tolist(),
+            "actual_qd": self.dq.tolist(),
+            "target_q": list(map(float, target)),
+            "target_qd": self.dq.tolist(),
+            "target_qdd": [0.0] * 6,
+            "robot_mode": self.robot_mode,
+            "joint_mode": [253 if self.robot_mode == ROBOT_RUNNING else 236] * 6,
+            "safety_mode": self.safety_mode,
+            "safety_status_bits": bits,
+            "runtime_state": self.runtime_state,
+            "robot_status_bits": status,
+            "speed_scaling": 1.0,
+            "target_speed_fraction": 1.0,
             "actual_execution_time": 0.0,
         }
         for i in range(48):
@@ -631,9 +677,13 @@ def period_stats(times: list[float], period_s: float) -> dict[str, float]:
     if intervals.size == 0:
         return {"n": 0}
     jitter = np.abs(intervals - period_s)
-    return {"n": int(intervals.size), "mean_period_s": float(intervals.mean()),
-            "jitter_p50_s": float(np.percentile(jitter, 50)), "jitter_p99_s": float(np.percentile(jitter, 99)),
-            "jitter_max_s": float(jitter.max())}
+    return {
+        "n": int(intervals.size),
+        "mean_period_s": float(intervals.mean()),
+        "jitter_p50_s": float(np.percentile(jitter, 50)),
+        "jitter_p99_s": float(np.percentile(jitter, 99)),
+        "jitter_max_s": float(jitter.max()),
+    }
 
 
 FLAVOURS = {"e-series": E_SERIES, "cb3": CB3}
@@ -737,9 +787,15 @@ def _child_main(conn, flavour: str, q0, unlock_delay_s: float) -> None:
                         value = [s for s in controller.samples if s[0] >= args[0]]
                 elif name == "snapshot":
                     with controller._lock:
-                        value = {"q": controller.q.tolist(), "dq": controller.dq.tolist(), "safety_mode": controller.safety_mode,
-                                 "robot_mode": controller.robot_mode, "runtime_state": controller.runtime_state,
-                                 "servoing": controller.servo_target is not None, "scripts": len(controller.scripts)}
+                        value = {
+                            "q": controller.q.tolist(),
+                            "dq": controller.dq.tolist(),
+                            "safety_mode": controller.safety_mode,
+                            "robot_mode": controller.robot_mode,
+                            "runtime_state": controller.runtime_state,
+                            "servoing": controller.servo_target is not None,
+                            "scripts": len(controller.scripts),
+                        }
                 else:
                     value = getattr(controller, name)(*args)
                 conn.send((True, value))

@@ -19,9 +19,15 @@ pytestmark = pytest.mark.integration
 
 
 def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):
-    scene = {"mould": "tray", "camera_eye": [-1.2, 1.6, 1.6], "camera_target": [-0.9, 0.0, -0.3],
-             "resolution_scale": 0.5, "fps": 15.0, "robot": "ur10",
-             "person": [[0.0, -4.0, -1.6], [5.0, -4.0, -1.6], [9.0, -0.9, -0.7], [30.0, -0.9, -0.7]]}
+    scene = {
+        "mould": "tray",
+        "camera_eye": [-1.2, 1.6, 1.6],
+        "camera_target": [-0.9, 0.0, -0.3],
+        "resolution_scale": 0.5,
+        "fps": 15.0,
+        "robot": "ur10",
+        "person": [[0.0, -4.0, -1.6], [5.0, -4.0, -1.6], [9.0, -0.9, -0.7], [30.0, -0.9, -0.7]],
+    }
     (tmp_path / "scene.json").write_text(json.dumps(scene))
     (tmp_path / "monitor.json").write_text(json.dumps({"cell": "sim", "person_sources": ["camera:top"]}))
     endpoint = bus.listen_endpoints()[0]
@@ -34,19 +40,33 @@ def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):
             changed.notify_all()
 
     bus.subscribe(safety_state_key("sim"), on_safety)
-    camera = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "driver", "camera", "--name", "top",
-                               "--option", f"scene={tmp_path / 'scene.json'}",
-                               "--connect", endpoint], stdout=open(tmp_path / "camera.log", "w"),
-                              stderr=subprocess.STDOUT)
+    camera = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "drapecell.core.cli",
+            "driver",
+            "camera",
+            "--name",
+            "top",
+            "--option",
+            f"scene={tmp_path / 'scene.json'}",
+            "--connect",
+            endpoint,
+        ],
+        stdout=open(tmp_path / "camera.log", "w"),
+        stderr=subprocess.STDOUT,
+    )
     arm = start_process(["driver", "cobot", "--name", "arm", "--connect", endpoint], tmp_path / "arm.log")
-    monitor = subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config",
-                                str(tmp_path / "monitor.json"), "--connect", endpoint],
-                               stdout=open(tmp_path / "monitor.log", "w"), stderr=subprocess.STDOUT)
+    monitor = subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.safety.monitor", "--config", str(tmp_path / "monitor.json"), "--connect", endpoint],
+        stdout=open(tmp_path / "monitor.log", "w"),
+        stderr=subprocess.STDOUT,
+    )
     detector = start_process(["person-detector", "--camera", "top", "--connect", endpoint], tmp_path / "detector.log")
     cell = Cell(bus, "sim")
     try:
-        cell.wait_alive([alive_key("sim", "camera", "top"), alive_key("sim", "cobot", "arm"),
-                         alive_key("sim", "safety", "monitor")], 60.0)
+        cell.wait_alive([alive_key("sim", "camera", "top"), alive_key("sim", "cobot", "arm"), alive_key("sim", "safety", "monitor")], 60.0)
 
         def wait_for(predicate, what, timeout_s=60.0):
             with changed:

@@ -23,17 +23,26 @@ from drapecell.core.limits import PERSON_SOURCE_TIMEOUT_S, ZENOH_LEASE_S
 
 pytestmark = pytest.mark.integration
 
-RECIPE = (ROOT / "examples" / "recipes" / "demo_move.yaml").read_text().replace(
-    "params: {through: [over_mould_left], speed_fraction: 0.6}",
-    "params: {through: [over_mould_left, over_mould_right, over_mould_left, over_mould_right], speed_fraction: 0.5}")
+RECIPE = (
+    (ROOT / "examples" / "recipes" / "demo_move.yaml")
+    .read_text()
+    .replace(
+        "params: {through: [over_mould_left], speed_fraction: 0.6}",
+        "params: {through: [over_mould_left, over_mould_right, over_mould_left, over_mould_right], speed_fraction: 0.5}",
+    )
+)
 
 
 def start(tmp_path: Path) -> subprocess.Popen:
     path = tmp_path / "long.yaml"
     path.write_text(RECIPE)
-    return subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir",
-                             str(tmp_path / "runs")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir", str(tmp_path / "runs")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
 
 
 def read_until(process: subprocess.Popen, text: str) -> list[str]:
@@ -98,8 +107,12 @@ def _alive(pid: int) -> bool:
 
 # how soon the arm must be stopping: a killed device's token goes at once; a suspended one's
 # lease expires (ZENOH_LEASE_S) — a camera's detector falls silent sooner (PERSON_SOURCE_TIMEOUT_S)
-STOPPING_WITHIN_S = {(signal.SIGKILL, "grid"): 0.5, (signal.SIGKILL, "camera"): 0.5,
-                     (signal.SIGSTOP, "grid"): ZENOH_LEASE_S + 1.0, (signal.SIGSTOP, "camera"): PERSON_SOURCE_TIMEOUT_S + 0.5}
+STOPPING_WITHIN_S = {
+    (signal.SIGKILL, "grid"): 0.5,
+    (signal.SIGKILL, "camera"): 0.5,
+    (signal.SIGSTOP, "grid"): ZENOH_LEASE_S + 1.0,
+    (signal.SIGSTOP, "camera"): PERSON_SOURCE_TIMEOUT_S + 0.5,
+}
 
 
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGSTOP], ids=["kill-9", "sigstop"])
@@ -109,9 +122,21 @@ def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, rec
     stopping within a fraction of a second of a kill (the runtime stops it; for the camera the
     monitor does too), within the liveliness lease of a hang (for the camera: within the person
     detection timeout, the monitor stops it)."""
-    process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(ROOT / "examples" / "recipes" / recipe_name),
-                                "--runs-dir", str(tmp_path / "runs")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "drapecell.core.cli",
+            "run",
+            str(ROOT / "examples" / "recipes" / recipe_name),
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     lines = read_until(process, "): moving")
     run_dir = Path(next(l for l in lines if "recording to" in l).split("recording to", 1)[1].strip())
     events = [json.loads(l) for l in (run_dir / "events.jsonl").read_text().splitlines()]
@@ -133,8 +158,7 @@ def test_kill_9_of_another_device_stops_the_moving_arm_and_the_run(tmp_path, rec
     stop = np.isin(arm["mode"], ["stopping", "protective_stop"]) & after
     assert stop.any(), "the arm was not stopped"
     first = int(np.argmax(stop))
-    print(f"\n{kind} {how.name}: arm stopping {(arm['t'][first] - hit_at) * 1000:.0f} ms after the fault "
-          f"({finished['reason']})")
+    print(f"\n{kind} {how.name}: arm stopping {(arm['t'][first] - hit_at) * 1000:.0f} ms after the fault ({finished['reason']})")
     assert arm["t"][first] - hit_at < STOPPING_WITHIN_S[how, kind]
     assert np.all(np.diff(arm["speed_scale"][first:]) <= 1e-9) and arm["speed_scale"][-1] == 0.0
 
@@ -225,13 +249,14 @@ def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_pa
         tap.wait(lambda s: s.mode == "running" and max(abs(v) for v in s.dq) > 0.05, 10.0, "moving")
         hit_at = time.time()
         os.kill(process.pid, how)
-        stopping = tap.wait(lambda s: s.t > hit_at and s.mode in ("stopping", "protective_stop", "idle"), 5.0,
-                            "stopping after the fault")
+        stopping = tap.wait(lambda s: s.t > hit_at and s.mode in ("stopping", "protective_stop", "idle"), 5.0, "stopping after the fault")
         stopping_s = stopping.t - hit_at
         if how == signal.SIGKILL:
             left = _wait_all_gone(list(pids), 2.0)
-            print(f"\nruntime kill -9: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason}); "
-                  f"{len(pids)} started processes, {len(left)} left 2 s after")
+            print(
+                f"\nruntime kill -9: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason}); "
+                f"{len(pids)} started processes, {len(left)} left 2 s after"
+            )
             assert not left, {p: pids[p] for p in left}
             assert stopping_s <= 0.6
         else:

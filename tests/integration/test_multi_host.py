@@ -21,9 +21,14 @@ pytestmark = pytest.mark.integration
 
 HOST_SIDE, ARM_SIDE = "10.213.77.1", "10.213.77.2"  # a /30 on the test's own veth pair
 
-RECIPE = (ROOT / "examples" / "recipes" / "demo_move.yaml").read_text().replace(
-    "params: {through: [over_mould_left], speed_fraction: 0.6}",
-    "params: {through: [over_mould_left, over_mould_right, over_mould_left, over_mould_right], speed_fraction: 0.4}")
+RECIPE = (
+    (ROOT / "examples" / "recipes" / "demo_move.yaml")
+    .read_text()
+    .replace(
+        "params: {through: [over_mould_left], speed_fraction: 0.6}",
+        "params: {through: [over_mould_left, over_mould_right, over_mould_left, over_mould_right], speed_fraction: 0.4}",
+    )
+)
 
 
 def ip(*args: str) -> None:
@@ -75,14 +80,46 @@ def test_cutting_the_arm_hosts_link_stops_the_arm_and_the_run(tmp_path, arm_host
     recipe.write_text(RECIPE)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     cli = [sys.executable, "-m", "drapecell.core.cli"]
-    router = subprocess.Popen([*cli, "router", "--zenoh", str(configs["router"])], env=env,
-                              stdout=open(tmp_path / "router.log", "w"), stderr=subprocess.STDOUT)
-    arm = subprocess.Popen(["ip", "netns", "exec", ns, *cli, "driver", "cobot", "--name", "arm", "--zenoh", str(configs["arm"]),
-                            "--initial-joints-deg", "0,-90,90,-90,-90,0"], env=env,
-                           stdout=open(tmp_path / "arm.log", "w"), stderr=subprocess.STDOUT)
-    run = subprocess.Popen([*cli, "run", str(recipe), "--zenoh", str(configs["local"]), "--monitor-zenoh",
-                            str(configs["local"]), "--runs-dir", str(tmp_path / "runs")], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    router = subprocess.Popen(
+        [*cli, "router", "--zenoh", str(configs["router"])], env=env, stdout=open(tmp_path / "router.log", "w"), stderr=subprocess.STDOUT
+    )
+    arm = subprocess.Popen(
+        [
+            "ip",
+            "netns",
+            "exec",
+            ns,
+            *cli,
+            "driver",
+            "cobot",
+            "--name",
+            "arm",
+            "--zenoh",
+            str(configs["arm"]),
+            "--initial-joints-deg",
+            "0,-90,90,-90,-90,0",
+        ],
+        env=env,
+        stdout=open(tmp_path / "arm.log", "w"),
+        stderr=subprocess.STDOUT,
+    )
+    run = subprocess.Popen(
+        [
+            *cli,
+            "run",
+            str(recipe),
+            "--zenoh",
+            str(configs["local"]),
+            "--monitor-zenoh",
+            str(configs["local"]),
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     observer = None
     try:
         seen = []

@@ -19,8 +19,7 @@ DEMO = ROOT / "examples" / "recipes" / "demo_move.yaml"
 
 
 def cli(*args: str, cwd: Path, timeout: float = 400) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def events(run_dir: Path) -> list[dict]:

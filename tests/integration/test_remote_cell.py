@@ -17,24 +17,55 @@ DEMO = ROOT / "examples" / "recipes" / "demo_move.yaml"
 
 
 def configs(tmp_path, port: int):
-    common = 'scouting: { multicast: { enabled: false } }, transport: { link: { tx: { lease: 1000 } } },'
+    common = "scouting: { multicast: { enabled: false } }, transport: { link: { tx: { lease: 1000 } } },"
     runtime = tmp_path / "runtime.json5"
     runtime.write_text(f'{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }}, {common} }}')
     driver = tmp_path / "driver.json5"
-    driver.write_text(f'{{ mode: "peer", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }}, '
-                      f'listen: {{ endpoints: ["tcp/127.0.0.1:0"] }}, {common} }}')
+    driver.write_text(
+        f'{{ mode: "peer", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }}, listen: {{ endpoints: ["tcp/127.0.0.1:0"] }}, {common} }}'
+    )
     return runtime, driver
 
 
 def run(tmp_path, runtime_config, *extra: str):
-    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(DEMO), "--zenoh", str(runtime_config),
-                           "--runs-dir", str(tmp_path / "runs"), *extra], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drapecell.core.cli",
+            "run",
+            str(DEMO),
+            "--zenoh",
+            str(runtime_config),
+            "--runs-dir",
+            str(tmp_path / "runs"),
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_run_against_separately_started_drivers(tmp_path):
     runtime, driver = configs(tmp_path, free_port())
-    arm = start_process(["driver", "cobot", "--backend", "sim", "--name", "arm", "--cell", "sim", "--zenoh", str(driver),
-                         "--initial-joints-deg", "0,-90,90,-90,-90,0"], tmp_path / "arm.log")
+    arm = start_process(
+        [
+            "driver",
+            "cobot",
+            "--backend",
+            "sim",
+            "--name",
+            "arm",
+            "--cell",
+            "sim",
+            "--zenoh",
+            str(driver),
+            "--initial-joints-deg",
+            "0,-90,90,-90,-90,0",
+        ],
+        tmp_path / "arm.log",
+    )
     try:
         result = run(tmp_path, runtime)
         assert result.returncode == 0, result.stdout + result.stderr

@@ -21,8 +21,7 @@ DEMO = ROOT / "examples" / "recipes" / "demo_move.yaml"
 
 
 def run_cli(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def only_run_dir(runs: Path) -> Path:
@@ -41,8 +40,16 @@ def test_demo_recipe_runs_and_leaves_a_complete_record(tmp_path):
     assert "run succeeded" in result.stdout
     run_dir = only_run_dir(tmp_path / "runs")
     assert f"run record: {run_dir}" in result.stdout.replace("\n", "")
-    for name in ("recipe.yaml", "recipe.sha256", "plugins.json", "events.jsonl", "summary.json",
-                 "executed_arm.npz", "joints_arm.png", "planned_step0.npz"):
+    for name in (
+        "recipe.yaml",
+        "recipe.sha256",
+        "plugins.json",
+        "events.jsonl",
+        "summary.json",
+        "executed_arm.npz",
+        "joints_arm.png",
+        "planned_step0.npz",
+    ):
         assert (run_dir / name).is_file(), name
     assert (run_dir / "recipe.yaml").read_text() == DEMO.read_text()
     kinds = [e["event"] for e in events(run_dir)]
@@ -58,9 +65,14 @@ def test_demo_recipe_runs_and_leaves_a_complete_record(tmp_path):
 
 
 def _start_run(tmp_path: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(DEMO), "--runs-dir",
-                             str(tmp_path / "runs")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(DEMO), "--runs-dir", str(tmp_path / "runs")],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
 
 
 def _wait_for_line(process: subprocess.Popen, text: str) -> list[str]:
@@ -126,8 +138,11 @@ def test_sigusr1_pauses_the_step_on_its_path_and_sigusr2_resumes_it(tmp_path):
 
 def test_a_faster_than_real_time_sim_runs_the_same_motion(tmp_path):
     recipe = tmp_path / "fast.yaml"
-    recipe.write_text(DEMO.read_text().replace("  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n",
-                                               "  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n  sim_speed: 5\n"))
+    recipe.write_text(
+        DEMO.read_text().replace(
+            "  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n", "  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n  sim_speed: 5\n"
+        )
+    )
     result = run_cli("run", str(recipe), "--runs-dir", str(tmp_path / "runs"), cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = only_run_dir(tmp_path / "runs")
@@ -146,9 +161,14 @@ def test_sigterm_while_planning_ends_the_run_at_once(tmp_path):
     import time
 
     recipe = ROOT / "examples" / "recipes" / "dome_auto_drape.yaml"
-    process = subprocess.Popen([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir",
-                                str(tmp_path / "runs")], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    process = subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(tmp_path / "runs")],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     lines = _wait_for_line(process, "planning 1 step(s)")
     run_dir = _run_dir(lines)
     process.send_signal(signal.SIGTERM)

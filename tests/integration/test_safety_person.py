@@ -22,8 +22,12 @@ def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):
     recipe = recipe.replace("[[-5.0, 0.4], [-1.5, 0.4]]", "[[-5.0, 0.6], [-0.45, 0.35]]")  # right up to the arm
     path = tmp_path / "person.yaml"
     path.write_text(recipe)
-    result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir",
-                             str(tmp_path / "runs")], capture_output=True, text=True, timeout=180)
+    result = subprocess.run(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir", str(tmp_path / "runs")],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = next((tmp_path / "runs").iterdir())
     arm = np.load(run_dir / "executed_arm.npz")

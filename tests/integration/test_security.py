@@ -39,10 +39,20 @@ def secure_cell(tmp_path):
     runtime = None
     try:
         runtime = _open_when_up(tmp_path / "runtime.json5", router, tmp_path / "router.log")
-        processes.append(start_process(["driver", "cobot", "--name", "arm", "--zenoh", str(tmp_path / "arm.json5")],
-                                       tmp_path / "arm.log"))
-        processes.append(subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config",
-                                           str(tmp_path / "monitor_config.json"), "--zenoh", str(tmp_path / "monitor.json5")]))
+        processes.append(start_process(["driver", "cobot", "--name", "arm", "--zenoh", str(tmp_path / "arm.json5")], tmp_path / "arm.log"))
+        processes.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "drapecell.core.safety.monitor",
+                    "--config",
+                    str(tmp_path / "monitor_config.json"),
+                    "--zenoh",
+                    str(tmp_path / "monitor.json5"),
+                ]
+            )
+        )
         cell = Cell(runtime, "sim")
         cell.wait_alive([alive_key("sim", "cobot", "arm"), alive_key("sim", "safety", "monitor")], 30.0)
         watch = StateWatch(runtime, "sim", "arm")
@@ -100,8 +110,7 @@ def test_fake_heartbeats_have_no_effect(secure_cell):
     watch.wait(lambda s: s.mode == "running", what="running")
     fake = intruder.publisher(safety_state_key("sim"))
     for seq in range(30):  # a forged stop must not stop the arm
-        fake.put(SafetyState(seq=10_000 + seq, speed_scale=0.0, stop=True, zone="protective", separation_required=9.9,
-                             reason="forged"))
+        fake.put(SafetyState(seq=10_000 + seq, speed_scale=0.0, stop=True, zone="protective", separation_required=9.9, reason="forged"))
     done = watch.wait(lambda s: s.mode in ("idle", "protective_stop", "stopping"), timeout_s=15, what="the move's end")
     assert done.mode == "idle" and np.allclose(done.q, traj.q[-1], atol=1e-3)
     # and a forged "all clear" does not keep a driver going once the real monitor is gone
@@ -134,15 +143,29 @@ def test_a_wrong_password_is_refused_at_once(tmp_path, secure_cell):
         Bus.open(BusSettings(config_file=bad))
 
 
-
 def test_a_whole_run_through_the_secure_router(secure_cell):
     """The README's secure-cell commands: the runtime and its monitor sign in with their own
     identities (the fixture's monitor is stopped first so only the run's monitor beats)."""
     tmp_path, _, _, _, watch, processes = secure_cell
     stop_process(processes[-1])
     recipe = ROOT / "examples" / "recipes" / "demo_move.yaml"
-    result = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--zenoh",
-                             str(tmp_path / "runtime.json5"), "--monitor-zenoh", str(tmp_path / "monitor.json5"),
-                             "--runs-dir", str(tmp_path / "runs")], capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drapecell.core.cli",
+            "run",
+            str(recipe),
+            "--zenoh",
+            str(tmp_path / "runtime.json5"),
+            "--monitor-zenoh",
+            str(tmp_path / "monitor.json5"),
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "run succeeded" in result.stdout

@@ -41,8 +41,7 @@ def test_future_commands_are_stale_and_an_id_runs_once(sim_arm):
     payload = trajectory_payload(traj, None, watch.latest().encodings)
     assert isinstance(payload, bytes) and FRAME_ENCODING in watch.latest().encodings
     assert send(cell, payload).accepted
-    watch.wait(lambda s: s.mode == "idle" and s.trajectory_id is None and np.allclose(s.q, traj.q[-1], atol=1e-3),
-               what="the move done")
+    watch.wait(lambda s: s.mode == "idle" and s.trajectory_id is None and np.allclose(s.q, traj.q[-1], atol=1e-3), what="the move done")
     for again in (payload, encode(to_message(traj))):  # the very bytes, and the same id as JSON
         ack = send(cell, again)
         assert not ack.accepted and ack.reason.startswith(f"replay: trajectory {traj.id} was already executed"), ack.reason
@@ -59,10 +58,15 @@ def arm_with_monitor(bus, tmp_path):
     config = tmp_path / "monitor.json"
     config.write_text(json.dumps({"cell": "sim"}))
     endpoint = bus.listen_endpoints()[0]
-    monitor = subprocess.Popen([sys.executable, "-m", "drapecell.core.safety.monitor", "--config", str(config),
-                                "--connect", endpoint], stdout=open(tmp_path / "monitor.log", "w"), stderr=subprocess.STDOUT)
-    driver = start_process(["driver", "cobot", "--name", "arm", "--cell", "sim", "--connect", endpoint,
-                            "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S)], tmp_path / "driver.log")
+    monitor = subprocess.Popen(
+        [sys.executable, "-m", "drapecell.core.safety.monitor", "--config", str(config), "--connect", endpoint],
+        stdout=open(tmp_path / "monitor.log", "w"),
+        stderr=subprocess.STDOUT,
+    )
+    driver = start_process(
+        ["driver", "cobot", "--name", "arm", "--cell", "sim", "--connect", endpoint, "--safety-timeout", str(TEST_SAFETY_TIMEOUT_S)],
+        tmp_path / "driver.log",
+    )
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
     try:
@@ -103,9 +107,11 @@ def test_a_100k_sample_trajectory_is_accepted_without_holding_up_the_heartbeat(a
     assert moving.mode == "running" and max(abs(v) for v in moving.dq) > 0.0
     baseline = _largest_gap(watch.states, sent_at - 1.0 - (acked_at - sent_at), sent_at)
     during = _largest_gap(watch.states, sent_at, acked_at + 0.5)
-    print(f"\n{traj.samples} samples ({traj.duration:.0f} s, {len(payload) / 1e6:.1f} MB): accepted in "
-          f"{acked_at - sent_at:.3f} s; largest heartbeat gap {during * 1e3:.1f} ms while decoding, "
-          f"{baseline * 1e3:.1f} ms idle before")
+    print(
+        f"\n{traj.samples} samples ({traj.duration:.0f} s, {len(payload) / 1e6:.1f} MB): accepted in "
+        f"{acked_at - sent_at:.3f} s; largest heartbeat gap {during * 1e3:.1f} ms while decoding, "
+        f"{baseline * 1e3:.1f} ms idle before"
+    )
     assert during - max(baseline, HEARTBEAT_PERIOD_S) < JITTER_LIMIT_S
     assert not any(s.mode in ("stopping", "protective_stop") for s in watch.states if s.t > sent_at)
     cell.cobot("arm").stop("test over")

@@ -14,19 +14,29 @@ from drapecell.core.learning.dataset import (
     split_of,
 )
 
-TINY = BuildConfig(train_moulds=("tray",), test_mould="dome", recordings_per_mould=3, heldout_recordings=1,
-                   frames=4, points=128, resolution_scale=0.5, seed=1)
+TINY = BuildConfig(
+    train_moulds=("tray",),
+    test_mould="dome",
+    recordings_per_mould=3,
+    heldout_recordings=1,
+    frames=4,
+    points=128,
+    resolution_scale=0.5,
+    seed=1,
+)
 
 
 def _arrays(path) -> dict[str, tuple[bytes, str]]:
     """Every dataset's raw bytes and every group's attributes, by HDF5 path."""
     out: dict[str, tuple[bytes, str]] = {}
     with h5py.File(path, "r") as f:
+
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):
                 out[name] = (obj[()].tobytes(), str(obj.dtype))
             else:
                 out[name] = (repr(sorted((k, str(v)) for k, v in obj.attrs.items())).encode(), "attrs")
+
         f.visititems(visit)
         out["/"] = (repr(sorted((k, str(v)) for k, v in f.attrs.items())).encode(), "attrs")
     return out
@@ -86,4 +96,4 @@ def test_augmentation_keeps_the_motion_a_single_transform():
     assert np.allclose(out[..., :3], clouds[..., :3] @ A.T, atol=1e-6)
     motion, motion_aug = clouds[1, :, :3] - clouds[0, :, :3], out[1, :, :3] - out[0, :, :3]
     assert np.allclose(np.linalg.norm(motion_aug, axis=1), params.scale * np.linalg.norm(motion, axis=1), atol=1e-5)
-    assert abs(abs(np.linalg.det(A)) - params.scale ** 3) < 1e-9
+    assert abs(abs(np.linalg.det(A)) - params.scale**3) < 1e-9

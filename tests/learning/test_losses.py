@@ -44,8 +44,10 @@ def test_subset_emd_error_against_exact():
     a = torch.tensor(np.stack([scene(0.0) for _ in range(4)]), dtype=torch.float32)
     b = torch.tensor(np.stack([scene(0.02) for _ in range(4)]), dtype=torch.float32)
     exact = emd_exact(a, b)
-    rel = {k: ((torch.stack([emd_subset(a, b, k, torch.Generator().manual_seed(s)) for s in range(5)]).mean(0)
-                - exact) / exact).numpy() for k in (128, 256)}
+    rel = {
+        k: ((torch.stack([emd_subset(a, b, k, torch.Generator().manual_seed(s)) for s in range(5)]).mean(0) - exact) / exact).numpy()
+        for k in (128, 256)
+    }
     assert (rel[128] > 0).all() and (rel[128] < 3.2).all(), rel
     assert (rel[256] > 0).all() and (rel[256].mean() < rel[128].mean()) and (rel[256] < 2.0).all(), rel
     assert torch.equal(emd_subset(a, b, 512), exact)  # the whole cloud: exact

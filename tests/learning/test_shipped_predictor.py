@@ -62,16 +62,27 @@ def test_reevaluated_on_rebuilt_heldout_recordings(entry, tmp_path):
     sub = card["heldout_evaluation"]["reproduce"]
     data = card["dataset"]["config"]
     path = tmp_path / "rebuilt.h5"
-    build_dataset(path, BuildConfig(train_moulds=(), test_mould=data["test_mould"], heldout_recordings=len(sub["recordings"]),
-                                    frames=data["frames"], points=data["points"], resolution_scale=data["resolution_scale"],
-                                    voxel_m=data["voxel_m"], seed=data["seed"]))
+    build_dataset(
+        path,
+        BuildConfig(
+            train_moulds=(),
+            test_mould=data["test_mould"],
+            heldout_recordings=len(sub["recordings"]),
+            frames=data["frames"],
+            points=data["points"],
+            resolution_scale=data["resolution_scale"],
+            voxel_m=data["voxel_m"],
+            seed=data["seed"],
+        ),
+    )
     with h5py.File(path, "r") as f:
         rebuilt = {k: hashlib.sha256(f["recordings"][k]["points"][()].tobytes()).hexdigest() for k in sub["recordings"]}
     assert rebuilt == sub["points_sha256"]
     torch.set_num_threads(1)
     ec = sub["eval_config"]
-    res = evaluate(path, {"shipped": entry.load()}, EvalConfig(horizons=tuple(ec["horizons"]), stride=ec["stride"],
-                                                                 recordings=tuple(ec["recordings"])))
+    res = evaluate(
+        path, {"shipped": entry.load()}, EvalConfig(horizons=tuple(ec["horizons"]), stride=ec["stride"], recordings=tuple(ec["recordings"]))
+    )
     assert res.windows == sub["windows"]
     for metric in ("cd_mm2", "emd_mm2", "epe_mm"):
         got, recorded = getattr(res, metric), sub[metric]

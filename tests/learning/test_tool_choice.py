@@ -55,8 +55,19 @@ def entry():
 
 def _region(kind: str, slope_deg: float = 0.0, border_m: float = 1.0, fillet_m: float = math.nan) -> Region:
     z = np.array([0.0, 0.0, 1.0])
-    return Region("f/0", "hand", "f", kind, np.zeros(3), z, np.array([1.0, 0.0, 0.0]), math.radians(slope_deg), border_m,
-                  fillet_m, np.zeros((4, 6), np.float32))
+    return Region(
+        "f/0",
+        "hand",
+        "f",
+        kind,
+        np.zeros(3),
+        z,
+        np.array([1.0, 0.0, 0.0]),
+        math.radians(slope_deg),
+        border_m,
+        fillet_m,
+        np.zeros((4, 6), np.float32),
+    )
 
 
 # --- the truth -------------------------------------------------------------------------------------
@@ -121,7 +132,8 @@ def test_never_picks_a_tool_the_rules_forbid(omega, favourite):
 def test_disagreements_are_marked_and_listed(omega):
     _, features, regions = omega
     selection = RulesPredictorSelector(FixedScorer(stamp=0.8, squeegee=0.1, roller=0.1)).select(
-        features, TOOLS, Material(), regions=regions)
+        features, TOOLS, Material(), regions=regions
+    )
     rules = RuleSelector().select(features, TOOLS, Material())
     for d in selection.decisions:
         assert d.opinions["rules"] == rules.for_feature(d.feature_id).tool_kind
@@ -145,8 +157,10 @@ def test_needs_the_mould_surface(omega):
 
 
 def test_the_plugin_host_offers_the_scorer_and_the_selector(entry):
-    eps = [md.EntryPoint(name="predictors_builtin", value="drapecell.plugins.predictors", group="drapecell"),
-           md.EntryPoint(name="selector_learned", value="drapecell.plugins.selector_learned", group="drapecell")]
+    eps = [
+        md.EntryPoint(name="predictors_builtin", value="drapecell.plugins.predictors", group="drapecell"),
+        md.EntryPoint(name="selector_learned", value="drapecell.plugins.selector_learned", group="drapecell"),
+    ]
     host = load_plugins(autoload=True, entry_points=eps)
     assert not host.failures()
     assert entry.name in host.offered("tool_scorer") and "rules+predictor" in host.offered("tool_selector")
@@ -172,13 +186,11 @@ def test_the_card_matches_and_its_heldout_accuracy_reproduces(entry):
     rec = card["heldout_evaluation"]
     host = load_plugins()
     rules = host.offered("tool_selector")["rules"]
-    ev = evaluate_tool_choice("dome", rules, RulesPredictorSelector(entry), TOOLS, Material(), entry, rec["spacing_m"],
-                              rec["seed"])
+    ev = evaluate_tool_choice("dome", rules, RulesPredictorSelector(entry), TOOLS, Material(), entry, rec["spacing_m"], rec["seed"])
     assert ev.regions == rec["regions"]
     for method, acc in rec["accuracy"].items():
         assert ev.accuracy[method] == pytest.approx(acc, abs=0.005), method
-    fresh = evaluate_tool_choice("dome", rules, RulesPredictorSelector(entry), TOOLS, Material(), entry, rec["spacing_m"],
-                                 rec["seed"] + 7)
+    fresh = evaluate_tool_choice("dome", rules, RulesPredictorSelector(entry), TOOLS, Material(), entry, rec["spacing_m"], rec["seed"] + 7)
     assert fresh.accuracy["predictor"] == pytest.approx(rec["accuracy"]["predictor"], abs=0.1)
     assert fresh.accuracy["predictor"] > fresh.accuracy["rules"] + 0.2
 

@@ -31,8 +31,16 @@ SMALL = ModelConfig("edgeconv", width=16, k=8, k_flow=8)
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     path = tmp_path_factory.mktemp("ds") / "tiny.h5"
-    cfg = BuildConfig(train_moulds=("tray",), test_mould="dome", recordings_per_mould=1, heldout_recordings=1,
-                      frames=15, points=128, resolution_scale=0.4, seed=3)
+    cfg = BuildConfig(
+        train_moulds=("tray",),
+        test_mould="dome",
+        recordings_per_mould=1,
+        heldout_recordings=1,
+        frames=15,
+        points=128,
+        resolution_scale=0.4,
+        seed=3,
+    )
     build_dataset(path, cfg)
     return path
 
@@ -68,8 +76,7 @@ def test_an_untrained_model_scores_exactly_as_the_identity_and_the_oracle_has_no
 
 def test_training_writes_a_checkpoint_that_reloads_to_the_same_model(tiny, tmp_path):
     out = tmp_path / "m.pt"
-    report = train(tiny, out, TrainConfig(SMALL, steps=3, batch=2, val_every=3, val_windows=4, correspondence=1.0,
-                                          unroll=2))
+    report = train(tiny, out, TrainConfig(SMALL, steps=3, batch=2, val_every=3, val_windows=4, correspondence=1.0, unroll=2))
     assert len(report.train_loss) == 3 and [s for s, _ in report.val_chamfer] == [0, 3]
     assert [s for s, _ in report.val_epe] == [0, 3] and report.val_epe[0][1] > 0  # the identity misses the tool
     model = load_model(out)
@@ -103,8 +110,18 @@ def test_cosine_schedule_warms_up_then_decays_to_zero():
 
 def test_the_recorded_train_command_reproduces_the_config(tiny, tmp_path):
     """A card's train command, run through the CLI, trains with exactly the config it was written from."""
-    cfg = TrainConfig(ModelConfig("edgeconv", True), steps=2, batch=1, lr=5e-4, lr_schedule="cosine", warmup_steps=1,
-                      beta=0.0, correspondence=50.0, unroll=2, seed=3)
+    cfg = TrainConfig(
+        ModelConfig("edgeconv", True),
+        steps=2,
+        batch=1,
+        lr=5e-4,
+        lr_schedule="cosine",
+        warmup_steps=1,
+        beta=0.0,
+        correspondence=50.0,
+        unroll=2,
+        seed=3,
+    )
     out = tmp_path / "cmd.pt"
     cmd = train_command(cfg, tiny, out)
     assert cmd.startswith("drapecell train ")

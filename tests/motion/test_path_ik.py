@@ -57,8 +57,7 @@ def test_stretching_out_stops_at_the_elbow_singularity(ur10, ur10_ik):
     np.testing.assert_allclose(info.value.position, path.positions[i])
     # everything before that point is solvable, and the margin is what stopped it
     before = line_path(path.positions[0], path.positions[i], [0.0, 0.0, 1.0], clearance=0.0)
-    joints = solve_path_ik(ur10, before, seed_facing(path.positions[0]), ik=ur10_ik,
-                           settings=PathIkSettings(singularity_margin=0.0))
+    joints = solve_path_ik(ur10, before, seed_facing(path.positions[0]), ik=ur10_ik, settings=PathIkSettings(singularity_margin=0.0))
     margin = PathIkSettings().singularity_margin
     assert joints.sigma_min[-1] < margin <= joints.sigma_min[:-1].min()
 

@@ -132,6 +132,7 @@ def test_repeated_point_is_refused(ur10, ur10_ik):
 
 # --- properties over the UR10's table workspace: lines and arcs 0.4–1.0 m in front of the base --
 
+
 def _polar(r, phi, z):
     return np.array([r * np.cos(phi), r * np.sin(phi), z])
 
@@ -162,8 +163,9 @@ def table_arcs(draw):
 
 
 tool_pose = st.tuples(st.floats(-0.3, 0.3), st.floats(0.0, 0.003))  # tilt [rad], depth [m]
-property_settings = settings(max_examples=40, derandomize=True, deadline=None,
-                             suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+property_settings = settings(
+    max_examples=40, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 
 
 @property_settings
@@ -195,8 +197,7 @@ def test_a_tool_path_in_a_moved_cell(ur10, ur10_ik):
     T_world_mould[:3, 3] += T_world_base[:3, :3] @ [0.7, 0.0, -0.02]
     points = np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.0]])
     world_path = surface_path(points, np.tile([0.0, 0.0, 1.0], (2, 1)), T_world_mould=T_world_mould)
-    plan = plan_tool_path(ur10, world_path, seed_facing(np.array([0.7, 0.0, 0.0])), T_world_base=T_world_base,
-                          ik=ur10_ik)
+    plan = plan_tool_path(ur10, world_path, seed_facing(np.array([0.7, 0.0, 0.0])), T_world_base=T_world_base, ik=ur10_ik)
     check_plan(ur10, plan)
     expected: ToolPath = world_path.transformed(np.linalg.inv(T_world_base))
     np.testing.assert_allclose(ur10.fk(plan.trajectory.q[-1]), expected.T[-1], atol=1e-8)

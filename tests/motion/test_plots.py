@@ -18,9 +18,16 @@ def test_pictures_of_a_stroke_over_a_mould(tmp_path, ur10, ur10_ik):
     plan = plan_tool_path(ur10, path, seed_facing(path.positions[0]), ik=ur10_ik)
     vertices = np.array([[0.6, -0.2, 0.0], [0.8, -0.2, 0.0], [0.8, 0.2, 0.0], [0.6, 0.2, 0.0]])
     triangles = np.array([[0, 1, 2], [0, 2, 3]])
-    written = write_motion_plots(tmp_path / "plan", plan.trajectory, robot=ur10, tcp_speed_limit=plan.tcp_speed_limit,
-                                 reference_path=plan.tool_path.T, mould_vertices=vertices, mould_triangles=triangles,
-                                 prefix="stroke_")
+    written = write_motion_plots(
+        tmp_path / "plan",
+        plan.trajectory,
+        robot=ur10,
+        tcp_speed_limit=plan.tcp_speed_limit,
+        reference_path=plan.tool_path.T,
+        mould_vertices=vertices,
+        mould_triangles=triangles,
+        prefix="stroke_",
+    )
     assert [p.name for p in written] == ["stroke_joints.png", "stroke_tcp_speed.png", "stroke_tcp_path.png"]
     for p in written:
         data = p.read_bytes()

@@ -30,8 +30,14 @@ def dh_product(model: str, q, dtheta=(0,) * 6, dd=(0,) * 6, da=(0,) * 6, dalpha=
     for i in range(6):
         th, al = q[i] + dtheta[i], ALPHA[i] + dalpha[i]
         ct, st_, ca, sa = math.cos(th), math.sin(th), math.cos(al), math.sin(al)
-        A = np.array([[ct, -st_ * ca, st_ * sa, (a[i] + da[i]) * ct], [st_, ct * ca, -ct * sa, (a[i] + da[i]) * st_],
-                      [0, sa, ca, d[i] + dd[i]], [0, 0, 0, 1.0]])
+        A = np.array(
+            [
+                [ct, -st_ * ca, st_ * sa, (a[i] + da[i]) * ct],
+                [st_, ct * ca, -ct * sa, (a[i] + da[i]) * st_],
+                [0, sa, ca, d[i] + dd[i]],
+                [0, 0, 0, 1.0],
+            ]
+        )
         T = T @ A
     return T
 
@@ -119,12 +125,15 @@ def test_a_recipe_takes_a_urdf_path_a_package_url_and_a_calibration(tmp_path):
     assert "ur10e-calibrated" in recipe.model.cell.robot and Path(recipe.model.cell.robot).is_file()
 
 
-@pytest.mark.parametrize("cell, expected", [
-    ("  robot: missing.urdf\n", "4:10: cell.robot: robot "),
-    ("  robot: ur10e\n  robot_calibration: nope.conf\n", "5:22: cell.robot_calibration: no file"),
-    ("  robot: arm.urdf\n  robot_calibration: calibration.conf\n", "5:22: cell.robot_calibration: applies to a UR model"),
-    ("  robot: ur10e\n  robot_calibration: bad.conf\n", "5:22: cell.robot_calibration: calibration.conf: delta_a has 5 values"),
-])
+@pytest.mark.parametrize(
+    "cell, expected",
+    [
+        ("  robot: missing.urdf\n", "4:10: cell.robot: robot "),
+        ("  robot: ur10e\n  robot_calibration: nope.conf\n", "5:22: cell.robot_calibration: no file"),
+        ("  robot: arm.urdf\n  robot_calibration: calibration.conf\n", "5:22: cell.robot_calibration: applies to a UR model"),
+        ("  robot: ur10e\n  robot_calibration: bad.conf\n", "5:22: cell.robot_calibration: calibration.conf: delta_a has 5 values"),
+    ],
+)
 def test_bad_robot_data_is_located(tmp_path, cell, expected):
     (tmp_path / "arm.urdf").write_text(load_robot("ur5e").urdf.read_text())
     (tmp_path / "calibration.conf").write_text(CALIBRATION_CONF)

@@ -59,7 +59,9 @@ def test_approach_and_retract_along_the_normal_at_clearance_with_stops_at_the_co
     np.testing.assert_allclose(path.positions[-1], [0.6, 0.1, 0.05], atol=1e-12)
     # approach is straight down with the first contact orientation
     np.testing.assert_allclose(path.positions[:first_contact, :2], np.tile([0.6, -0.1], (first_contact, 1)), atol=1e-12)
-    np.testing.assert_allclose(path.T[:first_contact, :3, :3], np.repeat(path.T[first_contact:first_contact + 1, :3, :3], first_contact, 0))
+    np.testing.assert_allclose(
+        path.T[:first_contact, :3, :3], np.repeat(path.T[first_contact : first_contact + 1, :3, :3], first_contact, 0)
+    )
     assert np.all(np.diff(path.s) > 0) and np.isclose(path.length, 0.3)
 
 

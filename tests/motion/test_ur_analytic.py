@@ -17,8 +17,7 @@ joints = st.lists(st.floats(-math.pi, math.pi, allow_nan=False), min_size=6, max
 @pytest.mark.parametrize("name", ["ur3", "ur5", "ur10"])
 def test_the_chain_parameters_come_from_the_urdf(name):
     g = ur_geometry(load_robot(name))
-    expected = {"ur3": (0.1519, -0.24365, -0.21325), "ur5": (0.089159, -0.425, -0.39225),
-                "ur10": (0.1273, -0.612, -0.5723)}[name]
+    expected = {"ur3": (0.1519, -0.24365, -0.21325), "ur5": (0.089159, -0.425, -0.39225), "ur10": (0.1273, -0.612, -0.5723)}[name]
     assert (g.d1, g.a2, g.a3) == pytest.approx(expected)
 
 

@@ -29,13 +29,11 @@ def test_path_deviation_matches_brute_force():
     t = np.linspace(0.0, 2 * np.pi, 300)
     polyline = np.stack([np.cos(t), np.sin(2 * t) * 0.5, 0.1 * t], axis=1)
     points = polyline[rng.integers(0, 300, 500)] + rng.normal(0.0, 0.01, (500, 3))
-    np.testing.assert_allclose(path_deviation(points, polyline).distance, _brute_force_distance(points, polyline),
-                               atol=1e-12)
+    np.testing.assert_allclose(path_deviation(points, polyline).distance, _brute_force_distance(points, polyline), atol=1e-12)
     # a single segment, and a single point
     seg = polyline[[0, -1]]
     np.testing.assert_allclose(path_deviation(points, seg).distance, _brute_force_distance(points, seg), atol=1e-12)
-    np.testing.assert_allclose(path_deviation(points, polyline[:1]).distance,
-                               np.linalg.norm(points - polyline[0], axis=1))
+    np.testing.assert_allclose(path_deviation(points, polyline[:1]).distance, np.linalg.norm(points - polyline[0], axis=1))
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +72,7 @@ def test_reference_samples_limit_the_deviation_check_to_the_stroke(ur10, stroke)
     assert not everything.ok and everything.failures[0].name == "path deviation"
     assert everything.failures[0].sample < free.samples
     stroke_only = slice(free.samples - 1, None)
-    report = validate_trajectory(whole, whole.limits, robot=ur10, reference_path=reference,
-                                 reference_samples=stroke_only)
+    report = validate_trajectory(whole, whole.limits, robot=ur10, reference_path=reference, reference_samples=stroke_only)
     assert report.ok, report.first_failure()
 
 

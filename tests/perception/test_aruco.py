@@ -38,8 +38,7 @@ def look(renderer, tool, T):
     frame = renderer.render([tool.mesh.transformed(T)])
     depth = DepthView(frame.depth, renderer.depth_intrinsics, renderer.T_depth_color, renderer.depth_scale)
     tools = {t.marker_id: t for t in default_tools().values()}
-    return tuple(detect_tools(frame.color, renderer.color_intrinsics, renderer.T_world_color, tools, d)
-                 for d in (depth, None))
+    return tuple(detect_tools(frame.color, renderer.color_intrinsics, renderer.T_world_color, tools, d) for d in (depth, None))
 
 
 @pytest.mark.parametrize("name", ["squeegee", "roller", "stamp", "combined"])

@@ -16,8 +16,15 @@ pytestmark = pytest.mark.integration
 
 
 def test_camera_driver_answers_info_and_streams_frames(bus, tmp_path):
-    scene = {"mould": "dome", "camera_eye": [-0.75, -0.05, 2.6], "resolution_scale": 0.5, "fps": 30.0, "robot": None,
-             "person": [[0.0, -1.75, 0.0], [100.0, -1.74, 0.0]], "person_reach": 0.9}
+    scene = {
+        "mould": "dome",
+        "camera_eye": [-0.75, -0.05, 2.6],
+        "resolution_scale": 0.5,
+        "fps": 30.0,
+        "robot": None,
+        "person": [[0.0, -1.75, 0.0], [100.0, -1.74, 0.0]],
+        "person_reach": 0.9,
+    }
     (tmp_path / "scene.json").write_text(json.dumps(scene))
     frames, got = [], threading.Event()
 
@@ -27,12 +34,28 @@ def test_camera_driver_answers_info_and_streams_frames(bus, tmp_path):
             got.set()
 
     handle = bus.subscribe(device_key("sim", "camera", "top", "rgbd"), on_frame)
-    process = start_process(["driver", "camera", "--backend", "sim", "--name", "top", "--cell", "sim",
-                             "--option", f"scene={tmp_path / 'scene.json'}", "--connect", bus.listen_endpoints()[0]], tmp_path / "camera.log")
+    process = start_process(
+        [
+            "driver",
+            "camera",
+            "--backend",
+            "sim",
+            "--name",
+            "top",
+            "--cell",
+            "sim",
+            "--option",
+            f"scene={tmp_path / 'scene.json'}",
+            "--connect",
+            bus.listen_endpoints()[0],
+        ],
+        tmp_path / "camera.log",
+    )
     cell = Cell(bus, "sim")
     try:
-        cell.wait_alive([alive_key("sim", "camera", "top")], 60.0,
-                        lambda: "" if process.poll() is None else (tmp_path / "camera.log").read_text())
+        cell.wait_alive(
+            [alive_key("sim", "camera", "top")], 60.0, lambda: "" if process.poll() is None else (tmp_path / "camera.log").read_text()
+        )
         info = decode(CameraInfo, bus.request(device_key("sim", "camera", "top", "info"), Command()))
         assert (info.width, info.height) == (424, 240) and info.depth_scale == 0.001
         assert got.wait(60.0), (tmp_path / "camera.log").read_text()

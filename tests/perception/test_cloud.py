@@ -36,8 +36,13 @@ def plain_cloud(depth, color, intr, T, scale, box, extra):
     """The plain pipeline: every pixel deprojected, transformed, cropped, then de-duplicated."""
     v, u = np.nonzero(depth)
     z = depth[v, u].astype(np.float32) * np.float32(scale)
-    cam = np.column_stack([(u.astype(np.float32) - np.float32(intr.cx)) * (z / np.float32(intr.fx)),
-                           (v.astype(np.float32) - np.float32(intr.cy)) * (z / np.float32(intr.fy)), z])
+    cam = np.column_stack(
+        [
+            (u.astype(np.float32) - np.float32(intr.cx)) * (z / np.float32(intr.fx)),
+            (v.astype(np.float32) - np.float32(intr.cy)) * (z / np.float32(intr.fy)),
+            z,
+        ]
+    )
     T32 = T.astype(np.float32)
     xyz = cam @ T32[:3, :3].T + T32[:3, 3]
     keep = np.all((xyz >= np.float32(box.lo)) & (xyz <= np.float32(box.hi)), axis=1)
@@ -70,8 +75,9 @@ def test_fps_equals_brute_force_and_covers_the_cloud():
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
-@given(n=st.integers(300, 3000), frac=st.floats(0.01, 0.9), seed=st.integers(0, 2**16), flat=st.booleans(),
-       grid=st.sampled_from([0, 20, 200]))
+@given(
+    n=st.integers(300, 3000), frac=st.floats(0.01, 0.9), seed=st.integers(0, 2**16), flat=st.booleans(), grid=st.sampled_from([0, 20, 200])
+)
 def test_fast_fps_equals_the_plain_loop(n, frac, seed, flat, grid):
     """Same indices, same order, ties included (points on a coarse grid tie often)."""
     rng = np.random.default_rng(seed)
@@ -111,8 +117,9 @@ def test_cloud_drops_missing_depth_and_crops_to_the_box():
     depth = np.array([[1000, 0, 1000, 2000], [1000, 1000, 1000, 1000]], dtype=np.uint16)
     color = np.full((2, 4, 3), 200, np.uint8)
     T = np.eye(4)
-    cloud, carried = rgbd_to_cloud(depth, color, intr, None, None, T, 0.001, Box((-1, -1, 0.5), (1, 1, 1.5)),
-                                   extra=np.arange(8).reshape(2, 4))
+    cloud, carried = rgbd_to_cloud(
+        depth, color, intr, None, None, T, 0.001, Box((-1, -1, 0.5), (1, 1, 1.5)), extra=np.arange(8).reshape(2, 4)
+    )
     assert len(cloud) == 6  # one missing, one beyond the box
     assert sorted(carried.tolist()) == [0, 2, 4, 5, 6, 7]
     u, v = 0, 0  # pixel (0, 0) at z = 1 m → x = (0 − 1.5) / 2
@@ -178,8 +185,7 @@ def test_colour_from_the_other_camera_is_the_aligned_colour():
 
 
 @settings(max_examples=20, deadline=None, derandomize=True)
-@given(n=st.integers(1, 4000), m=st.sampled_from([16, 128, 512]), seed=st.integers(0, 2**16),
-       voxel=st.sampled_from([None, 0.008, 0.05]))
+@given(n=st.integers(1, 4000), m=st.sampled_from([16, 128, 512]), seed=st.integers(0, 2**16), voxel=st.sampled_from([None, 0.008, 0.05]))
 def test_sample_cloud_properties(n, m, seed, voxel):
     """M rows of the cloud; no repeats while the cloud has M distinct points; seeded."""
     rng = np.random.default_rng(seed)

@@ -134,8 +134,9 @@ def _rs_intrinsics(intr) -> rs.intrinsics:
     return i
 
 
-def write_recording(path: Path, frames: int = FRAMES, *, depth: bool = True, color: bool = True,
-                    compressed: bool = False, drop_color: tuple[int, ...] = ()) -> None:
+def write_recording(
+    path: Path, frames: int = FRAMES, *, depth: bool = True, color: bool = True, compressed: bool = False, drop_color: tuple[int, ...] = ()
+) -> None:
     """A recording of the scene made with a software device and the recorder (uncompressed unless
     asked, as the RealSense Viewer records); the colour frames in ``drop_color`` are left out."""
     dev = rs.software_device()
@@ -263,8 +264,11 @@ def test_deprojected_cloud_is_the_scene(recording):
             assert np.mean(np.all(rgb == want, axis=1)) >= 0.97
             margin = 0.85 / DEPTH_INTR.fx  # one depth pixel on the box top
             inner = on_top & (np.abs(xyz[:, 0] - shift) < HALF_X - margin) & (np.abs(xyz[:, 1]) < HALF_Y - margin)
-            plain = inner & ~on_marker(xyz, on_top, f.index)[0] & (np.abs(xyz[:, 0] - T_world_marker(f.index)[0, 3])
-                                                                   > MARKER_BITS.shape[0] * MARKER_CELL / 2 + margin)
+            plain = (
+                inner
+                & ~on_marker(xyz, on_top, f.index)[0]
+                & (np.abs(xyz[:, 0] - T_world_marker(f.index)[0, 3]) > MARKER_BITS.shape[0] * MARKER_CELL / 2 + margin)
+            )
             assert plain.sum() > 10 and np.all(rgb[plain] == RED)
 
 
@@ -274,8 +278,23 @@ def test_import_appends_a_recording_the_dataset_reader_opens(recording, tmp_path
     from drapecell.core.cli import app
 
     ds = tmp_path / "real.h5"
-    args = ["dataset", "import", str(recording), "--dataset", str(ds), "--mould", "tray", "--tool", "roller",
-            "--camera-pose", CAMERA_POSE, "--points", "256", "--split", "val"]
+    args = [
+        "dataset",
+        "import",
+        str(recording),
+        "--dataset",
+        str(ds),
+        "--mould",
+        "tray",
+        "--tool",
+        "roller",
+        "--camera-pose",
+        CAMERA_POSE,
+        "--points",
+        "256",
+        "--split",
+        "val",
+    ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     again = CliRunner().invoke(app, args[:-4] + ["--id", "second"])  # appended to the same file, its M kept
@@ -321,12 +340,15 @@ def test_import_refuses_a_camera_pose_that_sees_nothing_of_the_mould(recording, 
     assert not ds.exists()  # nothing written
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--tool", "brush"], "--tool 'brush': unknown"),
-    (["--mould", "teapot"], "--mould 'teapot': not in the dataset and not an example mould"),
-    (["--camera-pose", "0,0,1"], "expected six comma-separated numbers"),
-    (["--split", "later"], "--split 'later'"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--tool", "brush"], "--tool 'brush': unknown"),
+        (["--mould", "teapot"], "--mould 'teapot': not in the dataset and not an example mould"),
+        (["--camera-pose", "0,0,1"], "expected six comma-separated numbers"),
+        (["--split", "later"], "--split 'later'"),
+    ],
+)
 def test_import_names_a_bad_option(recording, tmp_path, args, message):
     from drapecell.core.cli import app
 
@@ -373,8 +395,21 @@ def test_a_recording_without_depth_or_colour(tmp_path, missing, message):
 def test_the_cli_reports_a_bad_recording_in_one_line(tmp_path):
     from drapecell.core.cli import app
 
-    result = CliRunner().invoke(app, ["dataset", "import", str(tmp_path / "gone.db3"), "--dataset",
-                                      str(tmp_path / "x.h5"), "--mould", "tray", "--tool", "roller",
-                                      "--camera-pose", CAMERA_POSE])
+    result = CliRunner().invoke(
+        app,
+        [
+            "dataset",
+            "import",
+            str(tmp_path / "gone.db3"),
+            "--dataset",
+            str(tmp_path / "x.h5"),
+            "--mould",
+            "tray",
+            "--tool",
+            "roller",
+            "--camera-pose",
+            CAMERA_POSE,
+        ],
+    )
     assert result.exit_code == 2 and "gone.db3: no such file" in result.output
     assert "Traceback" not in result.output

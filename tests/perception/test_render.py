@@ -85,12 +85,18 @@ def test_rgbd_codec_round_trip_and_size_check():
     rng = np.random.default_rng(0)
     color = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
     depth = rng.integers(0, 65535, (h, w), dtype=np.uint16)
-    header = RgbdFrame(seq=4, width=w, height=h, depth_scale=0.001,
-                       intrinsics=WireIntrinsics(fx=5, fy=5, cx=3.5, cy=2.5), T_world_camera=np.eye(4).tolist())
+    header = RgbdFrame(
+        seq=4,
+        width=w,
+        height=h,
+        depth_scale=0.001,
+        intrinsics=WireIntrinsics(fx=5, fy=5, cx=3.5, cy=2.5),
+        T_world_camera=np.eye(4).tolist(),
+    )
     payload = encode_rgbd(header, color, depth)
     back, c, d = decode_rgbd(payload)
     assert back.seq == 4 and np.array_equal(c, color) and np.array_equal(d, depth)
-    assert payload[payload.index(b"\n") + 1 + h * w * 3:][:2] == depth[0, 0].astype("<u2").tobytes()
+    assert payload[payload.index(b"\n") + 1 + h * w * 3 :][:2] == depth[0, 0].astype("<u2").tobytes()
     with pytest.raises(MessageError, match="bytes after the header"):
         decode_rgbd(payload[:-1])
     with pytest.raises(MessageError, match="do not match"):

@@ -31,7 +31,7 @@ cell:
     - {{kind: cobot, name: arm, backend: sim}}
   initial_joints_deg: [0, -90, 90, -90, -90, 0]
 mould:
-  mesh: {MOULDS / (mould + '.ply')}
+  mesh: {MOULDS / (mould + ".ply")}
   pose: {pose or POSES[mould]}
 steps:
 {steps}
@@ -54,8 +54,18 @@ def context(tmp_path: Path, mould: str, tool: str, steps: str = "  - skill: auto
     path.write_text(recipe_text(mould, tool, steps, pose))
     skills = host().skills()
     recipe = load_recipe(path, host=host())
-    ctx = PlanContext(recipe=recipe, robot=load_robot("ur10"), q_start=initial_joints(recipe),
-                      named_poses=recipe.model.cell.poses, dt=CONTROL_DT_S, step_index=0, cobot="arm",
-                      mould=load_mould(recipe), tools=host().offered("tool"), selectors=host().offered("tool_selector"),
-                      material=material_of(recipe), feature_planners=host().offered("feature_planner"))
+    ctx = PlanContext(
+        recipe=recipe,
+        robot=load_robot("ur10"),
+        q_start=initial_joints(recipe),
+        named_poses=recipe.model.cell.poses,
+        dt=CONTROL_DT_S,
+        step_index=0,
+        cobot="arm",
+        mould=load_mould(recipe),
+        tools=host().offered("tool"),
+        selectors=host().offered("tool_selector"),
+        material=material_of(recipe),
+        feature_planners=host().offered("feature_planner"),
+    )
     return skills, recipe, ctx

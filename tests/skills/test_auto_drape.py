@@ -87,9 +87,13 @@ def test_assignment_with_combined_switches_faces_and_with_single_tool_reports_th
     kinds = {"e0": "inside", "e1": "outside", "a0": "flat", "a1": "double_curved", "a2": "double_curved"}
     feats = {k: _F(k, [0, 0, 0], kinds[k]) for k in ("e0", "e1", "a0", "a1", "a2")}
     planners = _planners()
-    decisions = [_decision("e0", "roller", "roller", "combined.roller"), _decision("e1", "squeegee", "squeegee", "combined.squeegee"),
-                 _decision("a0", "stamp", "stamp", "combined.stamp"), _decision("a1", "human", "human"),
-                 _decision("a2", "suction_grid", "suction_grid")]
+    decisions = [
+        _decision("e0", "roller", "roller", "combined.roller"),
+        _decision("e1", "squeegee", "squeegee", "combined.squeegee"),
+        _decision("a0", "stamp", "stamp", "combined.stamp"),
+        _decision("a1", "human", "human"),
+        _decision("a2", "suction_grid", "suction_grid"),
+    ]
     jobs, other, person = assign(decisions, combined(), feats, planners)
     assert {j.feature.id: j.face_name for j in jobs} == {"e0": "combined.roller", "e1": "combined.squeegee", "a0": "combined.stamp"}
     assert [o["feature"] for o in other] == ["a2"] and [p["feature"] for p in person] == ["a1"]
@@ -166,8 +170,7 @@ def test_with_the_suction_grid_mounted_the_grids_area_is_draped_by_the_grid_plan
 def test_a_mould_with_nothing_for_the_robot_gets_an_empty_plan_naming_the_person(tmp_path):
     from helpers import context
 
-    skills, recipe, ctx = context(tmp_path, "propeller_blade", "combined",
-                                  pose="{position: [-0.3, 0.0, -0.3], rpy_deg: [0, 0, 180]}")
+    skills, recipe, ctx = context(tmp_path, "propeller_blade", "combined", pose="{position: [-0.3, 0.0, -0.3], rpy_deg: [0, 0, 180]}")
     plan = skills["auto_drape"].plan(ctx, recipe.step_params[0])
     assert plan.trajectories == [] and plan.metrics["order"] == []
     assert plan.summary.startswith("nothing draped by the robot")  # never a plain "succeeded"
@@ -214,11 +217,16 @@ def run_recipe(recipe, tmp_path, timeout_s: float):
     import sys
 
     runs = tmp_path / "runs"
-    done = subprocess.run([sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
-                          capture_output=True, text=True, timeout=timeout_s)
+    done = subprocess.run(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(recipe), "--runs-dir", str(runs)],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     (run,) = runs.iterdir()
     assert json.loads((run / "summary.json").read_text())["status"] == "succeeded"
-    metrics = next(m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines())
-                   if m and "by_feature" in m)
+    metrics = next(
+        m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines()) if m and "by_feature" in m
+    )
     return run, metrics

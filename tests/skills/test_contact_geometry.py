@@ -74,8 +74,9 @@ def test_roller_refuses_a_fillet_smaller_than_its_radius():
     from drapecell.core.geometry.features import EdgeFeature
     from drapecell.skills.roller import RollerParams, plan_feature
 
-    edge = EdgeFeature("edge-7", "inside", [np.zeros((2, 3))], 0.1, math.radians(90), 0.005, 0.005, 0.001, math.inf,
-                       np.zeros(0, int), np.zeros(0, int))
+    edge = EdgeFeature(
+        "edge-7", "inside", [np.zeros((2, 3))], 0.1, math.radians(90), 0.005, 0.005, 0.001, math.inf, np.zeros(0, int), np.zeros(0, int)
+    )
     face = SimpleNamespace(spec=roller())
     with pytest.raises(PlanningError, match=r"edge-7 has radius 5.0 mm, smaller than the roller's 8.0 mm"):
         plan_feature(None, face, edge, RollerParams(feature="edge-7"), np.zeros(6))
@@ -164,7 +165,7 @@ def wave_sheet() -> MouldDistance:
     x = np.linspace(-0.1, 0.1, 21)
     X, Y = np.meshgrid(x, x, indexing="ij")
     v = np.c_[X.ravel(), Y.ravel(), 0.02 * np.cos(12 * X.ravel())]
-    idx = np.arange(x.size ** 2).reshape(x.size, x.size)
+    idx = np.arange(x.size**2).reshape(x.size, x.size)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
     return MouldDistance(Mesh(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "wave"))
 
@@ -259,8 +260,9 @@ def test_executed_motion_between_sparse_states_follows_the_plan_shifted_by_the_m
     from drapecell.core.contact.strokes import follow_plan
 
     s = np.linspace(0.0, 1.0, 201)
-    corner = np.where(s < 0.5, s, 0.5)[:, None] * np.array([1.0, 0, 0, 0, 0, 0]) + \
-        np.where(s < 0.5, 0.0, s - 0.5)[:, None] * np.array([0, 1.0, 0, 0, 0, 0])  # an L: along q0, then q1
+    corner = np.where(s < 0.5, s, 0.5)[:, None] * np.array([1.0, 0, 0, 0, 0, 0]) + np.where(s < 0.5, 0.0, s - 0.5)[:, None] * np.array(
+        [0, 1.0, 0, 0, 0, 0]
+    )  # an L: along q0, then q1
     offset = np.array([0, 0, 1e-3, 0, 0, 0])
     picks = [0, 37, 74, 111, 148, 185, 200]  # none at the corner (sample 100)
     states = [SimpleNamespace(q=(corner[i] + offset * (k % 2)).tolist()) for k, i in enumerate(picks)]

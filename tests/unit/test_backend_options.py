@@ -13,7 +13,12 @@ from typer.testing import CliRunner
 
 from drapecell.core.cli import app
 from drapecell.core.driver_api import (
-    BackendOptions, DriverBackend, describe_options, option_error_lines, option_pairs, parse_option_pairs,
+    BackendOptions,
+    DriverBackend,
+    describe_options,
+    option_error_lines,
+    option_pairs,
+    parse_option_pairs,
 )
 from drapecell.core.errors import DrapecellError, RecipeError
 from drapecell.core.plugins import load_plugins
@@ -46,12 +51,15 @@ def test_command_line_pairs_become_typed_options():
     assert options.lookahead_s == 0.1  # the default filled in
 
 
-@pytest.mark.parametrize("pairs, expected", [
-    (["servo_gain=500"], "--option host: required"),
-    (["host=a", "servo_gian=500"], "--option servo_gian: unknown option (did you mean 'servo_gain'?)"),
-    (["host=a", "lookahead_s=1"], "--option lookahead_s: Input should be less than or equal to 0.2"),
-    (["host=a", "servo_gain=fast"], "--option servo_gain: Input should be a valid number"),
-])
+@pytest.mark.parametrize(
+    "pairs, expected",
+    [
+        (["servo_gain=500"], "--option host: required"),
+        (["host=a", "servo_gian=500"], "--option servo_gian: unknown option (did you mean 'servo_gain'?)"),
+        (["host=a", "lookahead_s=1"], "--option lookahead_s: Input should be less than or equal to 0.2"),
+        (["host=a", "servo_gain=fast"], "--option servo_gain: Input should be a valid number"),
+    ],
+)
 def test_bad_options_are_one_line_naming_the_option(pairs, expected):
     with pytest.raises(ValidationError) as info:
         ARM.validate_options(parse_option_pairs(pairs))
@@ -70,8 +78,13 @@ def test_a_backend_without_options_refuses_any():
         BACKENDS["cobot/sim"].validate_options({"host": "x"})
 
 
-@given(st.dictionaries(st.sampled_from(["host", "servo_gain", "lookahead_s", "dry"]),
-                       st.one_of(st.booleans(), st.floats(0.03, 0.2), st.text("ab.0123", min_size=1)), max_size=4))
+@given(
+    st.dictionaries(
+        st.sampled_from(["host", "servo_gain", "lookahead_s", "dry"]),
+        st.one_of(st.booleans(), st.floats(0.03, 0.2), st.text("ab.0123", min_size=1)),
+        max_size=4,
+    )
+)
 def test_what_the_runtime_passes_a_driver_validates_as_the_recipe_did(options):
     """option_pairs (runtime → process) and parse_option_pairs (process) keep the meaning."""
     options = {"host": "h", **options}
@@ -115,13 +128,16 @@ steps:
 
 
 def test_recipe_options_are_validated_by_the_backend_model_and_located(tmp_path):
-    path = _recipe(tmp_path, """    - {kind: cobot, name: arm, backend: arm_test, options: {host: 10.0.0.2, servo_gain: 50}}
+    path = _recipe(
+        tmp_path,
+        """    - {kind: cobot, name: arm, backend: arm_test, options: {host: 10.0.0.2, servo_gain: 50}}
     - kind: camera
       name: top
       options:
         scene: s.json
         fov_deg: 80
-    - {kind: grid, name: g, backend: modbus_nope}""")
+    - {kind: grid, name: g, backend: modbus_nope}""",
+    )
     with pytest.raises(RecipeError) as info:
         load_recipe(path, backends=BACKENDS)
     found = [f"{p.line}:{p.col}: {p.message}" for p in info.value.problems]

@@ -29,11 +29,11 @@ def test_each_sample_is_pressed_by_the_first_face_that_reached_it(n, data):
     a = data.draw(st.integers(0, len(order)))
     b = data.draw(st.integers(a, len(order)))
     # the stamp touched the first a samples, the roller those from a // 2 to b (overlapping the stamp's)
-    touched = {"stamp": centroids[order[:a]], "roller": centroids[order[a // 2:b]]}
+    touched = {"stamp": centroids[order[:a]], "roller": centroids[order[a // 2 : b]]}
     names, by = first_pressed_by(samples, touched)
     assert names == tuple(k for k, v in touched.items() if len(v))
     expected = np.full(len(centroids), -1)
-    expected[order[a // 2:b]] = names.index("roller") if "roller" in names else -1
+    expected[order[a // 2 : b]] = names.index("roller") if "roller" in names else -1
     expected[order[:a]] = names.index("stamp") if "stamp" in names else -1
     assert np.array_equal(by, expected)
     both = coverage(samples, np.vstack([touched["stamp"], touched["roller"]]))

@@ -29,8 +29,7 @@ def frame(renderer, q, person: ScriptedPerson | None = None, t: float = 0.0):
 
 
 def detect(detector, renderer, depth, q):
-    return detector.update(depth, renderer.depth_scale, renderer.depth_intrinsics, renderer.T_world_camera,
-                           [ROBOT.body_points(q)])
+    return detector.update(depth, renderer.depth_scale, renderer.depth_intrinsics, renderer.T_world_camera, [ROBOT.body_points(q)])
 
 
 def test_finds_a_person_and_not_the_moving_arm(renderer):

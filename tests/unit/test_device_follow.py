@@ -51,11 +51,14 @@ def test_a_refusal_for_a_gap_that_is_over_is_reset_once_and_sent_again():
     assert proxy.resets == 1 and proxy.cell.bus.sent == 2
 
 
-@pytest.mark.parametrize("refusal, problem", [
-    (GAP, "the safety heartbeat is 0.300 s old"),  # the gap is not over: the driver's latch stands
-    ("protective stop latched (stop requested: operator); reset first", ""),  # a person's stop is theirs to clear
-    ("busy: trajectory t0 is executing", ""),
-])
+@pytest.mark.parametrize(
+    "refusal, problem",
+    [
+        (GAP, "the safety heartbeat is 0.300 s old"),  # the gap is not over: the driver's latch stands
+        ("protective stop latched (stop requested: operator); reset first", ""),  # a person's stop is theirs to clear
+        ("busy: trajectory t0 is executing", ""),
+    ],
+)
 def test_other_refusals_are_not_reset_and_name_the_device_and_the_reason(refusal, problem):
     proxy = FakeProxy(FakeCell([Ack(accepted=False, reason=refusal)], problem))
     with pytest.raises(DriverError, match=r"grid 'grid' rejected trajectory t1: .*" + refusal[:20].replace("(", r"\(")):

@@ -137,8 +137,9 @@ def test_heartbeat_watch_measures_gaps_and_reports_clock_skew():
     assert "clock skew" in skewed.skew_problem() and f"{CLOCK_SKEW_REPORT_S:.2f} s" in skewed.skew_problem()
 
 
-@pytest.mark.parametrize("offset_s,expected", [(3600.0, "in the future"), (-3600.0, "ago"), (1.5, ""), (-1.5, ""),
-                                                (float("nan"), "not a number")])
+@pytest.mark.parametrize(
+    "offset_s,expected", [(3600.0, "in the future"), (-3600.0, "ago"), (1.5, ""), (-1.5, ""), (float("nan"), "not a number")]
+)
 def test_command_times_are_bounded_both_ways(offset_s, expected):
     from drapecell.drivers.protocol_parts import command_time_problem
 

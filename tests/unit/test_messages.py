@@ -10,7 +10,15 @@ from hypothesis import strategies as st
 
 from drapecell.core.errors import MessageError
 from drapecell.core.messages import (
-    MESSAGE_TYPES, Ack, CobotState, JointTrajectory, SafetyState, decode, describe, encode, key,
+    MESSAGE_TYPES,
+    Ack,
+    CobotState,
+    JointTrajectory,
+    SafetyState,
+    decode,
+    describe,
+    encode,
+    key,
 )
 from pathlib import Path
 
@@ -20,8 +28,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_round_trip_and_nan_survives_to_be_rejected_by_the_driver():
-    msg = JointTrajectory(id="t1", joint_names=["a"], dt=0.002, q=[[math.nan]], dq=[[0.0]], ddq=[[0.0]],
-                          max_dq=[1.0], max_ddq=[1.0], max_dddq=[1.0])
+    msg = JointTrajectory(
+        id="t1", joint_names=["a"], dt=0.002, q=[[math.nan]], dq=[[0.0]], ddq=[[0.0]], max_dq=[1.0], max_ddq=[1.0], max_dddq=[1.0]
+    )
     back = decode(JointTrajectory, encode(msg))
     assert back.id == "t1" and math.isnan(back.q[0][0])
 
@@ -56,11 +65,17 @@ def test_protocol_doc_is_generated_from_the_module():
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
-@given(st.one_of(st.binary(max_size=200), st.recursive(
-    st.one_of(st.none(), st.booleans(), st.floats(allow_nan=True), st.integers(), st.text(max_size=5)),
-    lambda children: st.one_of(st.lists(children, max_size=4), st.dictionaries(st.text(max_size=6), children, max_size=5)),
-    max_leaves=20,
-).map(lambda v: json.dumps(v).encode())), st.sampled_from(MESSAGE_TYPES))
+@given(
+    st.one_of(
+        st.binary(max_size=200),
+        st.recursive(
+            st.one_of(st.none(), st.booleans(), st.floats(allow_nan=True), st.integers(), st.text(max_size=5)),
+            lambda children: st.one_of(st.lists(children, max_size=4), st.dictionaries(st.text(max_size=6), children, max_size=5)),
+            max_leaves=20,
+        ).map(lambda v: json.dumps(v).encode()),
+    ),
+    st.sampled_from(MESSAGE_TYPES),
+)
 def test_decoding_anything_raises_only_message_error(payload, kind):
     try:
         decode(kind, payload)
@@ -69,18 +84,27 @@ def test_decoding_anything_raises_only_message_error(payload, kind):
 
 
 @settings(max_examples=100, deadline=None, derandomize=True)
-@given(st.floats(0, 1), st.booleans(), st.sampled_from(["clear", "reduced", "protective"]),
-       st.one_of(st.none(), st.floats(0, 10)), st.integers(0, 2**40))
+@given(
+    st.floats(0, 1),
+    st.booleans(),
+    st.sampled_from(["clear", "reduced", "protective"]),
+    st.one_of(st.none(), st.floats(0, 10)),
+    st.integers(0, 2**40),
+)
 def test_safety_state_round_trips(scale, stop, zone, distance, seq):
     msg = SafetyState(seq=seq, speed_scale=scale, stop=stop, zone=zone, min_distance=distance, separation_required=0.5)
     assert decode(SafetyState, encode(msg)) == msg
 
 
-@pytest.mark.parametrize("payload", [
-    b"[" * 100_000 + b"]" * 100_000,
-    b'{"v":1,"id":' + b"[" * 100_000 + b"]" * 100_000 + b"}",
-    b'{"a":' * 100_000 + b"1" + b"}" * 100_000,
-], ids=["array", "inside-a-message", "objects"])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"[" * 100_000 + b"]" * 100_000,
+        b'{"v":1,"id":' + b"[" * 100_000 + b"]" * 100_000 + b"}",
+        b'{"a":' * 100_000 + b"1" + b"}" * 100_000,
+    ],
+    ids=["array", "inside-a-message", "objects"],
+)
 def test_deep_nesting_is_refused_with_a_reason(payload):
     with pytest.raises(MessageError, match="JointTrajectory: JSON nested too deeply to parse"):
         decode(JointTrajectory, payload)

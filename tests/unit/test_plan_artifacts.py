@@ -5,7 +5,6 @@ planning child process that leaves nothing behind when it is ended."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 import zipfile
 from pathlib import Path
@@ -15,10 +14,17 @@ import pytest
 
 from drapecell.core import plan_cache, plan_hash
 from drapecell.core.errors import DrapecellError
-from drapecell.core.geometry.mesh import Mesh
-from drapecell.core.plan_file import (PlanMismatch, check_inputs, dumps_plans, load_plan, loads_plans, read_manifest,
-                                      save_plan, start_mismatch)
-from drapecell.core.planning import MouldContext, PlanScene, initial_joints, plan_steps
+from drapecell.core.plan_file import (
+    PlanMismatch,
+    check_inputs,
+    dumps_plans,
+    load_plan,
+    loads_plans,
+    read_manifest,
+    save_plan,
+    start_mismatch,
+)
+from drapecell.core.planning import PlanScene, initial_joints, plan_steps
 from drapecell.core.plugins import load_plugins
 from drapecell.core.recipe import load_recipe
 
@@ -38,7 +44,9 @@ def _recipe(tmp_path: Path, host, text: str | None = None, mould_bytes: bytes | 
         shutil.copyfile(ROOT / "examples" / "moulds" / "tray.ply", mould)
     if mould_bytes is not None:
         mould.write_bytes(mould_bytes)
-    base = MOVE.read_text().replace("steps:", f"mould:\n  mesh: {mould}\n  pose: {{position: [-0.75, 0, 0], rpy_deg: [0, 0, 0]}}\nsteps:", 1)
+    base = MOVE.read_text().replace(
+        "steps:", f"mould:\n  mesh: {mould}\n  pose: {{position: [-0.75, 0, 0], rpy_deg: [0, 0, 0]}}\nsteps:", 1
+    )
     path = tmp_path / "recipe.yaml"
     path.write_text(text if text is not None else base)
     return load_recipe(path, host=host), base
@@ -137,8 +145,15 @@ def test_shared_objects_are_named_and_rebuilt_once(planned):
     T[2, 3] = 0.15
     robot = RobotModel(scene.robot.name, scene.robot.urdf, T_flange_tcp=T)
     distance = MouldDistance(scene.mould.mesh)
-    graph = {"a": distance, "b": [distance], "robot": robot, "ik": IkSolver(robot), "tool": scene.tools["roller"],
-             "ctx_mould": scene.mould, "bare": scene.robot}
+    graph = {
+        "a": distance,
+        "b": [distance],
+        "robot": robot,
+        "ik": IkSolver(robot),
+        "tool": scene.tools["roller"],
+        "ctx_mould": scene.mould,
+        "bare": scene.robot,
+    }
     data = dumps_plans(graph, scene)
     assert len(data) < 20_000  # names, not a pickled mesh or URDF
     other = PlanScene.of(recipe, scene.host)
@@ -191,7 +206,8 @@ def test_dry_run_reports_progress_writes_one_picture_per_step_and_reuses_its_cac
     assert all(d["steps"] == 3 and d["elapsed_s"] >= 0 for d in planning)
     files = sorted(str(p.relative_to(tmp_path / "plan")) for p in (tmp_path / "plan").rglob("*") if p.is_file())
     assert files == ["plan.drapecell", "plan.json", "plan_source.txt"] + [
-        f"step{i}_move/{name}" for i in range(3) for name in ("summary.png", "trajectories.npz", "validation.json")]
+        f"step{i}_move/{name}" for i in range(3) for name in ("summary.png", "trajectories.npz", "validation.json")
+    ]
     first = read_manifest(tmp_path / "plan")
     seen.clear()
     dry_run(recipe.path, tmp_path / "plan", on_progress=lambda phase, d: seen.append((phase, d)))

@@ -81,8 +81,17 @@ LINES = DEMO.read_text().splitlines()
 
 
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(st.lists(st.tuples(st.integers(0, len(LINES) - 1), st.sampled_from(["delete", "dup", "indent", "garble"]),
-                          st.text(alphabet="abc:[]{}-, 0.9\"'", max_size=6)), min_size=1, max_size=4))
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, len(LINES) - 1),
+            st.sampled_from(["delete", "dup", "indent", "garble"]),
+            st.text(alphabet="abc:[]{}-, 0.9\"'", max_size=6),
+        ),
+        min_size=1,
+        max_size=4,
+    )
+)
 def test_any_edit_gives_a_recipe_or_located_errors_never_a_traceback(tmp_path, edits):
     lines = list(LINES)
     for index, op, noise in edits:

@@ -46,9 +46,15 @@ def test_capsule_rotation_turns_z_onto_the_segment(direction):
 
 def _frame(t: float, seq: int, h: int = 6, w: int = 8) -> tuple[RgbdFrame, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seq)
-    header = RgbdFrame(t=t, seq=seq, width=w, height=h, depth_scale=0.001,
-                       intrinsics=Intrinsics(fx=5.0, fy=5.0, cx=w / 2, cy=h / 2),
-                       T_world_camera=np.eye(4).tolist())
+    header = RgbdFrame(
+        t=t,
+        seq=seq,
+        width=w,
+        height=h,
+        depth_scale=0.001,
+        intrinsics=Intrinsics(fx=5.0, fy=5.0, cx=w / 2, cy=h / 2),
+        T_world_camera=np.eye(4).tolist(),
+    )
     return header, rng.integers(0, 255, (h, w, 3), dtype=np.uint8), rng.integers(500, 3000, (h, w), dtype=np.uint16)
 
 
@@ -65,15 +71,31 @@ def record_with_camera(tmp_path):
     t0 = 1.7e9
     for k in range(250):
         q = np.radians([k * 0.1, -90, 90, -90, -90, 0])
-        listen(CobotState(t=t0 + k / 125, seq=k, joint_names=list(robot.joint_names), q=q.tolist(), dq=[0.0] * 6,
-                          tcp=pose_to_wire(robot.fk(q)), mode="running", speed_scale=1.0))
+        listen(
+            CobotState(
+                t=t0 + k / 125,
+                seq=k,
+                joint_names=list(robot.joint_names),
+                q=q.tolist(),
+                dq=[0.0] * 6,
+                tcp=pose_to_wire(robot.fk(q)),
+                mode="running",
+                speed_scale=1.0,
+            )
+        )
     camera = record.camera_listener("top", 0.5)
     for k in range(30):
         camera(*_frame(t0 + k / 15, k))
     people = record.humans_listener()
     for k in range(4):
-        people(Humans(t=t0 + k * 0.5, seq=k, sensor="scripted",
-                      people=[Person(id="p0", points=[[-2.0 + k * 0.1, 0.4, z] for z in (0.5, 1.0)])] if k % 2 else []))
+        people(
+            Humans(
+                t=t0 + k * 0.5,
+                seq=k,
+                sensor="scripted",
+                people=[Person(id="p0", points=[[-2.0 + k * 0.1, 0.4, z] for z in (0.5, 1.0)])] if k % 2 else [],
+            )
+        )
     record.save_arrays("executed_arm.npz", **record.executed("arm"))
     record.save_arrays("camera_top.npz", **record.camera_frames("top"))
     record.save_arrays("humans.npz", **record.humans())

@@ -20,13 +20,11 @@ pytestmark = pytest.mark.integration
 
 PERSON = ROOT / "examples" / "recipes" / "demo_person.yaml"
 MOULD = ROOT / "examples" / "moulds" / "omega_stringer.ply"
-LINKS = ("base_link_0", "shoulder_link_0", "upper_arm_link_0", "forearm_link_0", "wrist_1_link_0", "wrist_2_link_0",
-         "wrist_3_link_0")
+LINKS = ("base_link_0", "shoulder_link_0", "upper_arm_link_0", "forearm_link_0", "wrist_1_link_0", "wrist_2_link_0", "wrist_3_link_0")
 
 
 def cli(*args: str, cwd: Path, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "drapecell.core.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -34,10 +32,10 @@ def viewed_run(tmp_path_factory):
     """demo_person, shortened, with the omega stringer on the table, run once with the live view
     recording to live.rrd."""
     tmp = tmp_path_factory.mktemp("view")
-    text = PERSON.read_text().replace("through: [left, right, left, right, left, right, left, home]",
-                                      "through: [left, right, left, home]")
-    text = text.replace("safety:\n", f"mould:\n  mesh: {MOULD}\n  pose: {{position: [-0.55, -0.3, 0.0], "
-                                     "rpy_deg: [0, 0, 90]}\nsafety:\n", 1)
+    text = PERSON.read_text().replace("through: [left, right, left, right, left, right, left, home]", "through: [left, right, left, home]")
+    text = text.replace(
+        "safety:\n", f"mould:\n  mesh: {MOULD}\n  pose: {{position: [-0.55, -0.3, 0.0], rpy_deg: [0, 0, 90]}}\nsafety:\n", 1
+    )
     recipe = tmp / "person_mould.yaml"
     recipe.write_text(text)
     live = tmp / "live.rrd"
@@ -177,8 +175,9 @@ def test_replay_exports_every_sample_of_the_record(viewed_run, tmp_path):
     view = read_rrd(out)
     executed = np.load(run_dir / "executed_arm.npz")
     for link in LINKS:
-        assert np.array_equal(np.sort(view[f"/world/arm/{link}"]["times"]), np.sort(ns(executed["t"]))) or \
-            is_subset(view[f"/world/arm/{link}"]["times"], executed["t"])
+        assert np.array_equal(np.sort(view[f"/world/arm/{link}"]["times"]), np.sort(ns(executed["t"]))) or is_subset(
+            view[f"/world/arm/{link}"]["times"], executed["t"]
+        )
         assert len(view[f"/world/arm/{link}"]["times"]) == len(executed["t"])
     safety = np.load(run_dir / "safety.npz")
     assert len(view["/safety/speed_scale"]["times"]) == len(safety["t"])
@@ -200,11 +199,20 @@ def test_mcap_export_reads_back_with_the_mcap_library(viewed_run, tmp_path):
     humans = np.load(run_dir / "humans.npz")
     planned = np.load(run_dir / "planned_step0.npz")
     trajectories = sum(1 for k in planned.files if re.fullmatch(r"q\d+", k))
-    expected = {"/arm/joint_states": len(executed["t"]), "/arm/tcp_pose": len(executed["t"]),
-                "/arm/planned": trajectories, "/safety/state": len(safety["t"]),
-                "/perception/humans": len(humans["t"]), "/events": len(events(run_dir))}
-    schemas = {"/arm/joint_states": "sensor_msgs/msg/JointState", "/arm/tcp_pose": "geometry_msgs/msg/PoseStamped",
-               "/arm/planned": "trajectory_msgs/msg/JointTrajectory", "/perception/humans": "sensor_msgs/msg/PointCloud2"}
+    expected = {
+        "/arm/joint_states": len(executed["t"]),
+        "/arm/tcp_pose": len(executed["t"]),
+        "/arm/planned": trajectories,
+        "/safety/state": len(safety["t"]),
+        "/perception/humans": len(humans["t"]),
+        "/events": len(events(run_dir)),
+    }
+    schemas = {
+        "/arm/joint_states": "sensor_msgs/msg/JointState",
+        "/arm/tcp_pose": "geometry_msgs/msg/PoseStamped",
+        "/arm/planned": "trajectory_msgs/msg/JointTrajectory",
+        "/perception/humans": "sensor_msgs/msg/PointCloud2",
+    }
     with open(out, "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
@@ -233,17 +241,20 @@ def test_mcap_export_reads_back_with_the_mcap_library(viewed_run, tmp_path):
     k = int(np.argmax(widths))
     start = int(np.sum(humans["count"][:k]))
     points = np.frombuffer(bytes(cloud[k][1].data), dtype="<f4").reshape(-1, 3)
-    assert np.allclose(points, humans["points"][start:start + widths[k]], atol=1e-6)
+    assert np.allclose(points, humans["points"][start : start + widths[k]], atol=1e-6)
 
 
-@pytest.mark.parametrize("args, says", [
-    (("record", "export", "no/such/run", "--to", "mcap"), "no such run record"),
-    (("record", "export", ".", "--to", "bag"), "expected rrd or mcap"),
-    (("view",), "give a RUN_DIR to replay"),
-    (("view", "no/such/run", "--to", "out.rrd"), "no such run record"),
-    (("view", "--connect", "tcp/127.0.0.1:1", "--to", "picture.png"), "expected viewer, web or a FILE.rrd"),
-    (("run", str(PERSON), "--view", "--view-to", "no/such/dir/x.rrd"), "does not exist"),
-])
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (("record", "export", "no/such/run", "--to", "mcap"), "no such run record"),
+        (("record", "export", ".", "--to", "bag"), "expected rrd or mcap"),
+        (("view",), "give a RUN_DIR to replay"),
+        (("view", "no/such/run", "--to", "out.rrd"), "no such run record"),
+        (("view", "--connect", "tcp/127.0.0.1:1", "--to", "picture.png"), "expected viewer, web or a FILE.rrd"),
+        (("run", str(PERSON), "--view", "--view-to", "no/such/dir/x.rrd"), "does not exist"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, says):
     result = cli(*args, cwd=tmp_path, timeout=60)
     assert result.returncode == 2, result.stdout + result.stderr

@@ -89,8 +89,9 @@ class MotionPredictor(nn.Module):
             raise ValueError(f"{self.cfg.name} needs the mould's CAD cloud")
         return self.extract(mould[..., :3], mould[..., 3:])
 
-    def motion(self, xyz: list[torch.Tensor], f: list[torch.Tensor], mould: torch.Tensor | None = None,
-               f_mould: torch.Tensor | None = None) -> torch.Tensor:
+    def motion(
+        self, xyz: list[torch.Tensor], f: list[torch.Tensor], mould: torch.Tensor | None = None, f_mould: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Motion B × N × 3 [m] of the last frame's points from the 4 frames' xyz and features."""
         e01 = self.flow01(xyz[0], f[0], xyz[1], f[1])
         e23 = self.flow23(xyz[2], f[2], xyz[3], f[3])
