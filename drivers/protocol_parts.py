@@ -254,9 +254,10 @@ def run_paced(
         tick += 1
         next_at += period_s
         delay = next_at - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -20 * period_s:
+        # sleep even when late (0 s): a late loop must still let the zenoh threads take the node's
+        # lock between cycles, or an overrunning loop starves the heartbeat callback into a latch
+        time.sleep(max(delay, 0.0))
+        if delay < -20 * period_s:
             next_at = time.perf_counter()
 
 
