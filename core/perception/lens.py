@@ -43,11 +43,14 @@ class Lens:
             return _brown_conrady(x, y, c, modified=self.model == "modified_brown_conrady")
         if self.model == "inverse_brown_conrady":
             # the coefficients map distorted → ideal: invert by fixed-point iteration (converges for
-            # the mild distortions of these cameras; 20 steps reach 1e-6 px at 848 px width)
+            # the distortions of these cameras; it stops once every point moves less than 1e-12 of
+            # the focal length, at most 200 steps — strong barrel distortion at the corners needs ~60)
             xd, yd = x.copy(), y.copy()
-            for _ in range(20):
+            for _ in range(200):
                 ux, uy = _brown_conrady(xd, yd, c, modified=False)
                 xd, yd = xd - (ux - x), yd - (uy - y)
+                if max(float(np.abs(ux - x).max(initial=0.0)), float(np.abs(uy - y).max(initial=0.0))) < 1e-12:
+                    break
             return xd, yd
         r = np.maximum(np.hypot(x, y), 1e-12)
         if self.model == "kannala_brandt4":
