@@ -27,6 +27,9 @@ from ..robot import RobotModel
 from ..ur_description import UR_MODELS
 
 CALIBRATED_SEED_TOLERANCE = 0.02  # [m or rad] a calibrated chain's largest difference from the nominal one
+# how far past ±1 a cosine at the stretched-elbow or wrist singularity may come out and still be taken as
+# ±1 (the solutions are seeds, refined on the URDF; a nominal DH table and a URDF differ by ~1e-6 there)
+REACH_ROUND_OFF = 1e-6
 
 ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
 
@@ -132,7 +135,7 @@ def ur_ik(g: UrGeometry, T_base_flange: np.ndarray) -> list[np.ndarray]:
     for q1 in (psi + phi + math.pi / 2, psi - phi + math.pi / 2):
         s1, c1 = math.sin(q1), math.cos(q1)
         c5 = (T[0, 3] * s1 - T[1, 3] * c1 - d4) / d6
-        if abs(c5) > 1.0 + 1e-9:
+        if abs(c5) > 1.0 + REACH_ROUND_OFF:
             continue
         for q5 in (math.acos(max(-1.0, min(1.0, c5))), -math.acos(max(-1.0, min(1.0, c5)))):
             s5 = math.sin(q5)
@@ -148,7 +151,7 @@ def ur_ik(g: UrGeometry, T_base_flange: np.ndarray) -> list[np.ndarray]:
             p13 = T14 @ np.array([0.0, -d4, 0.0, 1.0]) - np.array([0.0, 0.0, 0.0, 1.0])
             n13 = float(np.linalg.norm(p13[:3]))
             c3 = (n13**2 - a2**2 - a3**2) / (2.0 * a2 * a3)
-            if abs(c3) > 1.0 + 1e-9:
+            if abs(c3) > 1.0 + REACH_ROUND_OFF:
                 continue
             for q3 in (math.acos(max(-1.0, min(1.0, c3))), -math.acos(max(-1.0, min(1.0, c3)))):
                 q2 = -math.atan2(p13[1], -p13[0]) + math.asin(max(-1.0, min(1.0, a3 * math.sin(q3) / n13)))
