@@ -1,6 +1,6 @@
 """The bus: the only module that imports zenoh.
 
-Sessions follow PROTOCOL.md: by default an embedded peer on loopback (tcp/127.0.0.1, a free
+Sessions follow the wire protocol (docs/protocol.md): by default an embedded peer on loopback (tcp/127.0.0.1, a free
 port, multicast scouting off, link lease about 1 s so a hung peer is noticed in about a
 second); a real cell passes its own JSON5 config. Everything above this module sees key
 strings, bytes and typed messages, never zenoh objects, so a driver could be written against
