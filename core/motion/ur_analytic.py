@@ -30,6 +30,8 @@ CALIBRATED_SEED_TOLERANCE = 0.02  # [m or rad] a calibrated chain's largest diff
 # how far past ±1 a cosine at the stretched-elbow or wrist singularity may come out and still be taken as
 # ±1 (the solutions are seeds, refined on the URDF; a nominal DH table and a URDF differ by ~1e-6 there)
 REACH_ROUND_OFF = 1e-6
+# |sin q5| below which the wrist is taken as singular: acos of a cosine 1e-15 short of 1 is already 4e-8
+WRIST_SINGULAR = 1e-6
 
 ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
 
@@ -124,7 +126,7 @@ def ur_geometry(robot: RobotModel) -> UrGeometry:
 def ur_ik(g: UrGeometry, T_base_flange: np.ndarray) -> list[np.ndarray]:
     """Every joint solution (each joint in (-π, π]) of a flange pose in the URDF's base frame."""
     T = np.linalg.inv(g.T_base_dh0) @ T_base_flange @ np.linalg.inv(g.T_dh6_flange)
-    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+    d1, a2, a3, d4, d6 = g.d1, g.a2, g.a3, g.d4, g.d6
     p05 = T @ np.array([0.0, 0.0, -d6, 1.0])
     r = math.hypot(p05[0], p05[1])
     if r < abs(d4) - 1e-12:
@@ -137,18 +139,16 @@ def ur_ik(g: UrGeometry, T_base_flange: np.ndarray) -> list[np.ndarray]:
         c5 = (T[0, 3] * s1 - T[1, 3] * c1 - d4) / d6
         if abs(c5) > 1.0 + REACH_ROUND_OFF:
             continue
+        T01 = _dh(q1, d1, 0.0, ALPHA[0])
         for q5 in (math.acos(max(-1.0, min(1.0, c5))), -math.acos(max(-1.0, min(1.0, c5)))):
             s5 = math.sin(q5)
             T60 = np.linalg.inv(T)
-            if abs(s5) < 1e-9:
-                q6 = 0.0  # wrist singular: any q6; the local solver chooses
+
+            if abs(s5) < WRIST_SINGULAR:
+                q6 = _singular_wrist_q6(lambda q6, q5=q5: _reach_squared(g, T01, T, q5, q6), a2, a3)
             else:
                 q6 = math.atan2((-T60[1, 0] * s1 + T60[1, 1] * c1) / s5, (T60[0, 0] * s1 - T60[0, 1] * c1) / s5)
-            T01 = _dh(q1, d1, 0.0, ALPHA[0])
-            T45 = _dh(q5, d5, 0.0, ALPHA[4])
-            T56 = _dh(q6, d6, 0.0, ALPHA[5])
-            T14 = np.linalg.inv(T01) @ T @ np.linalg.inv(T45 @ T56)
-            p13 = T14 @ np.array([0.0, -d4, 0.0, 1.0]) - np.array([0.0, 0.0, 0.0, 1.0])
+            T14, p13 = _wrist_point(g, T01, T, q5, q6)
             n13 = float(np.linalg.norm(p13[:3]))
             c3 = (n13**2 - a2**2 - a3**2) / (2.0 * a2 * a3)
             if abs(c3) > 1.0 + REACH_ROUND_OFF:
@@ -162,6 +162,40 @@ def ur_ik(g: UrGeometry, T_base_flange: np.ndarray) -> list[np.ndarray]:
                 q = np.array([q1, q2, q3, q4, q5, q6])
                 out.append(np.arctan2(np.sin(q), np.cos(q)))
     return out
+
+
+def _wrist_point(g: UrGeometry, T01: np.ndarray, T: np.ndarray, q5: float, q6: float) -> tuple[np.ndarray, np.ndarray]:
+    """The frame-1-to-4 transform and the shoulder-to-wrist vector [m] of one (q1, q5, q6)."""
+    T14 = np.linalg.inv(T01) @ T @ np.linalg.inv(_dh(q5, g.d5, 0.0, ALPHA[4]) @ _dh(q6, g.d6, 0.0, ALPHA[5]))
+    return T14, T14 @ np.array([0.0, -g.d4, 0.0, 1.0]) - np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def _reach_squared(g: UrGeometry, T01: np.ndarray, T: np.ndarray, q5: float, q6: float) -> float:
+    p13 = _wrist_point(g, T01, T, q5, q6)[1][:3]
+    return float(np.dot(p13, p13))
+
+
+def _singular_wrist_q6(reach_squared, a2: float, a3: float) -> float:
+    """q6 for a wrist at its singularity (q5 = 0 or π: joints 4 and 6 in line, any q6 gives the
+    orientation, q4 takes up the rest). q6 still turns the wrist point round a circle of radius d5,
+    and near the stretched (or folded) elbow only part of that circle is within the arm's reach,
+    so q6 = 0 keeps the pose only where the wrist point it gives is reachable; otherwise the q6
+    nearest 0 that puts it on the edge of the reach. ``reach_squared(q6)`` is the squared shoulder-to-
+    wrist distance [m²], a sinusoid in q6: C + A cos q6 + B sin q6."""
+    f0, f90, f180 = reach_squared(0.0), reach_squared(math.pi / 2), reach_squared(math.pi)
+    C, A = (f0 + f180) / 2.0, (f0 - f180) / 2.0
+    B = f90 - C
+    near, far = (abs(a2) - abs(a3)) ** 2, (abs(a2) + abs(a3)) ** 2
+    if near <= f0 <= far:
+        return 0.0
+    target = far if f0 > far else near
+    R = math.hypot(A, B)
+    if R < 1e-15:
+        return 0.0
+    base = math.atan2(B, A)
+    spread = math.acos(max(-1.0, min(1.0, (target - C) / R)))
+    candidates = [base + spread, base - spread]
+    return min((math.atan2(math.sin(q), math.cos(q)) for q in candidates), key=abs)
 
 
 def nearest_first(solutions: list[np.ndarray], q_ref: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> list[np.ndarray]:

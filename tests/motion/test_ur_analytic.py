@@ -39,6 +39,18 @@ def test_every_solution_reaches_the_pose_and_the_one_it_came_from_is_among_them(
         assert closest < 1e-6
 
 
+@pytest.mark.parametrize("name", ["ur3", "ur5", "ur10"])
+@pytest.mark.parametrize("q", [[0.0, 0.0, 0.0, -1.0, 0.0, 0.0], [0.3, -1.0, 0.0, 2.0, math.pi, 1.0], [0.0] * 6])
+def test_a_stretched_elbow_with_the_wrist_in_line_still_has_solutions(name, q):
+    # joints 4 and 6 in line leave q6 free for the orientation, but q6 also turns the wrist point,
+    # and with the elbow stretched only one q6 keeps it within reach (found by the property test)
+    robot = load_robot(name)
+    T = robot.fk(np.array(q))
+    solutions = ur_ik(ur_geometry(robot), T)
+    assert solutions
+    assert max(float(np.abs(robot.fk(s) - T).max()) for s in solutions) < 1e-6
+
+
 def test_nearest_first_keeps_solutions_within_the_limits_and_orders_by_distance():
     robot = load_robot("ur10")
     q_ref = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
