@@ -80,6 +80,9 @@ ROBOT_RUNNING = 7
 RUNTIME_PLAYING = 2
 SETTLED_RAD, SETTLED_RAD_S = 2e-3, 1e-2  # the arm is on its resting reference: servoStop may end the servo
 RESTING_RAD = 1e-9  # a reference that moves less than this per cycle (and its rates) is at rest
+# how long a reset waits for the RTDE state to show a stop a person cleared at the pendant [s]
+# (the state packages trail the dashboard by a few cycles; well inside the runtime's ack timeout)
+PENDANT_STATE_LAG_S = 0.5
 RECEIVE_VARIABLES = ["timestamp", "actual_q", "actual_qd", "robot_mode", "safety_mode", "safety_status_bits", "runtime_state"]
 
 
@@ -272,6 +275,10 @@ class URArm:
                 self.fault = f"protective stop: the controller refused to unlock it ({exc})"
                 return False
             reason = self._wait_controller_ok()
+        elif reason:
+            # the person may have just cleared it at the pendant: the RTDE state package that says
+            # so can be a few cycles behind the dashboard's answer
+            reason = self._wait_controller_ok(PENDANT_STATE_LAG_S)
         if reason:
             self.fault = f"{reason}: needs a person at the cell (the driver only unlocks protective stops)"
             return False
