@@ -10,7 +10,7 @@ import pytest
 
 from drapecell.core.runtime import Runtime
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # whole sim-cell runs: `pytest -m slow`
 RECIPE = Path(__file__).resolve().parents[2] / "examples" / "recipes" / "edge_panel_0_90.yaml"
 
 

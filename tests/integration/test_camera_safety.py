@@ -15,7 +15,7 @@ from conftest import start_process, stop_process
 from drapecell.core.cell import Cell
 from drapecell.core.messages import SafetyState, alive_key, decode, safety_state_key
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # whole sim-cell runs: `pytest -m slow`
 
 
 def test_a_person_seen_by_the_depth_camera_stops_the_cell(bus, tmp_path):

@@ -21,7 +21,7 @@ import pytest
 from conftest import ROOT
 from drapecell.core.limits import PERSON_SOURCE_TIMEOUT_S, ZENOH_LEASE_S
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # whole sim-cell runs: `pytest -m slow`
 
 RECIPE = (
     (ROOT / "examples" / "recipes" / "demo_move.yaml")

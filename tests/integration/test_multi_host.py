@@ -17,7 +17,7 @@ import pytest
 from conftest import ROOT, StateWatch, stop_process
 from drapecell.core.bus import Bus, BusSettings, free_port
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # whole sim-cell runs: `pytest -m slow`
 
 HOST_SIDE, ARM_SIDE = "10.213.77.1", "10.213.77.2"  # a /30 on the test's own veth pair
 

@@ -47,6 +47,7 @@ def run(tmp_path, runtime_config, *extra: str):
     )
 
 
+@pytest.mark.slow
 def test_run_against_separately_started_drivers(tmp_path):
     runtime, driver = configs(tmp_path, free_port())
     arm = start_process(

@@ -107,6 +107,7 @@ def test_ctrl_c_stops_the_arm_and_closes_the_record(tmp_path):
     assert "protective_stop" in set(executed["mode"].tolist()) or "stopping" in set(executed["mode"].tolist())
 
 
+@pytest.mark.slow
 def test_a_driver_killed_mid_run_aborts_the_run_with_the_reason(tmp_path):
     process = _start_run(tmp_path)
     lines = _wait_for_line(process, "step 1 (move): moving")
@@ -136,6 +137,7 @@ def test_sigusr1_pauses_the_step_on_its_path_and_sigusr2_resumes_it(tmp_path):
     assert "paused" in set(executed["mode"].tolist())
 
 
+@pytest.mark.slow
 def test_a_faster_than_real_time_sim_runs_the_same_motion(tmp_path):
     recipe = tmp_path / "fast.yaml"
     recipe.write_text(

@@ -14,7 +14,7 @@ import pytest
 from conftest import ROOT
 from drapecell.core.safety.ssm import FLOORS
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # whole sim-cell runs: `pytest -m slow`
 
 
 def test_the_arm_slows_stops_and_resumes_around_a_person(tmp_path):

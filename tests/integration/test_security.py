@@ -143,6 +143,7 @@ def test_a_wrong_password_is_refused_at_once(tmp_path, secure_cell):
         Bus.open(BusSettings(config_file=bad))
 
 
+@pytest.mark.slow
 def test_a_whole_run_through_the_secure_router(secure_cell):
     """The README's secure-cell commands: the runtime and its monitor sign in with their own
     identities (the fixture's monitor is stopped first so only the run's monitor beats)."""

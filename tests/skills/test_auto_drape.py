@@ -118,6 +118,7 @@ def test_a_tool_kind_without_a_planner_is_not_planned_but_reported():
     assert not jobs and not person and other[0]["feature"] == "e0"
 
 
+@pytest.mark.slow
 def test_omega_stringer_auto_drape_recipe_runs_end_to_end(tmp_path):
     """`drapecell run` of the example recipe (sim 20× real time): succeeded, both fillets covered
     100 % by the executed motion, forces near the asked 25 N, body clear, the picture recorded."""
@@ -152,6 +153,7 @@ def _example(tmp_path, name: str):
     return path
 
 
+@pytest.mark.slow
 def test_with_the_suction_grid_mounted_the_grids_area_is_draped_by_the_grid_planner(tmp_path):
     """The edge panel's one area goes to the grid: auto_drape's plan is the grid skill's (arm and
     grid phases), previewed and validated like any other."""
@@ -178,6 +180,7 @@ def test_a_mould_with_nothing_for_the_robot_gets_an_empty_plan_naming_the_person
     assert person["feature"] == "area-0" and "no tool suits" in person["reason"]
 
 
+@pytest.mark.slow
 def test_combined_tool_drapes_a_short_omega_stringer_with_all_three_faces_end_to_end(tmp_path):
     """The middle 0.12 m of the omega stringer, every feature by the combined tool (stamp roll-offs
     on the flanges, squeegee over the walls, top and outside edges, roller in the fillets), run on

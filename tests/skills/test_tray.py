@@ -10,6 +10,8 @@ import pytest
 
 from drapecell.core.contact.strokes import Workspace
 
+pytestmark = pytest.mark.slow  # plans the whole tray: `pytest -m slow`
+
 TRAY_POSE = "{position: [-0.62, 0.0, -0.3], rpy_deg: [0, 0, 90]}"  # as in examples/recipes/tray_auto_drape.yaml
 
 

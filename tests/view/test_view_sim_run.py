@@ -87,12 +87,14 @@ def events(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_the_run_prints_its_sim_cells_endpoint(viewed_run):
     match = re.search(r"sim cell 'sim' on zenoh (tcp/127\.0\.0\.1:\d+)", viewed_run["stdout"])
     assert match, viewed_run["stdout"]
     assert f"drapecell view --connect {match.group(1)} --cell sim" in viewed_run["stdout"]
 
 
+@pytest.mark.slow
 def test_the_record_keeps_tcp_pose_joint_names_and_people(viewed_run):
     run_dir = viewed_run["dir"]
     executed = np.load(run_dir / "executed_arm.npz")
@@ -110,6 +112,7 @@ def test_the_record_keeps_tcp_pose_joint_names_and_people(viewed_run):
     assert set(humans["sensor"].tolist()) == {"scripted"}
 
 
+@pytest.mark.slow
 def test_the_live_view_reads_back_with_rerun(viewed_run):
     run_dir = viewed_run["dir"]
     view = read_rrd(viewed_run["live"])
@@ -167,6 +170,7 @@ def test_the_live_view_reads_back_with_rerun(viewed_run):
     assert is_subset(view["/safety/zone"]["times"], safety["t"]) and 2 in codes and 0 in codes
 
 
+@pytest.mark.slow
 def test_replay_exports_every_sample_of_the_record(viewed_run, tmp_path):
     run_dir = viewed_run["dir"]
     out = tmp_path / "replay.rrd"
@@ -186,6 +190,7 @@ def test_replay_exports_every_sample_of_the_record(viewed_run, tmp_path):
     assert "Mesh3D:vertex_positions" in view["/world/mould"]["static"]
 
 
+@pytest.mark.slow
 def test_mcap_export_reads_back_with_the_mcap_library(viewed_run, tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
