@@ -128,8 +128,15 @@ class ModbusGrid:
     frame, because the node calls them holding the lock its heartbeat callback needs (measured:
     with the requests in ``servo``, a 12 × 10 grid's seven requests a frame on a loaded machine
     kept the heartbeat callback from the lock for 30 s). A frame not yet sent when the next
-    comes is replaced by it. A failed or refused request latches a link fault, which only
-    ``clear_fault`` (the node's reset) clears, by reconnecting.
+    comes is replaced by it. A failed or refused request — or any error of the socket under it —
+    latches a link fault, which only ``clear_fault`` (the node's reset) clears, by reconnecting.
+
+    Since the requests run behind the node's back, two things the node relies on are made
+    explicit: ``fault`` changes only in ``servo`` (the start of a control cycle, where the sim
+    grid's faults arise too), so one cycle's decisions and its state message agree; and
+    ``mark()`` / ``reached(mark)`` tell the node when everything it handed over up to a point
+    (the last frame and valves of a trajectory) has been applied by the controller and read back,
+    so a trajectory ends only once the state shows where it really ended.
     """
 
     def __init__(self, model: GridModel, settings: ModbusGridOptions, cycle_s: float) -> None:
@@ -144,16 +151,21 @@ class ModbusGrid:
         self.suction = np.zeros(n, dtype=bool)
         self._valves = np.zeros(n, dtype=bool)  # as commanded
         self._frame = 0
-        self._link = ""  # a communication fault, latched until clear_fault
-        self._controller_fault = ""
+        self._link = ""  # a communication fault, latched until clear_fault (set by the I/O thread)
+        self._controller_fault = ""  # the controller's latched fault as last read (I/O thread)
+        self._fault = ""  # what ``fault`` says: the two above as of the last ``servo``
+        self._handed = 0  # frames and valve changes handed to the I/O thread so far (control thread)
+        self._confirmed = 0  # the last of them written and read back after (I/O thread)
+        self._valves_token = 0  # ``_handed`` when the valves last changed
         self._frame_echo, self._fault_code = 0, FAULT_NONE
         self._io_lock = threading.Lock()  # one request at a time on the client
         self._todo = threading.Condition()  # guards _pending, _valves_dirty, _busy, _closed
-        self._pending: list[int] | None = None
+        self._pending: tuple[int, list[int]] | None = None  # (its ``_handed``, FRAME and setpoints)
         self._valves_dirty = False
         self._busy = False
         self._closed = False
         self._open()
+        self._fault = self.fault_now
         self._io = threading.Thread(target=self._io_loop, name="modbus-grid-io", daemon=True)
         self._io.start()
 
@@ -163,7 +175,7 @@ class ModbusGrid:
 
         try:
             reply = request(*args, device_id=self.settings.unit_id, **kwargs)
-        except ModbusException as exc:
+        except (ModbusException, OSError) as exc:  # a reset connection surfaces as a bare OSError
             raise _LinkError(f"{self.where}: {what} failed ({exc})") from exc
         if reply.isError():
             raise _LinkError(f"{self.where}: {what} refused ({reply})")
@@ -225,7 +237,20 @@ class ModbusGrid:
     # --- the backend interface -----------------------------------------------------------------
     @property
     def fault(self) -> str:
+        """The link's or the controller's latched fault as of the last ``servo`` ('' = none)."""
+        return self._fault
+
+    @property
+    def fault_now(self) -> str:
         return self._link or self._controller_fault
+
+    def mark(self) -> int:
+        """A token for everything handed over so far (frames and valves), for ``reached``."""
+        return self._handed
+
+    def reached(self, mark: int) -> bool:
+        """Whether everything handed over up to ``mark`` was written and the state read after it."""
+        return self._confirmed >= mark
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """The strokes and velocities read with the last frame (no request)."""
@@ -233,7 +258,9 @@ class ModbusGrid:
         return s.copy(), ds.copy()
 
     def servo(self, s_ref: np.ndarray, ds_ref: np.ndarray, dds_ref: np.ndarray) -> None:
-        """Hand one frame to the I/O thread (it replaces one not yet sent)."""
+        """Hand one frame to the I/O thread (it replaces one not yet sent); take up any fault the
+        I/O thread met since the last call."""
+        self._fault = self.fault_now
         if self._link:
             return
         n = self.model.size
@@ -243,13 +270,16 @@ class ModbusGrid:
         setpoints[2::3] = to_registers(dds_ref, ACCELERATION_LSB_M_S2)
         self._frame = self._frame % 65535 + 1  # counts control periods, sent or not
         with self._todo:
-            self._pending = [self._frame, *setpoints.tolist()]
+            self._handed += 1
+            self._pending = (self._handed, [self._frame, *setpoints.tolist()])
             self._todo.notify()
 
     def set_suction(self, cups: list[int], on: bool) -> None:
         with self._todo:
             self._valves[np.asarray(cups, dtype=int)] = on
             self._valves_dirty = True
+            self._handed += 1
+            self._valves_token = self._handed
             self._todo.notify()
 
     def _io_loop(self) -> None:
@@ -258,8 +288,9 @@ class ModbusGrid:
                 self._todo.wait_for(lambda: self._pending is not None or self._valves_dirty or self._closed)
                 if self._closed:
                     return
-                setpoints, self._pending = self._pending, None
+                pending, self._pending = self._pending, None
                 valves = [bool(v) for v in self._valves] if self._valves_dirty else None
+                valves_token = self._valves_token
                 self._valves_dirty, self._busy = False, True
             try:
                 with self._io_lock:
@@ -267,10 +298,14 @@ class ModbusGrid:
                         continue
                     if valves is not None:
                         self._call("writing the valve coils", self._client.write_coils, 0, valves)
-                    if setpoints is not None:
-                        self._send_frame(setpoints)
+                    if pending is not None:
+                        token, setpoints = pending
+                        self._send_frame(setpoints)  # its state read comes after the valves' write too
+                        self._confirmed = max(token, valves_token if valves is not None else 0)
             except _LinkError as exc:
                 self._lose_link(str(exc))
+            except Exception as exc:  # noqa: BLE001 - the thread must not die silently: the node would run on blind
+                self._lose_link(f"{self.where}: {type(exc).__name__}: {exc}")
             finally:
                 with self._todo:
                     self._busy = False
@@ -286,9 +321,12 @@ class ModbusGrid:
             raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {values[0]} just sent")
 
     def flush(self, timeout_s: float = 5.0) -> bool:
-        """Wait until everything handed over has been sent and the state read after it."""
+        """Wait until everything handed over has been sent and the state read after it, then take
+        up its fault as ``servo`` would (for tests and tools that drive this class directly)."""
         with self._todo:
-            return self._todo.wait_for(lambda: self._pending is None and not self._valves_dirty and not self._busy, timeout=timeout_s)
+            done = self._todo.wait_for(lambda: self._pending is None and not self._valves_dirty and not self._busy, timeout=timeout_s)
+        self._fault = self.fault_now
+        return done
 
     def clear_fault(self) -> bool:
         """The node's reset: reconnect after a link fault, or ask the controller to clear its latch."""
@@ -305,7 +343,8 @@ class ModbusGrid:
                     self._read_state()
             except _LinkError as exc:
                 self._lose_link(str(exc))
-        return not self.fault
+            self._fault = self.fault_now
+        return not self._fault
 
     def _lose_link(self, reason: str) -> None:
         self._link = reason

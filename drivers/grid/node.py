@@ -1,7 +1,10 @@
 """The grid driver's protocol side: acceptance and the control cycle of a suction-grid tool.
 
 Backend-independent, like the cobot node: it drives any object with ``read()``, ``servo(s, ṡ, s̈)``,
-``set_suction(cups, on)``, ``suction``, ``fault`` and ``clear_fault()``. The commands, the replay
+``set_suction(cups, on)``, ``suction``, ``fault``, ``clear_fault()``, and ``mark()`` /
+``reached(mark)``: whether what was handed over up to a mark has been applied and read back (at
+once for the sim grid; a fieldbus backend sends behind the node's back, and a trajectory ends
+only once the device shows its last frame and valves, or fails if the link goes first). The commands, the replay
 and clock rules, the loop and the fail-safe stops are every moving device's
 (``protocol_parts.DeviceNode``); this module says what a grid checks and how it follows strokes.
 
@@ -49,6 +52,7 @@ class GridNode(DeviceNode):
         super().__init__(bus, cell, name, grid, safety_timeout_s=safety_timeout_s, rate_hz=rate_hz, state_rate_hz=GRID_STATE_RATE_HZ)
         self.grid, self.model = grid, model
         self._next_event = 0
+        self._end_mark: int | None = None  # the device's mark once the last reference was handed over
         s, _ = grid.read()
         self._hold = s
 
@@ -68,6 +72,7 @@ class GridNode(DeviceNode):
         self._clock = PathClock(self.cycle_s, limits, rate=self.heartbeat.speed_scale)
         self._active: acceptance.Accepted | None = traj
         self._next_event = 0
+        self._end_mark = None
 
     def _after_reset(self) -> None:
         if self._active is None:  # a fault braked the tool where it was, not at the last reference
@@ -96,8 +101,11 @@ class GridNode(DeviceNode):
             self._hold = self.grid.read()[0]
             self._finish("failed", f"fault: {self.grid.fault}")
         elif clock.s >= traj.duration - 1e-9:
-            self._hold = traj.stroke[-1].copy()
-            self._finish("succeeded", "")
+            if self._end_mark is None:
+                self._end_mark = self.grid.mark()
+            if self.grid.reached(self._end_mark):  # else the last frame and valves are still on their way
+                self._hold = traj.stroke[-1].copy()
+                self._finish("succeeded", "")
         else:
             self._settle(s)
 

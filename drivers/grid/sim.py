@@ -85,6 +85,13 @@ class SimGrid:
         self.fault = ""
         return True
 
+    def mark(self) -> int:
+        """Everything handed over is applied at once (``servo`` integrates in the call)."""
+        return 0
+
+    def reached(self, mark: int) -> bool:
+        return True
+
 
 def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
     """Run a simulated grid tool as a grid driver until ``stop`` is set."""

@@ -60,13 +60,7 @@ def grid_model() -> GridModel:
     return GridModel(rows=ROWS, cols=COLS)
 
 
-# the Modbus backend's run of these tests is off until a regression of the merge with the shared
-# DeviceNode is fixed (the last suction event is not read back before the state says idle, and a
-# pulled cable ends idle instead of as a fault); its own tests in tests/hardware still run
-MODBUS_REGRESSION = "modbus backend: suction and link-loss regressions after the shared DeviceNode (named in the README)"
-
-
-@pytest.fixture(params=["sim", pytest.param("modbus", marks=pytest.mark.skip(reason=MODBUS_REGRESSION))])
+@pytest.fixture(params=["sim", "modbus"])
 def sim_grid(request, bus: Bus, tmp_path: Path):
     """The driver process on either backend: ``sim``, or ``modbus`` against the simulated grid
     controller (pymodbus's server, the sim grid's physics behind it) on a free loopback port."""

@@ -136,10 +136,6 @@ def test_the_controller_brakes_on_its_own_when_the_driver_dies_and_keeps_the_val
     assert controller.frames_applied == frames
 
 
-@pytest.mark.skip(
-    reason="known regression since the arm and grid nodes share DeviceNode: a pulled cable during a "
-    "trajectory is not reported as a fault (the run ends idle); the controller watchdog test still holds"
-)
 def test_a_lost_link_faults_the_trajectory_and_reset_reconnects(modbus_driver):
     cell, watch, controller, _, port = modbus_driver
     grid = cell.grid("grid")
