@@ -17,6 +17,7 @@ actuator and latches a fault by itself, so a dead driver or a cut cable also sto
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 from pydantic import Field
@@ -24,7 +25,7 @@ from pydantic import Field
 from drapecell.core.driver_api import BackendOptions, DriverBackend, DriverOptions
 from drapecell.core.errors import DrapecellError
 from drapecell.core.hookspecs import hookimpl
-from drapecell.core.limits import GRID_CONTROL_RATE_HZ, SAFETY_TIMEOUT_S
+from drapecell.core.limits import GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, SAFETY_TIMEOUT_S
 
 from drapecell.core.draping.grid_model import GridModel
 
@@ -98,6 +99,10 @@ def chunks(start: int, count: int, most: int) -> list[tuple[int, int]]:
 
 
 MAX_WRITE, MAX_READ = 123, 125  # registers per FC 16 / FC 4 request (the Modbus PDU limit)
+# the actual strokes are read after a frame at most this often, unless the node waits on a mark:
+# the node publishes them at GRID_STATE_RATE_HZ, so reading them after every frame (two of a
+# 12 × 10 grid's six requests) bought nothing but a slower link
+ACTUATOR_READ_PERIOD_S = 1.0 / GRID_STATE_RATE_HZ
 
 
 class ModbusGridOptions(BackendOptions):
@@ -110,8 +115,16 @@ class ModbusGridOptions(BackendOptions):
         GRID_CONTROL_RATE_HZ,
         ge=50,
         le=1000,
-        description="setpoint frames per second (the sim grid's rate; a frame of a 12 × 10 grid "
-        "takes 7 requests, so a slow link wants less)",
+        description="the grid node's control rate [Hz] (the sim grid's); one frame a control period "
+        "unless frame_hz says fewer (a 12 × 10 grid's frame takes four requests: three writes, one read)",
+    )
+    frame_hz: float | None = Field(
+        None,
+        ge=10,
+        le=1000,
+        description="setpoint frames sent per second, a whole number of control periods apart (default: "
+        "one a period); the controller interpolates the periods between frames from both frames' stroke, "
+        "velocity and acceleration, so a large grid on a slow link keeps its accuracy with fewer frames",
     )
     watchdog_s: float = Field(0.2, ge=0.01, le=10.0, description="the controller brakes after this long without a frame [s]")
     timeout_s: float = Field(0.1, gt=0, le=10.0, description="a request unanswered this long is a link fault [s]")
@@ -122,8 +135,9 @@ class ModbusGrid:
     ``clear_fault``) that is a Modbus TCP client of the tool's controller.
 
     One ``servo`` call is one frame: the setpoints (in pieces of at most 123 registers, the one
-    holding ``HR_FRAME`` last, since writing it commits the frame) and one read of the state
-    (pieces of at most 125). The requests run on an I/O thread of their own: ``servo`` and
+    holding ``HR_FRAME`` last, since writing it commits the frame), then a read of the status,
+    frame echo and valves, and — once a state period, or while the node waits on a mark — of the
+    actual strokes (pieces of at most 125). The requests run on an I/O thread of their own: ``servo`` and
     ``set_suction`` only hand over what to send, and ``read`` gives the state read with the last
     frame, because the node calls them holding the lock its heartbeat callback needs (measured:
     with the requests in ``servo``, a 12 × 10 grid's seven requests a frame on a loaded machine
@@ -157,6 +171,12 @@ class ModbusGrid:
         self._handed = 0  # frames and valve changes handed to the I/O thread so far (control thread)
         self._confirmed = 0  # the last of them written and read back after (I/O thread)
         self._valves_token = 0  # ``_handed`` when the valves last changed
+        self._wanted = 0  # the highest mark the node waits on
+        self._unsent: list[int] | None = None  # the last period's frame, if not handed over
+        self._periods = 0  # servo calls (control periods) so far
+        # frames go every this many control periods; the controller interpolates between them
+        self.frame_every = 1 if settings.frame_hz is None else max(1, round(1.0 / (cycle_s * settings.frame_hz)))
+        self._actuators_read_at = -float("inf")  # monotonic
         self._frame_echo, self._fault_code = 0, FAULT_NONE
         self._io_lock = threading.Lock()  # one request at a time on the client
         self._todo = threading.Condition()  # guards _pending, _valves_dirty, _busy, _closed
@@ -220,13 +240,21 @@ class ModbusGrid:
         self._valves = self.suction.copy()
 
     def _read_state(self) -> None:
-        n = self.model.size
-        regs = self._read_inputs(0, IR_ACTUATORS + 2 * n)
+        self._read_head()
+        self._read_actuators()
+
+    def _read_actuators(self) -> None:
+        """The actual strokes and velocities (2N registers: two requests for a 12 × 10 grid)."""
+        actual = self._read_inputs(IR_ACTUATORS, 2 * self.model.size)
+        self.s, self.ds = from_registers(actual[0::2], STROKE_LSB_M), from_registers(actual[1::2], VELOCITY_LSB_M_S)
+        self._actuators_read_at = time.monotonic()
+
+    def _read_head(self) -> None:
+        """Status, frame echo, fault code and valves: the registers below the actuators, one request."""
+        regs = self._read_inputs(0, IR_ACTUATORS)
         self._frame_echo = regs[IR_FRAME_ECHO]
         self._fault_code = regs[IR_FAULT_CODE]
-        self.suction = unpack_bits(regs[IR_VALVES:IR_ACTUATORS], n)
-        actual = regs[IR_ACTUATORS:]
-        self.s, self.ds = from_registers(actual[0::2], STROKE_LSB_M), from_registers(actual[1::2], VELOCITY_LSB_M_S)
+        self.suction = unpack_bits(regs[IR_VALVES:IR_ACTUATORS], self.model.size)
         if regs[IR_STATUS] & STATUS_FAULT:
             if not self._controller_fault:
                 text = registers_to_text(self._read_inputs(IR_FAULT_TEXT, FAULT_TEXT_REGISTERS))
@@ -245,7 +273,12 @@ class ModbusGrid:
         return self._link or self._controller_fault
 
     def mark(self) -> int:
-        """A token for everything handed over so far (frames and valves), for ``reached``."""
+        """A token for everything handed over so far (frames and valves), for ``reached``; the
+        I/O thread reads the actuators after every frame until it is reached. A reference not
+        yet handed over (frames are sent every ``frame_every`` periods) is handed over now."""
+        if self._unsent is not None and not self._link:
+            self._hand_over()
+        self._wanted = max(self._wanted, self._handed)
         return self._handed
 
     def reached(self, mark: int) -> bool:
@@ -258,8 +291,9 @@ class ModbusGrid:
         return s.copy(), ds.copy()
 
     def servo(self, s_ref: np.ndarray, ds_ref: np.ndarray, dds_ref: np.ndarray) -> None:
-        """Hand one frame to the I/O thread (it replaces one not yet sent); take up any fault the
-        I/O thread met since the last call."""
+        """One control period's reference: hand it to the I/O thread as a frame (replacing one not
+        yet sent) every ``frame_every`` periods; take up any fault the I/O thread met since the
+        last call."""
         self._fault = self.fault_now
         if self._link:
             return
@@ -269,9 +303,16 @@ class ModbusGrid:
         setpoints[1::3] = to_registers(ds_ref, VELOCITY_LSB_M_S)
         setpoints[2::3] = to_registers(dds_ref, ACCELERATION_LSB_M_S2)
         self._frame = self._frame % 65535 + 1  # counts control periods, sent or not
+        self._unsent = [self._frame, *setpoints.tolist()]
+        self._periods += 1
+        if self._periods % self.frame_every == 0:
+            self._hand_over()
+
+    def _hand_over(self) -> None:
         with self._todo:
             self._handed += 1
-            self._pending = (self._handed, [self._frame, *setpoints.tolist()])
+            self._pending = (self._handed, self._unsent)
+            self._unsent = None
             self._todo.notify()
 
     def set_suction(self, cups: list[int], on: bool) -> None:
@@ -300,8 +341,8 @@ class ModbusGrid:
                         self._call("writing the valve coils", self._client.write_coils, 0, valves)
                     if pending is not None:
                         token, setpoints = pending
-                        self._send_frame(setpoints)  # its state read comes after the valves' write too
-                        self._confirmed = max(token, valves_token if valves is not None else 0)
+                        if self._send_frame(setpoints):  # its state read comes after the valves' write too
+                            self._confirmed = max(token, valves_token if valves is not None else 0)
             except _LinkError as exc:
                 self._lose_link(str(exc))
             except Exception as exc:  # noqa: BLE001 - the thread must not die silently: the node would run on blind
@@ -311,14 +352,20 @@ class ModbusGrid:
                     self._busy = False
                     self._todo.notify_all()
 
-    def _send_frame(self, values: list[int]) -> None:
+    def _send_frame(self, values: list[int]) -> bool:
         """``values``: FRAME and the setpoints. A frame replaced before it was sent shows as FRAME
-        advancing by more than one: the controller then knows how many periods passed."""
+        advancing by more than one: the controller then knows how many periods passed. After it
+        the head (status, frame echo, valves) is read; the actuators only when their last read is
+        a state period old or the node waits on a mark. True when the actuators were read too."""
         for address, count in reversed(chunks(HR_FRAME, len(values), MAX_WRITE)):
             self._write(address, values[address : address + count])  # the piece with HR_FRAME last
-        self._read_state()
+        self._read_head()
         if self._frame_echo != values[0]:
             raise _LinkError(f"{self.where} applied frame {self._frame_echo}, not frame {values[0]} just sent")
+        if self._confirmed < self._wanted or time.monotonic() - self._actuators_read_at >= ACTUATOR_READ_PERIOD_S:
+            self._read_actuators()
+            return True
+        return False
 
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Wait until everything handed over has been sent and the state read after it, then take
