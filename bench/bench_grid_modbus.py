@@ -115,7 +115,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-grid-modbus-") as tmp:
         folder = Path(tmp)
         port = free_port()
-        options = f"host: 127.0.0.1, port: {port}, timeout_s: {args.link_timeout_s}, watchdog_s: {args.link_timeout_s}, rate_hz: {args.rate_hz}"
+        options = (
+            f"host: 127.0.0.1, port: {port}, timeout_s: {args.link_timeout_s}, watchdog_s: {args.link_timeout_s}, rate_hz: {args.rate_hz}"
+        )
         options += f", frame_hz: {args.frame_hz}" if args.frame_hz else ""
         entry = f"- {{kind: grid, name: grid, backend: modbus, options: {{{options}}}}}"
         stats_file = folder / "stats.json"
@@ -136,7 +138,9 @@ def main() -> None:
         stats = json.loads(stats_file.read_text())
     tool_faults = [f["fault"] for f in stats["faults"] if "watchdog" not in f["fault"]]
     trips = [f["fault"] for f in stats["faults"] if "watchdog" in f["fault"]]
-    print(f"edge-panel 0/90 wave drape, grid on modbus at {args.rate_hz:g} Hz, frames at {args.frame_hz or args.rate_hz:g} Hz: {outcome.status} in {wall:.1f} s (planning included) {outcome.reason}")
+    print(
+        f"edge-panel 0/90 wave drape, grid on modbus at {args.rate_hz:g} Hz, frames at {args.frame_hz or args.rate_hz:g} Hz: {outcome.status} in {wall:.1f} s (planning included) {outcome.reason}"
+    )
     print(
         f"  controller: {stats['frames_applied']} frames applied, {stats['periods_filled']} periods interpolated "
         f"(largest FRAME step {stats['largest_step']}); tool faults: {'; '.join(tool_faults) or 'none'}; "
