@@ -170,7 +170,6 @@ class ModbusGrid:
         self._fault = ""  # what ``fault`` says: the two above as of the last ``servo``
         self._handed = 0  # frames and valve changes handed to the I/O thread so far (control thread)
         self._confirmed = 0  # the last of them written and read back after (I/O thread)
-        self._valves_token = 0  # ``_handed`` when the valves last changed
         self._wanted = 0  # the highest mark the node waits on
         self._unsent: list[int] | None = None  # the last period's frame, if not handed over
         self._periods = 0  # servo calls (control periods) so far
@@ -278,8 +277,10 @@ class ModbusGrid:
         yet handed over (frames are sent every ``frame_every`` periods) is handed over now."""
         if self._unsent is not None and not self._link:
             self._hand_over()
-        self._wanted = max(self._wanted, self._handed)
-        return self._handed
+        with self._todo:
+            self._wanted = max(self._wanted, self._handed)
+            self._todo.notify()
+            return self._handed
 
     def reached(self, mark: int) -> bool:
         """Whether everything handed over up to ``mark`` was written and the state read after it."""
@@ -320,18 +321,19 @@ class ModbusGrid:
             self._valves[np.asarray(cups, dtype=int)] = on
             self._valves_dirty = True
             self._handed += 1
-            self._valves_token = self._handed
             self._todo.notify()
 
     def _io_loop(self) -> None:
         while True:
             with self._todo:
-                self._todo.wait_for(lambda: self._pending is not None or self._valves_dirty or self._closed)
+                self._todo.wait_for(
+                    lambda: self._pending is not None or self._valves_dirty or self._confirmed < self._wanted or self._closed
+                )
                 if self._closed:
                     return
                 pending, self._pending = self._pending, None
                 valves = [bool(v) for v in self._valves] if self._valves_dirty else None
-                valves_token = self._valves_token
+                handed, wanted = self._handed, self._wanted  # all handed over so far is in this round (or replaced)
                 self._valves_dirty, self._busy = False, True
             try:
                 with self._io_lock:
@@ -340,9 +342,14 @@ class ModbusGrid:
                     if valves is not None:
                         self._call("writing the valve coils", self._client.write_coils, 0, valves)
                     if pending is not None:
-                        token, setpoints = pending
-                        if self._send_frame(setpoints):  # its state read comes after the valves' write too
-                            self._confirmed = max(token, valves_token if valves is not None else 0)
+                        read = self._send_frame(pending[1])  # its state read comes after the valves' write too
+                    elif self._confirmed < wanted:  # the node waits on a mark and nothing is left to send
+                        self._read_state()
+                        read = True
+                    else:
+                        read = False
+                    if read:
+                        self._confirmed = handed
             except _LinkError as exc:
                 self._lose_link(str(exc))
             except Exception as exc:  # noqa: BLE001 - the thread must not die silently: the node would run on blind
@@ -368,10 +375,20 @@ class ModbusGrid:
         return False
 
     def flush(self, timeout_s: float = 5.0) -> bool:
-        """Wait until everything handed over has been sent and the state read after it, then take
-        up its fault as ``servo`` would (for tests and tools that drive this class directly)."""
+        """Wait until everything handed over has been sent, the head read after it and any mark
+        reached (or the link lost), then take up its fault as ``servo`` would (for tests and tools
+        that drive this class directly). A reference not yet due as a frame stays unsent."""
+
+        def idle() -> bool:
+            return (
+                self._pending is None
+                and not self._valves_dirty
+                and not self._busy
+                and (self._confirmed >= self._wanted or bool(self._link))
+            )
+
         with self._todo:
-            done = self._todo.wait_for(lambda: self._pending is None and not self._valves_dirty and not self._busy, timeout=timeout_s)
+            done = self._todo.wait_for(idle, timeout=timeout_s)
         self._fault = self.fault_now
         return done
 

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from drapecell.core.bus import free_port
 from drapecell.core.cell import Cell
@@ -24,7 +24,7 @@ from drapecell.core.messages import alive_key
 from drapecell.core.skill import Control, Status
 from drapecell.drivers.grid import modbus as m
 from drapecell.drivers.grid.modbus import ModbusGrid, ModbusGridOptions
-from drapecell.drivers.grid.modbus_plc import SimulatedGridController
+from drapecell.drivers.grid.modbus_plc import SimulatedGridController, hermite5
 
 from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, start_process, stop_process
 from grid.conftest import COLS, ROWS, GridWatch, strokes_between
@@ -68,6 +68,62 @@ def test_a_controller_fault_reaches_the_driver_in_the_controllers_words_and_rese
             assert grid.clear_fault() and grid.fault == ""
         finally:
             grid.close()
+
+
+@settings(deadline=None, max_examples=50)  # a loaded shared machine: no per-example deadline
+@given(
+    st.lists(st.floats(-1.0, 1.0), min_size=18, max_size=18),
+    st.integers(1, 60),
+    st.sampled_from([0.001, 0.004, 0.008]),
+)
+def test_the_controllers_interpolation_reproduces_a_quintic_across_a_replaced_frame(c, k, period):
+    coeffs = np.asarray(c).reshape(6, 3)  # three actuators, each a quintic in time
+
+    def at(t):
+        return (
+            sum(coeffs[n] * t**n for n in range(6)),
+            sum(n * coeffs[n] * t ** (n - 1) for n in range(1, 6)),
+            sum(n * (n - 1) * coeffs[n] * t ** (n - 2) for n in range(2, 6)),
+        )
+
+    steps = hermite5(at(0.0), at(k * period), k, period)
+    assert len(steps) == k
+    for i, (s, ds, dds) in enumerate(steps, start=1):
+        s_true, ds_true, dds_true = at(i * period)
+        assert np.allclose(s, s_true, atol=1e-9) and np.allclose(ds, ds_true, atol=1e-7) and np.allclose(dds, dds_true, atol=1e-4)
+
+
+def test_frames_every_few_periods_follow_the_reference_as_closely_as_one_a_period_and_a_mark_sends_the_last():
+    """A 3 × 4 grid moved 60 mm by a jerk-limited profile at 250 Hz, frames at 62.5 Hz: the
+    controller applies a quarter of the periods as frames, interpolates the rest, and follows
+    within 0.1 mm of what the same controller does with a frame every period."""
+    model_limits = MODEL.limits()
+    start, goal = np.zeros(MODEL.size), np.full(MODEL.size, 0.06)
+    stroke = strokes_between(MODEL, start, goal, dt=0.004)
+    velocity = np.gradient(stroke, 0.004, axis=0)
+    acceleration = np.gradient(velocity, 0.004, axis=0)
+    assert np.max(np.abs(velocity)) <= model_limits.max_velocity.max() * 1.01
+    worst = {}
+    for frame_hz in (None, 62.5):
+        port = free_port()
+        with SimulatedGridController(MODEL, port=port) as controller:
+            grid = ModbusGrid(MODEL, ModbusGridOptions(port=port, timeout_s=1.0, watchdog_s=5.0, frame_hz=frame_hz), 0.004)
+            try:
+                for i in range(len(stroke)):
+                    grid.servo(stroke[i], velocity[i], acceleration[i])
+                    assert grid.flush() and grid.fault == "", grid.fault  # in step with the link: no frame replaced
+                mark = grid.mark()
+                assert grid.flush() and grid.reached(mark)
+                with controller.lock:
+                    assert controller.frame == len(stroke)  # the last period's reference was sent
+                    assert np.allclose(controller.grid.s, goal, atol=3e-4)
+                    applied, errors = controller.frames_applied, np.asarray(controller.following_error_m)
+            finally:
+                grid.close()
+        expected = len(stroke) if frame_hz is None else -(-len(stroke) // 4)
+        assert abs(applied - expected) <= 1, (frame_hz, applied, expected)
+        worst[frame_hz] = errors.max()
+    assert worst[62.5] <= worst[None] + 1e-4, worst
 
 
 @pytest.fixture
