@@ -255,6 +255,11 @@ class SimulatedGridController:
             self._loop = asyncio.new_event_loop()
             try:
                 self._loop.run_until_complete(self._main())
+                # requests in flight when the server shut down (a pulled cable): end them, not leave them
+                pending = asyncio.all_tasks(self._loop)
+                for task in pending:
+                    task.cancel()
+                self._loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
             finally:
                 self._loop.close()
 
