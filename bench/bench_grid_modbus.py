@@ -147,6 +147,9 @@ def main() -> None:
         f"watchdog trips: {len(trips)} (the driver's end trips it once)"
     )
     modbus = stats["following_error_m"]
+    if not modbus["periods"]:
+        print("  following error: the grid never moved over Modbus")
+        return
     for label, f in (("modbus link", modbus), ("ideal link (baseline)", ideal)):
         print(
             f"  following error, {label}: p50 {f['p50'] * 1e3:.3f} mm, p99 {f['p99'] * 1e3:.3f} mm, max {f['max'] * 1e3:.3f} mm "
