@@ -259,7 +259,8 @@ class SimulatedGridController:
                 pending = asyncio.all_tasks(self._loop)
                 for task in pending:
                     task.cancel()
-                self._loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+                if pending:  # gather() of nothing would look for a current loop, which this thread has not
+                    self._loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
             finally:
                 self._loop.close()
 
