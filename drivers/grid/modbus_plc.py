@@ -8,11 +8,12 @@ Like a real controller it checks nothing of the driver's plans; it follows setpo
 interlink — the sim grid's rules — and on its own watchdog when the frames stop coming.
 
 Timing: it advances its actuators by one control period (``HR_PERIOD_US``) for every period the
-frame counter advanced (a frame the driver replaced before it was sent is filled in from the
-feed-forward terms), so it follows the driver's clock as the in-process sim grid does. A real
-controller runs its own cycle and takes the newest frame, using the velocity and acceleration
-feed-forward to bridge the gap; the map carries both for that reason. Its watchdog runs on
-its own clock, every millisecond.
+frame counter advanced — the periods between two frames (frames sent every few periods, or one
+the driver replaced before it was sent) interpolated from both frames' stroke, velocity and
+acceleration (``hermite5``) — so it follows the driver's clock as the in-process sim grid does.
+A real controller runs its own cycle and plays the same interpolation one frame interval behind;
+the map carries velocity and acceleration for that reason. Its watchdog runs on its own clock,
+every twentieth of the watchdog time (at least every millisecond).
 """
 
 from __future__ import annotations
