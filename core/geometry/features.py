@@ -193,7 +193,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     loose = (area_of_face < 0) & ~claimed
     area_of_face = _absorb(topo, area_of_face, loose)
     vnormals = vertex_normals(mesh, filtered, face_area)
-    areas = _areas(mesh, topo, area_of_face, len(area_comps), filtered, face_area, vnormals, params)
+    areas = _areas(mesh, topo, area_of_face, len(area_comps), filtered, face_area, vnormals, params, h)
     keep = [i for i, a in enumerate(areas) if a is not None]
     areas = [areas[i] for i in keep]
     for j, a in enumerate(areas):
@@ -425,16 +425,26 @@ def _absorb(topo, area_of_face: np.ndarray, loose: np.ndarray) -> np.ndarray:
     return out
 
 
-def _areas(mesh, topo, area_of_face, n_areas, normals, face_area, vnormals, params) -> list[AreaFeature | None]:
-    """Geometry and kind of each area."""
+def _areas(mesh, topo, area_of_face, n_areas, normals, face_area, vnormals, params, h) -> list[AreaFeature | None]:
+    """Geometry and kind of each area.
+
+    Read from the vertices, and from points spread over every face longer than the scale ``h``
+    [m]: a CAD export's plane is a fan of slivers with no vertex inside it, a decimated plane a few
+    large triangles, and neither has vertices enough to fit curvature to or to measure a width on.
+    """
     if n_areas == 0:
         return []
     nv = len(mesh.vertices)
-    # vertex ownership: a vertex belongs to an area when all its faces do (its interior)
     f = mesh.faces
+    spacing = float(np.clip(h, 0.002, 0.006))
+    tri = mesh.vertices[f]
+    big = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1) > spacing
+    # vertex ownership: a vertex belongs to an area when all its faces do (its interior); it
+    # stands for a third of its small faces, the points spread over big faces for those
     vert_area = np.zeros(nv)
+    small_area = np.where(big, 0.0, face_area)
     for j in range(3):
-        vert_area += np.bincount(f[:, j], weights=face_area / 3.0, minlength=nv)
+        vert_area += np.bincount(f[:, j], weights=small_area / 3.0, minlength=nv)
     owner = np.full(nv, -1, dtype=np.int64)
     lab3 = np.repeat(area_of_face, 3)
     vmin = np.full(nv, np.iinfo(np.int64).max)
@@ -443,11 +453,22 @@ def _areas(mesh, topo, area_of_face, n_areas, normals, face_area, vnormals, para
     np.maximum.at(vmax, f.ravel(), lab3)
     interior_v = (vmin == vmax) & (vmin >= 0)
     owner[interior_v] = vmin[interior_v]
-    # one fit per sample point, fitted to the area's own vertices only
+    big_idx = np.flatnonzero(big & (area_of_face >= 0))
+    if len(big_idx):
+        s_pts, s_own = _sample_faces(mesh, big_idx, spacing, params.seed, with_owner=True)
+        s_face = big_idx[s_own]
+        s_w = face_area[s_face] / np.bincount(s_own, minlength=len(big_idx))[s_own]
+    else:
+        s_pts, s_face, s_w = np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0)
+    s_area = area_of_face[s_face]
+    # one fit per sample point, fitted to the area's own points only
     rng = np.random.default_rng(params.seed)
     fit_idx = np.flatnonzero(owner >= 0)
     if len(fit_idx) > params.max_fit_points:
         fit_idx = np.sort(rng.choice(fit_idx, params.max_fit_points, replace=False))
+    s_fit = np.arange(len(s_pts))
+    if len(s_fit) > params.max_fit_points:
+        s_fit = np.sort(rng.choice(s_fit, params.max_fit_points, replace=False))
     out: list[AreaFeature | None] = []
     edge_graph = _vertex_graph(mesh, topo)
     for a in range(n_areas):
@@ -457,8 +478,9 @@ def _areas(mesh, topo, area_of_face, n_areas, normals, face_area, vnormals, para
             out.append(None)
             continue
         verts = np.unique(f[faces])
-        pts_all = mesh.vertices[verts]
-        w_all = vert_area[verts]
+        mine = np.flatnonzero(s_area == a)
+        pts_all = np.vstack([mesh.vertices[verts], s_pts[mine]])
+        w_all = np.r_[vert_area[verts], s_w[mine]]
         centroid = (pts_all * w_all[:, None]).sum(axis=0) / w_all.sum()
         mean_n = (normals[faces] * face_area[faces, None]).sum(axis=0)
         mean_n /= np.linalg.norm(mean_n)
@@ -473,13 +495,20 @@ def _areas(mesh, topo, area_of_face, n_areas, normals, face_area, vnormals, para
         stretch = math.sqrt(area / max(proj_area, 1e-12))
         extent = (float(np.ptp(u)) * stretch, float(np.ptp(v)) * stretch)
         tilt = np.arccos(np.clip(normals[faces] @ plane_n, -1.0, 1.0))
-        # samples on a grid of half the fit radius, each fitted to nearby vertices of this area
+        # samples on a grid of half the fit radius, each fitted to nearby points of this area
         own = fit_idx[owner[fit_idx] == a]
-        if len(own) < 12:
-            own = verts
+        s_own = s_fit[s_area[s_fit] == a]
+        fit_pts = np.vstack([mesh.vertices[own], s_pts[s_own]])
+        fit_nrm = np.vstack([vnormals[own], normals[s_face[s_own]]])
+        if len(fit_pts) < 12:
+            fit_pts, fit_nrm = mesh.vertices[verts], vnormals[verts]
         inscribed = _inscribed_width(edge_graph, verts, faces, mesh, topo, area_of_face, a)
+        if len(mine):
+            # across big faces the vertex graph has no path inside the area: the straight distance
+            # from the points spread over them to its border (never more than along the surface)
+            inscribed = max(inscribed, _straight_width(mesh, topo, area_of_face, a, s_pts[mine], spacing))
         fit_radius = float(np.clip(0.3 * inscribed, params.fit_radius_m, params.fit_radius_max_m))
-        fits = _area_fits(mesh.vertices[own], vnormals[own], fit_radius)
+        fits = _area_fits(fit_pts, fit_nrm, fit_radius)
         tree = cKDTree(fits.points)
         _, nearest = tree.query(pts_all)
         sw = np.bincount(nearest, weights=w_all, minlength=len(fits.points))
@@ -761,3 +790,22 @@ def _inscribed_width(graph, verts, faces, mesh, topo, area_of_face, a) -> float:
     dist = dijkstra(sub, directed=False, indices=src, min_only=True)
     finite = dist[np.isfinite(dist)]
     return float(2.0 * finite.max()) if len(finite) else 0.0
+
+
+def _straight_width(mesh, topo, area_of_face, a, points: np.ndarray, spacing: float) -> float:
+    """Twice the largest straight distance from ``points`` to the border of area ``a`` (its mesh
+    boundary and its edges to other labels), the border sampled ``spacing`` [m] apart."""
+    fa, fb = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
+    in_a = area_of_face[fa] == a
+    in_b = np.where(fb >= 0, area_of_face[np.maximum(fb, 0)] == a, False)
+    border = topo.edges[in_a != in_b]
+    if not len(border) or not len(points):
+        return 0.0
+    p, q = mesh.vertices[border[:, 0]], mesh.vertices[border[:, 1]]
+    n = np.maximum(1, np.ceil(np.linalg.norm(q - p, axis=1) / spacing)).astype(np.int64)
+    seg = np.repeat(np.arange(len(border)), n + 1)
+    start = np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+    t = (np.arange(len(seg)) - start) / n[seg]
+    pts = p[seg] + t[:, None] * (q[seg] - p[seg])
+    d, _ = cKDTree(pts).query(points)
+    return float(2.0 * d.max())
