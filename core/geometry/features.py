@@ -165,8 +165,11 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # edges would take their real bends for noise
     calm = np.abs(bends.curvature) < 1.0 / params.edge_radius_max_m
     noise = _weighted_median(abs_angle[calm], (bends.length * bends.across)[calm]) if calm.any() else 0.0
-    min_angle = max(params.min_dihedral_deg * DEG, params.noise_factor * noise)
-    strong = (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m) & (abs_angle >= min_angle)
+    # the floor is a bend over the scale length: a fine export turns a fillet by a fraction of a degree
+    # per facet, and a floor per mesh edge would read a finely tessellated fillet as flat
+    floor = params.min_dihedral_deg * DEG * np.minimum(1.0, bends.across / params.max_scale_m)
+    min_edge_angle = np.maximum(floor, params.noise_factor * noise)
+    strong = (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m) & (abs_angle >= min_edge_angle)
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
 
@@ -202,7 +205,10 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     notes = list(mesh.notes)
     if mesh.cad is not None:
         notes += _apply_cad(mesh, topo, face_area, edges, areas)
-    notes.append(f"bends below {math.degrees(min_angle):.1f} deg between faces read as noise")
+    notes.append(
+        f"bends below {math.degrees(params.noise_factor * noise):.1f} deg between faces, or {params.min_dihedral_deg:.1f} deg "
+        f"per {params.max_scale_m * 1000:.0f} mm across, read as noise"
+    )
     return Features(mesh.name, nf, edges, areas, face_label, h, notes)
 
 
