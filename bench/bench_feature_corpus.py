@@ -207,13 +207,15 @@ def report(rows: dict[str, dict[str, dict]]) -> None:
         worst = sorted(
             r.items(),
             key=lambda kv: (
-                (kv[1]["found_len"] - kv[1]["false_len"]) / max(kv[1]["true_len"], 1e-9) - 0.01 * (kv[1]["total"] - kv[1]["agree"])
+                (kv[1]["found_len"] / kv[1]["true_len"] if kv[1]["true_len"] > 0 else 1.0)
+                - kv[1]["false_len"] / max(kv[1]["true_len"], 0.1)
+                - 0.01 * (kv[1]["total"] - kv[1]["agree"])
             ),
         )[:5]
         print(
             f"{'':10s} worst: "
             + ", ".join(
-                f"{k} (recall {v['found_len'] / max(v['true_len'], 1e-9):.0%}, false {v['false_len'] / max(v['true_len'], 1e-9):.0%}, "
+                f"{k} (recall {v['found_len'] / v['true_len'] if v['true_len'] > 0 else 1.0:.0%}, false {v['false_len'] * 1000:.0f} mm, "
                 f"tools {v['agree']}/{v['total']})"
                 for k, v in worst
             )
@@ -252,28 +254,41 @@ def real_parts(real: Path, selector, tools, material) -> None:
 
 
 def timing(cache: Path) -> None:
-    """analyze on a ~200k-triangle CAD-style mesh of one tray and on its STEP."""
+    """analyze against triangle count: CAD-style meshes of one tray (fine deflection, sizes down to
+    ~200k triangles), and its STEP; load (read, seam repair) and feature extraction timed apart."""
     from drapecell.core.geometry.analyze import analyze
     from drapecell.core.geometry.mesh import Mesh, save_mesh
 
     m = next(x for x in C.corpus() if x.name == "tray_0")
-    stl, step = cache / "tray_0.cad200k.stl", cache / "tray_0.step"
-    if not stl.is_file():
-        with C.gmsh_session() as gmsh:
-            C.build_brep(m, gmsh)
-            v, f, s = C._gmsh_mesh(gmsh, 0.0016, 2 * math.pi / 0.05)
-            f = C._orient_up(v, f, m)
-            mesh = C._cad_style(v, f, s, m.name, 0)
-        save_mesh(Mesh(mesh.vertices * 1000, mesh.faces), stl)
+    truth = m.truth()
+    paths = []
+    for size in (0.012, 0.006, 0.004, 0.0016):
+        stl = cache / f"tray_0.cad{size * 1e4:.0f}.stl"
+        if not stl.is_file():
+            with C.gmsh_session() as gmsh:
+                C.build_brep(m, gmsh)
+                v, f, s = C._gmsh_mesh(gmsh, size, 2 * math.pi / 0.05)
+                f = C._orient_up(v, f, m)
+                mesh = C._cad_style(v, f, s, m.name, 0)
+            save_mesh(Mesh(mesh.vertices * 1000, mesh.faces), stl)
+        paths.append((stl, "mm"))
+    paths.append((cache / "tray_0.step", "m"))
     host = load_plugins()
-    for path, units in ((stl, "mm"), (step, "m")):
-        analyze(path, units=units, host=host)  # warm (imports, plugin host)
+    analyze(paths[0][0], units="mm", host=host)  # warm (imports, plugin host)
+    print(f"\nanalyze time against triangle count (tray_0: {len(truth['edges'])} true edges, {len(truth['areas'])} areas)")
+    for path, units in paths:
         t0 = time.perf_counter()
+        mesh = load_mesh(path, units=units)
+        t1 = time.perf_counter()
+        feats = extract_features(mesh)
+        t2 = time.perf_counter()
         doc = analyze(path, units=units, host=host)
-        dt = time.perf_counter() - t0
+        dt = time.perf_counter() - t2
         print(
-            f"  analyze {path.name}: {doc['features']['triangles']} triangles, {dt:.2f} s "
-            f"({len(doc['features']['edges'])} edges, {len(doc['features']['areas'])} areas)"
+            f"  {path.name:24s} {mesh.n_faces:7d} triangles: load {t1 - t0:5.2f} s, features {t2 - t1:5.2f} s, "
+            f"analyze {dt:5.2f} s ({len(doc['features']['edges'])} edges, {len(doc['features']['areas'])} areas: "
+            + ", ".join(f"{e.kind} R{e.radius_m * 1000:.1f} {math.degrees(e.bend_angle_rad):.0f}deg" for e in feats.edges)
+            + ")"
         )
 
 
