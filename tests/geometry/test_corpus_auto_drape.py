@@ -1,0 +1,78 @@
+"""auto_drape with the combined tool planned on a corpus mould the examples do not have, read from
+its STEP file as a recipe names it (`mould: {mesh: part.step}`): something is draped, every
+feature the robot is given is covered by the planned strokes, and every other feature is reported
+with the reason. Planning takes minutes on a loaded 2-core machine, hence ``slow``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from drapecell.core.geometry import corpus as C
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "skills"))
+
+# the L profile's 0.33 m length along the base y axis, in front of the arm (toward -x), below the flange
+POSE = "{position: [-0.62, -0.15, -0.1], rpy_deg: [0, 0, 0]}"
+
+
+@pytest.mark.slow
+def test_auto_drape_plans_a_corpus_mould_from_step_and_covers_what_it_is_given(tmp_path):
+    from helpers import host
+
+    from drapecell.core.planning import CONTROL_DT_S, initial_joints, load_mould, material_of
+    from drapecell.core.recipe import load_recipe
+    from drapecell.core.robot import load_robot
+    from drapecell.core.skill import PlanContext
+
+    mould = next(m for m in C.corpus(0) if m.name == "l_0")
+    step = tmp_path / "l_0.step"
+    C.write_step(mould, step)
+    recipe_path = tmp_path / "recipe.yaml"
+    recipe_path.write_text(
+        f"""version: 1
+name: corpus-l-0
+cell:
+  id: sim
+  robot: ur10
+  tool: combined
+  drivers:
+    - {{kind: cobot, name: arm, backend: sim}}
+  initial_joints_deg: [0, -90, 90, -90, -90, 0]
+mould:
+  mesh: {step}
+  pose: {POSE}
+steps:
+  - skill: auto_drape
+"""
+    )
+    recipe = load_recipe(recipe_path, host=host())
+    ctx = PlanContext(
+        recipe=recipe,
+        robot=load_robot("ur10"),
+        q_start=initial_joints(recipe),
+        named_poses=recipe.model.cell.poses,
+        dt=CONTROL_DT_S,
+        step_index=0,
+        cobot="arm",
+        mould=load_mould(recipe),
+        tools=host().offered("tool"),
+        selectors=host().offered("tool_selector"),
+        material=material_of(recipe),
+        feature_planners=host().offered("feature_planner"),
+    )
+    features = {f.id for f in ctx.mould.features().all()}
+    assert len(features) >= 3  # the L's two flats and its fillet
+    plan = host().skills()["auto_drape"].plan(ctx, recipe.step_params[0])
+    planned = {o["feature"] for o in plan.metrics["order"]}
+    assert planned and plan.strokes
+    assert not plan.summary.startswith("nothing draped")
+    coverage = plan.metrics["planned_coverage"]
+    assert set(coverage) == planned
+    assert all(c >= 0.99 for c in coverage.values()), coverage
+    # every feature is accounted for: draped, for another tool, or for the person with a reason
+    others = {o["feature"] for o in plan.metrics["other_tool"]} | {o["feature"] for o in plan.metrics["human"]}
+    assert planned | others == features
+    assert all(o["reason"] for o in plan.metrics["human"] + plan.metrics["other_tool"])
