@@ -1,17 +1,21 @@
-"""Planning benchmark: `drapecell plan` before and now, a cached `plan`, and how soon `drapecell
+"""Planning benchmark: `drapecell plan` serial (the baseline revision, today's code path) against
+this tree's on one worker and fanned out on every core, a cached `plan`, and how soon `drapecell
 run` moves when the recipe's plan is cached.
 
 Run: .venv/bin/python bench/bench_planning.py [--recipes dome_auto_drape.yaml tray_auto_drape.yaml]
-                                              [--baseline-rev REV]
+                                              [--baseline-rev REV] [--workers N]
 
 For each recipe, in this one run and on this machine's present load:
 
-- before: `drapecell plan RECIPE` of the baseline revision (``--baseline-rev``, by default the
-  last revision before plan files: the same planner, three PNGs per trajectory), extracted from
-  this repository with `git archive` and run from there;
-- now: `drapecell plan RECIPE` of this tree, with an empty plan cache (it plans), and again
-  (the plan from the cache);
-- the ratios before / now and before / cached.
+- baseline: `drapecell plan RECIPE` of the baseline revision (``--baseline-rev``, by default the
+  revision before parallel planning: one process, every feature from where the last ended),
+  extracted from this repository with `git archive` and run from there;
+- serial: `drapecell plan RECIPE --workers 1` of this tree (features planned apart, joined in
+  order, all in one process); parallel: the same with ``--workers N`` (default: every core);
+  both with the plan cache off; then `plan` again with the cache (the plan from the cache);
+- asserted: the parallel plan has the serial plan's strokes (labels, trajectories) and planned
+  coverage; the baseline's strokes and coverage are printed beside them;
+- the ratios baseline / parallel and serial / parallel, and the targets (dome ≤ 30 s, tray ≤ 60 s).
 
 Then, for the first recipe, `drapecell run` as a person starts it, with its plan cached: the time
 from starting the command to its "moving" line (the driver reports the first planned trajectory
@@ -32,7 +36,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-BASELINE_REV = "1b4e6ed"  # the planner before plan files, progress and the one-picture plan folder
+BASELINE_REV = "434f1d0"  # the planner before parallel planning (one process, features chained)
+TARGETS_S = {"dome_auto_drape.yaml": 30.0, "tray_auto_drape.yaml": 60.0}
 
 
 def baseline_tree(rev: str, into: Path) -> Path:
@@ -47,10 +52,10 @@ def baseline_tree(rev: str, into: Path) -> Path:
     return into
 
 
-def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float) -> tuple[float, str]:
+def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float, extra: tuple[str, ...] = ()) -> tuple[float, str]:
     t0 = time.monotonic()
     done = subprocess.run(
-        [sys.executable, "-m", "drapecell.core.cli", "plan", str(recipe), "--out", str(out)],
+        [sys.executable, "-m", "drapecell.core.cli", "plan", str(recipe), "--out", str(out), *extra],
         capture_output=True,
         text=True,
         env=env,
@@ -61,6 +66,40 @@ def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float) -> tuple[fl
         raise SystemExit(f"plan {recipe.name} failed ({done.returncode}): {done.stderr[-500:]}")
     files = sum(1 for p in out.rglob("*") if p.is_file())
     return wall, f"{files} files"
+
+
+def plan_content(recipe: Path, folder: Path) -> dict:
+    """What a plan folder's plan file holds, to compare plans: each stroke's label and joint
+    samples, and each step's planned coverage by feature."""
+    import zipfile
+
+    from drapecell.core.plan_file import PLAN_FILE, loads_plans
+    from drapecell.core.planning import PlanScene
+    from drapecell.core.recipe import load_recipe
+    from drapecell.core.runtime import plugin_host_for
+
+    host = plugin_host_for(recipe)
+    scene = PlanScene.of(load_recipe(recipe, host=host), host)
+    with zipfile.ZipFile(folder / PLAN_FILE) as z:
+        plans = loads_plans(z.read("plans.pickle"), scene)
+    strokes = [(s.label, s.trajectory.q) for p in plans for s in getattr(p, "strokes", [])]
+    coverage = [p.metrics.get("planned_coverage", {}) for p in plans]
+    return {"strokes": strokes, "coverage": coverage}
+
+
+def same_plan(a: dict, b: dict) -> bool:
+    import numpy as np
+
+    return (
+        [x[0] for x in a["strokes"]] == [x[0] for x in b["strokes"]]
+        and all(np.array_equal(x[1], y[1]) for x, y in zip(a["strokes"], b["strokes"]))
+        and a["coverage"] == b["coverage"]
+    )
+
+
+def coverage_text(content: dict) -> str:
+    values = [f"{k} {v:.1%}" for step in content["coverage"] for k, v in step.items()]
+    return ", ".join(values) or "-"
 
 
 def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> float:
@@ -107,8 +146,10 @@ def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recipes", nargs="+", default=["dome_auto_drape.yaml", "tray_auto_drape.yaml"])
-    parser.add_argument("--baseline-rev", default=BASELINE_REV, help="the revision whose `plan` is the baseline")
+    parser.add_argument("--baseline-rev", default=BASELINE_REV, help="the revision whose `plan` is the serial baseline")
+    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="worker processes of the parallel plan")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per `plan` [s]")
+    parser.add_argument("--no-first-motion", action="store_true", help="skip the cached run's first motion")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-planning-"))
     try:
@@ -118,23 +159,38 @@ def main() -> None:
         rows = []
         for name in args.recipes:
             recipe = ROOT / "examples" / "recipes" / name
-            print(f"{name}: baseline plan …", flush=True)
-            before, before_files = timed_plan(recipe, work / f"old-{name}", old_env, args.timeout)
-            print(f"{name}: plan …", flush=True)
-            now, now_files = timed_plan(recipe, work / f"new-{name}", new_env, args.timeout)
+            print(f"{name}: baseline plan ({args.baseline_rev}) …", flush=True)
+            before, _ = timed_plan(recipe, work / f"old-{name}", old_env, args.timeout, ("--no-plan-cache",))
+            print(f"{name}: plan, 1 worker …", flush=True)
+            serial, _ = timed_plan(recipe, work / f"serial-{name}", new_env, args.timeout, ("--no-plan-cache", "--workers", "1"))
+            print(f"{name}: plan, {args.workers} workers …", flush=True)
+            now, _ = timed_plan(recipe, work / f"new-{name}", new_env, args.timeout, ("--workers", str(args.workers)))
             print(f"{name}: plan again (cached) …", flush=True)
             cached, _ = timed_plan(recipe, work / f"cached-{name}", new_env, args.timeout)
-            rows.append((name, before, before_files, now, now_files, cached))
-            print(f"  before {before:.1f} s ({before_files}), now {now:.1f} s ({now_files}), cached {cached:.1f} s", flush=True)
-        moved = first_motion(ROOT / "examples" / "recipes" / args.recipes[0], cache)
+            base_c, serial_c, now_c = (plan_content(recipe, work / f"{k}-{name}") for k in ("old", "serial", "new"))
+            same = same_plan(serial_c, now_c)
+            rows.append((name, before, serial, now, cached, len(base_c["strokes"]), len(now_c["strokes"]), same))
+            print(f"  baseline {before:.1f} s, serial {serial:.1f} s, {args.workers} workers {now:.1f} s, cached {cached:.1f} s", flush=True)
+            print(f"  strokes: baseline {len(base_c['strokes'])}, serial {len(serial_c['strokes'])}, parallel {len(now_c['strokes'])}")
+            print(f"  planned coverage: baseline {coverage_text(base_c)}; parallel {coverage_text(now_c)}")
+            if not same:
+                raise SystemExit(f"{name}: the parallel plan differs from the serial plan")
+        moved = None if args.no_first_motion else first_motion(ROOT / "examples" / "recipes" / args.recipes[0], cache)
         print()
-        print(f"{'recipe':<26} {'before [s]':>10} {'files':>11} {'now [s]':>8} {'files':>9} {'ratio':>6} {'cached [s]':>10} {'ratio':>6}")
-        for name, before, before_files, now, now_files, cached in rows:
+        print(
+            f"{'recipe':<24} {'baseline [s]':>12} {'serial [s]':>10} {'parallel [s]':>12} {'ratio':>7} {'cached [s]':>10} "
+            f"{'strokes':>9} {'same':>5} {'target':>10}"
+        )
+        for name, before, serial, now, cached, n_base, n_now, same in rows:
+            target = TARGETS_S.get(name)
+            verdict = "-" if target is None else f"{'met' if now <= target else 'NOT met'} {target:.0f}"
             print(
-                f"{name:<26} {before:>10.1f} {before_files:>11} {now:>8.1f} {now_files:>9} {before / now:>5.2f}× "
-                f"{cached:>10.1f} {before / cached:>5.1f}×"
+                f"{name:<24} {before:>12.1f} {serial:>10.1f} {now:>12.1f} {before / now:>6.2f}× {cached:>10.1f} "
+                f"{n_base:>4}/{n_now:<4} {'yes' if same else 'NO':>5} {verdict:>10}"
             )
-        print(f"\n`drapecell run {args.recipes[0]}` with its plan cached: first motion {moved:.1f} s after the command started")
+        print("(ratio: baseline / parallel; strokes: baseline / parallel; same: the parallel plan is the serial plan)")
+        if moved is not None:
+            print(f"\n`drapecell run {args.recipes[0]}` with its plan cached: first motion {moved:.1f} s after the command started")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -34,6 +34,12 @@ out = Console(highlight=False, soft_wrap=True)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 ZenohOption = Annotated[Optional[Path], typer.Option("--zenoh", help="zenoh JSON5 config of a real cell (default: embedded loopback)")]
+WorkersOption = Annotated[
+    Optional[int], typer.Option("--workers", min=1, help="planning processes on this machine (default: every core; 1: no pool)")
+]
+ClusterOption = Annotated[
+    Optional[str], typer.Option("--cluster", help="plan on the Dask scheduler at tcp://HOST:PORT (its workers see the recipe's files)")
+]
 
 
 def user_errors(func):
@@ -147,9 +153,14 @@ def run(
         Optional[Path], typer.Option("--plan", help="execute this plan (a `drapecell plan --out` folder) instead of planning")
     ] = None,
     plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True,
+    workers: WorkersOption = None,
+    cluster: ClusterOption = None,
 ) -> None:
     """Run a recipe. Ctrl-C stops the arm and ends the run; SIGUSR1 pauses, SIGUSR2 resumes."""
+    from .plan_parallel import Fanout, cluster_address, default_workers, export
     from .progress_view import ConsoleProgress
+
+    export(Fanout(workers or default_workers(), cluster_address(cluster) if cluster else None))  # the planning child's
     from .runtime import Runtime
     from .skill import Control
 
@@ -209,13 +220,16 @@ def plan(
     recipe: Annotated[Path, typer.Argument(help="recipe file")],
     out_dir: Annotated[Path, typer.Option("--out", help="where the plan file, reports and pictures go")] = Path("plan"),
     plan_cache: Annotated[bool, typer.Option(help="reuse the cached plan of an unchanged recipe")] = True,
+    workers: WorkersOption = None,
+    cluster: ClusterOption = None,
 ) -> None:
     """Plan every step without a cell: the plan file `run --plan` executes, a validation report and a picture per step."""
     from .dry_run import dry_run
+    from .plan_parallel import cluster_address, fanning_out
     from .progress_view import ConsoleProgress
 
     try:
-        with ConsoleProgress() as view:
+        with fanning_out(workers, cluster_address(cluster) if cluster else None), ConsoleProgress() as view:
             previews = dry_run(recipe, out_dir, use_cache=plan_cache, on_progress=view)
     except KeyboardInterrupt:  # the folder is renamed into place only when complete: nothing was written
         err.print(f"plan interrupted (Ctrl-C): {out_dir} left as it was", markup=False)

@@ -22,6 +22,7 @@ and suction grid register as a third-party tool kind does.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -55,6 +56,8 @@ from drapecell.api import (
     progress,
     tool_faces,
 )
+from drapecell.core.contact.strokes import relink
+from drapecell.core.plan_parallel import map_units, worker_cache
 
 
 class AutoDrapeParams(Params):
@@ -244,6 +247,92 @@ def summary_lines(features: list[dict], other: list[dict], person: list[dict]) -
     return lines
 
 
+@dataclass
+class FeaturePlan:
+    """One feature's part of the plan: its strokes and its line in the order, or why the person does it."""
+
+    strokes: list[Stroke]
+    entry: dict | None = None
+    person: dict | None = None
+
+
+class _Faces:
+    """The mounted tool's working faces, made on first use (one robot model and IK solver per face)."""
+
+    def __init__(self, ctx: PlanContext, tool) -> None:
+        self.ctx, self.tool, self.faces = ctx, tool, {}
+
+    def __call__(self, kind: str) -> Face:
+        if kind not in self.faces:
+            spec = face_of(self.tool, kind)
+            planner = self.ctx.feature_planners[kind]
+            self.faces[kind] = make_face(self.ctx, self.tool, spec, planner.planning_tcp(spec) if planner.planning_tcp else None)
+        return self.faces[kind]
+
+
+_planning: list[tuple[PlanContext, Workspace, _Faces]] = []  # the plan in progress in this process
+
+
+@contextlib.contextmanager
+def _local(ctx: PlanContext, ws: Workspace, faces: _Faces):
+    _planning.append((ctx, ws, faces))
+    try:
+        yield
+    finally:
+        _planning.pop()
+
+
+def _scene(ctx: PlanContext) -> tuple[Workspace, _Faces]:
+    """The workspace and faces of the plan ``ctx`` belongs to: the planner's own in its process, a
+    worker's (made once per step) elsewhere."""
+    for c, ws, faces in reversed(_planning):
+        if c is ctx:
+            return ws, faces
+    key = ("auto_drape", id(ctx.recipe), ctx.step_index, tuple(np.asarray(ctx.q_start, dtype=float).tolist()))
+    return worker_cache(key, lambda: (Workspace.of(ctx, "auto_drape"), _Faces(ctx, mounted_tool(ctx))))
+
+
+def plan_feature(ctx: PlanContext, job: Job, params: AutoDrapeParams, q: np.ndarray) -> FeaturePlan:
+    """One feature's strokes from joint state ``q`` (its finisher's passes included), or why the
+    person does it. Depends only on its arguments, so it runs in any process (core/plan_parallel.py)."""
+    ws, working_face = _scene(ctx)
+    tool = working_face.tool
+    finisher = finisher_of(tool, job, ctx.feature_planners)
+    skipped: list[str] | None = [] if finisher is not None else None
+    try:
+        planned = plan_job(ws, working_face(job.face_kind), job, params, q, skipped)
+    except PlanningError as exc:
+        return FeaturePlan([], person={"feature": job.feature.id, "reason": f"the robot could not plan it with {job.face_name}: {exc}"})
+    entry = {"feature": job.feature.id, "face": job.face_name, "strokes": len(planned), "reason": job.decision.reason}
+    if skipped and finisher is not None:
+        failed: list[str] = []
+        finish = area_finish(
+            ws, working_face(finisher.tool_kind), job, finisher, params, planned, planned[-1].trajectory.q[-1] if planned else q, failed
+        )
+        kind = finisher.tool_kind
+        entry.update(
+            face=f"{job.face_name} + {face_of(tool, kind).name}",
+            strokes=len(planned) + len(finish),
+            **{
+                f"tiles_left_to_{kind}": len(skipped),
+                f"{kind}_passes": len(finish),
+                "first_tile_left": skipped[0],
+                f"{kind}_passes_not_planned": len(failed),
+            },
+            **({"first_pass_not_planned": failed[0]} if failed else {}),
+        )
+        planned = planned + finish
+    if not planned:
+        return FeaturePlan(
+            [],
+            person={
+                "feature": job.feature.id,
+                "reason": f"the robot could not plan any of it with {job.face_name}: {skipped[0] if skipped else 'no strokes'}",
+            },
+        )
+    return FeaturePlan(planned, entry=entry)
+
+
 class AutoDrapeSkill:
     name: ClassVar[str] = "auto_drape"
     Params: ClassVar[type[AutoDrapeParams]] = AutoDrapeParams
@@ -290,64 +379,39 @@ class AutoDrapeSkill:
         centre = 0.5 * (ctx.mould.mesh.vertices.min(axis=0) + ctx.mould.mesh.vertices.max(axis=0))
         jobs = drape_order(jobs, centre)
         progress.features_planned(len(jobs))  # features planned / total, for the progress bars
-        faces: dict[str, Face] = {}
+        faces = _Faces(ctx, tool)
         strokes: list[Stroke] = []
         order = []
-        q = ctx.q_start
+        q0 = np.asarray(ctx.q_start, dtype=float)
 
-        def working_face(kind: str) -> Face:
-            if kind not in faces:
-                spec = face_of(tool, kind)
-                planner = ctx.feature_planners[kind]
-                faces[kind] = make_face(ctx, tool, spec, planner.planning_tcp(spec) if planner.planning_tcp else None)
-            return faces[kind]
+        def started(i: int) -> None:
+            progress.feature_started(jobs[i].feature.id)
 
-        for job in jobs:
-            progress.feature_started(job.feature.id)
-            finisher = finisher_of(tool, job, ctx.feature_planners)
-            skipped: list[str] | None = [] if finisher is not None else None
-            try:
-                planned = plan_job(ws, working_face(job.face_kind), job, params, q, skipped)
-            except PlanningError as exc:
-                person.append({"feature": job.feature.id, "reason": f"the robot could not plan it with {job.face_name}: {exc}"})
-                continue
-            entry = {"feature": job.feature.id, "face": job.face_name, "strokes": len(planned), "reason": job.decision.reason}
-            if skipped and finisher is not None:
-                failed: list[str] = []
-                finish = area_finish(
-                    ws,
-                    working_face(finisher.tool_kind),
-                    job,
-                    finisher,
-                    params,
-                    planned,
-                    planned[-1].trajectory.q[-1] if planned else q,
-                    failed,
-                )
-                kind = finisher.tool_kind
-                entry.update(
-                    face=f"{job.face_name} + {face_of(tool, kind).name}",
-                    strokes=len(planned) + len(finish),
-                    **{
-                        f"tiles_left_to_{kind}": len(skipped),
-                        f"{kind}_passes": len(finish),
-                        "first_tile_left": skipped[0],
-                        f"{kind}_passes_not_planned": len(failed),
-                    },
-                    **({"first_pass_not_planned": failed[0]} if failed else {}),
-                )
-                planned = planned + finish
-            if not planned:
-                person.append(
-                    {
-                        "feature": job.feature.id,
-                        "reason": f"the robot could not plan any of it with {job.face_name}: {skipped[0] if skipped else 'no strokes'}",
-                    }
-                )
-                continue
-            strokes += planned
-            q = planned[-1].trajectory.q[-1]
-            order.append(entry)
+        def arrived(i: int, unit: FeaturePlan, remote: bool) -> None:
+            if remote:  # planned in another process: its strokes are counted here
+                progress.feature_started(jobs[i].feature.id)
+                for _ in unit.strokes:
+                    progress.stroke_planned()
+
+        # every feature planned from the step's start pose, apart (on every core, see
+        # core/plan_parallel.py), then joined in order: each feature's first stroke re-linked by a
+        # free move from where the one before it ended, or, where that swing cannot be made,
+        # the feature planned again from there. The plan is the same on one worker or many.
+        with _local(ctx, ws, faces):
+            units = map_units(ctx, plan_feature, [(job, params, q0) for job in jobs], faces, on_start=started, on_result=arrived)
+            q = q0
+            for job, unit in zip(jobs, units):
+                if unit.strokes and not np.array_equal(q, q0):
+                    try:
+                        unit.strokes[0] = relink(ws, unit.strokes[0], q)
+                    except PlanningError:
+                        unit = plan_feature(ctx, job, params, q)
+                if unit.entry is None:
+                    person.append(unit.person)
+                    continue
+                strokes += unit.strokes
+                q = unit.strokes[-1].trajectory.q[-1]
+                order.append(unit.entry)
         if not strokes and not (other or person):
             raise PlanningError("auto_drape: the mould has no features")
         targets = {o["feature"]: ws.samples(features[o["feature"]]) for o in order}

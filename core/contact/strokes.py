@@ -322,12 +322,21 @@ def plan_stroke(
         if move_error is not None:
             raise move_error
         raise PlanningError(f"{label}: {error}") from error
-    stroke_traj = planned.trajectory
+    from drapecell.core.progress import stroke_planned  # the progress bars' stroke count
+
+    stroke = _joined(ws, face, move, planned.trajectory, planned.tcp_speed_limit, path, label)
+    stroke_planned()
+    return Stroke(feature_id, face, stroke.trajectory, stroke.contact, path, depth_m, prediction.force_n, clearance.min_distance_m, stroke.validation, label)
+
+
+def _joined(ws: Workspace, face: Face, move: Trajectory, stroke_traj: Trajectory, tcp_speed_limit: np.ndarray, path: ToolPath, label: str):
+    """The free move followed by the stroke's own trajectory, validated: a Stroke-like record of
+    (trajectory, contact slice, validation) that ``plan_stroke`` and ``relink`` complete."""
     # the free move is slower than the limits, the stroke keeps within them: the joined trajectory
     # declares the arm's limits, which both parts hold (the driver checks against what it declares)
     traj = dataclasses.replace(move.then(stroke_traj), limits=stroke_traj.limits)
     start = move.samples - 1
-    caps = np.concatenate([np.full(start, ws.free_cap), planned.tcp_speed_limit])
+    caps = np.concatenate([np.full(start, ws.free_cap), tcp_speed_limit])
     checks = {"tcp_speed_limit": caps, "reference_path": path.T, "reference_samples": slice(start, traj.samples)}
     report = validate_trajectory(traj, face.plan_robot.limits, robot=face.plan_robot, **checks)
     if not report.ok:
@@ -337,16 +346,40 @@ def plan_stroke(
     # than R from the rolling axis, moves at most twice as fast as the axis: that bound is checked too
     validation = dict(checks)
     if not np.allclose(face.T_tcp_plan, np.eye(4)):
-        face_caps = np.concatenate([np.full(start, ws.free_cap), 2.0 * planned.tcp_speed_limit])
+        face_caps = np.concatenate([np.full(start, ws.free_cap), 2.0 * tcp_speed_limit])
         at_face = validate_trajectory(traj, face.robot.limits, robot=face.robot, tcp_speed_limit=face_caps)
         if not at_face.ok:
             raise PlanningError(f"{label}: the face's own TCP moves too fast: {at_face.first_failure()}")
-    from drapecell.core.progress import stroke_planned  # the progress bars' stroke count
+    return _Joined(traj, slice(start, traj.samples), validation)
 
-    stroke_planned()
-    return Stroke(
-        feature_id, face, traj, slice(start, traj.samples), path, depth_m, prediction.force_n, clearance.min_distance_m, validation, label
-    )
+
+@dataclass
+class _Joined:
+    trajectory: Trajectory
+    contact: slice
+    validation: dict
+
+
+def stroke_part(stroke: Stroke) -> Trajectory:
+    """The stroke's own trajectory (approach, contact, retract), without the free move to it."""
+    t, k = stroke.trajectory, stroke.contact.start
+    actions = [{**a, "at": a["at"] - k} for a in t.actions if a["at"] >= k]
+    return Trajectory(t.joint_names, t.dt, t.q[k:], t.dq[k:], t.ddq[k:], t.limits, actions=actions)
+
+
+def relink(ws: Workspace, stroke: Stroke, q_from: np.ndarray) -> Stroke:
+    """``stroke`` reached from ``q_from`` instead of where it was planned from: a new free move to
+    its first pose, the same path, validated again. Raises PlanningError (FreeMoveBlocked when the
+    swing would touch the mould) when it cannot be reached so; the caller then plans it afresh.
+
+    This is what lets features be planned apart (each from the step's start pose, in parallel)
+    and joined in order afterwards: everything of a stroke but its free move is independent of
+    where the arm comes from."""
+    part = stroke_part(stroke)
+    move = free_move(ws, stroke.face, np.asarray(q_from, dtype=float), part.q[0], stroke.label)
+    caps = np.asarray(stroke.validation["tcp_speed_limit"])[stroke.contact.start :]
+    joined = _joined(ws, stroke.face, move, part, caps, stroke.path, stroke.label)
+    return dataclasses.replace(stroke, trajectory=joined.trajectory, contact=joined.contact, validation=joined.validation)
 
 
 def first_holding(attempt, holdings: list, name) -> Stroke:
