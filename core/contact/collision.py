@@ -32,6 +32,7 @@ STAMP_RIM_M = 0.002  # rounded silicone rim of the stamp's block, counted with i
 HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
 CLEARANCE_EXACT_M = 0.01  # body clearances under this are exact; larger ones are a lower bound
 CLUSTER_M = 0.02  # body samples are grouped in cubes this size, each bounded by a sphere, to skip far ones
+FACE_CLUSTER_M = 0.008  # working-face samples likewise, for the contact model (smaller: a face touches along a strip)
 
 
 @dataclass
@@ -54,6 +55,10 @@ class ToolGeometry:
     @cached_property
     def body_clusters(self) -> "BodyClusters":
         return BodyClusters.of(self.body, CLUSTER_M)
+
+    @cached_property
+    def face_clusters(self) -> "FaceClusters":
+        return FaceClusters.of(self.face, FACE_CLUSTER_M)
 
     def moved(self, T: np.ndarray, name: str | None = None) -> "ToolGeometry":
         """The same samples expressed in another frame: ``T`` maps this TCP frame into it."""
@@ -87,6 +92,30 @@ class BodyClusters:
         spread = np.linalg.norm(points - np.repeat(centres, sizes, axis=0), axis=1)
         radii = np.maximum.reduceat(spread, starts)
         return cls(points, starts, sizes, centres, radii)
+
+
+@dataclass
+class FaceClusters:
+    """The working face's samples grouped in small cubes, each with a bounding sphere, the samples
+    kept in their own order: the contact model queries only the samples of cubes whose sphere
+    comes within the pressing tolerance of the mould (a stamp's or roller's face touches along a
+    strip; the rest of it cannot press nor touch)."""
+
+    of_point: np.ndarray  # N, each sample's cluster
+    centres: np.ndarray  # C × 3
+    radii: np.ndarray  # C
+
+    @classmethod
+    def of(cls, face: np.ndarray, size: float) -> "FaceClusters":
+        if len(face) == 0:
+            return cls(np.zeros(0, int), np.zeros((0, 3)), np.zeros(0))
+        _, inverse = np.unique(np.floor(face / size).astype(np.int64), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        counts = np.bincount(inverse)
+        centres = np.stack([np.bincount(inverse, weights=face[:, k]) for k in range(3)], axis=1) / counts[:, None]
+        radii = np.zeros(len(counts))
+        np.maximum.at(radii, inverse, np.linalg.norm(face - centres[inverse], axis=1))
+        return cls(inverse, centres, radii)
 
 
 def _grid(a_len: float, b_len: float, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:

@@ -87,8 +87,12 @@ def face_contact(
     stiffness: float,
     tolerance: float = PRESSING_TOLERANCE_M,
     chunk: int = 300_000,
+    prefilter: bool = True,
 ) -> ContactProfile:
-    """Force, penetration and touched mould points of the working face at TCP ``poses`` (K × 4 × 4, base)."""
+    """Force, penetration and touched mould points of the working face at TCP ``poses`` (K × 4 × 4, base).
+
+    ``prefilter`` False queries every face sample of every pose near the mould (the same figures,
+    slower: for the tests that check the cluster prefilter changes nothing)."""
     face = geometry.face
     area = geometry.area[geometry.working]
     poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
@@ -102,14 +106,27 @@ def face_contact(
     radius = float(np.linalg.norm(face - centre, axis=1).max()) if len(face) else 0.0
     d_c, _, _, border = mould.query_border(np.einsum("kij,j->ki", poses[:, :3, :3], centre) + poses[:, :3, 3])
     active = np.flatnonzero((d_c <= radius + tolerance) | border)
+    # likewise per cluster of face samples: only those of clusters whose sphere comes within the
+    # tolerance (or nearest the rim) are queried; the others are farther than the tolerance in
+    # front of the mould, so they neither press nor touch (the same figures as querying them all)
+    clusters = geometry.face_clusters
     step = max(chunk // max(len(face), 1), 1)
     for start in range(0, len(active), step):
         ks = active[start : start + step]
         P = poses[ks]
-        world = np.einsum("kij,nj->kni", P[:, :3, :3], face) + P[:, None, :3, 3]
-        d, closest, _ = mould.query(world.reshape(-1, 3))
-        d = d.reshape(len(P), len(face))
-        closest = closest.reshape(len(P), len(face), 3)
+        if prefilter:
+            centres = np.einsum("kij,cj->kci", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
+            d_cl, _, _, border_cl = mould.query_border(centres.reshape(-1, 3))
+            near_cl = (d_cl.reshape(len(P), -1) <= clusters.radii + tolerance) | border_cl.reshape(len(P), -1)
+            queried = near_cl[:, clusters.of_point]  # K × N
+        else:
+            queried = np.ones((len(P), len(face)), bool)
+        kk, nn = np.nonzero(queried)
+        world = np.einsum("kij,kj->ki", P[kk, :3, :3], face[nn]) + P[kk, :3, 3]
+        d = np.full((len(P), len(face)), np.inf)
+        closest = np.zeros((len(P), len(face), 3))
+        if len(world):
+            d[kk, nn], closest[kk, nn], _ = mould.query(world)
         pen = np.maximum(-d, 0.0)
         forces[ks] = stiffness * (pen * area).sum(axis=1)
         depth[ks] = pen.max(axis=1)

@@ -25,29 +25,23 @@ def _same_plan(a, b) -> None:
 
 
 @pytest.mark.slow
-def test_a_plan_on_two_worker_processes_is_the_plan_on_one(tmp_path):
+def test_a_plan_on_two_worker_processes_and_on_a_two_worker_dask_cluster_is_the_plan_on_one(tmp_path):
     from helpers import context
 
     skills, recipe, ctx = context(tmp_path, "omega_stringer", "roller")
     with fanning_out(workers=1):
         serial = skills["auto_drape"].plan(ctx, recipe.step_params[0])
+    assert len(serial.metrics["order"]) >= 2  # two features: the second is re-linked from the first's end
     with fanning_out(workers=2):
         parallel = skills["auto_drape"].plan(ctx, recipe.step_params[0])
-    assert len(serial.metrics["order"]) >= 2  # two features: the second is re-linked from the first's end
     _same_plan(serial, parallel)
     # joined in order: each trajectory starts where the one before it ended
     for a, b in zip(parallel.trajectories, parallel.trajectories[1:]):
         assert np.allclose(a.q[-1], b.q[0], atol=1e-9)
-
-
-@pytest.mark.slow
-def test_a_plan_on_a_two_worker_dask_cluster_is_the_plan_on_one(tmp_path):
-    distributed = pytest.importorskip("distributed", reason="the cluster extra (pip install drapecell[cluster]) is not installed")
-    from helpers import context
-
-    skills, recipe, ctx = context(tmp_path, "omega_stringer", "roller")
-    with fanning_out(workers=1):
-        serial = skills["auto_drape"].plan(ctx, recipe.step_params[0])
+    try:
+        import distributed
+    except ImportError:
+        pytest.skip("the cluster extra (pip install drapecell[cluster]) is not installed: the Dask half is not run")
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0, dashboard_address=None
     ) as cluster:

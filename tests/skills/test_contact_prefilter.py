@@ -1,0 +1,57 @@
+"""The contact model's cluster prefilter queries only the face samples that can touch: the force,
+penetration and touched points are exactly those of querying every sample."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drapecell.core.contact.collision import MouldDistance, tool_geometry
+from drapecell.core.contact.force import area_stiffness, face_contact
+from drapecell.core.tools import tool_faces
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from helpers import MOULDS, host
+
+    from drapecell.core.geometry.mesh import load_mesh
+    from drapecell.core.robot import pose_from_xyz_rpy
+
+    T = pose_from_xyz_rpy([-0.55, -0.3, 0.0], np.radians([0.0, 0.0, 90.0]))
+    mesh = load_mesh(MOULDS / "omega_stringer.ply", pose=T)
+    return host().offered("tool"), mesh, MouldDistance(mesh)
+
+
+def _poses_on(mesh, rng, n: int) -> np.ndarray:
+    """TCP poses at random mould points, z into the surface, pressed up to 3 mm or held up to 3 mm off, tilted."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    tri = f[rng.integers(0, len(f), n)]
+    w = rng.dirichlet(np.ones(3), n)
+    p = np.einsum("nk,nkj->nj", w, v[tri])
+    nrm = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    for k in range(n):
+        z = -nrm[k] + 0.3 * rng.normal(size=3)
+        z /= np.linalg.norm(z)
+        x = np.cross(z, rng.normal(size=3))
+        x /= np.linalg.norm(x)
+        poses[k, :3, :3] = np.c_[x, np.cross(z, x), z]
+        poses[k, :3, 3] = p[k] + rng.uniform(-0.003, 0.003) * nrm[k]
+    return poses
+
+
+def test_the_prefiltered_contact_is_the_contact_of_every_sample(scene):
+    tools, mesh, mould = scene
+    tool = tools["combined"]
+    rng = np.random.default_rng(7)
+    for spec in tool_faces(tool):
+        geometry = tool_geometry(tool, spec)
+        poses = _poses_on(mesh, rng, 60)
+        fast = face_contact(geometry, poses, mould, area_stiffness(spec))
+        full = face_contact(geometry, poses, mould, area_stiffness(spec), prefilter=False)
+        assert fast.force_n.max() > 0.0  # the poses press: the check is not vacuous
+        assert np.array_equal(fast.force_n, full.force_n)
+        assert np.array_equal(fast.penetration_m, full.penetration_m)
+        assert all(np.array_equal(a, b) for a, b in zip(fast.touched, full.touched))
