@@ -170,7 +170,9 @@ def main() -> None:
             base_c, serial_c, now_c = (plan_content(recipe, work / f"{k}-{name}") for k in ("old", "serial", "new"))
             same = same_plan(serial_c, now_c)
             rows.append((name, before, serial, now, cached, len(base_c["strokes"]), len(now_c["strokes"]), same))
-            print(f"  baseline {before:.1f} s, serial {serial:.1f} s, {args.workers} workers {now:.1f} s, cached {cached:.1f} s", flush=True)
+            print(
+                f"  baseline {before:.1f} s, serial {serial:.1f} s, {args.workers} workers {now:.1f} s, cached {cached:.1f} s", flush=True
+            )
             print(f"  strokes: baseline {len(base_c['strokes'])}, serial {len(serial_c['strokes'])}, parallel {len(now_c['strokes'])}")
             print(f"  planned coverage: baseline {coverage_text(base_c)}; parallel {coverage_text(now_c)}")
             if not same:

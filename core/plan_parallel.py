@@ -203,15 +203,17 @@ def _run_piece(recipe_path: str, inputs: dict[str, str] | None, function: tuple[
 def _pool_init(parent: int) -> None:
     """A pool worker ends with the planner that started it (Linux: the kernel kills it when its
     parent dies), so an interrupted or killed plan leaves no worker computing on."""
+    import signal
+
     try:
         import ctypes
-        import signal
 
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # not Linux: the pool's own shutdown ends it
         pass
     if os.getppid() != parent:  # the parent died before the line above took effect
         os._exit(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the planner's to handle: it ends the workers
 
 
 # --- in the planner -------------------------------------------------------------------------------
@@ -281,7 +283,9 @@ def _on_pool(workers: int, path: str, function: tuple[str, str], payloads: list[
     pool.shutdown(wait=True)
 
 
-def _on_cluster(address: str, path: str, ctx, function: tuple[str, str], payloads: list[bytes], arrived: Callable[[int, bytes], None]) -> None:
+def _on_cluster(
+    address: str, path: str, ctx, function: tuple[str, str], payloads: list[bytes], arrived: Callable[[int, bytes], None]
+) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError:

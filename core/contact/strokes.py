@@ -326,7 +326,18 @@ def plan_stroke(
 
     stroke = _joined(ws, face, move, planned.trajectory, planned.tcp_speed_limit, path, label)
     stroke_planned()
-    return Stroke(feature_id, face, stroke.trajectory, stroke.contact, path, depth_m, prediction.force_n, clearance.min_distance_m, stroke.validation, label)
+    return Stroke(
+        feature_id,
+        face,
+        stroke.trajectory,
+        stroke.contact,
+        path,
+        depth_m,
+        prediction.force_n,
+        clearance.min_distance_m,
+        stroke.validation,
+        label,
+    )
 
 
 def _joined(ws: Workspace, face: Face, move: Trajectory, stroke_traj: Trajectory, tcp_speed_limit: np.ndarray, path: ToolPath, label: str):
