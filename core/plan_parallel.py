@@ -304,7 +304,7 @@ def _on_cluster(
     try:
         futures = [client.submit(_run_piece, path, inputs, function, p, pure=False) for p in payloads]
         index = {f.key: i for i, f in enumerate(futures)}
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             arrived(index[future.key], future.result())
     except BaseException:
         client.cancel(futures)

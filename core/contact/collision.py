@@ -32,6 +32,7 @@ STAMP_RIM_M = 0.002  # rounded silicone rim of the stamp's block, counted with i
 HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
 CLEARANCE_EXACT_M = 0.01  # body clearances under this are exact; larger ones are a lower bound
 CLUSTER_M = 0.02  # body samples are grouped in cubes this size, each bounded by a sphere, to skip far ones
+GROUP_M = 0.06  # body clusters grouped in cubes this size, for the verdict-only check of a long motion
 FACE_CLUSTER_M = 0.008  # working-face samples likewise, for the contact model (smaller: a face touches along a strip)
 
 
@@ -92,6 +93,20 @@ class BodyClusters:
         spread = np.linalg.norm(points - np.repeat(centres, sizes, axis=0), axis=1)
         radii = np.maximum.reduceat(spread, starts)
         return cls(points, starts, sizes, centres, radii)
+
+    @cached_property
+    def groups(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The clusters grouped once more in GROUP_M cubes: (each cluster's group, group centres,
+        group radii bounding their clusters' spheres), for skipping a far part of the body at once."""
+        if len(self.centres) == 0:
+            return np.zeros(0, int), np.zeros((0, 3)), np.zeros(0)
+        _, inverse = np.unique(np.floor(self.centres / GROUP_M).astype(np.int64), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        counts = np.bincount(inverse)
+        centres = np.stack([np.bincount(inverse, weights=self.centres[:, k]) for k in range(3)], axis=1) / counts[:, None]
+        radii = np.zeros(len(counts))
+        np.maximum.at(radii, inverse, np.linalg.norm(self.centres - centres[inverse], axis=1) + self.radii)
+        return inverse, centres, radii
 
 
 @dataclass
@@ -431,7 +446,12 @@ VERDICT_PAIRS = 512  # (pose, cluster) pairs checked at a time when only the ver
 
 
 def body_clearance(
-    geometry: ToolGeometry, poses: np.ndarray, mould: MouldDistance, chunk: int = 200_000, exact_m: float = CLEARANCE_EXACT_M
+    geometry: ToolGeometry,
+    poses: np.ndarray,
+    mould: MouldDistance,
+    chunk: int = 200_000,
+    exact_m: float = CLEARANCE_EXACT_M,
+    groups: bool = True,
 ) -> Clearance:
     """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base).
 
@@ -442,7 +462,8 @@ def body_clearance(
     nearer than the nearest point found or ``exact_m``: the verdict is always the exhaustive
     check's, the figure too when under ``exact_m`` (a lower bound above it), at a fraction of the
     queries when most poses are far from the mould. ``exact_m = 0`` asks for the verdict only: the
-    check ends at the first point found inside the mould, whose depth is then not the deepest.
+    check ends at the first point found inside the mould, whose depth is then not the deepest,
+    and clusters are first skipped by the group (``groups``; False: the same verdict, slower).
     """
     clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)
@@ -452,12 +473,30 @@ def body_clearance(
     bound = np.empty((len(poses), C))
     must = np.empty((len(poses), C), bool)
     step = max(chunk // max(C, 1), 1)
+    group_of, group_centres, group_radii = clusters.groups
     for start in range(0, len(poses), step):
         P = poses[start : start + step]
+        rows = slice(start, start + len(P))
+        if exact_m <= 0.0 and groups:
+            # the verdict only: a group of clusters whose sphere is clear of the mould (and not
+            # nearest its rim) holds no sample behind it; its clusters keep the group's lower bound
+            g = np.einsum("kij,nj->kni", P[:, :3, :3], group_centres) + P[:, None, :3, 3]
+            d_g, _, _, border_g = mould.query_border(g.reshape(-1, 3))
+            bound_g = d_g.reshape(len(P), -1) - group_radii
+            live = ((bound_g <= 0.0) | border_g.reshape(len(P), -1))[:, group_of]
+            bound[rows] = bound_g[:, group_of]
+            must[rows] = False
+            kk, cc = np.nonzero(live)
+            if len(kk):
+                centres = np.einsum("kij,kj->ki", P[kk, :3, :3], clusters.centres[cc]) + P[kk, :3, 3]
+                d_c, _, _, border = mould.query_border(centres)
+                bound[start + kk, cc] = d_c - clusters.radii[cc]
+                must[start + kk, cc] = (d_c - clusters.radii[cc] <= 0.0) | border
+            continue
         centres = np.einsum("kij,nj->kni", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
         d_c, _, _, border = mould.query_border(centres.reshape(-1, 3))
-        bound[start : start + len(P)] = d_c.reshape(len(P), C) - clusters.radii
-        must[start : start + len(P)] = (bound[start : start + len(P)] <= 0.0) | border.reshape(len(P), C)
+        bound[rows] = d_c.reshape(len(P), C) - clusters.radii
+        must[rows] = (bound[rows] <= 0.0) | border.reshape(len(P), C)
     best = (np.inf, 0, np.zeros(3))
     pairs = np.argwhere(must)
     done = must.copy()

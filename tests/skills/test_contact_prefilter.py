@@ -55,3 +55,28 @@ def test_the_prefiltered_contact_is_the_contact_of_every_sample(scene):
         assert np.array_equal(fast.force_n, full.force_n)
         assert np.array_equal(fast.penetration_m, full.penetration_m)
         assert all(np.array_equal(a, b) for a, b in zip(fast.touched, full.touched))
+
+
+def test_the_grouped_verdict_is_the_verdict_of_every_body_sample(scene):
+    """A free move's check (the verdict only) skips whole groups of clusters clear of the mould:
+    whether the tool touches is what looking at every one of its samples says."""
+    from drapecell.core.contact.collision import ToolGeometry, body_clearance
+
+    tools, mesh, mould = scene
+    tool = tools["combined"]
+    rng = np.random.default_rng(11)
+    seen = set()
+    for spec in tool_faces(tool):
+        g = tool_geometry(tool, spec)
+        whole = ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool))  # every sample as body
+        poses = _poses_on(mesh, rng, 16)
+        poses[:, :3, 3] -= 0.02 * poses[:, :3, 2] * rng.uniform(0.0, 1.0, (16, 1))  # some lifted clear
+        for T in poses:
+            exhaustive = mould.query(whole.points @ T[:3, :3].T + T[:3, 3])[0].min()
+            grouped = body_clearance(whole, T[None], mould, exact_m=0.0)
+            assert grouped.ok == (exhaustive >= 0.0)
+            assert grouped.ok == body_clearance(whole, T[None], mould, exact_m=0.0, groups=False).ok
+            seen.add(grouped.ok)
+        along = body_clearance(whole, poses, mould, exact_m=0.0)
+        assert along.ok == body_clearance(whole, poses, mould, exact_m=0.0, groups=False).ok
+    assert seen == {True, False}  # both verdicts occur: the check is not vacuous
