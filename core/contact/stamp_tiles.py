@@ -110,6 +110,36 @@ def _footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float
     return centre + A.reshape(-1, 1) * roll + B.reshape(-1, 1) * across
 
 
+def _footprints(centres: np.ndarray, rolls: np.ndarray, length: float, width: float, step: float) -> np.ndarray:
+    """:func:`_footprint` of T tiles at once (T × points × 2), the same figures tile by tile."""
+    across = np.stack([-rolls[:, 1], rolls[:, 0]], axis=1)
+    a = np.linspace(-length / 2, length / 2, max(int(math.ceil(length / step)), 1) + 1)
+    b = np.linspace(-width / 2, width / 2, max(int(math.ceil(width / step)), 1) + 1)
+    A, B = np.meshgrid(a, b, indexing="ij")
+    A, B = A.reshape(1, -1, 1), B.reshape(1, -1, 1)
+    return centres[:, None, :] + A * rolls[:, None, :] + B * across[:, None, :]
+
+
+TILES_AT_ONCE = 256  # candidate tiles whose footprints are looked up together (memory: ~1,500 points each)
+
+
+def feasible_many(raster: "PlaneRaster", tiles: list[Tile], length: float, width: float) -> np.ndarray:
+    """:func:`feasible` of every tile (T bool), looked up a batch at a time."""
+    out = np.zeros(len(tiles), dtype=bool)
+    if not tiles:
+        return out
+    centres = np.array([t.centre_uv for t in tiles], dtype=float)
+    rolls = np.array([t.roll_uv for t in tiles], dtype=float)
+    for a in range(0, len(tiles), TILES_AT_ONCE):
+        c, r = centres[a : a + TILES_AT_ONCE], rolls[a : a + TILES_AT_ONCE]
+        on = np.all(raster.lookup(raster.well_inside, _footprints(c, r, length, 0.0, PIXEL_M), False), axis=1)
+        k = np.flatnonzero(on)
+        if len(k):
+            foot = raster.lookup(raster.to_blocked, _footprints(c[k], r[k], length, width, PIXEL_M), -1.0)
+            out[a + k] = foot.min(axis=1) >= -BLOCKED_TOLERANCE_M
+    return out
+
+
 def _lattice(
     raster: PlaneRaster,
     direction: np.ndarray,
@@ -223,14 +253,18 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
     for candidates, least_share in rounds:
         kept: list[Tile] = []
         covers: list[np.ndarray] = []
-        for tile in candidates:
-            if not feasible(raster, tile, length, width):
-                continue
-            credited = raster.lookup(index, _footprint(tile.centre_uv, tile.roll_uv, credited_l, credited_w, PIXEL_M / 2), -1)
-            credited = np.unique(credited[credited >= 0])
-            if credited.size:
-                kept.append(tile)
-                covers.append(credited)
+        ok = feasible_many(raster, candidates, length, width)
+        usable = [t for t, good in zip(candidates, ok) if good]
+        for a in range(0, len(usable), TILES_AT_ONCE):
+            batch = usable[a : a + TILES_AT_ONCE]
+            centres = np.array([t.centre_uv for t in batch], dtype=float)
+            rolls = np.array([t.roll_uv for t in batch], dtype=float)
+            looked_up = raster.lookup(index, _footprints(centres, rolls, credited_l, credited_w, PIXEL_M / 2), -1)
+            for tile, credited in zip(batch, looked_up):
+                credited = np.unique(credited[credited >= 0])
+                if credited.size:
+                    kept.append(tile)
+                    covers.append(credited)
         gains = np.array([np.count_nonzero(~covered[c]) for c in covers], dtype=np.int64)
         full = max((c.size for c in covers), default=0)
         least = max(MIN_GAIN_PIXELS, int(least_share * full))

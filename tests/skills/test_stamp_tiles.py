@@ -64,3 +64,18 @@ def test_the_cover_takes_not_many_more_tiles_than_rows_over_the_whole_plate(laid
     rows = lambda size: math.ceil((2 * HALF - size) / (size * (1 - OVERLAP))) + 1
     # as if there were no bump: the ring round it and the fill-ins beside it cost under a quarter more
     assert len(chosen) <= 1.25 * rows(LENGTH) * rows(WIDTH)
+
+
+def test_candidates_judged_together_are_judged_as_one_by_one(laid):
+    raster = laid[0]
+    rng = np.random.default_rng(3)
+    angles = rng.uniform(0, 2 * math.pi, 300)
+    cands = [tiles.Tile(rng.uniform(-HALF, HALF, 2), np.array([math.cos(t), math.sin(t)])) for t in angles]
+    together = tiles.feasible_many(raster, cands, LENGTH, WIDTH)
+    assert together.tolist() == [tiles.feasible(raster, t, LENGTH, WIDTH) for t in cands]
+    assert 0 < together.sum() < len(cands)  # both verdicts occur
+    c = np.array([t.centre_uv for t in cands[:5]])
+    r = np.array([t.roll_uv for t in cands[:5]])
+    many = tiles._footprints(c, r, LENGTH, WIDTH, tiles.PIXEL_M / 2)
+    for k, t in enumerate(cands[:5]):
+        assert np.array_equal(many[k], tiles._footprint(t.centre_uv, t.roll_uv, LENGTH, WIDTH, tiles.PIXEL_M / 2))
