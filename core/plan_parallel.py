@@ -192,9 +192,13 @@ def _worker_scene(recipe_path: str, inputs: dict[str, str] | None) -> Any:
     return _scenes[recipe_path]
 
 
-def _run_piece(recipe_path: str, inputs: dict[str, str] | None, function: tuple[str, str], payload: bytes) -> bytes:
-    """One piece in a worker: its arguments unpickled against the worker's scene, the result pickled back."""
+def _run_piece(recipe_path: str, inputs: dict[str, str] | None, function: tuple[str, str], payload: bytes, features: bytes | None) -> bytes:
+    """One piece in a worker: its arguments unpickled against the worker's scene, the result
+    pickled back. ``features``: the planner's mould features (extracting them again in every
+    worker would cost each as long as the planner spent on them)."""
     scene = _worker_scene(recipe_path, inputs)
+    if features is not None and scene.mould is not None and scene.mould._features is None:
+        scene.mould._features = loads(features, scene)
     fn = getattr(importlib.import_module(function[0]), function[1])
     ctx, args = loads(payload, scene)
     return dumps(fn(ctx, *args), scene)
@@ -251,6 +255,8 @@ def map_units(
     scene = scene_of(ctx)
     function = (fn.__module__, fn.__qualname__)
     payloads = [dumps((ctx, args), scene) for args in pieces]
+    extracted = getattr(ctx.mould, "_features", None)
+    features = None if extracted is None else dumps(extracted, scene)
     out: list[Any] = [None] * len(pieces)
 
     def arrived(i: int, data: bytes) -> None:
@@ -258,20 +264,22 @@ def map_units(
         on_result(i, out[i], True)
 
     if fanout.cluster is not None:
-        _on_cluster(fanout.cluster, str(path), ctx, function, payloads, arrived)
+        _on_cluster(fanout.cluster, str(path), ctx, function, payloads, features, arrived)
     else:
-        _on_pool(min(fanout.workers, len(pieces)), str(path), function, payloads, arrived)
+        _on_pool(min(fanout.workers, len(pieces)), str(path), function, payloads, features, arrived)
     return out
 
 
-def _on_pool(workers: int, path: str, function: tuple[str, str], payloads: list[bytes], arrived: Callable[[int, bytes], None]) -> None:
+def _on_pool(
+    workers: int, path: str, function: tuple[str, str], payloads: list[bytes], features: bytes | None, arrived: Callable[[int, bytes], None]
+) -> None:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     context = multiprocessing.get_context(PROCESS_START_METHOD)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_init, initargs=(os.getpid(),))
     try:
-        futures = {pool.submit(_run_piece, path, None, function, p): i for i, p in enumerate(payloads)}
+        futures = {pool.submit(_run_piece, path, None, function, p, features): i for i, p in enumerate(payloads)}
         for future in as_completed(futures):
             arrived(futures[future], future.result())
     except BaseException:
@@ -284,7 +292,13 @@ def _on_pool(workers: int, path: str, function: tuple[str, str], payloads: list[
 
 
 def _on_cluster(
-    address: str, path: str, ctx, function: tuple[str, str], payloads: list[bytes], arrived: Callable[[int, bytes], None]
+    address: str,
+    path: str,
+    ctx,
+    function: tuple[str, str],
+    payloads: list[bytes],
+    features: bytes | None,
+    arrived: Callable[[int, bytes], None],
 ) -> None:
     try:
         from distributed import Client, as_completed
@@ -302,7 +316,7 @@ def _on_cluster(
         raise DrapecellError(f"--cluster {address}: no Dask scheduler answers there ({exc})") from None
     futures: list = []
     try:
-        futures = [client.submit(_run_piece, path, inputs, function, p, pure=False) for p in payloads]
+        futures = [client.submit(_run_piece, path, inputs, function, p, features, pure=False) for p in payloads]
         index = {f.key: i for i, f in enumerate(futures)}
         for future in as_completed(futures, loop=client.loop):
             arrived(index[future.key], future.result())
