@@ -263,32 +263,105 @@ def map_units(
         out[i] = loads(data, scene, faces)
         on_result(i, out[i], True)
 
+    def here(i: int) -> None:
+        on_start(i)
+        out[i] = fn(ctx, *pieces[i])
+        on_result(i, out[i], False)
+
     if fanout.cluster is not None:
         _on_cluster(fanout.cluster, str(path), ctx, function, payloads, features, arrived)
     else:
-        _on_pool(min(fanout.workers, len(pieces)), str(path), function, payloads, features, arrived)
+        # this process is one of the workers: it plans pieces in order while the pool's workers
+        # start (loading the scene costs each seconds), and they take the pieces left when ready
+        _shared_with_pool(max(min(fanout.workers, len(pieces)) - 1, 1), str(path), function, payloads, features, here, arrived)
     return out
 
 
-def _on_pool(
-    workers: int, path: str, function: tuple[str, str], payloads: list[bytes], features: bytes | None, arrived: Callable[[int, bytes], None]
+def _warm(recipe_path: str, features: bytes | None) -> None:
+    """A pool worker loads its scene (and the planner's features) before it asks for a piece."""
+    scene = _worker_scene(recipe_path, None)
+    if features is not None and scene.mould is not None and scene.mould._features is None:
+        scene.mould._features = loads(features, scene)
+
+
+def _shared_with_pool(
+    workers: int,
+    path: str,
+    function: tuple[str, str],
+    payloads: list[bytes],
+    features: bytes | None,
+    here: Callable[[int], None],
+    arrived: Callable[[int, bytes], None],
 ) -> None:
+    """Pieces shared between this process (``here(i)``, in order) and ``workers`` pool processes,
+    each of which takes the next piece not yet taken once it has loaded its scene and after each
+    piece; ``arrived(i, result)`` for theirs, in this thread. Which process plans which piece
+    depends on timing; the results do not."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    import queue
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    lock = threading.Lock()
+    state = {"next": 0, "out": 0, "closed": False}
+    results: queue.Queue = queue.Queue()
+
+    def take(remote: bool = False) -> int | None:
+        with lock:
+            if state["closed"] or state["next"] >= len(payloads):
+                return None
+            state["next"] += 1
+            state["out"] += int(remote)  # counted as taken, so this thread waits for it
+            return state["next"] - 1
+
+    def ready(done) -> None:  # in the pool's thread: a worker is free
+        if done.cancelled() or done.exception() is not None:
+            return  # a worker that cannot load the scene takes nothing: this process plans the rest
+        i = take(remote=True)
+        if i is None:
+            return
+        try:
+            future = pool.submit(_run_piece, path, None, function, payloads[i], features)
+        except RuntimeError as exc:  # the pool is shutting down (an interrupt): report, do not plan
+            results.put((i, exc))
+            return
+        future.add_done_callback(lambda f, i=i: (results.put((i, f)), ready(f)))  # a failed piece fails the plan (in collect)
+
+    def collect(block: bool) -> None:
+        while True:
+            try:
+                i, f = results.get(block=block, timeout=None)
+            except queue.Empty:
+                return
+            with lock:
+                state["out"] -= 1
+            if isinstance(f, BaseException):
+                raise f
+            arrived(i, f.result())
+            block = False
 
     context = multiprocessing.get_context(PROCESS_START_METHOD)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_init, initargs=(os.getpid(),))
     try:
-        futures = {pool.submit(_run_piece, path, None, function, p, features): i for i, p in enumerate(payloads)}
-        for future in as_completed(futures):
-            arrived(futures[future], future.result())
-    except BaseException:
-        # an interrupt or a failed piece ends the workers at once: nothing of theirs is kept
+        for _ in range(workers):
+            pool.submit(_warm, path, features).add_done_callback(ready)
+        while (i := take()) is not None:
+            here(i)
+            collect(block=False)
+        while True:
+            with lock:
+                outstanding = state["out"]
+            if not outstanding:
+                break
+            collect(block=True)
+    finally:
+        # done, interrupted or failed: the workers end at once (one may still be loading its
+        # scene, or computing a piece no longer wanted); nothing of theirs is kept
+        with lock:
+            state["closed"] = True
         for process in list(getattr(pool, "_processes", {}).values()):
             process.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
 
 
 def _on_cluster(
