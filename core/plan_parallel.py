@@ -29,6 +29,7 @@ from typing import Any
 
 from .errors import DrapecellError
 
+CLUSTER_CONNECT_S = 10.0  # how long to wait for the Dask scheduler to answer
 PROCESS_START_METHOD = "spawn"  # a forked child would inherit open3d's and the BLAS's thread pools mid-use
 
 
@@ -382,13 +383,13 @@ def _on_cluster(
     from .plan_hash import plan_inputs
     from .runtime import plugin_host_for
 
-    inputs = plan_inputs(ctx.recipe, plugin_host_for(Path(path)))
     try:
-        client = Client(address, timeout=10, set_as_default=False)
+        client = Client(address, timeout=CLUSTER_CONNECT_S, set_as_default=False)
     except OSError as exc:
         raise DrapecellError(f"--cluster {address}: no Dask scheduler answers there ({exc})") from None
     futures: list = []
     try:
+        inputs = plan_inputs(ctx.recipe, plugin_host_for(Path(path)))
         futures = [client.submit(_run_piece, path, inputs, function, p, features, pure=False) for p in payloads]
         index = {f.key: i for i, f in enumerate(futures)}
         for future in as_completed(futures, loop=client.loop):

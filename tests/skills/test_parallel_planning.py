@@ -59,3 +59,18 @@ def test_a_cluster_address_that_is_not_one_is_named():
     for bad in ("127.0.0.1:8786", "tcp://host", "http://h:1", "tcp://h:port"):
         with pytest.raises(DrapecellError, match="not a Dask scheduler address"):
             cluster_address(bad)
+
+
+def test_a_cluster_address_where_no_scheduler_answers_is_one_line(monkeypatch):
+    pytest.importorskip("distributed", reason="the cluster extra (pip install drapecell[cluster]) is not installed")
+    import socket
+
+    from drapecell.core import plan_parallel
+    from drapecell.core.errors import DrapecellError
+
+    with socket.socket() as s:  # a free loopback port, closed again: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(plan_parallel, "CLUSTER_CONNECT_S", 1.0)
+    with pytest.raises(DrapecellError, match=rf"--cluster tcp://127.0.0.1:{port}: no Dask scheduler answers there"):
+        plan_parallel._on_cluster(f"tcp://127.0.0.1:{port}", "recipe.yaml", None, ("m", "f"), [b""], None, lambda i, r: None)
