@@ -143,6 +143,59 @@ def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> fl
         shutil.rmtree(runs, ignore_errors=True)
 
 
+def primitive_figures(mould_name: str = "dome", n_poses: int = 400, seed: int = 0) -> None:
+    """The contact model and the free-move check on the mould with the combined tool, at random
+    poses on it (pressed up to 3 mm, held off up to 20 mm): each with its prefilter and without
+    (querying every sample: the same figures), timed in this run."""
+    import numpy as np
+
+    from drapecell.core.contact.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
+    from drapecell.core.contact.force import area_stiffness, face_contact
+    from drapecell.core.geometry.mesh import load_mesh
+    from drapecell.core.tools import tool_faces
+    from drapecell.plugins.tools import combined
+
+    mesh = load_mesh(ROOT / "examples" / "moulds" / f"{mould_name}.ply")
+    mould = MouldDistance(mesh)
+    rng = np.random.default_rng(seed)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    tri = f[rng.integers(0, len(f), n_poses)]
+    p = np.einsum("nk,nkj->nj", rng.dirichlet(np.ones(3), n_poses), v[tri])
+    nrm = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    poses = np.tile(np.eye(4), (n_poses, 1, 1))
+    for k in range(n_poses):
+        z = -nrm[k]
+        x = np.cross(z, rng.normal(size=3))
+        x /= np.linalg.norm(x)
+        poses[k, :3, :3] = np.c_[x, np.cross(z, x), z]
+        poses[k, :3, 3] = p[k] + rng.uniform(-0.003, 0.02) * nrm[k]
+    tool = combined()
+    print(f"\n{mould_name}, combined tool, {n_poses} poses on the mould: with the prefilter / every sample")
+    for spec in tool_faces(tool):
+        g = tool_geometry(tool, spec)
+        times, profiles = [], []
+        for flag in (True, False):
+            t0 = time.perf_counter()
+            profiles.append(face_contact(g, poses, mould, area_stiffness(spec), prefilter=flag))
+            times.append(time.perf_counter() - t0)
+        assert np.array_equal(profiles[0].force_n, profiles[1].force_n)
+        whole = ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool))
+        # a free move's check: segments of 20 poses lifted 5-60 mm off the mould, verdict only
+        lifted = poses.copy()
+        lifted[:, :3, 3] -= rng.uniform(0.005, 0.06, (n_poses, 1)) * poses[:, :3, 2]
+        verdicts, vt = [], []
+        for flag in (True, False):
+            t0 = time.perf_counter()
+            verdicts.append([body_clearance(whole, lifted[a : a + 20], mould, exact_m=0.0, groups=flag).ok for a in range(0, n_poses, 20)])
+            vt.append(time.perf_counter() - t0)
+        assert verdicts[0] == verdicts[1]
+        print(
+            f"  {spec.name:<18} contact {times[0]:6.2f} s / {times[1]:6.2f} s ({times[1] / times[0]:4.1f}×)   "
+            f"free-move verdict ({n_poses} lifted poses) {vt[0]:6.2f} s / {vt[1]:6.2f} s ({vt[1] / vt[0]:4.1f}×)"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recipes", nargs="+", default=["dome_auto_drape.yaml", "tray_auto_drape.yaml"])
@@ -150,7 +203,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="worker processes of the parallel plan")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per `plan` [s]")
     parser.add_argument("--no-first-motion", action="store_true", help="skip the cached run's first motion")
+    parser.add_argument("--primitives", action="store_true", help="only the contact model and free-move check, prefiltered vs not")
     args = parser.parse_args()
+    if args.primitives:
+        primitive_figures()
+        return
     work = Path(tempfile.mkdtemp(prefix="bench-planning-"))
     try:
         old_env = {**os.environ, "PYTHONPATH": str(baseline_tree(args.baseline_rev, work / "baseline"))}
