@@ -326,7 +326,7 @@ def _shared_with_pool(
         except RuntimeError as exc:  # the pool is shutting down (an interrupt): report, do not plan
             results.put((i, exc))
             return
-        future.add_done_callback(lambda f, i=i: (results.put((i, f)), ready(f)))  # a failed piece fails the plan (in collect)
+        future.add_done_callback(lambda f, i=i: (results.put((i, f)), ready(f)))
 
     def collect(block: bool) -> None:
         while True:
@@ -338,7 +338,12 @@ def _shared_with_pool(
                 state["out"] -= 1
             if isinstance(f, BaseException):
                 raise f
-            arrived(i, f.result())
+            if f.exception() is not None:
+                # a piece a worker could not plan (a plugin it cannot import, a worker that died)
+                # is planned here: the same result, or the same error, as planning it in one process
+                here(i)
+            else:
+                arrived(i, f.result())
             block = False
 
     context = multiprocessing.get_context(PROCESS_START_METHOD)

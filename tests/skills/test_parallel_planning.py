@@ -74,3 +74,16 @@ def test_a_cluster_address_where_no_scheduler_answers_is_one_line(monkeypatch):
     monkeypatch.setattr(plan_parallel, "CLUSTER_CONNECT_S", 1.0)
     with pytest.raises(DrapecellError, match=rf"--cluster tcp://127.0.0.1:{port}: no Dask scheduler answers there"):
         plan_parallel._on_cluster(f"tcp://127.0.0.1:{port}", "recipe.yaml", None, ("m", "f"), [b""], None, lambda i, r: None)
+
+
+def test_the_planner_plans_pieces_itself_while_its_workers_start(tmp_path):
+    """Pieces are taken in order by whichever is free: here the planner takes them all before
+    its one worker has loaded its scene (it cannot: the recipe is not there), and nothing is lost
+    or planned twice; the worker ends with the plan."""
+    from drapecell.core.plan_parallel import _shared_with_pool
+
+    done_here, arrived = [], []
+    _shared_with_pool(
+        1, str(tmp_path / "absent.yaml"), ("m", "f"), [b"a", b"b", b"c"], None, done_here.append, lambda i, r: arrived.append(i)
+    )
+    assert done_here == [0, 1, 2] and arrived == []
