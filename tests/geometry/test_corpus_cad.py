@@ -4,7 +4,6 @@ benchmark, bench/bench_feature_corpus.py, runs all of them)."""
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -19,9 +18,8 @@ from drapecell.core.geometry.mesh import Mesh, load_mesh, save_mesh
 from drapecell.core.geometry.topology import face_adjacency, orient_faces, topology
 
 
-# the tests that mesh corpus moulds with gmsh take minutes on a loaded 2-core machine and one of
-# them was seen to stall there: they run when DRAPECELL_CORPUS_TESTS=1
-heavy = pytest.mark.skipif(not os.environ.get("DRAPECELL_CORPUS_TESTS"), reason="set DRAPECELL_CORPUS_TESTS=1")
+# the tests that mesh corpus moulds with gmsh take minutes on a 2-core machine: `pytest -m slow`
+heavy = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
