@@ -20,7 +20,7 @@ if [ ! -x .venv/bin/python ]; then
     .venv/bin/python -m pip install -q --upgrade pip
 fi
 echo "bootstrap: installing drapecell and its pinned dependencies into .venv (log: .venv/bootstrap-pip.log)"
-if ! .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]" > .venv/bootstrap-pip.log 2>&1; then
+if ! .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test,cluster]" > .venv/bootstrap-pip.log 2>&1; then
     tail -n 30 .venv/bootstrap-pip.log >&2
     echo "bootstrap: pip install failed; the whole log is .venv/bootstrap-pip.log" >&2
     exit 1
