@@ -6,6 +6,8 @@ Methods (each predicts where frame t's points are at t + h):
 - identity: nothing moves (the paper's Table 2 best).
 - constant velocity: each point's displacement from its nearest neighbour in frame t − 1, times h
   (no correspondences exist between independently sampled frames, so the nearest one stands in).
+- rigid motion (ICP): the tool's points found off the mould's CAD cloud, its rigid motion over
+  the last frames found by ICP and extrapolated at a constant twist (``rigid``), the rest still.
 - oracle (floor): the tool's points moved by the true tool motion, the rest still: a perfect
   predictor; its CD/EMD to frame t + h is what independent resampling and occlusion alone cost.
 - each model: autoregressive rollout (``models.rollout``).
@@ -25,9 +27,11 @@ import torch
 from .dataset import load_recordings, mould_clouds
 from .losses import chamfer, emd_exact
 from .models import MotionPredictor, rollout
+from .rigid import rigid_rollout
 from .windows import Window, cut, window_starts
 
 HORIZONS = (1, 5, 10)
+RIGID = "rigid motion (ICP)"
 MM2 = 1e6
 
 
@@ -62,9 +66,12 @@ def _predictions(ws: list[Window], models: dict[str, MotionPredictor], moulds: d
     frames = torch.from_numpy(np.stack([w.frames for w in ws]))
     last = frames[:, -1, :, :3]
     oracle = torch.from_numpy(np.stack([w.tool_future for w in ws]))
+    cads = np.stack([moulds[w.mould] for w in ws])
+    rigid = torch.from_numpy(rigid_rollout(frames.numpy(), cads, horizon).astype(np.float32))
     preds = {
         "identity": [last] * horizon,
         "constant velocity": constant_velocity(frames, horizon),
+        RIGID: list(rigid.unbind(1)),
         "oracle (floor)": list(oracle.unbind(1)),
     }
     with torch.no_grad():
