@@ -68,6 +68,9 @@ def build(
 def train_command(
     dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] = Path("runs/learning/dataset.h5"),
     out: Annotated[Path, typer.Option(help="checkpoint to write")] = Path("runs/learning/edgeconv.pt"),
+    arch: Annotated[
+        str, typer.Option(help="flow (flow embedding over 4 frames) | rigid-flow (rigid baseline + SE(3) head + residual flow; needs --mould)")
+    ] = "flow",
     extractor: Annotated[str, typer.Option(help="edgeconv | pointnet2 | convpoint")] = "edgeconv",
     mould: Annotated[bool, typer.Option(help="the 'M' variant: the mould's CAD cloud as input")] = False,
     steps: int = 500,
@@ -83,19 +86,31 @@ def train_command(
         float, typer.Option(help="weight of a per-point loss on the simulator's true tool motion (0: the paper's loss)")
     ] = 100.0,
     unroll: Annotated[int, typer.Option(help="frames rolled out per training window, the model's predictions fed back (1: one-step)")] = 2,
+    device: Annotated[str, typer.Option(help="cpu | cuda (cuda: bfloat16 mixed precision); under torchrun, data-parallel")] = "cpu",
 ) -> None:
     """Train a motion predictor (α·CD + β·EMD [+ correspondence], rolled out ``unroll`` frames)."""
     import torch
 
     from .models import ModelConfig
     from .models.extractors import EXTRACTORS
-    from .train import TrainConfig, train
+    from .models.predictor import ARCHS
+    from .train import DEVICES, Parallel, TrainConfig, resolve_device, train
 
     if extractor not in EXTRACTORS:
         raise typer.BadParameter(f"extractor must be one of {sorted(EXTRACTORS)}, got {extractor!r}")
+    if arch not in ARCHS:
+        raise typer.BadParameter(f"--arch must be one of {list(ARCHS)}, got {arch!r}")
+    if arch == "rigid-flow" and not mould:
+        raise typer.BadParameter("--arch rigid-flow needs the mould's CAD cloud: add --mould")
+    if device not in DEVICES:
+        raise typer.BadParameter(f"--device must be one of {list(DEVICES)}, got {device!r}")
+    try:
+        resolve_device(device, Parallel.from_env())
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
     torch.set_num_threads(threads)
     cfg = TrainConfig(
-        ModelConfig(extractor, mould),
+        ModelConfig(extractor, mould, arch=arch),
         steps=steps,
         batch=batch,
         lr=lr,
@@ -109,9 +124,11 @@ def train_command(
     )
     with _bar("training") as bar:
         task = bar.add_task("", total=steps)
-        report = train(dataset, out, cfg, lambda s, t, loss: bar.update(task, completed=s, description=f"loss {loss:.3g} m²"))
+        report = train(dataset, out, cfg, lambda s, t, loss: bar.update(task, completed=s, description=f"loss {loss:.3g} m²"), device)
+    if Parallel.from_env().rank != 0:
+        return
     typer.echo(f"{report.model}: {report.parameters} parameters, {report.steps} steps in {report.seconds:.0f} s → {out}")
-    typer.echo("val one-step CD [mm²] by step (step 0 = identity): " + ", ".join(f"{s}: {v * 1e6:.2f}" for s, v in report.val_chamfer))
+    typer.echo("val one-step CD [mm²] by step (step 0 = the untrained model: the identity; for rigid-flow the rigid baseline): " + ", ".join(f"{s}: {v * 1e6:.2f}" for s, v in report.val_chamfer))
     typer.echo("val one-step tool end-point error [mm] by step: " + ", ".join(f"{s}: {v * 1e3:.2f}" for s, v in report.val_epe))
 
 

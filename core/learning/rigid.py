@@ -4,7 +4,9 @@ The mould does not move and its CAD cloud is known, so every observed point that
 the mould nor on the table under it belongs to the tool (or the hand holding it). The tool is
 rigid, so its motion between the last frames is one SE(3) transform, found by ICP between its
 points in frame t − ``span`` and frame t (the frames are resampled independently, so there are no
-point correspondences, only shapes). That transform, divided into ``span`` equal steps (a constant
+point correspondences, only shapes): point-to-plane where the tool's clouds are dense enough to
+give normals, point-to-point where they are not, the translation alone where too few points fix
+no rotation; a step faster than a hand moves a tool is taken as a mismatch (no motion). That transform, divided into ``span`` equal steps (a constant
 twist), is extrapolated: the tool's points of frame t move by one step per future frame, the rest
 stay. This is a much stronger bar than constant velocity from nearest neighbours, which
 extrapolates resampling noise.
@@ -23,13 +25,21 @@ from scipy.spatial.transform import Rotation
 
 @dataclass(frozen=True)
 class RigidConfig:
-    off_mould_m: float = 0.012  # a point this far from the mould's surface (and above the table) is the tool's
+    """Defaults measured on the held-out dome's recordings at M = 512 (core/learning/README.md):
+    30 mm off the mould keeps every mould point out (12 mm let the dome's foot in) and finds
+    92 % of the tool's points; a dataset cloud has only 15–40 of them, too few to fix a rotation,
+    so small clouds get the translation alone."""
+
+    off_mould_m: float = 0.030  # a point this far from the mould's surface (and above the table) is the tool's
     above_table_m: float = 0.010  # points within this of the mould cloud's lowest z are the table
     cad_neighbours: int = 8  # CAD points per local tangent plane
     span: int = 3  # frames between the two clouds ICP aligns (t − span → t)
     icp_iterations: int = 30
     trim: float = 0.8  # share of the closest correspondences kept per ICP iteration (outliers, occlusion)
-    min_points: int = 8  # fewer tool points than this in either frame: no motion estimated (identity)
+    min_points: int = 5  # fewer tool points than this in either frame: no motion estimated (identity)
+    rotation_points: int = 60  # fewer: translation only (point-to-point); else point-to-point Kabsch
+    plane_points: int = 100  # this many or more in both clouds: point-to-plane (normals need a dense cloud)
+    max_step_m: float = 0.02  # 0.6 m/s at 30 fps, 4× the fastest stroke: a faster step is a mismatch → identity
 
 
 class MouldSurface:
@@ -92,33 +102,57 @@ def normals_of(points: np.ndarray, neighbours: int = 8) -> np.ndarray:
     return np.linalg.svd(patches, full_matrices=False)[2][:, -1]
 
 
-def icp(src: np.ndarray, dst: np.ndarray, iterations: int = 30, trim: float = 0.8) -> np.ndarray:
-    """4 × 4 T aligning ``src`` onto ``dst`` (N × 3, M × 3, no correspondences): trimmed
-    point-to-plane ICP (Chen & Medioni; linearised in the rotation, re-linearised every
-    iteration), started from the centroids' offset. Point-to-plane, because the two clouds are
-    independent samples of the same surface: point-to-point pulls each point onto the other
-    cloud's nearest sample and is biased by half the sample spacing, point-to-plane only asks it
-    to lie on the surface."""
+def icp(src: np.ndarray, dst: np.ndarray, iterations: int = 30, trim: float = 0.8, metric: str = "plane") -> np.ndarray:
+    """4 × 4 T aligning ``src`` onto ``dst`` (N × 3, M × 3, no correspondences): trimmed ICP
+    started from the centroids' offset, keeping the ``trim`` closest pairs each iteration.
+
+    ``metric``: "plane" (point-to-plane, Chen & Medioni, linearised in the rotation and
+    re-linearised every iteration): the two clouds are independent samples of one surface, and
+    point-to-point pulls each point onto the other's nearest sample, biased by about half the
+    sample spacing, where point-to-plane only asks it to lie on the surface; it needs normals,
+    so a dense ``dst``. "point": point-to-point Kabsch. "translation": the mean offset to the
+    nearest points only (a cloud too sparse to fix a rotation)."""
+    if metric not in ("plane", "point", "translation"):
+        raise ValueError(f"metric must be plane, point or translation, got {metric!r}")
     src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
     tree = cKDTree(dst)
-    normals = normals_of(dst)
+    normals = normals_of(dst) if metric == "plane" else None
     T = np.eye(4)
     T[:3, 3] = dst.mean(0) - src.mean(0)
-    keep = max(6, int(round(trim * len(src))))
+    keep = max(min(6, len(src)), int(round(trim * len(src))))
     for _ in range(iterations):
         moved = src @ T[:3, :3].T + T[:3, 3]
         d, j = tree.query(moved)
         order = np.argsort(d)[:keep]
-        p, q, n = moved[order], dst[j[order]], normals[j[order]]
-        a = np.concatenate([np.cross(p, n), n], axis=1)  # residual ≈ a · (ω, t) + (p − q)·n
-        b = -((p - q) * n).sum(-1)
-        x, *_ = np.linalg.lstsq(a, b, rcond=None)
+        p, q = moved[order], dst[j[order]]
         delta = np.eye(4)
-        delta[:3, :3], delta[:3, 3] = Rotation.from_rotvec(x[:3]).as_matrix(), x[3:]
+        if metric == "translation":
+            delta[:3, 3] = (q - p).mean(0)
+        elif metric == "point":
+            delta = kabsch(p, q)
+        else:
+            n = normals[j[order]]
+            a = np.concatenate([np.cross(p, n), n], axis=1)  # residual ≈ a · (ω, t) + (p − q)·n
+            x, *_ = np.linalg.lstsq(a, -((p - q) * n).sum(-1), rcond=None)
+            delta[:3, :3], delta[:3, 3] = Rotation.from_rotvec(x[:3]).as_matrix(), x[3:]
         T = delta @ T
-        if np.linalg.norm(x[:3]) < 1e-7 and np.linalg.norm(x[3:]) < 1e-8:
+        if np.linalg.norm(delta[:3, :3] - np.eye(3)) < 1e-7 and np.linalg.norm(delta[:3, 3]) < 1e-8:
             break
     return T
+
+
+def metric_for(n_src: int, n_dst: int, cfg: "RigidConfig") -> str:
+    """The ICP metric a pair of tool clouds of these sizes supports (see ``RigidConfig``)."""
+    n = min(n_src, n_dst)
+    return "plane" if n >= cfg.plane_points else ("point" if n >= cfg.rotation_points else "translation")
+
+
+def aligned_step(first: np.ndarray, last: np.ndarray, span: int, cfg: "RigidConfig") -> np.ndarray:
+    """The per-frame step from ICP of tool cloud ``first`` (frame t − span) onto ``last`` (frame
+    t); the identity where the step is implausibly fast (a mismatch, not a motion)."""
+    T = icp(first, last, cfg.icp_iterations, cfg.trim, metric_for(len(first), len(last), cfg))
+    step = root(T, span)
+    return step if np.linalg.norm(step[:3, 3]) <= cfg.max_step_m else np.eye(4)
 
 
 def root(T: np.ndarray, n: int) -> np.ndarray:
@@ -144,8 +178,7 @@ def tool_step(frames_xyz: np.ndarray, surface: MouldSurface, cfg: RigidConfig = 
     m_last, m_first = tool_points(last, surface, cfg), tool_points(first, surface, cfg)
     if m_last.sum() < cfg.min_points or m_first.sum() < cfg.min_points:
         return np.eye(4), m_last
-    T = icp(first[m_first], last[m_last], cfg.icp_iterations, cfg.trim)
-    return root(T, span), m_last
+    return aligned_step(first[m_first], last[m_last], span, cfg), m_last
 
 
 def extrapolate(last_xyz: np.ndarray, tool: np.ndarray, step: np.ndarray, horizon: int) -> np.ndarray:

@@ -18,6 +18,15 @@ so those gradients alone mostly teach the model to chase resampling noise. Unrol
 matters because from the second rolled-out step on the model sees frames whose points are its own
 moved points, not freshly resampled ones; trained only one step ahead, it drifts by h = 10.
 
+Where the compute is: ``device`` "cpu" or "cuda" (on CUDA the forward pass and the loss run under
+bfloat16 autocast — automatic mixed precision whose exponent range needs no loss scaler); and
+data-parallel training over several processes with ``torch.distributed`` when started by
+``torchrun`` (gloo on CPU, NCCL on CUDA). Every process draws the same global batch from the
+same seeded generator and trains on its own share of it (``batch`` must divide by the number of
+processes); the gradients are averaged over the processes before each step, so N processes make
+the same model as one, up to the order of floating-point sums. Process 0 validates and writes the
+checkpoint.
+
 AdamW 1e-3, weight decay 1e-4 (Deng & Zakhor), with a linear warm-up and cosine decay by default;
 the loss is back-propagated in (1 cm)², not m², so Adam's ε does not damp the steps.
 The ``val`` split's one-step Chamfer and tool end-point error are measured before training (the
@@ -27,7 +36,9 @@ identity, as the head starts at zero) and every ``val_every`` steps.
 from __future__ import annotations
 
 import json
+import os
 import time
+from contextlib import nullcontext
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -96,10 +107,12 @@ def validation(model: MotionPredictor, recs: list[Recording], moulds: dict[str, 
     starts = [(r, t) for r in recs for t in window_starts(len(r.points), 1, 1)]
     chosen = [starts[i] for i in rng.choice(len(starts), size=min(n, len(starts)), replace=False)]
     cd, epe, n_tool = 0.0, 0.0, 0
+    dev = next(model.parameters()).device
     with torch.no_grad():
         for i in range(0, len(chosen), 8):
             ws = [cut(r, t, 1) for r, t in chosen[i : i + 8]]
-            frames, target, true_future, tool, cad = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
+            batch = _stack(ws, moulds, [None] * len(ws), model.cfg.mould)
+            frames, target, true_future, tool, cad = (x.to(dev) if x is not None else None for x in batch)
             pred = frames[:, -1, :, :3] + model(frames, cad)
             cd += float(chamfer(pred, target[:, 0]).sum())
             err = (pred - true_future[:, 0]).norm(dim=-1)
@@ -149,14 +162,77 @@ def training_loss(
     return total / len(preds)
 
 
+DEVICES = ("cpu", "cuda")
+
+
+@dataclass
+class Parallel:
+    """This process's place in a ``torchrun`` job (rank 0 of 1 when started alone)."""
+
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @classmethod
+    def from_env(cls) -> "Parallel":
+        """torchrun sets RANK, WORLD_SIZE and LOCAL_RANK for each process it starts."""
+        return cls(int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0)))
+
+
+def resolve_device(device: str, par: Parallel) -> torch.device:
+    """``device`` ("cpu" | "cuda") as a torch device; under torchrun on CUDA, this process's GPU."""
+    if device not in DEVICES:
+        raise ValueError(f"device must be one of {DEVICES}, got {device!r}")
+    if device == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError("--device cuda: torch finds no CUDA device on this machine (use --device cpu)")
+        return torch.device("cuda", par.local_rank % torch.cuda.device_count())
+    return torch.device("cpu")
+
+
+def _average_gradients(model: torch.nn.Module, world: int) -> None:
+    """All-reduce every gradient to its mean over the ``world`` processes (missing ones count 0)."""
+    import torch.distributed as dist
+
+    for p in model.parameters():
+        if p.grad is None:
+            p.grad = torch.zeros_like(p)
+        dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
+        p.grad /= world
+
+
 def train(
     dataset: str | Path,
     out: str | Path,
     cfg: TrainConfig | None = None,
     progress: Callable[[int, int, float], None] = lambda step, total, loss: None,
+    device: str = "cpu",
 ) -> TrainReport:
-    """Train and save ``out`` (a torch checkpoint: weights, model and train config, history)."""
+    """Train and save ``out`` (a torch checkpoint: weights, model and train config, history).
+
+    Under ``torchrun`` (WORLD_SIZE > 1) this joins the process group and trains data-parallel;
+    only process 0 validates and writes ``out`` (the others' reports carry the training losses)."""
     cfg = cfg or TrainConfig()
+    par = Parallel.from_env()
+    dev = resolve_device(device, par)
+    if par.world > 1:
+        import torch.distributed as dist
+
+        if cfg.batch % par.world:
+            raise ValueError(f"batch {cfg.batch} does not divide among {par.world} processes")
+        if not dist.is_initialized():
+            dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+    try:
+        return _train(dataset, out, cfg, progress, dev, par)
+    finally:
+        if par.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
+            dist.destroy_process_group()
+
+
+def _train(dataset, out, cfg: TrainConfig, progress, dev: torch.device, par: Parallel) -> TrainReport:
     started = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -165,7 +241,8 @@ def train(
     if not train_recs:
         raise ValueError(f"{dataset} has no 'train' recordings; build it with `drapecell dataset build`")
     moulds = mould_clouds(dataset)
-    model = build_model(cfg.model, cfg.seed)
+    model = build_model(cfg.model, cfg.seed).to(dev)
+    autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else nullcontext()
     if cfg.unroll < 1:
         raise ValueError(f"unroll must be at least 1, got {cfg.unroll}")
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -173,7 +250,8 @@ def train(
     # normalisation and the steps shrink far below lr (measured: a fixed batch barely fits in 60 steps
     # at 1e-3). So the loss is back-propagated in the head's own unit (1 cm)²; it is reported in m².
     loss_scale = 1.0 / cfg.model.motion_scale_m**2
-    cd0, epe0 = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
+    nan = float("nan")
+    cd0, epe0 = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed) if par.rank == 0 else (nan, nan)
     losses, val, val_epe = [], [(0, cd0)], [(0, epe0)]
     for step in range(1, cfg.steps + 1):
         windows, params = [], []
@@ -183,17 +261,27 @@ def train(
             t = int(rng.integers(3, len(rec.points) - cfg.unroll))
             windows.append(cut(rec, t, cfg.unroll, p))
             params.append(p)
-        frames, target, true_future, _, cad = _stack(windows, moulds, params, cfg.model.mould)
+        # every process drew the same global batch; each trains on its own share of it
+        share = slice(par.rank * cfg.batch // par.world, (par.rank + 1) * cfg.batch // par.world)
+        frames, target, true_future, _, cad = _stack(windows[share], moulds, params[share], cfg.model.mould)
+        frames, target, true_future = frames.to(dev), target.to(dev), true_future.to(dev)
+        cad = cad.to(dev) if cad is not None else None
         for group in opt.param_groups:
             group["lr"] = learning_rate(cfg, step)
         model.train()
-        loss = training_loss(model, frames, target, true_future, cad, cfg, gen)
+        with autocast:
+            loss = training_loss(model, frames, target, true_future, cad, cfg, gen)
         opt.zero_grad()
-        (loss * loss_scale).backward()
+        (loss.float() * loss_scale).backward()
+        if par.world > 1:
+            _average_gradients(model, par.world)
+            loss = loss.detach().float().clone()
+            torch.distributed.all_reduce(loss)
+            loss /= par.world
         opt.step()
         losses.append(loss.item())
         progress(step, cfg.steps, losses[-1])
-        if step % cfg.val_every == 0 or step == cfg.steps:
+        if par.rank == 0 and (step % cfg.val_every == 0 or step == cfg.steps):
             model.eval()
             cd, epe = validation(model, val_recs, moulds, cfg.val_windows, cfg.val_seed)
             val.append((step, cd))
@@ -201,17 +289,21 @@ def train(
     report = TrainReport(
         str(out), cfg.model.name, sum(p.numel() for p in model.parameters()), cfg.steps, time.perf_counter() - started, losses, val, val_epe
     )
+    if par.rank != 0:
+        return report
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     torch.save(
         {
             "model": asdict(cfg.model),
-            "state_dict": model.state_dict(),
+            "state_dict": {k: v.cpu() for k, v in model.state_dict().items()},
             "train": json.dumps(asdict(cfg)),
             "dataset": str(dataset),
             "val_chamfer": val,
             "val_epe": val_epe,
             "seconds": report.seconds,
             "threads": torch.get_num_threads(),
+            "device": dev.type,
+            "processes": par.world,
         },
         out,
     )
@@ -226,10 +318,11 @@ def train_command(cfg: TrainConfig, dataset: str | Path, out: str | Path, thread
     for key in fixed:
         if getattr(cfg, key) != getattr(defaults, key):
             raise ValueError(f"`drapecell train` has no option for {key} (config has {getattr(cfg, key)!r})")
-    if asdict(cfg.model) != asdict(ModelConfig(cfg.model.extractor, cfg.model.mould)):
-        raise ValueError(f"`drapecell train` sets only extractor and mould of the model, config has {cfg.model}")
+    if asdict(cfg.model) != asdict(ModelConfig(cfg.model.extractor, cfg.model.mould, arch=cfg.model.arch)):
+        raise ValueError(f"`drapecell train` sets only arch, extractor and mould of the model, config has {cfg.model}")
+    arch = f"--arch {cfg.model.arch} " if cfg.model.arch != "flow" else ""
     return (
-        f"drapecell train {dataset} --out {out} --extractor {cfg.model.extractor} "
+        f"drapecell train {dataset} --out {out} {arch}--extractor {cfg.model.extractor} "
         f"{'--mould' if cfg.model.mould else '--no-mould'} --steps {cfg.steps} --batch {cfg.batch} --lr {cfg.lr:g} "
         f"--lr-schedule {cfg.lr_schedule} --warmup-steps {cfg.warmup_steps} --alpha {cfg.alpha:g} --beta {cfg.beta:g} "
         f"--correspondence {cfg.correspondence:g} --unroll {cfg.unroll} --seed {cfg.seed} --threads {threads}"
@@ -244,6 +337,6 @@ def load_config(path: str | Path) -> TrainConfig:
 
 def load_model(path: str | Path) -> MotionPredictor:
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    model = MotionPredictor(ModelConfig(**ckpt["model"]))
+    model = build_model(ModelConfig(**ckpt["model"]))
     model.load_state_dict(ckpt["state_dict"])
     return model.eval()

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from drapecell.core.learning.rigid import (
     MouldSurface,
     RigidConfig,
     extrapolate,
     icp,
+    aligned_step,
     kabsch,
+    metric_for,
     rigid_rollout,
     root,
     tool_points,
@@ -139,3 +142,105 @@ def test_span_one_and_three_agree_on_a_noise_free_motion(span):
     frames = np.stack([np.concatenate([body @ np.linalg.matrix_power(step, f)[:3, :3].T + np.linalg.matrix_power(step, f)[:3, 3], cad]) for f in range(4)])
     got, _ = tool_step(frames, MouldSurface(cad), RigidConfig(span=span))
     assert np.allclose(got, step, atol=1e-6)
+
+
+def test_a_sparse_tool_cloud_gets_its_translation_and_an_implausible_step_is_no_motion():
+    """A dataset's 512-point clouds hold 15–40 tool points: too few for a rotation, so ICP fits
+    the translation alone; a step faster than a hand moves (here 5 cm a frame) is a mismatch."""
+    rng = np.random.default_rng(6)
+    cfg = RigidConfig()
+    body = _tool_surface(rng)
+    a = body[rng.choice(len(body), 30, replace=False)]
+    b = body[rng.choice(len(body), 30, replace=False)] + [0.009, -0.003, 0.0]
+    assert metric_for(30, 30, cfg) == "translation" and metric_for(80, 200, cfg) == "point" and metric_for(150, 150, cfg) == "plane"
+    step = aligned_step(a, b, 3, cfg)
+    assert np.allclose(step[:3, :3], np.eye(3)) and np.linalg.norm(step[:3, 3] - [0.003, -0.001, 0.0]) < 1.5e-3
+    assert np.array_equal(aligned_step(a, a + [0.15, 0.0, 0.0], 3, cfg), np.eye(4))
+
+
+def _scene(seed: int, n_tool: int = 150, frames: int = 4):
+    """Frames 1 × F × N × 6 of the screwing tool over the plate, and the plate's CAD cloud 1 × K × 6."""
+    rng = np.random.default_rng(seed)
+    cad = _mould(rng)
+    step = _pose(np.radians([0.0, 0.0, 1.0]), [0.003, -0.001, -0.0005])
+    start = _pose([0.0, 0.0, 0.3], [-0.05, 0.02, 0.12])
+    body = _tool_surface(rng)
+    out = []
+    for f in range(frames):
+        pose = np.linalg.matrix_power(step, f) @ start
+        pts = body[rng.choice(len(body), n_tool, replace=False)] @ pose[:3, :3].T + pose[:3, 3]
+        out.append(np.concatenate([pts, _mould(rng, 362)]))
+    rgb = lambda x: np.concatenate([x, np.full(x.shape, 0.5)], -1)[None].astype(np.float32)  # noqa: E731
+    return torch.from_numpy(rgb(np.stack(out))), torch.from_numpy(rgb(cad))
+
+
+def _rigid_flow():
+    from drapecell.core.learning.models import ModelConfig, build_model
+
+    return build_model(ModelConfig("edgeconv", True, width=32, k=8, arch="rigid-flow"))
+
+
+def test_an_untrained_rigid_flow_model_is_exactly_the_rigid_baseline():
+    from drapecell.core.learning.models import rollout
+
+    frames, cad = _scene(7)
+    model = _rigid_flow()
+    with torch.no_grad():
+        out = rollout(model, frames, 10, cad)
+    base = rigid_rollout(frames.numpy(), cad.numpy(), 10)[0]
+    assert len(out) == 10 and all(o.shape == (1, 512, 6) for o in out)
+    assert max(float((o[0, :, :3].double() - torch.from_numpy(b)).abs().max()) for o, b in zip(out, base)) < 1e-6
+    assert not np.allclose(base[-1], frames[0, -1, :, :3].numpy())  # and the baseline did move the tool
+
+
+def test_the_rigid_flow_heads_learn_and_keep_the_tool_rigid():
+    """Gradients reach both zero-initialised heads, and after a step the tool points still move
+    as one rigid body (pairwise distances kept), the others by the residual flow."""
+    from drapecell.core.learning.models import rollout
+
+    frames, cad = _scene(8)
+    model = _rigid_flow()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    target = frames[:, -1, :, :3] + torch.tensor([0.0, 0.004, 0.0])  # everything 4 mm further in y
+    losses = []
+    for _ in range(3):
+        pred = rollout(model, frames, 2, cad)[0][..., :3]
+        loss = (pred - target).pow(2).sum(-1).mean() * 1e4
+        opt.zero_grad()
+        loss.backward()
+        assert model.se3_last.weight.grad.abs().sum() > 0 and model.flow_last.weight.grad.abs().sum() > 0
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < losses[0]
+    with torch.no_grad():
+        pred = rollout(model, frames, 3, cad)[2][0, :150, :3].double()
+    last = frames[0, -1, :150, :3].double()
+    assert torch.allclose(torch.cdist(pred, pred), torch.cdist(last, last), atol=1e-5)
+
+
+def test_rigid_flow_is_permutation_equivariant():
+    from drapecell.core.learning.models import rollout
+
+    frames, cad = _scene(9)
+    model = _rigid_flow()
+    g = torch.Generator().manual_seed(7)
+    with torch.no_grad():
+        model.se3_last.weight.copy_(torch.randn(model.se3_last.weight.shape, generator=g) * 0.1)
+        model.flow_last.weight.copy_(torch.randn(model.flow_last.weight.shape, generator=g) * 0.1)
+        out = rollout(model, frames, 3, cad)
+        perm = torch.randperm(frames.shape[2], generator=g)
+        shuffled = frames.clone()
+        shuffled[:, 3] = frames[:, 3, perm]
+        for t in range(3):
+            shuffled[:, t] = frames[:, t, torch.randperm(frames.shape[2], generator=g)]
+        again = rollout(model, shuffled, 3, cad[:, torch.randperm(cad.shape[1], generator=g)])
+    assert all(torch.allclose(a, b[:, perm], atol=2e-5) for a, b in zip(again, out))
+
+
+def test_rigid_flow_needs_the_mould():
+    from drapecell.core.learning.models import ModelConfig, build_model
+
+    with pytest.raises(ValueError, match="mould"):
+        build_model(ModelConfig("edgeconv", False, arch="rigid-flow"))
+    with pytest.raises(ValueError, match="arch"):
+        build_model(ModelConfig("edgeconv", True, arch="transformer"))

@@ -29,9 +29,13 @@ class EdgeConv(nn.Module):
         self.phi = nn.Linear(c_in, c_out)
         self.act = nn.LeakyReLU(0.2)
 
-    def forward(self, x: torch.Tensor, neighbours_of: torch.Tensor) -> torch.Tensor:
-        """x: B × N × C; neighbours found in ``neighbours_of`` (B × N × D) → B × N × c_out."""
-        idx = knn(neighbours_of, neighbours_of, self.k)
+    def forward(self, x: torch.Tensor, neighbours_of: torch.Tensor | None = None, idx: torch.Tensor | None = None) -> torch.Tensor:
+        """x: B × N × C; neighbours found in ``neighbours_of`` (B × N × D), or given as ``idx``
+        (B × N × k, a graph built once and shared by several layers) → B × N × c_out."""
+        if idx is None:
+            if neighbours_of is None:
+                raise ValueError("EdgeConv needs the points to find neighbours in, or their indices")
+            idx = knn(neighbours_of, neighbours_of, self.k)
         pj = self.theta(x)
         return self.act(self.phi(x) - pj + gather(pj, idx).amax(dim=2))
 

@@ -50,9 +50,14 @@ class ModelConfig:
     k: int = 16
     k_flow: int = 24
     motion_scale_m: float = 0.01  # the head's output unit: 1 cm, so its outputs are order one
+    # flow: the flow-embedding predictor below; rigid-flow: the rigid baseline corrected by an SE(3)
+    # head for the tool and a residual flow for the rest (``rigid_flow``; static-graph EdgeConv)
+    arch: str = "flow"
 
     @property
     def name(self) -> str:
+        if self.arch == "rigid-flow":
+            return "rigid-flow" + ("-M" if self.mould else "")
         return self.extractor + ("-M" if self.mould else "")
 
 
@@ -120,6 +125,8 @@ def rollout(model: nn.Module, frames: torch.Tensor, horizon: int, mould: torch.T
     stays in the window (and the mould's once): the same result as calling the model on every
     window, at about a third of the cost over 3 steps and less beyond (training unrolls, evaluation
     rolls out 10)."""
+    if hasattr(model, "rollout"):  # a model that predicts the whole horizon at once (rigid-flow)
+        return model.rollout(frames, horizon, mould)
     if not isinstance(model, MotionPredictor):
         window, out = frames, []
         for _ in range(horizon):
@@ -143,8 +150,18 @@ def rollout(model: nn.Module, frames: torch.Tensor, horizon: int, mould: torch.T
     return out
 
 
-def build_model(cfg: ModelConfig, seed: int = 0) -> MotionPredictor:
+ARCHS = ("flow", "rigid-flow")
+
+
+def build_model(cfg: ModelConfig, seed: int = 0) -> nn.Module:
+    """The model of ``cfg.arch``, its weights drawn from ``seed``."""
+    if cfg.arch not in ARCHS:
+        raise ValueError(f"arch must be one of {ARCHS}, got {cfg.arch!r}")
     torch.manual_seed(seed)
+    if cfg.arch == "rigid-flow":
+        from .rigid_flow import RigidFlowPredictor
+
+        return RigidFlowPredictor(cfg)
     return MotionPredictor(cfg)
 
 
