@@ -16,6 +16,7 @@ Units: metres. Poses are 4 × 4 homogeneous matrices acting on column vectors.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +74,22 @@ class MouldSurface:
         rel = xyz - self.points[i]
         normal = np.abs((rel * self.normals[i]).sum(-1))
         return np.where(d <= 1.5 * self.spacing[i], normal, d)
+
+
+_SURFACES: dict[tuple[bytes, int], MouldSurface] = {}
+
+
+def surface_of(cad_xyz: np.ndarray, neighbours: int = 8) -> MouldSurface:
+    """The ``MouldSurface`` of a CAD cloud, built once per cloud and kept (a few per process: the
+    mould of a cell does not change between predictions, and building its planes is the larger
+    part of a prediction's cost at M = 2048)."""
+    cad = np.ascontiguousarray(np.asarray(cad_xyz, dtype=np.float64)[:, :3])
+    key = (hashlib.blake2b(cad.tobytes(), digest_size=16).digest(), neighbours)
+    if key not in _SURFACES:
+        if len(_SURFACES) >= 16:
+            _SURFACES.pop(next(iter(_SURFACES)))
+        _SURFACES[key] = MouldSurface(cad, neighbours)
+    return _SURFACES[key]
 
 
 def tool_points(xyz: np.ndarray, surface: MouldSurface, cfg: RigidConfig = RigidConfig()) -> np.ndarray:
@@ -195,7 +212,7 @@ def rigid_rollout(frames: np.ndarray, cad: np.ndarray, horizon: int, cfg: RigidC
     """B × F × N × ≥3 frames, B × K × ≥3 mould clouds → B × horizon × N × 3 predictions."""
     out = np.empty((len(frames), horizon, frames.shape[2], 3))
     for b in range(len(frames)):
-        surface = MouldSurface(cad[b][:, :3], cfg.cad_neighbours)
+        surface = surface_of(cad[b][:, :3], cfg.cad_neighbours)
         xyz = np.asarray(frames[b][..., :3], np.float64)
         step, tool = tool_step(xyz, surface, cfg)
         out[b] = extrapolate(xyz[-1], tool, step, horizon)

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from torch import nn
 
-from ..rigid import MouldSurface, RigidConfig, aligned_step, tool_points
+from ..rigid import RigidConfig, aligned_step, surface_of, tool_points
 from .common import mlp
 from .extractors import EdgeConv
 
@@ -50,7 +50,7 @@ def prior(frames_xyz: np.ndarray, cad_xyz: np.ndarray, k: int, cfg: RigidConfig 
     """The non-learned part for one window (frames F × N × 3, CAD cloud K × 3): tool mask,
     distance to the mould [m], the baseline's step S₀ (4 × 4), ICP steps over ``SPANS`` (as twists)
     and the last frame's neighbour graph."""
-    surface = MouldSurface(cad_xyz, cfg.cad_neighbours)
+    surface = surface_of(cad_xyz, cfg.cad_neighbours)
     last = frames_xyz[-1]
     tool = tool_points(last, surface, cfg)
     steps = {s: np.eye(4) for s in SPANS}
@@ -89,8 +89,10 @@ class RigidFlowPredictor(nn.Module):
         w = cfg.width
         self.rigid = RigidConfig()
         c_in = 3 + 3 + 1 + 1 + 3  # xyz, rgb, tool mask, distance to the mould, S₀'s displacement
-        self.layers = nn.ModuleList([EdgeConv(c_in, 32, cfg.k), EdgeConv(32, w, cfg.k)])
-        self.point = mlp([32 + w, w])
+        # two 32-wide layers on one shared graph: at M = 2048 the neighbour gathers are most of
+        # the network's time, and their cost is N · k · width
+        self.layers = nn.ModuleList([EdgeConv(c_in, 32, cfg.k), EdgeConv(32, 32, cfg.k)])
+        self.point = mlp([64, w])
         self.se3 = mlp([2 * w + 6 * len(SPANS), 128, 64])
         self.se3_last = nn.Linear(64, 12)
         self.flow = mlp([3 * w, 64])
