@@ -147,7 +147,7 @@ def evaluate_command(
     ] = None,
 ) -> None:
     """CD, EMD and tool end-point error per horizon (1, 5, 10) on the held-out mould, beside the
-    identity, constant-velocity and resampling-floor baselines; writes a markdown table and a PNG."""
+    identity, constant-velocity, rigid-motion (ICP) and resampling-floor baselines; writes a markdown table and a PNG."""
     import torch
 
     from .evaluate import EvalConfig, evaluate, markdown, plot
