@@ -128,3 +128,20 @@ def test_the_recorded_train_command_reproduces_the_config(tiny, tmp_path):
     r = CliRunner().invoke(app, cmd.split()[1:])
     assert r.exit_code == 0, r.output
     assert load_config(out) == cfg
+
+
+def test_an_untrained_rigid_flow_model_scores_as_the_rigid_baseline_and_trains(tiny, tmp_path):
+    from drapecell.core.learning.evaluate import RIGID
+
+    cfg = ModelConfig("edgeconv", True, width=16, k=8, arch="rigid-flow")
+    res = evaluate(tiny, {"untrained": build_model(cfg).eval()}, EvalConfig(stride=10))
+    for table in (res.cd_mm2, res.emd_mm2, res.epe_mm):
+        for h, value in table[RIGID].items():
+            assert table["untrained"][h] == pytest.approx(value, rel=1e-5, abs=1e-6)
+    tc = TrainConfig(ModelConfig("edgeconv", True, arch="rigid-flow"), steps=2, batch=2, unroll=4, beta=0.0, warmup_steps=1, seed=1)
+    out = tmp_path / "rf.pt"
+    cmd = train_command(tc, tiny, out)
+    assert "--arch rigid-flow" in cmd
+    r = CliRunner().invoke(app, cmd.split()[1:])
+    assert r.exit_code == 0, r.output
+    assert load_config(out) == tc and load_model(out).cfg.name == "rigid-flow-M"
