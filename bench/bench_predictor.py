@@ -35,7 +35,7 @@ from pathlib import Path
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np
+import numpy as np  # noqa: E402  (after the thread settings above)
 
 GOAL_MS = 50.0
 
@@ -64,7 +64,9 @@ def window(points: int, folder: Path):
     rec = load_recordings(path)[0]
     t = 8
     w = cut(rec, t, 1)
-    print(f"input: {rec.id}, frames {t - 3}…{t}, M = {points}, {int(w.tool.sum())} tool points (sim label); built in {time.perf_counter() - started:.0f} s")
+    print(
+        f"input: {rec.id}, frames {t - 3}…{t}, M = {points}, {int(w.tool.sum())} tool points (sim label); built in {time.perf_counter() - started:.0f} s"
+    )
     return torch.from_numpy(w.frames[None]), torch.from_numpy(mould_clouds(path)[rec.mould][None])
 
 
@@ -100,15 +102,19 @@ def main(argv: list[str]) -> None:
         rows.append(("  of which priors (no network)", timed(lambda: rigid_flow.priors(frames, cad), args.repeats), 0))
     base = float(np.median(rows[0][1]))
     flow_ms = 1000 * float(np.median(rows[2][1]))
-    print(f"\nM = {args.points}, batch 1, torch {torch.__version__}, {torch.get_num_threads()} thread; CPU ms, median / p90 of {args.repeats}")
+    print(
+        f"\nM = {args.points}, batch 1, torch {torch.__version__}, {torch.get_num_threads()} thread; CPU ms, median / p90 of {args.repeats}"
+    )
     print(f"{'method':34s} {'per call':>17s} {'per frame':>10s} {'x kNN':>7s} {'x flow':>7s}")
     for name, c, n in rows:
         med = 1000 * float(np.median(c))
         per_frame = f"{med / n:10.1f}" if n else f"{'':10s}"
         print(f"{name:34s} {med:8.1f} / {1000 * np.percentile(c, 90):6.1f} {per_frame} {med / 1000 / base:7.2f} {med / flow_ms:7.3f}")
     one = 1000 * float(np.median(rows[4][1]))
-    print(f"\nrigid-flow-M, one predicted frame: {one:.1f} ms ({'under' if one < GOAL_MS else 'OVER'} the {GOAL_MS:.0f} ms goal); "
-          f"edgeconv-M: {flow_ms:.1f} ms; ratio {flow_ms / one:.1f}x")
+    print(
+        f"\nrigid-flow-M, one predicted frame: {one:.1f} ms ({'under' if one < GOAL_MS else 'OVER'} the {GOAL_MS:.0f} ms goal); "
+        f"edgeconv-M: {flow_ms:.1f} ms; ratio {flow_ms / one:.1f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -69,7 +69,8 @@ def train_command(
     dataset: Annotated[Path, typer.Argument(help="HDF5 dataset")] = Path("runs/learning/dataset.h5"),
     out: Annotated[Path, typer.Option(help="checkpoint to write")] = Path("runs/learning/edgeconv.pt"),
     arch: Annotated[
-        str, typer.Option(help="flow (flow embedding over 4 frames) | rigid-flow (rigid baseline + SE(3) head + residual flow; needs --mould)")
+        str,
+        typer.Option(help="flow (flow embedding over 4 frames) | rigid-flow (rigid baseline + SE(3) head + residual flow; needs --mould)"),
     ] = "flow",
     extractor: Annotated[str, typer.Option(help="edgeconv | pointnet2 | convpoint")] = "edgeconv",
     mould: Annotated[bool, typer.Option(help="the 'M' variant: the mould's CAD cloud as input")] = False,
@@ -128,7 +129,10 @@ def train_command(
     if Parallel.from_env().rank != 0:
         return
     typer.echo(f"{report.model}: {report.parameters} parameters, {report.steps} steps in {report.seconds:.0f} s → {out}")
-    typer.echo("val one-step CD [mm²] by step (step 0 = the untrained model: the identity; for rigid-flow the rigid baseline): " + ", ".join(f"{s}: {v * 1e6:.2f}" for s, v in report.val_chamfer))
+    typer.echo(
+        "val one-step CD [mm²] by step (step 0 = the untrained model: the identity; for rigid-flow the rigid baseline): "
+        + ", ".join(f"{s}: {v * 1e6:.2f}" for s, v in report.val_chamfer)
+    )
     typer.echo("val one-step tool end-point error [mm] by step: " + ", ".join(f"{s}: {v * 1e3:.2f}" for s, v in report.val_epe))
 
 

@@ -27,7 +27,16 @@ def tiny(tmp_path_factory):
     path = tmp_path_factory.mktemp("ddp") / "tiny.h5"
     build_dataset(
         path,
-        BuildConfig(train_moulds=("tray",), test_mould="dome", recordings_per_mould=1, heldout_recordings=1, frames=12, points=96, resolution_scale=0.4, seed=3),
+        BuildConfig(
+            train_moulds=("tray",),
+            test_mould="dome",
+            recordings_per_mould=1,
+            heldout_recordings=1,
+            frames=12,
+            points=96,
+            resolution_scale=0.4,
+            seed=3,
+        ),
     )
     return path
 

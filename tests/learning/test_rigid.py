@@ -139,7 +139,9 @@ def test_span_one_and_three_agree_on_a_noise_free_motion(span):
     cad = _mould(rng)
     body = _tool_surface(rng, 600)[:400] + [0.0, 0.0, 0.15]
     step = _pose([0.0, 0.01, 0.0], [0.002, 0.0, 0.0])
-    frames = np.stack([np.concatenate([body @ np.linalg.matrix_power(step, f)[:3, :3].T + np.linalg.matrix_power(step, f)[:3, 3], cad]) for f in range(4)])
+    frames = np.stack(
+        [np.concatenate([body @ np.linalg.matrix_power(step, f)[:3, :3].T + np.linalg.matrix_power(step, f)[:3, 3], cad]) for f in range(4)]
+    )
     got, _ = tool_step(frames, MouldSurface(cad), RigidConfig(span=span))
     assert np.allclose(got, step, atol=1e-6)
 

@@ -73,7 +73,11 @@ def skew(w: torch.Tensor) -> torch.Tensor:
     """… × 3 → … × 3 × 3 cross-product matrices."""
     z = torch.zeros_like(w[..., 0])
     return torch.stack(
-        [torch.stack([z, -w[..., 2], w[..., 1]], -1), torch.stack([w[..., 2], z, -w[..., 0]], -1), torch.stack([-w[..., 1], w[..., 0], z], -1)],
+        [
+            torch.stack([z, -w[..., 2], w[..., 1]], -1),
+            torch.stack([w[..., 2], z, -w[..., 0]], -1),
+            torch.stack([-w[..., 1], w[..., 0], z], -1),
+        ],
         -2,
     )
 
@@ -127,7 +131,9 @@ class RigidFlowPredictor(nn.Module):
         pooled_mean = (feat * mask).sum(1) / n_tool
         pooled_max = torch.where(tool.unsqueeze(-1), feat, feat.new_full((), -1e4)).amax(1) * (mask.sum(1) > 0).to(dt)
         tw = torch.from_numpy(np.stack([p["twists"] for p in pri])).to(dev, dt)
-        tw = torch.cat([tw.reshape(-1, len(SPANS), 2, 3)[:, :, 0] / ROTATION_SCALE_RAD, tw.reshape(-1, len(SPANS), 2, 3)[:, :, 1] / unit], 1)
+        tw = torch.cat(
+            [tw.reshape(-1, len(SPANS), 2, 3)[:, :, 0] / ROTATION_SCALE_RAD, tw.reshape(-1, len(SPANS), 2, 3)[:, :, 1] / unit], 1
+        )
         d = self.se3_last(self.se3(torch.cat([pooled_mean, pooled_max, tw.flatten(1)], -1))).reshape(-1, 2, 2, 3)
         scene = torch.cat([pooled_mean, pooled_max], -1).unsqueeze(1).expand(-1, feat.shape[1], -1)
         r = self.flow_last(self.flow(torch.cat([feat, scene], -1))).reshape(*feat.shape[:2], 2, 3) * unit
