@@ -16,7 +16,7 @@ import numpy as np
 from .device_follow import Outcome, follow, send_trajectory
 from .device_proxy import DeviceProxy
 from .errors import DriverError
-from .messages import GridState, GridTrajectory, SuctionEvent
+from .messages import FRAME_ENCODING, GridState, GridTrajectory, GridTrajectoryFrame, SuctionEvent, encode_grid_trajectory_frame
 from .skill import Control, Status
 
 
@@ -39,8 +39,10 @@ class GridProxy(DeviceProxy):
             return self.state
 
     def send(self, message: GridTrajectory) -> None:
-        """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
-        send_trajectory(self, self._key("execute"), message, message.id)
+        """Send a trajectory; returns once the driver accepted it (DriverError when refused). As a
+        binary frame to a driver whose last state lists ``f64le``, as JSON to any other."""
+        encodings = self.state.encodings if self.state is not None else ["json"]
+        send_trajectory(self, self._key("execute"), grid_payload(message, encodings), message.id)
 
     def follow(self, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
         """Wait for ``trajectory_id`` to end, honouring ``control`` (``device_follow.follow``)."""
@@ -79,3 +81,29 @@ def grid_message(
         max_dddq=np.asarray(max_dddq).tolist(),
         start_at=start_at,
     )
+
+
+def grid_payload(message: GridTrajectory, encodings: list[str]) -> GridTrajectory | bytes:
+    """What to send on a grid's ``execute``: a binary frame (the same fields, ``t`` now) to a driver
+    that lists ``f64le`` in its state's ``encodings`` (no number parsing there), JSON to any other."""
+    if FRAME_ENCODING not in encodings:
+        return message
+    try:
+        stroke = np.asarray(message.stroke, dtype=float)
+    except (TypeError, ValueError):  # ragged: as JSON, so the driver names the problem
+        return message
+    if stroke.ndim != 2 or stroke.shape[0] < 1 or stroke.shape[1] != message.rows * message.cols:
+        return message  # likewise: the driver's refusal says what is wrong with the shape
+    header = GridTrajectoryFrame(  # stamped now, as it is sent (turning a long list into an array takes a while)
+        id=message.id,
+        rows=message.rows,
+        cols=message.cols,
+        dt=message.dt,
+        samples=int(stroke.shape[0]),
+        suction=message.suction,
+        max_dq=message.max_dq,
+        max_ddq=message.max_ddq,
+        max_dddq=message.max_dddq,
+        start_at=message.start_at,
+    )
+    return encode_grid_trajectory_frame(header, stroke)

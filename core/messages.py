@@ -4,7 +4,7 @@
 (``python -m drapecell.core.messages > docs/protocol.md``) and a test keeps the two in step.
 Frames: ``world`` is the cell frame, which drapecell takes to be the ``base`` frame of the cell's
 arm (UR convention: at the home pose the arm reaches toward −x). Messages are JSON (UTF-8), except
-the binary payloads (``rgbd`` frames, trajectory frames): a JSON header line, then raw arrays.
+the binary payloads (``rgbd`` frames, arm and grid trajectory frames): a JSON header line, then raw arrays.
 Every message carries ``v`` and ``t`` (sender clock, UNIX seconds); streams carry ``seq``. Decoding checks the version first so an old or new sender gets a clear
 reason, then the fields, and reports the first bad field by its path (``q[3][2]``).
 """
@@ -171,7 +171,7 @@ class GridState(Message):
     )
     encodings: list[str] = Field(
         default_factory=lambda: ["json"],
-        description="the `execute` payload encodings this driver decodes: `json`, and `f64le` (a `JointTrajectoryFrame`)",
+        description="the `execute` payload encodings this driver decodes: `json`, and `f64le` (a `GridTrajectoryFrame`)",
     )
 
 
@@ -198,6 +198,28 @@ class GridTrajectory(Message):
     start_at: float | None = Field(
         default=None, description="UNIX time [s] to start at (null: at once), so the grid and the arm can start together"
     )
+
+
+class GridTrajectoryFrame(Message):
+    """The JSON header line of a binary ``…/grid/<name>/execute`` payload
+    (``encode_grid_trajectory_frame``), sent only to a grid driver whose state lists ``f64le`` in
+    ``encodings``: after it and a newline comes ``stroke``, ``samples`` × (``rows`` · ``cols``)
+    little-endian float64, row-major, nothing else. The same trajectory as a ``GridTrajectory``,
+    read without parsing numbers (a 200 s pass of a 12 × 10 grid at 250 Hz, 50,000 samples, is
+    48 MB here and over 100 MB of JSON)."""
+
+    id: str = Field(min_length=1)
+    rows: int
+    cols: int
+    dt: float = Field(description="sample period [s]")
+    samples: int = Field(ge=1, description="K, samples in the array")
+    arrays: Literal["stroke"] = Field(default="stroke", description="the array after the header ([m] per sample, row-major)")
+    dtype: Literal["<f8"] = Field(default="<f8", description="little-endian IEEE 754 float64")
+    suction: list[SuctionEvent] = Field(default_factory=list)
+    max_dq: list[float]
+    max_ddq: list[float]
+    max_dddq: list[float]
+    start_at: float | None = Field(default=None, description="as in GridTrajectory")
 
 
 class Command(Message):
@@ -301,6 +323,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     JointTrajectoryFrame,
     CobotState,
     GridTrajectory,
+    GridTrajectoryFrame,
     GridState,
     Command,
     Ack,
@@ -414,23 +437,66 @@ def decode_joint_trajectory(payload: bytes) -> JointTrajectory:
     read-only numpy views of the payload, K × dof (no copy, no number parsing: decoding a
     100,000-sample trajectory takes microseconds and never holds the interpreter for long);
     MessageError when the header is bad or the byte count does not match it."""
-    cut = payload.find(b"\n") if payload else -1
-    if cut < 0 or b'"arrays"' not in payload[:cut]:
+    parts = _frame_parts(payload)
+    if parts is None:
         return decode(JointTrajectory, payload)
-    import numpy as np
-
+    cut, body = parts
     header = decode(JointTrajectoryFrame, payload[:cut])
     k, dof = header.samples, len(header.joint_names)
-    body = memoryview(payload)[cut + 1 :]
-    expected = 3 * k * dof * 8
-    if dof == 0 or len(body) != expected:
-        raise MessageError(
-            f"JointTrajectoryFrame: {len(body)} bytes after the header, expected {expected} for 3 arrays of {k} × {dof} float64"
-        )
-    q, dq, ddq = (np.frombuffer(body, dtype="<f8", count=k * dof, offset=i * k * dof * 8).reshape(k, dof) for i in range(3))
+    q, dq, ddq = _frame_arrays("JointTrajectoryFrame", body, 3, k, dof, f"3 arrays of {k} × {dof} float64")
     fields = header.model_dump(exclude={"samples", "arrays", "dtype"})
     fields["actions"] = header.actions
     return JointTrajectory.model_construct(**fields, q=q, dq=dq, ddq=ddq)
+
+
+def _frame_parts(payload: bytes) -> tuple[int, memoryview] | None:
+    """(header length, body) of a trajectory frame; None when ``payload`` is not one (then it is
+    JSON). A frame's header line names its ``arrays``; a JSON trajectory is one line without."""
+    cut = payload.find(b"\n") if payload else -1
+    if cut < 0 or b'"arrays"' not in payload[:cut]:
+        return None
+    return cut, memoryview(payload)[cut + 1 :]
+
+
+def _frame_arrays(name: str, body: memoryview, count: int, samples: int, width: int, what: str) -> list:
+    """``count`` read-only K × width float64 views of ``body``; MessageError when the byte count
+    does not match (no copy, no number parsing)."""
+    import numpy as np
+
+    expected = count * samples * width * 8
+    if width <= 0 or len(body) != expected:
+        raise MessageError(f"{name}: {len(body)} bytes after the header, expected {expected} for {what}")
+    n = samples * width
+    return [np.frombuffer(body, dtype="<f8", count=n, offset=i * n * 8).reshape(samples, width) for i in range(count)]
+
+
+def encode_grid_trajectory_frame(header: GridTrajectoryFrame, stroke) -> bytes:
+    """One binary grid ``execute`` payload: the header as a JSON line, then the strokes
+    (K × rows·cols, [m]) as little-endian float64. Arrays are numpy (imported here only)."""
+    import numpy as np
+
+    shape = (header.samples, header.rows * header.cols)
+    stroke = np.ascontiguousarray(stroke, dtype="<f8")
+    if stroke.shape != shape:
+        raise MessageError(f"GridTrajectoryFrame: stroke {list(stroke.shape)} does not match {list(shape)}")
+    return encode(header) + b"\n" + stroke.tobytes()
+
+
+def decode_grid_trajectory(payload: bytes) -> GridTrajectory:
+    """A ``GridTrajectory`` from a grid ``execute`` payload in either encoding: JSON, or a frame
+    (a ``GridTrajectoryFrame`` line and the raw strokes). From a frame, ``stroke`` is a read-only
+    numpy view of the payload, K × rows·cols, so decoding never holds the interpreter for long;
+    MessageError when the header is bad or the byte count does not match it."""
+    parts = _frame_parts(payload)
+    if parts is None:
+        return decode(GridTrajectory, payload)
+    cut, body = parts
+    header = decode(GridTrajectoryFrame, payload[:cut])
+    width = header.rows * header.cols if header.rows > 0 and header.cols > 0 else 0
+    what = f"{header.samples} × {header.rows} · {header.cols} float64"
+    (stroke,) = _frame_arrays("GridTrajectoryFrame", body, 1, header.samples, width, what)
+    fields = header.model_dump(exclude={"samples", "arrays", "dtype", "suction"})
+    return GridTrajectory.model_construct(**fields, suction=header.suction, stroke=stroke)
 
 
 def describe() -> str:
@@ -452,10 +518,11 @@ def describe() -> str:
         "- `JointTrajectory.start_at` and `GridTrajectory.start_at` (UNIX s, optional): accepted at once, started",
         "  at that time, so an arm and a grid tool start a synchronized motion together.",
         "- `world` is the cell frame, taken to be the `base` frame of the cell's arm.",
-        "- Trajectory encodings, negotiated: a cobot driver lists in every state's `encodings` the `execute`",
-        "  payloads it reads. `json` is a `JointTrajectory`; `f64le` is a `JointTrajectoryFrame` header line, a",
-        "  newline and the raw arrays (as the `rgbd` frames are sent). A sender uses `f64le` only with a driver",
-        "  that lists it, and JSON otherwise; a driver tells the two apart by the header line (`arrays` in it).",
+        "- Trajectory encodings, negotiated: a cobot or grid driver lists in every state's `encodings` the",
+        "  `execute` payloads it reads. `json` is a `JointTrajectory` (`GridTrajectory`); `f64le` is a",
+        "  `JointTrajectoryFrame` (`GridTrajectoryFrame`) header line, a newline and the raw arrays (as the `rgbd`",
+        "  frames are sent). A sender uses `f64le` only with a driver that lists it, and JSON otherwise; a driver",
+        "  tells the two apart by the header line (`arrays` in it).",
         "  Decoding and checking a trajectory never hold up the driver's heartbeat handling.",
         "- Time and replay rules: a command's `t` must lie within `COMMAND_STALE_S` (2 s) of the driver's",
         "  clock either way (too old or too far in the future: `stale`); a trajectory `id` is single-use: an",

@@ -15,6 +15,9 @@ path clock (so the cups keep their relative shape and the interlinks hold) and h
 keep their state (a held ply is not dropped). Only ``reset`` clears the latch, and only when the
 cause is gone. After a *safety* stop the trajectory is kept, held where it stopped: once reset,
 ``resume`` continues it; a ``stop`` command ends it (aborted).
+Trajectories come as JSON or as a binary frame (``core.messages.decode_grid_trajectory``): a long
+pass of a large grid is decoded without parsing numbers and checked outside the node's lock, so
+the heartbeat path never waits for it.
 A trajectory with ``start_at`` is accepted at once and its clock starts at that UNIX time, so
 the grid and the arm can start together.
 """
@@ -28,7 +31,7 @@ import numpy as np
 from drapecell.core.bus import Bus
 from drapecell.core.draping.grid_model import GridModel
 from drapecell.core.limits import GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, SAFETY_TIMEOUT_S
-from drapecell.core.messages import GridState, GridTrajectory, decode
+from drapecell.core.messages import FRAME_ENCODING, GridState, GridTrajectory, decode_grid_trajectory
 from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
 
 from ..protocol_parts import DeviceNode
@@ -37,6 +40,7 @@ from . import acceptance
 
 class GridNode(DeviceNode):
     kind = "grid"
+    encodings = ("json", FRAME_ENCODING)
 
     def __init__(
         self,
@@ -58,7 +62,7 @@ class GridNode(DeviceNode):
 
     # --- a trajectory ----------------------------------------------------------------------
     def _decode(self, payload: bytes) -> GridTrajectory:
-        return decode(GridTrajectory, payload)
+        return decode_grid_trajectory(payload)
 
     def _check(self, message: GridTrajectory, now: tuple) -> tuple[str, tuple | None]:
         s_now, ds_now = now

@@ -10,9 +10,9 @@ import time
 import numpy as np
 import pytest
 
-from drapecell.core.cell_grid import grid_message
+from drapecell.core.cell_grid import grid_message, grid_payload
 from drapecell.core.errors import DriverError
-from drapecell.core.messages import Ack, decode, device_key, encode
+from drapecell.core.messages import FRAME_ENCODING, Ack, GridTrajectoryFrame, decode, device_key, encode, encode_grid_trajectory_frame
 from drapecell.core.skill import Control, Status
 
 from .conftest import strokes_between
@@ -37,7 +37,7 @@ def message_for(model, stroke, suction=(), start_at=None, dt=0.01):
 
 
 def send(cell, payload: bytes) -> Ack:
-    return decode(Ack, cell.bus.request(device_key("sim", "grid", "grid", "execute"), payload))
+    return decode(Ack, cell.bus.request(device_key("sim", "grid", "grid", "execute"), payload, timeout_s=10.0))
 
 
 def test_a_wave_executes_with_its_suction_events_and_streams_state(sim_grid, grid_model):
@@ -166,3 +166,81 @@ def test_stop_command_aborts_and_start_at_delays_the_start(sim_grid, grid_model)
     outcome = grid.follow(message.id, control)
     assert outcome.status is Status.ABORTED and "operator stop" in outcome.reason
     assert watch.wait(lambda s: s.mode == "protective_stop", what="latched").reason.startswith("stop requested")
+
+
+def test_a_long_pass_goes_as_a_binary_frame_and_runs_without_a_latch(sim_grid, grid_model):
+    """A 70 s pass at 2 ms (35,000 samples) is sent as a frame, as the driver offers, is accepted,
+    and moves the grid with no stop on the way (decoding it held nothing up)."""
+    cell, watch, _, _ = sim_grid
+    state = watch.latest()
+    assert FRAME_ENCODING in state.encodings
+    start = np.asarray(state.stroke)
+    stroke = strokes_between(grid_model, start, start + 0.04, dt=0.002, fraction=0.01)
+    assert stroke.shape[0] >= 35_000
+    # the strokes go in as an array, unvalidated: pydantic over 420,000 floats is one long call that
+    # holds this process's GIL and with it the test heartbeat (the cell's monitor is its own process)
+    message = message_for(grid_model, stroke[:3], [(0, [0, 1], True)], dt=0.002).model_copy(update={"stroke": stroke})
+    payload = grid_payload(message, state.encodings)
+    cut = payload.index(b"\n")  # a header line, then K × N float64 (no JSON of the strokes: it would hold
+    assert len(payload) - cut - 1 == stroke.size * 8  # this process's GIL, and the test heartbeat, for a while)
+    grid = cell.grid("grid")
+    assert FRAME_ENCODING in grid.wait_state().encodings  # the proxy has heard the driver's offer
+    sent_at = time.time()
+    grid.send(message)  # and picks the frame itself
+    moving = watch.wait(
+        lambda s: s.trajectory_id == message.id and np.min(np.asarray(s.stroke) - start) > 1e-5, 15.0, "the pass under way"
+    )  # its jerk-limited start is slow: about 2.3 s to the first 10 µm
+    assert moving.mode == "running" and moving.suction[0] and moving.suction[1], moving
+    stops = [f"{s.mode}: {s.reason}" for s in watch.states if s.t > sent_at and s.mode in ("stopping", "protective_stop", "fault")]
+    assert not stops, stops[0]
+    grid.stop("test over")
+    watch.wait(lambda s: s.mode == "protective_stop" and s.trajectory_id is None, what="stopped, latched")
+
+
+def _frame(model, stroke, **changes) -> bytes:
+    limits = model.limits()
+    header = GridTrajectoryFrame(
+        id=f"f{time.monotonic_ns()}",
+        rows=model.rows,
+        cols=model.cols,
+        dt=0.01,
+        samples=stroke.shape[0],
+        max_dq=limits.max_velocity.tolist(),
+        max_ddq=limits.max_acceleration.tolist(),
+        max_dddq=limits.max_jerk.tolist(),
+    )
+    if not changes:
+        return encode_grid_trajectory_frame(header, stroke)
+    # a frame the encoder would refuse to write: the header as told, the bytes as given
+    return encode(header.model_copy(update=changes)) + b"\n" + np.ascontiguousarray(stroke, dtype="<f8").tobytes()
+
+
+def test_a_malformed_frame_is_refused_with_its_reason_and_nothing_moves(sim_grid, grid_model):
+    cell, watch, _, process = sim_grid
+    before = watch.latest()
+    start = np.asarray(before.stroke)
+    stroke = strokes_between(grid_model, start, start + 0.03)
+    good = _frame(grid_model, stroke)
+    cut = good.index(b"\n")
+    nan = stroke.copy()
+    nan[4, 2] = float("nan")
+    cases = {
+        "truncated": (good[:-8], "bytes after the header, expected"),
+        "extra bytes": (good + b"\0" * 8, "bytes after the header, expected"),
+        "samples lie": (_frame(grid_model, stroke, samples=stroke.shape[0] + 1), "bytes after the header, expected"),
+        "no cups": (_frame(grid_model, stroke, rows=0), "bytes after the header, expected"),
+        "header not JSON": (b'{"arrays":nope\n' + good[cut + 1 :], "not JSON"),
+        "big-endian": (good[:cut].replace(b'"<f8"', b'">f8"') + good[cut:], "GridTrajectoryFrame.dtype"),
+        "version": (good[:cut].replace(b'"v":1', b'"v":2') + good[cut:], "unsupported message version"),
+        "shape": (_frame(grid_model, stroke.reshape(-1, 6), rows=2, cols=3, samples=2 * stroke.shape[0]), "do not match this grid"),
+        "nan": (_frame(grid_model, nan), "not finite"),
+        "stale": (_frame(grid_model, stroke, t=time.time() - 10.0), "stale"),
+    }
+    for label, (payload, expected) in cases.items():
+        ack = send(cell, payload)
+        assert not ack.accepted, label
+        assert expected in ack.reason, f"{label}: {ack.reason}"
+    after = watch.wait(lambda s: s.seq > before.seq + 2, what="more states")
+    assert after.mode == "idle" and np.allclose(after.stroke, before.stroke) and process.poll() is None
+    ack = send(cell, _frame(grid_model, stroke))
+    assert ack.accepted, f"the well-formed frame is accepted: {ack.reason}"
