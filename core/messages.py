@@ -22,6 +22,7 @@ from .errors import MessageError
 
 PROTOCOL_VERSION = 1
 DEFAULT_CELL = "sim"
+CLOCK_SKEW_REPORT_S = 0.25  # a driver clock this far from the monitor's (beyond transport delay) is reported [s]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -528,7 +529,8 @@ def describe() -> str:
         "  clock either way (too old or too far in the future: `stale`); a trajectory `id` is single-use: an",
         "  id a driver accepted once is refused again (`replay`). Drivers report `clock_offset_s` (their clock",
         "  minus the monitor's, from heartbeat stamps) and `heartbeat_gap_s` in every state, and log a skew",
-        "  beyond 0.25 s.",
+        "  beyond `CLOCK_SKEW_REPORT_S` (0.25 s); a run records it in its `events.jsonl` (`clock_skew`, and",
+        "  `clock_skew_gone` once the clocks agree again).",
         "- The runtime holds a liveliness token `drapecell/<cell>/alive/runtime/<run id>` for the run; the safety",
         "  monitor it started says `stop` for good once that token vanishes (the runtime died or hangs).",
         "",

@@ -19,7 +19,7 @@ from .cell import Cell
 from .driver_api import option_pairs
 from .errors import DrapecellError, DriverError, Interrupted, PlanningError
 from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
-from .messages import alive_key
+from .messages import CLOCK_SKEW_REPORT_S, alive_key
 from . import progress
 from .plugins import PluginHost, load_plugins
 from .processes import Processes
@@ -27,6 +27,25 @@ from .recipe import Recipe, load_recipe
 from .record import RunRecord
 from .robot import load_robot
 from .skill import TERMINAL, Control, Plan, Status, StepResult, StepStatus
+
+
+def clock_skew_listener(record: RunRecord, kind: str, name: str):
+    """A state listener that writes ``clock_skew`` to the run record when a driver's clock is found
+    more than ``CLOCK_SKEW_REPORT_S`` from the safety monitor's (its states' ``clock_offset_s``),
+    and ``clock_skew_gone`` once it is back within: command times mean little across such hosts."""
+    skewed = [False]
+
+    def listen(state) -> None:
+        offset = state.clock_offset_s
+        if offset is None:
+            return
+        now_skewed = abs(offset) > CLOCK_SKEW_REPORT_S
+        if now_skewed != skewed[0]:
+            skewed[0] = now_skewed
+            event = "clock_skew" if now_skewed else "clock_skew_gone"
+            record.event(event, kind=kind, device=name, offset_s=round(offset, 4), limit_s=CLOCK_SKEW_REPORT_S)
+
+    return listen
 
 
 @dataclass
@@ -333,10 +352,12 @@ class Runtime:
         cell.wait_safety(timeout_s=5.0)
         for driver in recipe.model.cell.drivers:
             if driver.kind == "grid":
-                cell.grid(driver.name)  # known to the cell, so a stop reaches it too
+                grid = cell.grid(driver.name)  # known to the cell, so a stop reaches it too
+                grid.add_state_listener(clock_skew_listener(record, driver.kind, driver.name))
             if driver.kind == "cobot":
                 arm = cell.cobot(driver.name)
                 arm.add_state_listener(record.state_listener(driver.name))
+                arm.add_state_listener(clock_skew_listener(record, driver.kind, driver.name))
                 state = arm.wait_state()
                 if state.mode in ("protective_stop", "fault"):
                     # A stop latched before this run moved anything (e.g. a heartbeat gap while the

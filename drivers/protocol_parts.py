@@ -17,9 +17,18 @@ from typing import Any
 
 from drapecell.core.errors import MessageError
 from drapecell.core.limits import COMMAND_STALE_S, PROGRESS_RATE_HZ
-from drapecell.core.messages import Ack, Command, Progress, SafetyState, alive_key, decode, device_key, safety_state_key
+from drapecell.core.messages import (
+    CLOCK_SKEW_REPORT_S,
+    Ack,
+    Command,
+    Progress,
+    SafetyState,
+    alive_key,
+    decode,
+    device_key,
+    safety_state_key,
+)
 
-CLOCK_SKEW_REPORT_S = 0.25  # a monitor clock this far from the driver's (beyond transport delay) is reported
 SKEW_WINDOW = 200  # heartbeats (2 s at 100 Hz) over which the clock offset is estimated
 REMEMBERED_IDS = 100_000  # trajectory ids kept for the replay rule (far more than 2 s of commands)
 
