@@ -169,17 +169,18 @@ def test_stop_command_aborts_and_start_at_delays_the_start(sim_grid, grid_model)
 
 
 def test_a_long_pass_goes_as_a_binary_frame_and_runs_without_a_latch(sim_grid, grid_model):
-    """A 70 s pass at 2 ms (35,000 samples) is sent as a frame, as the driver offers, is accepted,
-    and moves the grid with no stop on the way (decoding it held nothing up)."""
+    """A 140 s pass at 4 ms (a move, then 35,000 samples of holding the ply) is sent as a frame,
+    as the driver offers, is accepted, and moves the grid with no stop on the way (decoding it held
+    nothing up)."""
     cell, watch, _, _ = sim_grid
     state = watch.latest()
     assert FRAME_ENCODING in state.encodings
     start = np.asarray(state.stroke)
-    stroke = strokes_between(grid_model, start, start + 0.04, dt=0.002, fraction=0.01)
-    assert stroke.shape[0] >= 35_000
+    move = strokes_between(grid_model, start, start + 0.04, dt=0.004)
+    stroke = np.vstack([move, np.repeat(move[-1:], 35_000, axis=0)])
     # the strokes go in as an array, unvalidated: pydantic over 420,000 floats is one long call that
     # holds this process's GIL and with it the test heartbeat (the cell's monitor is its own process)
-    message = message_for(grid_model, stroke[:3], [(0, [0, 1], True)], dt=0.002).model_copy(update={"stroke": stroke})
+    message = message_for(grid_model, stroke[:3], [(0, [0, 1], True)], dt=0.004).model_copy(update={"stroke": stroke})
     payload = grid_payload(message, state.encodings)
     cut = payload.index(b"\n")  # a header line, then K × N float64 (no JSON of the strokes: it would hold
     assert len(payload) - cut - 1 == stroke.size * 8  # this process's GIL, and the test heartbeat, for a while)
@@ -187,9 +188,7 @@ def test_a_long_pass_goes_as_a_binary_frame_and_runs_without_a_latch(sim_grid, g
     assert FRAME_ENCODING in grid.wait_state().encodings  # the proxy has heard the driver's offer
     sent_at = time.time()
     grid.send(message)  # and picks the frame itself
-    moving = watch.wait(
-        lambda s: s.trajectory_id == message.id and np.min(np.asarray(s.stroke) - start) > 1e-5, 15.0, "the pass under way"
-    )  # its jerk-limited start is slow: about 2.3 s to the first 10 µm
+    moving = watch.wait(lambda s: s.trajectory_id == message.id and np.min(np.asarray(s.stroke) - start) > 1e-3, what="the pass under way")
     assert moving.mode == "running" and moving.suction[0] and moving.suction[1], moving
     stops = [f"{s.mode}: {s.reason}" for s in watch.states if s.t > sent_at and s.mode in ("stopping", "protective_stop", "fault")]
     assert not stops, stops[0]
