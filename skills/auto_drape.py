@@ -30,6 +30,9 @@ import numpy as np
 from pydantic import Field
 
 from drapecell.api import (
+    map_units,
+    relink,
+    worker_cache,
     HUMAN,
     AreaFeature,
     ContactPlan,
@@ -56,8 +59,6 @@ from drapecell.api import (
     progress,
     tool_faces,
 )
-from drapecell.core.contact.strokes import relink
-from drapecell.core.plan_parallel import map_units, worker_cache
 
 
 class AutoDrapeParams(Params):

@@ -138,6 +138,7 @@ _WHERE: dict[str, str] = {
     "make_face": "drapecell.core.contact.strokes",
     "mounted_face": "drapecell.core.contact.strokes",
     "plan_stroke": "drapecell.core.contact.strokes",
+    "relink": "drapecell.core.contact.strokes",
     "first_holding": "drapecell.core.contact.strokes",
     "pressing_depth": "drapecell.core.contact.strokes",
     "regulate_depth": "drapecell.core.contact.strokes",
@@ -148,6 +149,9 @@ _WHERE: dict[str, str] = {
     "stations": "drapecell.core.contact.strokes",
     # the contact-planning library: feature planners per tool kind
     "FeaturePlanner": "drapecell.core.contact.planners",
+    # planning pieces in parallel (a process pool or a Dask cluster), the plan the same as serial
+    "map_units": "drapecell.core.plan_parallel",
+    "worker_cache": "drapecell.core.plan_parallel",
     "planner_for": "drapecell.core.contact.planners",
     "feature_problems": "drapecell.core.contact.checks",
     "mounted_problems": "drapecell.core.contact.checks",
@@ -248,6 +252,7 @@ if TYPE_CHECKING:
         blade_stiffness,
     )
     from drapecell.core.contact.coverage import Coverage, FeatureSamples, coverage, feature_samples, first_pressed_by
+    from drapecell.core.plan_parallel import map_units, worker_cache
     from drapecell.core.contact.strokes import (
         Workspace,
         Face,
@@ -257,6 +262,7 @@ if TYPE_CHECKING:
         make_face,
         mounted_face,
         plan_stroke,
+        relink,
         first_holding,
         pressing_depth,
         regulate_depth,
@@ -395,6 +401,9 @@ __all__ = [
     "make_face",
     "mounted_face",
     "plan_stroke",
+    "relink",
+    "map_units",
+    "worker_cache",
     "first_holding",
     "pressing_depth",
     "regulate_depth",
