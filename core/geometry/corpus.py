@@ -525,6 +525,10 @@ def write_step(m: CorpusMould, path: Path) -> None:
     from .cad import _quiet_stdout
 
     with gmsh_session() as gmsh, _quiet_stdout():
+        # said explicitly: OpenCASCADE keeps its unit in a process-wide setting that gmsh's finalize
+        # does not reset, so after a STEP import (which reads into metres) the writer would scale
+        # the millimetre numbers by 1000 again
+        gmsh.option.setString("Geometry.OCCTargetUnit", "MM")
         gmsh.model.add(m.name)
         build_brep(m, gmsh, unit_m=1e-3)  # the kernel writes the numbers as they are, labelled mm
         gmsh.write(str(path))

@@ -143,3 +143,14 @@ def test_orient_faces_makes_winding_consistent():
     fixed = orient_faces(faces_bad, 5)
     assert topology(fixed, 5).n_inconsistent_edges == 0
     assert (fixed[0] == faces[0]).all()
+
+
+def test_a_step_written_after_a_step_was_read_keeps_its_millimetres(moulds, tmp_path):
+    """OpenCASCADE keeps its length unit process-wide: after an import (into metres) a written STEP
+    came out 1000 times too large, and meshing it at 6 mm never ended."""
+    first, second = tmp_path / "l.step", tmp_path / "omega.step"
+    C.write_step(moulds["l_0"], first)
+    load_mesh(first)
+    C.write_step(moulds["omega_2"], second)
+    extent = np.ptp(load_mesh(second).vertices, axis=0).max()
+    assert extent == pytest.approx(np.ptp(C.tessellate(moulds["omega_2"], "uniform").vertices, axis=0).max(), rel=0.01)
