@@ -618,52 +618,55 @@ def _apply_cad(mesh: Mesh, topo, face_area: np.ndarray, edges: list[EdgeFeature]
     return [f"from the B-rep: {exact} fillet radii, bends between planes and areas taken exactly"]
 
 
-def _side_bend(tree, samples, normals, lines, half_width, h) -> float | None:
-    """Signed turn [rad] (convex positive) between the surface on the two sides of ``lines``: at
-    stations along them, the area-weighted mean normal of the surface 2 to 12 mm beyond the band
-    on each side; the median over stations (None where no station sees both sides)."""
-    total = sum(polyline_length(p) for p in lines)
-    spacing = max(0.02, total / 24.0)
-    # a strip no wider than an area must be (12 mm): wider would reach the next edge
-    g = min(h, 0.004)
-    inner, outer = half_width + 0.5 * g, half_width + 3.0 * g
-    out = []
+def _stations(lines: list[np.ndarray]):
+    """(point, unit tangent) at stations along ``lines``, 20 mm apart or closer (at most about 24
+    in all: two dozen are plenty for a median)."""
+    spacing = max(0.02, sum(polyline_length(p) for p in lines) / 24.0)
     for line in lines:
         st = _resample(line, spacing)
         if len(st) < 2:
             continue
-        tang = np.gradient(st, axis=0)
-        for c, t in zip(st, tang):
+        for c, t in zip(st, np.gradient(st, axis=0)):
             nt = np.linalg.norm(t)
-            if nt <= 0:
-                continue
-            t = t / nt
-            idx = np.asarray(tree.query_ball_point(c, outer), dtype=np.int64)
-            if len(idx) < 4:
-                continue
-            rel = samples[0][idx] - c
-            along = rel @ t
-            lateral = rel - along[:, None] * t
-            dist = np.linalg.norm(lateral, axis=1)
-            sel = (np.abs(along) < max(2.0 * h, 0.004)) & (dist >= inner) & (dist <= outer)
-            if sel.sum() < 2:
-                continue
-            w = samples[2][idx[sel]]
-            n = normals[samples[1][idx[sel]]]
-            navg = (n * w[:, None]).sum(axis=0)
-            side_dir = np.cross(t, navg)
-            if np.linalg.norm(side_dir) < 1e-12:
-                continue
-            side = lateral[sel] @ side_dir > 0
-            if side.all() or not side.any():
-                continue
-            na = (n[side] * w[side, None]).sum(axis=0)
-            nb = (n[~side] * w[~side, None]).sum(axis=0)
-            pa = (lateral[sel][side] * w[side, None]).sum(axis=0) / w[side].sum()
-            pb = (lateral[sel][~side] * w[~side, None]).sum(axis=0) / w[~side].sum()
-            na, nb = na / np.linalg.norm(na), nb / np.linalg.norm(nb)
-            ang = math.atan2(float(np.linalg.norm(np.cross(na, nb))), float(na @ nb))
-            out.append(ang if float((nb - na) @ (pb - pa)) >= 0 else -ang)
+            if nt > 0:
+                yield c, t / nt
+
+
+def _side_bend(tree, samples, normals, lines, half_width, h) -> float | None:
+    """Signed turn [rad] (convex positive) between the surface on the two sides of ``lines``: at
+    stations along them, the area-weighted mean normal of the surface 2 to 12 mm beyond the band
+    on each side; the median over stations (None where no station sees both sides)."""
+    # a strip no wider than an area must be (12 mm): wider would reach the next edge
+    g = min(h, 0.004)
+    inner, outer = half_width + 0.5 * g, half_width + 3.0 * g
+    out = []
+    for c, t in _stations(lines):
+        idx = np.asarray(tree.query_ball_point(c, outer), dtype=np.int64)
+        if len(idx) < 4:
+            continue
+        rel = samples[0][idx] - c
+        along = rel @ t
+        lateral = rel - along[:, None] * t
+        dist = np.linalg.norm(lateral, axis=1)
+        sel = (np.abs(along) < max(2.0 * h, 0.004)) & (dist >= inner) & (dist <= outer)
+        if sel.sum() < 2:
+            continue
+        w = samples[2][idx[sel]]
+        n = normals[samples[1][idx[sel]]]
+        navg = (n * w[:, None]).sum(axis=0)
+        side_dir = np.cross(t, navg)
+        if np.linalg.norm(side_dir) < 1e-12:
+            continue
+        side = lateral[sel] @ side_dir > 0
+        if side.all() or not side.any():
+            continue
+        na = (n[side] * w[side, None]).sum(axis=0)
+        nb = (n[~side] * w[~side, None]).sum(axis=0)
+        pa = (lateral[sel][side] * w[side, None]).sum(axis=0) / w[side].sum()
+        pb = (lateral[sel][~side] * w[~side, None]).sum(axis=0) / w[~side].sum()
+        na, nb = na / np.linalg.norm(na), nb / np.linalg.norm(nb)
+        ang = math.atan2(float(np.linalg.norm(np.cross(na, nb))), float(na @ nb))
+        out.append(ang if float((nb - na) @ (pb - pa)) >= 0 else -ang)
     if not out:
         return None
     return float(np.median(out))
@@ -674,53 +677,42 @@ def _circle_radius(points: np.ndarray, lines: list[np.ndarray], h: float, bend: 
     has enough points spread round an arc), at stations 20 mm apart (at most about 24 of them)."""
     tree = cKDTree(points)
     radii = []
-    total = sum(polyline_length(p) for p in lines)
-    spacing = max(0.02, total / 24.0)  # two dozen stations are plenty for a median
-    for line in lines:
-        st = _resample(line, spacing)
-        if len(st) < 2:
+    for c, t in _stations(lines):
+        idx = np.asarray(tree.query_ball_point(c, 0.1), dtype=np.int64)
+        if len(idx) < 6:
             continue
-        tang = np.gradient(st, axis=0)
-        for c, t in zip(st, tang):
-            nt = np.linalg.norm(t)
-            if nt <= 0:
-                continue
-            t = t / nt
-            idx = np.asarray(tree.query_ball_point(c, 0.1), dtype=np.int64)
-            if len(idx) < 6:
-                continue
-            rel = points[idx] - c
-            slab = np.abs(rel @ t) < max(2.0 * h, 0.004)
-            rel = rel[slab]
-            if len(rel) < 6:
-                continue
-            u = np.cross(t, [1.0, 0, 0] if abs(t[0]) < 0.9 else [0, 1.0, 0])
-            u /= np.linalg.norm(u)
-            w = np.cross(t, u)
-            xy = np.c_[rel @ u, rel @ w]
-            keep = np.ones(len(xy), dtype=bool)
-            r = 0.0
-            for _ in range(3):
-                if keep.sum() < 6:
-                    r = 0.0
-                    break
-                A = np.c_[xy[keep], np.ones(int(keep.sum()))]
-                b = -(xy[keep] ** 2).sum(axis=1)
-                sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-                centre = -0.5 * sol[:2]
-                r2 = centre @ centre - sol[2]
-                if r2 <= 0:
-                    r = 0.0
-                    break
-                r = math.sqrt(r2)
-                res = np.abs(np.linalg.norm(xy - centre, axis=1) - r)
-                keep = res <= max(3.0 * float(np.median(res[keep])), 2e-4)
-            if r <= 0:
-                continue
-            ang = np.arctan2(*(xy[keep] - centre).T[::-1])
-            span = float(np.ptp(np.unwrap(np.sort(ang))))
-            if span >= 0.6 * bend:
-                radii.append(r)
+        rel = points[idx] - c
+        slab = np.abs(rel @ t) < max(2.0 * h, 0.004)
+        rel = rel[slab]
+        if len(rel) < 6:
+            continue
+        u = np.cross(t, [1.0, 0, 0] if abs(t[0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        w = np.cross(t, u)
+        xy = np.c_[rel @ u, rel @ w]
+        keep = np.ones(len(xy), dtype=bool)
+        r = 0.0
+        for _ in range(3):
+            if keep.sum() < 6:
+                r = 0.0
+                break
+            A = np.c_[xy[keep], np.ones(int(keep.sum()))]
+            b = -(xy[keep] ** 2).sum(axis=1)
+            sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+            centre = -0.5 * sol[:2]
+            r2 = centre @ centre - sol[2]
+            if r2 <= 0:
+                r = 0.0
+                break
+            r = math.sqrt(r2)
+            res = np.abs(np.linalg.norm(xy - centre, axis=1) - r)
+            keep = res <= max(3.0 * float(np.median(res[keep])), 2e-4)
+        if r <= 0:
+            continue
+        ang = np.arctan2(*(xy[keep] - centre).T[::-1])
+        span = float(np.ptp(np.unwrap(np.sort(ang))))
+        if span >= 0.6 * bend:
+            radii.append(r)
     return float(np.median(radii)) if radii else 0.0
 
 
