@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tests" / "hardware")]
 
 from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, StateWatch, start_process, stop_process  # noqa: E402
-from ur_controller import ControllerProcess  # noqa: E402
+from ur_controller import ControllerProcess, driver_args  # noqa: E402
 
 from drapecell.core.bus import Bus, BusSettings  # noqa: E402
 from drapecell.core.cell import Cell  # noqa: E402
@@ -52,27 +52,7 @@ def planned_trajectories() -> list:
 def start_cell(flavour: str, q0, bus: Bus, log: Path):
     controller = ControllerProcess(flavour, q0=list(map(float, q0)), unlock_delay_s=0.3)
     heartbeat = Heartbeat(bus)
-    process = start_process(
-        [
-            "driver",
-            "cobot",
-            "--backend",
-            "ur_rtde",
-            "--name",
-            "arm",
-            "--cell",
-            "sim",
-            "--option",
-            f"host={controller.host}",
-            "--option",
-            f"lookahead_time_s={LOOKAHEAD_S}",
-            "--safety-timeout",
-            str(TEST_SAFETY_TIMEOUT_S),
-            "--connect",
-            bus.listen_endpoints()[0],
-        ],
-        log,
-    )
+    process = start_process(driver_args(controller.host, LOOKAHEAD_S, TEST_SAFETY_TIMEOUT_S, bus.listen_endpoints()[0]), log)
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
     cell.wait_alive(

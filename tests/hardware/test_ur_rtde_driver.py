@@ -19,7 +19,7 @@ from drapecell.core.messages import Ack, CobotState, alive_key, decode, device_k
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.robot import load_robot
 from drapecell.core.skill import Control, Status
-from ur_controller import ControllerProcess
+from ur_controller import ControllerProcess, driver_args
 
 pytestmark = pytest.mark.integration
 
@@ -55,27 +55,7 @@ def ur_arm(request, bus, tmp_path):
     controller = ControllerProcess(request.param, q0=HOME.tolist(), unlock_delay_s=0.3)
     heartbeat = Heartbeat(bus)
     log = tmp_path / "driver.log"
-    process = start_process(
-        [
-            "driver",
-            "cobot",
-            "--backend",
-            "ur_rtde",
-            "--name",
-            "arm",
-            "--cell",
-            "sim",
-            "--option",
-            f"host={controller.host}",
-            "--option",
-            f"lookahead_time_s={LOOKAHEAD_S}",
-            "--safety-timeout",
-            str(TEST_SAFETY_TIMEOUT_S),
-            "--connect",
-            bus.listen_endpoints()[0],
-        ],
-        log,
-    )
+    process = start_process(driver_args(controller.host, LOOKAHEAD_S, TEST_SAFETY_TIMEOUT_S, bus.listen_endpoints()[0]), log)
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
     timed = TimedStates(bus)

@@ -808,3 +808,13 @@ def _child_main(conn, flavour: str, q0, unlock_delay_s: float) -> None:
 
 
 __all__ = ["URController", "ControllerProcess", "E_SERIES", "CB3", "Event", "period_stats"]
+
+
+def driver_args(host: str, lookahead_s: float, safety_timeout_s: float, connect: str) -> list[str]:
+    """The ``drapecell`` arguments of a ur_rtde arm driver named ``arm`` in cell ``sim`` on the
+    stand-in controller at ``host`` (the tests and the bench start it the same way)."""
+    return [
+        "driver", "cobot", "--backend", "ur_rtde", "--name", "arm", "--cell", "sim",
+        "--option", f"host={host}", "--option", f"lookahead_time_s={lookahead_s}",
+        "--safety-timeout", str(safety_timeout_s), "--connect", connect,
+    ]  # fmt: skip
