@@ -100,6 +100,23 @@ class PlanScene:
             material_of(recipe),
         )
 
+    def context(self, step_index: int, cobot: str, q_start: np.ndarray) -> PlanContext:
+        """What a skill plans step ``step_index`` for arm ``cobot`` with, starting at ``q_start`` [rad]."""
+        return PlanContext(
+            recipe=self.recipe,
+            robot=self.robot,
+            q_start=q_start,
+            named_poses=self.recipe.model.cell.poses,
+            dt=CONTROL_DT_S,
+            step_index=step_index,
+            cobot=cobot,
+            mould=self.mould,
+            tools=self.tools,
+            selectors=self.selectors,
+            material=self.material,
+            feature_planners=self.host.offered("feature_planner"),
+        )
+
 
 def plan_steps(
     recipe: Recipe, q_starts: dict[str, np.ndarray], host: PluginHost, progress=lambda i, skill: None, scene: PlanScene | None = None
@@ -107,27 +124,13 @@ def plan_steps(
     """Plan every step in order; each arm's next step starts where its previous plan ended."""
     skills = host.skills()
     scene = scene or PlanScene.of(recipe, host)
-    robot, mould, tools, selectors, material = scene.robot, scene.mould, scene.tools, scene.selectors, scene.material
     q_now = {name: np.asarray(q, dtype=float) for name, q in q_starts.items()}
     plans = []
     for i, (step, params) in enumerate(zip(recipe.model.steps, recipe.step_params)):
         progress(i, step.skill)
         planning_progress.step_started(i, step.skill)
         arm = recipe.cobot_for(i)
-        ctx = PlanContext(
-            recipe=recipe,
-            robot=robot,
-            q_start=q_now[arm],
-            named_poses=recipe.model.cell.poses,
-            dt=CONTROL_DT_S,
-            step_index=i,
-            cobot=arm,
-            mould=mould,
-            tools=tools,
-            selectors=selectors,
-            material=material,
-            feature_planners=host.offered("feature_planner"),
-        )
+        ctx = scene.context(i, arm, q_now[arm])
         try:
             plan = skills[step.skill].plan(ctx, params)
         except DrapecellError as exc:

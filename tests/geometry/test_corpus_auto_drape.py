@@ -22,10 +22,8 @@ POSE = "{position: [-0.62, -0.15, -0.1], rpy_deg: [0, 0, 0]}"
 def test_auto_drape_plans_a_corpus_mould_from_step_and_covers_what_it_is_given(tmp_path):
     from helpers import host
 
-    from drapecell.core.planning import CONTROL_DT_S, initial_joints, load_mould, material_of
+    from drapecell.core.planning import PlanScene, initial_joints
     from drapecell.core.recipe import load_recipe
-    from drapecell.core.robot import load_robot
-    from drapecell.core.skill import PlanContext
 
     mould = next(m for m in C.corpus(0) if m.name == "l_0")
     step = tmp_path / "l_0.step"
@@ -49,20 +47,7 @@ steps:
 """
     )
     recipe = load_recipe(recipe_path, host=host())
-    ctx = PlanContext(
-        recipe=recipe,
-        robot=load_robot("ur10"),
-        q_start=initial_joints(recipe),
-        named_poses=recipe.model.cell.poses,
-        dt=CONTROL_DT_S,
-        step_index=0,
-        cobot="arm",
-        mould=load_mould(recipe),
-        tools=host().offered("tool"),
-        selectors=host().offered("tool_selector"),
-        material=material_of(recipe),
-        feature_planners=host().offered("feature_planner"),
-    )
+    ctx = PlanScene.of(recipe, host()).context(0, "arm", initial_joints(recipe))
     features = {f.id for f in ctx.mould.features().all()}
     assert len(features) >= 3  # the L's two flats and its fillet
     plan = host().skills()["auto_drape"].plan(ctx, recipe.step_params[0])

@@ -5,11 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 
-from drapecell.core.planning import CONTROL_DT_S, initial_joints, load_mould, material_of
+from drapecell.core.planning import PlanScene, initial_joints
 from drapecell.core.plugins import load_plugins
 from drapecell.core.recipe import load_recipe
-from drapecell.core.robot import load_robot
-from drapecell.core.skill import PlanContext
 
 ROOT = Path(__file__).resolve().parents[2]
 MOULDS = ROOT / "examples" / "moulds"
@@ -54,18 +52,5 @@ def context(tmp_path: Path, mould: str, tool: str, steps: str = "  - skill: auto
     path.write_text(recipe_text(mould, tool, steps, pose))
     skills = host().skills()
     recipe = load_recipe(path, host=host())
-    ctx = PlanContext(
-        recipe=recipe,
-        robot=load_robot("ur10"),
-        q_start=initial_joints(recipe),
-        named_poses=recipe.model.cell.poses,
-        dt=CONTROL_DT_S,
-        step_index=0,
-        cobot="arm",
-        mould=load_mould(recipe),
-        tools=host().offered("tool"),
-        selectors=host().offered("tool_selector"),
-        material=material_of(recipe),
-        feature_planners=host().offered("feature_planner"),
-    )
+    ctx = PlanScene.of(recipe, host()).context(0, "arm", initial_joints(recipe))
     return skills, recipe, ctx
