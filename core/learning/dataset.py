@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..perception.aruco import detect_tools, pose_error
-from ..perception.cloud import Box, farthest_point_sample, rgbd_to_cloud, sample_cloud
+from ..perception.cloud import Box, farthest_point_sample, sample_cloud
 from .demos import (
     TEST_MOULD,
     TRAIN_MOULDS,
@@ -163,17 +163,7 @@ def build_dataset(
                 aruco = np.full((cfg.frames, 4, 4), np.nan)
                 votes: Counter[str] = Counter()
                 for i, frame in enumerate(record(demo, renderer)):
-                    cloud, lab = rgbd_to_cloud(
-                        frame.depth,
-                        frame.color,
-                        renderer.depth_intrinsics,
-                        renderer.color_intrinsics,
-                        renderer.T_depth_color,
-                        renderer.T_world_camera,
-                        renderer.depth_scale,
-                        box,
-                        frame.label,
-                    )
+                    cloud, lab = renderer.cloud(frame, box)
                     clouds[i], labels[i] = sample_cloud(cloud, cfg.points, cfg.voxel_m, rng, lab)
                     for marker in detect_tools(frame.color, renderer.color_intrinsics, renderer.T_world_color, by_marker):
                         if marker.tool is None:

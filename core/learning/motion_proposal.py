@@ -96,7 +96,7 @@ def propose_motion(
     model's dataset build settings (its card's ``dataset.config``)."""
     import torch
 
-    from ..perception.cloud import Box, rgbd_to_cloud, sample_cloud
+    from ..perception.cloud import Box, sample_cloud
     from .dataset import mould_cad_cloud
     from .demos import default_tools, demo_renderer
     from .models import rollout
@@ -113,17 +113,7 @@ def propose_motion(
     for i, T in enumerate(T_tcp):
         T_flange = T @ np.linalg.inv(tool.T_flange_tcp[tool_kind])
         frame = renderer.render([tool.mesh.transformed(T_flange)], i / 30.0)
-        cloud, lab = rgbd_to_cloud(
-            frame.depth,
-            frame.color,
-            renderer.depth_intrinsics,
-            renderer.color_intrinsics,
-            renderer.T_depth_color,
-            renderer.T_world_camera,
-            renderer.depth_scale,
-            box,
-            frame.label,
-        )
+        cloud, lab = renderer.cloud(frame, box)
         c, lb = sample_cloud(cloud, points, voxel_m, rng, lab)
         clouds.append(c)
         labels.append(lb)

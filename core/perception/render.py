@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .cloud import Box, rgbd_to_cloud
 from .camera_model import DepthNoise, Intrinsics, color_from_depth_camera, d455_color, d455_depth, depth_to_units
 from .primitives import SceneMesh, merge
 
@@ -106,6 +107,21 @@ class Renderer:
             albedo[nearer] = dynamic.colors[ids2[nearer]]
             label[nearer] = dynamic_labels[ids2[nearer]]
         return z, normal, albedo, label
+
+    def cloud(self, frame: RawFrame, box: Box | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """``frame`` as the cloud a RealSense pipeline would give (world XYZ [m] and RGB, inside
+        ``box``) with the simulator's labels carried along: ``(N × 6 cloud, N labels)``."""
+        return rgbd_to_cloud(
+            frame.depth,
+            frame.color,
+            self.depth_intrinsics,
+            self.color_intrinsics,
+            self.T_depth_color,
+            self.T_world_camera,
+            self.depth_scale,
+            box,
+            frame.label,
+        )
 
     def render(self, moving: list[SceneMesh], t: float = 0.0) -> RawFrame:
         """One frame with the moving elements where they are now."""
