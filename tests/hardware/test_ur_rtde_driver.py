@@ -133,6 +133,8 @@ def test_a_protective_stop_is_reported_at_once_latched_and_unlocked_only_by_rese
     stopped_at = controller.wait_event("protective_stop_sent").t
     runner.join(timeout=30.0)
     assert result["outcome"].status is Status.FAILED and "protective stop" in result["outcome"].reason
+    # the outcome (progress) can arrive before the fault state that the driver publishes after it
+    watch.wait(lambda s: s.mode == "fault" and "protective stop" in s.reason, what="the fault state")
     seen = timed.first(lambda s: s.mode == "fault" and "protective stop" in s.reason)
     assert seen is not None, sorted({(s.mode, s.reason) for _, s in timed.items})
     latency_s = seen[0] - stopped_at
