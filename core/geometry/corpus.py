@@ -23,8 +23,10 @@ metres throughout.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import math
+import signal
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,18 +72,56 @@ class CorpusMould:
 # ---------------------------------------------------------------------------------------------
 
 
+SIGACTION_BYTES = 512  # room for the C library's struct sigaction (152 bytes on x86-64 Linux)
+
+
+def _signal_dispositions() -> dict[int, bytes]:
+    """The operating system's disposition of every signal (the C library's ``struct sigaction``,
+    kept as raw bytes), so it can be set back exactly, from any thread."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        sigaction = libc.sigaction
+    except (OSError, AttributeError):  # no C library to ask (not a POSIX system)
+        return {}
+    saved = {}
+    for number in signal.valid_signals():
+        buffer = ctypes.create_string_buffer(SIGACTION_BYTES)
+        if sigaction(int(number), None, buffer) == 0:
+            saved[int(number)] = buffer.raw
+    return saved
+
+
+def _set_signal_dispositions(saved: dict[int, bytes]) -> None:
+    """Put back what :func:`_signal_dispositions` saw.
+
+    gmsh's library sets SIGINT, SIGTERM and SIGPIPE to their defaults when it initialises, behind
+    Python's back (Python still reports its own handlers): after a CAD mould was read, a SIGTERM
+    killed the runtime without its shutdown (drivers left running, the arm not stopped) and a write
+    to a closed pipe killed the process instead of raising BrokenPipeError.
+    """
+    if not saved:
+        return
+    sigaction = ctypes.CDLL(None, use_errno=True).sigaction
+    for number, raw in saved.items():
+        sigaction(number, ctypes.create_string_buffer(raw, SIGACTION_BYTES), None)
+
+
 @contextmanager
 def gmsh_session():
-    """gmsh is one global state per process: initialise, quiet, and always finalise."""
+    """gmsh is one global state per process: initialise, quiet, and always finalise — and leave
+    the process's signal handling as it was (see :func:`_set_signal_dispositions`)."""
     import gmsh
 
-    gmsh.initialize(readConfigFiles=False)
+    dispositions = _signal_dispositions()
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    _set_signal_dispositions(dispositions)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.Verbosity", 0)
         yield gmsh
     finally:
         gmsh.finalize()
+        _set_signal_dispositions(dispositions)
 
 
 # ---------------------------------------------------------------------------------------------
