@@ -102,22 +102,34 @@ def test_a_trajectory_streams_by_servoj_at_the_controllers_rate_and_ends_with_se
     t0 = time.monotonic()
     outcome = cell.cobot("arm").execute(traj, Control())
     assert outcome.status is Status.SUCCEEDED, outcome.reason
-    stop = controller.wait_event("servo_stop", after=t0)
-    servo = [e for e in controller.events("servoj") if t0 <= e.t <= stop.t]
+    # every stretch of streaming ends with servoStop; on a loaded machine a heartbeat gap can hold
+    # the trajectory mid-way (a stop ramp, servoStop, then reset and resume), so there may be more
+    # than one stretch: the stream ends at the servoStop after the last servoJ
+    stops = [controller.wait_event("servo_stop", after=t0)]
+    while [e for e in controller.events("servoj") if e.t > stops[-1].t]:
+        stops.append(controller.wait_event("servo_stop", after=stops[-1].t + 1e-9))
+    servo = [e for e in controller.events("servoj") if t0 <= e.t <= stops[-1].t]
     period = 1.0 / controller.rate_hz
     # the rate is the controller's (servoJ's t is its period); the stream's timing figures are
     # bench/bench_ur_rtde.py's: this machine's load decides them, not the driver
     assert servo and all(e.data["t"] == pytest.approx(period) and e.data["lookahead"] == LOOKAHEAD_S for e in servo)
     # the path clock steps one control period a cycle: the trajectory plays in its own time at
-    # either rate (stepping one 2 ms sample a cycle played it 4× slow at 125 Hz)
-    assert servo[-1].t - servo[0].t < 2.0 * traj.duration + 0.5
+    # either rate (stepping one 2 ms sample a cycle played it 4× slow at 125 Hz); a hold's pause
+    # between stretches is not streaming time
+    starts = [t0] + [stop.t for stop in stops[:-1]]
+    stretches = [[e for e in servo if start < e.t <= stop.t] for start, stop in zip(starts, stops)]
+    streamed_s = sum(stretch[-1].t - stretch[0].t for stretch in stretches if stretch)
+    assert streamed_s < 2.0 * traj.duration + 0.5 * len(stops), (streamed_s, traj.duration, len(stops))
     # the streamed targets are the trajectory; the arm ends on its goal, at rest
     assert np.allclose(servo[-1].data["q"], traj.q[-1], atol=1e-9)
     snap = controller.snapshot()
     assert np.allclose(snap["q"], traj.q[-1], atol=2e-3) and np.max(np.abs(snap["dq"])) < 1e-2
     assert not snap["servoing"]
-    final = watch.wait(lambda s: s.mode == "idle" and s.trajectory_id is None, what="idle after the move")
-    assert np.allclose(final.q, traj.q[-1], atol=2e-3)
+    # states published before the snapshot may still be arriving: wait for the idle one on the goal
+    watch.wait(
+        lambda s: s.mode == "idle" and s.trajectory_id is None and np.allclose(s.q, traj.q[-1], atol=2e-3),
+        what="idle on the goal after the move",
+    )
 
 
 def test_a_protective_stop_is_reported_at_once_latched_and_unlocked_only_by_reset(ur_arm):
