@@ -74,19 +74,40 @@ class ColorLookup:
         self.depth_intr, self.color_intr = depth_intr, color_intr
 
     def __call__(self, depth: np.ndarray, color: np.ndarray, depth_scale: float) -> np.ndarray:
-        """H × W × 3 uint8 colour for each depth pixel (0 where none or outside the colour image)."""
+        """H × W × 3 uint8 colour for each depth pixel (0 where none or outside the colour image).
+
+        Each pixel's colour coordinates are computed in place in float32 and the look-up is
+        OpenCV's nearest-pixel remap (which rounds half to even, as ``np.rint`` does, and reads 0
+        outside the image): a seventh of numpy's masked gather at 848 × 480, where this was most
+        of a live frame's work."""
+        import cv2
+
         ci, di = self.color_intr, self.depth_intr
         if color.shape[0] < ci.height or color.shape[1] < ci.width:
             raise ValueError(f"colour image {color.shape[1]} x {color.shape[0]} is smaller than its intrinsics' {ci.width} x {ci.height}")
-        z = depth.reshape(-1).astype(np.float32) * np.float32(depth_scale)
-        z[z == 0] = np.nan
-        a = self.turned
-        x, y, w = a[0] * z + self.shift[0], a[1] * z + self.shift[1], a[2] * z + self.shift[2]
+        z = depth.reshape(-1).astype(np.float32)
+        z *= np.float32(depth_scale)
+        a, shift = self.turned, self.shift
+        w = a[2] * z
+        w += shift[2]
         with np.errstate(invalid="ignore", divide="ignore"):
-            u = np.rint(x / w * np.float32(ci.fx) + np.float32(ci.cx))
-            v = np.rint(y / w * np.float32(ci.fy) + np.float32(ci.cy))
-        inside = (u >= 0) & (u < ci.width) & (v >= 0) & (v < ci.height)
-        flat = np.ascontiguousarray(color).reshape(-1, color.shape[2])
-        out = np.zeros((z.size, color.shape[2]), dtype=color.dtype)
-        out[inside] = np.take(flat, v[inside].astype(np.intp) * color.shape[1] + u[inside].astype(np.intp), axis=0)
-        return out.reshape(di.height, di.width, color.shape[2])
+            u = a[0] * z
+            u += shift[0]
+            u /= w
+            u *= np.float32(ci.fx)
+            u += np.float32(ci.cx)
+            v = a[1] * z
+            v += shift[1]
+            v /= w
+            v *= np.float32(ci.fy)
+            v += np.float32(ci.cy)
+        u[z == 0] = -1.0  # no depth: no colour
+        image = np.ascontiguousarray(color[: ci.height, : ci.width])
+        return cv2.remap(
+            image,
+            u.reshape(di.height, di.width),
+            v.reshape(di.height, di.width),
+            cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
