@@ -252,11 +252,20 @@ def _bus_settings(zenoh: Optional[Path], connect: Optional[str]):
     return BusSettings.loopback(connect=[connect] if connect else [])
 
 
-def _serve_until_signalled(serve) -> None:
+def _serve_until_signalled(serve, bus=None, what: str = "") -> None:
+    """``serve(stop)`` until SIGINT or SIGTERM — or, in a process a runtime started on ``bus``,
+    until that runtime vanishes (``processes.end_with_runtime``)."""
+    from .processes import end_with_runtime
+
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    serve(stop)
+    watch = end_with_runtime(bus, stop, what) if bus is not None else None
+    try:
+        serve(stop)
+    finally:
+        if watch is not None:
+            watch.close()
 
 
 @app.command()
@@ -326,7 +335,7 @@ def driver(
     scheduling = claim_realtime() if kind in REALTIME_KINDS else "normal priority (compute-heavy device)"
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         err.print(f"driver {kind}/{backend} {name!r} on cell {cell!r} (zenoh id {bus.id}), {scheduling}", markup=False)
-        _serve_until_signalled(lambda stop: entry.serve(bus, options, stop))
+        _serve_until_signalled(lambda stop: entry.serve(bus, options, stop), bus, f"driver {kind} {name!r}")
 
 
 def _print_backends(backends: dict, kind: Optional[str]) -> None:
@@ -391,7 +400,7 @@ def person_detector(
     from .safety.camera_detector import serve_camera_detector
 
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
-        _serve_until_signalled(lambda stop: serve_camera_detector(bus, cell, camera, robot, stop))
+        _serve_until_signalled(lambda stop: serve_camera_detector(bus, cell, camera, robot, stop), bus, f"person detector {camera!r}")
 
 
 @app.command("scripted-person", hidden=True)
@@ -413,7 +422,11 @@ def scripted_person(
     from .safety.scripted_person import serve_scripted_person
 
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
-        _serve_until_signalled(lambda stop: serve_scripted_person(bus, cell, json.loads(path_json), speed, start_after, dwell, leave, stop))
+        _serve_until_signalled(
+            lambda stop: serve_scripted_person(bus, cell, json.loads(path_json), speed, start_after, dwell, leave, stop),
+            bus,
+            "scripted person",
+        )
 
 
 @app.command()

@@ -118,6 +118,11 @@ GRID_TRAJECTORY_DT_S = 0.01  # planned grid samples (the driver interpolates bet
 GRID_START_TOLERANCE_M = 1e-3  # |stroke[0] - stroke_now| per actuator
 GRID_START_VELOCITY_TOLERANCE_M_S = 5e-3  # the first and last samples must be at rest within this
 GRID_SIM_TRACKING_FAULT_M = 0.01  # an actuator this far from its reference faults the sim
+# once a grid trajectory's last reference and valves are handed over, the device must confirm them
+# (applied and read back) within this long, or the trajectory fails and a protective stop latches:
+# a controller that stopped answering its status while its socket stays up must not leave a step
+# "running" forever (a backend whose confirmation legitimately takes longer says so itself)
+GRID_CONFIRM_TIMEOUT_S = 1.0
 START_AT_HORIZON_S = 5.0  # a command's start_at further ahead than this is refused (arm and grid)
 GRID_CLEARANCE_M = 0.020  # preshape: the ply this far above the mould (FlexDraper: 20 mm)
 ROBOT_BODY_RADIUS_M = 0.10  # capsule radius around the arm's skeleton for separation checks (UR10 links ≈ 0.075 m)

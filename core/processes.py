@@ -5,8 +5,11 @@ run record, and are ended with SIGTERM (each stops its device first) then SIGKIL
 
 However the runtime ends — kill -9 included — none outlives it: each child asks the kernel for
 SIGTERM when its parent dies (``die_with_parent``, Linux ``PR_SET_PDEATHSIG``) and so stops its
-device and exits as on an ordinary shutdown. A runtime that hangs instead of dying is noticed by
-the safety monitor through the runtime's liveliness token (the monitor then stops the cell).
+device and exits as on an ordinary shutdown. A runtime that hangs instead of dying (its process
+stopped, its zenoh session gone past the lease) sends no signal: each child is told the runtime's
+liveliness token (``RUNTIME_ALIVE_ENV``) and, once that token goes, ends as on SIGTERM
+(``end_with_runtime``) — a driver stops its device first — while the safety monitor stops the
+cell. Nobody is left supervising such a run, so nothing of it may go on.
 """
 
 from __future__ import annotations
@@ -16,12 +19,15 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 
 PARENT_ENV = "DRAPECELL_PARENT_PID"  # set for every child: the runtime's pid, which it must outlive never
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+RUNTIME_ALIVE_ENV = "DRAPECELL_RUNTIME_ALIVE"  # set for every child: the runtime's liveliness token key
 
 
 def die_with_parent() -> str:
@@ -42,6 +48,45 @@ def die_with_parent() -> str:
     return f"ends with its parent (pid {expected})"
 
 
+class RuntimeWatch:
+    """Calls ``on_gone(reason)`` once when the runtime's liveliness token, after it was seen,
+    goes: the runtime died, or hangs and its zenoh lease expired. Holds the bus subscription."""
+
+    def __init__(self, bus, key: str, on_gone: Callable[[str], None]) -> None:
+        self.key, self._on_gone = key, on_gone
+        self._seen = self._gone = False
+        self._lock = threading.Lock()
+        self._handle = bus.watch_alive(key, self._on_change)
+
+    def _on_change(self, _key: str, alive: bool) -> None:
+        with self._lock:
+            if alive:
+                self._seen = True
+                return
+            if not self._seen or self._gone:
+                return
+            self._gone = True
+        self._on_gone(f"the runtime that started this process vanished ({self.key}: token withdrawn or lease expired)")
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+def end_with_runtime(bus, stop: threading.Event, what: str) -> RuntimeWatch | None:
+    """In a child the runtime started: set ``stop`` (the process then ends as on SIGTERM, a driver
+    stopping its device first) when the runtime's liveliness token goes. None when not started by
+    a runtime. ``what`` names the process in the line it logs."""
+    key = os.environ.pop(RUNTIME_ALIVE_ENV, "")  # not inherited further: a grandchild has another runtime
+    if not key:
+        return None
+
+    def gone(reason: str) -> None:
+        print(f"{what}: {reason}: stopping and exiting", file=sys.stderr, flush=True)
+        stop.set()
+
+    return RuntimeWatch(bus, key, gone)
+
+
 @dataclass
 class Child:
     name: str
@@ -57,8 +102,9 @@ class Child:
 
 
 class Processes:
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, runtime_alive: str = "") -> None:
         self.log_dir = log_dir
+        self.runtime_alive = runtime_alive  # the runtime's liveliness token key, told to every child
         self.children: list[Child] = []
 
     def start(self, name: str, cli_args: list[str], env: dict[str, str] | None = None) -> Child:
@@ -73,6 +119,8 @@ class Processes:
         log = self.log_dir / f"{name}.log"
         handle = open(log, "w", encoding="utf-8")
         env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(extra_env or {})}
+        if self.runtime_alive:
+            env[RUNTIME_ALIVE_ENV] = self.runtime_alive
         process = subprocess.Popen(
             [sys.executable, "-m", module, *args],
             stdout=handle,

@@ -138,7 +138,7 @@ class Runtime:
         for failure in host.failures():
             record.event("plugin_failed", plugin=failure.name, error=failure.error)
         outcome = RunOutcome(record.id, record.dir, "failed", "")
-        processes = Processes(record.dir / "processes")
+        processes = Processes(record.dir / "processes", self._alive_key(cell_id, record))
         viewers = Processes(record.dir / "processes")  # a viewer that fails does not fail the run
         bus = cell = None
         try:

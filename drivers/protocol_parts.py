@@ -456,13 +456,18 @@ class DeviceNode:
         if decode_command(payload) is None:
             return Ack(accepted=False, reason="malformed reset command")
         with self._lock:
-            refusal = self.gate.reset(self._active is not None, self._stopped)
+            refusal = self._reset_problem() or self.gate.reset(self._active is not None, self._stopped)
             if refusal:
                 return Ack(accepted=False, reason=refusal)
             if not self.device.clear_fault():  # a real device may refuse (its controller's own rules)
                 return Ack(accepted=False, reason=f"the {self.kind} did not clear its fault: {self.device.fault}")
             self._after_reset()
         return Ack(accepted=True)
+
+    def _reset_problem(self) -> str:
+        """A device-specific cause that still holds the latch ('' = none; lock held): the gate
+        knows only the heartbeat's."""
+        return ""
 
     def _after_reset(self) -> None:
         """A device-specific step once a reset was accepted (lock held); nothing by default."""

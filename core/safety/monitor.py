@@ -45,6 +45,10 @@ from drapecell.core.safety.people import distance_to_robot, skeleton_speed
 from drapecell.core.safety.ssm import SsmParams, judge, tuned
 
 SPEED_PROBE_S = 1e-3  # skeleton velocity by a small step along the reported joint velocities
+# once the runtime that started it vanished, the monitor says "stop" this long, then exits: every
+# driver latches at the first stop (and ends with the runtime itself); a monitor left running
+# would be an orphan of a run nobody supervises
+RUNTIME_LOST_STOP_S = 0.5
 
 
 @dataclass
@@ -94,6 +98,7 @@ class SafetyMonitor:
         self._started = time.monotonic()
         self._runtime_seen = False
         self.runtime_lost = ""  # why the cell stays stopped: the runtime that ran it is gone
+        self._runtime_lost_at = 0.0  # monotonic [s]
         self._publisher = bus.publisher(safety_state_key(config.cell), urgent=True)
         self._handles = [
             bus.subscribe(f"drapecell/{config.cell}/cobot/*/state", self._on_arm),
@@ -111,6 +116,7 @@ class SafetyMonitor:
                 return
             if self._runtime_seen and not self.runtime_lost:
                 self.runtime_lost = "the runtime vanished (its liveliness token was withdrawn or its lease expired)"
+                self._runtime_lost_at = time.monotonic()
                 print(f"safety monitor: {self.runtime_lost}: stopping the cell", flush=True)
                 self._evaluate_and_publish(urgent=True)
 
@@ -208,6 +214,9 @@ class SafetyMonitor:
             while not stop.is_set():
                 with self._lock:
                     self._evaluate_and_publish()
+                    if self.runtime_lost and time.monotonic() - self._runtime_lost_at >= RUNTIME_LOST_STOP_S:
+                        print(f"safety monitor: said stop for {RUNTIME_LOST_STOP_S:.1f} s since the runtime vanished: exiting", flush=True)
+                        return
                 next_at += period
                 stop.wait(max(0.0, next_at - time.perf_counter()))
         finally:

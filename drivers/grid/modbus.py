@@ -25,7 +25,7 @@ from pydantic import Field
 from drapecell.core.driver_api import BackendOptions, DriverBackend, DriverOptions
 from drapecell.core.errors import DrapecellError
 from drapecell.core.hookspecs import hookimpl
-from drapecell.core.limits import GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, SAFETY_TIMEOUT_S
+from drapecell.core.limits import GRID_CONFIRM_TIMEOUT_S, GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, SAFETY_TIMEOUT_S
 
 from drapecell.core.draping.grid_model import GridModel
 
@@ -281,6 +281,22 @@ class ModbusGrid:
             self._wanted = max(self._wanted, self._handed)
             self._todo.notify()
             return self._handed
+
+    @property
+    def confirm_timeout_s(self) -> float:
+        """How long the node may wait for ``reached`` [s]: two rounds of requests (the one under
+        way when the mark was taken, then the one that reads back after it), each request answered
+        just inside ``timeout_s`` — past that the link would have faulted, so a confirmation still
+        missing means a controller that answers nothing useful. At least ``GRID_CONFIRM_TIMEOUT_S``."""
+        n = self.model.size
+        requests = (
+            1  # the valves
+            + len(chunks(HR_FRAME, 1 + 3 * n, MAX_WRITE))
+            + len(chunks(0, IR_ACTUATORS, MAX_READ))
+            + len(chunks(IR_ACTUATORS, 2 * n, MAX_READ))
+            + 1  # a fault's text
+        )
+        return max(GRID_CONFIRM_TIMEOUT_S, 2 * requests * self.settings.timeout_s)
 
     def reached(self, mark: int) -> bool:
         """Whether everything handed over up to ``mark`` was written and the state read after it."""

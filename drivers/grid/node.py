@@ -18,6 +18,11 @@ cause is gone. After a *safety* stop the trajectory is kept, held where it stopp
 Trajectories come as JSON or as a binary frame (``core.messages.decode_grid_trajectory``): a long
 pass of a large grid is decoded without parsing numbers and checked outside the node's lock, so
 the heartbeat path never waits for it.
+A trajectory ends only once the device confirms its last frame and valves (``reached``), and the
+node waits for that a bounded time (``GRID_CONFIRM_TIMEOUT_S``, or the backend's own
+``confirm_timeout_s`` when a slow link needs longer): a controller that stopped confirming fails
+the trajectory with the reason and latches a protective stop, which a reset clears only once the
+device has confirmed — a step never stays "running" on a device nobody hears from.
 A trajectory with ``start_at`` is accepted at once and its clock starts at that UNIX time, so
 the grid and the arm can start together.
 """
@@ -30,7 +35,7 @@ import numpy as np
 
 from drapecell.core.bus import Bus
 from drapecell.core.draping.grid_model import GridModel
-from drapecell.core.limits import GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, SAFETY_TIMEOUT_S
+from drapecell.core.limits import GRID_CONFIRM_TIMEOUT_S, GRID_CONTROL_RATE_HZ, GRID_STATE_RATE_HZ, SAFETY_TIMEOUT_S
 from drapecell.core.messages import FRAME_ENCODING, GridState, GridTrajectory, decode_grid_trajectory
 from drapecell.core.motion.time_scaling import PathClock, clock_limits, sample_at
 
@@ -57,6 +62,10 @@ class GridNode(DeviceNode):
         self.grid, self.model = grid, model
         self._next_event = 0
         self._end_mark: int | None = None  # the device's mark once the last reference was handed over
+        self._end_marked_at = 0.0  # when (monotonic) [s]
+        self._unconfirmed: int | None = None  # the mark of a trajectory that failed unconfirmed
+        # how long the device may take to confirm a trajectory's end [s] (wall clock)
+        self.confirm_timeout_s = float(getattr(grid, "confirm_timeout_s", GRID_CONFIRM_TIMEOUT_S))
         s, _ = grid.read()
         self._hold = s
 
@@ -77,6 +86,26 @@ class GridNode(DeviceNode):
         self._active: acceptance.Accepted | None = traj
         self._next_event = 0
         self._end_mark = None
+
+    def _fail_unconfirmed(self, traj: acceptance.Accepted) -> None:
+        """The device never confirmed the trajectory's end: fail it and latch (lock held). The
+        node keeps commanding the last reference (what the device was last told: no motion)."""
+        reason = (
+            f"the grid did not confirm its last frame and valves within {self.confirm_timeout_s:.2f} s "
+            "of the trajectory's end (its controller stopped answering?)"
+        )
+        self._unconfirmed = self._end_mark
+        self._hold = traj.stroke[-1].copy()
+        self.gate.latch(reason)
+        self._finish("failed", reason)
+
+    def _reset_problem(self) -> str:
+        if self._unconfirmed is None:
+            return ""
+        if not self.grid.reached(self._unconfirmed):
+            return "cause persists: the grid has still not confirmed the end of its last trajectory"
+        self._unconfirmed = None
+        return ""
 
     def _after_reset(self) -> None:
         if self._active is None:  # a fault braked the tool where it was, not at the last reference
@@ -106,10 +135,12 @@ class GridNode(DeviceNode):
             self._finish("failed", f"fault: {self.grid.fault}")
         elif clock.s >= traj.duration - 1e-9:
             if self._end_mark is None:
-                self._end_mark = self.grid.mark()
+                self._end_mark, self._end_marked_at = self.grid.mark(), time.monotonic()
             if self.grid.reached(self._end_mark):  # else the last frame and valves are still on their way
                 self._hold = traj.stroke[-1].copy()
                 self._finish("succeeded", "")
+            elif time.monotonic() - self._end_marked_at > self.confirm_timeout_s:
+                self._fail_unconfirmed(traj)
         else:
             self._settle(s)
 

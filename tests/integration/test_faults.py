@@ -237,8 +237,8 @@ def _wait_all_gone(pids, timeout_s: float) -> list[int]:
 def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_path, how):
     """kill -9 of ``drapecell run`` while the arm moves: every process it started ends with it
     (the arm's driver stops the arm first), the arm is stopping within the heartbeat timeout plus
-    a cycle. SIGSTOP (a hung runtime): the monitor notices its liveliness lease expire and stops
-    the cell."""
+    a cycle. SIGSTOP (a hung runtime): its liveliness lease expires, the monitor stops the cell
+    and every process it started (the arm's driver stopping the arm first) ends within 2 s."""
     process = start(tmp_path)
     lines = read_until(process, "step 0 (move): moving")
     run_dir = Path(next(l for l in lines if "recording to" in l).split("recording to", 1)[1].strip())
@@ -260,12 +260,19 @@ def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_pa
             assert not left, {p: pids[p] for p in left}
             assert stopping_s <= 0.6
         else:
-            print(f"\nruntime SIGSTOP: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason})")
-            assert "runtime vanished" in stopping.reason
+            assert "runtime vanished" in stopping.reason or "shutting down" in stopping.reason, stopping.reason
             assert stopping_s <= 3.0  # the liveliness lease (about 1 s) plus the stop
-            # the arm came to rest and stays there: nothing runs the trajectory on
-            rest = tap.wait(lambda s: s.t > stopping.t and s.mode == "protective_stop", 3.0, "at rest")
+            # the arm came to rest: nothing runs the trajectory on
+            rest = tap.wait(lambda s: s.t > stopping.t and s.mode in ("protective_stop", "idle"), 3.0, "at rest")
             assert max(abs(v) for v in rest.dq) < 1e-3
+            # and nothing of the run is left: each process ends once the runtime's token is gone
+            left = _wait_all_gone(list(pids), max(0.0, stopping.t + 2.0 - time.time()))
+            gone_s = time.time() - hit_at
+            print(
+                f"\nruntime SIGSTOP: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason}); "
+                f"{len(pids)} started processes, {len(left)} left {gone_s:.2f} s after (2 s after the stop began)"
+            )
+            assert not left, {p: pids[p] for p in left}
     finally:
         if how == signal.SIGSTOP:
             os.kill(process.pid, signal.SIGCONT)
