@@ -7,12 +7,15 @@ rules around it are one contract (docs/protocol.md), so they are written once, h
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 import threading
 import time
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from drapecell.core.errors import MessageError
@@ -31,6 +34,8 @@ from drapecell.core.messages import (
 
 SKEW_WINDOW = 200  # heartbeats (2 s at 100 Hz) over which the clock offset is estimated
 REMEMBERED_IDS = 100_000  # trajectory ids kept for the replay rule (far more than 2 s of commands)
+PERSISTED_IDS = 1_000  # of them, the newest written for the next process (a restart within the window)
+STATE_DIR_ENV = "DRAPECELL_STATE_DIR"  # where drivers keep what must survive their restart
 
 
 class HeartbeatWatch:
@@ -287,21 +292,76 @@ def command_time_problem(sent: float, now: float) -> str:
     return ""
 
 
-class ExecutedIds:
-    """Trajectory ids this driver accepted: an id is single-use, so a captured command replayed
-    within the staleness window is refused. Bounded (the oldest are forgotten, long stale by then)."""
+def replay_state_path(cell: str, kind: str, name: str) -> Path:
+    """Where a driver keeps the trajectory ids it executed, across its restarts: under
+    ``$DRAPECELL_STATE_DIR``, else ``$XDG_STATE_HOME/drapecell``, else ``~/.local/state/drapecell``."""
+    root = os.environ.get(STATE_DIR_ENV) or str(Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "drapecell")
+    return Path(root) / cell / f"{kind}-{name}.executed.json"
 
-    def __init__(self, limit: int = REMEMBERED_IDS) -> None:
-        self._ids: OrderedDict[str, None] = OrderedDict()
+
+class ExecutedIds:
+    """Trajectory ids this driver accepted, with their command times: an id is single-use, so a
+    captured command replayed within the staleness window is refused — by this process and by
+    the next one after a restart.
+
+    Why a file and not "refuse what predates the driver's start": commands may be stamped up to
+    ``COMMAND_STALE_S`` ahead (clocks of two hosts differ), so a command the previous process
+    executed can carry a time after the restart; only remembering it refuses it. The newest
+    ``PERSISTED_IDS`` (by command time) are written, atomically, at every acceptance: far more
+    than the staleness window holds, and small enough to write under the node's lock. A file that
+    cannot be read (damaged, foreign) is not trusted as "nothing executed": then every command
+    stamped before ``COMMAND_STALE_S`` after this start is refused (``not_before``), which no
+    command of the previous process can pass. In memory the set is bounded by ``limit``.
+    """
+
+    def __init__(self, limit: int = REMEMBERED_IDS, path: Path | None = None, started: float | None = None) -> None:
+        self._ids: OrderedDict[str, float] = OrderedDict()
         self._limit = limit
+        self.path = path
+        self.not_before = -float("inf")  # commands stamped earlier are refused (wall clock) [s]
+        self.problem = ""  # why the file was not used ('' = read, or none yet)
+        if path is not None:
+            self._load(time.time() if started is None else started)
+
+    def _load(self, started: float) -> None:
+        try:
+            raw = json.loads(self.path.read_text(encoding="utf-8"))
+            entries = sorted((float(t), str(i)) for i, t in raw["executed"].items())
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
+            self.problem = f"{self.path}: unreadable ({type(exc).__name__}: {exc})"
+            self.not_before = started + COMMAND_STALE_S
+            return
+        for t, trajectory_id in entries:
+            self._ids[trajectory_id] = t
 
     def __contains__(self, trajectory_id: str) -> bool:
         return trajectory_id in self._ids
 
-    def add(self, trajectory_id: str) -> None:
-        self._ids[trajectory_id] = None
+    def add(self, trajectory_id: str, sent: float = 0.0) -> None:
+        """Remember an accepted id and its command time ``sent``, written before it counts (OSError
+        when it cannot be: the caller refuses the trajectory rather than run it unrecorded)."""
+        if self.path is not None:
+            newest = sorted([*self._ids.items(), (trajectory_id, sent)], key=lambda item: item[1])[-PERSISTED_IDS:]
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            part = self.path.with_name(f".{self.path.name}.{os.getpid()}")
+            part.write_text(json.dumps({"executed": dict(newest)}), encoding="utf-8")
+            os.replace(part, self.path)  # the next process reads the old file or the new one, never half
+        self._ids[trajectory_id] = sent
         while len(self._ids) > self._limit:
             self._ids.popitem(last=False)
+
+    def refusal(self, trajectory_id: str, sent: float) -> str:
+        """Why ``trajectory_id`` sent at ``sent`` must not run ('' = it may, as far as replay goes)."""
+        if trajectory_id in self._ids:
+            return f"replay: trajectory {trajectory_id} was already executed by this driver (ids are single-use)"
+        if sent < self.not_before:
+            return (
+                f"replay: sent before this driver could know what it executed ({self.problem}; commands stamped "
+                f"before {self.not_before:.3f} are refused)"
+            )
+        return ""
 
 
 class DeviceNode:
@@ -336,7 +396,14 @@ class DeviceNode:
         self._lock = threading.RLock()
         self.heartbeat = HeartbeatWatch(safety_timeout_s)
         self.gate = MotionGate(self.heartbeat, "arm" if self.kind == "cobot" else self.kind)
-        self.executed = ExecutedIds()
+        self.executed = ExecutedIds(path=replay_state_path(cell, self.kind, name))
+        if self.executed.problem:
+            print(
+                f"{self.kind} {name!r}: replay state {self.executed.problem}: taking no command stamped before "
+                f"{self.executed.not_before:.3f}",
+                file=sys.stderr,
+                flush=True,
+            )
         self._accepted = 0  # trajectories accepted so far (a check that raced another acceptance is redone)
         self._active: Any = None  # the trajectory being executed (has id, dt, samples, duration)
         self._clock = None  # its PathClock
@@ -414,11 +481,11 @@ class DeviceNode:
     def _begin(self, message, checked) -> None:
         raise NotImplementedError
 
-    def _refusal(self, trajectory_id: str) -> str:
+    def _refusal(self, trajectory_id: str, sent: float) -> str:
         """Why no trajectory may be accepted now ('' = it may); lock held."""
-        if trajectory_id in self.executed:
-            return f"replay: trajectory {trajectory_id} was already executed by this driver (ids are single-use)"
-        return self.gate.busy_reason(self.device.fault, self._active.id if self._active is not None else None)
+        return self.executed.refusal(trajectory_id, sent) or self.gate.busy_reason(
+            self.device.fault, self._active.id if self._active is not None else None
+        )
 
     def _on_execute(self, payload: bytes) -> Ack:
         try:
@@ -426,7 +493,7 @@ class DeviceNode:
         except MessageError as exc:
             return Ack(accepted=False, reason=str(exc))
         with self._lock:
-            refusal = self._refusal(message.id)
+            refusal = self._refusal(message.id, message.t)
             if refusal:
                 return Ack(accepted=False, id=message.id, reason=refusal)
             now, accepted_before = tuple(a.copy() for a in self.device.read()), self._accepted
@@ -434,14 +501,17 @@ class DeviceNode:
         if reason:
             return Ack(accepted=False, id=message.id, reason=reason)
         with self._lock:
-            refusal = self._refusal(message.id)
+            refusal = self._refusal(message.id, message.t)
             if not refusal and self._accepted != accepted_before:
                 refusal = "busy: another trajectory was accepted while this one was checked"
             if refusal:
                 return Ack(accepted=False, id=message.id, reason=refusal)
+            try:
+                self.executed.add(message.id, message.t)
+            except OSError as exc:
+                return Ack(accepted=False, id=message.id, reason=f"cannot record the trajectory id for the replay rule: {exc}")
             self._begin(message, checked)
             self._accepted += 1
-            self.executed.add(message.id)
             self.gate.started()
             self._publish_progress("running")
         return Ack(accepted=True, id=message.id)

@@ -37,6 +37,15 @@ def private_plan_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return cache
 
 
+@pytest.fixture(autouse=True)
+def private_driver_state(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Every test's drivers keep what survives their restarts (the executed trajectory ids) in
+    its own folder (child processes inherit it), not in ~/.local/state."""
+    state = tmp_path / "driver-state"
+    monkeypatch.setenv("DRAPECELL_STATE_DIR", str(state))
+    return state
+
+
 @pytest.fixture
 def bus() -> Iterator[Bus]:
     b = Bus.open(BusSettings.loopback())

@@ -117,3 +117,71 @@ def test_a_100k_sample_trajectory_is_accepted_without_holding_up_the_heartbeat(a
     cell.cobot("arm").stop("test over")
     rest = watch.wait(lambda s: s.mode == "protective_stop" and s.trajectory_id is None, what="stopped, latched")
     assert max(abs(v) for v in rest.dq) < 1e-3
+
+
+def _start_arm(bus, log) -> subprocess.Popen:
+    process = start_process(
+        [
+            "driver",
+            "cobot",
+            "--name",
+            "arm",
+            "--cell",
+            "sim",
+            "--connect",
+            bus.listen_endpoints()[0],
+            "--safety-timeout",
+            str(TEST_SAFETY_TIMEOUT_S),
+        ],
+        log,
+    )
+    cell = Cell(bus, "sim")
+    try:
+        cell.wait_alive(
+            [alive_key("sim", "cobot", "arm")], 60.0, lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}"
+        )
+    finally:
+        cell.close()
+    return process
+
+
+def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_path):
+    """The replay rule survives the driver process: a trajectory it executed — stamped ahead, as a
+    host whose clock runs early stamps it, so its time lies after the restart — is refused by the
+    restarted driver, as the same bytes and as the same id stamped anew; a new id runs."""
+    from conftest import Heartbeat
+
+    heartbeat = Heartbeat(bus)
+    cell = Cell(bus, "sim")
+    watch = StateWatch(bus, "sim", "arm")
+    first = _start_arm(bus, tmp_path / "driver-1.log")
+    second = None
+    try:
+        start = np.asarray(watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle, heartbeat").q)
+        traj = rest_to_rest(start, start + [0.05, 0, 0, 0, 0, 0], ROBOT.limits.scaled(0.5), 0.002)
+        payload = encode(to_message(traj).model_copy(update={"t": time.time() + 1.5}))
+        assert send(cell, payload).accepted
+        watch.wait(lambda s: s.mode == "idle" and s.trajectory_id is None and np.allclose(s.q, traj.q[-1], atol=1e-3), what="the move done")
+        stop_process(first)
+        restarted_at = time.time()
+        second = _start_arm(bus, tmp_path / "driver-2.log")
+        after = watch.wait(lambda s: s.t > restarted_at and s.mode == "idle" and s.reason == "", what="the restarted driver idle")
+        assert np.allclose(after.q, start, atol=1e-6)  # the sim arm starts where the trajectory started: it would run
+        ack = send(cell, payload)  # the very bytes
+        assert not ack.accepted, ack
+        if not ack.reason.startswith(f"replay: trajectory {traj.id} was already executed"):  # only once the window is over
+            assert ack.reason.startswith("stale") and json.loads(payload)["t"] + 2.0 < time.time() + 0.5, ack.reason
+        ack = send(cell, encode(to_message(traj)))  # the same id, stamped now
+        assert not ack.accepted and ack.reason.startswith(f"replay: trajectory {traj.id} was already executed"), ack.reason
+        fresh = rest_to_rest(start, start + [0.05, 0, 0, 0, 0, 0], ROBOT.limits.scaled(0.5), 0.002)
+        assert fresh.id != traj.id and send(cell, encode(to_message(fresh))).accepted
+        watch.wait(
+            lambda s: s.mode == "idle" and s.trajectory_id is None and np.allclose(s.q, fresh.q[-1], atol=1e-3), what="the new move done"
+        )
+    finally:
+        stop_process(first)
+        if second is not None:
+            stop_process(second)
+        watch.close()
+        heartbeat.close()
+        cell.close()

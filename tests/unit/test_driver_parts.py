@@ -157,6 +157,38 @@ def test_executed_ids_are_single_use_and_bounded():
     assert "a" not in ids and all(n in ids for n in "bcd")
 
 
+def test_executed_ids_outlive_the_process_and_a_damaged_file_refuses_what_came_before(tmp_path):
+    from drapecell.core.limits import COMMAND_STALE_S
+    from drapecell.drivers.protocol_parts import PERSISTED_IDS, ExecutedIds
+
+    path = tmp_path / "sim" / "cobot-arm.executed.json"
+    first = ExecutedIds(path=path, started=1000.0)
+    for k in range(PERSISTED_IDS + 5):
+        first.add(f"t{k}", 1000.0 + k)
+    again = ExecutedIds(path=path, started=3000.0)  # the next process
+    assert again.refusal(f"t{PERSISTED_IDS + 4}", 3000.0).startswith("replay: trajectory")
+    assert "t4" not in again and "t5" in again  # the newest PERSISTED_IDS by command time
+    assert again.refusal("new", 3000.0) == "" and not again.problem
+    for damage in ("{nope", "[1, 2]", '{"executed": {"x": "soon"}}', '{"other": 1}'):
+        path.write_text(damage)
+        damaged = ExecutedIds(path=path, started=5000.0)
+        assert damaged.problem and str(path) in damaged.problem, damage
+        assert damaged.refusal("new", 5000.0 + COMMAND_STALE_S - 0.01).startswith("replay: sent before"), damage
+        assert damaged.refusal("new", 5000.0 + COMMAND_STALE_S) == ""
+    assert ExecutedIds(path=tmp_path / "none.json", started=1.0).refusal("x", 0.5) == ""  # no file yet: nothing executed
+
+
+def test_an_id_that_cannot_be_recorded_does_not_count_as_executed(tmp_path):
+    from drapecell.drivers.protocol_parts import ExecutedIds
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    ids = ExecutedIds(path=blocker / "sim" / "ids.json")  # its folder cannot be made
+    with pytest.raises(OSError):
+        ids.add("x", 1.0)
+    assert "x" not in ids
+
+
 def test_a_binary_frame_decodes_to_the_same_trajectory_and_bad_frames_are_refused():
     from drapecell.core.cell import trajectory_payload
     from drapecell.core.errors import MessageError
