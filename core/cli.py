@@ -254,8 +254,9 @@ def _bus_settings(zenoh: Optional[Path], connect: Optional[str]):
 
 def _serve_until_signalled(serve, bus=None, what: str = "") -> None:
     """``serve(stop)`` until SIGINT or SIGTERM — or, in a process a runtime started on ``bus``,
-    until that runtime vanishes (``processes.end_with_runtime``)."""
-    from .processes import end_with_runtime
+    until that runtime vanishes (``processes.end_with_runtime``; then the process leaves at once
+    once ``serve`` is done: its session's hub is gone)."""
+    from .processes import end_with_runtime, leave_at_once
 
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -266,6 +267,8 @@ def _serve_until_signalled(serve, bus=None, what: str = "") -> None:
     finally:
         if watch is not None:
             watch.close()
+    if watch is not None and watch.gone:
+        leave_at_once(0)
 
 
 @app.command()

@@ -23,6 +23,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 
 PARENT_ENV = "DRAPECELL_PARENT_PID"  # set for every child: the runtime's pid, which it must outlive never
@@ -48,13 +49,24 @@ def die_with_parent() -> str:
     return f"ends with its parent (pid {expected})"
 
 
+def leave_at_once(code: int = 0) -> NoReturn:
+    """End this process now, without closing its zenoh session: once the runtime that was the
+    session's hub hangs, closing waits about 10 s for it (measured), and a process of a vanished
+    runtime must be gone within 2 s. Call it only when what matters is done (a driver's device
+    stopped and its last state published); the kernel closes the sockets, so peers see it go."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 class RuntimeWatch:
     """Calls ``on_gone(reason)`` once when the runtime's liveliness token, after it was seen,
     goes: the runtime died, or hangs and its zenoh lease expired. Holds the bus subscription."""
 
     def __init__(self, bus, key: str, on_gone: Callable[[str], None]) -> None:
         self.key, self._on_gone = key, on_gone
-        self._seen = self._gone = False
+        self._seen = False
+        self.gone = False  # the token went (after it was seen)
         self._lock = threading.Lock()
         self._handle = bus.watch_alive(key, self._on_change)
 
@@ -63,9 +75,9 @@ class RuntimeWatch:
             if alive:
                 self._seen = True
                 return
-            if not self._seen or self._gone:
+            if not self._seen or self.gone:
                 return
-            self._gone = True
+            self.gone = True
         self._on_gone(f"the runtime that started this process vanished ({self.key}: token withdrawn or lease expired)")
 
     def close(self) -> None:

@@ -253,6 +253,10 @@ def main(argv: list[str] | None = None) -> int:
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, lambda *_: stop.set())
             monitor.run(stop)
+            if monitor.runtime_lost:  # its session's hub hangs: closing would wait for it
+                from drapecell.core.processes import leave_at_once
+
+                leave_at_once(0)
     except (DrapecellError, ValueError, OSError, TypeError) as exc:
         print(f"error: safety monitor: {exc}", file=sys.stderr)
         return 2

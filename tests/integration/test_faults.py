@@ -252,10 +252,11 @@ def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_pa
         stopping = tap.wait(lambda s: s.t > hit_at and s.mode in ("stopping", "protective_stop", "idle"), 5.0, "stopping after the fault")
         stopping_s = stopping.t - hit_at
         if how == signal.SIGKILL:
-            left = _wait_all_gone(list(pids), 2.0)
+            left = _wait_all_gone(list(pids), max(0.0, hit_at + 2.0 - time.time()))
             print(
                 f"\nruntime kill -9: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason}); "
                 f"{len(pids)} started processes, {len(left)} left 2 s after"
+                + ("" if left else f" (the last gone by {time.time() - hit_at:.2f} s)")
             )
             assert not left, {p: pids[p] for p in left}
             assert stopping_s <= 0.6
@@ -267,10 +268,11 @@ def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_pa
             assert max(abs(v) for v in rest.dq) < 1e-3
             # and nothing of the run is left: each process ends once the runtime's token is gone
             left = _wait_all_gone(list(pids), max(0.0, stopping.t + 2.0 - time.time()))
-            gone_s = time.time() - hit_at
+            late = _wait_all_gone(left, 10.0)  # for the figure: when the last one went, if late
             print(
                 f"\nruntime SIGSTOP: arm {stopping.mode} {stopping_s * 1000:.0f} ms after ({stopping.reason}); "
-                f"{len(pids)} started processes, {len(left)} left {gone_s:.2f} s after (2 s after the stop began)"
+                f"{len(pids)} started processes, {len(left)} left 2 s after the stop began, "
+                f"the last gone {time.time() - hit_at:.2f} s after the SIGSTOP{' (some never)' if late else ''}"
             )
             assert not left, {p: pids[p] for p in left}
     finally:
