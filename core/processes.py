@@ -29,6 +29,7 @@ from typing import NoReturn
 PARENT_ENV = "DRAPECELL_PARENT_PID"  # set for every child: the runtime's pid, which it must outlive never
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 RUNTIME_ALIVE_ENV = "DRAPECELL_RUNTIME_ALIVE"  # set for every child: the runtime's liveliness token key
+RUNTIME_GONE_GRACE_S = 0.5  # a child ends once the runtime's token stayed gone this long (RuntimeWatch)
 
 
 def die_with_parent() -> str:
@@ -60,27 +61,54 @@ def leave_at_once(code: int = 0) -> NoReturn:
 
 
 class RuntimeWatch:
-    """Calls ``on_gone(reason)`` once when the runtime's liveliness token, after it was seen,
-    goes: the runtime died, or hangs and its zenoh lease expired. Holds the bus subscription."""
+    """Calls ``on_gone(reason)`` once when the runtime's liveliness token, after it was seen, goes
+    and stays gone ``RUNTIME_GONE_GRACE_S``: the runtime died, or hangs and its zenoh lease
+    expired. Holds the bus subscription.
 
-    def __init__(self, bus, key: str, on_gone: Callable[[str], None]) -> None:
-        self.key, self._on_gone = key, on_gone
-        self._seen = False
-        self.gone = False  # the token went (after it was seen)
+    Why the grace: a runtime held off the CPU past the lease (measured on a loaded machine) loses
+    its token at the peers and has it back within about 0.5 s of running again; ending a cell's
+    drivers for that would fail a run the monitor's stop had already made safe. A dead runtime's
+    children get SIGTERM from the kernel at once (``die_with_parent``), without this wait.
+    """
+
+    def __init__(self, bus, key: str, on_gone: Callable[[str], None], grace_s: float = RUNTIME_GONE_GRACE_S) -> None:
+        self.key, self._on_gone, self.grace_s = key, on_gone, grace_s
+        self._seen = self._present = False
+        self.gone = False  # the token went and stayed gone (after it was seen)
         self._lock = threading.Lock()
+        self._timer: threading.Timer | None = None
         self._handle = bus.watch_alive(key, self._on_change)
 
     def _on_change(self, _key: str, alive: bool) -> None:
         with self._lock:
+            self._present = alive
             if alive:
                 self._seen = True
+                if self._timer is not None:
+                    self._timer.cancel()
+                    self._timer = None
                 return
-            if not self._seen or self.gone:
+            if not self._seen or self.gone or self._timer is not None:
+                return
+            self._timer = threading.Timer(self.grace_s, self._expire)
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _expire(self) -> None:
+        with self._lock:
+            self._timer = None
+            if self._present or self.gone:
                 return
             self.gone = True
-        self._on_gone(f"the runtime that started this process vanished ({self.key}: token withdrawn or lease expired)")
+        self._on_gone(
+            f"the runtime that started this process vanished ({self.key}: token withdrawn or lease expired, "
+            f"not back within {self.grace_s:.1f} s)"
+        )
 
     def close(self) -> None:
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
         self._handle.close()
 
 

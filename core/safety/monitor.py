@@ -45,9 +45,10 @@ from drapecell.core.safety.people import distance_to_robot, skeleton_speed
 from drapecell.core.safety.ssm import SsmParams, judge, tuned
 
 SPEED_PROBE_S = 1e-3  # skeleton velocity by a small step along the reported joint velocities
-# once the runtime that started it vanished, the monitor says "stop" this long, then exits: every
-# driver latches at the first stop (and ends with the runtime itself); a monitor left running
-# would be an orphan of a run nobody supervises
+# once the runtime that started it vanished, the monitor says "stop" this long, then exits unless
+# the runtime's token is back (a stalled runtime: the cell stays stopped, the run ends with the
+# reason): every driver latches at the first stop (and ends with the runtime itself); a monitor
+# left running would be an orphan of a run nobody supervises
 RUNTIME_LOST_STOP_S = 0.5
 
 
@@ -99,6 +100,7 @@ class SafetyMonitor:
         self._runtime_seen = False
         self.runtime_lost = ""  # why the cell stays stopped: the runtime that ran it is gone
         self._runtime_lost_at = 0.0  # monotonic [s]
+        self._runtime_present = False  # its token is there now (back after a stall: stay, stopped)
         self._publisher = bus.publisher(safety_state_key(config.cell), urgent=True)
         self._handles = [
             bus.subscribe(f"drapecell/{config.cell}/cobot/*/state", self._on_arm),
@@ -111,6 +113,7 @@ class SafetyMonitor:
         """The runtime's liveliness: its loss mid-run means nobody supervises the motion any more
         (it was killed, or hangs): stop, and stay stopped until this monitor is ended."""
         with self._lock:
+            self._runtime_present = alive
             if alive:
                 self._runtime_seen = True
                 return
@@ -214,7 +217,7 @@ class SafetyMonitor:
             while not stop.is_set():
                 with self._lock:
                     self._evaluate_and_publish()
-                    if self.runtime_lost and time.monotonic() - self._runtime_lost_at >= RUNTIME_LOST_STOP_S:
+                    if self.runtime_lost and not self._runtime_present and time.monotonic() - self._runtime_lost_at >= RUNTIME_LOST_STOP_S:
                         print(f"safety monitor: said stop for {RUNTIME_LOST_STOP_S:.1f} s since the runtime vanished: exiting", flush=True)
                         return
                 next_at += period
