@@ -531,7 +531,7 @@ def describe() -> str:
         "  writes the newest 1,000 ids it executed, with their `t`, before it runs them, to",
         "  `<state dir>/<cell>/<kind>-<name>.executed.json` (`$DRAPECELL_STATE_DIR`, else",
         "  `$XDG_STATE_HOME/drapecell`, else `~/.local/state/drapecell`; a command may be stamped up to 2 s ahead,",
-        "  so \"refuse what predates the start\" would not do). A file it cannot read makes it refuse every command",
+        '  so "refuse what predates the start" would not do). A file it cannot read makes it refuse every command',
         "  stamped before 2 s after its start. Drivers report `clock_offset_s` (their clock",
         "  minus the monitor's, from heartbeat stamps) and `heartbeat_gap_s` in every state, and log a skew",
         "  beyond `CLOCK_SKEW_REPORT_S` (0.25 s); a run records it in its `events.jsonl` (`clock_skew`, and",
