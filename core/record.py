@@ -1,6 +1,7 @@
 """Run records: ``runs/<id>/`` with the recipe and its hash, plugin versions, the event log,
-planned and executed trajectories (with joint names; the executed ones with the TCP pose), the
-people the detectors reported, camera frames at a chosen rate, and plots.
+planned and executed trajectories (with joint names; the executed ones with the TCP pose), a grid
+tool's strokes and suction, each contact step's coverage per feature sample, the people the
+detectors reported, camera frames at a chosen rate, and plots.
 
 The event log is appended and flushed line by line so a crash leaves a readable log; every
 other file is written to a temporary name and renamed, so none is ever half-written.
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .messages import CobotState, Humans, RgbdFrame
+from .messages import CobotState, GridState, Humans, RgbdFrame
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -61,6 +62,20 @@ class RunRecord:
         np.savez_compressed(tmp, **arrays)
         os.replace(tmp, path)
         return path
+
+    def save_coverage(self, index: int, coverages: dict) -> Path | None:
+        """Step ``index``'s coverage as judged from the executed motion, per feature ``k``:
+        ``feature{k}`` (its id), ``points{k}`` (its samples, N × 3 [m] in base), ``covered{k}``
+        (N bool) and ``fraction{k}`` (the weighted share covered); None when there is none."""
+        if not coverages:
+            return None
+        arrays: dict[str, np.ndarray] = {}
+        for k, (fid, cov) in enumerate(coverages.items()):
+            arrays[f"feature{k}"] = np.array(str(fid))
+            arrays[f"points{k}"] = np.asarray(cov.samples.points, dtype=float).reshape(-1, 3)
+            arrays[f"covered{k}"] = np.asarray(cov.covered, dtype=bool)
+            arrays[f"fraction{k}"] = np.array(float(cov.fraction))
+        return self.save_arrays(f"coverage_step{index}.npz", **arrays)
 
     # --- the executed motion, from the drivers' state streams ------------------------------
     def state_listener(self, device: str):
@@ -106,6 +121,32 @@ class RunRecord:
             "count": np.array([sum(len(pts) for _, pts in s[3]) for s in samples], dtype=np.int64),
             "points": np.array(points, dtype=float).reshape(-1, 3),
             "person": np.array([pid for s in samples for pid, pts in s[3] for _ in pts], dtype=str),
+        }
+
+    def grid_listener(self, name: str):
+        """Grid tool ``name``'s state stream (strokes and suction per cup), for replay and export."""
+        samples = self._states.setdefault(f"__grid__{name}", [])
+
+        def listen(state: GridState) -> None:
+            samples.append((state.t, state.seq, state.stroke, state.suction, state.mode, state.trajectory_id or ""))
+
+        return listen
+
+    def grid(self, name: str) -> dict[str, np.ndarray] | None:
+        """One row per state message: ``t``, ``seq``, ``stroke`` (N × cups [m], row-major),
+        ``suction`` (N × cups), ``mode``, ``trajectory_id``."""
+        samples = sorted(self._states.get(f"__grid__{name}", []), key=lambda s: s[1])
+        if not samples:
+            return None
+        width = len(samples[0][2])
+        samples = [s for s in samples if len(s[2]) == width == len(s[3])]
+        return {
+            "t": np.array([s[0] for s in samples]),
+            "seq": np.array([s[1] for s in samples]),
+            "stroke": np.array([s[2] for s in samples], dtype=float).reshape(len(samples), width),
+            "suction": np.array([s[3] for s in samples], dtype=bool).reshape(len(samples), width),
+            "mode": np.array([s[4] for s in samples]),
+            "trajectory_id": np.array([s[5] for s in samples]),
         }
 
     def camera_listener(self, name: str, period_s: float):

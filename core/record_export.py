@@ -9,6 +9,7 @@ channel                        schema                              one message p
 ``/<arm>/joint_states``        ``sensor_msgs/msg/JointState``      state sample of ``executed_<arm>.npz``
 ``/<arm>/tcp_pose``            ``geometry_msgs/msg/PoseStamped``   state sample with a TCP pose (frame ``base``)
 ``/<arm>/planned``             ``trajectory_msgs/msg/JointTrajectory``  planned trajectory (``planned_step<i>.npz``)
+``/<grid>/joint_states``       ``sensor_msgs/msg/JointState``      state sample of ``grid_<grid>.npz`` (a cup's stroke [m] as its position)
 ``/safety/state``              JSON ``drapecell.SafetyState``      sample of ``safety.npz``
 ``/perception/humans``         ``sensor_msgs/msg/PointCloud2``     message of ``humans.npz`` (frame ``world``)
 ``/camera/<name>/color|depth`` ``sensor_msgs/msg/Image``           frame of ``camera_<name>.npz`` (rgb8, 16UC1)
@@ -156,6 +157,19 @@ def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
     return mcap.counts
 
 
+def _cup_names(run_dir: Path, cups: int) -> list[str]:
+    """The grid's actuator names (``cup_r<row>_c<col>``, as its driver's limits name them) when the
+    record's ``tool.json`` gives its rows and columns, else ``cup<i>``."""
+    from .draping.grid_model import GridModel
+
+    try:
+        tool = json.loads((run_dir / "tool.json").read_text(encoding="utf-8"))
+        names = list(GridModel(rows=int(tool["rows"]), cols=int(tool["cols"])).names())
+    except (OSError, ValueError, KeyError, TypeError):
+        names = []
+    return names if len(names) == cups else [f"cup{i}" for i in range(cups)]
+
+
 def _write_mcap(run_dir: Path, mcap: _McapOut) -> None:
     events = read_events(run_dir)
     for path in sorted(run_dir.glob("executed_*.npz")):
@@ -178,6 +192,23 @@ def _write_mcap(run_dir: Path, mcap: _McapOut) -> None:
                     {"header": header, "pose": {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}},
                     t,
                 )
+    for path in sorted(run_dir.glob("grid_*.npz")):
+        grid = path.stem[len("grid_") :]
+        g = load_arrays(path)
+        names = _cup_names(run_dir, g["stroke"].shape[1])
+        for k, t in enumerate(g["t"]):
+            mcap.write(
+                f"/{grid}/joint_states",
+                "sensor_msgs/msg/JointState",
+                {
+                    "header": {"stamp": _stamp(t), "frame_id": grid},
+                    "name": names,
+                    "position": g["stroke"][k].tolist(),
+                    "velocity": [],
+                    "effort": [],
+                },
+                t,
+            )
     ready = {int(e["index"]): float(e["t"]) for e in events if e.get("event") == "step_ready"}
     for index in sorted(ready):
         planned = load_arrays(run_dir / f"planned_step{index}.npz")

@@ -26,6 +26,7 @@ from .processes import Processes
 from .recipe import Recipe, load_recipe
 from .record import RunRecord
 from .robot import load_robot
+from .tools import tool_record
 from .skill import TERMINAL, Control, Plan, Status, StepResult, StepStatus
 
 
@@ -236,6 +237,7 @@ class Runtime:
             T_flange_tcp = np.asarray(getattr(faces[0], "tcp_from_flange", np.eye(4)))
             tcp_points = [np.asarray(getattr(f, "tcp_from_flange", np.eye(4)))[:3, 3].tolist() for f in faces]
             contact = bool(getattr(spec, "contact", False))
+            record.write_json("tool.json", tool_record(spec))
         sources = list(safety.person_sources)
         cameras = [d.name for d in cell.drivers if d.kind == "camera" and d.backend == "sim"]
         person_by_camera = safety.scripted_person is not None and bool(cameras) and self.zenoh_config is None
@@ -353,6 +355,7 @@ class Runtime:
         for driver in recipe.model.cell.drivers:
             if driver.kind == "grid":
                 grid = cell.grid(driver.name)  # known to the cell, so a stop reaches it too
+                grid.add_state_listener(record.grid_listener(driver.name))
                 grid.add_state_listener(clock_skew_listener(record, driver.kind, driver.name))
             if driver.kind == "cobot":
                 arm = cell.cobot(driver.name)
@@ -483,6 +486,7 @@ class Runtime:
                 result = StepResult(Status.FAILED, f"plugin {owner!r} raised {type(exc).__name__} while executing: {exc}")
             status.to(result.status)
             reports[i].status, reports[i].reason, reports[i].executed_s = result.status, result.reason, result.duration_s
+            record.save_coverage(i, getattr(result, "coverages", None))  # before the event: a viewer reads it then
             record.event(
                 "step_finished",
                 index=i,
@@ -634,6 +638,9 @@ class Runtime:
             frames = record.camera_frames(driver.name) if driver.kind == "camera" else None
             if frames is not None:
                 record.save_arrays(f"camera_{driver.name}.npz", **frames)
+            strokes = record.grid(driver.name) if driver.kind == "grid" else None
+            if strokes is not None:
+                record.save_arrays(f"grid_{driver.name}.npz", **strokes)
         plans = getattr(self, "_plans", [])
         for driver in recipe.model.cell.drivers:
             if driver.kind != "cobot":

@@ -263,3 +263,23 @@ class SuctionGridSpec:
 
 
 ToolSpec = SqueegeeSpec | RollerSpec | StampSpec | CombinedToolSpec | SuctionGridSpec
+
+
+def tool_record(spec: Any) -> dict[str, Any]:
+    """The mounted tool as a run record keeps it, so a viewer draws it without the plugin that
+    made it: its name and kind, its flange→TCP transform (4 × 4 [m]) and, for a suction grid,
+    its cup centres in the TCP frame (retracted, row-major [m]), cup diameter [m] and stroke [m]."""
+    record: dict[str, Any] = {
+        "name": str(getattr(spec, "name", "")),
+        "kind": str(getattr(spec, "kind", "")),
+        "tcp_from_flange": np.asarray(getattr(spec, "tcp_from_flange", np.eye(4)), dtype=float).tolist(),
+    }
+    if callable(getattr(spec, "cup_positions", None)):
+        record.update(
+            rows=int(spec.rows),
+            cols=int(spec.cols),
+            cups_tcp=np.asarray(spec.cup_positions(), dtype=float).tolist(),
+            cup_diameter_m=float(spec.cup_diameter_m),
+            stroke_m=float(spec.stroke_m),
+        )
+    return record

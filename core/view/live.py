@@ -3,7 +3,8 @@
 Arm states, the safety heartbeat, people and depth frames come from zenoh (any subscriber on the
 cell's session may read them); the plans come from the run record when one is followed
 (``--follow-record``: its event log is read as it grows and each step's planned paths are drawn
-once the step is ready). Every callback takes one lock, so the picture's state stays consistent
+once the step is ready, each step's coverage once it is judged, and a grid tool's geometry).
+Every callback takes one lock, so the picture's state stays consistent
 across zenoh's threads. Streams are drawn in batches of BATCH_S: the picture lags the cell by that
 much, and the viewer costs a few ms of CPU per batch instead of per message.
 """
@@ -18,9 +19,9 @@ import numpy as np
 
 from ..bus import Bus
 from ..errors import MessageError
-from ..messages import CobotState, Humans, SafetyState, decode, decode_rgbd, humans_key, key, safety_state_key
+from ..messages import CobotState, GridState, Humans, SafetyState, decode, decode_rgbd, humans_key, key, safety_state_key
 from .replay import log_record_event, read_events, ssm_overrides
-from .scene import CellPicture, mould_from_record, reduced_margin
+from .scene import CellPicture, grid_from_record, mould_from_record, reduced_margin
 
 CAMERA_PERIOD_S = 0.5  # depth clouds drawn at most this often per camera [s]: a cloud is ~20 k points
 BATCH_S = 0.1  # arm states and heartbeats are drawn in batches this long [s] (one call per link, not per message)
@@ -43,13 +44,17 @@ class LiveView:
         self._states: dict[str, list[CobotState]] = {}  # per arm, the states not yet drawn
         self._safety: list[SafetyState] = []
         self.lags_s: list[float] = []  # per arm state: its age [s] (sender clock to now) when it was drawn
-        self.counts = {"state": 0, "safety": 0, "people": 0, "camera": 0, "event": 0}
+        self.counts = {"state": 0, "safety": 0, "people": 0, "camera": 0, "event": 0, "grid": 0}
+        self._latest_q: np.ndarray | None = None  # the newest arm state's joints: a grid is posed by them
+        # the grid tool's geometry: the record's tool.json is written before a run starts its viewer
+        self._grid = grid_from_record(self.follow_record) if self.follow_record is not None else None
         self._stop = threading.Event()
         self._handles = [
             bus.subscribe(f"{key(cell, 'cobot')}/*/state", self._on_state),
             bus.subscribe(safety_state_key(cell), self._on_safety),
             bus.subscribe(humans_key(cell), self._on_humans),
             bus.subscribe(f"{key(cell, 'camera')}/*/rgbd", self._on_frame),
+            bus.subscribe(f"{key(cell, 'grid')}/*/state", self._on_grid),
         ]
         self._follower = None
         if self.follow_record is not None:
@@ -65,6 +70,7 @@ class LiveView:
         with self._lock:
             batch = self._states.setdefault(device, [])
             batch.append(state)
+            self._latest_q = np.asarray(state.q, dtype=float)
             self.counts["state"] += 1
             if state.t - batch[0].t >= BATCH_S:
                 self._flush_states(device)
@@ -110,6 +116,21 @@ class LiveView:
         with self._lock:
             self.picture.log_people(humans.t, humans.sensor, points, ids)
             self.counts["people"] += 1
+
+    def _on_grid(self, key_expr: str, payload: bytes) -> None:
+        """A grid tool's state, drawn on the arm's newest pose; the tool's geometry comes from the
+        followed record (without one, the grid is counted but not drawn)."""
+        try:
+            state = decode(GridState, payload)
+        except MessageError:
+            return
+        name = key_expr.split("/")[-2]
+        with self._lock:
+            self.counts["grid"] += 1
+            if self._grid is None or self._latest_q is None or len(state.stroke) != len(self._grid.cups_tcp):
+                return
+            T_base_flange = self._kinematics.fk(self._latest_q)
+            self.picture.log_grid(state.t, name, self._grid, T_base_flange, state.stroke, state.suction)
 
     def _on_frame(self, key_expr: str, payload: bytes) -> None:
         name = key_expr.split("/")[-2]

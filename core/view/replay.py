@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DrapecellError
-from .scene import CellPicture, mould_from_record, reduced_margin
+from .scene import CellPicture, coverage_from_record, grid_from_record, mould_from_record, reduced_margin
 
 PLANNED_PATH_PERIOD_S = 0.02  # planned TCP paths are drawn through one sample per this long [s]
 BATCH_S = 0.1  # streams are drawn in windows this long [s], as the live view batches them
@@ -99,6 +99,13 @@ def replay(run_dir: Path, rec) -> CellPicture:
         if "tcp" not in ex:  # a record from before the TCP pose was kept: the bare flange's
             ex["tcp"] = np.array([kinematics.fk(q)[:3, 3] for q in ex["q"]])
     safety = load_arrays(run_dir / "safety.npz")
+    geometry = grid_from_record(run_dir)
+    grids = {}
+    if geometry is not None:
+        for path in sorted(run_dir.glob("grid_*.npz")):
+            strokes = load_arrays(path)
+            order_g = np.argsort(strokes["t"], kind="stable")
+            grids[path.stem[len("grid_") :]] = {k: v[order_g] for k, v in strokes.items()}
     sparse: list[tuple[float, int, str, object]] = [(float(e["t"]), 0, "event", e) for e in events]
     humans = load_arrays(run_dir / "humans.npz")
     if humans is not None:
@@ -119,6 +126,7 @@ def replay(run_dir: Path, rec) -> CellPicture:
             sparse.append((float(frames["t"][k]), 2, "camera", (path.stem[len("camera_") :], frames, k)))
     sparse.sort(key=lambda item: (item[0], item[1]))
     times = [ex["t"] for ex in executed.values()] + ([safety["t"]] if safety is not None else [])
+    times += [g["t"] for g in grids.values()]
     times += [np.array([item[0] for item in sparse])]
     every = np.concatenate(times) if times else np.zeros(0)
     if not len(every):
@@ -133,6 +141,8 @@ def replay(run_dir: Path, rec) -> CellPicture:
     ids = {arm: window(ex["t"]) for arm, ex in executed.items()}  # non-decreasing: the times are sorted
     safety_ids = window(safety["t"]) if safety is not None else None
     sparse_ids = window([item[0] for item in sparse])
+    grid_ids = {name: window(g["t"]) for name, g in grids.items()}
+    holder = arms[0] if arms else None  # the arm the mounted tool is on
     k_sparse = 0
     for w in windows:
         for arm, ex in executed.items():
@@ -150,6 +160,13 @@ def replay(run_dir: Path, rec) -> CellPicture:
                     safety["separation_required"][a:b],
                     device=arms[0] if arms else "arm",
                 )
+        for name, g in grids.items():
+            a, b = np.searchsorted(grid_ids[name], [w, w + 1])
+            if b > a and holder is not None:
+                ex = executed[holder]
+                rows = np.clip(np.searchsorted(ex["t"], g["t"][a:b]), 0, len(ex["t"]) - 1)  # the arm's state at or after
+                for k, row in zip(range(a, b), rows):
+                    picture.log_grid(float(g["t"][k]), name, geometry, kinematics.fk(ex["q"][row]), g["stroke"][k], g["suction"][k])
         while k_sparse < len(sparse) and sparse_ids[k_sparse] <= w:
             t, _, kind, item = sparse[k_sparse]
             k_sparse += 1
@@ -180,6 +197,8 @@ def log_record_event(picture: CellPicture, run_dir: Path, event: dict, kinematic
         planned = load_arrays(Path(run_dir) / f"planned_step{event['index']}.npz")
         if planned is not None:
             picture.log_plan(t, int(event["index"]), str(event.get("skill", "")), *planned_paths(planned, kinematics))
+    if name == "step_finished":
+        picture.log_coverage(t, int(event["index"]), coverage_from_record(run_dir, int(event["index"])))
     detail = {k: v for k, v in event.items() if k not in ("t", "event")}
     brief = ", ".join(f"{k}={v}" for k, v in detail.items() if isinstance(v, (str, int, float, bool)))
     failed = name in ("run_error", "step_failed", "stop_not_acknowledged") or (

@@ -12,6 +12,10 @@ and an exported ``.rrd`` show the same thing at the same instants:
 - ``world/people/<sensor>``: the points of every person a detector reports
 - ``world/zones/protective`` and ``world/zones/reduced``: the separation the monitor asks for, as
   capsules round the arm's skeleton
+- ``world/coverage/step<i>/<feature>``: each contact step's feature samples, green where the
+  executed motion covered them and red where it missed, drawn when the step's coverage is judged
+- ``world/grid/<name>/cups`` and ``world/grid/<name>/strokes``: a grid tool's cups (blue: suction
+  on) and its actuators from pivot to cup, posed by the arm's flange and the grid's strokes
 - ``world/camera/<name>``: a depth camera's point cloud; ``safety/*``: the verdict as time series
 - ``events``: the run's events as a text log
 """
@@ -29,6 +33,8 @@ ZONE_CODES = {"clear": 0, "reduced": 1, "protective": 2}
 ZONE_COLOURS = {"protective": (220, 40, 40, 60), "reduced": (240, 180, 30, 40)}
 EXECUTED_STRIP_S = 1.0  # the executed TCP path is logged in strips this long (each its own entity: no O(n²) re-logging)
 ZONE_PERIOD_S = 0.04  # zones are redrawn at most this often [s] (the heartbeat comes at 100 Hz)
+COVERAGE_COLOURS = {True: (30, 180, 60), False: (220, 30, 30)}  # a feature sample covered / missed
+SUCTION_COLOURS = {True: (40, 120, 255), False: (150, 150, 150)}  # a cup holding / not holding
 
 
 def _rr():
@@ -204,9 +210,9 @@ class CellPicture:
         rr = _rr()
         self._time(t)
         points = np.asarray(points, dtype=float).reshape(-1, 3)
-        safe = "".join(c if c.isalnum() or c in "_-" else "_" for c in sensor)
         self.rec.log(
-            f"world/people/{safe}", rr.Points3D(points, radii=0.03, colors=(230, 30, 30), labels=list(person_ids) if len(points) else None)
+            f"world/people/{entity_name(sensor)}",
+            rr.Points3D(points, radii=0.03, colors=(230, 30, 30), labels=list(person_ids) if len(points) else None),
         )
 
     def log_safety(self, t, zone, speed_scale, min_distance, separation_required, reasons=None, device: str = "arm") -> None:
@@ -275,6 +281,33 @@ class CellPicture:
                 ),
             )
 
+    # --- coverage and the grid tool ------------------------------------------------------
+    def log_coverage(self, t: float, index: int, features: list["FeatureCoverage"]) -> None:
+        """Step ``index``'s coverage as judged at ``t``: each feature's samples coloured covered /
+        missed, and one text line with every feature's share (never rounded up to 100 %)."""
+        from ..plots import percent
+
+        rr = _rr()
+        self._time(t)
+        for f in features:
+            colours = np.where(np.asarray(f.covered, dtype=bool)[:, None], COVERAGE_COLOURS[True], COVERAGE_COLOURS[False])
+            self.rec.log(f"world/coverage/step{index}/{entity_name(f.feature)}", rr.Points3D(f.points, colors=colours, radii=0.0015))
+        if features:
+            shares = ", ".join(f"{f.feature} {percent(f.fraction)}" for f in features)
+            worst = min(f.fraction for f in features)
+            self.rec.log("events", rr.TextLog(f"coverage step {index}: {shares}", level="INFO" if worst >= 1.0 else "WARN"))
+
+    def log_grid(self, t: float, name: str, grid: "GridGeometry", T_base_flange: np.ndarray, stroke, suction) -> None:
+        """Grid tool ``name`` at ``t``: its cups (coloured by suction) and actuators (pivot to cup)
+        where the flange pose ``T_base_flange`` and the ``stroke`` of each cup [m] put them."""
+        rr = _rr()
+        self._time(t)
+        cups, pivots = grid.posed(T_base_flange, stroke)
+        held = np.asarray(suction, dtype=bool)
+        colours = np.where(held[:, None], SUCTION_COLOURS[True], SUCTION_COLOURS[False])
+        self.rec.log(f"world/grid/{name}/cups", rr.Points3D(cups, colors=colours, radii=grid.cup_radius_m))
+        self.rec.log(f"world/grid/{name}/strokes", rr.LineStrips3D(np.stack([pivots, cups], axis=1), radii=0.004, colors=(120, 120, 130)))
+
     # --- cameras ---------------------------------------------------------------------------
     def log_depth_cloud(
         self,
@@ -301,6 +334,70 @@ class CellPicture:
         world_points = camera_points @ T[:3, :3].T + T[:3, 3]
         colours = color[::stride, ::stride][valid]
         self.rec.log(f"world/camera/{name}", rr.Points3D(world_points, colors=colours, radii=0.004))
+
+
+def entity_name(text: str) -> str:
+    """``text`` as one entity path part (letters, digits, ``_`` and ``-``)."""
+    return "".join(c if c.isalnum() or c in "_-" else "_" for c in str(text)) or "_"
+
+
+@dataclass(frozen=True)
+class FeatureCoverage:
+    """One feature's coverage as a run record keeps it: samples (N × 3 [m] in world), covered
+    flags (N) and the weighted share covered."""
+
+    feature: str
+    points: np.ndarray
+    covered: np.ndarray
+    fraction: float
+
+
+def coverage_from_record(run_dir: Path, index: int) -> list[FeatureCoverage]:
+    """Step ``index``'s coverage from ``coverage_step<index>.npz``; [] when the step has none."""
+    path = Path(run_dir) / f"coverage_step{index}.npz"
+    if not path.is_file():
+        return []
+    with np.load(path, allow_pickle=False) as data:
+        features, k = [], 0
+        while f"feature{k}" in data.files:
+            features.append(FeatureCoverage(str(data[f"feature{k}"]), data[f"points{k}"], data[f"covered{k}"], float(data[f"fraction{k}"])))
+            k += 1
+    return features
+
+
+@dataclass(frozen=True)
+class GridGeometry:
+    """A suction grid as the run record's ``tool.json`` describes it: cup centres in the TCP frame
+    (retracted, row-major [m]) and the flange→TCP transform. The actuators are drawn along the
+    tool's z axis: the driver streams strokes only, and their passive tilt is not measured."""
+
+    cups_tcp: np.ndarray
+    T_flange_tcp: np.ndarray
+    cup_radius_m: float
+
+    def posed(self, T_base_flange: np.ndarray, stroke) -> tuple[np.ndarray, np.ndarray]:
+        """(cup centres, actuator pivots), N × 3 [m] in world, for a flange pose and strokes [m]."""
+        from ..draping.tool_kinematics import CupLayout, cup_positions
+
+        layout = CupLayout(self.cups_tcp)
+        T = np.asarray(T_base_flange, dtype=float) @ self.T_flange_tcp
+        axes = np.tile([0.0, 0.0, 1.0], (len(self.cups_tcp), 1))
+        cups = cup_positions(layout, T, np.asarray(stroke, dtype=float), axes)
+        pivots = layout.pivots @ T[:3, :3].T + T[:3, 3]
+        return cups, pivots
+
+
+def grid_from_record(run_dir: Path) -> GridGeometry | None:
+    """The mounted grid tool from the record's ``tool.json``; None for any other tool, or none."""
+    import json
+
+    try:
+        tool = json.loads((Path(run_dir) / "tool.json").read_text(encoding="utf-8"))
+        cups = np.asarray(tool["cups_tcp"], dtype=float).reshape(-1, 3)
+        T = np.asarray(tool["tcp_from_flange"], dtype=float).reshape(4, 4)
+        return GridGeometry(cups, T, 0.5 * float(tool.get("cup_diameter_m", 0.06)))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def reduced_margin(ssm_overrides: dict | None) -> float:
