@@ -98,7 +98,9 @@ def same_plan(a: dict, b: dict) -> bool:
 
 
 def coverage_text(content: dict) -> str:
-    values = [f"{k} {v:.1%}" for step in content["coverage"] for k, v in step.items()]
+    from drapecell.core.plots import percent
+
+    values = [f"{k} {percent(v)}" for step in content["coverage"] for k, v in step.items()]
     return ", ".join(values) or "-"
 
 

@@ -30,6 +30,7 @@ from drapecell.core.motion.surface_path import CONTACT, ToolPath
 from drapecell.core.motion.trajectory import Trajectory
 from drapecell.core.motion.seeded import analytic_solutions, ik_seeds  # noqa: F401 - part of this library's surface
 from drapecell.core.motion.validate import validate_trajectory
+from drapecell.core.plots import percent
 from drapecell.core.robot import RobotModel
 from drapecell.core.skill import Plan, PlanContext, Status, StepResult
 from drapecell.core.tools import face_of
@@ -659,5 +660,5 @@ def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
     if result.status is Status.SUCCEEDED:
         short = {f: c for f, c in metrics["coverage"].items() if c < 1.0}
         if short:
-            result.reason = "coverage below 100 %: " + ", ".join(f"{f} {c:.1%}" for f, c in short.items())
+            result.reason = "coverage below 100 %: " + ", ".join(f"{f} {percent(c)}" for f, c in short.items())
     return result
