@@ -53,6 +53,7 @@ def one_run(workdir: Path, view: bool) -> dict:
     lock = threading.Lock()
     probe = None
     run_dir = None
+    moving: dict[str, list[float]] = {"safety": [], "state": []}  # a run that prints no outcome line measured nothing
     for line in process.stdout:
         match = re.search(r"on zenoh (tcp/127\.0\.0\.1:\d+)", line)
         if match and probe is None:

@@ -40,6 +40,8 @@ def actuation_for(layout: CupLayout, targets_tcp: np.ndarray) -> tuple[np.ndarra
 
 
 def cup_positions(layout: CupLayout, T_base_tcp: np.ndarray, strokes: np.ndarray, axes: np.ndarray) -> np.ndarray:
-    """Cup positions (N, 3) in base for a tool pose, strokes and actuator axes."""
-    local = layout.pivots + (layout.pivot_length_m + np.asarray(strokes))[:, None] * axes
-    return local @ T_base_tcp[:3, :3].T + T_base_tcp[:3, 3]
+    """Cup positions (N, 3) in base for a tool pose, strokes and actuator axes; for K poses
+    (K × 4 × 4) and K rows of strokes (K × N), K × N × 3."""
+    T = np.asarray(T_base_tcp, dtype=float)
+    local = layout.pivots + (layout.pivot_length_m + np.asarray(strokes, dtype=float))[..., None] * axes
+    return np.einsum("...ij,...cj->...ci", T[..., :3, :3], local) + T[..., None, :3, 3]

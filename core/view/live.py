@@ -46,6 +46,7 @@ class LiveView:
         self.lags_s: list[float] = []  # per arm state: its age [s] (sender clock to now) when it was drawn
         self.counts = {"state": 0, "safety": 0, "people": 0, "camera": 0, "event": 0, "grid": 0}
         self._latest_q: np.ndarray | None = None  # the newest arm state's joints: a grid is posed by them
+        self._grids: dict[str, list[tuple]] = {}  # per grid, (state, flange pose) not yet drawn
         # the grid tool's geometry: the record's tool.json is written before a run starts its viewer
         self._grid = grid_from_record(self.follow_record) if self.follow_record is not None else None
         self._stop = threading.Event()
@@ -129,8 +130,17 @@ class LiveView:
             self.counts["grid"] += 1
             if self._grid is None or self._latest_q is None or len(state.stroke) != len(self._grid.cups_tcp):
                 return
-            T_base_flange = self._kinematics.fk(self._latest_q)
-            self.picture.log_grid(state.t, name, self._grid, T_base_flange, state.stroke, state.suction)
+            batch = self._grids.setdefault(name, [])
+            batch.append((state, self._latest_q))
+            if state.t - batch[0][0].t >= BATCH_S:
+                self._flush_grid(name)
+
+    def _flush_grid(self, name: str) -> None:
+        batch, self._grids[name] = self._grids.get(name, []), []
+        if batch:
+            poses = np.array([self._kinematics.fk(q) for _, q in batch])
+            states = [s for s, _ in batch]
+            self.picture.log_grid(name, self._grid, [s.t for s in states], poses, [s.stroke for s in states], [s.suction for s in states])
 
     def _on_frame(self, key_expr: str, payload: bytes) -> None:
         name = key_expr.split("/")[-2]
@@ -184,4 +194,6 @@ class LiveView:
             for device in list(self._states):
                 self._flush_states(device)
             self._flush_safety()
+            for name in list(self._grids):
+                self._flush_grid(name)
             self.picture.finish()

@@ -165,8 +165,8 @@ def replay(run_dir: Path, rec) -> CellPicture:
             if b > a and holder is not None:
                 ex = executed[holder]
                 rows = np.clip(np.searchsorted(ex["t"], g["t"][a:b]), 0, len(ex["t"]) - 1)  # the arm's state at or after
-                for k, row in zip(range(a, b), rows):
-                    picture.log_grid(float(g["t"][k]), name, geometry, kinematics.fk(ex["q"][row]), g["stroke"][k], g["suction"][k])
+                poses = np.array([kinematics.fk(ex["q"][row]) for row in rows])
+                picture.log_grid(name, geometry, g["t"][a:b], poses, g["stroke"][a:b], g["suction"][a:b])
         while k_sparse < len(sparse) and sparse_ids[k_sparse] <= w:
             t, _, kind, item = sparse[k_sparse]
             k_sparse += 1

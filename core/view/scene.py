@@ -297,16 +297,30 @@ class CellPicture:
             worst = min(f.fraction for f in features)
             self.rec.log("events", rr.TextLog(f"coverage step {index}: {shares}", level="INFO" if worst >= 1.0 else "WARN"))
 
-    def log_grid(self, t: float, name: str, grid: "GridGeometry", T_base_flange: np.ndarray, stroke, suction) -> None:
-        """Grid tool ``name`` at ``t``: its cups (coloured by suction) and actuators (pivot to cup)
-        where the flange pose ``T_base_flange`` and the ``stroke`` of each cup [m] put them."""
+    def log_grid(self, name: str, grid: "GridGeometry", t, T_base_flange, stroke, suction) -> None:
+        """Grid tool ``name``'s states (N of them, in time order): its cups (coloured by suction)
+        and actuators (pivot to cup) where the flange poses ``T_base_flange`` (N × 4 × 4) and the
+        strokes (N × cups [m]) put them, sent as columns (two calls for the whole batch)."""
         rr = _rr()
-        self._time(t)
-        cups, pivots = grid.posed(T_base_flange, stroke)
-        held = np.asarray(suction, dtype=bool)
-        colours = np.where(held[:, None], SUCTION_COLOURS[True], SUCTION_COLOURS[False])
-        self.rec.log(f"world/grid/{name}/cups", rr.Points3D(cups, colors=colours, radii=grid.cup_radius_m))
-        self.rec.log(f"world/grid/{name}/strokes", rr.LineStrips3D(np.stack([pivots, cups], axis=1), radii=0.004, colors=(120, 120, 130)))
+        t = np.asarray(t, dtype=float)
+        if not len(t):
+            return
+        cups, pivots = grid.posed(T_base_flange, stroke)  # N × cups × 3
+        n, c = cups.shape[:2]
+        held = np.asarray(suction, dtype=bool).reshape(n * c)
+        colours = np.where(held[:, None], SUCTION_COLOURS[True], SUCTION_COLOURS[False]).astype(np.uint8)
+        index = [rr.TimeColumn("time", timestamp=t)]
+        self.rec.send_columns(
+            f"world/grid/{name}/cups",
+            indexes=index,
+            columns=rr.Points3D.columns(positions=cups.reshape(-1, 3), colors=colours, radii=np.full(n * c, grid.cup_radius_m)).partition(
+                [c] * n
+            ),
+        )
+        strips = np.stack([pivots.reshape(-1, 3), cups.reshape(-1, 3)], axis=1)
+        self.rec.send_columns(
+            f"world/grid/{name}/strokes", indexes=index, columns=rr.LineStrips3D.columns(strips=list(strips)).partition([c] * n)
+        )
 
     # --- cameras ---------------------------------------------------------------------------
     def log_depth_cloud(
@@ -376,14 +390,14 @@ class GridGeometry:
     cup_radius_m: float
 
     def posed(self, T_base_flange: np.ndarray, stroke) -> tuple[np.ndarray, np.ndarray]:
-        """(cup centres, actuator pivots), N × 3 [m] in world, for a flange pose and strokes [m]."""
+        """(cup centres, actuator pivots), … × cups × 3 [m] in world, for flange poses (… × 4 × 4)
+        and strokes (… × cups [m]): a cup hangs ``pivot_length + stroke`` below its pivot."""
         from ..draping.tool_kinematics import CupLayout, cup_positions
 
         layout = CupLayout(self.cups_tcp)
         T = np.asarray(T_base_flange, dtype=float) @ self.T_flange_tcp
-        axes = np.tile([0.0, 0.0, 1.0], (len(self.cups_tcp), 1))
-        cups = cup_positions(layout, T, np.asarray(stroke, dtype=float), axes)
-        pivots = layout.pivots @ T[:3, :3].T + T[:3, 3]
+        cups = cup_positions(layout, T, stroke, np.array([0.0, 0.0, 1.0]))  # along the tool's z
+        pivots = np.einsum("...ij,cj->...ci", T[..., :3, :3], layout.pivots) + T[..., None, :3, 3]
         return cups, pivots
 
 
