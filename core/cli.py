@@ -427,7 +427,9 @@ def view(
     to: Annotated[str, typer.Option(help="viewer (native, here), web (served for another machine), or FILE.rrd")] = "viewer",
     web_port: Annotated[int, typer.Option(help="the web viewer's HTTP port")] = 9090,
     grpc_port: Annotated[int, typer.Option(help="the port the web viewer reads the stream from")] = 9876,
-    follow_record: Annotated[Optional[Path], typer.Option(help="live: draw the plans of this run record as they are made")] = None,
+    follow_record: Annotated[
+        Optional[Path], typer.Option(help="live: draw this run record's plans, coverage and grid tool as they are written")
+    ] = None,
 ) -> None:
     """See the cell in rerun: live from a running cell, or a run record replayed (seekable)."""
     from .view.sink import Target, close_recording, open_recording
@@ -451,8 +453,12 @@ def view(
             "(drapecell run prints its sim cell's endpoint)"
         )
     from .bus import Bus
+    from .realtime import VIEWER_NICE, defer_this_thread
     from .view.live import LiveView
 
+    # before the session and the recording start their threads (they inherit it): a viewer on the
+    # cell's machine must never take the CPU from the runtime, the monitor or a driver
+    say("view: " + defer_this_thread(VIEWER_NICE, "viewer"))
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         rec = open_recording(target, f"{cell}-live", web_port=web_port, grpc_port=grpc_port, say=say)
         live = LiveView(bus, cell, rec, robot=robot, follow_record=follow_record)

@@ -33,9 +33,10 @@ def claim_realtime(priority: int = REALTIME_PRIORITY) -> str:
 
 
 PLANNING_NICE = 10  # how much the planning thread defers to the rest of the process
+VIEWER_NICE = 10  # how much a live viewer defers to the cell's processes on the same machine
 
 
-def defer_this_thread(increment: int = PLANNING_NICE) -> str:
+def defer_this_thread(increment: int = PLANNING_NICE, what: str = "planning thread") -> str:
     """Lower the calling thread's priority (Linux nice is per thread), for long computation beside
     time-critical threads of the same process.
 
@@ -54,6 +55,6 @@ def defer_this_thread(increment: int = PLANNING_NICE) -> str:
         tid = threading.get_native_id()
         now = os.getpriority(os.PRIO_PROCESS, tid)
         os.setpriority(os.PRIO_PROCESS, tid, min(now + increment, 19))
-        return f"planning thread at nice {os.getpriority(os.PRIO_PROCESS, tid)}"
+        return f"{what} at nice {os.getpriority(os.PRIO_PROCESS, tid)}"
     except (OSError, AttributeError) as exc:
-        return f"planning thread priority unchanged ({exc})"
+        return f"{what} priority unchanged ({exc})"
