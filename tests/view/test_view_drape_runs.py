@@ -17,7 +17,17 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 def _viewed(tmp_path_factory, recipe: str) -> dict:
     tmp = tmp_path_factory.mktemp("drape_view")
     live = tmp / "live.rrd"
-    result = cli("run", str(ROOT / "examples" / "recipes" / recipe), "--runs-dir", str(tmp / "runs"), "--view", "--view-to", str(live), cwd=tmp, timeout=900)
+    result = cli(
+        "run",
+        str(ROOT / "examples" / "recipes" / recipe),
+        "--runs-dir",
+        str(tmp / "runs"),
+        "--view",
+        "--view-to",
+        str(live),
+        cwd=tmp,
+        timeout=900,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = next(d for d in (tmp / "runs").iterdir() if d.is_dir())
     return {"dir": run_dir, "live": read_rrd(live)}
@@ -58,26 +68,31 @@ def test_the_live_view_paints_coverage_on_the_features_when_it_is_judged(contact
             assert np.array_equal(green, data[f"covered{k}"])
 
 
-def test_the_live_view_draws_the_grids_cups_at_its_state_rate(grid_run):
+def test_the_grids_cups_are_drawn_at_its_state_rate_live_and_every_state_in_replay(grid_run, tmp_path):
+    from drapecell.core.limits import GRID_PIVOT_LENGTH_M
+
     run_dir, view = grid_run["dir"], grid_run["live"]
     strokes = np.load(run_dir / "grid_grid.npz")
     tool = json.loads((run_dir / "tool.json").read_text())
-    cups = view["/world/grid/grid/cups"]
-    times = cups["times"]
-    # the viewer joins seconds into the run (it starts beside it): from then on it drew every state
-    joined = ns(strokes["t"]) >= times[0]
-    assert len(times) >= 0.98 * joined.sum() > 100
-    assert is_subset(times, strokes["t"])
-    assert np.median(np.diff(times)) / 1e9 == pytest.approx(1 / 62.5, rel=0.05)
-    assert len(view["/world/grid/grid/strokes"]["times"]) == len(times)
-    # the wave: the cups came down the strokes the grid reported, and were let go
-    k = len(times) - 1
-    row = int(np.argmin(np.abs(ns(strokes["t"]) - times[k])))
-    drawn = np.array(cups["columns"]["Points3D:positions"][k])
+    assert strokes["stroke"].max() > 0.01 and strokes["suction"].any()  # the wave ran: cups came down, held, let go
+    # live: the viewer joins seconds into the run and yields the CPU to the cell (it runs at a lower
+    # priority), so on a loaded machine it may miss states; what it drew, it drew at the grid's own
+    # times and, where it kept up, at the grid's rate
+    live = view["/world/grid/grid/cups"]
+    assert len(live["times"]) > 100 and is_subset(live["times"], strokes["t"])
+    assert np.median(np.diff(live["times"])) / 1e9 == pytest.approx(1 / 62.5, rel=0.05)
+    assert len(view["/world/grid/grid/strokes"]["times"]) == len(live["times"])
+    # replay: every state of the record, each cup hanging its stroke below its pivot
+    out = tmp_path / "replay.rrd"
+    result = cli("record", "export", str(run_dir), "--to", "rrd", "--out", str(out), cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    replayed = read_rrd(out)
+    cups = replayed["/world/grid/grid/cups"]
+    assert np.array_equal(cups["times"], np.sort(ns(strokes["t"])))
+    k = int(np.argmax(strokes["stroke"].max(axis=1)))  # the deepest moment of the wave
+    order = np.argsort(strokes["t"], kind="stable")
+    row = int(np.flatnonzero(order == k)[0])
+    drawn = np.array(cups["columns"]["Points3D:positions"][row])
     assert drawn.shape == (len(tool["cups_tcp"]), 3)
-    from drapecell.core.limits import GRID_PIVOT_LENGTH_M
-
-    pivots = np.array(view["/world/grid/grid/strokes"]["columns"]["LineStrips3D:strips"][k])[:, 0]
-    lengths = np.linalg.norm(drawn - pivots, axis=1)
-    assert np.allclose(lengths, GRID_PIVOT_LENGTH_M + strokes["stroke"][row], atol=1e-5)
-    assert strokes["stroke"].max() > 0.01 and strokes["suction"].any()
+    pivots = np.array(replayed["/world/grid/grid/strokes"]["columns"]["LineStrips3D:strips"][row])[:, 0]
+    assert np.allclose(np.linalg.norm(drawn - pivots, axis=1), GRID_PIVOT_LENGTH_M + strokes["stroke"][k], atol=1e-5)
