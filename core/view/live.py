@@ -26,6 +26,8 @@ from .scene import CellPicture, grid_from_record, mould_from_record, reduced_mar
 CAMERA_PERIOD_S = 0.5  # depth clouds drawn at most this often per camera [s]: a cloud is ~20 k points
 BATCH_S = 0.1  # arm states and heartbeats are drawn in batches this long [s] (one call per link, not per message)
 RECORD_POLL_S = 0.25  # how often a followed record's event log is read for new lines [s]
+DRAIN_QUIET_S = 0.5  # a view beside a run, told to close, draws on until its streams were quiet this long [s] ...
+DRAIN_MAX_S = 5.0  # ... or this long at most (the run kills a viewer that has not ended 8 s after it was told)
 
 
 class LiveView:
@@ -50,6 +52,7 @@ class LiveView:
         # the grid tool's geometry: the record's tool.json is written before a run starts its viewer
         self._grid = grid_from_record(self.follow_record) if self.follow_record is not None else None
         self._stop = threading.Event()
+        self._last_message = time.monotonic()  # when a stream's message last arrived (for the drain on close)
         self._handles = [
             bus.subscribe(f"{key(cell, 'cobot')}/*/state", self._on_state),
             bus.subscribe(safety_state_key(cell), self._on_safety),
@@ -63,6 +66,7 @@ class LiveView:
             self._follower.start()
 
     def _on_state(self, key_expr: str, payload: bytes) -> None:
+        self._last_message = time.monotonic()
         try:
             state = decode(CobotState, payload)
         except MessageError:
@@ -84,6 +88,7 @@ class LiveView:
             self.lags_s += [now - s.t for s in batch]
 
     def _on_safety(self, _key: str, payload: bytes) -> None:
+        self._last_message = time.monotonic()
         try:
             s = decode(SafetyState, payload)
         except MessageError:
@@ -108,6 +113,7 @@ class LiveView:
             )
 
     def _on_humans(self, _key: str, payload: bytes) -> None:
+        self._last_message = time.monotonic()
         try:
             humans = decode(Humans, payload)
         except MessageError:
@@ -121,6 +127,7 @@ class LiveView:
     def _on_grid(self, key_expr: str, payload: bytes) -> None:
         """A grid tool's state, drawn on the arm's newest pose; the tool's geometry comes from the
         followed record (without one, the grid is counted but not drawn)."""
+        self._last_message = time.monotonic()
         try:
             state = decode(GridState, payload)
         except MessageError:
@@ -143,6 +150,7 @@ class LiveView:
             self.picture.log_grid(name, self._grid, [s.t for s in states], poses, [s.stroke for s in states], [s.suction for s in states])
 
     def _on_frame(self, key_expr: str, payload: bytes) -> None:
+        self._last_message = time.monotonic()
         name = key_expr.split("/")[-2]
         now = time.monotonic()
         if now - self._camera_t.get(name, -1e9) < CAMERA_PERIOD_S:
@@ -184,7 +192,17 @@ class LiveView:
         lags = np.asarray(self.lags_s) * 1000.0
         return f"states drawn {np.median(lags):.1f} ms (median) and {np.percentile(lags, 99):.1f} ms (p99) after they were sent"
 
+    def _drain(self) -> None:
+        """Beside a run (a followed record), the run stops its drivers before its viewer: what they
+        sent before they stopped may still be queued here behind a busy CPU. Draw it before closing."""
+        if self.follow_record is None:
+            return
+        start = time.monotonic()
+        while time.monotonic() - self._last_message < DRAIN_QUIET_S and time.monotonic() - start < DRAIN_MAX_S:
+            time.sleep(0.05)
+
     def close(self) -> None:
+        self._drain()
         for handle in self._handles:
             handle.close()
         self._stop.set()

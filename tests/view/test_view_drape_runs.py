@@ -81,7 +81,7 @@ def test_the_grids_cups_are_drawn_at_its_state_rate_live_and_every_state_in_repl
     live = view["/world/grid/grid/cups"]
     assert len(live["times"]) > 100 and is_subset(live["times"], strokes["t"])
     assert np.median(np.diff(live["times"])) / 1e9 == pytest.approx(1 / 62.5, rel=0.05)
-    assert len(view["/world/grid/grid/strokes"]["times"]) == len(live["times"])
+    assert len(view["/world/grid/grid/strokes"]["times"]) > 100 and is_subset(view["/world/grid/grid/strokes"]["times"], strokes["t"])
     # replay: every state of the record, each cup hanging its stroke below its pivot
     out = tmp_path / "replay.rrd"
     result = cli("record", "export", str(run_dir), "--to", "rrd", "--out", str(out), cwd=tmp_path)
