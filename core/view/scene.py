@@ -15,7 +15,7 @@ and an exported ``.rrd`` show the same thing at the same instants:
 - ``world/coverage/step<i>/<feature>``: each contact step's feature samples, green where the
   executed motion covered them and red where it missed, drawn when the step's coverage is judged
 - ``world/grid/<name>/cups`` and ``world/grid/<name>/strokes``: a grid tool's cups (blue: suction
-  on) and its actuators from pivot to cup, posed by the arm's flange and the grid's strokes
+  on) and its actuators as arrows from pivot to cup, posed by the arm's flange and the grid's strokes
 - ``world/camera/<name>``: a depth camera's point cloud; ``safety/*``: the verdict as time series
 - ``events``: the run's events as a text log
 """
@@ -317,9 +317,16 @@ class CellPicture:
                 [c] * n
             ),
         )
-        strips = np.stack([pivots.reshape(-1, 3), cups.reshape(-1, 3)], axis=1)
+        # as arrows from pivot to cup: rerun takes them as two flat arrays (strips: one array per strip, 25× slower)
         self.rec.send_columns(
-            f"world/grid/{name}/strokes", indexes=index, columns=rr.LineStrips3D.columns(strips=list(strips)).partition([c] * n)
+            f"world/grid/{name}/strokes",
+            indexes=index,
+            columns=rr.Arrows3D.columns(
+                origins=pivots.reshape(-1, 3),
+                vectors=(cups - pivots).reshape(-1, 3),
+                radii=np.full(n * c, 0.004),
+                colors=np.tile([120, 120, 130], (n * c, 1)).astype(np.uint8),
+            ).partition([c] * n),
         )
 
     # --- cameras ---------------------------------------------------------------------------

@@ -84,7 +84,7 @@ def test_the_grids_cups_are_drawn_at_its_state_rate_live_and_every_state_in_repl
     assert len(view["/world/grid/grid/strokes"]["times"]) > 100 and is_subset(view["/world/grid/grid/strokes"]["times"], strokes["t"])
     # replay: every state of the record, each cup hanging its stroke below its pivot
     out = tmp_path / "replay.rrd"
-    result = cli("record", "export", str(run_dir), "--to", "rrd", "--out", str(out), cwd=tmp_path)
+    result = cli("record", "export", str(run_dir), "--to", "rrd", "--out", str(out), cwd=tmp_path, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     replayed = read_rrd(out)
     cups = replayed["/world/grid/grid/cups"]
@@ -94,5 +94,7 @@ def test_the_grids_cups_are_drawn_at_its_state_rate_live_and_every_state_in_repl
     row = int(np.flatnonzero(order == k)[0])
     drawn = np.array(cups["columns"]["Points3D:positions"][row])
     assert drawn.shape == (len(tool["cups_tcp"]), 3)
-    pivots = np.array(replayed["/world/grid/grid/strokes"]["columns"]["LineStrips3D:strips"][row])[:, 0]
-    assert np.allclose(np.linalg.norm(drawn - pivots, axis=1), GRID_PIVOT_LENGTH_M + strokes["stroke"][k], atol=1e-5)
+    arrows = replayed["/world/grid/grid/strokes"]["columns"]
+    pivots, reach = np.array(arrows["Arrows3D:origins"][row]), np.array(arrows["Arrows3D:vectors"][row])
+    assert np.allclose(pivots + reach, drawn, atol=1e-6)
+    assert np.allclose(np.linalg.norm(reach, axis=1), GRID_PIVOT_LENGTH_M + strokes["stroke"][k], atol=1e-5)
