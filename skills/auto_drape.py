@@ -31,6 +31,7 @@ from pydantic import Field
 
 from drapecell.api import (
     map_units,
+    percent,
     relink,
     worker_cache,
     HUMAN,
@@ -236,7 +237,7 @@ def summary_lines(features: list[dict], other: list[dict], person: list[dict]) -
     lines = []
     for f in features:
         cov = f.get("coverage")
-        cov_txt = "not executed" if cov is None else f"{cov:.1%}"
+        cov_txt = "not executed" if cov is None else percent(cov)  # a shortfall never reads 100 %
         lines.append(
             f"{f['feature']:<8} {f['face']:<18} {f['strokes']:>3} strokes  coverage {cov_txt:>8}"
             + (f"  force peak {f['peak_force_n']:.1f} N mean {f['mean_force_n']:.1f} N" if "peak_force_n" in f else "")
