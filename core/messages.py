@@ -59,6 +59,11 @@ def humans_key(cell: str) -> str:
     return key(cell, "perception", "humans")
 
 
+def run_progress_key(cell: str) -> str:
+    """``drapecell/<cell>/run/progress``: where a run's ``RunProgress`` reports go."""
+    return key(cell, "run", "progress")
+
+
 # ---------------------------------------------------------------------------------------------
 # messages
 # ---------------------------------------------------------------------------------------------
@@ -244,6 +249,31 @@ class Progress(Message):
     reason: str = ""
 
 
+RunPhase = Literal["planning", "executing", "judging"]
+
+
+class RunProgress(Message):
+    """runtime → anyone (a dashboard) on ``…/run/progress``: how far a run is, the same reports the
+    run record's ``events.jsonl`` holds as ``planning_progress``, ``executing_progress`` and
+    ``judging_progress`` (at every feature planned and at least every 2 s while planning; at every
+    trajectory begun; at least every second while judging). Nobody needs to listen."""
+
+    seq: int = 0
+    run_id: str = Field(min_length=1)
+    phase: RunPhase
+    step: int = Field(ge=0, description="the step it is at (0-based)")
+    done: int = Field(ge=0, description="planning: features planned; executing: trajectories begun; judging: strokes judged")
+    total: int = Field(ge=0, description="of how many (planning: the step's features, 0 until its planner says)")
+    steps: int | None = Field(default=None, description="planning: the recipe's steps")
+    skill: str = Field(default="", description="planning: the step's skill")
+    feature: str = Field(default="", description="planning: the feature being planned")
+    strokes: int | None = Field(default=None, description="planning: strokes planned so far in this step")
+    strokes_total: int | None = Field(default=None, description="planning: strokes planned so far in every step")
+    elapsed_s: float | None = Field(default=None, description="planning: since planning began [s]")
+    eta_s: float | None = Field(default=None, description="planning: estimated time left in this step [s] (null: not yet known)")
+    detail: str = ""
+
+
 class Person(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -329,6 +359,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Command,
     Ack,
     Progress,
+    RunProgress,
     Humans,
     SafetyState,
     CameraInfo,

@@ -138,3 +138,26 @@ def phase(name: str, done: int, total: int, **fields) -> None:
 def judged(done: int, total: int) -> None:
     """The executed motion's judgement has judged ``done`` of ``total`` strokes."""
     phase("judging", done, total)
+
+
+# --- on the bus: the run's progress reports as RunProgress messages -----------------------------
+def run_progress(run_id: str, phase: str, data: dict, seq: int = 0):
+    """The ``RunProgress`` message (core/messages.py) of one progress report: a planning snapshot
+    (:meth:`PlanProgress.as_dict`: features done / total) or an executing / judging report
+    (``done``, ``total``), as the runtime writes it to ``events.jsonl`` as ``<phase>_progress``."""
+    from .messages import RunProgress
+
+    planning = phase == "planning"
+    extra = {k: data.get(k) for k in ("steps", "strokes", "strokes_total", "elapsed_s", "eta_s")} if planning else {}
+    return RunProgress(
+        seq=seq,
+        run_id=run_id,
+        phase=phase,
+        step=int(data.get("step", 0)),
+        done=int(data.get("features_done" if planning else "done", 0)),
+        total=int(data.get("features" if planning else "total", 0)),
+        skill=str(data.get("skill", "")),
+        feature=str(data.get("feature", "")),
+        detail=str(data.get("detail", "")),
+        **extra,
+    )

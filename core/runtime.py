@@ -19,7 +19,7 @@ from .cell import Cell
 from .driver_api import option_pairs
 from .errors import DrapecellError, DriverError, Interrupted, PlanningError
 from .limits import COBOT_STATE_RATE_HZ, DRIVER_START_TIMEOUT_S
-from .messages import CLOCK_SKEW_REPORT_S, alive_key
+from .messages import CLOCK_SKEW_REPORT_S, alive_key, run_progress_key
 from . import progress
 from .plugins import PluginHost, load_plugins
 from .processes import Processes
@@ -408,6 +408,7 @@ class Runtime:
         arms = {d.name for d in recipe.model.cell.drivers if d.kind == "cobot"}
         q_starts = {name: np.asarray(cell.cobot(name).wait_state().q) for name in arms}
         joint_names = {name: tuple(cell.cobot(name).wait_state().joint_names) for name in arms}
+        self._progress_event = _progress_reporter(cell, record)
 
         def planning(i: int, skill: str) -> None:
             if i > 0:
@@ -515,7 +516,7 @@ class Runtime:
             now = time.monotonic()
             if phase != "judging" or data["done"] >= data["total"] or now - watch["t"] >= 1.0:
                 watch["t"] = now
-                record.event(f"{phase}_progress", **data)
+                self._progress_event(phase, data)
             self.on_progress(phase, data)
 
         def on_state(state) -> None:
@@ -579,7 +580,7 @@ class Runtime:
                     now = time.monotonic()
                     if data.get("features_done") != seen["done"] or now - seen["t"] >= PROGRESS_EVENT_PERIOD_S:
                         seen["done"], seen["t"] = data.get("features_done"), now
-                        record.event("planning_progress", **data)
+                        self._progress_event("planning", data)
                     self.on_progress("planning", data)
 
                 path, cleanup = plan_in_child(recipe.path, q_starts, on_progress, log_path=record.dir / "processes" / "planner.log")
@@ -666,6 +667,29 @@ class Runtime:
 
 PLAN_START_TOLERANCE_RAD = 1e-4  # a plan file or cached plan runs only with every arm standing this close to its start
 PROGRESS_EVENT_PERIOD_S = 2.0  # planning progress goes into events.jsonl at every feature and at least this often
+
+
+def _progress_reporter(cell: Cell, record: RunRecord):
+    """``report(phase, data)``: a progress report into the run record (``<phase>_progress`` in
+    events.jsonl) and the same on the bus (``RunProgress`` on ``drapecell/<cell>/run/progress``),
+    so a dashboard shows what the console's bars show. A report the bus cannot take is only
+    recorded: progress never stops a run."""
+    import itertools
+    import threading
+
+    publisher = cell.bus.publisher(run_progress_key(cell.id))
+    seq = itertools.count()
+    lock = threading.Lock()  # executing reports come from the state stream's thread, judging from the step's
+
+    def report(phase: str, data: dict) -> None:
+        record.event(f"{phase}_progress", **data)
+        try:
+            with lock:
+                publisher.put(progress.run_progress(record.id, phase, data, next(seq)))
+        except Exception as exc:  # noqa: BLE001 - a closed session, a report that is not one: recorded, not raised
+            record.event("progress_not_published", phase=phase, error=f"{type(exc).__name__}: {exc}")
+
+    return report
 
 
 class _Watch(dict):
