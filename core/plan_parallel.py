@@ -22,6 +22,7 @@ import importlib
 import io
 import os
 import pickle
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,6 +164,7 @@ def loads(data: bytes, scene, faces: Callable[[str], Any] | None = None) -> Any:
 # --- in a worker ----------------------------------------------------------------------------------
 _scenes: dict[str, Any] = {}
 _cache: dict[Any, Any] = {}
+_running = threading.local()  # ``piece``: this thread runs a piece for a planner (its own pieces run here, in order)
 
 
 def worker_cache(key: Any, make: Callable[[], Any]) -> Any:
@@ -171,6 +173,33 @@ def worker_cache(key: Any, make: Callable[[], Any]) -> Any:
     if key not in _cache:
         _cache[key] = make()
     return _cache[key]
+
+
+_shared: list[tuple[Any, str, Any]] = []  # (plan context, name, value) of the plans in progress in this process
+
+
+@contextlib.contextmanager
+def sharing(ctx, name: str, value: Any) -> Iterator[None]:
+    """While the block runs, :func:`shared` ``(ctx, name, …)`` in this process is ``value``: the
+    planner's own workspace and faces, which the pieces it plans itself use as they are."""
+    _shared.append((ctx, name, value))
+    try:
+        yield
+    finally:
+        _shared.pop()
+
+
+def shared(ctx, name: str, make: Callable[[], Any]) -> Any:
+    """What a piece of plan ``ctx`` shares with the rest of it under ``name``: the planner's
+    (:func:`sharing`) in its own process, else ``make()`` once per worker and step (a worker's
+    copy is built from the same recipe, so it gives the same figures)."""
+    for c, n, value in reversed(_shared):
+        if c is ctx and n == name:
+            return value
+    import numpy as np
+
+    key = (name, id(ctx.recipe), ctx.step_index, tuple(np.asarray(ctx.q_start, dtype=float).tolist()))
+    return worker_cache(key, make)
 
 
 def _worker_scene(recipe_path: str, inputs: dict[str, str] | None) -> Any:
@@ -202,7 +231,11 @@ def _run_piece(recipe_path: str, inputs: dict[str, str] | None, function: tuple[
         scene.mould._features = loads(features, scene)
     fn = getattr(importlib.import_module(function[0]), function[1])
     ctx, args = loads(payload, scene)
-    return dumps(fn(ctx, *args), scene)
+    _running.piece = True
+    try:
+        return dumps(fn(ctx, *args), scene)
+    finally:
+        _running.piece = False
 
 
 def _pool_init(parent: int) -> None:
@@ -239,8 +272,10 @@ def map_units(
     ``faces(kind)``: the planner's working face of a tool kind, for the faces the results refer to.
     ``on_start(i)`` is called before piece ``i`` runs in this process; ``on_result(i, result,
     remote)`` as each result arrives (``remote``: it ran in another process), for progress.
+    Called from a piece that runs in a worker (a feature's tiles within a feature), the pieces
+    run in that worker, in order: the planner's fan-out already keeps every core busy.
     """
-    fanout = fanout or current()
+    fanout = Fanout(1) if getattr(_running, "piece", False) else (fanout or current())
     if not pieces:
         return []
     if fanout.cluster is None and (fanout.workers <= 1 or len(pieces) == 1):

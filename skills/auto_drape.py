@@ -22,7 +22,6 @@ and suction grid register as a third-party tool kind does.
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -32,7 +31,8 @@ from pydantic import Field
 from drapecell.api import (
     map_units,
     relink,
-    worker_cache,
+    shared,
+    sharing,
     HUMAN,
     AreaFeature,
     ContactPlan,
@@ -271,26 +271,10 @@ class _Faces:
         return self.faces[kind]
 
 
-_planning: list[tuple[PlanContext, Workspace, _Faces]] = []  # the plan in progress in this process
-
-
-@contextlib.contextmanager
-def _local(ctx: PlanContext, ws: Workspace, faces: _Faces):
-    _planning.append((ctx, ws, faces))
-    try:
-        yield
-    finally:
-        _planning.pop()
-
-
 def _scene(ctx: PlanContext) -> tuple[Workspace, _Faces]:
     """The workspace and faces of the plan ``ctx`` belongs to: the planner's own in its process, a
     worker's (made once per step) elsewhere."""
-    for c, ws, faces in reversed(_planning):
-        if c is ctx:
-            return ws, faces
-    key = ("auto_drape", id(ctx.recipe), ctx.step_index, tuple(np.asarray(ctx.q_start, dtype=float).tolist()))
-    return worker_cache(key, lambda: (Workspace.of(ctx, "auto_drape"), _Faces(ctx, mounted_tool(ctx))))
+    return shared(ctx, "auto_drape", lambda: (Workspace.of(ctx, "auto_drape"), _Faces(ctx, mounted_tool(ctx))))
 
 
 def plan_feature(ctx: PlanContext, job: Job, params: AutoDrapeParams, q: np.ndarray) -> FeaturePlan:
@@ -398,7 +382,7 @@ class AutoDrapeSkill:
         # core/plan_parallel.py), then joined in order: each feature's first stroke re-linked by a
         # free move from where the one before it ended, or, where that swing cannot be made,
         # the feature planned again from there. The plan is the same on one worker or many.
-        with _local(ctx, ws, faces):
+        with sharing(ctx, "auto_drape", (ws, faces)):
             units = map_units(ctx, plan_feature, [(job, params, q0) for job in jobs], faces, on_start=started, on_result=arrived)
             q = q0
             for job, unit in zip(jobs, units):

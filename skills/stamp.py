@@ -40,11 +40,16 @@ from drapecell.api import (
     hookimpl,
     make_face,
     make_plan,
+    map_units,
     mounted_face,
     mounted_problems,
     plan_stroke,
     planned_touch,
     pressing_depth,
+    progress,
+    relink,
+    shared,
+    sharing,
     stations,
 )
 from drapecell.api import stamp_tiles as _stamp_tiles
@@ -53,6 +58,7 @@ ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps 
 STEP_M = 0.002
 RAY_HEIGHT_M = 0.08
 APPROACH_M = 0.03
+TILES_PER_PIECE = 6  # tiles planned one after another as one piece; pieces are planned apart and joined
 MAX_TOUCH_UPS = 40  # tiles added for what the laid tiles miss (a corner, a sliver): more means the layout is wrong
 
 
@@ -228,13 +234,102 @@ def _press(
     required: bool = True,
     skipped: list[str] | None = None,
 ) -> list[Stroke]:
-    """Each tile's stroke, rolled whichever way round plans; a tile none of whose ways plans fails
-    the area, or (a touch-up, ``required`` False) is left out and coverage reports the spot, or
-    (``skipped`` given) is left out and named there."""
+    """Each tile's stroke (see :func:`_press_tiles`), planned in pieces of TILES_PER_PIECE tiles.
+
+    A plate takes hundreds of tiles, so they are not planned one after the other from where the
+    last ended: each piece is planned from ``q_now`` on its own (on every core, see
+    ``map_units``), then the pieces are joined in order — a piece's first stroke re-linked by a
+    free move from where the piece before it ended, or, where that swing cannot be made, the
+    piece planned again from there. The strokes are the same on one worker or many."""
+    q0 = np.asarray(q_now, dtype=float)
+    pieces = [
+        (
+            face.spec.kind,
+            feature,
+            params,
+            lines[a : a + TILES_PER_PIECE],
+            a,
+            len(lines),
+            half_roll,
+            q0,
+            skill,
+            required,
+            skipped is not None,
+        )
+        for a in range(0, len(lines), TILES_PER_PIECE)
+    ]
+
+    def arrived(i: int, unit, remote: bool) -> None:
+        if remote:  # planned in another process: its strokes are counted here
+            for _ in unit[0]:
+                progress.stroke_planned()
+
+    with sharing(ws.ctx, "stamp", (ws, face)):
+        units = map_units(ws.ctx, press_piece, pieces, lambda kind: face, on_result=arrived)
     strokes: list[Stroke] = []
+    q = q0
+    for args, (planned, left) in zip(pieces, units):
+        if planned and not np.array_equal(q, q0):
+            try:
+                planned = [relink(ws, planned[0], q), *planned[1:]]
+            except PlanningError:
+                planned, left = _press_tiles(ws, face, feature, params, args[3], args[4], args[5], half_roll, q, skill, required, args[10])
+        strokes += planned
+        if skipped is not None:
+            skipped += left
+        if strokes:
+            q = strokes[-1].trajectory.q[-1]
+    return strokes
+
+
+def press_piece(
+    ctx: PlanContext,
+    kind: str,
+    feature,
+    params: StampParams,
+    lines: list,
+    first: int,
+    total: int,
+    half_roll: float,
+    q_now: np.ndarray,
+    skill: str,
+    required: bool,
+    skipping: bool,
+) -> tuple[list[Stroke], list[str]]:
+    """One piece of :func:`_press`: (strokes, tiles left out) of ``lines``, tiles ``first`` + 1 … of
+    ``total``. Depends only on its arguments, so it runs in any process."""
+    ws, face = shared(ctx, "stamp", lambda: _workspace_and_face(ctx, kind, skill))
+    return _press_tiles(ws, face, feature, params, lines, first, total, half_roll, q_now, skill, required, skipping)
+
+
+def _workspace_and_face(ctx: PlanContext, kind: str, skill: str) -> tuple[Workspace, Face]:
+    """A worker's copy of the planner's workspace and stamp face (made as ``plan`` makes them)."""
+    tool, spec = mounted_face(ctx, kind, skill)
+    return Workspace.of(ctx, skill), make_face(ctx, tool, spec, roll_axis(spec))
+
+
+def _press_tiles(
+    ws: Workspace,
+    face: Face,
+    feature,
+    params: StampParams,
+    lines: list,
+    first: int,
+    total: int,
+    half_roll: float,
+    q_now: np.ndarray,
+    skill: str,
+    required: bool,
+    skipping: bool,
+) -> tuple[list[Stroke], list[str]]:
+    """Each tile's stroke, one after the other from ``q_now``, rolled whichever way round plans; a
+    tile none of whose ways plans fails the area, or (a touch-up, ``required`` False) is left out
+    and coverage reports the spot, or (``skipping``) is left out and named in the second list."""
+    strokes: list[Stroke] = []
+    skipped: list[str] = []
     q = q_now
-    for k, (roll, centre3, border) in enumerate(lines):
-        label = f"{skill}: {feature.id} tile {k + 1}/{len(lines)}"
+    for k, (roll, centre3, border) in enumerate(lines, start=first):
+        label = f"{skill}: {feature.id} tile {k + 1}/{total}"
         across = np.cross(feature.normal, roll)
         errors = []
         # rolled either way, along the nearest border, or turned a quarter (a combined tool's other
@@ -263,13 +358,13 @@ def _press(
         if stroke is None:
             if not errors or not required:
                 continue  # every roll would leave the area, or a touch-up cannot be pressed: coverage reports the spot
-            if skipped is None:
+            if not skipping:
                 raise PlanningError("; ".join(errors))
             skipped.append(f"{label}: {errors[0]}")
             continue
         strokes.append(stroke)
         q = stroke.trajectory.q[-1]
-    return strokes
+    return strokes, skipped
 
 
 def _reach_cost(face: Face, line, q_now: np.ndarray) -> float:

@@ -152,6 +152,8 @@ _WHERE: dict[str, str] = {
     # planning pieces in parallel (a process pool or a Dask cluster), the plan the same as serial
     "map_units": "drapecell.core.plan_parallel",
     "worker_cache": "drapecell.core.plan_parallel",
+    "sharing": "drapecell.core.plan_parallel",
+    "shared": "drapecell.core.plan_parallel",
     "planner_for": "drapecell.core.contact.planners",
     "feature_problems": "drapecell.core.contact.checks",
     "mounted_problems": "drapecell.core.contact.checks",
@@ -252,7 +254,7 @@ if TYPE_CHECKING:
         blade_stiffness,
     )
     from drapecell.core.contact.coverage import Coverage, FeatureSamples, coverage, feature_samples, first_pressed_by
-    from drapecell.core.plan_parallel import map_units, worker_cache
+    from drapecell.core.plan_parallel import map_units, shared, sharing, worker_cache
     from drapecell.core.contact.strokes import (
         Workspace,
         Face,
@@ -404,6 +406,8 @@ __all__ = [
     "relink",
     "map_units",
     "worker_cache",
+    "sharing",
+    "shared",
     "first_holding",
     "pressing_depth",
     "regulate_depth",
