@@ -58,7 +58,7 @@ ROLL_SHARE = 0.9  # of the face's arc that rolls on the surface (the rest keeps 
 STEP_M = 0.002
 RAY_HEIGHT_M = 0.08
 APPROACH_M = 0.03
-TILES_PER_PIECE = 6  # tiles planned one after another as one piece; pieces are planned apart and joined
+TILES_PER_PIECE = 8  # tiles planned one after another as one piece; pieces are planned apart and joined
 MAX_TOUCH_UPS = 40  # tiles added for what the laid tiles miss (a corner, a sliver): more means the layout is wrong
 
 
@@ -238,7 +238,7 @@ def _press(
 
     A plate takes hundreds of tiles, so they are not planned one after the other from where the
     last ended: each piece is planned from ``q_now`` on its own (on every core, see
-    ``map_units``), then the pieces are joined in order — a piece's first stroke re-linked by a
+    ``map_units``), then the pieces are joined in order as they arrive — a piece's first stroke re-linked by a
     free move from where the piece before it ended, or, where that swing cannot be made, the
     piece planned again from there. The strokes are the same on one worker or many."""
     q0 = np.asarray(q_now, dtype=float)
@@ -259,26 +259,39 @@ def _press(
         for a in range(0, len(lines), TILES_PER_PIECE)
     ]
 
+    units: list = [None] * len(pieces)
+    strokes: list[Stroke] = []
+    joined = {"next": 0, "q": q0}
+
+    def join_ready() -> None:
+        """Join the pieces that have arrived in order so far (while the workers plan the rest)."""
+        while joined["next"] < len(pieces) and units[joined["next"]] is not None:
+            args, (planned, left) = pieces[joined["next"]], units[joined["next"]]
+            q = joined["q"]
+            if planned and not np.array_equal(q, q0):
+                try:
+                    planned = [relink(ws, planned[0], q), *planned[1:]]
+                except PlanningError:  # the swing from there touches the mould: the piece planned from there
+                    planned, left = _press_tiles(
+                        ws, face, feature, params, args[3], args[4], args[5], half_roll, q, skill, required, args[10]
+                    )
+            strokes.extend(planned)
+            if skipped is not None:
+                skipped.extend(left)
+            if strokes:
+                joined["q"] = strokes[-1].trajectory.q[-1]
+            joined["next"] += 1
+
     def arrived(i: int, unit, remote: bool) -> None:
         if remote:  # planned in another process: its strokes are counted here
             for _ in unit[0]:
                 progress.stroke_planned()
+        units[i] = unit
+        join_ready()
 
     with sharing(ws.ctx, "stamp", (ws, face)):
-        units = map_units(ws.ctx, press_piece, pieces, lambda kind: face, on_result=arrived)
-    strokes: list[Stroke] = []
-    q = q0
-    for args, (planned, left) in zip(pieces, units):
-        if planned and not np.array_equal(q, q0):
-            try:
-                planned = [relink(ws, planned[0], q), *planned[1:]]
-            except PlanningError:
-                planned, left = _press_tiles(ws, face, feature, params, args[3], args[4], args[5], half_roll, q, skill, required, args[10])
-        strokes += planned
-        if skipped is not None:
-            skipped += left
-        if strokes:
-            q = strokes[-1].trajectory.q[-1]
+        map_units(ws.ctx, press_piece, pieces, lambda kind: face, on_result=arrived)
+    assert joined["next"] == len(pieces)
     return strokes
 
 
