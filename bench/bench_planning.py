@@ -17,6 +17,11 @@ For each recipe, in this one run and on this machine's present load:
   coverage; the baseline's strokes and coverage are printed beside them;
 - the ratios baseline / parallel and serial / parallel, and the targets (dome ≤ 30 s, tray ≤ 60 s).
 
+``--stamp-tiles N``: only the first N tiles of the first recipe's stamp area (its plate), planned
+in this process through the stamp's pieces on one worker and on ``--workers``: the times, their
+ratio and whether the strokes are the same (a figure that fits a loaded machine where whole plans
+take many minutes).
+
 Then, for the first recipe, `drapecell run` as a person starts it, with its plan cached: the time
 from starting the command to its "moving" line (the driver reports the first planned trajectory
 running; the sim cell's start-up included), after which the run is ended with SIGTERM (the arm
@@ -196,6 +201,43 @@ def primitive_figures(mould_name: str = "dome", n_poses: int = 400, seed: int = 
         )
 
 
+def stamp_tile_figures(recipe_path: Path, tiles: int, workers: int) -> None:
+    """The first ``tiles`` tiles of the recipe's first stamp area planned through the stamp's
+    pieces, on one worker and on ``workers``, timed in this run; the strokes compared."""
+    import numpy as np
+
+    from drapecell.api import Workspace, make_face, mounted_face
+    from drapecell.core.plan_parallel import fanning_out
+    from drapecell.core.planning import PlanScene, initial_joints
+    from drapecell.core.recipe import load_recipe
+    from drapecell.core.runtime import plugin_host_for
+    from drapecell.skills import stamp
+
+    host = plugin_host_for(recipe_path)
+    recipe = load_recipe(recipe_path, host=host)
+    ctx = PlanScene.of(recipe, host).context(0, "arm", initial_joints(recipe))
+    ws = Workspace.of(ctx, "stamp")
+    tool, spec = mounted_face(ctx, "stamp", "stamp")
+    face = make_face(ctx, tool, spec, stamp.roll_axis(spec))
+    area = next(f for f in ws.features.all() if getattr(f, "kind", "") == "flat")
+    lines, half_roll, _ = stamp.tile_lines(ws, face, area, 0.15)
+    params = stamp.StampParams(feature=area.id)
+    print(f"{recipe_path.name}: {area.id}, the first {min(tiles, len(lines))} of its {len(lines)} tiles, {stamp.TILES_PER_PIECE} a piece")
+    results, times = [], []
+    for n in (1, workers):
+        t0 = time.perf_counter()
+        with fanning_out(workers=n):
+            results.append(stamp._press(ws, face, area, params, lines[:tiles], half_roll, ctx.q_start, "stamp", skipped=[]))
+        times.append(time.perf_counter() - t0)
+        print(f"  {n} worker(s): {times[-1]:.1f} s, {len(results[-1])} strokes", flush=True)
+    same = [s.label for s in results[0]] == [s.label for s in results[1]] and all(
+        np.array_equal(a.trajectory.q, b.trajectory.q) for a, b in zip(results[0], results[1])
+    )
+    print(f"  ratio 1 / {workers} workers: {times[0] / times[1]:.2f}×; the same strokes: {'yes' if same else 'NO'}")
+    if not same:
+        raise SystemExit("the stamp's pieces planned on several workers differ from one worker's")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recipes", nargs="+", default=["dome_auto_drape.yaml", "tray_auto_drape.yaml"])
@@ -204,9 +246,15 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=3600.0, help="per `plan` [s]")
     parser.add_argument("--no-first-motion", action="store_true", help="skip the cached run's first motion")
     parser.add_argument("--primitives", action="store_true", help="only the contact model and free-move check, prefiltered vs not")
+    parser.add_argument(
+        "--stamp-tiles", type=int, default=0, help="only the first N tiles of the first recipe's stamp area, 1 vs N workers"
+    )
     args = parser.parse_args()
     if args.primitives:
         primitive_figures()
+        return
+    if args.stamp_tiles:
+        stamp_tile_figures(ROOT / "examples" / "recipes" / args.recipes[0], args.stamp_tiles, args.workers)
         return
     work = Path(tempfile.mkdtemp(prefix="bench-planning-"))
     try:
