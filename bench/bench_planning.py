@@ -201,6 +201,14 @@ def primitive_figures(mould_name: str = "dome", n_poses: int = 400, seed: int = 
         )
 
 
+def _children_cpu_s() -> float:
+    """CPU seconds (user + system) of this process's ended child processes (the pool's workers)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def stamp_tile_figures(recipe_path: Path, tiles: int, workers: int) -> None:
     """The first ``tiles`` tiles of the recipe's first stamp area planned through the stamp's
     pieces, on one worker and on ``workers``, timed in this run; the strokes compared."""
@@ -225,11 +233,17 @@ def stamp_tile_figures(recipe_path: Path, tiles: int, workers: int) -> None:
     print(f"{recipe_path.name}: {area.id}, the first {min(tiles, len(lines))} of its {len(lines)} tiles, {stamp.TILES_PER_PIECE} a piece")
     results, times = [], []
     for n in (1, workers):
-        t0 = time.perf_counter()
+        t0, cpu0, kids0 = time.perf_counter(), time.process_time(), _children_cpu_s()
         with fanning_out(workers=n):
             results.append(stamp._press(ws, face, area, params, lines[:tiles], half_roll, ctx.q_start, "stamp", skipped=[]))
         times.append(time.perf_counter() - t0)
-        print(f"  {n} worker(s): {times[-1]:.1f} s, {len(results[-1])} strokes", flush=True)
+        cpu, kids = time.process_time() - cpu0, _children_cpu_s() - kids0
+        # CPU seconds say what the wall clock hides on a shared machine (whose scheduler may share
+        # the cores between sessions, not processes): this process's, and its workers' together
+        print(
+            f"  {n} worker(s): {times[-1]:.1f} s, {len(results[-1])} strokes; CPU: planner {cpu:.1f} s, workers {kids:.1f} s",
+            flush=True,
+        )
     same = [s.label for s in results[0]] == [s.label for s in results[1]] and all(
         np.array_equal(a.trajectory.q, b.trajectory.q) for a, b in zip(results[0], results[1])
     )
