@@ -353,11 +353,22 @@ def analyze(
     units: Annotated[str, typer.Option(help="units of the mesh file: m, cm, mm, in")] = "m",
     selector: Annotated[str, typer.Option(help="tool selector: rules, or rules+predictor (learned scores)")] = "rules",
     flip: Annotated[bool, typer.Option("--flip", help="drape the side opposite the file's normals")] = False,
+    drape_side: Annotated[
+        Optional[str], typer.Option(help="a solid STEP/IGES: drape the skin facing +x, -x, +y, -y, +z or -z, or 'x,y,z'")
+    ] = None,
+    drape_within_deg: Annotated[
+        float, typer.Option(help="with --drape-side: faces whose normals point within this angle of it (and those joined smoothly)")
+    ] = 60.0,
 ) -> None:
     """Find the mould's edges and areas and the tool for each (or the human), with reasons."""
     from .geometry.analyze import analyze as run_analysis, summary_lines, to_json
 
-    doc = run_analysis(mesh, units=units, out_dir=out_dir, selector=selector, flip=flip)
+    side: str | list[str] | None = drape_side
+    if drape_side is not None and "," in drape_side:
+        side = drape_side.split(",")
+    doc = run_analysis(
+        mesh, units=units, out_dir=out_dir, selector=selector, flip=flip, drape_side=side, drape_within_deg=drape_within_deg
+    )
     out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
 
 

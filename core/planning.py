@@ -57,7 +57,11 @@ def mould_from_spec(spec: Any, base_dir: Path) -> MouldContext | None:
 
     T = pose_from_xyz_rpy(spec.pose.position, deg_to_rad(spec.pose.rpy_deg))
     path = (Path(base_dir) / spec.mesh).resolve()
-    return MouldContext(path, T, load_mesh(path, units=spec.units, pose=T, flip=spec.flip))
+    return MouldContext(
+        path,
+        T,
+        load_mesh(path, units=spec.units, pose=T, flip=spec.flip, drape_side=spec.drape_side, drape_within_deg=spec.drape_within_deg),
+    )
 
 
 def material_of(recipe: Recipe) -> Any:

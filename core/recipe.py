@@ -104,6 +104,22 @@ class MouldSpec(Strict):
     units: Literal["m", "cm", "mm", "in"] = "m"
     pose: Placement = Field(default_factory=Placement, description="the mould frame in the robot's base frame")
     flip: bool = Field(default=False, description="drape the side opposite the file's normals")
+    drape_side: str | list[float] | None = Field(
+        default=None,
+        description="a solid STEP/IGES is draped on the skin facing this way: +x, -x, +y, -y, +z, -z or [x, y, z] (file frame)",
+    )
+    drape_within_deg: float = Field(
+        default=60.0, gt=0.0, lt=180.0, description="faces whose normals point within this angle of drape_side (and faces joined to them smoothly)"
+    )
+
+    @field_validator("drape_side")
+    @classmethod
+    def direction(cls, value: str | list[float] | None) -> str | list[float] | None:
+        if value is not None:
+            from .geometry.drape_side import parse_direction
+
+            parse_direction(value)
+        return value
 
 
 class MaterialSpec(Strict):

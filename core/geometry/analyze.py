@@ -28,6 +28,8 @@ def analyze(
     params: FeatureParams = FeatureParams(),
     host: Any = None,
     flip: bool = False,
+    drape_side: Any = None,
+    drape_within_deg: float | None = None,
 ) -> dict:
     """Extract features of the mesh at ``mesh_path``, choose tools, and (with ``out_dir``) write
     ``<stem>.analysis.json`` and ``<stem>.analysis.png`` there. Returns the JSON document."""
@@ -40,7 +42,7 @@ def analyze(
     if selector not in selectors:
         have = ", ".join(selectors) or "none"
         raise PluginError(selector, f"no tool selector of that name is installed (have: {have}); install its plugin or name another")
-    mesh = load_mesh(mesh_path, units=units, flip=flip)
+    mesh = load_mesh(mesh_path, units=units, flip=flip, drape_side=drape_side, drape_within_deg=drape_within_deg)
     features = extract_features(mesh, params)
     chooser = selectors[selector]
     # a selector that cuts regions out of the surface (rules+predictor) is handed the mesh too
@@ -49,6 +51,7 @@ def analyze(
         "mesh": str(mesh_path),
         "units_declared": units,
         "flipped": flip,
+        "drape_side": drape_side,
         "material": {"name": material.name, "locking_angle_deg": float(np.degrees(material.locking_angle_rad))},
         "tools": sorted(tools),
         "features": features.as_dict(),

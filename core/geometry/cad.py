@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshError
+from .drape_side import DEFAULT_WITHIN_DEG, skin_faces
 
 CAD_SUFFIXES = (".step", ".stp", ".iges", ".igs")
 MESH_SIZE_M = 0.006  # the edge length CAD moulds are meshed at (the example moulds' size)
@@ -57,10 +58,18 @@ def _quiet_stdout():
         os.close(fd)
 
 
-def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarray, np.ndarray, CadFaces]:
+def load_cad(
+    path: str | Path,
+    *,
+    size_m: float = MESH_SIZE_M,
+    drape_side: np.ndarray | None = None,
+    drape_within_deg: float = DEFAULT_WITHIN_DEG,
+) -> tuple[np.ndarray, np.ndarray, CadFaces]:
     """Mesh the faces of a STEP / IGES file: vertices (metres), triangles wound like the CAD faces'
-    normals, and the exact face data. Raises :class:`MeshError` with one line for a file the
-    kernel cannot read, one with no faces, and a solid (whose two skins would both be draped)."""
+    normals, and the exact face data. A solid is cut down to the skin facing ``drape_side`` (a unit
+    vector in the file's frame; see :mod:`.drape_side`), wound outward. Raises :class:`MeshError`
+    with one line for a file the kernel cannot read, one with no faces, a solid with no drape side
+    given (its two skins would both be draped) and a drape side given for a sheet."""
     from .corpus import gmsh_session
     from .topology import orient_faces
 
@@ -84,11 +93,16 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
                 f"re-export it as STEP AP203/AP214/AP242 or IGES"
             ) from None
         faces = [t for _, t in gmsh.model.getEntities(2)]
-        if solids:
+        if solids and drape_side is None:
             raise MeshError(
                 f"{path}: is a solid ({solids} volume(s), {len(faces)} faces): a ply is draped on one skin of it, "
-                f"and which one is not in the file; export only the faces of the drape side as a surface (sheet) body, "
-                f"normals towards the ply, and load that"
+                f"and which one is not in the file; choose it by the direction it faces (recipe: mould: {{mesh: {path.name}, "
+                f"drape_side: +z}}, or analyze --drape-side +z), or export only that skin as a surface (sheet) body"
+            )
+        if drape_side is not None and not solids:
+            raise MeshError(
+                f"{path}: drape_side chooses a skin of a solid, and this file is a surface (sheet): its faces' normals "
+                f"give the drape side; leave drape_side out (flip drapes the other side)"
             )
         if not faces:
             raise MeshError(
@@ -153,8 +167,10 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
     extent = float(np.ptp(coords.reshape(-1, 3), axis=0).max())
     mesh = repair_seams(Mesh(coords.reshape(-1, 3), np.vstack(tris), path.name, [], cad), tol_m=max(extent * 1e-6, 1e-7))
     faces_ = orient_faces(mesh.faces, len(mesh.vertices))
-    # the side the CAD faces' normals point to, by area: consistent winding first, then that sign
     v = mesh.vertices
+    if drape_side is not None:
+        return _skin(path, v, faces_, mesh.cad, drape_side, drape_within_deg)
+    # the side the CAD faces' normals point to, by area: consistent winding first, then that sign
     c = np.cross(v[faces_[:, 1]] - v[faces_[:, 0]], v[faces_[:, 2]] - v[faces_[:, 0]])
     fn = np.asarray(face_normal)[mesh.cad.face_of_triangle]
     if float(np.einsum("ij,ij->", c, fn)) < 0:
@@ -162,15 +178,40 @@ def load_cad(path: str | Path, *, size_m: float = MESH_SIZE_M) -> tuple[np.ndarr
     return mesh.vertices, faces_, mesh.cad
 
 
+def _skin(
+    path: Path, v: np.ndarray, faces: np.ndarray, cad: CadFaces, direction: np.ndarray, within_deg: float
+) -> tuple[np.ndarray, np.ndarray, CadFaces]:
+    """The solid's triangles wound outward, cut down to the skin facing ``direction``."""
+    from dataclasses import replace
+
+    rel = v - v.mean(axis=0)
+    volume = float(np.einsum("ij,ij->i", rel[faces[:, 0]], np.cross(rel[faces[:, 1]], rel[faces[:, 2]])).sum())
+    if volume < 0:
+        faces = faces[:, [0, 2, 1]]
+    chosen = skin_faces(v, faces, cad.face_of_triangle, direction, within_deg)
+    keep = np.isin(cad.face_of_triangle, chosen)
+    if not keep.any():
+        raise MeshError(
+            f"{path}: no face of the solid faces within {within_deg:g} deg of drape side "
+            f"[{direction[0]:.3g}, {direction[1]:.3g}, {direction[2]:.3g}]; name the direction the drape side faces, "
+            f"or widen drape_within_deg"
+        )
+    faces = faces[keep]
+    used, local = np.unique(faces, return_inverse=True)
+    return v[used], local.reshape(-1, 3), replace(cad, face_of_triangle=cad.face_of_triangle[keep])
+
+
 def describe(cad: CadFaces) -> str:
-    """One line for the notes: what the B-rep holds."""
+    """One line for the notes: what the B-rep holds (its faces the mesh has)."""
+    meshed = np.unique(cad.face_of_triangle)
     counts: dict[str, int] = {}
-    for t in cad.surface_type:
-        counts[t] = counts.get(t, 0) + 1
-    rounds = cad.radius_m[cad.radius_m > 0]
+    for k in meshed:
+        counts[cad.surface_type[k]] = counts.get(cad.surface_type[k], 0) + 1
+    rounds = cad.radius_m[meshed][cad.radius_m[meshed] > 0]
     radii = ", ".join(f"R{r * 1000:.1f}" for r in sorted(set(np.round(rounds, 5)))) if len(rounds) else "none"
+    skin = f" of {len(cad.kind)}" if len(meshed) < len(cad.kind) else ""
     return (
-        f"B-rep: {len(cad.kind)} faces ({', '.join(f'{n} {t}' for t, n in sorted(counts.items()))}); "
+        f"B-rep: {len(meshed)}{skin} faces ({', '.join(f'{n} {t}' for t, n in sorted(counts.items()))}); "
         f"round radii {radii} mm; meshed at {MESH_SIZE_M * 1000:.0f} mm, at most {360 / ELEMENTS_PER_CIRCLE:.0f} deg a triangle on rounds"
     )
 

@@ -534,6 +534,37 @@ def write_step(m: CorpusMould, path: Path) -> None:
         gmsh.write(str(path))
 
 
+def write_solid_step(m: CorpusMould, path: Path, thickness_m: float = 0.01) -> None:
+    """A profile mould as the solid a CAD system would model it as: the drape surface on top of a
+    block whose flat base lies ``thickness_m`` below its lowest point (millimetres, as
+    :func:`write_step`). Its upward skin is the mould; the base, ends and sides are not."""
+    from .cad import _quiet_stdout
+
+    if m.params["kind"] != "profile":
+        raise ValueError(f"{m.name}: only profile moulds are written as solids")
+    k = 1e3
+    corners = [(x * k, z * k) for x, z in m.params["corners"]]
+    segments, _ = filleted_profile(corners, [r * k for r in m.params["radii"]])
+    length = m.params["length"] * k
+    with gmsh_session() as gmsh, _quiet_stdout():
+        gmsh.option.setString("Geometry.OCCTargetUnit", "MM")
+        gmsh.model.add(m.name)
+        occ = gmsh.model.occ
+        top = _profile_curves(occ, segments, length)
+        base_z = min(z for _, z in corners) - thickness_m * k
+        (x0, z0), (x1, z1) = segments[0].p0, segments[-1].p1
+        a = occ.addPoint(x1, length, base_z)
+        b = occ.addPoint(x0, length, base_z)
+        occ.synchronize()
+        end = gmsh.model.getBoundary([(1, top[-1])], oriented=True)[-1][1]
+        start = gmsh.model.getBoundary([(1, top[0])], oriented=True)[0][1]
+        closing = [occ.addLine(abs(end), a), occ.addLine(a, b), occ.addLine(b, abs(start))]
+        loop = occ.addCurveLoop(top + closing)
+        occ.extrude([(2, occ.addPlaneSurface([loop]))], 0, -length, 0)
+        occ.synchronize()
+        gmsh.write(str(path))
+
+
 # ---------------------------------------------------------------------------------------------
 # tessellations
 # ---------------------------------------------------------------------------------------------

@@ -63,12 +63,23 @@ class Mesh:
         return Mesh(self.vertices @ T[:3, :3].T + T[:3, 3], self.faces.copy(), self.name, list(self.notes), cad)
 
 
-def load_mesh(path: str | Path, *, units: str = "m", pose: np.ndarray | None = None, flip: bool = False) -> Mesh:
+def load_mesh(
+    path: str | Path,
+    *,
+    units: str = "m",
+    pose: np.ndarray | None = None,
+    flip: bool = False,
+    drape_side: Any = None,
+    drape_within_deg: float | None = None,
+) -> Mesh:
     """Read a mould mesh (or a STEP / IGES file, meshed by the CAD kernel), scale it to metres,
     check it, and place it at ``pose`` (4 × 4).
 
     ``units`` is what a mesh file's numbers mean (``m``, ``cm``, ``mm``, ``in``); a CAD file says its
-    own units. The ply goes on the side the normals point to; ``flip`` drapes the other side.
+    own units. The ply goes on the side the normals point to; ``flip`` drapes the other side. A
+    solid CAD file is draped on the skin facing ``drape_side`` (``+z``, ``-x``, ... or three numbers,
+    in the file's frame), its faces within ``drape_within_deg`` of it and those joined to them
+    smoothly (see :mod:`.drape_side`).
     """
     path = Path(path)
     if units not in UNITS_M:
@@ -78,10 +89,20 @@ def load_mesh(path: str | Path, *, units: str = "m", pose: np.ndarray | None = N
     suffix = path.suffix.lower()
     if suffix not in SUFFIXES + CAD_SUFFIXES:
         raise MeshError(f"{path}: unsupported mould format {path.suffix!r}; export it as STEP, IGES, STL, OBJ or PLY")
+    if drape_side is not None and suffix not in CAD_SUFFIXES:
+        raise MeshError(f"{path}: drape_side chooses a skin of a solid STEP or IGES file; a mesh's normals give its drape side (flip drapes the other)")
     if suffix in CAD_SUFFIXES:
         from .cad import describe, load_cad
+        from .drape_side import DEFAULT_WITHIN_DEG, check_within, parse_direction
 
-        vertices, faces, cad = load_cad(path)
+        side = None
+        within = DEFAULT_WITHIN_DEG if drape_within_deg is None else drape_within_deg
+        if drape_side is not None:
+            try:
+                side, within = parse_direction(drape_side), check_within(within)
+            except ValueError as exc:
+                raise MeshError(f"{path}: {exc}") from None
+        vertices, faces, cad = load_cad(path, drape_side=side, drape_within_deg=within)
         mesh = Mesh(vertices, faces, name=path.name, notes=[describe(cad)], cad=cad)
         units = "m"
     else:
