@@ -366,9 +366,7 @@ def analyze(
     side: str | list[str] | None = drape_side
     if drape_side is not None and "," in drape_side:
         side = drape_side.split(",")
-    doc = run_analysis(
-        mesh, units=units, out_dir=out_dir, selector=selector, flip=flip, drape_side=side, drape_within_deg=drape_within_deg
-    )
+    doc = run_analysis(mesh, units=units, out_dir=out_dir, selector=selector, flip=flip, drape_side=side, drape_within_deg=drape_within_deg)
     out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
 
 

@@ -109,7 +109,10 @@ class MouldSpec(Strict):
         description="a solid STEP/IGES is draped on the skin facing this way: +x, -x, +y, -y, +z, -z or [x, y, z] (file frame)",
     )
     drape_within_deg: float = Field(
-        default=60.0, gt=0.0, lt=180.0, description="faces whose normals point within this angle of drape_side (and faces joined to them smoothly)"
+        default=60.0,
+        gt=0.0,
+        lt=180.0,
+        description="faces whose normals point within this angle of drape_side (and faces joined to them smoothly)",
     )
 
     @field_validator("drape_side")

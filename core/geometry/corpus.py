@@ -552,7 +552,7 @@ def write_solid_step(m: CorpusMould, path: Path, thickness_m: float = 0.01) -> N
         occ = gmsh.model.occ
         top = _profile_curves(occ, segments, length)
         base_z = min(z for _, z in corners) - thickness_m * k
-        (x0, z0), (x1, z1) = segments[0].p0, segments[-1].p1
+        x0, x1 = segments[0].p0[0], segments[-1].p1[0]
         a = occ.addPoint(x1, length, base_z)
         b = occ.addPoint(x0, length, base_z)
         occ.synchronize()

@@ -182,3 +182,43 @@ def quadric_fits(
     # z along the normal: a convex surface curves to negative z, so flip to make convex positive
     k1, k2 = -(mean - disc), -(mean + disc)
     return QuadricFits(centres, np.where(ok, k1, 0.0), np.where(ok, k2, 0.0), ok, np.where(ok, k_error, np.inf))
+
+
+def height_noise(bends: EdgeBends) -> float:
+    """Typical height noise of the surface [m]: the length-weighted median, over edges that are
+    not bent like an edge (under 20 /m), of dihedral × centroid distance across — the step one
+    face makes out of its neighbour's plane. An exact tessellation (planes flat, fillets smooth)
+    gives about zero whatever its triangles; scan noise of σ gives about σ / 2."""
+    calm = np.abs(bends.curvature) < 20.0
+    if not calm.any():
+        return 0.0
+    dev = (np.abs(bends.angle) * bends.across)[calm]
+    w = bends.length[calm]
+    order = np.argsort(dev)
+    cw = np.cumsum(w[order])
+    return float(dev[order][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def metric_normals(
+    centres: np.ndarray, normals: np.ndarray, weights: np.ndarray, sigma_m: float, sigma_normal_rad: float, iterations: int
+) -> np.ndarray:
+    """Face normals averaged over a neighbourhood in metres rather than in rings of faces: each
+    face's normal becomes the mean of the normals of the faces whose centroids lie within three
+    ``sigma_m`` of its own, weighted by area, by a Gaussian of the distance and by one of the angle
+    to its current normal (``sigma_normal_rad``, so creases keep). On a decimated mesh a ring of
+    faces spans anything from a fraction of a millimetre to centimetres; a metric neighbourhood
+    averages height noise the same way whatever the triangles."""
+    tree = cKDTree(centres)
+    pairs = tree.query_pairs(3.0 * sigma_m, output_type="ndarray")
+    i = np.r_[pairs[:, 0], pairs[:, 1], np.arange(len(centres))]
+    j = np.r_[pairs[:, 1], pairs[:, 0], np.arange(len(centres))]
+    rel = centres[j] - centres[i]
+    spatial = weights[j] * np.exp(-0.5 * np.einsum("ij,ij->i", rel, rel) / sigma_m**2)
+    n = normals.copy()
+    m = len(centres)
+    for _ in range(iterations):
+        cos = np.einsum("ij,ij->i", n[i], normals[j])
+        w = spatial * np.exp((cos - 1.0) / sigma_normal_rad**2)
+        acc = np.stack([np.bincount(i, weights=w * normals[j, k], minlength=m) for k in range(3)], axis=1)
+        n = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
+    return n

@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..units import DEG
-from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
+from .curvature import QuadricFits, bilateral_normals, edge_bends, height_noise, metric_normals, quadric_fits, vertex_normals
 from .mesh import Mesh
 from .polyline import min_turn_radius, polyline_length, trace_polylines
 from .topology import face_adjacency, topology
@@ -34,6 +34,7 @@ class FeatureParams:
     edge_radius_max_m: float = 0.05  # bends tighter than this are edges; gentler ones are curved areas
     min_dihedral_deg: float = 2.0  # a smaller bend between two faces is noise
     noise_factor: float = 5.0  # ... and so is one below this many times the median bend of the mesh
+    min_step_m: float = 1e-6  # a bend lifting the surface by less than this out of the next face's plane is noise
     min_edge_length_m: float = 0.03
     min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
     min_area_m2: float = 0.002
@@ -46,6 +47,9 @@ class FeatureParams:
     filter_sigma_deg: float = 15.0
     sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
     max_scale_m: float = 0.008  # lines are traced at most this coarse, whatever the triangles
+    denoise_above_m: float = 2e-5  # a mesh whose height noise is above this has its normals averaged ...
+    denoise_sigma_m: float = 0.005  # ... over this distance (a Gaussian, out to three of it) ...
+    denoise_passes: int = 2  # ... this many times
     seed: int = 0
 
 
@@ -153,6 +157,17 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
+    raw_noise = height_noise(edge_bends(mesh, topo, normals)[0])
+    denoise_note = []
+    if raw_noise > params.denoise_above_m:
+        # height noise (a scan, a noisy export): normals averaged over millimetres, not faces
+        centroids = mesh.vertices[mesh.faces].mean(axis=1)
+        filtered = metric_normals(
+            centroids, filtered, face_area, params.denoise_sigma_m, params.filter_sigma_deg * DEG, params.denoise_passes
+        )
+        denoise_note = [
+            f"height noise {raw_noise * 1e6:.0f} um between faces: normals averaged over {params.denoise_sigma_m * 1000:.0f} mm"
+        ]
     # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
     bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
     edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
@@ -169,7 +184,15 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # per facet, and a floor per mesh edge would read a finely tessellated fillet as flat
     floor = params.min_dihedral_deg * DEG * np.minimum(1.0, bends.across / params.max_scale_m)
     min_edge_angle = np.maximum(floor, params.noise_factor * noise)
-    strong = (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m) & (abs_angle >= min_edge_angle)
+    # and a bend must lift the surface out of its neighbour's plane by more than the mesh's height
+    # noise: a sliver a fraction of a millimetre across turns its normal by any wobble of its
+    # vertices, so an angle threshold alone reads a decimated plane's slivers as bent
+    step_floor = max(params.min_step_m, params.noise_factor * height_noise(bends))
+    strong = (
+        (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m)
+        & (abs_angle >= min_edge_angle)
+        & (abs_angle * bends.across >= step_floor)
+    )
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
 
@@ -202,7 +225,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     for j, a in enumerate(areas):
         a.id = f"area-{j}"
         face_label[a.faces] = len(edges) + j
-    notes = list(mesh.notes)
+    notes = list(mesh.notes) + denoise_note
     if mesh.cad is not None:
         notes += _apply_cad(mesh, topo, face_area, edges, areas)
     notes.append(

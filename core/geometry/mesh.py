@@ -90,7 +90,9 @@ def load_mesh(
     if suffix not in SUFFIXES + CAD_SUFFIXES:
         raise MeshError(f"{path}: unsupported mould format {path.suffix!r}; export it as STEP, IGES, STL, OBJ or PLY")
     if drape_side is not None and suffix not in CAD_SUFFIXES:
-        raise MeshError(f"{path}: drape_side chooses a skin of a solid STEP or IGES file; a mesh's normals give its drape side (flip drapes the other)")
+        raise MeshError(
+            f"{path}: drape_side chooses a skin of a solid STEP or IGES file; a mesh's normals give its drape side (flip drapes the other)"
+        )
     if suffix in CAD_SUFFIXES:
         from .cad import describe, load_cad
         from .drape_side import DEFAULT_WITHIN_DEG, check_within, parse_direction

@@ -112,4 +112,6 @@ def test_a_recipe_locates_a_bad_drape_side(hat, tmp_path):
     with pytest.raises(RecipeError) as caught:
         load_recipe(recipe, host=load_plugins())
     (problem,) = [p for p in caught.value.problems if p.message.startswith("mould.")]
-    assert (problem.line, problem.col) == (11, 15) and problem.message.startswith("mould.drape_side: drape side 'upwards' is not a direction")
+    assert (problem.line, problem.col) == (11, 15) and problem.message.startswith(
+        "mould.drape_side: drape side 'upwards' is not a direction"
+    )
