@@ -96,7 +96,7 @@ def load_cad(
         if solids and drape_side is None:
             raise MeshError(
                 f"{path}: is a solid ({solids} volume(s), {len(faces)} faces): a ply is draped on one skin of it, "
-                f"and which one is not in the file; choose it by the direction it faces (recipe: mould: {{mesh: {path.name}, "
+                f"and which one is not in the file; choose the drape side by the direction it faces (recipe: mould: {{mesh: {path.name}, "
                 f"drape_side: +z}}, or analyze --drape-side +z), or export only that skin as a surface (sheet) body"
             )
         if drape_side is not None and not solids:

@@ -67,6 +67,25 @@ def test_same_features_whatever_the_tessellation(moulds, style, tmp_path):
 
 
 @heavy
+def test_a_decimated_plane_s_slivers_are_not_read_as_bends(moulds, tmp_path, monkeypatch):
+    # decimation leaves slivers a fraction of a millimetre across on the planes: their normals turn
+    # with any wobble of the vertices, and read per edge the wall between the two fillets of this
+    # Z fell apart into bands that joined both fillets (no edge was found at all)
+    monkeypatch.setattr(C, "NOISE_SIGMA_M", 0.0)
+    m = moulds["z_0"]
+    truth = m.truth()
+    mesh = _through_file(C.tessellate(m, "decimated"), tmp_path, "decimated")
+    feats = extract_features(mesh)
+    sc = score(feats, truth, mesh.vertices, mesh.faces)
+    assert sc.found_fraction >= 0.98 and sc.false_length_m <= 0.02 * sc.true_edge_length_m
+    got = sorted((e.kind, e.radius_m) for e in feats.edges)
+    want = sorted((e["kind"], e["radius_m"]) for e in truth["edges"])
+    assert [k for k, _ in got] == [k for k, _ in want]
+    assert all(abs(r - t) <= 0.05 * t for (_, r), (_, t) in zip(got, want))
+    assert [a.kind for a in feats.areas] == ["flat"] * len(truth["areas"])
+
+
+@heavy
 def test_cad_style_seams_are_joined(moulds, tmp_path):
     """Duplicated seam vertices and T-junctions leave a CAD export in pieces until repaired."""
     raw = C.tessellate(moulds["hat_1"], "cad")
