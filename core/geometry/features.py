@@ -186,8 +186,11 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     min_edge_angle = np.maximum(floor, params.noise_factor * noise)
     # and a bend must lift the surface out of its neighbour's plane by more than the mesh's height
     # noise: a sliver a fraction of a millimetre across turns its normal by any wobble of its
-    # vertices, so an angle threshold alone reads a decimated plane's slivers as bent
-    step_floor = max(params.min_step_m, params.noise_factor * height_noise(bends))
+    # vertices, so an angle threshold alone reads a decimated plane's slivers as bent (the noise the
+    # filters leave, on a noisy mesh; an exact tessellation has none, and there the wobble of
+    # filtered normals on long slivers is no reason to drop a fillet's facets)
+    left = height_noise(bends) if raw_noise > params.denoise_above_m else 0.0
+    step_floor = max(params.min_step_m, params.noise_factor * left)
     strong = (
         (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m)
         & (abs_angle >= min_edge_angle)
