@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..units import DEG
-from .curvature import QuadricFits, bilateral_normals, edge_bends, height_noise, metric_normals, quadric_fits, vertex_normals
+from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
 from .mesh import Mesh
 from .polyline import min_turn_radius, polyline_length, trace_polylines
 from .topology import face_adjacency, topology
@@ -47,9 +47,6 @@ class FeatureParams:
     filter_sigma_deg: float = 15.0
     sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
     max_scale_m: float = 0.008  # lines are traced at most this coarse, whatever the triangles
-    denoise_above_m: float = 2e-5  # a mesh whose height noise is above this has its normals averaged ...
-    denoise_sigma_m: float = 0.005  # ... over this distance (a Gaussian, out to three of it) ...
-    denoise_passes: int = 2  # ... this many times
     seed: int = 0
 
 
@@ -157,17 +154,6 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
-    raw_noise = height_noise(edge_bends(mesh, topo, normals)[0])
-    denoise_note = []
-    if raw_noise > params.denoise_above_m:
-        # height noise (a scan, a noisy export): normals averaged over millimetres, not faces
-        centroids = mesh.vertices[mesh.faces].mean(axis=1)
-        filtered = metric_normals(
-            centroids, filtered, face_area, params.denoise_sigma_m, params.filter_sigma_deg * DEG, params.denoise_passes
-        )
-        denoise_note = [
-            f"height noise {raw_noise * 1e6:.0f} um between faces: normals averaged over {params.denoise_sigma_m * 1000:.0f} mm"
-        ]
     # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
     bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
     edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
@@ -184,17 +170,13 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # per facet, and a floor per mesh edge would read a finely tessellated fillet as flat
     floor = params.min_dihedral_deg * DEG * np.minimum(1.0, bends.across / params.max_scale_m)
     min_edge_angle = np.maximum(floor, params.noise_factor * noise)
-    # and a bend must lift the surface out of its neighbour's plane by more than the mesh's height
-    # noise: a sliver a fraction of a millimetre across turns its normal by any wobble of its
-    # vertices, so an angle threshold alone reads a decimated plane's slivers as bent (the noise the
-    # filters leave, on a noisy mesh; an exact tessellation has none, and there the wobble of
-    # filtered normals on long slivers is no reason to drop a fillet's facets)
-    left = height_noise(bends) if raw_noise > params.denoise_above_m else 0.0
-    step_floor = max(params.min_step_m, params.noise_factor * left)
+    # and a bend must lift the surface out of its neighbour's plane by a micrometre at least: a
+    # sliver a fraction of a millimetre across turns its normal by any wobble of its vertices, so an
+    # angle threshold alone reads a decimated plane's slivers as bent
     strong = (
         (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m)
         & (abs_angle >= min_edge_angle)
-        & (abs_angle * bends.across >= step_floor)
+        & (abs_angle * bends.across >= params.min_step_m)
     )
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
@@ -228,7 +210,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     for j, a in enumerate(areas):
         a.id = f"area-{j}"
         face_label[a.faces] = len(edges) + j
-    notes = list(mesh.notes) + denoise_note
+    notes = list(mesh.notes)
     if mesh.cad is not None:
         notes += _apply_cad(mesh, topo, face_area, edges, areas)
     notes.append(
