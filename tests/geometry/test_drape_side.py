@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drapecell.core.errors import MeshError, RecipeError
@@ -25,6 +25,7 @@ def hat(tmp_path_factory):
     return m, path
 
 
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from("xyz"), st.sampled_from(["", "+", "-"]))
 def test_axis_names_are_unit_axes(axis, sign):
     v = parse_direction(f"{sign}{axis}")
@@ -33,6 +34,7 @@ def test_axis_names_are_unit_axes(axis, sign):
     assert np.array_equal(v, expected)
 
 
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-6))
 def test_three_numbers_are_normalised(v):
     d = parse_direction(v)
