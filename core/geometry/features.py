@@ -34,6 +34,7 @@ class FeatureParams:
     edge_radius_max_m: float = 0.05  # bends tighter than this are edges; gentler ones are curved areas
     min_dihedral_deg: float = 2.0  # a smaller bend between two faces is noise
     noise_factor: float = 5.0  # ... and so is one below this many times the median bend of the mesh
+    min_step_m: float = 1e-6  # a bend lifting the surface by less than this out of the next face's plane is noise
     min_edge_length_m: float = 0.03
     min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
     min_area_m2: float = 0.002
@@ -169,7 +170,14 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # per facet, and a floor per mesh edge would read a finely tessellated fillet as flat
     floor = params.min_dihedral_deg * DEG * np.minimum(1.0, bends.across / params.max_scale_m)
     min_edge_angle = np.maximum(floor, params.noise_factor * noise)
-    strong = (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m) & (abs_angle >= min_edge_angle)
+    # and a bend must lift the surface out of its neighbour's plane by a micrometre at least: a
+    # sliver a fraction of a millimetre across turns its normal by any wobble of its vertices, so an
+    # angle threshold alone reads a decimated plane's slivers as bent
+    strong = (
+        (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m)
+        & (abs_angle >= min_edge_angle)
+        & (abs_angle * bends.across >= params.min_step_m)
+    )
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
 
