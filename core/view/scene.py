@@ -457,7 +457,14 @@ def mould_from_record(run_dir: Path):
     pose = mould.get("pose") or {}
     T = pose_from_xyz_rpy(pose.get("position", [0, 0, 0]), deg_to_rad(pose.get("rpy_deg", [0, 0, 0])))
     try:
-        mesh = load_mesh(path, units=mould.get("units", "m"), pose=T)
+        mesh = load_mesh(
+            path,
+            units=mould.get("units", "m"),
+            pose=T,
+            flip=bool(mould.get("flip", False)),
+            drape_side=mould.get("drape_side"),  # a solid CAD mould: the skin the recipe drapes
+            drape_within_deg=mould.get("drape_within_deg"),
+        )
     except (DrapecellError, OSError, ValueError):  # a moved or changed mesh: the picture goes on without it
         return None
     return np.asarray(mesh.vertices), np.asarray(mesh.faces)
