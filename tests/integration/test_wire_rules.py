@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import TEST_SAFETY_TIMEOUT_S, StateWatch, start_process, stop_process
+from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, StateWatch, start_process, stop_process
 from drapecell.core.cell import Cell, to_message, trajectory_payload
 from drapecell.core.messages import FRAME_ENCODING, Ack, alive_key, decode, device_key, encode
 from drapecell.core.motion.joint_moves import rest_to_rest
@@ -149,8 +149,6 @@ def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_pat
     """The replay rule survives the driver process: a trajectory it executed — stamped ahead, as a
     host whose clock runs early stamps it, so its time lies after the restart — is refused by the
     restarted driver, as the same bytes and as the same id stamped anew; a new id runs."""
-    from conftest import Heartbeat
-
     heartbeat = Heartbeat(bus)
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
