@@ -19,6 +19,9 @@ PROGRESS_RATE_HZ = 25.0  # Progress publications while running (plus one per sta
 HEARTBEAT_RATE_HZ = 100.0  # SafetyState publications (contract: >= 100 Hz)
 SAFETY_TIMEOUT_S = 0.1  # a driver stops when no SafetyState arrived for this long (PROTOCOL default)
 COMMAND_STALE_S = 2.0  # a command whose sender time is older than this is refused as stale
+# a trajectory id runs once within this of its command time: a replay of the same bytes is then
+# stale, and the same id sent later is a new command (a reviewed or cached plan run again)
+REPLAY_WINDOW_S = 2.0 * COMMAND_STALE_S
 COMMAND_ACK_TIMEOUT_S = 3.0  # how long the runtime waits for an Ack
 DRIVER_START_TIMEOUT_S = 30.0  # how long the runtime waits for a driver's liveliness token
 ZENOH_LEASE_S = 1.0  # link lease: a hung peer is noticed within about this long

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from drapecell.core.errors import MessageError
-from drapecell.core.limits import COMMAND_STALE_S, PROGRESS_RATE_HZ
+from drapecell.core.limits import COMMAND_STALE_S, PROGRESS_RATE_HZ, REPLAY_WINDOW_S
 from drapecell.core.messages import (
     CLOCK_SKEW_REPORT_S,
     Ack,
@@ -300,9 +300,11 @@ def replay_state_path(cell: str, kind: str, name: str) -> Path:
 
 
 class ExecutedIds:
-    """Trajectory ids this driver accepted, with their command times: an id is single-use, so a
-    captured command replayed within the staleness window is refused — by this process and by
-    the next one after a restart.
+    """Trajectory ids this driver accepted, with their command times: an id runs once within
+    ``REPLAY_WINDOW_S`` of its command time, so a captured command replayed while the staleness
+    rule would still pass it is refused — by this process and by the next one after a restart.
+    Later the same bytes are stale anyway, and the same id stamped anew is a new command: a
+    long-running cell runs a reviewed or cached plan (whose trajectory ids are the plan's) again.
 
     Why a file and not "refuse what predates the driver's start": commands may be stamped up to
     ``COMMAND_STALE_S`` ahead (clocks of two hosts differ), so a command the previous process
@@ -353,9 +355,14 @@ class ExecutedIds:
             self._ids.popitem(last=False)
 
     def refusal(self, trajectory_id: str, sent: float) -> str:
-        """Why ``trajectory_id`` sent at ``sent`` must not run ('' = it may, as far as replay goes)."""
-        if trajectory_id in self._ids:
-            return f"replay: trajectory {trajectory_id} was already executed by this driver (ids are single-use)"
+        """Why ``trajectory_id`` sent at ``sent`` [s, wall clock] must not run ('' = it may, as far
+        as replay goes)."""
+        before = self._ids.get(trajectory_id)
+        if before is not None and abs(sent - before) <= REPLAY_WINDOW_S:
+            return (
+                f"replay: trajectory {trajectory_id} was already executed by this driver, from a command stamped "
+                f"{sent - before:+.3f} s from this one (an id runs once within {REPLAY_WINDOW_S:g} s of its command time)"
+            )
         if sent < self.not_before:
             return (
                 f"replay: sent before this driver could know what it executed ({self.problem}; commands stamped "

@@ -15,6 +15,7 @@ import pytest
 
 from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, StateWatch, start_process, stop_process
 from drapecell.core.cell import Cell, to_message, trajectory_payload
+from drapecell.core.limits import REPLAY_WINDOW_S
 from drapecell.core.messages import FRAME_ENCODING, Ack, alive_key, decode, device_key, encode
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.robot import load_robot
@@ -148,7 +149,8 @@ def _start_arm(bus, log) -> subprocess.Popen:
 def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_path):
     """The replay rule survives the driver process: a trajectory it executed — stamped ahead, as a
     host whose clock runs early stamps it, so its time lies after the restart — is refused by the
-    restarted driver, as the same bytes and as the same id stamped anew; a new id runs."""
+    restarted driver, as the same bytes and (within its replay window) as the same id stamped
+    anew; a new id runs."""
     heartbeat = Heartbeat(bus)
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
@@ -169,8 +171,9 @@ def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_pat
         assert not ack.accepted, ack
         if not ack.reason.startswith(f"replay: trajectory {traj.id} was already executed"):  # only once the window is over
             assert ack.reason.startswith("stale") and json.loads(payload)["t"] + 2.0 < time.time() + 0.5, ack.reason
-        ack = send(cell, encode(to_message(traj)))  # the same id, stamped now
-        assert not ack.accepted and ack.reason.startswith(f"replay: trajectory {traj.id} was already executed"), ack.reason
+        if time.time() - json.loads(payload)["t"] < REPLAY_WINDOW_S - 0.5:  # still within its replay window
+            ack = send(cell, encode(to_message(traj)))  # the same id, stamped now
+            assert not ack.accepted and ack.reason.startswith(f"replay: trajectory {traj.id} was already executed"), ack.reason
         fresh = rest_to_rest(start, start + [0.05, 0, 0, 0, 0, 0], ROBOT.limits.scaled(0.5), 0.002)
         assert fresh.id != traj.id and send(cell, encode(to_message(fresh))).accepted
         watch.wait(

@@ -157,6 +157,21 @@ def test_executed_ids_are_single_use_and_bounded():
     assert "a" not in ids and all(n in ids for n in "bcd")
 
 
+@given(stamped=st.floats(1e9, 2e9), later=st.floats(-100.0, 100.0))
+def test_an_executed_id_is_refused_within_the_replay_window_of_its_command_and_runs_again_later(stamped, later):
+    """The same command replayed, or the id re-stamped close to it, is refused; the same id sent
+    well after (a cached plan run again on a long-running cell) is a new command."""
+    from drapecell.core.limits import REPLAY_WINDOW_S
+    from drapecell.drivers.protocol_parts import ExecutedIds
+
+    ids = ExecutedIds()
+    ids.add("plan-step-0", stamped)
+    sent = stamped + later
+    refused = ids.refusal("plan-step-0", sent)
+    assert bool(refused) == (abs(sent - stamped) <= REPLAY_WINDOW_S), (later, refused)
+    assert ids.refusal("another", stamped + later) == ""
+
+
 def test_executed_ids_outlive_the_process_and_a_damaged_file_refuses_what_came_before(tmp_path):
     from drapecell.core.limits import COMMAND_STALE_S
     from drapecell.drivers.protocol_parts import PERSISTED_IDS, ExecutedIds
@@ -166,7 +181,8 @@ def test_executed_ids_outlive_the_process_and_a_damaged_file_refuses_what_came_b
     for k in range(PERSISTED_IDS + 5):
         first.add(f"t{k}", 1000.0 + k)
     again = ExecutedIds(path=path, started=3000.0)  # the next process
-    assert again.refusal(f"t{PERSISTED_IDS + 4}", 3000.0).startswith("replay: trajectory")
+    newest, stamped = f"t{PERSISTED_IDS + 4}", 1000.0 + PERSISTED_IDS + 4
+    assert again.refusal(newest, stamped).startswith("replay: trajectory")  # the same command replayed
     assert "t4" not in again and "t5" in again  # the newest PERSISTED_IDS by command time
     assert again.refusal("new", 3000.0) == "" and not again.problem
     for damage in ("{nope", "[1, 2]", '{"executed": {"x": "soon"}}', '{"other": 1}'):
