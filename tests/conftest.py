@@ -150,10 +150,8 @@ def stop_process(process: subprocess.Popen) -> None:
             process.wait()
 
 
-@pytest.fixture
-def sim_arm(bus: Bus, tmp_path: Path):
-    """A real sim cobot driver process on the test's loopback session, with a test heartbeat."""
-    heartbeat = Heartbeat(bus)
+def start_sim_arm(bus: Bus, log: Path) -> subprocess.Popen:
+    """A real sim cobot driver process on ``bus``'s loopback session, alive on the bus."""
     process = start_process(
         [
             "driver",
@@ -169,16 +167,29 @@ def sim_arm(bus: Bus, tmp_path: Path):
             "--connect",
             bus.listen_endpoints()[0],
         ],
-        tmp_path / "driver.log",
+        log,
     )
+    cell = Cell(bus, "sim")
+    try:
+        cell.wait_alive(
+            [alive_key("sim", "cobot", "arm")], 60.0, lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}"
+        )
+    except BaseException:
+        stop_process(process)
+        raise
+    finally:
+        cell.close()
+    return process
+
+
+@pytest.fixture
+def sim_arm(bus: Bus, tmp_path: Path):
+    """A real sim cobot driver process on the test's loopback session, with a test heartbeat."""
+    heartbeat = Heartbeat(bus)
+    process = start_sim_arm(bus, tmp_path / "driver.log")
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
     try:
-        cell.wait_alive(
-            [alive_key("sim", "cobot", "arm")],
-            30.0,
-            lambda: "" if process.poll() is None else f"driver exited: {(tmp_path / 'driver.log').read_text()}",
-        )
         watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle with a heartbeat")
         yield cell, watch, heartbeat, process
     finally:

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, StateWatch, start_process, stop_process
+from conftest import TEST_SAFETY_TIMEOUT_S, Heartbeat, StateWatch, start_process, start_sim_arm, stop_process
 from drapecell.core.cell import Cell, to_message, trajectory_payload
 from drapecell.core.limits import REPLAY_WINDOW_S
 from drapecell.core.messages import FRAME_ENCODING, Ack, alive_key, decode, device_key, encode
@@ -120,32 +120,6 @@ def test_a_100k_sample_trajectory_is_accepted_without_holding_up_the_heartbeat(a
     assert max(abs(v) for v in rest.dq) < 1e-3
 
 
-def _start_arm(bus, log) -> subprocess.Popen:
-    process = start_process(
-        [
-            "driver",
-            "cobot",
-            "--name",
-            "arm",
-            "--cell",
-            "sim",
-            "--connect",
-            bus.listen_endpoints()[0],
-            "--safety-timeout",
-            str(TEST_SAFETY_TIMEOUT_S),
-        ],
-        log,
-    )
-    cell = Cell(bus, "sim")
-    try:
-        cell.wait_alive(
-            [alive_key("sim", "cobot", "arm")], 60.0, lambda: "" if process.poll() is None else f"driver exited: {log.read_text()}"
-        )
-    finally:
-        cell.close()
-    return process
-
-
 def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_path):
     """The replay rule survives the driver process: a trajectory it executed — stamped ahead, as a
     host whose clock runs early stamps it, so its time lies after the restart — is refused by the
@@ -154,7 +128,7 @@ def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_pat
     heartbeat = Heartbeat(bus)
     cell = Cell(bus, "sim")
     watch = StateWatch(bus, "sim", "arm")
-    first = _start_arm(bus, tmp_path / "driver-1.log")
+    first = start_sim_arm(bus, tmp_path / "driver-1.log")
     second = None
     try:
         start = np.asarray(watch.wait(lambda s: s.mode == "idle" and s.reason == "", what="idle, heartbeat").q)
@@ -164,7 +138,7 @@ def test_an_id_executed_before_a_driver_restart_is_refused_after_it(bus, tmp_pat
         watch.wait(lambda s: s.mode == "idle" and s.trajectory_id is None and np.allclose(s.q, traj.q[-1], atol=1e-3), what="the move done")
         stop_process(first)
         restarted_at = time.time()
-        second = _start_arm(bus, tmp_path / "driver-2.log")
+        second = start_sim_arm(bus, tmp_path / "driver-2.log")
         after = watch.wait(lambda s: s.t > restarted_at and s.mode == "idle" and s.reason == "", what="the restarted driver idle")
         assert np.allclose(after.q, start, atol=1e-6)  # the sim arm starts where the trajectory started: it would run
         ack = send(cell, payload)  # the very bytes

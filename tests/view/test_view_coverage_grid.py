@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drapecell.core.contact.coverage import Coverage, FeatureSamples
-from drapecell.core.messages import CobotState, GridState
+from drapecell.core.messages import GridState
+from arm_sweep import record_arm_sweep
 from drapecell.core.record import RunRecord
 from drapecell.core.tools import SuctionGridSpec, tool_record
 from drapecell.core.view.scene import COVERAGE_COLOURS, SUCTION_COLOURS, GridGeometry, grid_from_record
@@ -32,28 +33,12 @@ def grid_record(tmp_path):
     """A record as the runtime writes one: 1 s of a 125 Hz arm holding the suction grid, its
     62.5 Hz state stream (strokes growing, suction on the first row once it is out), and a contact
     step's coverage judged at the end (one feature covered but for one sample, one covered)."""
-    from drapecell.core.robot import load_robot, pose_to_wire
 
     record = RunRecord(tmp_path / "runs", "grid")
     record.write_text("recipe.yaml", "version: 1\nname: grid\ncell: {id: sim, robot: ur10}\n")
     record.event("run_created", run_id=record.id, recipe=str(tmp_path / "grid.yaml"))
     record.write_json("tool.json", tool_record(GRID))
-    robot = load_robot("ur10")
-    arm = record.state_listener("arm")
-    for k in range(125):
-        q = np.radians([k * 0.2, -90, 90, -90, -90, 0])
-        arm(
-            CobotState(
-                t=T0 + k / 125,
-                seq=k,
-                joint_names=list(robot.joint_names),
-                q=q.tolist(),
-                dq=[0.0] * 6,
-                tcp=pose_to_wire(robot.fk(q)),
-                mode="running",
-                speed_scale=1.0,
-            )
-        )
+    record_arm_sweep(record, 125, 0.2, T0)
     grid = record.grid_listener("grid")
     cups = GRID.rows * GRID.cols
     for k in range(62):

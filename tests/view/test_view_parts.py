@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from drapecell.core.messages import CobotState, Humans, Intrinsics, Person, RgbdFrame
+from drapecell.core.messages import Humans, Intrinsics, Person, RgbdFrame
 from drapecell.core.plots import percent
+from arm_sweep import record_arm_sweep
 from drapecell.core.record import RunRecord
 from drapecell.core.view.scene import _z_to
 
@@ -61,28 +62,12 @@ def _frame(t: float, seq: int, h: int = 6, w: int = 8) -> tuple[RgbdFrame, np.nd
 @pytest.fixture
 def record_with_camera(tmp_path):
     """A run record as the runtime writes one, with 2 s of a 125 Hz arm, a 15 fps camera kept at 2 Hz, people."""
-    from drapecell.core.robot import load_robot, pose_to_wire
 
     record = RunRecord(tmp_path / "runs", "parts")
     record.write_text("recipe.yaml", "version: 1\nname: parts\ncell: {id: sim, robot: ur10}\n")
     record.event("run_created", run_id=record.id, recipe=str(tmp_path / "parts.yaml"))
-    robot = load_robot("ur10")
-    listen = record.state_listener("arm")
     t0 = 1.7e9
-    for k in range(250):
-        q = np.radians([k * 0.1, -90, 90, -90, -90, 0])
-        listen(
-            CobotState(
-                t=t0 + k / 125,
-                seq=k,
-                joint_names=list(robot.joint_names),
-                q=q.tolist(),
-                dq=[0.0] * 6,
-                tcp=pose_to_wire(robot.fk(q)),
-                mode="running",
-                speed_scale=1.0,
-            )
-        )
+    record_arm_sweep(record, 250, 0.1, t0)
     camera = record.camera_listener("top", 0.5)
     for k in range(30):
         camera(*_frame(t0 + k / 15, k))
