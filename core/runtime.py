@@ -349,9 +349,8 @@ class Runtime:
         keys.append(alive_key(cell.id, "safety", "monitor"))
         cell.safety_listeners.append(record.safety_listener())
         self._record_streams(recipe, cell, record)
-        self.say(f"waiting for {len(keys)} devices on cell {cell.id!r} …")
-        cell.wait_alive(keys, self.connect_timeout_s, processes.first_dead)
-        cell.wait_safety(timeout_s=5.0)
+        # the devices' state streams are recorded from now, not from when every device is alive:
+        # a driver that is up streams while the others start, and a viewer beside the run draws it
         for driver in recipe.model.cell.drivers:
             if driver.kind == "grid":
                 grid = cell.grid(driver.name)  # known to the cell, so a stop reaches it too
@@ -361,6 +360,12 @@ class Runtime:
                 arm = cell.cobot(driver.name)
                 arm.add_state_listener(record.state_listener(driver.name))
                 arm.add_state_listener(clock_skew_listener(record, driver.kind, driver.name))
+        self.say(f"waiting for {len(keys)} devices on cell {cell.id!r} …")
+        cell.wait_alive(keys, self.connect_timeout_s, processes.first_dead)
+        cell.wait_safety(timeout_s=5.0)
+        for driver in recipe.model.cell.drivers:
+            if driver.kind == "cobot":
+                arm = cell.cobot(driver.name)
                 state = arm.wait_state()
                 if state.mode in ("protective_stop", "fault"):
                     # A stop latched before this run moved anything (e.g. a heartbeat gap while the
