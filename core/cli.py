@@ -488,10 +488,14 @@ def view(
         rec = open_recording(target, f"{cell}-live", web_port=web_port, grpc_port=grpc_port, say=say)
         live = LiveView(bus, cell, rec, robot=robot, follow_record=follow_record)
         say(f"view: following cell {cell!r} (Ctrl-C ends)")
-        _serve_until_signalled(lambda stop: stop.wait())
-        live.close()
-        close_recording(rec)
-        say("view: " + ", ".join(f"{n} {kind}" for kind, n in live.counts.items()) + "; " + live.lag_summary())
+
+        def serve(stop) -> None:  # closed here: a viewer whose runtime vanished leaves without closing its session
+            stop.wait()
+            live.close()
+            close_recording(rec)
+            say("view: " + ", ".join(f"{n} {kind}" for kind, n in live.counts.items()) + "; " + live.lag_summary())
+
+        _serve_until_signalled(serve, bus, "viewer")
 
 
 record_app = typer.Typer(no_args_is_help=True, help="Run records in standard formats.")

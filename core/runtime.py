@@ -140,7 +140,8 @@ class Runtime:
             record.event("plugin_failed", plugin=failure.name, error=failure.error)
         outcome = RunOutcome(record.id, record.dir, "failed", "")
         processes = Processes(record.dir / "processes", self._alive_key(cell_id, record))
-        viewers = Processes(record.dir / "processes")  # a viewer that fails does not fail the run
+        # a viewer that fails does not fail the run; like every child, it ends with the runtime
+        viewers = Processes(record.dir / "processes", self._alive_key(cell_id, record))
         bus = cell = None
         try:
             if self.zenoh_config is None:

@@ -33,11 +33,11 @@ RECIPE = (
 )
 
 
-def start(tmp_path: Path) -> subprocess.Popen:
+def start(tmp_path: Path, *options: str) -> subprocess.Popen:
     path = tmp_path / "long.yaml"
     path.write_text(RECIPE)
     return subprocess.Popen(
-        [sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir", str(tmp_path / "runs")],
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(path), "--runs-dir", str(tmp_path / "runs"), *options],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -238,11 +238,14 @@ def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_pa
     """kill -9 of ``drapecell run`` while the arm moves: every process it started ends with it
     (the arm's driver stops the arm first), the arm is stopping within the heartbeat timeout plus
     a cycle. SIGSTOP (a hung runtime): its liveliness lease expires, the monitor stops the cell
-    and every process it started (the arm's driver stopping the arm first) ends within 2 s."""
-    process = start(tmp_path)
+    and every process it started (the arm's driver stopping the arm first) ends within 2 s.
+    A live view beside the run is one of them, and it closes its recording before it goes."""
+    live = tmp_path / "live.rrd"
+    process = start(tmp_path, "--view", "--view-to", str(live))
     lines = read_until(process, "step 0 (move): moving")
     run_dir = Path(next(l for l in lines if "recording to" in l).split("recording to", 1)[1].strip())
     pids = _started_pids(run_dir)
+    assert "viewer_started" in pids.values(), pids
     driver = next(p for p, what in pids.items() if what == "driver_started cobot")
     tap = StateTap(_endpoint_of(driver))
     try:
@@ -275,6 +278,10 @@ def test_the_runtime_dying_mid_motion_stops_the_arm_and_leaves_no_process(tmp_pa
                 f"the last gone {time.time() - hit_at:.2f} s after the SIGSTOP{' (some never)' if late else ''}"
             )
             assert not left, {p: pids[p] for p in left}
+        from rerun.chunk import RrdReader
+
+        drawn = {chunk.entity_path for chunk in RrdReader(live).stream()}  # complete: rerun's reader reads it to the end
+        assert "/world/arm/shoulder_link_0" in drawn, sorted(drawn)
     finally:
         if how == signal.SIGSTOP:
             os.kill(process.pid, signal.SIGCONT)
