@@ -287,21 +287,28 @@ class RealSenseRecording:
         self._sensors = []
 
 
+def load_playback_device(path: Path):
+    """The SDK's playback device on the recording at ``path``; :class:`RecordingError` naming the
+    file and the fix when it is missing or not a recording."""
+    _check_path(path)
+    rs = _import_rs()
+    try:
+        return rs.context().load_device(str(path))
+    except RuntimeError as exc:
+        hint = ""
+        if path.suffix.lower() == ".bag":
+            hint = "; if it is an old ROS 1 recording, convert it once with pyrealsense2.context().convert_bag_to_db3(BAG, DB3)"
+        raise RecordingError(f"{path}: not a RealSense recording ({str(exc).splitlines()[0]}){hint}") from exc
+
+
 def open_recording(path: str | Path) -> RealSenseRecording:
     """Open a recording and read its streams; raises :class:`RecordingError` with the fix on a bad file.
 
     The first depth stream (z16) and the first colour stream (rgb8, bgr8, rgba8 or bgra8) are read.
     """
     path = Path(path)
-    _check_path(path)
     rs = _import_rs()
-    try:
-        device = rs.context().load_device(str(path))
-    except RuntimeError as exc:
-        hint = ""
-        if path.suffix.lower() == ".bag":
-            hint = "; if it is an old ROS 1 recording, convert it once with pyrealsense2.context().convert_bag_to_db3(BAG, DB3)"
-        raise RecordingError(f"{path}: not a RealSense recording ({str(exc).splitlines()[0]}){hint}") from exc
+    device = load_playback_device(path)
     depth = color = None
     for k, sensor in enumerate(device.query_sensors()):
         for profile in sensor.get_stream_profiles():

@@ -10,6 +10,14 @@ context keeps only a weak reference, and ``query_devices()`` right after ``add_t
 what is tested is what runs on a camera; and a recording (``record`` option) wraps the device in
 ``rs.recorder`` the same way the recording tests do.
 
+Playback (``playback`` option): instead of a connected camera, the SDK's own playback device on a
+recording (what ``record`` wrote on a camera, or a synthesised one, ``perception.rs_synth``) is
+opened and streamed the same way, in real time at the recorded pace, so a cell can be rehearsed on
+recorded data by the very process that will later run the camera. The recording plays once; at
+its end the driver says so and publishes nothing more, so the safety monitor stops the cell as for
+a camera that went quiet. Its frames carry no capture time: the recording's clock is not this
+machine's now.
+
 Each pair: the depth (z16) and colour (rgb8) images are remapped to their pinhole models
 (``perception.lens``: the stream's own distortion model and coefficients), then colour is
 aligned to depth by ``perception.align`` (its ``ColorLookup``: the alignment of the simulated
@@ -29,7 +37,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from drapecell.core.driver_api import BackendOptions, DriverBackend, DriverOptions
 from drapecell.core.errors import DrapecellError
@@ -37,7 +45,7 @@ from drapecell.core.hookspecs import hookimpl
 from drapecell.core.messages import CameraInfo, Intrinsics as WireIntrinsics
 from drapecell.core.perception.align import ColorLookup
 from drapecell.core.perception.lens import Lens, Undistorter
-from drapecell.core.perception.realsense import _intrinsics, _pose_from_extrinsics, _to_rgb
+from drapecell.core.perception.realsense import _intrinsics, _pose_from_extrinsics, _to_rgb, load_playback_device
 
 POLL_S = 0.1  # capture gives the node a chance to stop this often while no frame comes
 SYNC_QUEUE = 4  # framesets the syncer holds for a slow consumer before it drops the oldest
@@ -54,6 +62,10 @@ class RealSenseOptions(BackendOptions):
     color_height: int | None = Field(default=None, gt=0, description="colour height if not the depth's [px]")
     stall_s: float = Field(default=2.0, gt=0, description="no frame for this long is reported on stderr [s]")
     record: Path | None = Field(default=None, description="also record the streams to this .db3 (drapecell dataset import reads it)")
+    playback: Path | None = Field(
+        default=None,
+        description="stream this recording (.db3, as record writes it) in real time instead of a connected camera, once",
+    )
 
     @field_validator("pose")
     @classmethod
@@ -65,6 +77,14 @@ class RealSenseOptions(BackendOptions):
         except DrapecellError as exc:
             raise ValueError(str(exc)) from None
         return text
+
+    @model_validator(mode="after")
+    def _playback_alone(self) -> "RealSenseOptions":
+        if self.playback is not None and self.record is not None:
+            raise ValueError("playback and record together: a played-back recording is already recorded")
+        if self.playback is not None and self.serial is not None:
+            raise ValueError("playback and serial together: playback streams the recorded device, not a connected one")
+        return self
 
 
 def find_device(rs, serial: str | None):
@@ -107,6 +127,9 @@ class RealSenseCamera:
         self.rs, self.settings, self.name = rs, settings, name
         self.T_world_camera = np.asarray(T_world_camera, dtype=float)
         self._recorder = None
+        self._playback = device.as_playback() if device.is_playback() else None
+        self.ended = False  # a played-back recording came to its end
+        self._end_reported = False
         if settings.record is not None:
             settings.record.parent.mkdir(parents=True, exist_ok=True)
             self._recorder = rs.recorder(str(settings.record), device)
@@ -176,10 +199,23 @@ class RealSenseCamera:
         self._lock = threading.Lock()
         self._new = threading.Condition(self._lock)
         self._ready: deque = deque(maxlen=2)
+        if self._playback is not None:
+            # real time, at the recorded pace; paused until every sensor runs, or the second
+            # sensor's first frames are lost (as the recording reader found)
+            self._playback.set_real_time(True)
+            self._playback.set_status_changed_callback(self._on_playback_status)
+            self._playback.pause()
         for sensor, _ in self._sensors:
             sensor.start(self._syncer)
+        if self._playback is not None:
+            self._playback.resume()
         self._worker = threading.Thread(target=self._work, name=f"realsense-{name}", daemon=True)
         self._worker.start()
+
+    def _on_playback_status(self, status) -> None:
+        """On librealsense's thread: note the end of the recording (the worker reports it)."""
+        if status == self.rs.playback_status.stopped and not self._closed:
+            self.ended = True
 
     def _depth_scale(self, sensor) -> float:
         """[m] per depth unit: the depth sensor's, or its depth_units option (a sensor seen through
@@ -195,9 +231,10 @@ class RealSenseCamera:
     def info(self) -> CameraInfo:
         d = self.depth_intr
         lens = "pinhole" if self.color_lens.is_pinhole else f"{self.color_lens.model}, undistorted"
+        source = f"; played back from {Path(self._playback.file_name()).name}" if self._playback is not None else ""
         return CameraInfo(
             name=self.name,
-            model=f"{self.model} (colour {lens})",
+            model=f"{self.model} (colour {lens}{source})",
             serial=self.serial,
             width=d.width,
             height=d.height,
@@ -226,6 +263,16 @@ class RealSenseCamera:
             ok, frames = self._syncer.try_wait_for_frames(int(POLL_S * 1000))
             now = time.monotonic()
             if not ok:
+                if self.ended:
+                    if not self._end_reported and not self._ready:  # every played frame taken
+                        self._end_reported = True
+                        print(
+                            f"camera {self.name}: the recording {self.settings.playback} ended after {self.frames} frames "
+                            f"({self.dropped} dropped); no more frames (the safety monitor stops the cell once its detection is silent)",
+                            file=sys.stderr,
+                            flush=True,
+                        )
+                    continue
                 if not self._stalled and now - self._last_frame_at > self.settings.stall_s:
                     self._stalled = True
                     print(
@@ -249,7 +296,7 @@ class RealSenseCamera:
             domain = depth_frame.get_frame_timestamp_domain()
             t_capture = (
                 depth_frame.get_timestamp() / 1000.0
-                if domain in (rs.timestamp_domain.system_time, rs.timestamp_domain.global_time)
+                if domain in (rs.timestamp_domain.system_time, rs.timestamp_domain.global_time) and self._playback is None
                 else None
             )
             depth = self._undistort_depth(np.asanyarray(depth_frame.get_data()).copy())
@@ -287,7 +334,7 @@ class RealSenseCamera:
                 except RuntimeError:
                     pass
         self._sensors, self._syncer = [], None
-        self.device = self._recorder = None
+        self.device = self._recorder = self._playback = None  # a playback device left alive keeps the file open
 
 
 def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
@@ -300,7 +347,8 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 
     settings: RealSenseOptions = options.backend_options
     T_world_camera = parse_pose(settings.pose)
-    camera = RealSenseCamera(find_device(rs, settings.serial), settings, options.name, T_world_camera)
+    device = load_playback_device(settings.playback) if settings.playback is not None else find_device(rs, settings.serial)
+    camera = RealSenseCamera(device, settings, options.name, T_world_camera)
     node = CameraNode(bus, options.cell, options.name, camera)
     node.start()
     try:
@@ -314,6 +362,10 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
 def drapecell_register_driver_backends() -> list[DriverBackend]:
     return [
         DriverBackend(
-            "camera", "realsense", serve, "a live Intel RealSense D4xx (depth + colour, undistorted and aligned)", RealSenseOptions
+            "camera",
+            "realsense",
+            serve,
+            "a live Intel RealSense D4xx (depth + colour, undistorted and aligned), or a recording played back",
+            RealSenseOptions,
         )
     ]
