@@ -130,6 +130,23 @@ class StateWatch:
         self._handle.close()
 
 
+def reset_once_clear(arm, watch: StateWatch, attempts: int = 20) -> None:
+    """Reset as the runtime would once the cause is gone; the driver may not have heard the
+    clearing heartbeat yet, so a 'cause persists' refusal is retried after more state messages."""
+    from drapecell.core.errors import DriverError
+
+    for _ in range(attempts):
+        try:
+            arm.reset()
+            return
+        except DriverError as exc:
+            if "cause persists" not in str(exc):
+                raise
+            seq = watch.latest().seq
+            watch.wait(lambda s: s.seq >= seq + 2, what="two more states")
+    raise AssertionError("reset kept being refused")
+
+
 def start_process(args: list[str], log: Path) -> subprocess.Popen:
     handle = open(log, "w")
     return subprocess.Popen(

@@ -146,5 +146,3 @@ def test_the_pose_option_reads_back_as_the_pose(xyz, roll, pitch, yaw):
 def test_pose_option_of_a_look_at_camera():
     renderer = SCENE.renderer()
     assert np.allclose(parse_pose(pose_option(renderer.T_world_camera)), renderer.T_world_camera, atol=1e-12)
-
-

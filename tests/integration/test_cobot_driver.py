@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
+from conftest import reset_once_clear
 from drapecell.core.cell import to_message
-from drapecell.core.errors import DriverError
 from drapecell.core.messages import Ack, Command, decode, device_key, encode
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.robot import load_robot
@@ -24,21 +24,6 @@ HOME = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])
 
 def move_from(q_start, delta, fraction=0.5):
     return rest_to_rest(q_start, np.asarray(q_start) + np.asarray(delta), ROBOT.limits.scaled(fraction), 0.002)
-
-
-def reset_once_clear(arm, watch, attempts: int = 20) -> None:
-    """Reset as the runtime would once the cause is gone; the driver may not have heard the
-    clearing heartbeat yet, so a 'cause persists' refusal is retried after more state messages."""
-    for _ in range(attempts):
-        try:
-            arm.reset()
-            return
-        except DriverError as exc:
-            if "cause persists" not in str(exc):
-                raise
-            seq = watch.latest().seq
-            watch.wait(lambda s: s.seq >= seq + 2, what="two more states")
-    raise AssertionError("reset kept being refused")
 
 
 def send(cell, payload: bytes) -> Ack:
