@@ -382,6 +382,39 @@ def analyze(
     out.print(to_json(doc) if json_out else "\n".join(summary_lines(doc)), markup=False, soft_wrap=True)
 
 
+@app.command("synthesise-recording")
+@user_errors
+def synthesise_recording(
+    scene: Annotated[Path, typer.Argument(help="camera scene, JSON: mould, camera_eye/target, resolution_scale, fps, robot, person")],
+    out_file: Annotated[Path, typer.Argument(help="the RealSense recording to write (.db3)")],
+    seconds: Annotated[float, typer.Option(min=0.1, help="its length [s]; it is written in real time")] = 12.0,
+    arm_joints_deg: Annotated[
+        Optional[str], typer.Option(help="the arm stands at these joints, comma-separated degrees (default: home)")
+    ] = None,
+) -> None:
+    """Render a cell scene (the arm at rest, a scripted person) as a RealSense recording, to
+    rehearse a cell's camera chain with `drapecell driver camera --backend realsense --option playback=…`."""
+    from .perception.cell_scene import CellScene
+    from .perception.rs_synth import synthesise_recording as synthesise
+    from .units import deg_to_rad
+
+    joints = None
+    if arm_joints_deg:
+        try:
+            joints = deg_to_rad([float(x) for x in arm_joints_deg.split(",")])
+        except ValueError as exc:
+            raise DrapecellError(f"--arm-joints-deg: expected comma-separated numbers, got {arm_joints_deg!r}") from exc
+    err.print(f"rendering {seconds:g} s of {scene}, then writing it in real time …", markup=False)
+    rec = synthesise(CellScene.load(scene), out_file, seconds, joints)
+    out.print(
+        f"wrote {rec.path}: {rec.frames} frames, {rec.width}x{rec.height} @ {rec.fps} fps, {rec.duration_s:g} s "
+        f"(the latest frame {rec.late_s_max * 1000:.0f} ms behind its slot)\n"
+        f"play it: drapecell driver camera --backend realsense --name top --option playback={rec.path} "
+        f"--option pose={rec.pose} --option width={rec.width} --option height={rec.height} --option fps={rec.fps}",
+        markup=False,
+    )
+
+
 @app.command()
 @user_errors
 def router(zenoh: Annotated[Path, typer.Option("--zenoh", help="the router's zenoh config (mode: router)")]) -> None:

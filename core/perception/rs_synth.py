@@ -55,17 +55,17 @@ def pose_option(T_world_camera: np.ndarray) -> str:
 def render_frames(scene: CellScene, count: int, arm_joints=None, renderer=None) -> list[tuple[np.ndarray, np.ndarray]]:
     """``count`` frames of ``scene`` at its frame rate as (depth [units] in the depth camera,
     colour in the colour camera), the arm (if the scene has one) standing at ``arm_joints``
-    [rad] (default: all zero), the person at ``k / fps`` s. ``renderer``: the scene's, if made."""
+    [rad] (default: the UR home pose), the person at ``k / fps`` s. ``renderer``: the scene's, if made."""
     from .scene import robot_mesh
 
     renderer = renderer or scene.renderer()
     person = scene.person_model()
     still = []
     if scene.robot:
-        from ..robot import load_robot
+        from ..robot import HOME_JOINTS_RAD, load_robot
 
         robot = load_robot(scene.robot)
-        q = np.zeros(robot.dof) if arm_joints is None else np.asarray(arm_joints, dtype=float)
+        q = np.asarray(HOME_JOINTS_RAD if arm_joints is None else arm_joints, dtype=float)
         if q.shape != (robot.dof,):
             raise DrapecellError(f"arm joints: {robot.dof} values for the {scene.robot}, got {q.size}")
         still.append(robot_mesh(robot, q))
@@ -119,6 +119,8 @@ def synthesise_recording(
         raise DrapecellError(f"{path}: a RealSense recording is written as .db3")
     if not path.parent.is_dir():
         raise DrapecellError(f"{path}: no folder {path.parent}")
+    if path.exists():
+        raise DrapecellError(f"{path}: exists; remove it or write the recording under another name")
     if not float(scene.fps).is_integer() or scene.fps <= 0:
         raise DrapecellError(f"camera scene fps {scene.fps}: a RealSense stream runs at a whole number of frames per second")
     if not duration_s > 0:

@@ -146,3 +146,32 @@ def test_the_pose_option_reads_back_as_the_pose(xyz, roll, pitch, yaw):
 def test_pose_option_of_a_look_at_camera():
     renderer = SCENE.renderer()
     assert np.allclose(parse_pose(pose_option(renderer.T_world_camera)), renderer.T_world_camera, atol=1e-12)
+
+
+def test_the_command_writes_a_recording_once_and_says_how_to_play_it(tmp_path):
+    import json
+
+    scene = {"resolution_scale": 0.25, "fps": 15.0, "person": [[0.0, -2.5, -1.6], [1.0, -1.0, -0.8]]}
+    (tmp_path / "scene.json").write_text(json.dumps(scene))
+    out = tmp_path / "walk.db3"
+
+    def synthesise():
+        return subprocess.run(
+            [sys.executable, "-m", "drapecell.core.cli", "synthesise-recording", str(tmp_path / "scene.json"), str(out)]
+            + ["--seconds", "0.5", "--arm-joints-deg", "0,-90,90,-90,-90,0"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+
+    first = synthesise()
+    assert first.returncode == 0, first.stderr
+    assert f"wrote {out}: 8 frames, 212x120 @ 15 fps" in first.stdout
+    play = first.stdout.split("play it: ", 1)[1].split()
+    assert f"playback={out}" in play and "width=212" in play and "fps=15" in play
+    pose = next(a.split("=", 1)[1] for a in play if a.startswith("pose="))
+    assert np.allclose(parse_pose(pose), CellScene(**scene).renderer().T_world_camera, atol=1e-12)
+    size = out.stat().st_size
+    again = synthesise()  # an existing recording is never overwritten
+    assert again.returncode == 2 and "exists" in again.stderr and "Traceback" not in again.stderr, again.stderr
+    assert out.stat().st_size == size
