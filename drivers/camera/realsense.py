@@ -14,9 +14,9 @@ Playback (``playback`` option): instead of a connected camera, the SDK's own pla
 recording (what ``record`` wrote on a camera, or a synthesised one, ``perception.rs_synth``) is
 opened and streamed the same way, in real time at the recorded pace, so a cell can be rehearsed on
 recorded data by the very process that will later run the camera. The recording plays once; at
-its end the driver says so and publishes nothing more, so the safety monitor stops the cell as for
-a camera that went quiet. Its frames carry no capture time: the recording's clock is not this
-machine's now.
+its end the driver says so and ends, as a camera unplugged would leave the cell: the safety
+monitor stops the cell (its person detection falls silent) and a run ends. Its frames carry no
+capture time: the recording's clock is not this machine's now.
 
 Each pair: the depth (z16) and colour (rgb8) images are remapped to their pinhole models
 (``perception.lens``: the stream's own distortion model and coefficients), then colour is
@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -121,7 +122,11 @@ class RealSenseCamera:
 
     paced_by_device = True
 
-    def __init__(self, device, settings: RealSenseOptions, name: str, T_world_camera: np.ndarray) -> None:
+    def __init__(
+        self, device, settings: RealSenseOptions, name: str, T_world_camera: np.ndarray, on_end: Callable[[], None] | None = None
+    ) -> None:
+        """``on_end``: called (on the worker thread) once a played-back recording has been streamed
+        to its end and every frame was taken."""
         import pyrealsense2 as rs
 
         self.rs, self.settings, self.name = rs, settings, name
@@ -130,6 +135,7 @@ class RealSenseCamera:
         self._playback = device.as_playback() if device.is_playback() else None
         self.ended = False  # a played-back recording came to its end
         self._end_reported = False
+        self._on_end = on_end
         if settings.record is not None:
             settings.record.parent.mkdir(parents=True, exist_ok=True)
             self._recorder = rs.recorder(str(settings.record), device)
@@ -268,10 +274,12 @@ class RealSenseCamera:
                         self._end_reported = True
                         print(
                             f"camera {self.name}: the recording {self.settings.playback} ended after {self.frames} frames "
-                            f"({self.dropped} dropped); no more frames (the safety monitor stops the cell once its detection is silent)",
+                            f"({self.dropped} dropped): the camera driver ends",
                             file=sys.stderr,
                             flush=True,
                         )
+                        if self._on_end is not None:
+                            self._on_end()
                     continue
                 if not self._stalled and now - self._last_frame_at > self.settings.stall_s:
                     self._stalled = True
@@ -348,7 +356,7 @@ def serve(bus, options: DriverOptions, stop: threading.Event) -> None:
     settings: RealSenseOptions = options.backend_options
     T_world_camera = parse_pose(settings.pose)
     device = load_playback_device(settings.playback) if settings.playback is not None else find_device(rs, settings.serial)
-    camera = RealSenseCamera(device, settings, options.name, T_world_camera)
+    camera = RealSenseCamera(device, settings, options.name, T_world_camera, on_end=stop.set)
     node = CameraNode(bus, options.cell, options.name, camera)
     node.start()
     try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -37,9 +38,9 @@ def recording(tmp_path_factory):
     return synthesise_recording(SCENE, tmp_path_factory.mktemp("rec") / "walk.db3", SECONDS, HOME)
 
 
-def play(path, width: int, height: int, fps: int) -> RealSenseCamera:
+def play(path, width: int, height: int, fps: int, on_end=None) -> RealSenseCamera:
     settings = RealSenseOptions(pose="0,0,1,180,0,0", width=width, height=height, fps=fps, playback=path)
-    return RealSenseCamera(load_playback_device(path), settings, "top", parse_pose(settings.pose))
+    return RealSenseCamera(load_playback_device(path), settings, "top", parse_pose(settings.pose), on_end)
 
 
 def test_the_synthesised_recording_is_an_sdk_recording_of_the_scene(recording):
@@ -63,21 +64,22 @@ def test_the_synthesised_recording_is_an_sdk_recording_of_the_scene(recording):
 
 
 def test_the_backend_streams_the_recording_at_its_pace_and_says_when_it_ended(recording, capfd):
-    camera = play(recording.path, recording.width, recording.height, recording.fps)
+    end = threading.Event()
+    camera = play(recording.path, recording.width, recording.height, recording.fps, on_end=end.set)
     got, arrived = [], []
     try:
         info = camera.info()
         assert info.serial == recording.serial and f"played back from {recording.path.name}" in info.model
         assert (info.width, info.height, info.fps) == (recording.width, recording.height, recording.fps)
         deadline = time.monotonic() + 30.0
-        while not (camera.ended and camera._end_reported) and time.monotonic() < deadline:
+        while not end.is_set() and time.monotonic() < deadline:
             frame = camera.capture(0.0)
             if frame is not None:
                 got.append(frame)
                 arrived.append(time.monotonic())
     finally:
         camera.close()
-    assert camera.ended, "the end of the recording was not noticed"
+    assert end.is_set() and camera.ended, "the end of the recording was not noticed"
     assert len(got) >= recording.frames - 2, f"{len(got)} of {recording.frames} frames"
     numbers = [f[2]["frame_number"] for f in got]
     assert numbers == sorted(set(numbers))
@@ -89,7 +91,7 @@ def test_the_backend_streams_the_recording_at_its_pace_and_says_when_it_ended(re
     rendered = render_frames(SCENE, recording.frames, HOME)
     assert all(np.array_equal(depth, rendered[n][0]) for _, depth, f in got for n in [f["frame_number"]])
     err = capfd.readouterr().err
-    assert f"the recording {recording.path} ended after {len(got)} frames" in err
+    assert f"the recording {recording.path} ended after {len(got)} frames" in err and "the camera driver ends" in err
     assert "no frame from RealSense" not in err, "the end is not reported as a stall"
 
 

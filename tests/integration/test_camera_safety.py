@@ -188,6 +188,11 @@ def test_a_person_in_a_recording_streamed_by_the_realsense_backend_stops_the_mov
         assert slowed, "the arm never ran at a reduced speed scale"
         assert np.abs(np.asarray(held.q) - traj.q[-1]).max() > 0.1, "the arm finished its move before the person came"
         assert headers and all(h.frame_number is not None and h.t_capture is None for h in headers)
+        # the recording plays once: at its end the camera driver says so and ends, and the monitor
+        # stops the cell for the silent detection
+        assert camera.wait(timeout=60) == 0, (tmp_path / "camera.log").read_text()
+        assert f"the recording {recording.path} ended after" in (tmp_path / "camera.log").read_text()
+        safety.wait(lambda s: s.stop and "silent" in s.reason, "a stop once the recording ended", k)
         print(
             f"\nplayback {recording.path.name} ({recording.frames} frames, {recording.width}x{recording.height} @ {recording.fps}):"
             f" reduced to {min(s.speed_scale for s in slowed):.2f}, stopped with the person {first_stop.min_distance:.2f} m away"
