@@ -191,11 +191,12 @@ def test_a_person_in_a_recording_streamed_by_the_realsense_backend_stops_the_mov
         # the recording plays once: at its end the camera driver says so and ends, and the monitor
         # stops the cell for the silent detection
         assert camera.wait(timeout=60) == 0, (tmp_path / "camera.log").read_text()
-        assert f"the recording {recording.path} ended after" in (tmp_path / "camera.log").read_text()
+        ended = next(line for line in (tmp_path / "camera.log").read_text().splitlines() if "ended after" in line)
+        assert f"the recording {recording.path} ended after" in ended
         safety.wait(lambda s: s.stop and "silent" in s.reason, "a stop once the recording ended", k)
         print(
             f"\nplayback {recording.path.name} ({recording.frames} frames, {recording.width}x{recording.height} @ {recording.fps}):"
-            f" reduced to {min(s.speed_scale for s in slowed):.2f}, stopped with the person {first_stop.min_distance:.2f} m away"
+            f" reduced to {min(s.speed_scale for s in slowed):.2f}, stopped with the person {first_stop.min_distance:.2f} m away\n{ended}"
         )
     finally:
         control.abort("test over")
