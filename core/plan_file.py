@@ -62,6 +62,7 @@ class Manifest:
 
 
 from .contact.collision import MouldDistance as _MouldDistance  # noqa: E402  (the types a plan shares, named not copied)
+from .contact.force import PlannedTouch as _PlannedTouch  # noqa: E402  (left out: a loaded stroke computes it again)
 from .draping.surface import MeshSurface as _MeshSurface  # noqa: E402
 from .motion.ik import IkSolver as _IkSolver  # noqa: E402
 
@@ -93,6 +94,8 @@ class _Pickler(pickle.Pickler):
             return ("ik", obj.robot, obj.settings)
         if isinstance(obj, _MouldDistance):
             return ("mould_distance",)
+        if isinstance(obj, _PlannedTouch):
+            return ("left_out",)
         if s.mould is not None and obj is s.mould.mesh:
             return ("mould_mesh",)
         if isinstance(obj, _MeshSurface):  # a grid drape's surface: its ray-casting scene is rebuilt
@@ -153,6 +156,8 @@ class _Unpickler(pickle.Unpickler):
             return self._iks[key]
         if kind == "mould_mesh":
             return s.mould.mesh
+        if kind == "left_out":
+            return None
         if kind == "mesh_surface":
             from .draping.surface import MeshSurface
 

@@ -123,15 +123,18 @@ def scene_of(ctx) -> Any:
 
 
 def _pickler_types():
+    from .contact.force import PlannedTouch
     from .contact.strokes import Face
     from .plan_file import _Pickler, _Unpickler
 
     class Pickler(_Pickler):
-        """The plan file's naming, and working faces by their tool kind."""
+        """The plan file's naming, working faces by their tool kind, and strokes' planned contact kept."""
 
         def persistent_id(self, obj: Any):
             if isinstance(obj, Face):
                 return ("face", obj.spec.kind)
+            if isinstance(obj, PlannedTouch):  # a worker's strokes bring their planned contact with them
+                return None
             return super().persistent_id(obj)
 
     class Unpickler(_Unpickler):

@@ -80,6 +80,26 @@ class ContactProfile:
         return np.vstack(self.touched) if self.touched else np.zeros((0, 3))
 
 
+class PlannedTouch:
+    """The mould points a stroke's planned contact presses within the pressing tolerance (N × 3),
+    kept from the contact check that accepted the stroke: the coverage of a feature's strokes is
+    asked for again and again while its plan is made (touch-ups, a finisher's passes, the plan's
+    summary), and the contact model over every pose costs as much each time. Workers' results
+    carry it; a plan file leaves it out (hundreds of kB a stroke), and a loaded plan's strokes
+    compute it again when asked."""
+
+    __slots__ = ("points",)
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = points
+
+    def __getstate__(self):
+        return self.points
+
+    def __setstate__(self, points) -> None:
+        self.points = points
+
+
 def face_contact(
     geometry: ToolGeometry,
     poses: np.ndarray,

@@ -18,7 +18,7 @@ import numpy as np
 
 from drapecell.core.cell import execute_trajectories
 from drapecell.core.contact.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
-from drapecell.core.contact.force import area_stiffness, depth_for_force, face_contact, force_cap
+from drapecell.core.contact.force import PlannedTouch, area_stiffness, depth_for_force, face_contact, force_cap
 from drapecell.core.contact.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
 from drapecell.core.errors import PlanningError
 from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
@@ -163,6 +163,7 @@ class Stroke:
     clearance_m: float
     validation: dict = field(default_factory=dict)
     label: str = ""
+    touched: PlannedTouch | None = field(default=None, repr=False, compare=False)  # see planned_touch
 
     @property
     def tcp_from_flange(self) -> np.ndarray:
@@ -338,6 +339,7 @@ def plan_stroke(
         clearance.min_distance_m,
         stroke.validation,
         label,
+        PlannedTouch(prediction.touched_points()),
     )
 
 
@@ -477,10 +479,16 @@ class ContactPlan(Plan):
 
 
 def planned_touch(ws: Workspace, strokes: list[Stroke]) -> np.ndarray:
-    """Every mould point the strokes' planned contact presses within the pressing tolerance (N × 3)."""
-    touched = [
-        face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points() for s in strokes
-    ]
+    """Every mould point the strokes' planned contact presses within the pressing tolerance (N × 3).
+
+    Each stroke's are those its contact check found when it was planned (kept with it), or, for a
+    stroke that has none (one loaded from a plan file), computed from its path and kept."""
+    touched = []
+    for s in strokes:
+        if s.touched is None:
+            contact = s.face_poses[s.path.kind == CONTACT]
+            s.touched = PlannedTouch(face_contact(s.face.geometry, contact, ws.mould, s.face.stiffness).touched_points())
+        touched.append(s.touched.points)
     return np.vstack(touched) if touched else np.zeros((0, 3))
 
 
