@@ -33,6 +33,7 @@ HOLDER_HALF_M = 0.012  # square holder from the tool body to the flange
 CLEARANCE_EXACT_M = 0.01  # body clearances under this are exact; larger ones are a lower bound
 CLUSTER_M = 0.02  # body samples are grouped in cubes this size, each bounded by a sphere, to skip far ones
 GROUP_M = 0.06  # body clusters grouped in cubes this size, for the verdict-only check of a long motion
+PART_M = 0.006  # a cluster's samples grouped once more in cubes this size, for the verdict-only check near the mould
 FACE_CLUSTER_M = 0.008  # working-face samples likewise, for the contact model (smaller: a face touches along a strip)
 
 
@@ -95,6 +96,11 @@ class BodyClusters:
         return cls(points, starts, sizes, centres, radii)
 
     @cached_property
+    def parts(self) -> "ClusterParts":
+        """Each cluster's samples grouped once more in PART_M cubes, each bounded by a sphere."""
+        return ClusterParts.of(self, PART_M)
+
+    @cached_property
     def groups(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The clusters grouped once more in GROUP_M cubes: (each cluster's group, group centres,
         group radii bounding their clusters' spheres), for skipping a far part of the body at once."""
@@ -107,6 +113,48 @@ class BodyClusters:
         radii = np.zeros(len(counts))
         np.maximum.at(radii, inverse, np.linalg.norm(self.centres - centres[inverse], axis=1) + self.radii)
         return inverse, centres, radii
+
+
+@dataclass
+class ClusterParts:
+    """The samples of each body cluster in smaller cubes with bounding spheres: a free move that
+    sweeps the tool near the mould brings hundreds of clusters within their radius of it, most of
+    whose samples are still clear; a part whose sphere is clear of the mould (and not nearest its
+    rim) needs no sample of it looked at."""
+
+    first: np.ndarray  # C, each cluster's first part (a cluster's parts are consecutive)
+    count: np.ndarray  # C, its number of parts
+    centres: np.ndarray  # P × 3
+    radii: np.ndarray  # P
+    starts: np.ndarray  # P, each part's first entry in ``order``
+    sizes: np.ndarray  # P
+    order: np.ndarray  # indices into BodyClusters.points, part by part
+
+    @classmethod
+    def of(cls, clusters: BodyClusters, size: float) -> "ClusterParts":
+        C = len(clusters.sizes)
+        cluster_of = np.repeat(np.arange(C), clusters.sizes)
+        keys = np.c_[cluster_of, np.floor(clusters.points / size).astype(np.int64)]
+        if len(keys) == 0:
+            empty = np.zeros(0, int)
+            return cls(np.zeros(C, int), np.zeros(C, int), np.zeros((0, 3)), np.zeros(0), empty, empty, empty)
+        unique, inverse = np.unique(keys, axis=0, return_inverse=True)  # sorted by cluster first
+        inverse = inverse.ravel()
+        order = np.argsort(inverse, kind="stable")
+        sizes = np.bincount(inverse)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        points = clusters.points[order]
+        centres = np.add.reduceat(points, starts, axis=0) / sizes[:, None]
+        radii = np.maximum.reduceat(np.linalg.norm(points - np.repeat(centres, sizes, axis=0), axis=1), starts)
+        part_cluster = unique[:, 0]
+        first = np.searchsorted(part_cluster, np.arange(C))
+        return cls(first, np.bincount(part_cluster, minlength=C), centres, radii, starts, sizes, order)
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``starts[i], starts[i] + 1, …, starts[i] + counts[i] - 1`` for every i, concatenated."""
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return np.repeat(starts - offsets, counts) + np.arange(counts.sum())
 
 
 @dataclass
@@ -405,6 +453,14 @@ class MouldDistance:
         behind &= ~on_border
         return np.where(behind, -dist, dist), closest, faces, on_border
 
+    def under_rim(self, centres: np.ndarray, radii: np.ndarray, closest: np.ndarray, faces: np.ndarray, on_border: np.ndarray) -> np.ndarray:
+        """Which spheres nearest the open border (``query_border``'s answer for their ``centres``)
+        reach behind the plane of the rim's face there: only those can hold a point under the
+        sheet without crossing it. One wholly in front of that plane, beyond a flat rim (a plate's
+        or flange's edge: the sheet is flat at the scale of a sphere), holds none."""
+        height = np.einsum("ij,ij->i", np.asarray(centres, dtype=float) - closest, self.face_normals[faces])
+        return on_border & (height <= radii)
+
     def _on_border(self, closest: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray:
         """Which closest points lie on their face's border edge."""
         e = self._border_edges[faces]  # K × 3 × 2 × 3
@@ -462,8 +518,13 @@ def body_clearance(
     nearer than the nearest point found or ``exact_m``: the verdict is always the exhaustive
     check's, the figure too when under ``exact_m`` (a lower bound above it), at a fraction of the
     queries when most poses are far from the mould. ``exact_m = 0`` asks for the verdict only: the
-    check ends at the first point found inside the mould, whose depth is then not the deepest,
-    and clusters are first skipped by the group (``groups``; False: the same verdict, slower).
+    check ends at the first point found inside the mould, whose depth is then not the deepest.
+
+    Clusters are first skipped by the group (``groups``; False: the same result, slower): a group
+    of clusters whose sphere is farther than ``exact_m`` in front of the mould (and not nearest
+    its rim) holds no sample behind it nor any nearer than ``exact_m``, so its clusters are looked
+    at only when nothing is nearer than ``exact_m`` at all (then the figure is the smallest
+    cluster bound, as without groups; asked for the verdict only, the group's bound stands).
     """
     clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)
@@ -472,26 +533,34 @@ def body_clearance(
     C = len(clusters.sizes)
     bound = np.empty((len(poses), C))
     must = np.empty((len(poses), C), bool)
+    skipped = np.zeros((len(poses), C), bool)  # clusters of groups clear of the mould: not looked at yet
     step = max(chunk // max(C, 1), 1)
     group_of, group_centres, group_radii = clusters.groups
+
+    def look_at(kk: np.ndarray, cc: np.ndarray) -> None:
+        """Each (pose, cluster)'s lower bound, and whether it must be checked point by point
+        (for the verdict, one nearest the rim only if it reaches under it)."""
+        centres = np.einsum("kij,kj->ki", poses[kk, :3, :3], clusters.centres[cc]) + poses[kk, :3, 3]
+        d_c, closest, faces, border = mould.query_border(centres)
+        if exact_m <= 0.0:
+            border = mould.under_rim(centres, clusters.radii[cc], closest, faces, border)
+        bound[kk, cc] = d_c - clusters.radii[cc]
+        must[kk, cc] = (d_c - clusters.radii[cc] <= 0.0) | border
+
     for start in range(0, len(poses), step):
         P = poses[start : start + step]
         rows = slice(start, start + len(P))
-        if exact_m <= 0.0 and groups:
-            # the verdict only: a group of clusters whose sphere is clear of the mould (and not
-            # nearest its rim) holds no sample behind it; its clusters keep the group's lower bound
+        if groups:
             g = np.einsum("kij,nj->kni", P[:, :3, :3], group_centres) + P[:, None, :3, 3]
             d_g, _, _, border_g = mould.query_border(g.reshape(-1, 3))
             bound_g = d_g.reshape(len(P), -1) - group_radii
-            live = ((bound_g <= 0.0) | border_g.reshape(len(P), -1))[:, group_of]
+            live = ((bound_g <= max(exact_m, 0.0)) | border_g.reshape(len(P), -1))[:, group_of]
             bound[rows] = bound_g[:, group_of]
             must[rows] = False
+            skipped[rows] = ~live
             kk, cc = np.nonzero(live)
             if len(kk):
-                centres = np.einsum("kij,kj->ki", P[kk, :3, :3], clusters.centres[cc]) + P[kk, :3, 3]
-                d_c, _, _, border = mould.query_border(centres)
-                bound[start + kk, cc] = d_c - clusters.radii[cc]
-                must[start + kk, cc] = (d_c - clusters.radii[cc] <= 0.0) | border
+                look_at(start + kk, cc)
             continue
         centres = np.einsum("kij,nj->kni", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
         d_c, _, _, border = mould.query_border(centres.reshape(-1, 3))
@@ -505,13 +574,22 @@ def body_clearance(
             # the verdict only: the likeliest pairs first, and done at the first point inside
             pairs = pairs[np.argsort(bound[pairs[:, 0], pairs[:, 1]], kind="stable")]
             for a in range(0, len(pairs), VERDICT_PAIRS):
-                best = min(best, _exact_pairs(clusters, poses, pairs[a : a + VERDICT_PAIRS], mould, chunk), key=lambda b: b[0])
+                best = min(best, _verdict_pairs(clusters, poses, pairs[a : a + VERDICT_PAIRS], mould, chunk), key=lambda b: b[0])
                 if best[0] < 0.0:
                     return Clearance(float(best[0]), int(best[1]), best[2])
         elif len(pairs):
             best = min(best, _exact_pairs(clusters, poses, pairs, mould, chunk), key=lambda b: b[0])
         open_ = ~done & (bound < min(best[0], exact_m))
         if not open_.any():
+            if best[0] > exact_m and exact_m > 0.0 and skipped.any():
+                # nothing nearer than exact_m: the figure is the smallest cluster bound, so the
+                # skipped groups' clusters are looked at after all (and checked where they must be)
+                kk, cc = np.nonzero(skipped)
+                skipped[:] = False
+                look_at(kk, cc)
+                pairs = np.argwhere(must & ~done)
+                done |= must
+                continue
             if best[0] > exact_m:  # nothing near: the smallest bound left, at its cluster's centre
                 left = np.where(done, np.inf, bound)
                 k, c = np.unravel_index(int(np.argmin(left)), bound.shape)
@@ -532,8 +610,7 @@ def _exact_pairs(
     (pose, cluster) ``pairs``."""
     near_k, near_c = pairs[:, 0], pairs[:, 1]
     counts = clusters.sizes[near_c]
-    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    idx = np.repeat(clusters.starts[near_c] - offsets, counts) + np.arange(counts.sum())
+    idx = _ranges(clusters.starts[near_c], counts)
     k_of = np.repeat(near_k, counts)
     world = np.einsum("nij,nj->ni", poses[k_of, :3, :3], clusters.points[idx]) + poses[k_of, :3, 3]
     exact = np.empty(len(world))
@@ -541,3 +618,38 @@ def _exact_pairs(
         exact[a : a + chunk] = mould.query(world[a : a + chunk])[0]
     i = int(np.argmin(exact))
     return float(exact[i]), int(k_of[i]), world[i]
+
+
+def _verdict_pairs(
+    clusters: BodyClusters, poses: np.ndarray, pairs: np.ndarray, mould: MouldDistance, chunk: int
+) -> tuple[float, int, np.ndarray]:
+    """:func:`_exact_pairs` for the verdict only: the samples of each pair's cluster looked at only
+    in the parts whose sphere reaches the mould (or reaches under its rim, ``under_rim``). The deepest sample
+    behind the mould is the exhaustive one's (its part's sphere reaches the mould); with none,
+    the figure is a lower bound: the nearest sample looked at, or a skipped part's sphere."""
+    parts = clusters.parts
+    near_k, near_c = pairs[:, 0], pairs[:, 1]
+    n = parts.count[near_c]
+    part = _ranges(parts.first[near_c], n)
+    k_of = np.repeat(near_k, n)
+    centres = np.einsum("nij,nj->ni", poses[k_of, :3, :3], parts.centres[part]) + poses[k_of, :3, 3]
+    d_p, closest, faces, border = mould.query_border(centres)
+    lower = d_p - parts.radii[part]
+    live = (lower <= 0.0) | mould.under_rim(centres, parts.radii[part], closest, faces, border)
+    best = (np.inf, 0, np.zeros(3))
+    if (~live).any():
+        j = int(np.argmin(np.where(live, np.inf, lower)))
+        best = (float(lower[j]), int(k_of[j]), centres[j])
+    if live.any():
+        lp, lk = part[live], k_of[live]
+        counts = parts.sizes[lp]
+        idx = parts.order[_ranges(parts.starts[lp], counts)]
+        k_s = np.repeat(lk, counts)
+        world = np.einsum("nij,nj->ni", poses[k_s, :3, :3], clusters.points[idx]) + poses[k_s, :3, 3]
+        exact = np.empty(len(world))
+        for a in range(0, len(world), chunk):
+            exact[a : a + chunk] = mould.query(world[a : a + chunk])[0]
+        i = int(np.argmin(exact))
+        if exact[i] <= best[0]:
+            best = (float(exact[i]), int(k_s[i]), world[i])
+    return best
