@@ -207,6 +207,97 @@ def test_the_culled_body_check_agrees_with_checking_every_body_point():
     assert all_at_once.min_distance_m == pytest.approx(min(mould.query(body @ T[:3, :3].T + T[:3, 3])[0].min() for T in poses), abs=1e-9)
 
 
+def flat_plate(half: float = 0.1) -> MouldDistance:
+    """A flat open square sheet at z = 0 (a plate with its outer rim)."""
+    x = np.linspace(-half, half, 11)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    v = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    idx = np.arange(x.size**2).reshape(x.size, x.size)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return MouldDistance(Mesh(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "plate"))
+
+
+_PLATE = flat_plate()
+_WHOLE_TOOL = {}
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    kind=st.sampled_from(["squeegee", "roller", "stamp"]),
+    beyond=st.floats(-0.03, 0.12),
+    height=st.floats(-0.06, 0.06),
+    along=st.floats(-0.12, 0.12),
+    tilt=st.floats(-1.2, 1.2),
+    yaw=st.floats(-math.pi, math.pi),
+)
+def test_the_verdict_beside_and_under_a_plates_rim_is_every_samples(kind, beyond, height, along, tilt, yaw):
+    """The verdict-only check counts a cluster or part nearest the rim only when its sphere reaches
+    under the rim face's plane: beside, above and under a plate's edge, whether the whole tool
+    touches is what looking at every one of its samples says."""
+    from drapecell.core.contact.collision import ToolGeometry
+
+    if kind not in _WHOLE_TOOL:
+        g = tool_geometry(combined(), combined().face(kind))
+        _WHOLE_TOOL[kind] = ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool))
+    whole = _WHOLE_TOOL[kind]
+    c, s, ct, st_ = math.cos(yaw), math.sin(yaw), math.cos(tilt), math.sin(tilt)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, ct, -st_], [0.0, st_, ct]])
+    T = np.eye(4)
+    T[:3, :3] = R @ np.diag([1.0, -1.0, -1.0])  # z down at the plate, tilted and turned
+    T[:3, 3] = [0.1 + beyond, along, height]
+    exhaustive = _PLATE.query(whole.points @ T[:3, :3].T + T[:3, 3])[0].min()
+    assert body_clearance(whole, T[None], _PLATE, exact_m=0.0).ok == (exhaustive >= 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(depth=st.floats(-0.03, 0.03), reach=st.floats(-0.01, 0.018))
+def test_a_body_line_beside_a_plates_rim_is_inside_where_every_sample_says(depth, reach):
+    """A body of one cluster (a line of samples, 18 mm long) beside a plate's edge, above or below
+    its level, poking under the plate by up to 18 mm: its sphere can be clear of the sheet with
+    its centre beyond the rim while samples lie under the plate; the verdict is every sample's."""
+    from drapecell.core.contact.collision import ToolGeometry
+
+    xs = np.linspace(0.001, 0.019, 10)  # within one 20 mm cluster cube of the TCP frame
+    points = np.c_[xs, np.full(xs.size, 0.01), np.full(xs.size, 0.01)]
+    body = ToolGeometry("line", points, np.full(xs.size, 1e-6), np.zeros(xs.size, bool))
+    assert len(body.body_clusters.sizes) == 1
+    T = np.eye(4)
+    T[:3, 3] = [0.1 - 0.001 - reach, 0.0, depth - 0.01]  # the line from `reach` inside the rim outwards, at z = depth
+    exhaustive = _PLATE.query(points + T[:3, 3])[0].min()
+    assert body_clearance(body, T[None], _PLATE, exact_m=0.0).ok == (exhaustive >= 0.0)
+
+
+def test_a_body_line_under_a_plates_rim_with_its_sphere_clear_is_inside():
+    """The case the rim rule is for: the line's cluster sphere is clear of the sheet and nearest
+    its rim, yet its inner samples lie under the plate (inside the mould)."""
+    from drapecell.core.contact.collision import ToolGeometry
+
+    xs = np.linspace(0.001, 0.019, 10)
+    points = np.c_[xs, np.full(xs.size, 0.01), np.full(xs.size, 0.01)]
+    body = ToolGeometry("line", points, np.full(xs.size, 1e-6), np.zeros(xs.size, bool))
+    T = np.eye(4)
+    T[:3, 3] = [0.1 - 0.005, 0.0, -0.023]  # the line 13 mm under the plate's level, 4 mm of it under the plate
+    clusters = body.body_clusters
+    d_c, _, _, border = _PLATE.query_border(clusters.centres + T[:3, 3])
+    assert border[0] and d_c[0] > clusters.radii[0]  # the sphere is clear of the sheet, nearest its rim
+    assert _PLATE.query(points + T[:3, 3])[0].min() < 0.0
+    assert not body_clearance(body, T[None], _PLATE, exact_m=0.0).ok
+
+
+def test_a_tool_under_a_plates_rim_is_inside_and_one_beside_it_is_clear():
+    """Both verdicts occur beside a plate's edge (the property above is not vacuous there)."""
+    from drapecell.core.contact.collision import ToolGeometry
+
+    g = tool_geometry(combined(), combined().face("stamp"))
+    whole = ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool))
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [0.1 + 0.05, 0.0, 0.002]  # beyond the rim, the face just above the plate's level
+    assert body_clearance(whole, T[None], _PLATE, exact_m=0.0).ok
+    T[:3, 3] = [0.1 + 0.02, 0.0, -0.01]  # the face below the plate's level, reaching under its rim
+    assert not body_clearance(whole, T[None], _PLATE, exact_m=0.0).ok
+
+
 @pytest.mark.parametrize("kind", ["squeegee", "roller", "stamp"])
 def test_the_culled_face_contact_agrees_with_looking_at_every_face_point(kind):
     """Only poses whose face comes near the mould (or its rim) are looked at point by point: force,
