@@ -453,7 +453,9 @@ class MouldDistance:
         behind &= ~on_border
         return np.where(behind, -dist, dist), closest, faces, on_border
 
-    def under_rim(self, centres: np.ndarray, radii: np.ndarray, closest: np.ndarray, faces: np.ndarray, on_border: np.ndarray) -> np.ndarray:
+    def under_rim(
+        self, centres: np.ndarray, radii: np.ndarray, closest: np.ndarray, faces: np.ndarray, on_border: np.ndarray
+    ) -> np.ndarray:
         """Which spheres nearest the open border (``query_border``'s answer for their ``centres``)
         reach behind the plane of the rim's face there: only those can hold a point under the
         sheet without crossing it. One wholly in front of that plane, beyond a flat rim (a plate's
