@@ -100,6 +100,29 @@ class PlannedTouch:
         self.points = points
 
 
+def _face_distances(geometry: ToolGeometry, P: np.ndarray, mould: MouldDistance, tolerance: float, prefilter: bool):
+    """(signed distance K × N, closest mould points K × N × 3, nearest the open border K × N) of
+    every working-face sample at poses ``P`` that can come within ``tolerance`` of the mould; the
+    others (their cluster's sphere farther than that in front of it) are inf, not looked at."""
+    face = geometry.face
+    clusters = geometry.face_clusters
+    if prefilter:
+        centres = np.einsum("kij,cj->kci", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
+        d_cl, _, _, border_cl = mould.query_border(centres.reshape(-1, 3))
+        near_cl = (d_cl.reshape(len(P), -1) <= clusters.radii + tolerance) | border_cl.reshape(len(P), -1)
+        queried = near_cl[:, clusters.of_point]  # K × N
+    else:
+        queried = np.ones((len(P), len(face)), bool)
+    kk, nn = np.nonzero(queried)
+    world = np.einsum("kij,kj->ki", P[kk, :3, :3], face[nn]) + P[kk, :3, 3]
+    d = np.full((len(P), len(face)), np.inf)
+    closest = np.zeros((len(P), len(face), 3))
+    border = np.zeros((len(P), len(face)), bool)
+    if len(world):
+        d[kk, nn], closest[kk, nn], _, border[kk, nn] = mould.query_border(world)
+    return d, closest, border
+
+
 def face_contact(
     geometry: ToolGeometry,
     poses: np.ndarray,
@@ -122,31 +145,14 @@ def face_contact(
     # a pose whose face's bounding sphere stays farther than the tolerance in front of the mould
     # touches nothing (distance is 1-Lipschitz); one nearest the open rim is checked anyway, as a
     # point can reach under the sheet there without crossing it (see MouldDistance)
-    centre = 0.5 * (face.min(axis=0) + face.max(axis=0))
-    radius = float(np.linalg.norm(face - centre, axis=1).max()) if len(face) else 0.0
-    d_c, _, _, border = mould.query_border(np.einsum("kij,j->ki", poses[:, :3, :3], centre) + poses[:, :3, 3])
-    active = np.flatnonzero((d_c <= radius + tolerance) | border)
+    active = _active_poses(face, poses, mould, tolerance)
     # likewise per cluster of face samples: only those of clusters whose sphere comes within the
     # tolerance (or nearest the rim) are queried; the others are farther than the tolerance in
     # front of the mould, so they neither press nor touch (the same figures as querying them all)
-    clusters = geometry.face_clusters
     step = max(chunk // max(len(face), 1), 1)
     for start in range(0, len(active), step):
         ks = active[start : start + step]
-        P = poses[ks]
-        if prefilter:
-            centres = np.einsum("kij,cj->kci", P[:, :3, :3], clusters.centres) + P[:, None, :3, 3]
-            d_cl, _, _, border_cl = mould.query_border(centres.reshape(-1, 3))
-            near_cl = (d_cl.reshape(len(P), -1) <= clusters.radii + tolerance) | border_cl.reshape(len(P), -1)
-            queried = near_cl[:, clusters.of_point]  # K × N
-        else:
-            queried = np.ones((len(P), len(face)), bool)
-        kk, nn = np.nonzero(queried)
-        world = np.einsum("kij,kj->ki", P[kk, :3, :3], face[nn]) + P[kk, :3, 3]
-        d = np.full((len(P), len(face)), np.inf)
-        closest = np.zeros((len(P), len(face), 3))
-        if len(world):
-            d[kk, nn], closest[kk, nn], _ = mould.query(world)
+        d, closest, _ = _face_distances(geometry, poses[ks], mould, tolerance, prefilter)
         pen = np.maximum(-d, 0.0)
         forces[ks] = stiffness * (pen * area).sum(axis=1)
         depth[ks] = pen.max(axis=1)
@@ -154,6 +160,71 @@ def face_contact(
         for j, k in enumerate(ks):
             touched[k] = closest[j][near[j]]
     return ContactProfile(forces, depth, touched)
+
+
+def _active_poses(face: np.ndarray, poses: np.ndarray, mould: MouldDistance, tolerance: float) -> np.ndarray:
+    """The poses at which the face's bounding sphere comes within ``tolerance`` of the mould (or nearest its rim)."""
+    centre = 0.5 * (face.min(axis=0) + face.max(axis=0))
+    radius = float(np.linalg.norm(face - centre, axis=1).max()) if len(face) else 0.0
+    d_c, _, _, border = mould.query_border(np.einsum("kij,j->ki", poses[:, :3, :3], centre) + poses[:, :3, 3])
+    return np.flatnonzero((d_c <= radius + tolerance) | border)
+
+
+CLEAR_MARGIN_M = 1e-6  # a sample is left out only when its bound clears the mould by this (the queries are float32)
+
+
+class PressedFace:
+    """The working face at fixed TCP poses, each pressed along its own unit ``directions`` by
+    depths that change from call to call (the search for the depth of a force, a path's depth
+    regulated point by point): each call's forces are :func:`face_contact`'s at those depths.
+
+    Between calls a sample moves by exactly the change of its pose's depth, and distance is
+    1-Lipschitz, so a sample whose last distance in front of the mould (not nearest its rim)
+    exceeds that change cannot press: only the samples that can are queried again. A search
+    that closes in on a depth queries the pressing strip only."""
+
+    def __init__(
+        self,
+        geometry: ToolGeometry,
+        poses: np.ndarray,
+        directions: np.ndarray,
+        mould: MouldDistance,
+        stiffness: float,
+        tolerance: float = PRESSING_TOLERANCE_M,
+    ) -> None:
+        self.geometry, self.mould, self.stiffness, self.tolerance = geometry, mould, stiffness, tolerance
+        self.poses = np.asarray(poses, dtype=float).reshape(-1, 4, 4)
+        self.directions = np.broadcast_to(np.array(directions, dtype=float), (len(self.poses), 3))
+        self._d: np.ndarray | None = None  # K × N: each sample's distance when last looked at (a lower bound for those not)
+        self._at = np.zeros((len(self.poses), len(geometry.face)))  # the depth it was looked at
+        self._rim = np.zeros((len(self.poses), len(geometry.face)), bool)  # it was nearest the open rim
+
+    def forces(self, depths: np.ndarray) -> np.ndarray:
+        """The pressing force [N] at each pose pressed ``depths`` [m] along its direction."""
+        depths = np.broadcast_to(np.asarray(depths, dtype=float), (len(self.poses),))
+        T = self.poses.copy()
+        T[:, :3, 3] += depths[:, None] * self.directions
+        face, area = self.geometry.face, self.geometry.area[self.geometry.working]
+        if self._d is None:
+            d = np.full((len(T), len(face)), np.inf)
+            rim = np.zeros(d.shape, bool)
+            active = _active_poses(face, T, self.mould, self.tolerance)
+            if len(active):
+                d[active], _, rim[active] = _face_distances(self.geometry, T[active], self.mould, self.tolerance, True)
+            # a sample not looked at is farther than the tolerance in front of the mould
+            self._d, self._rim = np.where(np.isfinite(d), d, self.tolerance), rim
+            self._at[:] = depths[:, None]
+            pen = np.maximum(-d, 0.0)
+            return self.stiffness * (pen * area).sum(axis=1)
+        may_press = (self._d - np.abs(depths[:, None] - self._at) <= CLEAR_MARGIN_M) | self._rim
+        kk, nn = np.nonzero(may_press)
+        pen = np.zeros((len(T), len(face)))
+        if len(kk):
+            world = np.einsum("kij,kj->ki", T[kk, :3, :3], face[nn]) + T[kk, :3, 3]
+            d, _, _, rim = self.mould.query_border(world)
+            self._d[kk, nn], self._at[kk, nn], self._rim[kk, nn] = d, depths[kk], rim
+            pen[kk, nn] = np.maximum(-d, 0.0)
+        return self.stiffness * (pen * area).sum(axis=1)
 
 
 def depth_for_force(
@@ -171,12 +242,10 @@ def depth_for_force(
     monotonically with depth, so bisection finds it to 1 µm. Raises ValueError when even
     ``max_depth`` gives less than ``force_n`` (the face does not reach the mould there).
     """
-    direction = np.asarray(pressing_direction, dtype=float)
+    pressed = PressedFace(geometry, np.asarray(pose_at_surface, dtype=float)[None], pressing_direction, mould, stiffness)
 
     def force(depth: float) -> float:
-        T = np.array(pose_at_surface, dtype=float)
-        T[:3, 3] += depth * direction
-        return float(face_contact(geometry, T[None], mould, stiffness).force_n[0])
+        return float(pressed.forces(np.array([depth]))[0])
 
     if force(max_depth) < force_n:
         raise ValueError(f"pressing {max_depth * 1000:.1f} mm deep gives only {force(max_depth):.1f} N of the {force_n:.1f} N asked for")

@@ -18,7 +18,7 @@ import numpy as np
 
 from drapecell.core.cell import execute_trajectories
 from drapecell.core.contact.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
-from drapecell.core.contact.force import PlannedTouch, area_stiffness, depth_for_force, face_contact, force_cap
+from drapecell.core.contact.force import PlannedTouch, PressedFace, area_stiffness, depth_for_force, face_contact, force_cap
 from drapecell.core.contact.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
 from drapecell.core.errors import PlanningError
 from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
@@ -451,10 +451,9 @@ def regulate_depth(
     T0 = path_at_surface.T[contact] @ np.linalg.inv(face.T_tcp_plan)
     d = np.full(len(contact), depth)
     kernel = np.ones(smoothing_points) / smoothing_points
+    pressed = PressedFace(face.geometry, T0, T0[:, :3, 2], ws.mould, face.stiffness)  # only what can press is looked at again
     for _ in range(iterations):
-        T = T0.copy()
-        T[:, :3, 3] += d[:, None] * T0[:, :3, 2]
-        f = face_contact(face.geometry, T, ws.mould, face.stiffness).force_n
+        f = pressed.forces(d)
         scale = np.where(f > 1e-6, (force_n / np.maximum(f, 1e-6)) ** (2.0 / 3.0), 1.5)
         # scaled about a floor below zero, so a point pressing too hard even at zero depth is lifted
         floor = -0.5 * depth

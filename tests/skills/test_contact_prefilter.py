@@ -80,3 +80,28 @@ def test_the_grouped_verdict_is_the_verdict_of_every_body_sample(scene):
         along = body_clearance(whole, poses, mould, exact_m=0.0)
         assert along.ok == body_clearance(whole, poses, mould, exact_m=0.0, groups=False).ok
     assert seen == {True, False}  # both verdicts occur: the check is not vacuous
+
+
+def test_a_pressed_face_gives_the_contact_models_forces_at_every_depth_it_is_asked(scene):
+    """The depth search and the regulated path look again only at the samples that can press after
+    a change of depth: every call's forces are face_contact's at those depths, to the bit."""
+    from drapecell.core.contact.force import PressedFace
+
+    tools, mesh, mould = scene
+    tool = tools["combined"]
+    rng = np.random.default_rng(5)
+    pressing = 0
+    for spec in tool_faces(tool):
+        geometry = tool_geometry(tool, spec)
+        poses = _poses_on(mesh, rng, 24)
+        poses[:, :3, 3] -= 0.003 * poses[:, :3, 2]  # from 3 mm off the surface
+        pressed = PressedFace(geometry, poses, poses[:, :3, 2], mould, area_stiffness(spec))
+        depths = np.zeros(len(poses))
+        for _ in range(8):  # up and down by up to 3 mm a call, as a search or a regulation moves them
+            depths = np.clip(depths + rng.uniform(-0.003, 0.003, len(poses)), -0.002, 0.008)
+            T = poses.copy()
+            T[:, :3, 3] += depths[:, None] * poses[:, :3, 2]
+            expected = face_contact(geometry, T, mould, area_stiffness(spec)).force_n
+            assert np.array_equal(pressed.forces(depths), expected)
+            pressing += int((expected > 0).sum())
+    assert pressing > 50  # the faces pressed at many of the depths: the check is not vacuous
