@@ -514,8 +514,9 @@ def body_clearance(
     """How close the body (not the working face) comes to the mould at TCP ``poses`` (K × 4 × 4, base).
 
     The body's samples are grouped in small clusters with bounding spheres. Only clusters whose
-    sphere reaches the mould (or lies behind it, or nearest its open border, from where a sample
-    can reach under the sheet without crossing it) are checked point by point; then clusters are
+    sphere reaches the mould (or lies behind it, or reaches under its open rim, from where a sample
+    can get under the sheet without crossing it: ``MouldDistance.under_rim``) are checked point by
+    point; then clusters are
     checked in order of their lower bound (centre distance less radius) until none could be
     nearer than the nearest point found or ``exact_m``: the verdict is always the exhaustive
     check's, the figure too when under ``exact_m`` (a lower bound above it), at a fraction of the
@@ -527,6 +528,8 @@ def body_clearance(
     its rim) holds no sample behind it nor any nearer than ``exact_m``, so its clusters are looked
     at only when nothing is nearer than ``exact_m`` at all (then the figure is the smallest
     cluster bound, as without groups; asked for the verdict only, the group's bound stands).
+    Clusters nearest the rim that do not reach under it are likewise checked point by point only
+    then, so the figures are those of checking every cluster nearest the rim.
     """
     clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)
@@ -539,15 +542,17 @@ def body_clearance(
     step = max(chunk // max(C, 1), 1)
     group_of, group_centres, group_radii = clusters.groups
 
+    relaxed = np.zeros((len(poses), C), bool)  # nearest the rim but not reaching under it: not checked yet
+
     def look_at(kk: np.ndarray, cc: np.ndarray) -> None:
-        """Each (pose, cluster)'s lower bound, and whether it must be checked point by point
-        (for the verdict, one nearest the rim only if it reaches under it)."""
+        """Each (pose, cluster)'s lower bound, and whether it must be checked point by point (one
+        nearest the rim only if it reaches under it, ``under_rim``)."""
         centres = np.einsum("kij,kj->ki", poses[kk, :3, :3], clusters.centres[cc]) + poses[kk, :3, 3]
         d_c, closest, faces, border = mould.query_border(centres)
-        if exact_m <= 0.0:
-            border = mould.under_rim(centres, clusters.radii[cc], closest, faces, border)
+        under = mould.under_rim(centres, clusters.radii[cc], closest, faces, border)
         bound[kk, cc] = d_c - clusters.radii[cc]
-        must[kk, cc] = (d_c - clusters.radii[cc] <= 0.0) | border
+        must[kk, cc] = (d_c - clusters.radii[cc] <= 0.0) | under
+        relaxed[kk, cc] = border & ~must[kk, cc]
 
     for start in range(0, len(poses), step):
         P = poses[start : start + step]
@@ -583,12 +588,16 @@ def body_clearance(
             best = min(best, _exact_pairs(clusters, poses, pairs, mould, chunk), key=lambda b: b[0])
         open_ = ~done & (bound < min(best[0], exact_m))
         if not open_.any():
-            if best[0] > exact_m and exact_m > 0.0 and skipped.any():
-                # nothing nearer than exact_m: the figure is the smallest cluster bound, so the
-                # skipped groups' clusters are looked at after all (and checked where they must be)
-                kk, cc = np.nonzero(skipped)
-                skipped[:] = False
-                look_at(kk, cc)
+            if best[0] > exact_m and exact_m > 0.0 and (skipped.any() or relaxed.any()):
+                # nothing nearer than exact_m: the figure is then a lower bound made of what the
+                # exhaustive order looks at, so the skipped groups' clusters are looked at after
+                # all, and those nearest the rim checked point by point, as without the shortcuts
+                if skipped.any():
+                    kk, cc = np.nonzero(skipped)
+                    skipped[:] = False
+                    look_at(kk, cc)
+                must |= relaxed
+                relaxed[:] = False
                 pairs = np.argwhere(must & ~done)
                 done |= must
                 continue
