@@ -58,7 +58,9 @@ def baseline_tree(rev: str, into: Path) -> Path:
 
 
 def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float, extra: tuple[str, ...] = ()) -> tuple[float, str]:
-    t0 = time.monotonic()
+    """(wall-clock seconds, what it did: files written, CPU seconds of the `plan` process and its
+    workers, the load average when it ended)."""
+    t0, cpu0 = time.monotonic(), _children_cpu_s()
     done = subprocess.run(
         [sys.executable, "-m", "drapecell.core.cli", "plan", str(recipe), "--out", str(out), *extra],
         capture_output=True,
@@ -70,7 +72,7 @@ def timed_plan(recipe: Path, out: Path, env: dict, timeout_s: float, extra: tupl
     if done.returncode not in (0, 1):  # 1: a step failed validation (reported, still a plan)
         raise SystemExit(f"plan {recipe.name} failed ({done.returncode}): {done.stderr[-500:]}")
     files = sum(1 for p in out.rglob("*") if p.is_file())
-    return wall, f"{files} files"
+    return wall, f"{files} files, {_children_cpu_s() - cpu0:.0f} CPU s, load {os.getloadavg()[0]:.1f}"
 
 
 def plan_content(recipe: Path, folder: Path) -> dict:
@@ -281,37 +283,47 @@ def main() -> None:
         for name in args.recipes:
             recipe = ROOT / "examples" / "recipes" / name
             print(f"{name}: baseline plan ({args.baseline_rev}) …", flush=True)
-            before, _ = timed_plan(recipe, work / f"old-{name}", old_env, args.timeout, ("--no-plan-cache",))
+            before, done = timed_plan(recipe, work / f"old-{name}", old_env, args.timeout, ("--no-plan-cache",))
+            print(f"  {before:.1f} s ({done})", flush=True)
             print(f"{name}: plan, 1 worker …", flush=True)
-            serial, _ = timed_plan(recipe, work / f"serial-{name}", new_env, args.timeout, ("--no-plan-cache", "--workers", "1"))
+            serial, done = timed_plan(recipe, work / f"serial-{name}", new_env, args.timeout, ("--no-plan-cache", "--workers", "1"))
+            print(f"  {serial:.1f} s ({done})", flush=True)
             print(f"{name}: plan, {args.workers} workers …", flush=True)
-            now, _ = timed_plan(recipe, work / f"new-{name}", new_env, args.timeout, ("--workers", str(args.workers)))
+            now, done = timed_plan(recipe, work / f"new-{name}", new_env, args.timeout, ("--workers", str(args.workers)))
+            print(f"  {now:.1f} s ({done})", flush=True)
             print(f"{name}: plan again (cached) …", flush=True)
-            cached, _ = timed_plan(recipe, work / f"cached-{name}", new_env, args.timeout)
+            cached, done = timed_plan(recipe, work / f"cached-{name}", new_env, args.timeout)
+            print(f"  {cached:.1f} s ({done})", flush=True)
             base_c, serial_c, now_c = (plan_content(recipe, work / f"{k}-{name}") for k in ("old", "serial", "new"))
             same = same_plan(serial_c, now_c)
+            as_baseline = same_plan(base_c, serial_c)
             rows.append((name, before, serial, now, cached, len(base_c["strokes"]), len(now_c["strokes"]), same))
             print(
                 f"  baseline {before:.1f} s, serial {serial:.1f} s, {args.workers} workers {now:.1f} s, cached {cached:.1f} s", flush=True
             )
             print(f"  strokes: baseline {len(base_c['strokes'])}, serial {len(serial_c['strokes'])}, parallel {len(now_c['strokes'])}")
             print(f"  planned coverage: baseline {coverage_text(base_c)}; parallel {coverage_text(now_c)}")
+            print(f"  the serial plan is the baseline's (strokes' labels and joint samples, coverage): {'yes' if as_baseline else 'NO'}")
             if not same:
                 raise SystemExit(f"{name}: the parallel plan differs from the serial plan")
         moved = None if args.no_first_motion else first_motion(ROOT / "examples" / "recipes" / args.recipes[0], cache)
         print()
         print(
-            f"{'recipe':<24} {'baseline [s]':>12} {'serial [s]':>10} {'parallel [s]':>12} {'ratio':>7} {'cached [s]':>10} "
+            f"{'recipe':<24} {'baseline [s]':>12} {'serial [s]':>10} {'parallel [s]':>12} {'ratio':>7} {'serial ratio':>12} {'cached [s]':>10} "
             f"{'strokes':>9} {'same':>5} {'target':>10}"
         )
         for name, before, serial, now, cached, n_base, n_now, same in rows:
             target = TARGETS_S.get(name)
             verdict = "-" if target is None else f"{'met' if now <= target else 'NOT met'} {target:.0f}"
             print(
-                f"{name:<24} {before:>12.1f} {serial:>10.1f} {now:>12.1f} {before / now:>6.2f}× {cached:>10.1f} "
+                f"{name:<24} {before:>12.1f} {serial:>10.1f} {now:>12.1f} {before / now:>6.2f}× {before / serial:>11.2f}× {cached:>10.1f} "
                 f"{n_base:>4}/{n_now:<4} {'yes' if same else 'NO':>5} {verdict:>10}"
             )
-        print("(ratio: baseline / parallel; strokes: baseline / parallel; same: the parallel plan is the serial plan)")
+        print(
+            "(ratio: baseline / parallel; serial ratio: baseline / serial, both in one process; strokes: baseline / parallel; "
+            "same: the parallel plan is the serial plan)"
+        )
+        print(f"load average at the end: {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {len(os.sched_getaffinity(0))} cores")
         if moved is not None:
             print(f"\n`drapecell run {args.recipes[0]}` with its plan cached: first motion {moved:.1f} s after the command started")
     finally:
