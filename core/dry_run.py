@@ -121,6 +121,18 @@ def _replace_dir(new: Path, target: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _savez_fast(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` at the fastest deflate level: a big plan's trajectories (a hundred MB)
+    took numpy's default level as long to write as its collision checks took to plan; level 1
+    leaves the file a few per cent larger. ``np.load`` reads it as any .npz."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        for name, array in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
+
+
 def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> list[StepPreview]:
     robots = RobotsByTcp(scene.robot)
     mould = scene.mould
@@ -140,7 +152,7 @@ def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> list[S
             references.append(extra.get("reference_path"))
         if plan.trajectories:
             arrays["joint_names"] = np.array(plan.trajectories[0].joint_names)
-            np.savez_compressed(step_dir / "trajectories.npz", **arrays)
+            _savez_fast(step_dir / "trajectories.npz", arrays)
             plot_step_summary(
                 step_dir / "summary.png",
                 f"step {i} ({plan.skill})",
