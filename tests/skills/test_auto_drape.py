@@ -233,3 +233,22 @@ def run_recipe(recipe, tmp_path, timeout_s: float):
         m for m in (json.loads(line).get("metrics") for line in (run / "events.jsonl").read_text().splitlines()) if m and "by_feature" in m
     )
     return run, metrics
+
+
+def test_the_planned_touch_kept_with_each_stroke_is_the_contact_models_along_its_path(omega_roller_plan):
+    """Coverage reuses the mould points each stroke's contact check found when it was planned:
+    they are what the contact model gives along the stroke's path, computed afresh."""
+    import dataclasses
+
+    from drapecell.core.contact.force import face_contact
+    from drapecell.core.contact.strokes import planned_touch
+    from drapecell.core.motion.surface_path import CONTACT
+
+    _, plan = omega_roller_plan
+    assert plan.strokes and all(s.touched is not None for s in plan.strokes)
+    for s in plan.strokes:
+        fresh = face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], plan.workspace.mould, s.face.stiffness)
+        assert np.array_equal(s.touched.points, fresh.touched_points())
+    bare = [dataclasses.replace(s, touched=None) for s in plan.strokes]  # as loaded from a plan file
+    assert np.array_equal(planned_touch(plan.workspace, bare), planned_touch(plan.workspace, plan.strokes))
+    assert all(s.touched is not None for s in bare)  # computed once, then kept

@@ -165,6 +165,23 @@ def test_shared_objects_are_named_and_rebuilt_once(planned):
     assert np.allclose(back["a"].query(np.array([[-0.75, 0.0, 0.3]]))[0], d0)
 
 
+def test_a_plan_file_leaves_out_the_strokes_planned_touch_and_a_workers_result_carries_it(planned):
+    """The mould points a stroke's planned contact touched (kept for the plan's coverage) are
+    hundreds of kB a stroke: a plan file leaves them out (a loaded stroke computes them again);
+    a planning worker's result brings them to the planner."""
+    from drapecell.core import plan_parallel
+    from drapecell.core.contact.force import PlannedTouch
+
+    _, scene, *_ = planned
+    points = np.random.default_rng(0).normal(size=(5000, 3))
+    graph = {"touched": PlannedTouch(points), "kept": points[:3]}
+    from_file = loads_plans(dumps_plans(graph, scene), scene)
+    assert from_file["touched"] is None and np.array_equal(from_file["kept"], points[:3])
+    assert len(dumps_plans(graph, scene)) < 20_000
+    from_worker = plan_parallel.loads(plan_parallel.dumps(graph, scene), scene)
+    assert np.array_equal(from_worker["touched"].points, points)
+
+
 def test_the_cache_keeps_the_newest_entries(tmp_path, monkeypatch):
     monkeypatch.setenv("DRAPECELL_PLAN_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(plan_cache, "MAX_ENTRIES", 2)
