@@ -18,7 +18,7 @@ import numpy as np
 
 from drapecell.core.cell import execute_trajectories
 from drapecell.core.contact.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
-from drapecell.core.contact.force import area_stiffness, depth_for_force, face_contact, force_cap
+from drapecell.core.contact.force import PlannedTouch, PressedFace, area_stiffness, depth_for_force, face_contact, force_cap
 from drapecell.core.contact.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
 from drapecell.core.errors import PlanningError
 from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
@@ -163,6 +163,7 @@ class Stroke:
     clearance_m: float
     validation: dict = field(default_factory=dict)
     label: str = ""
+    touched: PlannedTouch | None = field(default=None, repr=False, compare=False)  # see planned_touch
 
     @property
     def tcp_from_flange(self) -> np.ndarray:
@@ -338,6 +339,7 @@ def plan_stroke(
         clearance.min_distance_m,
         stroke.validation,
         label,
+        PlannedTouch(prediction.touched_points()),
     )
 
 
@@ -449,10 +451,9 @@ def regulate_depth(
     T0 = path_at_surface.T[contact] @ np.linalg.inv(face.T_tcp_plan)
     d = np.full(len(contact), depth)
     kernel = np.ones(smoothing_points) / smoothing_points
+    pressed = PressedFace(face.geometry, T0, T0[:, :3, 2], ws.mould, face.stiffness)  # only what can press is looked at again
     for _ in range(iterations):
-        T = T0.copy()
-        T[:, :3, 3] += d[:, None] * T0[:, :3, 2]
-        f = face_contact(face.geometry, T, ws.mould, face.stiffness).force_n
+        f = pressed.forces(d)
         scale = np.where(f > 1e-6, (force_n / np.maximum(f, 1e-6)) ** (2.0 / 3.0), 1.5)
         # scaled about a floor below zero, so a point pressing too hard even at zero depth is lifted
         floor = -0.5 * depth
@@ -477,10 +478,16 @@ class ContactPlan(Plan):
 
 
 def planned_touch(ws: Workspace, strokes: list[Stroke]) -> np.ndarray:
-    """Every mould point the strokes' planned contact presses within the pressing tolerance (N × 3)."""
-    touched = [
-        face_contact(s.face.geometry, s.face_poses[s.path.kind == CONTACT], ws.mould, s.face.stiffness).touched_points() for s in strokes
-    ]
+    """Every mould point the strokes' planned contact presses within the pressing tolerance (N × 3).
+
+    Each stroke's are those its contact check found when it was planned (kept with it), or, for a
+    stroke that has none (one loaded from a plan file), computed from its path and kept."""
+    touched = []
+    for s in strokes:
+        if s.touched is None:
+            contact = s.face_poses[s.path.kind == CONTACT]
+            s.touched = PlannedTouch(face_contact(s.face.geometry, contact, ws.mould, s.face.stiffness).touched_points())
+        touched.append(s.touched.points)
     return np.vstack(touched) if touched else np.zeros((0, 3))
 
 
