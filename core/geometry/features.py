@@ -38,7 +38,8 @@ class FeatureParams:
     min_edge_length_m: float = 0.03
     min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
     min_area_m2: float = 0.002
-    min_area_width_m: float = 0.012  # narrower strips between edge lines belong to the edge
+    min_area_width_m: float = 0.012  # narrower strips between edge lines belong to the edge ...
+    opposite_share: float = 0.3  # ... unless the lines beside them bend both ways, the lesser by this share of the greater
     flat_radius_m: float = 5.0  # a principal radius above this counts as straight
     fit_radius_m: float = 0.03  # neighbourhood of the area curvature fits (at least) ...
     fit_radius_max_m: float = 0.1  # ... growing with the area's width up to this
@@ -188,6 +189,11 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     border = _component_border_length(topo, comp, edge_len)
     width = 2.0 * comp_area / np.maximum(border, 1e-12)
     is_area_comp = (comp_area >= params.min_area_m2) & (width >= params.min_area_width_m)
+    # a strip narrower than an area joins the bends beside it into one edge only when they turn the
+    # same way (two creases of a chamfer); between an inside and an outside bend (a short drafted
+    # wall, a joggle's web) it is an area, or the two would be grouped and cancel each other
+    between = _opposite_bends_beside(topo, comp, n_comp, bends, strong, params.opposite_share)
+    is_area_comp |= (comp_area >= params.min_area_m2) & ~is_area_comp & between
     band_face = ~is_area_comp[comp]
 
     edges, claimed = _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, normals)
@@ -218,6 +224,19 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
         f"per {params.max_scale_m * 1000:.0f} mm across, read as noise"
     )
     return Features(mesh.name, nf, edges, areas, face_label, h, notes)
+
+
+def _opposite_bends_beside(topo, comp: np.ndarray, n_comp: int, bends, strong: np.ndarray, share: float) -> np.ndarray:
+    """Per component: whether the bent edges on its border turn both ways, the lesser sense
+    carrying at least ``share`` of the turn × length the greater does."""
+    fa, fb = bends.faces[strong, 0], bends.faces[strong, 1]
+    turn = bends.angle[strong] * bends.length[strong]
+    pos, neg = np.zeros(n_comp), np.zeros(n_comp)
+    for side in (fa, fb):
+        c = comp[side]
+        np.add.at(pos, c, np.maximum(turn, 0.0))
+        np.add.at(neg, c, np.maximum(-turn, 0.0))
+    return np.minimum(pos, neg) >= share * np.maximum(np.maximum(pos, neg), 1e-300)
 
 
 def _component_border_length(topo, comp: np.ndarray, edge_len: np.ndarray) -> np.ndarray:
