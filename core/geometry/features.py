@@ -20,8 +20,8 @@ from scipy.spatial import cKDTree
 from ..units import DEG
 from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
 from .mesh import Mesh
-from .polyline import min_turn_radius, polyline_length, trace_polylines
-from .topology import face_adjacency, topology
+from .polyline import ball_union, min_turn_radius, polyline_length, trace_polylines
+from .topology import face_adjacency
 
 EDGE_KINDS = ("outside", "inside")
 AREA_KINDS = ("flat", "single_curved", "double_curved")
@@ -151,7 +151,7 @@ class Features:
 
 def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Features:
     """Segment ``mesh`` (metres, normals towards the ply) into edges and areas."""
-    topo = topology(mesh.faces, len(mesh.vertices))
+    topo = mesh.topology()
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
@@ -419,8 +419,7 @@ def _refit_bands(mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, cl
             continue
         half = 0.5 * e.width_m
         pts = np.vstack([_resample(p, max(half / 4, 1e-4)) for p in e.polylines])
-        near = tree.query_ball_point(pts, half)
-        faces = np.unique(np.fromiter((j for x in near for j in x), dtype=np.int64))
+        faces = ball_union(tree, pts, half)
         released = e.faces[~np.isin(e.faces, faces)]
         band_face[released] = False
         claimed[released] = False

@@ -36,10 +36,20 @@ class Mesh:
     name: str = "mesh"
     notes: list[str] = field(default_factory=list)
     cad: Any = None  # CadFaces when the mesh was made from a B-rep: exact data per CAD face
+    _topology: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+
+    def topology(self) -> Topology:
+        """The edge topology of the faces, computed once: loading checks it and feature extraction
+        reads it, and on a CAD export of a few hundred thousand triangles each computation is a
+        noticeable part of `analyze`. Faces are changed by assigning a new array, never in place,
+        and a new array is a new topology."""
+        if self._topology is None or self._topology[0] is not self.faces:
+            self._topology = (self.faces, topology(self.faces, len(self.vertices)))
+        return self._topology[1]
 
     @property
     def n_faces(self) -> int:
@@ -120,6 +130,10 @@ def load_mesh(
 
 
 def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    if path.suffix.lower() == ".stl":
+        binary = _read_binary_stl(path)
+        if binary is not None:
+            return binary
     import open3d as o3d  # heavy; only loading needs it
 
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
@@ -127,6 +141,37 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
         # STL stores each triangle's corners separately; identical corners are one vertex
         raw.remove_duplicated_vertices()
     return np.asarray(raw.vertices, dtype=float), np.asarray(raw.triangles, dtype=np.int64)
+
+
+_STL_RECORD = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
+
+
+def _read_binary_stl(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """A binary STL's triangles with identical corners joined into one vertex, read straight into
+    arrays (a CAD export of a few hundred thousand triangles in a tenth of a second); None when the
+    file is not binary STL (an ASCII one: its size does not match the triangle count)."""
+    size = path.stat().st_size
+    if size < 84:
+        return None
+    with path.open("rb") as fh:
+        data = fh.read()
+    n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
+    if size != 84 + _STL_RECORD.itemsize * n:
+        return None
+    corners = np.frombuffer(data, dtype=_STL_RECORD, count=n, offset=84)["corners"].reshape(-1, 3)
+    # identical corners have identical bits: sort the rows by them and number the runs
+    bits = np.ascontiguousarray(corners).view(np.uint32)
+    order = np.lexsort((bits[:, 2], bits[:, 1], bits[:, 0]))
+    sb = bits[order]
+    new = np.r_[True, (sb[1:] != sb[:-1]).any(axis=1)]
+    # vertices numbered in the order the file first names them (the sort is stable: a run starts
+    # at its first corner in the file), as a mesh library's reader numbers them
+    first = order[new]
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    index = np.empty(len(order), dtype=np.int64)
+    index[order] = rank[np.cumsum(new) - 1]
+    return corners[np.sort(first)].astype(np.float64), index.reshape(-1, 3)
 
 
 def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
@@ -162,7 +207,7 @@ def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
         v, f = v[used], remap[f]
     mesh = Mesh(v, f, mesh.name, notes, cad)
     mesh = repair_seams(mesh, tol_m=max(extent * 1e-6, 1e-7))
-    topo = topology(mesh.faces, len(mesh.vertices))
+    topo = mesh.topology()
     _check_topology(topo, source)
     if topo.is_closed and _signed_volume(mesh) < 0:
         mesh.faces = mesh.faces[:, [0, 2, 1]].copy()
@@ -212,7 +257,7 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
         mesh = Mesh(v, f, mesh.name, notes, cad)
     total = 0
     for _ in range(8):  # a triangle with several T-vertices on one edge is split once per pass
-        topo = topology(mesh.faces, len(mesh.vertices))
+        topo = mesh.topology()
         border = np.flatnonzero(topo.edge_faces[:, 1] < 0)
         if not len(border):
             break

@@ -7,6 +7,8 @@ polyline. The walk is a loop over steps along the line (hundreds), never over tr
 
 from __future__ import annotations
 
+from itertools import chain
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -32,8 +34,7 @@ def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: i
         else:
             backward, _ = _walk(points, tree, start, -t, step, radius, covered)
             line = np.vstack([backward[::-1], start, forward])
-        near = tree.query_ball_point(line, radius * 1.5)
-        hit = np.unique(np.fromiter((j for x in near for j in x), dtype=np.int64))
+        hit = ball_union(tree, line, radius * 1.5)
         newly = hit[~covered[hit]]
         covered[hit] = True
         if len(newly) < 3:
@@ -41,6 +42,18 @@ def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: i
         if polyline_length(line) > 2 * radius or (not lines and polyline_length(line) > 0):
             lines.append(line)
     return lines
+
+
+def ball_union(tree: cKDTree, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Sorted indices of the tree's points within ``radius`` [m] of any of ``centres``."""
+    balls = tree.query_ball_point(centres, radius, return_sorted=False)
+    if isinstance(balls, list):  # one centre
+        return np.unique(np.asarray(balls, dtype=np.int64))
+    counts = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
+    flat = np.fromiter(chain.from_iterable(balls), dtype=np.int64, count=int(counts.sum()))
+    hit = np.zeros(tree.n, dtype=bool)
+    hit[flat] = True
+    return np.flatnonzero(hit)
 
 
 def _centre(points: np.ndarray, tree: cKDTree, q: np.ndarray, radius: float) -> np.ndarray:

@@ -49,11 +49,18 @@ def topology(faces: np.ndarray, n_vertices: int) -> Topology:
     lo = directed.min(axis=1)
     hi = directed.max(axis=1)
     key = lo * np.int64(n_vertices) + hi
-    uniq, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    # one stable sort of the edge keys gives the unique edges, each side's edge and the sides of
+    # each edge in face order
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    first = np.r_[True, sorted_key[1:] != sorted_key[:-1]] if len(key) else np.zeros(0, dtype=bool)
+    starts = np.flatnonzero(first)
+    uniq = sorted_key[starts]
+    counts = np.diff(np.r_[starts, len(key)])
+    inverse = np.empty(len(key), dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
     edges = np.c_[uniq // n_vertices, uniq % n_vertices]
     face_of = np.repeat(np.arange(n_faces), 3)
-    order = np.argsort(inverse, kind="stable")
-    starts = np.r_[0, np.cumsum(counts)[:-1]]
     edge_faces = np.full((len(uniq), 2), -1, dtype=np.int64)
     edge_faces[:, 0] = face_of[order[starts]]
     two = counts >= 2
