@@ -143,6 +143,7 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(raw.vertices, dtype=float), np.asarray(raw.triangles, dtype=np.int64)
 
 
+_HASH = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9))  # odd multipliers
 _STL_RECORD = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
 
 
@@ -159,11 +160,20 @@ def _read_binary_stl(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
     if size != 84 + _STL_RECORD.itemsize * n:
         return None
     corners = np.frombuffer(data, dtype=_STL_RECORD, count=n, offset=84)["corners"].reshape(-1, 3)
-    # identical corners have identical bits: sort the rows by them and number the runs
+    # identical corners have identical bits: sort them by a hash of their bits (one 64-bit key,
+    # a fraction of the time a sort on three keys takes) and number the runs; should two different
+    # corners ever share a hash, the rows themselves are sorted instead
     bits = np.ascontiguousarray(corners).view(np.uint32)
-    order = np.lexsort((bits[:, 2], bits[:, 1], bits[:, 0]))
-    sb = bits[order]
-    new = np.r_[True, (sb[1:] != sb[:-1]).any(axis=1)]
+    wide = bits.astype(np.uint64)
+    with np.errstate(over="ignore"):
+        key = (wide[:, 0] * _HASH[0]) ^ (wide[:, 1] * _HASH[1]) ^ (wide[:, 2] * _HASH[2])
+    order = np.argsort(key, kind="stable")
+    sk, sb = key[order], bits[order]
+    new = np.r_[True, sk[1:] != sk[:-1]]
+    if (sb != sb[np.flatnonzero(new)[np.cumsum(new) - 1]]).any():
+        order = np.lexsort((bits[:, 2], bits[:, 1], bits[:, 0]))
+        sb = bits[order]
+        new = np.r_[True, (sb[1:] != sb[:-1]).any(axis=1)]
     # vertices numbered in the order the file first names them (the sort is stable: a run starts
     # at its first corner in the file), as a mesh library's reader numbers them
     first = order[new]
@@ -235,6 +245,8 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
     """Join what CAD exports leave apart along face seams: vertices within ``tol_m`` of each other
     become one, and a border vertex lying on another triangle's border edge (a T-junction) splits
     that triangle, so that neighbouring faces share edges and bends across seams can be read."""
+    from itertools import chain
+
     from scipy.spatial import cKDTree
 
     v, f = mesh.vertices, mesh.faces
@@ -266,28 +278,23 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
         b = mesh.vertices[topo.edges[border, 1]]
         mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
         tree = cKDTree(mesh.vertices[bv])
-        near = tree.query_ball_point(mid, half + tol_m)
-        split_edge, split_vertex, split_t = [], [], []
-        for k, cand in enumerate(near):
-            if len(cand) <= 2:
-                continue
-            e = border[k]
-            i, j = topo.edges[e]
-            c = bv[np.asarray(cand)]
-            c = c[(c != i) & (c != j)]
-            if not len(c):
-                continue
-            d = b[k] - a[k]
-            t = (mesh.vertices[c] - a[k]) @ d / max(float(d @ d), 1e-300)
-            off = np.linalg.norm(mesh.vertices[c] - (a[k] + t[:, None] * d), axis=1)
-            ok = (t > 1e-6) & (t < 1 - 1e-6) & (off <= tol_m)
-            if ok.any():
-                best = int(np.argmin(np.abs(t[ok] - 0.5)))
-                split_edge.append(e)
-                split_vertex.append(int(c[ok][best]))
-                split_t.append(float(t[ok][best]))
-        if not split_edge:
+        near = tree.query_ball_point(mid, half + tol_m, return_sorted=False)
+        # every (border edge, border vertex near it) pair at once: the vertex splits the edge when it
+        # lies on it, strictly between its ends; the one nearest the middle is taken
+        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        k = np.repeat(np.arange(len(near)), counts)
+        c = bv[np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(counts.sum()))]
+        ends = topo.edges[border[k]]
+        d = b[k] - a[k]
+        t = np.einsum("ij,ij->i", mesh.vertices[c] - a[k], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        off = np.linalg.norm(mesh.vertices[c] - (a[k] + t[:, None] * d), axis=1)
+        ok = (c != ends[:, 0]) & (c != ends[:, 1]) & (t > 1e-6) & (t < 1 - 1e-6) & (off <= tol_m)
+        if not ok.any():
             break
+        k, c, t = k[ok], c[ok], t[ok]
+        pick = np.lexsort((np.abs(t - 0.5), k))
+        pick = pick[np.r_[True, k[pick][1:] != k[pick][:-1]]]
+        split_edge, split_vertex = border[k[pick]].tolist(), c[pick].tolist()
         f = mesh.faces
         drop = np.zeros(len(f), dtype=bool)
         new, src = [], []
