@@ -7,6 +7,7 @@ polyline. The walk is a loop over steps along the line (hundreds), never over tr
 
 from __future__ import annotations
 
+import math
 from itertools import chain
 
 import numpy as np
@@ -78,24 +79,31 @@ def _walk(points, tree, start, t, step, radius, covered, max_steps: int = 100000
     seen = covered.copy()  # points of earlier lines count as passed, so no line is traced twice
     seen[tree.query_ball_point(start, radius)] = True
     stale = 0
+    # one step is a ball query and a mean over it: the arrays are indexed once a step and 3-vector
+    # lengths taken as square roots of dot products (a walk is hundreds of steps, each step a
+    # few microseconds of numpy calls)
     for _ in range(max_steps):
         q = p + step * t
-        idx = tree.query_ball_point(q, radius)
+        idx = np.asarray(tree.query_ball_point(q, radius), dtype=np.intp)
         if len(idx) < 2:
             break
-        fresh = not seen[idx].all()
+        was = seen[idx]
+        fresh = not was.all()
         seen[idx] = True
         p_new = points[idx].mean(axis=0)
-        adv = float((p_new - p) @ t)
+        move = p_new - p
+        adv = float(move @ t)
         if adv < 0.25 * step:
             break
         # back at the start (a loop): the walk may run beside its first pass within the band
-        if travelled > 4 * radius and np.linalg.norm(p_new - start) < 2 * radius:
-            return np.array(out).reshape(-1, 3), True
+        if travelled > 4 * radius:
+            back = p_new - start
+            if math.sqrt(float(back @ back)) < 2 * radius:
+                return np.array(out).reshape(-1, 3), True
         stale = 0 if fresh else stale + 1
         if stale >= 3:
             break
-        t = (p_new - p) / np.linalg.norm(p_new - p)
+        t = move / math.sqrt(float(move @ move))
         p = p_new
         travelled += adv
         out.append(p)
