@@ -196,7 +196,31 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     is_area_comp |= (comp_area >= params.min_area_m2) & ~is_area_comp & between
     band_face = ~is_area_comp[comp]
 
-    edges, claimed = _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, normals)
+    # outside and inside bands are grouped apart: joined through a piece of surface too small to be
+    # an area (a wall's corner that seams cut out of it), the two would cancel each other. A band
+    # face goes with the sense its bent sides turn; one with no bent side joins neither
+    turn = np.zeros(len(topo.edges))
+    turn[bends.index[strong]] = (bends.angle * bends.length)[strong]
+    face_turn = turn[topo.face_edges].sum(axis=1)
+    edges: list[EdgeFeature] = []
+    claimed = np.zeros(nf, dtype=bool)
+    for sense in (1.0, -1.0):
+        found, took = _edges(
+            mesh,
+            topo,
+            bends,
+            raw_curvature,
+            strong & (bends.angle * sense > 0),
+            band_face & (face_turn * sense > 0),
+            face_area,
+            h,
+            params,
+            normals,
+        )
+        edges += found
+        claimed |= took
+    for i, e in enumerate(edges):
+        e.id = f"edge-{i}"
     _refit_bands(mesh, edges, band_face, claimed)
     face_label = np.full(nf, -1, dtype=np.int64)
     for i, e in enumerate(edges):
