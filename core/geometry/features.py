@@ -219,6 +219,9 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
         )
         edges += found
         claimed |= took
+    # numbered as one grouping of both senses would number them (by their lowest vertex), so that
+    # a mould whose bands never met keeps its edges' ids
+    edges.sort(key=lambda e: int(e.vertices.min()))
     for i, e in enumerate(edges):
         e.id = f"edge-{i}"
     _refit_bands(mesh, edges, band_face, claimed)
