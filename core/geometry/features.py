@@ -20,8 +20,8 @@ from scipy.spatial import cKDTree
 from ..units import DEG
 from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
 from .mesh import Mesh
-from .polyline import min_turn_radius, polyline_length, trace_polylines
-from .topology import face_adjacency, topology
+from .polyline import ball_union, min_turn_radius, polyline_length, trace_polylines
+from .topology import face_adjacency
 
 EDGE_KINDS = ("outside", "inside")
 AREA_KINDS = ("flat", "single_curved", "double_curved")
@@ -38,7 +38,8 @@ class FeatureParams:
     min_edge_length_m: float = 0.03
     min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
     min_area_m2: float = 0.002
-    min_area_width_m: float = 0.012  # narrower strips between edge lines belong to the edge
+    min_area_width_m: float = 0.012  # narrower strips between edge lines belong to the edge ...
+    opposite_share: float = 0.3  # ... unless the lines beside them bend both ways, the lesser by this share of the greater
     flat_radius_m: float = 5.0  # a principal radius above this counts as straight
     fit_radius_m: float = 0.03  # neighbourhood of the area curvature fits (at least) ...
     fit_radius_max_m: float = 0.1  # ... growing with the area's width up to this
@@ -150,7 +151,7 @@ class Features:
 
 def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Features:
     """Segment ``mesh`` (metres, normals towards the ply) into edges and areas."""
-    topo = topology(mesh.faces, len(mesh.vertices))
+    topo = mesh.topology()
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
@@ -188,9 +189,41 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     border = _component_border_length(topo, comp, edge_len)
     width = 2.0 * comp_area / np.maximum(border, 1e-12)
     is_area_comp = (comp_area >= params.min_area_m2) & (width >= params.min_area_width_m)
+    # a strip narrower than an area joins the bends beside it into one edge only when they turn the
+    # same way (two creases of a chamfer); between an inside and an outside bend (a short drafted
+    # wall, a joggle's web) it is an area, or the two would be grouped and cancel each other
+    between = _opposite_bends_beside(topo, comp, n_comp, bends, strong, params.opposite_share)
+    is_area_comp |= (comp_area >= params.min_area_m2) & ~is_area_comp & between
     band_face = ~is_area_comp[comp]
 
-    edges, claimed = _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, normals)
+    # outside and inside bands are grouped apart: joined through a piece of surface too small to be
+    # an area (a wall's corner that seams cut out of it), the two would cancel each other. A band
+    # face goes with the sense its bent sides turn; one with no bent side joins neither
+    turn = np.zeros(len(topo.edges))
+    turn[bends.index[strong]] = (bends.angle * bends.length)[strong]
+    face_turn = turn[topo.face_edges].sum(axis=1)
+    edges: list[EdgeFeature] = []
+    claimed = np.zeros(nf, dtype=bool)
+    for sense in (1.0, -1.0):
+        found, took = _edges(
+            mesh,
+            topo,
+            bends,
+            raw_curvature,
+            strong & (bends.angle * sense > 0),
+            band_face & (face_turn * sense > 0),
+            face_area,
+            h,
+            params,
+            normals,
+        )
+        edges += found
+        claimed |= took
+    # numbered as one grouping of both senses would number them (by their lowest vertex), so that
+    # a mould whose bands never met keeps its edges' ids
+    edges.sort(key=lambda e: int(e.vertices.min()))
+    for i, e in enumerate(edges):
+        e.id = f"edge-{i}"
     _refit_bands(mesh, edges, band_face, claimed)
     face_label = np.full(nf, -1, dtype=np.int64)
     for i, e in enumerate(edges):
@@ -218,6 +251,19 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
         f"per {params.max_scale_m * 1000:.0f} mm across, read as noise"
     )
     return Features(mesh.name, nf, edges, areas, face_label, h, notes)
+
+
+def _opposite_bends_beside(topo, comp: np.ndarray, n_comp: int, bends, strong: np.ndarray, share: float) -> np.ndarray:
+    """Per component: whether the bent edges on its border turn both ways, the lesser sense
+    carrying at least ``share`` of the turn × length the greater does."""
+    fa, fb = bends.faces[strong, 0], bends.faces[strong, 1]
+    turn = bends.angle[strong] * bends.length[strong]
+    pos, neg = np.zeros(n_comp), np.zeros(n_comp)
+    for side in (fa, fb):
+        c = comp[side]
+        np.add.at(pos, c, np.maximum(turn, 0.0))
+        np.add.at(neg, c, np.maximum(-turn, 0.0))
+    return np.minimum(pos, neg) >= share * np.maximum(np.maximum(pos, neg), 1e-300)
 
 
 def _component_border_length(topo, comp: np.ndarray, edge_len: np.ndarray) -> np.ndarray:
@@ -400,8 +446,7 @@ def _refit_bands(mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, cl
             continue
         half = 0.5 * e.width_m
         pts = np.vstack([_resample(p, max(half / 4, 1e-4)) for p in e.polylines])
-        near = tree.query_ball_point(pts, half)
-        faces = np.unique(np.fromiter((j for x in near for j in x), dtype=np.int64))
+        faces = ball_union(tree, pts, half)
         released = e.faces[~np.isin(e.faces, faces)]
         band_face[released] = False
         claimed[released] = False

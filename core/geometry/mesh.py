@@ -36,10 +36,20 @@ class Mesh:
     name: str = "mesh"
     notes: list[str] = field(default_factory=list)
     cad: Any = None  # CadFaces when the mesh was made from a B-rep: exact data per CAD face
+    _topology: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+
+    def topology(self) -> Topology:
+        """The edge topology of the faces, computed once: loading checks it and feature extraction
+        reads it, and on a CAD export of a few hundred thousand triangles each computation is a
+        noticeable part of `analyze`. Faces are changed by assigning a new array, never in place,
+        and a new array is a new topology."""
+        if self._topology is None or self._topology[0] is not self.faces:
+            self._topology = (self.faces, topology(self.faces, len(self.vertices)))
+        return self._topology[1]
 
     @property
     def n_faces(self) -> int:
@@ -120,6 +130,10 @@ def load_mesh(
 
 
 def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    if path.suffix.lower() == ".stl":
+        binary = _read_binary_stl(path)
+        if binary is not None:
+            return binary
     import open3d as o3d  # heavy; only loading needs it
 
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
@@ -127,6 +141,47 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
         # STL stores each triangle's corners separately; identical corners are one vertex
         raw.remove_duplicated_vertices()
     return np.asarray(raw.vertices, dtype=float), np.asarray(raw.triangles, dtype=np.int64)
+
+
+_HASH = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9))  # odd multipliers
+_STL_RECORD = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
+
+
+def _read_binary_stl(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """A binary STL's triangles with identical corners joined into one vertex, read straight into
+    arrays (a CAD export of a few hundred thousand triangles in a tenth of a second); None when the
+    file is not binary STL (an ASCII one: its size does not match the triangle count)."""
+    size = path.stat().st_size
+    if size < 84:
+        return None
+    with path.open("rb") as fh:
+        data = fh.read()
+    n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
+    if size != 84 + _STL_RECORD.itemsize * n:
+        return None
+    corners = np.frombuffer(data, dtype=_STL_RECORD, count=n, offset=84)["corners"].reshape(-1, 3)
+    # identical corners have identical bits: sort them by a hash of their bits (one 64-bit key,
+    # a fraction of the time a sort on three keys takes) and number the runs; should two different
+    # corners ever share a hash, the rows themselves are sorted instead
+    bits = np.ascontiguousarray(corners).view(np.uint32)
+    wide = bits.astype(np.uint64)
+    with np.errstate(over="ignore"):
+        key = (wide[:, 0] * _HASH[0]) ^ (wide[:, 1] * _HASH[1]) ^ (wide[:, 2] * _HASH[2])
+    order = np.argsort(key, kind="stable")
+    sk, sb = key[order], bits[order]
+    new = np.r_[True, sk[1:] != sk[:-1]]
+    if (sb != sb[np.flatnonzero(new)[np.cumsum(new) - 1]]).any():
+        order = np.lexsort((bits[:, 2], bits[:, 1], bits[:, 0]))
+        sb = bits[order]
+        new = np.r_[True, (sb[1:] != sb[:-1]).any(axis=1)]
+    # vertices numbered in the order the file first names them (the sort is stable: a run starts
+    # at its first corner in the file), as a mesh library's reader numbers them
+    first = order[new]
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    index = np.empty(len(order), dtype=np.int64)
+    index[order] = rank[np.cumsum(new) - 1]
+    return corners[np.sort(first)].astype(np.float64), index.reshape(-1, 3)
 
 
 def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
@@ -162,7 +217,7 @@ def check_mesh(mesh: Mesh, *, source: str, units: str = "m") -> Mesh:
         v, f = v[used], remap[f]
     mesh = Mesh(v, f, mesh.name, notes, cad)
     mesh = repair_seams(mesh, tol_m=max(extent * 1e-6, 1e-7))
-    topo = topology(mesh.faces, len(mesh.vertices))
+    topo = mesh.topology()
     _check_topology(topo, source)
     if topo.is_closed and _signed_volume(mesh) < 0:
         mesh.faces = mesh.faces[:, [0, 2, 1]].copy()
@@ -190,6 +245,8 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
     """Join what CAD exports leave apart along face seams: vertices within ``tol_m`` of each other
     become one, and a border vertex lying on another triangle's border edge (a T-junction) splits
     that triangle, so that neighbouring faces share edges and bends across seams can be read."""
+    from itertools import chain
+
     from scipy.spatial import cKDTree
 
     v, f = mesh.vertices, mesh.faces
@@ -212,7 +269,7 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
         mesh = Mesh(v, f, mesh.name, notes, cad)
     total = 0
     for _ in range(8):  # a triangle with several T-vertices on one edge is split once per pass
-        topo = topology(mesh.faces, len(mesh.vertices))
+        topo = mesh.topology()
         border = np.flatnonzero(topo.edge_faces[:, 1] < 0)
         if not len(border):
             break
@@ -221,28 +278,23 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
         b = mesh.vertices[topo.edges[border, 1]]
         mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
         tree = cKDTree(mesh.vertices[bv])
-        near = tree.query_ball_point(mid, half + tol_m)
-        split_edge, split_vertex, split_t = [], [], []
-        for k, cand in enumerate(near):
-            if len(cand) <= 2:
-                continue
-            e = border[k]
-            i, j = topo.edges[e]
-            c = bv[np.asarray(cand)]
-            c = c[(c != i) & (c != j)]
-            if not len(c):
-                continue
-            d = b[k] - a[k]
-            t = (mesh.vertices[c] - a[k]) @ d / max(float(d @ d), 1e-300)
-            off = np.linalg.norm(mesh.vertices[c] - (a[k] + t[:, None] * d), axis=1)
-            ok = (t > 1e-6) & (t < 1 - 1e-6) & (off <= tol_m)
-            if ok.any():
-                best = int(np.argmin(np.abs(t[ok] - 0.5)))
-                split_edge.append(e)
-                split_vertex.append(int(c[ok][best]))
-                split_t.append(float(t[ok][best]))
-        if not split_edge:
+        near = tree.query_ball_point(mid, half + tol_m, return_sorted=False)
+        # every (border edge, border vertex near it) pair at once: the vertex splits the edge when it
+        # lies on it, strictly between its ends; the one nearest the middle is taken
+        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        k = np.repeat(np.arange(len(near)), counts)
+        c = bv[np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(counts.sum()))]
+        ends = topo.edges[border[k]]
+        d = b[k] - a[k]
+        t = np.einsum("ij,ij->i", mesh.vertices[c] - a[k], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        off = np.linalg.norm(mesh.vertices[c] - (a[k] + t[:, None] * d), axis=1)
+        ok = (c != ends[:, 0]) & (c != ends[:, 1]) & (t > 1e-6) & (t < 1 - 1e-6) & (off <= tol_m)
+        if not ok.any():
             break
+        k, c, t = k[ok], c[ok], t[ok]
+        pick = np.lexsort((np.abs(t - 0.5), k))
+        pick = pick[np.r_[True, k[pick][1:] != k[pick][:-1]]]
+        split_edge, split_vertex = border[k[pick]].tolist(), c[pick].tolist()
         f = mesh.faces
         drop = np.zeros(len(f), dtype=bool)
         new, src = [], []

@@ -7,6 +7,9 @@ polyline. The walk is a loop over steps along the line (hundreds), never over tr
 
 from __future__ import annotations
 
+import math
+from itertools import chain
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -32,8 +35,7 @@ def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: i
         else:
             backward, _ = _walk(points, tree, start, -t, step, radius, covered)
             line = np.vstack([backward[::-1], start, forward])
-        near = tree.query_ball_point(line, radius * 1.5)
-        hit = np.unique(np.fromiter((j for x in near for j in x), dtype=np.int64))
+        hit = ball_union(tree, line, radius * 1.5)
         newly = hit[~covered[hit]]
         covered[hit] = True
         if len(newly) < 3:
@@ -41,6 +43,18 @@ def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: i
         if polyline_length(line) > 2 * radius or (not lines and polyline_length(line) > 0):
             lines.append(line)
     return lines
+
+
+def ball_union(tree: cKDTree, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Sorted indices of the tree's points within ``radius`` [m] of any of ``centres``."""
+    balls = tree.query_ball_point(centres, radius, return_sorted=False)
+    if isinstance(balls, list):  # one centre
+        return np.unique(np.asarray(balls, dtype=np.int64))
+    counts = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
+    flat = np.fromiter(chain.from_iterable(balls), dtype=np.int64, count=int(counts.sum()))
+    hit = np.zeros(tree.n, dtype=bool)
+    hit[flat] = True
+    return np.flatnonzero(hit)
 
 
 def _centre(points: np.ndarray, tree: cKDTree, q: np.ndarray, radius: float) -> np.ndarray:
@@ -65,24 +79,31 @@ def _walk(points, tree, start, t, step, radius, covered, max_steps: int = 100000
     seen = covered.copy()  # points of earlier lines count as passed, so no line is traced twice
     seen[tree.query_ball_point(start, radius)] = True
     stale = 0
+    # one step is a ball query and a mean over it: the arrays are indexed once a step and 3-vector
+    # lengths taken as square roots of dot products (a walk is hundreds of steps, each step a
+    # few microseconds of numpy calls)
     for _ in range(max_steps):
         q = p + step * t
-        idx = tree.query_ball_point(q, radius)
+        idx = np.asarray(tree.query_ball_point(q, radius), dtype=np.intp)
         if len(idx) < 2:
             break
-        fresh = not seen[idx].all()
+        was = seen[idx]
+        fresh = not was.all()
         seen[idx] = True
         p_new = points[idx].mean(axis=0)
-        adv = float((p_new - p) @ t)
+        move = p_new - p
+        adv = float(move @ t)
         if adv < 0.25 * step:
             break
         # back at the start (a loop): the walk may run beside its first pass within the band
-        if travelled > 4 * radius and np.linalg.norm(p_new - start) < 2 * radius:
-            return np.array(out).reshape(-1, 3), True
+        if travelled > 4 * radius:
+            back = p_new - start
+            if math.sqrt(float(back @ back)) < 2 * radius:
+                return np.array(out).reshape(-1, 3), True
         stale = 0 if fresh else stale + 1
         if stale >= 3:
             break
-        t = (p_new - p) / np.linalg.norm(p_new - p)
+        t = move / math.sqrt(float(move @ move))
         p = p_new
         travelled += adv
         out.append(p)
