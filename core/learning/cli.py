@@ -45,11 +45,16 @@ def build(
     points: int = 512,
     resolution_scale: float = 0.5,
     seed: int = 0,
+    people: Annotated[
+        int, typer.Option(help="laminators with their own habits (recording r by person r mod N); 0: every style drawn on its own")
+    ] = 6,
 ) -> None:
     """Render expert demonstrations on the example moulds and write the point-cloud dataset
-    (defaults: 22 recordings × 40 frames × 512 points, about 1 min on 2 cores)."""
+    (defaults: 22 recordings × 40 frames × 512 points by 6 people, about 1 min on 2 cores)."""
     from .dataset import BuildConfig, build_dataset
 
+    if people < 0:
+        raise typer.BadParameter(f"--people must be 0 or more, got {people}")
     out.parent.mkdir(parents=True, exist_ok=True)
     cfg = BuildConfig(
         recordings_per_mould=recordings_per_mould,
@@ -58,6 +63,7 @@ def build(
         points=points,
         resolution_scale=resolution_scale,
         seed=seed,
+        people=people,
     )
     with _bar("building") as bar:
         task = bar.add_task("", total=1)

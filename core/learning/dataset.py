@@ -9,7 +9,14 @@ Layout (one file)::
     recordings/<id>/label       T × M  uint8       what each point is (0 mould/table, 1 tool), sim truth
     recordings/<id>/T_world_flange, T_world_tcp   T × 4 × 4  true tool poses
     recordings/<id>/aruco_T_world_flange          T × 4 × 4  the marker's estimate (NaN: not seen)
-    recordings/<id> attrs: mould, tool (from the marker), tool_truth, face, feature, feature_kind, split
+    recordings/<id> attrs: mould, tool (from the marker), tool_truth, face, feature, feature_kind, split,
+                           speed_m_s, person (-1: nobody's habits), style (JSON: the recording's Style)
+    people                      JSON: each person's profile (builds with people > 0)
+
+People: with ``people`` P > 0, recording r of every mould is made by person r mod P, whose
+habits (``people.Person``) are drawn from (build seed, person index) alone, so the same person
+works every mould, the held-out one included, as a laminator would. With P = 0 each recording's
+style is drawn on its own (the builds before people, the shipped model's among them).
 
 Split: the held-out mould's recordings are ``heldout`` (never trained on); each training mould's
 recordings are shuffled and split 70 / 20 / 10 into ``train`` / ``val`` / ``test``.
@@ -34,6 +41,7 @@ import numpy as np
 
 from ..perception.aruco import detect_tools, pose_error
 from ..perception.cloud import Box, farthest_point_sample, sample_cloud
+from .people import Person
 from .demos import (
     TEST_MOULD,
     TRAIN_MOULDS,
@@ -60,6 +68,7 @@ class BuildConfig:
     resolution_scale: float = 1.0  # 1.0 = 848 × 480
     voxel_m: float = 0.008
     seed: int = 0
+    people: int = 6  # laminators with their own habits, recording r by person r mod people; 0: nobody's habits
 
 
 @dataclass
@@ -83,6 +92,12 @@ def seeded(seed: int, mould: str, *keys: int | str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(words))
 
 
+def build_people(cfg: BuildConfig) -> list[Person]:
+    """The build's laminators: person p drawn from (build seed, p) alone, the same whatever moulds
+    or how many recordings are built."""
+    return [Person.draw(p, seeded(cfg.seed, "person", p)) for p in range(cfg.people)]
+
+
 def build_command(cfg: dict, out: str | Path) -> str:
     """The ``drapecell dataset build`` command line that writes a dataset of build config ``cfg``
     (a card records it, so the data behind a shipped model can be rebuilt)."""
@@ -94,7 +109,7 @@ def build_command(cfg: dict, out: str | Path) -> str:
     return (
         f"drapecell dataset build {out} --recordings-per-mould {cfg['recordings_per_mould']} "
         f"--heldout-recordings {cfg['heldout_recordings']} --frames {cfg['frames']} --points {cfg['points']} "
-        f"--resolution-scale {cfg['resolution_scale']} --seed {cfg['seed']}"
+        f"--resolution-scale {cfg['resolution_scale']} --seed {cfg['seed']} --people {cfg.get('people', 0)}"
     )
 
 
@@ -129,6 +144,7 @@ def build_dataset(
     tools = default_tools()
     by_marker = {t.marker_id: t for t in tools.values()}
     plan = [(m, cfg.recordings_per_mould) for m in cfg.train_moulds] + [(cfg.test_mould, cfg.heldout_recordings)]
+    people = build_people(cfg)
     total = sum(n for _, n in plan) * cfg.frames
     done, seen, identified, n_rec = 0, 0, 0, 0
     splits: Counter[str] = Counter()
@@ -142,6 +158,8 @@ def build_dataset(
             train_moulds=json.dumps(list(cfg.train_moulds)),
             test_mould=cfg.test_mould,
         )
+        if people:
+            f.attrs["people"] = json.dumps([asdict(p) for p in people])
         for mould, count in plan:
             mesh = load_mould(mould)
             surface = Surface(mesh)
@@ -157,7 +175,8 @@ def build_dataset(
                 # the camera's noise restarts per recording, so it does not depend on the ones before
                 renderer.rng = seeded(cfg.seed, mould, r, "camera noise")
                 feature = features[(r + int(rng.integers(len(features)))) % len(features)]
-                demo = plan_demonstration(mould, feature, surface, tools, rng, cfg.frames)
+                person = people[r % len(people)] if people else None
+                demo = plan_demonstration(mould, feature, surface, tools, rng, cfg.frames, person=person)
                 clouds = np.zeros((cfg.frames, cfg.points, 6), np.float32)
                 labels = np.zeros((cfg.frames, cfg.points), np.uint8)
                 aruco = np.full((cfg.frames, 4, 4), np.nan)
@@ -195,6 +214,8 @@ def build_dataset(
                     feature_kind=feature.kind,
                     split=split,
                     speed_m_s=demo.style.speed_m_s,
+                    person=demo.style.person,
+                    style=json.dumps(asdict(demo.style)),
                 )
                 n_rec += 1
     te, re_ = np.asarray(t_err) * 1000.0, np.degrees(np.asarray(r_err))

@@ -5,8 +5,11 @@ data was taken: a person holds a tool on its marker extension and works one feat
 recording — the squeegee along outside edges, the roller along inside edges, the stamp over
 areas (the tool kinds the RWTH paper names for each) — filmed from above at 30 fps. The model has
 a person's variability: stroke speed, how hard they press (depth into the surface and tilt),
-which feature and where along it they start, in which direction, and hand tremor (8–12 Hz
-physiological tremor plus a slow wander). Every frame carries the true flange and TCP poses.
+which feature and where along it they start, in which direction and lane order, pauses and
+hesitations, and hand tremor (8–12 Hz physiological tremor plus a slow wander). With a
+:class:`~.people.Person` these are that person's habits, the same over their recordings, so two
+people's recordings of one mould differ the way two laminators' do. Every frame carries the true
+flange and TCP poses.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from ..geometry.mesh import Mesh, load_mesh
 from ..perception.camera_model import d455_color, d455_depth, look_at
 from ..perception.render import RawFrame, Renderer
 from ..perception.scene import ToolModel, mould_element, table_element, tool_model
+from .people import Pause, Person, draw_pauses, hesitation_seconds, min_jerk, stroke_progress
 
 MOULDS_DIR = Path(__file__).resolve().parents[2] / "examples" / "moulds"
 FPS = 30.0
@@ -99,9 +103,10 @@ class Surface:
 
 @dataclass
 class Style:
-    """One laminator's way of working one recording (drawn per recording)."""
+    """One laminator's way of working one recording (drawn per recording; from a person's habits
+    with :meth:`of_person`, or with no person behind it by :meth:`draw`)."""
 
-    speed_m_s: float
+    speed_m_s: float  # mean speed while moving along the stroke
     press_m: float  # how far the tool is pushed into the surface
     tilt_rad: float  # lean of the tool against the stroke direction
     tremor_m: float
@@ -109,9 +114,17 @@ class Style:
     reverse: bool
     approach_s: float
     retract_s: float
+    person: int = -1  # who (-1: nobody in particular)
+    lane_order: str = "side"  # an area's raster: from one side, or "centre-out"
+    raster_angle_rad: float | None = None  # an area's raster direction (None: drawn with the path)
+    hesitation_m: float = 0.0  # forward and back this far at first contact ...
+    hesitation_s: float = 0.0  # ... in this long (0: no hesitation)
+    pauses: tuple[Pause, ...] = ()
 
     @classmethod
     def draw(cls, rng: np.random.Generator) -> "Style":
+        """A style of nobody in particular: every choice afresh, no pauses or hesitation (the
+        demonstrations before people had habits; builds with ``people`` 0 keep them)."""
         return cls(
             speed_m_s=rng.uniform(0.05, 0.15),
             press_m=rng.uniform(0.0, 0.002),
@@ -123,6 +136,45 @@ class Style:
             retract_s=rng.uniform(0.3, 0.6),
         )
 
+    @classmethod
+    def of_person(cls, person: Person, duration_s: float, rng: np.random.Generator) -> "Style":
+        """One recording of ``person`` lasting ``duration_s``: their habits with their own spread
+        (speed log-normal by their spread, pressure ±20 %, lean ±3°, raster ±10°, descent and lift
+        ±15 %), their pauses drawn for this stroke, a hesitation as often as they hesitate."""
+        approach = person.approach_s * rng.uniform(0.85, 1.15)
+        retract = person.retract_s * rng.uniform(0.85, 1.15)
+        stroke_s = max(0.5, duration_s - approach - retract)
+        hesitant = rng.random() < person.hesitation_share
+        hesitation = person.hesitation_m * rng.uniform(0.7, 1.3) if hesitant else 0.0
+        lead = hesitation_seconds(stroke_s) if hesitant else 0.0
+        pauses = draw_pauses(person, stroke_s - lead, rng)
+        while pauses and sum(p.seconds for p in pauses) > 0.4 * (stroke_s - lead):  # keep most of the stroke moving
+            pauses = pauses[:-1]
+        return cls(
+            speed_m_s=float(person.speed_m_s * np.exp(rng.normal(0.0, person.speed_spread))),
+            press_m=float(person.press_m * rng.uniform(0.8, 1.2)),
+            tilt_rad=float(person.tilt_rad + np.radians(rng.uniform(-3.0, 3.0))),
+            tremor_m=person.tremor_m,
+            wander_m=person.wander_m,
+            reverse=bool(rng.random() < person.reverse_share),
+            approach_s=float(approach),
+            retract_s=float(retract),
+            person=person.id,
+            lane_order=person.lane_order,
+            raster_angle_rad=float(person.raster_angle_rad + np.radians(rng.uniform(-10.0, 10.0))),
+            hesitation_m=float(hesitation),
+            hesitation_s=float(lead),
+            pauses=pauses,
+        )
+
+    @property
+    def paused_s(self) -> float:
+        return float(sum(p.seconds for p in self.pauses))
+
+    def moving_s(self, stroke_s: float) -> float:
+        """The time of a stroke of ``stroke_s`` spent moving along it (no hesitation, no pause)."""
+        return stroke_s - self.paused_s - self.hesitation_s
+
 
 def _resample(line: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
     pts = np.vstack([line, line[:1]]) if closed else line
@@ -133,9 +185,20 @@ def _resample(line: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
 
 
 def stroke_path(
-    feature: Feature, surface: Surface, tool: ToolModel, length_m: float, rng: np.random.Generator, reverse: bool
+    feature: Feature,
+    surface: Surface,
+    tool: ToolModel,
+    length_m: float,
+    rng: np.random.Generator,
+    reverse: bool,
+    lane_order: str = "side",
+    raster_angle_rad: float | None = None,
 ) -> np.ndarray:
-    """The TCP's path on the surface (K × 3, about 2 mm apart) for one stroke of ``length_m``."""
+    """The TCP's path on the surface (K × 3, about 2 mm apart) for one stroke of ``length_m``.
+
+    An area is rastered in lanes across ``raster_angle_rad`` (drawn if None), lane after lane from
+    one side (``lane_order`` "side") or from the middle lane outwards, alternating sides
+    ("centre-out"); the stroke is the first ``length_m`` of that raster."""
     spacing = 0.002
     if feature.kind in ("inside", "outside"):
         line = _resample(feature.points, spacing, feature.closed)
@@ -147,10 +210,15 @@ def stroke_path(
         centre = feature.points[0]
         radius = 0.35 * np.sqrt(feature.area_m2)
         lane = 0.6 * 0.07
-        angle = rng.uniform(0.0, np.pi)
+        angle = rng.uniform(0.0, np.pi) if raster_angle_rad is None else raster_angle_rad
         u, v = np.array([np.cos(angle), np.sin(angle)]), np.array([-np.sin(angle), np.cos(angle)])
         rows = []
-        for k, off in enumerate(np.arange(-radius + lane / 2, radius, lane)):
+        offsets = np.arange(-radius + lane / 2, radius, lane)
+        if lane_order == "centre-out":
+            offsets = offsets[np.argsort(np.abs(offsets - offsets.mean()), kind="stable")]
+        elif lane_order != "side":
+            raise ValueError(f"lane_order {lane_order!r}: must be 'side' or 'centre-out'")
+        for k, off in enumerate(offsets):
             half = np.sqrt(max(radius * radius - off * off, 0.0))
             a = np.arange(-half, half + 1e-9, spacing)
             a = a if k % 2 == 0 else a[::-1]
@@ -183,11 +251,6 @@ def _frames(path: np.ndarray, normals: np.ndarray, tilt: float) -> np.ndarray:
         c, s = np.cos(tilt), np.sin(tilt)  # rotate about y: the top trails the motion
         R[i] = np.column_stack([x, y, z]) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
     return R
-
-
-def _min_jerk(tau: np.ndarray) -> np.ndarray:
-    tau = np.clip(tau, 0.0, 1.0)
-    return tau**3 * (10 - 15 * tau + 6 * tau * tau)
 
 
 def _tremor(t: np.ndarray, style: Style, rng: np.random.Generator) -> np.ndarray:
@@ -225,14 +288,19 @@ def plan_demonstration(
     rng: np.random.Generator,
     n_frames: int = 90,
     combined_share: float = 0.15,
+    person: Person | None = None,
 ) -> Demonstration:
-    """The expert's motion for one recording of ``n_frames`` at 30 fps: approach, stroke, retract."""
+    """The expert's motion for one recording of ``n_frames`` at 30 fps: approach, stroke, retract.
+
+    ``person``: whose habits the recording has (:mod:`.people`); None: nobody's in particular
+    (:meth:`Style.draw`)."""
     face = EXPERT_TOOL[feature.kind]
     tool = tools["combined"] if ("combined" in tools and rng.random() < combined_share) else tools[face]
-    style = Style.draw(rng)
     duration = n_frames / FPS
+    style = Style.draw(rng) if person is None else Style.of_person(person, duration, rng)
     stroke_s = max(0.5, duration - style.approach_s - style.retract_s)
-    path = stroke_path(feature, surface, tool, style.speed_m_s * stroke_s, rng, style.reverse)
+    length = style.speed_m_s * style.moving_s(stroke_s)
+    path = stroke_path(feature, surface, tool, length, rng, style.reverse, style.lane_order, style.raster_angle_rad)
     _, normals = surface.closest(path)
     rot = _frames(path, normals, style.tilt_rad)
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -243,12 +311,14 @@ def plan_demonstration(
     T_tcp = np.zeros((n_frames, 4, 4))
     for i, ti in enumerate(t):
         if ti < style.approach_s:  # descend along the start normal onto the first point
-            k, h = 0, lift * (1.0 - _min_jerk(np.array(ti / style.approach_s)))
+            k, h = 0, lift * (1.0 - min_jerk(np.array(ti / style.approach_s)))
         elif ti < style.approach_s + stroke_s:
-            s = s_of_path[-1] * _min_jerk(np.array((ti - style.approach_s) / stroke_s))
+            s = stroke_progress(
+                np.array(ti - style.approach_s), stroke_s, s_of_path[-1], style.hesitation_m, style.hesitation_s, style.pauses
+            )
             k, h = int(np.clip(np.searchsorted(s_of_path, s), 0, len(path) - 1)), 0.0
         else:
-            k, h = len(path) - 1, lift * _min_jerk(np.array((ti - style.approach_s - stroke_s) / style.retract_s))
+            k, h = len(path) - 1, lift * min_jerk(np.array((ti - style.approach_s - stroke_s) / style.retract_s))
         pressed = h <= 1e-6
         p = path[k] + normals[k] * (h - (style.press_m if pressed else 0.0)) + tremor[i]
         T_tcp[i] = np.eye(4)

@@ -73,6 +73,7 @@ def test_reevaluated_on_rebuilt_heldout_recordings(entry, tmp_path):
             resolution_scale=data["resolution_scale"],
             voxel_m=data["voxel_m"],
             seed=data["seed"],
+            people=data.get("people", 0),  # a config from before people: each style drawn on its own
         ),
     )
     with h5py.File(path, "r") as f:
