@@ -212,6 +212,24 @@ def _ship(checkpoint: Path, dataset: Path, dest: Path, res, models: dict, stride
     typer.echo(f"shipped {entry.checkpoint} with its card {entry.card_path}")
 
 
+@dataset_app.command("people")
+def people_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset written by `dataset build`")]) -> None:
+    """Who made the recordings and how they differ: one row per person (speed, pressing depth,
+    pauses, hesitations, edge direction, lane order, marker detection)."""
+    from ..errors import DrapecellError
+    from .people_report import markdown_table, people_rows
+
+    try:
+        rows = people_rows(dataset)
+    except DrapecellError as exc:  # one line and exit 2, as every drapecell command reports a user error
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if not rows:
+        typer.echo(f"{dataset}: no simulated recording with a recorded style (nothing to report)")
+        return
+    typer.echo(markdown_table(rows), nl=False)
+
+
 @dataset_app.command("import")
 def import_command(
     recording: Annotated[Path, typer.Argument(help="RealSense recording (.db3; old .bag)")],

@@ -5,16 +5,19 @@ hesitation), and a person is the same whatever else a build holds."""
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import h5py
 import numpy as np
 import pytest
+from drapecell.core.cli import app
 from drapecell.core.learning.dataset import BuildConfig, build_dataset, build_people, seeded
 from drapecell.core.learning.demos import FPS, Surface, default_tools, load_mould, mould_features, plan_demonstration
 from drapecell.core.learning.people import Pause, Person, stroke_progress
+from drapecell.core.learning.people_report import people_rows
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from typer.testing import CliRunner
 
 FRAMES = 75  # 2.5 s: room for a hesitation and pauses in one stroke
 
@@ -192,7 +195,8 @@ def test_a_person_is_the_same_whatever_the_build():
     assert few[0] == Person.draw(0, seeded(4, "person", 0))
 
 
-def test_the_build_records_who_made_each_recording(tmp_path):
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
     cfg = BuildConfig(
         train_moulds=("tray",),
         test_mould="dome",
@@ -203,14 +207,33 @@ def test_the_build_records_who_made_each_recording(tmp_path):
         resolution_scale=0.4,
         people=2,
     )
-    path = tmp_path / "people.h5"
+    path = tmp_path_factory.mktemp("people") / "people.h5"
     build_dataset(path, cfg)
+    return path, cfg
+
+
+def test_the_build_records_who_made_each_recording(built):
+    path, cfg = built
     with h5py.File(path, "r") as f:
         people = json.loads(f.attrs["people"])
-        assert [p["id"] for p in people] == [0, 1] and people[0] == json.loads(json.dumps(build_people(cfg)[0].__dict__))
+        assert [p["id"] for p in people] == [0, 1] and people[0] == json.loads(json.dumps(asdict(build_people(cfg)[0])))
         for rid, g in f["recordings"].items():
             r = int(rid.rsplit("_", 1)[1])
             style = json.loads(g.attrs["style"])
             assert g.attrs["person"] == style["person"] == r % 2, rid
             assert style["speed_m_s"] == pytest.approx(g.attrs["speed_m_s"])
             assert style["lane_order"] == people[r % 2]["lane_order"]
+
+
+def test_the_people_report_reads_each_person_back(built):
+    path, cfg = built
+    rows = people_rows(path)
+    assert [r.person for r in rows] == [0, 1] and [r.recordings for r in rows] == [3, 2]  # tray 0, 1, 2 and dome 0, 1
+    assert rows[0].moulds == ["dome", "tray"] and rows[1].moulds == ["dome", "tray"]
+    with h5py.File(path, "r") as f:
+        mine = [json.loads(g.attrs["style"]) for g in f["recordings"].values() if g.attrs["person"] == 1]
+    assert rows[1].speed_m_s == pytest.approx(np.mean([s["speed_m_s"] for s in mine]))
+    result = CliRunner().invoke(app, ["dataset", "people", str(path)])
+    assert result.exit_code == 0 and len(result.output.splitlines()) == 4, result.output  # header, rule, two people
+    bad = CliRunner().invoke(app, ["dataset", "people", str(path.with_suffix(".missing"))])
+    assert bad.exit_code == 2 and "no such dataset file" in bad.output and "Traceback" not in bad.output
