@@ -155,6 +155,13 @@ def evaluate_command(
             "configs, sha256, these figures and a rebuildable subset's"
         ),
     ] = None,
+    strokes: Annotated[
+        bool,
+        typer.Option(
+            help="also the stroke seeds at every held-out touchdown against the expert's (direction within 20°, "
+            "travel within 25 % over 10 frames); needs a build that records styles"
+        ),
+    ] = False,
 ) -> None:
     """CD, EMD and tool end-point error per horizon (1, 5, 10) on the held-out mould, beside the
     identity, constant-velocity, rigid-motion (ICP) and resampling-floor baselines; writes a markdown table and a PNG."""
@@ -177,6 +184,19 @@ def evaluate_command(
     (out / "results.json").write_text(json.dumps(asdict(res), indent=2) + "\n")
     plot(res, out / "results.png")
     typer.echo(table + f"\n{res.seconds:.0f} s; written to {out}/results.md and results.png")
+    if strokes:
+        from .strokes import evaluate_touchdowns
+        from .strokes import markdown as strokes_markdown
+
+        try:
+            seeds = evaluate_touchdowns(dataset, models)
+        except ValueError as exc:
+            typer.echo(f"error: --strokes: {exc}", err=True)
+            raise typer.Exit(2) from None
+        seeds_table = strokes_markdown(seeds)
+        (out / "strokes.md").write_text(seeds_table)
+        (out / "strokes.json").write_text(json.dumps(asdict(seeds), indent=2) + "\n")
+        typer.echo("\n" + seeds_table + f"\n{seeds.seconds:.0f} s; written to {out}/strokes.md")
     if ship_to is not None:
         if len(checkpoints) != 1:
             raise typer.BadParameter("--ship-to ships one checkpoint; name exactly one")

@@ -5,7 +5,10 @@ touches the region: the mould under the bird's-eye camera (``demos.demo_renderer
 tool descending along the region's normal onto its centre (the last four frames of the demos'
 approach, 30 fps), each frame preprocessed exactly as the dataset is (``rgbd_to_cloud``, voxel
 thinning, FPS to M points). The motion predictor (read-only: ``models.rollout``) then predicts
-``horizon`` frames; the proposed path is the mean of the tool's points per predicted frame.
+``horizon`` frames; the proposed path is the mean of the tool's points per predicted frame, and
+the proposal a contact skill can seed a stroke with is that path's part along the surface, laid
+on the mould (``strokes.stroke_seed``: start, direction, length, contact points, and how much of
+the prediction only pressed in).
 
 Cheap by design (four renders at half resolution and a short rollout, about a second) and only
 as good as the flow model: on the held-out dome it moves the tool's points by a few per cent
@@ -20,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .people import min_jerk
 from .regions import Region
+from .strokes import StrokeSeed, stroke_seed
 
 APPROACH_S = 0.6  # the demos draw 0.4–0.8 s
 LIFT_M = 0.12  # the demos' approach height
@@ -35,6 +40,7 @@ class ProposedMotion:
     path: np.ndarray  # (horizon + 1) × 3: the seen tool points' mean, observed then predicted [m]
     tool_points: int  # how many of the M points the camera saw on the tool
     seconds: float
+    stroke: StrokeSeed | None = None  # the path along the surface (None: the tool hid from the camera)
 
     @property
     def tcp_path(self) -> np.ndarray:
@@ -55,13 +61,9 @@ class ProposedMotion:
             "tcp_path": self.tcp_path.round(5).tolist(),
             "tool_points": self.tool_points,
             "predicted_travel_mm": float(self.step_m[1:].sum() * 1000.0),
+            "stroke": self.stroke.as_dict() if self.stroke is not None else None,
             "seconds": self.seconds,
         }
-
-
-def _min_jerk(tau: float) -> float:
-    tau = min(max(tau, 0.0), 1.0)
-    return tau**3 * (10 - 15 * tau + 6 * tau * tau)
 
 
 def start_poses(region: Region, frames: int = 4, fps: float = 30.0) -> np.ndarray:
@@ -76,7 +78,7 @@ def start_poses(region: Region, frames: int = 4, fps: float = 30.0) -> np.ndarra
     out = np.tile(np.eye(4), (frames, 1, 1))
     for i in range(frames):
         t = APPROACH_S - (frames - 1 - i) / fps
-        h = LIFT_M * (1.0 - _min_jerk(t / APPROACH_S))
+        h = LIFT_M * (1.0 - float(min_jerk(np.array(t / APPROACH_S))))
         out[i, :3, :3], out[i, :3, 3] = R, region.centre + region.normal * h
     return out
 
@@ -98,7 +100,7 @@ def propose_motion(
 
     from ..perception.cloud import Box, sample_cloud
     from .dataset import mould_cad_cloud
-    from .demos import default_tools, demo_renderer
+    from .demos import Surface, default_tools, demo_renderer
     from .models import rollout
 
     if region.mesh is None:
@@ -123,8 +125,11 @@ def propose_motion(
     with torch.no_grad():
         future = rollout(model.eval(), frames, horizon, mould)
     seen = [frames[0, -1, :, :3].numpy()] + [f[0, :, :3].numpy() for f in future]
+    stroke = None
     if on_tool.any():
         path = np.stack([p[on_tool].mean(axis=0) for p in seen]).astype(float)
+        surface = Surface(region.mesh)
+        stroke = stroke_seed(path, region.normal, lambda q: surface.closest(q)[0])
     else:  # the tool hid from the camera: no proposal beyond where it should be
         path = np.repeat(T_tcp[-1, :3, 3][None], horizon + 1, axis=0)
-    return ProposedMotion(region.id, tool.name, T_tcp[-1, :3, 3].copy(), path, int(on_tool.sum()), time.perf_counter() - started)
+    return ProposedMotion(region.id, tool.name, T_tcp[-1, :3, 3].copy(), path, int(on_tool.sum()), time.perf_counter() - started, stroke)
