@@ -45,11 +45,16 @@ def build(
     points: int = 512,
     resolution_scale: float = 0.5,
     seed: int = 0,
+    people: Annotated[
+        int, typer.Option(help="laminators with their own habits (recording r by person r mod N); 0: every style drawn on its own")
+    ] = 6,
 ) -> None:
     """Render expert demonstrations on the example moulds and write the point-cloud dataset
-    (defaults: 22 recordings × 40 frames × 512 points, about 1 min on 2 cores)."""
+    (defaults: 22 recordings × 40 frames × 512 points by 6 people, about 1 min on 2 cores)."""
     from .dataset import BuildConfig, build_dataset
 
+    if people < 0:
+        raise typer.BadParameter(f"--people must be 0 or more, got {people}")
     out.parent.mkdir(parents=True, exist_ok=True)
     cfg = BuildConfig(
         recordings_per_mould=recordings_per_mould,
@@ -58,6 +63,7 @@ def build(
         points=points,
         resolution_scale=resolution_scale,
         seed=seed,
+        people=people,
     )
     with _bar("building") as bar:
         task = bar.add_task("", total=1)
@@ -149,6 +155,13 @@ def evaluate_command(
             "configs, sha256, these figures and a rebuildable subset's"
         ),
     ] = None,
+    strokes: Annotated[
+        bool,
+        typer.Option(
+            help="also the stroke seeds at every held-out touchdown against the expert's (direction within 20°, "
+            "travel within 25 % over 10 frames); needs a build that records styles"
+        ),
+    ] = False,
 ) -> None:
     """CD, EMD and tool end-point error per horizon (1, 5, 10) on the held-out mould, beside the
     identity, constant-velocity, rigid-motion (ICP) and resampling-floor baselines; writes a markdown table and a PNG."""
@@ -171,6 +184,19 @@ def evaluate_command(
     (out / "results.json").write_text(json.dumps(asdict(res), indent=2) + "\n")
     plot(res, out / "results.png")
     typer.echo(table + f"\n{res.seconds:.0f} s; written to {out}/results.md and results.png")
+    if strokes:
+        from .strokes import evaluate_touchdowns
+        from .strokes import markdown as strokes_markdown
+
+        try:
+            seeds = evaluate_touchdowns(dataset, models)
+        except ValueError as exc:
+            typer.echo(f"error: --strokes: {exc}", err=True)
+            raise typer.Exit(2) from None
+        seeds_table = strokes_markdown(seeds)
+        (out / "strokes.md").write_text(seeds_table)
+        (out / "strokes.json").write_text(json.dumps(asdict(seeds), indent=2) + "\n")
+        typer.echo("\n" + seeds_table + f"\n{seeds.seconds:.0f} s; written to {out}/strokes.md")
     if ship_to is not None:
         if len(checkpoints) != 1:
             raise typer.BadParameter("--ship-to ships one checkpoint; name exactly one")
@@ -204,6 +230,24 @@ def _ship(checkpoint: Path, dataset: Path, dest: Path, res, models: dict, stride
     ]
     entry = ship(checkpoint, dataset, dest, checkpoint.stem, commands, evaluation)
     typer.echo(f"shipped {entry.checkpoint} with its card {entry.card_path}")
+
+
+@dataset_app.command("people")
+def people_command(dataset: Annotated[Path, typer.Argument(help="HDF5 dataset written by `dataset build`")]) -> None:
+    """Who made the recordings and how they differ: one row per person (speed, pressing depth,
+    pauses, hesitations, edge direction, lane order, marker detection)."""
+    from ..errors import DrapecellError
+    from .people_report import markdown_table, people_rows
+
+    try:
+        rows = people_rows(dataset)
+    except DrapecellError as exc:  # one line and exit 2, as every drapecell command reports a user error
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if not rows:
+        typer.echo(f"{dataset}: no simulated recording with a recorded style (nothing to report)")
+        return
+    typer.echo(markdown_table(rows), nl=False)
 
 
 @dataset_app.command("import")
