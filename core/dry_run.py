@@ -28,7 +28,8 @@ import numpy as np
 from . import plan_cache, progress
 from .motion.kinematics import BatchKinematics
 from .motion.plots import plot_step_summary
-from .plan_checks import RobotsByTcp, check_plan
+from .npz import savez_fast
+from .plan_checks import RobotsByTcp, check_plan, first_failure
 from .plan_file import PLAN_FILE, load_plan, read_manifest, save_plan
 from .plan_hash import plan_inputs, plan_key, what_changed
 from .planning import PlanScene, initial_joints, plan_steps
@@ -58,8 +59,8 @@ def _count_by_device(checks: list[dict]) -> str:
 def cached_plans(
     key: str, scene: PlanScene, inputs: dict[str, str], q_starts: dict[str, np.ndarray], tolerance_rad: float = START_TOLERANCE_RAD
 ):
-    """(plan file, plans) from the plan cache when an entry for ``key`` starts where ``q_starts``
-    stand; else None (a damaged or stale entry is ignored)."""
+    """(plan file, plans, manifest) from the plan cache when an entry for ``key`` starts where
+    ``q_starts`` stand; else None (a damaged or stale entry is ignored)."""
     from .plan_file import start_mismatch
 
     path = plan_cache.lookup(key)
@@ -69,7 +70,8 @@ def cached_plans(
         manifest = read_manifest(path)
         if what_changed(manifest.inputs, inputs) or start_mismatch(manifest, q_starts, tolerance_rad):
             return None
-        return path, load_plan(path, scene, inputs)[1]
+        manifest, plans = load_plan(path, scene, inputs)
+        return path, plans, manifest
     except Exception:  # noqa: BLE001 - a cache entry that does not load is planned again
         return None
 
@@ -97,12 +99,12 @@ def dry_run(
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir()
     try:
-        previews = _write_folder(work, plans, scene, on_progress)
+        previews, verdicts = _write_folder(work, plans, scene, on_progress)
         (work / "plan.json").write_text(json.dumps([p.__dict__ for p in previews], indent=2) + "\n")
         if hit is not None:  # the cached file itself: byte for byte the plan that was reviewed before
             shutil.copyfile(hit[0], work / PLAN_FILE)
         else:
-            save_plan(work / PLAN_FILE, plans, scene, inputs, q_starts)
+            save_plan(work / PLAN_FILE, plans, scene, inputs, q_starts, verdicts)
         (work / "plan_source.txt").write_text(("plan cache: " + str(hit[0]) if hit else "planned") + f"\nkey {key}\n")
         _replace_dir(work, out_dir)
     finally:
@@ -121,27 +123,18 @@ def _replace_dir(new: Path, target: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _savez_fast(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """``np.savez_compressed`` at the fastest deflate level: a big plan's trajectories (a hundred MB)
-    took numpy's default level as long to write as its collision checks took to plan; level 1
-    leaves the file a few per cent larger. ``np.load`` reads it as any .npz."""
-    import zipfile
-
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
-        for name, array in arrays.items():
-            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
-
-
-def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> list[StepPreview]:
+def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> tuple[list[StepPreview], list[str]]:
+    """Each step's folder (trajectories, summary picture, checks); the previews and each step's
+    check verdict (:func:`first_failure`, kept in the plan file's manifest)."""
     robots = RobotsByTcp(scene.robot)
     mould = scene.mould
-    previews = []
+    previews, verdicts = [], []
     for i, plan in enumerate(plans):
         step_dir = out_dir / f"step{i}_{plan.skill}"
         step_dir.mkdir(exist_ok=True)
         on_progress("checking", {"step": i, "done": 0, "total": len(plan.trajectories)})
         reports = check_plan(plan, robots, scene.tools)
+        verdicts.append(first_failure(reports))
         arrays: dict[str, np.ndarray] = {}
         positions, caps, references = [], [], []
         for k, traj in enumerate(plan.trajectories):
@@ -152,7 +145,7 @@ def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> list[S
             references.append(extra.get("reference_path"))
         if plan.trajectories:
             arrays["joint_names"] = np.array(plan.trajectories[0].joint_names)
-            _savez_fast(step_dir / "trajectories.npz", arrays)
+            savez_fast(step_dir / "trajectories.npz", arrays)
             plot_step_summary(
                 step_dir / "summary.png",
                 f"step {i} ({plan.skill})",
@@ -189,4 +182,4 @@ def _write_folder(out_dir: Path, plans, scene: PlanScene, on_progress) -> list[S
             )
         )
         on_progress("checking", {"step": i, "done": len(plan.trajectories), "total": len(plan.trajectories)})
-    return previews
+    return previews, verdicts

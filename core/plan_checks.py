@@ -50,9 +50,30 @@ def first_failure(reports: list[dict]) -> str:
     return ""
 
 
-def recheck_for_arm(plans: list[Plan], robot: RobotModel, tools: dict[str, Any], joint_names: dict[str, tuple]) -> str:
+def plan_verdicts(plans: list[Plan], robot: RobotModel, tools: dict[str, Any]) -> list[str]:
+    """Each step's :func:`first_failure` under :func:`check_plan` ('' = every check passed): what
+    a plan file's manifest keeps, so a run of that file need not repeat the checks that depend only
+    on the plan and the robot model (both fixed by the file's hashes)."""
+    robots = RobotsByTcp(robot)
+    return [first_failure(check_plan(plan, robots, tools)) for plan in plans]
+
+
+def recheck_for_arm(
+    plans: list[Plan],
+    robot: RobotModel,
+    tools: dict[str, Any],
+    joint_names: dict[str, tuple],
+    verdicts: list[str | None] | None = None,
+) -> str:
     """Check plans loaded from a file against ``robot``'s limits and each arm's reported joint names;
-    '' when all pass, else one line naming the step, the trajectory and the check."""
+    '' when all pass, else one line naming the step, the trajectory and the check.
+
+    Every trajectory's joint names and joint checks (position, velocity, acceleration, jerk,
+    continuity) are checked against the arm here. ``verdicts`` are the plan file's own verdicts of
+    the full check (:func:`plan_verdicts`, made when the file was written from the same plan, robot
+    model and tools): a step whose verdict is '' skips only the TCP checks (speed, path
+    deviation), whose result those hashed inputs fix; a step without a verdict gets the full
+    check; a step whose verdict is a failure is refused with it."""
     robots = RobotsByTcp(robot)
     for i, plan in enumerate(plans):
         names = joint_names.get(plan.device)
@@ -69,7 +90,16 @@ def recheck_for_arm(plans: list[Plan], robot: RobotModel, tools: dict[str, Any],
                 or np.any(traj.limits.max_jerk > robot.limits.max_jerk + 1e-12)
             ):
                 return f"step {i} ({plan.skill}) trajectory {k}: planned for limits beyond the arm's ({robot.name})"
-        failure = first_failure(check_plan(plan, robots, tools))
+        verdict = verdicts[i] if verdicts is not None and i < len(verdicts) else None
+        if verdict is None:
+            failure = first_failure(check_plan(plan, robots, tools))
+        elif verdict:
+            failure = verdict
+        else:
+            joint_reports = [
+                {"trajectory": k, **validate_trajectory(traj, robot.limits).as_dict()} for k, traj in enumerate(plan.trajectories)
+            ]
+            failure = first_failure(joint_reports)
         if failure:
             return f"step {i} ({plan.skill}) {failure}"
         refused = [d for d in plan.device_checks() if not d["ok"]]

@@ -198,8 +198,16 @@ def _atomic_write(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def save_plan(path: Path, plans: list[Plan], scene: PlanScene, inputs: dict[str, str], q_starts: dict[str, np.ndarray]) -> Manifest:
-    """Write the plan file at ``path`` (atomically) and return its manifest."""
+def save_plan(
+    path: Path,
+    plans: list[Plan],
+    scene: PlanScene,
+    inputs: dict[str, str],
+    q_starts: dict[str, np.ndarray],
+    verdicts: list[str] | None = None,
+) -> Manifest:
+    """Write the plan file at ``path`` (atomically) and return its manifest; ``verdicts`` (one per
+    step, core/plan_checks.py ``plan_verdicts``) go into its steps as ``checked``."""
     data = dumps_plans(plans, scene)
     manifest = Manifest(
         FORMAT,
@@ -214,6 +222,7 @@ def save_plan(path: Path, plans: list[Plan], scene: PlanScene, inputs: dict[str,
                 "trajectories": len(p.trajectories),
                 "duration_s": round(p.duration, 4),
                 "summary": p.summary,
+                **({"checked": verdicts[i]} if verdicts is not None else {}),
             }
             for i, p in enumerate(plans)
         ],
@@ -273,6 +282,11 @@ def load_plan(location: Path, scene: PlanScene, inputs: dict[str, str]) -> tuple
     if hashlib.sha256(data).hexdigest() != manifest.plans_sha256:
         raise DrapecellError(f"{path}: the plan file is damaged (its plans do not match the manifest's hash); re-plan")
     return manifest, loads_plans(data, scene)
+
+
+def step_verdicts(manifest: Manifest) -> list[str | None]:
+    """Each step's check verdict as the file keeps it ('' passed, a failure line, None not kept)."""
+    return [step.get("checked") for step in manifest.steps]
 
 
 def start_mismatch(manifest: Manifest, q_starts: dict[str, np.ndarray], tolerance_rad: float) -> str:

@@ -122,6 +122,7 @@ def _exit_with_parent() -> None:
 
 def _child(recipe_path: Path, out: Path, q_starts: dict[str, list[float]]) -> int:
     from . import progress
+    from .plan_checks import plan_verdicts
     from .plan_file import save_plan
     from .plan_hash import plan_inputs
     from .planning import PlanScene, plan_steps
@@ -153,7 +154,7 @@ def _child(recipe_path: Path, out: Path, q_starts: dict[str, list[float]]) -> in
         defer_this_thread()  # loaded at normal priority, as the runtime loads; planned deferring to the cell's processes
         with progress.tracking(report, len(recipe.model.steps)):
             plans = plan_steps(recipe, starts, host, scene=scene)
-        save_plan(out, plans, scene, inputs, starts)
+        save_plan(out, plans, scene, inputs, starts, plan_verdicts(plans, scene.robot, scene.tools))
     except PlanningError as exc:
         send({"error": str(exc), "kind": "planning"})
         return 3

@@ -83,16 +83,24 @@ def plot_joint_motion(
             c = colours[j % len(colours)]
             for row, series in enumerate((q, dq, ddq, dddq)):
                 axes[row].plot(t, series[:, j], color=c, lw=1.2, label=name if row == 0 else None)
+    # every planned trajectory in one line per joint and row, trajectories apart by a NaN gap: a
+    # whole mould's plan is hundreds of trajectories, and one plot call each took seconds to draw
     offset = 0.0
+    pieces: list[tuple[np.ndarray, tuple[np.ndarray, ...]]] = []
     for traj in planned:
         offset = starts.get(traj.id, offset)
         tp = traj.times + offset
         series = (traj.q, traj.dq, traj.ddq, np.vstack([traj.jerk(), traj.jerk()[-1:]]) if traj.samples > 1 else traj.ddq * 0)
-        for j in range(len(joint_names)):
-            c = colours[j % len(colours)]
-            for row, values in enumerate(series):
-                axes[row].plot(tp, values[:, j], color=c, lw=0.8, ls=":")
+        pieces.append((tp, series))
         offset = tp[-1]
+    if pieces:
+        gap_t = np.full(1, np.nan)
+        t_all = np.concatenate([part for tp, _ in pieces for part in (tp, gap_t)])
+        for row in range(4):
+            gap = np.full((1, len(joint_names)), np.nan)
+            values = np.concatenate([part for _, series in pieces for part in (series[row], gap)])
+            for j in range(len(joint_names)):
+                axes[row].plot(t_all, values[:, j], color=colours[j % len(colours)], lw=0.8, ls=":")
     for ax, label in zip(axes, labels):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

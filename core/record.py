@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .messages import CobotState, GridState, Humans, RgbdFrame
+from .npz import savez_fast
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -59,7 +60,7 @@ class RunRecord:
     def save_arrays(self, name: str, **arrays: np.ndarray) -> Path:
         path = self.dir / name
         tmp = path.with_name(f".{path.stem}.tmp.npz")
-        np.savez_compressed(tmp, **arrays)
+        savez_fast(tmp, arrays)
         os.replace(tmp, path)
         return path
 

@@ -556,12 +556,14 @@ class Runtime:
     ) -> list[Plan]:
         """Every step's plan: from ``--plan`` (its arms must stand at its start), from the plan
         cache (an unchanged recipe from the same start), else planned in a child process — the
-        runtime's process, with its zenoh session, never plans. A plan this run did not plan is
-        checked again against the connected arm (its joints and the robot model's limits)."""
+        runtime's process, with its zenoh session, never plans. Every plan, however it came, is
+        checked against the connected arm before anything moves (core/plan_checks.py
+        ``recheck_for_arm``: its joint names, every trajectory's joint checks against the robot
+        model's limits, and the plan file's verdict of the TCP checks, made when it was written)."""
         from . import plan_cache
         from .dry_run import cached_plans
         from .plan_checks import recheck_for_arm
-        from .plan_file import load_plan, plan_file_of, start_mismatch
+        from .plan_file import load_plan, plan_file_of, start_mismatch, step_verdicts
         from .plan_process import plan_in_child
         from .planning import PlanScene
 
@@ -574,10 +576,11 @@ class Runtime:
             if problem:
                 raise PlanningError(f"--plan {self.plan_dir}: {problem}; move the arm there or plan again")
             source = f"plan file {plan_file_of(self.plan_dir)}"
+            verdicts = step_verdicts(manifest)
         else:
             hit = cached_plans(key, scene, inputs, q_starts, PLAN_START_TOLERANCE_RAD) if self.use_plan_cache else None
             if hit is not None:
-                source, plans = f"plan cache {hit[0]}", hit[1]
+                source, plans, verdicts = f"plan cache {hit[0]}", hit[1], step_verdicts(hit[2])
             else:
                 seen = {"step": -1, "done": -1, "t": 0.0}
 
@@ -595,7 +598,8 @@ class Runtime:
 
                 path, cleanup = plan_in_child(recipe.path, q_starts, on_progress, log_path=record.dir / "processes" / "planner.log")
                 try:
-                    _, plans = load_plan(path, scene, inputs)
+                    manifest, plans = load_plan(path, scene, inputs)
+                    verdicts = step_verdicts(manifest)
                     if self.use_plan_cache:
                         plan_cache.store(key, path)
                 finally:
@@ -606,9 +610,9 @@ class Runtime:
         if not source.startswith("planned"):
             for i in range(len(steps)):
                 planning(i, steps[i].skill)
-            problem = recheck_for_arm(plans, scene.robot, scene.tools, joint_names)
-            if problem:
-                raise PlanningError(f"{source}: {problem}")
+        problem = recheck_for_arm(plans, scene.robot, scene.tools, joint_names, verdicts)
+        if problem:
+            raise PlanningError(f"{source}: {problem}")
         record.event("plan_source", source=source, key=key)
         self.say(f"plan: {source}")
         return plans

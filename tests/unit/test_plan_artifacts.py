@@ -211,6 +211,37 @@ def test_recheck_names_a_trajectory_beyond_the_arms_limits(planned):
     assert "has ['a', 'b'" in recheck_for_arm(plans, scene.robot, scene.tools, {"arm": ("a", "b", "c", "d", "e", "f")})
 
 
+def test_a_plan_files_verdicts_spare_only_the_tcp_checks_of_a_run(planned, tmp_path):
+    """A run of a plan file repeats every joint check against the arm; the TCP checks, fixed by the
+    file's hashed plan and robot model, come from the verdict the file was written with."""
+    from drapecell.core.plan_checks import plan_verdicts, recheck_for_arm
+    from drapecell.core.plan_file import step_verdicts
+
+    recipe, scene, inputs, q, plans, _ = planned
+    names = {"arm": scene.robot.joint_names}
+    verdicts = plan_verdicts(plans, scene.robot, scene.tools)
+    assert verdicts == ["", "", ""]
+    path = tmp_path / "plan.drapecell"
+    assert step_verdicts(save_plan(path, plans, scene, inputs, q, verdicts)) == verdicts
+    assert step_verdicts(read_manifest(path)) == verdicts
+    assert step_verdicts(save_plan(tmp_path / "old.drapecell", plans, scene, inputs, q)) == [None, None, None]
+
+    slow = [dataclasses.replace(p, validation=[dict(v) for v in p.validation]) for p in plans]
+    slow[2].validation[0]["tcp_speed_limit"] = 1e-6  # m/s: every move breaks it, no joint check does
+    full = recheck_for_arm(slow, scene.robot, scene.tools, names)
+    assert full.startswith("step 2 (move) trajectory 0: TCP speed")
+    assert recheck_for_arm(slow, scene.robot, scene.tools, names, [None, None, None]) == full
+    assert plan_verdicts(slow, scene.robot, scene.tools)[2].startswith("trajectory 0: TCP speed")
+    assert recheck_for_arm(slow, scene.robot, scene.tools, names, ["", "", ""]) == ""
+    assert recheck_for_arm(plans, scene.robot, scene.tools, names, ["", "", "trajectory 0: kept"]) == "step 2 (move) trajectory 0: kept"
+
+    fast = [dataclasses.replace(p, trajectories=list(p.trajectories)) for p in plans]
+    t = fast[1].trajectories[0]
+    fast[1].trajectories[0] = dataclasses.replace(t, dq=t.dq * 3.0)
+    problem = recheck_for_arm(fast, scene.robot, scene.tools, names, ["", "", ""])
+    assert problem.startswith("step 1 (move) trajectory 0:") and "velocity" in problem
+
+
 def test_dry_run_reports_progress_writes_one_picture_per_step_and_reuses_its_cache(planned, tmp_path):
     from drapecell.core.dry_run import dry_run
 
