@@ -57,10 +57,14 @@ def _count_by_device(checks: list[dict]) -> str:
 
 
 def cached_plans(
-    key: str, scene: PlanScene, inputs: dict[str, str], q_starts: dict[str, np.ndarray], tolerance_rad: float = START_TOLERANCE_RAD
+    key: str,
+    scene: PlanScene,
+    inputs: dict[str, str],
+    q_starts: dict[str, np.ndarray] | None,
+    tolerance_rad: float = START_TOLERANCE_RAD,
 ):
     """(plan file, plans, manifest) from the plan cache when an entry for ``key`` starts where
-    ``q_starts`` stand; else None (a damaged or stale entry is ignored)."""
+    ``q_starts`` stand (any start with None); else None (a damaged or stale entry is ignored)."""
     from .plan_file import start_mismatch
 
     path = plan_cache.lookup(key)
@@ -68,7 +72,7 @@ def cached_plans(
         return None
     try:
         manifest = read_manifest(path)
-        if what_changed(manifest.inputs, inputs) or start_mismatch(manifest, q_starts, tolerance_rad):
+        if what_changed(manifest.inputs, inputs) or (q_starts is not None and start_mismatch(manifest, q_starts, tolerance_rad)):
             return None
         manifest, plans = load_plan(path, scene, inputs)
         return path, plans, manifest

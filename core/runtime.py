@@ -8,6 +8,8 @@ fresh. On Ctrl-C, a dead driver or any error the arm is stopped and the record c
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -121,6 +123,8 @@ class Runtime:
         host = plugin_host_for(self.recipe_path)
         recipe = load_recipe(self.recipe_path, host=host)
         self._plan_inputs = self._check_plan_file(recipe, host)  # a --plan made from other inputs: exit 2, nothing started
+        self._stored: _Background | None = None  # the scene and a stored plan, loading while devices start
+        self._saving: _Background | None = None  # the planned arrays, written while the arm moves
         cell_id = recipe.model.cell.id
         remote_bus, remote_link = self._open_remote() if self.zenoh_config is not None else (None, [])
         record = RunRecord(self.runs_dir, recipe.model.name)
@@ -177,6 +181,9 @@ class Runtime:
                 )
                 record.event("viewer_started", pid=child.process.pid, options=self.view)
             cell = Cell(bus, cell_id)
+            # the plan's scene and a stored plan load while the devices start (seconds of a
+            # whole mould's start); which plan runs is still decided once the arms are known
+            self._stored = _Background(lambda: self._load_stored_plan(recipe, host))
             self._connect(recipe, cell, processes, record)
             for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
                 record.event("plugin_error", message=message)
@@ -193,6 +200,9 @@ class Runtime:
                     record.event("stop_not_acknowledged", detail=line)
             processes.stop_all()
             viewers.stop_all()
+            for pending in (self._stored, self._saving):
+                if pending is not None:
+                    pending.wait()
             if cell is not None:
                 cell.close()
             if bus is not None:
@@ -442,9 +452,13 @@ class Runtime:
         finally:
             self.control.planning = False
         statuses[-1].to(Status.READY)
+        # the planned trajectories go into the record while the arm moves (a whole mould's plan
+        # is a hundred MB: seconds to write); the results wait for them
+        self._saving = _Background(
+            lambda: [record.save_arrays(f"planned_step{i}.npz", **_trajectory_arrays(p)) for i, p in enumerate(plans)]
+        )
         for i, plan in enumerate(plans):
             reports[i].planned_s, reports[i].summary = plan.duration, plan.summary
-            record.save_arrays(f"planned_step{i}.npz", **_trajectory_arrays(plan))
             record.event(
                 "step_ready", index=i, skill=plan.skill, duration_s=plan.duration, summary=plan.summary, metrics=plan.metrics_record()
             )
@@ -551,6 +565,20 @@ class Runtime:
             check_inputs(self.plan_dir, read_manifest(self.plan_dir), inputs)
         return inputs, plan_key(inputs)
 
+    def _load_stored_plan(self, recipe: Recipe, host: PluginHost):
+        """(scene, stored): the plan's scene and the plan a run may execute without planning —
+        ``--plan``'s (manifest, plans), else the cache's (path, plans, manifest) for the recipe's
+        key from any start (the start is checked once the arms are known), else None."""
+        from .dry_run import cached_plans
+        from .plan_file import load_plan
+        from .planning import PlanScene
+
+        inputs, key = self._plan_inputs
+        scene = PlanScene.of(recipe, host)
+        if self.plan_dir is not None:
+            return scene, load_plan(self.plan_dir, scene, inputs)
+        return scene, cached_plans(key, scene, inputs, None) if self.use_plan_cache else None
+
     def _obtain_plans(
         self, recipe: Recipe, host: PluginHost, q_starts: dict[str, np.ndarray], joint_names: dict[str, tuple], record: RunRecord, planning
     ) -> list[Plan]:
@@ -561,24 +589,23 @@ class Runtime:
         ``recheck_for_arm``: its joint names, every trajectory's joint checks against the robot
         model's limits, and the plan file's verdict of the TCP checks, made when it was written)."""
         from . import plan_cache
-        from .dry_run import cached_plans
         from .plan_checks import recheck_for_arm
         from .plan_file import load_plan, plan_file_of, start_mismatch, step_verdicts
         from .plan_process import plan_in_child
-        from .planning import PlanScene
 
         inputs, key = self._plan_inputs
-        scene = PlanScene.of(recipe, host)
+        assert self._stored is not None, "the stored plan is loaded from run()"
+        scene, stored = self._stored.result()
         steps = recipe.model.steps
         if self.plan_dir is not None:
-            manifest, plans = load_plan(self.plan_dir, scene, inputs)
+            manifest, plans = stored
             problem = start_mismatch(manifest, q_starts, PLAN_START_TOLERANCE_RAD)
             if problem:
                 raise PlanningError(f"--plan {self.plan_dir}: {problem}; move the arm there or plan again")
             source = f"plan file {plan_file_of(self.plan_dir)}"
             verdicts = step_verdicts(manifest)
         else:
-            hit = cached_plans(key, scene, inputs, q_starts, PLAN_START_TOLERANCE_RAD) if self.use_plan_cache else None
+            hit = stored if stored is not None and not start_mismatch(stored[2], q_starts, PLAN_START_TOLERANCE_RAD) else None
             if hit is not None:
                 source, plans, verdicts = f"plan cache {hit[0]}", hit[1], step_verdicts(hit[2])
             else:
@@ -692,7 +719,6 @@ def _progress_reporter(cell: Cell, record: RunRecord):
     so a dashboard shows what the console's bars show. A report the bus cannot take is only
     recorded: progress never stops a run."""
     import itertools
-    import threading
 
     publisher = cell.bus.publisher(run_progress_key(cell.id))
     seq = itertools.count()
@@ -731,3 +757,29 @@ def _trajectory_arrays(plan: Plan) -> dict[str, Any]:
         path = np.asarray(path, dtype=float)
         arrays[f"tool_path{m}"] = path[:, :3, 3] if path.ndim == 3 else path[:, :3]
     return arrays
+
+
+class _Background:
+    """One call on its own thread; :meth:`result` waits for it and returns its value or raises
+    its exception; :meth:`wait` only waits (a run that ends early still lets it finish)."""
+
+    def __init__(self, call: Callable[[], Any]) -> None:
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(call,), daemon=True)
+        self._thread.start()
+
+    def _run(self, call: Callable[[], Any]) -> None:
+        try:
+            self._value = call()
+        except BaseException as exc:  # noqa: BLE001 - handed to whoever asks for the result
+            self._error = exc
+
+    def wait(self) -> None:
+        self._thread.join()
+
+    def result(self) -> Any:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
