@@ -501,6 +501,7 @@ class Clearance:
 
 
 VERDICT_PAIRS = 512  # (pose, cluster) pairs checked at a time when only the verdict is asked
+VERDICT_SAMPLES = 20_000  # and samples of their parts queried at a time (the check ends at the first batch with one inside)
 
 
 def body_clearance(
@@ -635,9 +636,12 @@ def _verdict_pairs(
     clusters: BodyClusters, poses: np.ndarray, pairs: np.ndarray, mould: MouldDistance, chunk: int
 ) -> tuple[float, int, np.ndarray]:
     """:func:`_exact_pairs` for the verdict only: the samples of each pair's cluster looked at only
-    in the parts whose sphere reaches the mould (or reaches under its rim, ``under_rim``). The deepest sample
-    behind the mould is the exhaustive one's (its part's sphere reaches the mould); with none,
-    the figure is a lower bound: the nearest sample looked at, or a skipped part's sphere."""
+    in the parts whose sphere reaches the mould (or reaches under its rim, ``under_rim``), deepest
+    part first, ``min(VERDICT_SAMPLES, chunk)`` samples at a time, until one lies behind the mould:
+    the verdict is the exhaustive one's (a sample behind the mould is in a part whose sphere
+    reaches it), its figure that sample's depth (not necessarily the deepest); with none, every
+    such part is looked at and the figure is a lower bound: the nearest sample, or a skipped
+    part's sphere."""
     parts = clusters.parts
     near_k, near_c = pairs[:, 0], pairs[:, 1]
     n = parts.count[near_c]
@@ -652,15 +656,23 @@ def _verdict_pairs(
         j = int(np.argmin(np.where(live, np.inf, lower)))
         best = (float(lower[j]), int(k_of[j]), centres[j])
     if live.any():
-        lp, lk = part[live], k_of[live]
+        # the deepest parts first, a batch of samples at a time: a motion that touches the mould
+        # usually shows a sample behind it in the first batch, and the verdict needs no more
+        order = np.flatnonzero(live)[np.argsort(lower[live], kind="stable")]
+        lp, lk = part[order], k_of[order]
         counts = parts.sizes[lp]
-        idx = parts.order[_ranges(parts.starts[lp], counts)]
-        k_s = np.repeat(lk, counts)
-        world = np.einsum("nij,nj->ni", poses[k_s, :3, :3], clusters.points[idx]) + poses[k_s, :3, 3]
-        exact = np.empty(len(world))
-        for a in range(0, len(world), chunk):
-            exact[a : a + chunk] = mould.query(world[a : a + chunk])[0]
-        i = int(np.argmin(exact))
-        if exact[i] <= best[0]:
-            best = (float(exact[i]), int(k_s[i]), world[i])
+        ends = np.cumsum(counts)
+        a = 0
+        while a < len(lp):
+            b = max(int(np.searchsorted(ends, (ends[a - 1] if a else 0) + min(VERDICT_SAMPLES, chunk), side="right")), a + 1)
+            idx = parts.order[_ranges(parts.starts[lp[a:b]], counts[a:b])]
+            k_s = np.repeat(lk[a:b], counts[a:b])
+            world = np.einsum("nij,nj->ni", poses[k_s, :3, :3], clusters.points[idx]) + poses[k_s, :3, 3]
+            exact = mould.query(world)[0]
+            i = int(np.argmin(exact))
+            if exact[i] <= best[0]:
+                best = (float(exact[i]), int(k_s[i]), world[i])
+            if best[0] < 0.0:
+                break
+            a = b
     return best

@@ -178,43 +178,54 @@ class Stroke:
 
 def _subsample(q: np.ndarray, robot: RobotModel, spacing: float = CLEARANCE_SAMPLE_M) -> np.ndarray:
     """Indices of samples about ``spacing`` of TCP travel apart (ends included)."""
-    p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
+    return _spaced(BatchKinematics(robot).tcp_poses(q)[:, :3, 3], spacing)
+
+
+def _spaced(p: np.ndarray, spacing: float = CLEARANCE_SAMPLE_M) -> np.ndarray:
+    """Indices of the TCP positions ``p`` (K × 3) about ``spacing`` of travel apart (ends included)."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
     marks = np.searchsorted(s, np.arange(0.0, s[-1], spacing))
-    return np.unique(np.concatenate([marks, [len(q) - 1]]))
+    return np.unique(np.concatenate([marks, [len(p) - 1]]))
 
 
-def motion_clearance(face: Face, q: np.ndarray, mould: MouldDistance):
-    """The whole tool's clearance along joint samples ``q`` (face TCP from FK): a free move may
-    not touch the mould even with the working face (only a stroke's own path presses). Only the
-    verdict is needed, so the figure is exact only where the tool touches."""
-    idx = _subsample(q, face.robot)
-    return body_clearance(face.whole, BatchKinematics(face.robot).tcp_poses(q[idx]), mould, exact_m=0.0), idx
+def motion_clearance(face: Face, q: np.ndarray, mould: MouldDistance, poses: np.ndarray | None = None):
+    """The whole tool's clearance along joint samples ``q`` (face TCP from FK, or ``poses`` when
+    the caller has them already): a free move may not touch the mould even with the working face
+    (only a stroke's own path presses). Only the verdict is needed, so the figure is exact only
+    where the tool touches."""
+    poses = BatchKinematics(face.robot).tcp_poses(q) if poses is None else poses
+    idx = _spaced(poses[:, :3, 3])
+    return body_clearance(face.whole, poses[idx], mould, exact_m=0.0), idx
 
 
-def _peak_tcp_speed(face: Face, q: np.ndarray, dt: float) -> float:
-    """The faster of the face's TCP and the planning TCP (the stamp's roll axis) along ``q``."""
+def _peak_tcp_speed(face: Face, q: np.ndarray, dt: float) -> tuple[float, np.ndarray]:
+    """The faster of the face's TCP and the planning TCP (the stamp's roll axis) along ``q``, and
+    the face TCP's poses (what the collision check of the move looks at)."""
     peak = 0.0
+    face_poses = None
     for robot in {id(face.robot): face.robot, id(face.plan_robot): face.plan_robot}.values():
-        p = BatchKinematics(robot).tcp_poses(q)[:, :3, 3]
+        poses = BatchKinematics(robot).tcp_poses(q)
+        face_poses = poses if robot is face.robot else face_poses
+        p = poses[:, :3, 3]
         peak = max(peak, float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1), initial=0.0)) / dt)
-    return peak
+    return peak, face_poses
 
 
-def _timed_legs(ws: Workspace, face: Face, legs: list[np.ndarray]) -> Trajectory:
+def _timed_legs(ws: Workspace, face: Face, legs: list[np.ndarray]) -> tuple[Trajectory, np.ndarray]:
     """Rest-to-rest moves through ``legs``, slowed uniformly until the recipe's free-move TCP cap holds
-    (a joint move at a share of the joint limits can still swing a long tool's TCP past it)."""
+    (a joint move at a share of the joint limits can still swing a long tool's TCP past it), and
+    the face TCP's poses along it."""
     dt, fraction = ws.ctx.dt, FREE_SPEED_FRACTION
     for _ in range(8):
         limits = face.robot.limits.scaled(fraction)
         traj = rest_to_rest(legs[0], legs[1], limits, dt)
         for a, b in zip(legs[1:-1], legs[2:]):
             traj = traj.then(rest_to_rest(a, b, limits, dt))
-        peak = _peak_tcp_speed(face, traj.q, dt)
+        peak, poses = _peak_tcp_speed(face, traj.q, dt)
         if peak <= FREE_CAP_MARGIN * ws.free_cap:
-            return traj
+            return traj, poses
         fraction *= FREE_CAP_MARGIN * ws.free_cap / peak
-    return traj  # validation names the speed that is still over
+    return traj, poses  # validation names the speed that is still over
 
 
 class FreeMoveBlocked(PlanningError):
@@ -225,8 +236,8 @@ class FreeMoveBlocked(PlanningError):
 def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Trajectory:
     """A jerk-limited joint move that keeps the whole tool off the mould: direct if it can, else
     lifted LIFT_M at both ends first, else lifted to LIFT_M above the mould's top (over a dome)."""
-    direct = _timed_legs(ws, face, [q_from, q_to])
-    if motion_clearance(face, direct.q, ws.mould)[0].ok:
+    direct, poses = _timed_legs(ws, face, [q_from, q_to])
+    if motion_clearance(face, direct.q, ws.mould, poses)[0].ok:
         return direct
     top = float(ws.ctx.mould.mesh.vertices[:, 2].max())
     clearance = None
@@ -240,8 +251,8 @@ def free_move(ws: Workspace, face: Face, q_from: np.ndarray, q_to: np.ndarray, l
             except PlanningError as exc:
                 raise PlanningError(f"{label}: no lifted pose above the mould for the free move: {exc}") from exc
         legs.append(q_to)
-        traj = _timed_legs(ws, face, legs)
-        clearance, idx = motion_clearance(face, traj.q, ws.mould)
+        traj, poses = _timed_legs(ws, face, legs)
+        clearance, idx = motion_clearance(face, traj.q, ws.mould, poses)
         if clearance.ok:
             return traj
     raise FreeMoveBlocked(
