@@ -82,6 +82,38 @@ def test_the_grouped_verdict_is_the_verdict_of_every_body_sample(scene):
     assert seen == {True, False}  # both verdicts occur: the check is not vacuous
 
 
+def test_the_verdict_in_small_sample_batches_is_the_verdict_of_every_body_sample(scene, monkeypatch):
+    """The verdict-only check queries a batch of its live parts' samples at a time, deepest part
+    first, and stops at the first batch with a sample behind the mould: with batches of a few
+    samples (many batches, an early stop in most touching poses) the verdict is still that of
+    looking at every sample, and a reported depth is a real sample's."""
+    from drapecell.core.contact import collision
+    from drapecell.core.contact.collision import ToolGeometry, body_clearance
+
+    tools, mesh, mould = scene
+    tool = tools["combined"]
+    rng = np.random.default_rng(13)
+    monkeypatch.setattr(collision, "VERDICT_SAMPLES", 7)
+    seen = set()
+    for spec in tool_faces(tool):
+        g = tool_geometry(tool, spec)
+        whole = ToolGeometry(g.name, g.points, g.area, np.zeros(len(g.points), bool))
+        poses = _poses_on(mesh, rng, 12)
+        poses[:, :3, 3] -= 0.02 * poses[:, :3, 2] * rng.uniform(0.0, 1.0, (12, 1))
+        for T in poses:
+            world = whole.points @ T[:3, :3].T + T[:3, 3]
+            exhaustive = mould.query(world)[0].min()
+            batched = body_clearance(whole, T[None], mould, exact_m=0.0)
+            assert batched.ok == (exhaustive >= 0.0)
+            if not batched.ok:
+                assert batched.min_distance_m >= exhaustive - 1e-12  # a sample's depth, not deeper than the deepest
+                assert np.min(np.linalg.norm(world - batched.point, axis=1)) < 1e-12
+            seen.add(batched.ok)
+        along = body_clearance(whole, poses, mould, exact_m=0.0)
+        assert along.ok == body_clearance(whole, poses, mould, exact_m=0.0, groups=False).ok
+    assert seen == {True, False}
+
+
 def test_a_pressed_face_gives_the_contact_models_forces_at_every_depth_it_is_asked(scene):
     """The depth search and the regulated path look again only at the samples that can press after
     a change of depth: every call's forces are face_contact's at those depths, to the bit."""
