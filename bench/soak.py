@@ -5,9 +5,9 @@ must never happen.
     .venv/bin/python bench/soak.py [--minutes 60] [--recipe examples/recipes/omega_stringer_combined.yaml]
                                    [--json soak.json]
 
-Each round is one ``drapecell run`` of the recipe (its planning included: the combined omega
-recipe plans for about two minutes a round; ``--recipe examples/recipes/demo_person.yaml`` is a
-light loop). A recipe without a scripted person gets one (walking in to 1.5 m of the arm's base
+Each round is one ``drapecell run`` of the recipe: the first round plans it (the combined omega
+recipe for a minute or two), later rounds run the plan cache's entry for it, as a shop's repeated
+runs of one recipe do (``--recipe examples/recipes/demo_person.yaml`` is a light loop). A recipe without a scripted person gets one (walking in to 1.5 m of the arm's base
 and out again). Rounds cycle through: a clean run; a pause (SIGUSR1) and resume (SIGUSR2) of the
 runtime mid-motion; a driver restart (the arm's driver ended with SIGTERM mid-motion: the run
 fails, the next round starts a fresh driver); a monitor restart (the monitor killed mid-motion:
