@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from .bus import Bus
 from .device_follow import Outcome, follow, send_trajectory
@@ -216,11 +217,14 @@ class CobotProxy(DeviceProxy):
         return follow(self, traj.id, control, on_status)
 
 
-def execute_trajectories(plan, cell: Cell, control: Control):
+def execute_trajectories(plan, cell: Cell, control: Control, on_done: Callable[[Any], None] | None = None):
     """Run a plan's trajectories in order on its arm: the ``execute`` most skills need.
 
-    Returns a ``StepResult``; the arm is left standing still on every path (a refusal happens
-    before motion, an abort or failure ends in the driver's own stop).
+    ``on_done(trajectory)`` is called as each trajectory has been run to its end (from the
+    step's thread, before the next starts: hand heavy work to a thread of your own, as the
+    executed motion's judgement does). Returns a ``StepResult``; the arm is left standing still
+    on every path (a refusal happens before motion, an abort or failure ends in the driver's own
+    stop).
     """
     from .skill import StepResult
 
@@ -240,4 +244,6 @@ def execute_trajectories(plan, cell: Cell, control: Control):
                 {"stopped_at_sample": outcome.index, "of_samples": outcome.total},
             )
         done += 1
+        if on_done is not None:
+            on_done(traj)
     return StepResult(Status.SUCCEEDED, "", done, time.monotonic() - started)

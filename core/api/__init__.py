@@ -144,8 +144,8 @@ _WHERE: dict[str, str] = {
     "regulate_depth": "drapecell.core.contact.strokes",
     "make_plan": "drapecell.core.contact.strokes",
     "planned_touch": "drapecell.core.contact.strokes",
-    "execute_contact": "drapecell.core.contact.strokes",
-    "evaluate_executed": "drapecell.core.contact.strokes",
+    "execute_contact": "drapecell.core.contact.judgement",
+    "evaluate_executed": "drapecell.core.contact.judgement",
     "stations": "drapecell.core.contact.strokes",
     # the contact-planning library: feature planners per tool kind
     "FeaturePlanner": "drapecell.core.contact.planners",
@@ -270,10 +270,9 @@ if TYPE_CHECKING:
         regulate_depth,
         make_plan,
         planned_touch,
-        execute_contact,
-        evaluate_executed,
         stations,
     )
+    from drapecell.core.contact.judgement import execute_contact, evaluate_executed
     from drapecell.core.contact.planners import FeaturePlanner, planner_for
     from drapecell.core.contact.checks import feature_problems, mounted_problems
     from drapecell.core.contact import stamp_tiles

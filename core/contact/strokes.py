@@ -16,12 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from drapecell.core.cell import execute_trajectories
 from drapecell.core.contact.collision import MouldDistance, ToolGeometry, body_clearance, tool_geometry
 from drapecell.core.contact.force import PlannedTouch, PressedFace, area_stiffness, depth_for_force, face_contact, force_cap
-from drapecell.core.contact.coverage import FeatureSamples, coverage, feature_samples, first_pressed_by
+from drapecell.core.contact.coverage import FeatureSamples, coverage, feature_samples
 from drapecell.core.errors import PlanningError
-from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COBOT_STATE_RATE_HZ, COLLABORATIVE_TCP_SPEED_M_S
+from drapecell.core.limits import APPROACH_TCP_SPEED_M_S, COLLABORATIVE_TCP_SPEED_M_S
 from drapecell.core.motion.ik import IkSolver
 from drapecell.core.motion.joint_moves import rest_to_rest
 from drapecell.core.motion.kinematics import BatchKinematics
@@ -30,9 +29,8 @@ from drapecell.core.motion.surface_path import CONTACT, ToolPath
 from drapecell.core.motion.trajectory import Trajectory
 from drapecell.core.motion.seeded import analytic_solutions, ik_seeds  # noqa: F401 - part of this library's surface
 from drapecell.core.motion.validate import validate_trajectory
-from drapecell.core.plots import percent
 from drapecell.core.robot import RobotModel
-from drapecell.core.skill import Plan, PlanContext, Status, StepResult
+from drapecell.core.skill import Plan, PlanContext
 from drapecell.core.tools import face_of
 
 LIFT_M = 0.06  # a free move that would touch the mould goes up this far first (base z)
@@ -41,7 +39,6 @@ FREE_CAP_MARGIN = 0.95  # a free move is slowed until its TCP peaks this far und
 FREE_MOVE_BRANCHES = 3  # arm configurations a stroke's path is tried on when the free move to one touches the mould
 BRANCH_APART_RAD = 0.5  # configurations this close in every joint count as one
 CLEARANCE_SAMPLE_M = 0.002  # the collision check looks at the TCP at least this often along a motion
-FORCE_PROFILE_HZ = 25.0  # the executed force profile in the step's metrics is resampled to this
 
 
 # --- the mounted tool --------------------------------------------------------------------
@@ -548,135 +545,3 @@ def face_names(strokes: list[Stroke]) -> dict[str, str]:
         if s.face.spec.name not in used:
             used.append(s.face.spec.name)
     return {fid: " + ".join(used) for fid, used in names.items()}
-
-
-def _resample(t: np.ndarray, values: np.ndarray, rate: float) -> list[float]:
-    if len(t) < 2:
-        return [round(float(v), 2) for v in values]
-    grid = np.arange(t[0], t[-1], 1.0 / rate)
-    return [round(float(v), 2) for v in np.interp(grid, t, values)]
-
-
-EXECUTED_STEP_M = 0.001  # the executed motion is judged at poses this far apart along the TCP's travel (coverage)
-EXECUTED_EXACT_M = 0.002  # the tool body's clearance in the judgement is exact under this, a lower bound above
-
-
-def follow_plan(states, planned: np.ndarray) -> np.ndarray:
-    """Joint positions of the motion between the reported states, rebuilt along the plan.
-
-    A state stream samples the arm at 125 Hz of wall time; a sim cell running ``sim_speed`` times
-    faster than real time samples its motion that much more sparsely (16 mm apart at 0.1 m/s and
-    20×), too sparse to judge coverage within 2 mm, and no interpolant of the samples alone knows
-    that the arm stopped at a path corner between two of them. So each state is matched to the
-    planned sample it is nearest (in joint space, moving forward only), and between two states the
-    motion is the planned one shifted by the measured deviations at both ends, blended linearly:
-    the arm's real deviations at every state, the plan's shape in between.
-    """
-    q = np.array([s.q for s in states], dtype=float)
-    planned = np.asarray(planned, dtype=float)
-    if len(q) < 2 or len(planned) < 2:
-        return q
-    index = np.zeros(len(q), dtype=int)
-    start = 0
-    for k, qk in enumerate(q):
-        start += int(np.argmin(np.linalg.norm(planned[start:] - qk, axis=1)))
-        index[k] = start
-    out = [q[:1]]
-    for k in range(len(q) - 1):
-        i0, i1 = index[k], index[k + 1]
-        if i1 <= i0:
-            out.append(q[k + 1 : k + 2])
-            continue
-        u = ((np.arange(i0 + 1, i1 + 1) - i0) / (i1 - i0))[:, None]
-        e0, e1 = q[k] - planned[i0], q[k + 1] - planned[i1]
-        out.append(planned[i0 + 1 : i1 + 1] + (1 - u) * e0 + u * e1)
-    return np.vstack(out)
-
-
-def evaluate_executed(plan: ContactPlan, states_of, coverages: dict | None = None, stop=lambda: None) -> dict:
-    """Force profiles and coverage from the states the arm reported (``states_of(trajectory_id)``),
-    the motion between states rebuilt along the plan (``follow_plan``).
-    ``coverages``, when given, receives each feature's Coverage (which samples were covered).
-    ``stop()`` returning a reason ends the judgement early (a long run's takes minutes, and a
-    person who stops the run must not wait for it): the strokes not judged are reported so."""
-    ws = plan.workspace
-    touched: dict[str, list[np.ndarray]] = {fid: [] for fid in plan.targets}
-    by_face: dict[str, list[np.ndarray]] = {}
-    per_stroke = []
-    interrupted = None
-    from drapecell.core.progress import judged  # the progress bars' strokes judged / total
-
-    for k, stroke in enumerate(plan.strokes):
-        judged(k, len(plan.strokes))
-        interrupted = interrupted or stop()
-        if interrupted:
-            per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "judged": False})
-            continue
-        states = states_of(stroke.trajectory.id)
-        if not states:
-            per_stroke.append({"label": stroke.label, "feature": stroke.feature_id, "executed_states": 0})
-            continue
-        q = follow_plan(states, stroke.trajectory.q)
-        t = np.arange(len(q)) * (stroke.trajectory.dt if len(q) > len(states) else 1.0 / COBOT_STATE_RATE_HZ)
-        # the plan's 2 ms samples are far finer than needed; spaced along the planning TCP (the stamp's roll axis
-        # moves on while its face centre stops at mid-roll)
-        keep = _subsample(q, stroke.face.plan_robot, EXECUTED_STEP_M)
-        t, q = t[keep], q[keep]
-        poses = BatchKinematics(stroke.face.robot).tcp_poses(q)
-        profile = face_contact(stroke.face.geometry, poses, ws.mould, stroke.face.stiffness)
-        # the body at the planning check's spacing, exact where it comes within EXECUTED_EXACT_M (a lower bound beyond)
-        clearance = body_clearance(stroke.face.geometry, poses[::2], ws.mould, exact_m=EXECUTED_EXACT_M)
-        touched.setdefault(stroke.feature_id, []).append(profile.touched_points())  # by whichever stroke (see make_plan)
-        by_face.setdefault(stroke.face.spec.name, []).append(touched[stroke.feature_id][-1])
-        pressing = profile.force_n > 0
-        per_stroke.append(
-            {
-                "label": stroke.label,
-                "feature": stroke.feature_id,
-                "face": stroke.face.spec.name,
-                "executed_states": len(states),
-                "depth_m": stroke.depth_m,
-                "planned_peak_force_n": round(float(stroke.planned_force_n.max()), 2),
-                "peak_force_n": round(profile.peak_force_n, 2),
-                "mean_contact_force_n": round(float(profile.force_n[pressing].mean()), 2) if pressing.any() else 0.0,
-                "min_body_clearance_m": round(clearance.min_distance_m, 5),
-                "force_profile_n": _resample(t, profile.force_n, FORCE_PROFILE_HZ),
-            }
-        )
-    judged(len(plan.strokes), len(plan.strokes))
-    features = []
-    pts = [p for by_feature in touched.values() for p in by_feature]
-    everywhere = np.vstack(pts) if pts else np.zeros((0, 3))
-    faces_touched = {name: np.vstack(pts) for name, pts in by_face.items()}
-    for fid, samples in plan.targets.items():
-        cov = coverage(samples, everywhere)
-        if coverages is not None:
-            cov.faces, cov.pressed_by = first_pressed_by(samples, faces_touched)
-            coverages[fid] = cov
-        features.append({**cov.as_dict(), "tool": plan.assignments.get(fid)})
-    peaks = [s["peak_force_n"] for s in per_stroke if "peak_force_n" in s]
-    clear = [s["min_body_clearance_m"] for s in per_stroke if "min_body_clearance_m" in s]
-    return {
-        "coverage": {f["feature"]: f["fraction"] for f in features},
-        "features": features,
-        "peak_force_n": max(peaks) if peaks else 0.0,
-        "min_body_clearance_m": min(clear) if clear else None,
-        "strokes": per_stroke,
-        **({"judgement_interrupted": interrupted} if interrupted else {}),
-    }
-
-
-def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
-    """Run the strokes; then judge what the arm really did: force profile, body clearance, coverage."""
-    result = execute_trajectories(plan, cell, control)
-    arm = cell.cobot(plan.device)
-    coverages: dict = {}
-    metrics = evaluate_executed(plan, arm.states_of, coverages, stop=lambda: control.abort_reason)
-    result.coverages = coverages  # per feature, which samples were covered (for recorders)
-    metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
-    result.metrics.update(metrics)
-    if result.status is Status.SUCCEEDED:
-        short = {f: c for f, c in metrics["coverage"].items() if c < 1.0}
-        if short:
-            result.reason = "coverage below 100 %: " + ", ".join(f"{f} {percent(c)}" for f, c in short.items())
-    return result

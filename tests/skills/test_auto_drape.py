@@ -252,3 +252,108 @@ def test_the_planned_touch_kept_with_each_stroke_is_the_contact_models_along_its
     bare = [dataclasses.replace(s, touched=None) for s in plan.strokes]  # as loaded from a plan file
     assert np.array_equal(planned_touch(plan.workspace, bare), planned_touch(plan.workspace, plan.strokes))
     assert all(s.touched is not None for s in bare)  # computed once, then kept
+
+
+def _reported_states(plan, every: int = 40, noise_rad: float = 2e-4, seed: int = 3):
+    """A state stream for each stroke: its planned joints every ``every`` samples, with seeded
+    joint noise (what an arm's encoders and tracking add)."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(seed)
+    out = {}
+    for s in plan.strokes:
+        q = np.vstack([s.trajectory.q[::every], s.trajectory.q[-1:]])
+        out[s.trajectory.id] = [SimpleNamespace(q=row) for row in q + rng.normal(0.0, noise_rad, q.shape)]
+    return out
+
+
+def test_the_executed_judgement_does_not_depend_on_the_order_strokes_are_judged_in(omega_roller_plan):
+    """Strokes judged in any order (as the arm finishes them, the rest after the motion) give the
+    same rows, forces and coverage as judging them all in order, and a feature's coverage is what
+    the union of every stroke's pressed points covers (the same for which face pressed first)."""
+    from drapecell.core.contact.coverage import coverage, first_pressed_by
+    from drapecell.core.contact.judgement import ExecutedJudgement, evaluate_executed
+
+    _, plan = omega_roller_plan
+    states = _reported_states(plan)
+    ordered_cov: dict = {}
+    ordered = evaluate_executed(plan, lambda tid: states.get(tid, []), ordered_cov)
+
+    pressed: dict[str, list[np.ndarray]] = {}
+
+    class Recording(ExecutedJudgement):
+        def _press(self, points, face):
+            pressed.setdefault(face, []).append(points)
+            super()._press(points, face)
+
+    shuffled = Recording(plan, lambda tid: states.get(tid, []))
+    for k in np.random.default_rng(7).permutation(len(plan.strokes)):
+        shuffled.judge(int(k))
+    shuffled_cov: dict = {}
+    assert json.dumps(shuffled.result(shuffled_cov), sort_keys=True) == json.dumps(ordered, sort_keys=True)
+    everywhere = np.vstack([p for pts in pressed.values() for p in pts])
+    assert len(everywhere) and set(ordered_cov) == set(plan.targets)
+    for fid, samples in plan.targets.items():
+        union = coverage(samples, everywhere)
+        assert np.array_equal(ordered_cov[fid].covered, union.covered) and ordered_cov[fid].fraction == union.fraction
+        assert np.array_equal(shuffled_cov[fid].covered, union.covered)
+        names, by = first_pressed_by(samples, {face: np.vstack(pts) for face, pts in pressed.items()})
+        assert ordered_cov[fid].faces == names and np.array_equal(ordered_cov[fid].pressed_by, by)
+    assert any(c > 0.5 for c in ordered["coverage"].values()), ordered["coverage"]
+
+
+def test_execute_contact_judges_each_stroke_while_the_arm_runs_the_next(omega_roller_plan, monkeypatch):
+    """The arm (a stand-in that reports the states above) is still running the last trajectory
+    when every stroke before it has been judged: the judgement runs beside the motion, so only
+    the last stroke is left to judge when the motion ends. A stroke the judgement fails on is
+    raised from execute_contact, not lost on its thread."""
+    import threading
+    from types import SimpleNamespace
+
+    from drapecell.core.contact import judgement as judging
+    from drapecell.core.device_follow import Outcome
+    from drapecell.core.skill import Status
+
+    _, plan = omega_roller_plan
+    states = _reported_states(plan)
+    stroke_of = {s.trajectory.id: k for k, s in enumerate(plan.strokes)}
+    earlier = {stroke_of[t.id] for t in plan.trajectories[:-1] if t.id in stroke_of}
+    changed = threading.Condition()
+    rows: dict = {}
+    seen_before_last: list[set[int]] = []
+    original_judge = judging.ExecutedJudgement.judge
+
+    def judge(self, k):
+        original_judge(self, k)
+        with changed:
+            rows.update(self.rows)
+            changed.notify_all()
+
+    class Arm:
+        wait_for_judgement = True
+
+        def states_of(self, tid):
+            return states.get(tid, [])
+
+        def execute(self, traj, control, listener):
+            if traj is plan.trajectories[-1] and self.wait_for_judgement:
+                with changed:  # bounded wait for the judging thread (no sleep)
+                    changed.wait_for(lambda: earlier <= set(rows), timeout=120.0)
+                    seen_before_last.append(earlier & set(rows))
+            return Outcome(Status.SUCCEEDED, total=len(traj.q))
+
+    monkeypatch.setattr(judging.ExecutedJudgement, "judge", judge)
+    control = SimpleNamespace(abort_reason=None, status_listener=None)
+    result = judging.execute_contact(plan, SimpleNamespace(cobot=lambda device: Arm()), control)
+    assert earlier and seen_before_last == [earlier]
+    assert result.status is Status.SUCCEEDED and len(result.metrics["strokes"]) == len(plan.strokes)
+    assert all("peak_force_n" in row for row in result.metrics["strokes"])
+
+    def failing(self, k):
+        raise RuntimeError(f"judging stroke {k} failed")
+
+    monkeypatch.setattr(judging.ExecutedJudgement, "judge", failing)
+    quick = Arm()
+    quick.wait_for_judgement = False
+    with pytest.raises(RuntimeError, match="judging stroke 0 failed"):
+        judging.execute_contact(plan, SimpleNamespace(cobot=lambda device: quick), control)

@@ -348,7 +348,7 @@ def test_executed_motion_between_sparse_states_follows_the_plan_shifted_by_the_m
     and carries each state's deviation from the plan."""
     from types import SimpleNamespace
 
-    from drapecell.core.contact.strokes import follow_plan
+    from drapecell.core.contact.judgement import follow_plan
 
     s = np.linspace(0.0, 1.0, 201)
     corner = np.where(s < 0.5, s, 0.5)[:, None] * np.array([1.0, 0, 0, 0, 0, 0]) + np.where(s < 0.5, 0.0, s - 0.5)[:, None] * np.array(
