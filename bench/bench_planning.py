@@ -17,6 +17,10 @@ For each recipe, in this one run and on this machine's present load:
   coverage; the baseline's strokes and coverage are printed beside them;
 - the ratios baseline / parallel and serial / parallel, and the targets (dome ≤ 30 s, tray ≤ 60 s).
 
+``--verdict RECIPE``: only RECIPE planned (into the bench's own plan cache) and run to its end:
+how long after each contact step's motion its executed-motion verdict came (the step's
+``judged_after_motion_s``; target 5 s).
+
 ``--stamp-tiles N``: only the first N tiles of the first recipe's stamp area (its plate), planned
 in this process through the stamp's pieces on one worker and on ``--workers``: the times, their
 ratio and whether the strokes are the same (a figure that fits a loaded machine where whole plans
@@ -43,6 +47,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 BASELINE_REV = "434f1d0"  # the planner before parallel planning (one process, features chained)
 TARGETS_S = {"dome_auto_drape.yaml": 30.0, "tray_auto_drape.yaml": 60.0}
+VERDICT_TARGET_S = 5.0  # the executed-motion verdict this soon after the motion ends
 
 
 def baseline_tree(rev: str, into: Path) -> Path:
@@ -109,6 +114,34 @@ def coverage_text(content: dict) -> str:
 
     values = [f"{k} {percent(v)}" for step in content["coverage"] for k, v in step.items()]
     return ", ".join(values) or "-"
+
+
+def verdict_after_motion(recipe_path: Path, cache: Path, timeout_s: float = 1800.0) -> list[tuple[int, float, float]]:
+    """`drapecell run` of the recipe to its end with its plan cached: per contact step (index, its
+    duration [s], how long its executed-motion verdict came after the motion ended [s]: the
+    step's own figure ``judged_after_motion_s``)."""
+    import json
+
+    runs = Path(tempfile.mkdtemp(prefix="bench-runs-"))
+    env = {**os.environ, "DRAPECELL_PLAN_CACHE": str(cache)}
+    done = subprocess.run(
+        [sys.executable, "-m", "drapecell.core.cli", "run", str(recipe_path), "--runs-dir", str(runs)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout_s,
+    )
+    (run,) = runs.iterdir()
+    events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines() if line.strip()]
+    out = [
+        (e["index"], float(e.get("duration_s") or 0.0), float(e["metrics"]["judged_after_motion_s"]))
+        for e in events
+        if e.get("event") == "step_finished" and "judged_after_motion_s" in (e.get("metrics") or {})
+    ]
+    shutil.rmtree(runs, ignore_errors=True)
+    if not out:
+        raise SystemExit(f"drapecell run ended (exit {done.returncode}) without a judged contact step: {done.stdout[-500:]}")
+    return out
 
 
 def first_motion(recipe_path: Path, cache: Path, timeout_s: float = 300.0) -> float:
@@ -256,6 +289,24 @@ def stamp_tile_figures(recipe_path: Path, tiles: int, workers: int) -> None:
         raise SystemExit("the stamp's pieces planned on several workers differ from one worker's")
 
 
+def verdict_figures(recipe: Path, timeout_s: float) -> None:
+    work = Path(tempfile.mkdtemp(prefix="bench-verdict-"))
+    try:
+        env = {**os.environ, "DRAPECELL_PLAN_CACHE": str(work / "cache")}
+        print(f"{recipe.name}: plan (into the bench's plan cache) …", flush=True)
+        planned, done = timed_plan(recipe, work / "plan", env, timeout_s, ())
+        print(f"  {planned:.1f} s ({done})", flush=True)
+        print(f"{recipe.name}: run to its end, plan cached …", flush=True)
+        for index, elapsed, after in verdict_after_motion(recipe, work / "cache", timeout_s):
+            verdict = "met" if after <= VERDICT_TARGET_S else "NOT met"
+            print(
+                f"  step {index}: executed in {elapsed:.1f} s; verdict {after:.2f} s after the motion ({verdict} {VERDICT_TARGET_S:.0f} s)"
+            )
+        print(f"load average at the end: {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {len(os.sched_getaffinity(0))} cores")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recipes", nargs="+", default=["dome_auto_drape.yaml", "tray_auto_drape.yaml"])
@@ -263,6 +314,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="worker processes of the parallel plan")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per `plan` [s]")
     parser.add_argument("--no-first-motion", action="store_true", help="skip the cached run's first motion")
+    parser.add_argument(
+        "--verdict",
+        metavar="RECIPE",
+        help="only: plan RECIPE (cached), run it to its end and print how soon after the motion its executed-motion verdict came",
+    )
     parser.add_argument("--primitives", action="store_true", help="only the contact model and free-move check, prefiltered vs not")
     parser.add_argument(
         "--stamp-tiles", type=int, default=0, help="only the first N tiles of the first recipe's stamp area, 1 vs N workers"
@@ -270,6 +326,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.primitives:
         primitive_figures()
+        return
+    if args.verdict:
+        verdict_figures(ROOT / "examples" / "recipes" / args.verdict, args.timeout)
         return
     if args.stamp_tiles:
         stamp_tile_figures(ROOT / "examples" / "recipes" / args.recipes[0], args.stamp_tiles, args.workers)

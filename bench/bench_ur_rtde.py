@@ -43,7 +43,7 @@ def planned_trajectories() -> list:
     from drapecell.core.runtime import plugin_host_for
 
     host = plugin_host_for(RECIPE)
-    recipe = load_recipe(RECIPE, host.skills(), host.driver_backends())
+    recipe = load_recipe(RECIPE, host=host)
     start = initial_joints(recipe)
     plans = plan_steps(recipe, {"arm": start}, host)
     return [t for p in plans for t in p.trajectories], np.asarray(start)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -272,10 +273,13 @@ def execute_contact(plan: ContactPlan, cell, control) -> StepResult:
     except BaseException:
         alongside.close(abandon=True)
         raise
+    motion_ended = time.monotonic()
     alongside.close(abandon=bool(control.abort_reason))
     coverages: dict = {}
     interrupted = judgement.judge_rest(stop=lambda: control.abort_reason)
     metrics = judgement.result(coverages, interrupted)
+    # how long the verdict came after the motion: what a person at the cell waits for
+    metrics["judged_after_motion_s"] = round(time.monotonic() - motion_ended, 2)
     result.coverages = coverages  # per feature, which samples were covered (for recorders)
     metrics.update({k: v for k, v in plan.metrics.items() if k.startswith("human") or k in ("other_tool", "order")})
     result.metrics.update(metrics)
