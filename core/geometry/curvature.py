@@ -10,6 +10,7 @@ metric neighbourhood, which average thousands of points and so hold up under noi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import chain
 
@@ -182,3 +183,108 @@ def quadric_fits(
     # z along the normal: a convex surface curves to negative z, so flip to make convex positive
     k1, k2 = -(mean - disc), -(mean + disc)
     return QuadricFits(centres, np.where(ok, k1, 0.0), np.where(ok, k2, 0.0), ok, np.where(ok, k_error, np.inf))
+
+
+def ball_normals(centroids: np.ndarray, normals: np.ndarray, areas: np.ndarray, radius: float) -> np.ndarray:
+    """Face normals averaged, area-weighted, over the faces whose centroids lie within ``radius``
+    [m] of each face's centroid.
+
+    The area-weighted sum of a patch's normals is its projected area vector, which depends on the
+    patch's border alone (Stokes): noise on the vertices inside it cancels, a sliver folded over by
+    noise counts negatively as it should, and what is left tilts by about the vertex noise over the
+    patch's radius. On a circular fillet a ball centred on the face averages symmetrically about its
+    own normal, so a fillet's turn is kept; a crease is rounded over ``radius`` on either side.
+    """
+    acc, _, _ = ball_sums(cKDTree(centroids), centroids, normals, areas, radius, with_self=True)
+    return acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-300)[:, None]
+
+
+def ball_sums(
+    tree: cKDTree, centres: np.ndarray, normals: np.ndarray, areas: np.ndarray, radius: float, with_self: bool = False, chunk: int = 20000
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per centre: the area-weighted sum of the normals of the points of ``tree`` within ``radius``,
+    their area and their count (without the point at the centre itself unless ``with_self``).
+    Done in chunks of centres, so that a fine mesh's millions of pairs are never held at once."""
+    acc = np.zeros((len(centres), 3))
+    area = np.zeros(len(centres))
+    count = np.zeros(len(centres), dtype=np.int64)
+    for lo in range(0, len(centres), chunk):
+        nbrs = tree.query_ball_point(centres[lo : lo + chunk], radius, workers=-1)
+        counts = np.fromiter(map(len, nbrs), dtype=np.int64, count=len(nbrs))
+        owner = np.repeat(np.arange(len(nbrs)), counts)
+        flat = np.fromiter(chain.from_iterable(nbrs), dtype=np.int64, count=int(counts.sum()))
+        d = np.linalg.norm(tree.data[flat] - centres[lo + owner], axis=1)
+        keep = d > 0 if not with_self else np.ones(len(flat), dtype=bool)
+        owner, flat = owner[keep], flat[keep]
+        w = areas[flat]
+        for k in range(3):
+            acc[lo : lo + len(nbrs), k] = np.bincount(owner, weights=w * normals[flat, k], minlength=len(nbrs))
+        area[lo : lo + len(nbrs)] = np.bincount(owner, weights=w, minlength=len(nbrs))
+        count[lo : lo + len(nbrs)] = np.bincount(owner, minlength=len(nbrs))
+    return acc, area, count
+
+
+def vertex_noise(
+    mesh: Mesh,
+    normals: np.ndarray,
+    areas: np.ndarray,
+    near_m: float = 0.006,
+    flat_m: float = 0.015,
+    min_faces: int = 30,
+    exact_m: float = 1e-6,
+    exact_share: float = 0.1,
+    max_faces: int = 5000,
+    seed: int = 0,
+) -> float:
+    """The scatter of the vertices off the surface [m], measured on the flat parts of the mould.
+
+    A triangle of height l whose vertices are displaced by σ off the surface tilts by about 2 σ / l
+    against the mean normal of the faces around it. Read where the surface within ``flat_m`` is
+    flat to a few degrees (a fillet's or a CAD strip's facets turn by their tessellation, not by
+    noise), against the faces within ``near_m`` (a ball that small is symmetric about the face, so
+    a gentle curve cancels out of it), the median of tilt × l / 2 is the vertex noise. An exact
+    tessellation (a mesher's, a CAD export's: its vertices lie on the surface) reads zero, and a
+    mesh where a tenth of the area or more lies on faces exactly coplanar
+    with a neighbour (one lifts out of the other's plane by no more than ``exact_m``) is taken as
+    exact outright: no noise leaves two faces coplanar.
+    """
+    topo = mesh.topology()
+    inner = topo.interior
+    fa, fb = topo.edge_faces[inner, 0], topo.edge_faces[inner, 1]
+    tri = mesh.vertices[mesh.faces]
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    height = 2.0 * areas / np.maximum(longest, 1e-300)
+    # the lift of a face out of its neighbour's plane: its turn times the lesser height
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", normals[fa], normals[fb]), -1.0, 1.0))
+    coplanar = angle * np.minimum(height[fa], height[fb]) <= exact_m
+    exact = np.zeros(len(normals), dtype=bool)
+    exact[fa[coplanar]] = exact[fb[coplanar]] = True
+    if areas[exact].sum() >= exact_share * areas.sum():
+        # planes tessellated exactly flat: the vertices lie on the surface, whatever tilts the
+        # facets of its curved faces show
+        return 0.0
+    c = mesh.vertices[mesh.faces].mean(axis=1)
+    # read at a few thousand faces at most: a median needs no more
+    idx = np.arange(len(c))
+    if len(idx) > max_faces:
+        idx = np.sort(np.random.default_rng(seed).choice(idx, max_faces, replace=False))
+    near_sum, _, near_count = ball_sums(cKDTree(c), c[idx], normals, areas, near_m)
+    # flatness from the normals averaged over the near ball (the noise itself must not make a
+    # plane look bent): how well those of the faces read within flat_m agree
+    smooth = near_sum + normals[idx] * areas[idx, None]
+    smooth /= np.maximum(np.linalg.norm(smooth, axis=1), 1e-300)[:, None]
+    big_sum, big_area, _ = ball_sums(cKDTree(c[idx]), c[idx], smooth, areas[idx], flat_m, with_self=True)
+    flatness = np.linalg.norm(big_sum, axis=1) / np.maximum(big_area, 1e-300)
+    # a face needs a few others close by to be compared with, and the mesh a few dozen such faces
+    # for a median to mean anything (a CAD export's planes are a handful of fans: nothing to read)
+    ok = (areas[idx] > 0) & (near_count >= 2) & (flatness >= math.cos(math.radians(5.0)))
+    if ok.sum() < min_faces:
+        # too little flat surface to read (a small part decimated to a few planes and its fillets):
+        # every face with neighbours close by, the near ball being symmetric on a fillet too
+        ok = (areas[idx] > 0) & (near_count >= 2)
+        if ok.sum() < min_faces:
+            return 0.0
+    mean = near_sum[ok] / np.maximum(np.linalg.norm(near_sum[ok], axis=1), 1e-300)[:, None]
+    tilt = np.arccos(np.clip(np.einsum("ij,ij->i", normals[idx[ok]], mean), -1.0, 1.0))
+    # the face's least height: a sliver tilts by the wobble of its vertices over that height
+    return float(np.median(0.5 * tilt * height[idx[ok]]))

@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..units import DEG
-from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
+from .curvature import QuadricFits, ball_normals, bilateral_normals, edge_bends, quadric_fits, vertex_noise, vertex_normals
 from .mesh import Mesh
 from .polyline import ball_union, min_turn_radius, polyline_length, trace_polylines
 from .topology import face_adjacency
@@ -48,6 +48,8 @@ class FeatureParams:
     filter_sigma_deg: float = 15.0
     sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
     max_scale_m: float = 0.008  # lines are traced at most this coarse, whatever the triangles
+    noise_normal_deg: float = 1.0  # normals of a noisy mesh are averaged until their noise is about this
+    min_smooth_m: float = 0.001  # a ball smaller than this holds no other face: no averaging
     seed: int = 0
 
 
@@ -154,6 +156,13 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     topo = mesh.topology()
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
+    # vertex noise (a scan, a noisy decimation) tilts small faces by several degrees, as much as a
+    # coarse fillet turns between two of them: the normals are then read as the mean over a ball
+    # wide enough that the noise left on them is below noise_normal_deg (≈ σ / radius)
+    sigma = vertex_noise(mesh, normals, face_area)
+    smooth_m = min(sigma / math.tan(params.noise_normal_deg * DEG), params.max_scale_m)
+    if smooth_m >= params.min_smooth_m:
+        normals = ball_normals(mesh.vertices[mesh.faces].mean(axis=1), normals, face_area, smooth_m)
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
     # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
     bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
@@ -246,6 +255,8 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     notes = list(mesh.notes)
     if mesh.cad is not None:
         notes += _apply_cad(mesh, topo, face_area, edges, areas)
+    if smooth_m >= params.min_smooth_m:
+        notes.append(f"vertex noise about {sigma * 1000:.2f} mm: normals averaged over {smooth_m * 1000:.1f} mm")
     notes.append(
         f"bends below {math.degrees(params.noise_factor * noise):.1f} deg between faces, or {params.min_dihedral_deg:.1f} deg "
         f"per {params.max_scale_m * 1000:.0f} mm across, read as noise"
@@ -400,8 +411,13 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
             continue
         width = band_area / length
         # one line of mesh edges carrying most of the turn is a crease, however wide the faces beside
-        # it (read on the filtered normals, which keep creases and drop noise)
-        sharp = width < params.sharp_width_faces * h or float(peak[c]) > 0.75 * bend
+        # it (read on the filtered normals, which keep creases and drop noise; but the filter also
+        # sharpens a coarse noisy fillet into a staircase of creases, so where the band's points lie
+        # on a circle whose arc spans more than two scale lengths it is a fillet whatever its steps)
+        # (a circle whose chord is much wider than the band is a misfit, and says nothing)
+        fits_band = 4.0 * fitted * math.sin(bend / 4.0) <= 1.5 * width + 2.0 * h
+        long_arc = fits_band and fitted * bend > 2.0 * h
+        sharp = width < params.sharp_width_faces * h or (float(peak[c]) > 0.75 * bend and not long_arc)
         if not sharp and len(mine) == 0:
             sharp = True
         radius_m = 0.0
