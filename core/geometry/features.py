@@ -35,6 +35,7 @@ class FeatureParams:
     min_dihedral_deg: float = 2.0  # a smaller bend between two faces is noise
     noise_factor: float = 5.0  # ... and so is one below this many times the median bend of the mesh
     min_step_m: float = 1e-6  # a bend lifting the surface by less than this out of the next face's plane is noise
+    noise_step_factor: float = 0.5  # ... or by less than this share of the measured vertex noise
     min_edge_length_m: float = 0.03
     min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
     min_area_m2: float = 0.002
@@ -182,11 +183,19 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     min_edge_angle = np.maximum(floor, params.noise_factor * noise)
     # and a bend must lift the surface out of its neighbour's plane by a micrometre at least: a
     # sliver a fraction of a millimetre across turns its normal by any wobble of its vertices, so an
-    # angle threshold alone reads a decimated plane's slivers as bent
+    # angle threshold alone reads a decimated plane's slivers as bent. On a noisy mesh, a face longer
+    # than the ball the normals were averaged over keeps most of its own normal's noise (the ball
+    # holds little besides itself: a sliver 2 mm wide and the part's length under 0.15 mm of noise
+    # turns by degrees), so across such a face a bend must lift the surface by a share of the noise
+    long_face = np.zeros(nf, dtype=bool)
+    if smooth_m >= params.min_smooth_m:
+        tri = mesh.vertices[mesh.faces]
+        long_face = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1) > 2.0 * smooth_m
     strong = (
         (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m)
         & (abs_angle >= min_edge_angle)
         & (abs_angle * bends.across >= params.min_step_m)
+        & ((abs_angle * bends.across >= params.noise_step_factor * sigma) | ~long_face[bends.faces].any(axis=1))
     )
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
