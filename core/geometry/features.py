@@ -162,11 +162,20 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # wide enough that the noise left on them is below noise_normal_deg (≈ σ / radius)
     sigma = vertex_noise(mesh, normals, face_area)
     smooth_m = min(sigma / math.tan(params.noise_normal_deg * DEG), params.max_scale_m)
-    if smooth_m >= params.min_smooth_m:
+    smoothed = smooth_m >= params.min_smooth_m
+    plain = normals
+    if smoothed:
         normals = ball_normals(mesh.vertices[mesh.faces].mean(axis=1), normals, face_area, smooth_m)
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
     # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
     bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
+    # the ball rounds a crease over its radius on either side, so that no single line of mesh edges
+    # carries most of its turn any more: whether one does is read on the face normals as the mesh
+    # has them, bilateral-filtered alone (the filter keeps a crease and drops the noise on it)
+    crease_angle = None
+    if smoothed:
+        crease = bilateral_normals(topo, plain, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
+        crease_angle = edge_bends(mesh, topo, crease)[0].angle
     edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
     # the length scale lines are traced and bands judged at: the mesh's edge length, but never
     # coarser than the analysis size (a CAD export's slivers span whole faces)
@@ -188,7 +197,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     # holds little besides itself: a sliver 2 mm wide and the part's length under 0.15 mm of noise
     # turns by degrees), so across such a face a bend must lift the surface by a share of the noise
     long_face = np.zeros(nf, dtype=bool)
-    if smooth_m >= params.min_smooth_m:
+    if smoothed:
         tri = mesh.vertices[mesh.faces]
         long_face = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1) > 2.0 * smooth_m
     strong = (
@@ -234,6 +243,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
             h,
             params,
             normals,
+            crease_angle,
         )
         edges += found
         claimed |= took
@@ -242,7 +252,9 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     edges.sort(key=lambda e: int(e.vertices.min()))
     for i, e in enumerate(edges):
         e.id = f"edge-{i}"
-    _refit_bands(mesh, edges, band_face, claimed)
+    # a crease's faces are those its line runs through: a face with a side on the line has its
+    # centroid a third of its height off it, one the line crosses closer
+    _refit_bands(mesh, edges, band_face, claimed, h / 6.0 if smoothed else None)
     face_label = np.full(nf, -1, dtype=np.int64)
     for i, e in enumerate(edges):
         face_label[e.faces] = i
@@ -299,7 +311,7 @@ def _component_border_length(topo, comp: np.ndarray, edge_len: np.ndarray) -> np
     return out
 
 
-def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, raw_normals):
+def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, raw_normals, crease_angle=None):
     """Group strongly bent mesh edges and band faces into outside and inside edge features.
 
     Bands are grouped regardless of sign and take the sign of their net bend: in a narrow
@@ -352,6 +364,9 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     net_all += np.bincount(strong_lab[lone], weights=(raw_angle * bends.length)[lone], minlength=nv)
     peak = np.zeros(nv)
     np.maximum.at(peak, strong_lab[strong], np.abs(bends.angle[strong]))
+    # the strong edges of each band, grouped: where the line of a crease is looked for
+    by_lab = np.flatnonzero(strong)[np.argsort(strong_lab[strong], kind="stable")]
+    lab_start = np.searchsorted(strong_lab[by_lab], np.arange(nv + 1))
     # the surface as points a scale length apart at most (large faces sampled, small ones by their
     # centroid), each with its face's normal and a share of its area: what the side bends average
     sample_pts, sample_face, sample_w = _surface_samples(mesh, face_area, max(2.0 * h, 0.004), params.seed)
@@ -426,7 +441,18 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
         # (a circle whose chord is much wider than the band is a misfit, and says nothing)
         fits_band = 4.0 * fitted * math.sin(bend / 4.0) <= 1.5 * width + 2.0 * h
         long_arc = fits_band and fitted * bend > 2.0 * h
-        sharp = width < params.sharp_width_faces * h or (float(peak[c]) > 0.75 * bend and not long_arc)
+        if crease_angle is None:
+            one_line = float(peak[c]) > 0.75 * bend
+        else:
+            # normals averaged over a ball spread a crease's turn over the ball's width, so its line
+            # is looked for on the normals as the mesh has them: mesh edges each turning by about
+            # the whole bend (a dihedral well beyond it is a sliver folded by noise, not the
+            # surface's turn) along most of the edge's length
+            mine_e = by_lab[lab_start[c] : lab_start[c + 1]]
+            ca = np.abs(crease_angle[mine_e])
+            on_line = (ca >= 0.75 * bend) & (ca <= 1.25 * bend)
+            one_line = float(bends.length[mine_e][on_line].sum()) >= 0.5 * length
+        sharp = width < params.sharp_width_faces * h or (one_line and not long_arc)
         if not sharp and len(mine) == 0:
             sharp = True
         radius_m = 0.0
@@ -457,19 +483,23 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     return edges, claimed
 
 
-def _refit_bands(mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, claimed: np.ndarray) -> None:
+def _refit_bands(
+    mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, claimed: np.ndarray, sharp_half_m: float | None = None
+) -> None:
     """Make each fillet band the faces within half its width of its centre line.
 
     The bent-edge band found first is narrowed or widened by the normal filter and by faces that
     straddle a tangent line; radius and bend are robust, and they fix where the tangent lines are.
-    Faces the refit releases go back to the areas, faces it takes leave them.
+    Faces the refit releases go back to the areas, faces it takes leave them. With
+    ``sharp_half_m`` [m] a sharp edge's band becomes the faces within that of its line (normals
+    averaged over a ball spread a crease's turn over the ball's width, and its band with it).
     """
     centroids = mesh.vertices[mesh.faces].mean(axis=1)
     tree = cKDTree(centroids)
     for e in edges:
-        if e.sharp:
+        if e.sharp and sharp_half_m is None:
             continue
-        half = 0.5 * e.width_m
+        half = sharp_half_m if e.sharp else 0.5 * e.width_m
         pts = np.vstack([_resample(p, max(half / 4, 1e-4)) for p in e.polylines])
         faces = ball_union(tree, pts, half)
         released = e.faces[~np.isin(e.faces, faces)]
