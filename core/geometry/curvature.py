@@ -236,13 +236,16 @@ def vertex_noise(
     max_faces: int = 5000,
     seed: int = 0,
 ) -> float:
-    """The scatter of the vertices off the surface [m], measured on the flat parts of the mould.
+    """A measure of the scatter of the vertices off the surface [m], read on the flat parts of the
+    mould: proportional to the noise, about 0.6 σ for Gaussian noise of σ per coordinate (the
+    median below, of a tilt that is itself a median-like spread); the normals' averaging ball is
+    sized from this figure, as measured, not from σ.
 
     A triangle of height l whose vertices are displaced by σ off the surface tilts by about 2 σ / l
     against the mean normal of the faces around it. Read where the surface within ``flat_m`` is
     flat to a few degrees (a fillet's or a CAD strip's facets turn by their tessellation, not by
     noise), against the faces within ``near_m`` (a ball that small is symmetric about the face, so
-    a gentle curve cancels out of it), the median of tilt × l / 2 is the vertex noise. An exact
+    a gentle curve cancels out of it), the median of tilt × l / 2 is the figure. An exact
     tessellation (a mesher's, a CAD export's: its vertices lie on the surface) reads zero, and a
     mesh where a tenth of the area or more lies on faces exactly coplanar
     with a neighbour (one lifts out of the other's plane by no more than ``exact_m``) is taken as
