@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..units import DEG
-from .curvature import QuadricFits, bilateral_normals, edge_bends, quadric_fits, vertex_normals
+from .curvature import QuadricFits, ball_normals, bilateral_normals, edge_bends, quadric_fits, vertex_noise, vertex_normals
 from .mesh import Mesh
 from .polyline import ball_union, min_turn_radius, polyline_length, trace_polylines
 from .topology import face_adjacency
@@ -35,6 +35,7 @@ class FeatureParams:
     min_dihedral_deg: float = 2.0  # a smaller bend between two faces is noise
     noise_factor: float = 5.0  # ... and so is one below this many times the median bend of the mesh
     min_step_m: float = 1e-6  # a bend lifting the surface by less than this out of the next face's plane is noise
+    noise_step_factor: float = 0.5  # ... or by less than this share of the measured vertex noise
     min_edge_length_m: float = 0.03
     min_bend_deg: float = 20.0  # an edge must turn the surface by at least this
     min_area_m2: float = 0.002
@@ -48,6 +49,8 @@ class FeatureParams:
     filter_sigma_deg: float = 15.0
     sharp_width_faces: float = 0.25  # a band narrower than this many mean edge lengths is a sharp edge
     max_scale_m: float = 0.008  # lines are traced at most this coarse, whatever the triangles
+    noise_normal_deg: float = 1.0  # normals of a noisy mesh are averaged until their noise is about this
+    min_smooth_m: float = 0.001  # a ball smaller than this holds no other face: no averaging
     seed: int = 0
 
 
@@ -154,9 +157,25 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     topo = mesh.topology()
     normals, face_area = mesh.face_normals()
     nf = mesh.n_faces
+    # vertex noise (a scan, a noisy decimation) tilts small faces by several degrees, as much as a
+    # coarse fillet turns between two of them: the normals are then read as the mean over a ball
+    # wide enough that the noise left on them is below noise_normal_deg (≈ σ / radius)
+    sigma = vertex_noise(mesh, normals, face_area)
+    smooth_m = min(sigma / math.tan(params.noise_normal_deg * DEG), params.max_scale_m)
+    smoothed = smooth_m >= params.min_smooth_m
+    plain = normals
+    if smoothed:
+        normals = ball_normals(mesh.vertices[mesh.faces].mean(axis=1), normals, face_area, smooth_m)
     filtered = bilateral_normals(topo, normals, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
     # the unfiltered curvature too: the filter flattens fillets, so their radius is read from it
     bends, raw_curvature = edge_bends(mesh, topo, filtered, normals)
+    # the ball rounds a crease over its radius on either side, so that no single line of mesh edges
+    # carries most of its turn any more: whether one does is read on the face normals as the mesh
+    # has them, bilateral-filtered alone (the filter keeps a crease and drops the noise on it)
+    crease_angle = None
+    if smoothed:
+        crease = bilateral_normals(topo, plain, face_area, params.filter_iterations, params.filter_sigma_deg * DEG)
+        crease_angle = edge_bends(mesh, topo, crease)[0].angle
     edge_len = np.linalg.norm(mesh.vertices[topo.edges[:, 1]] - mesh.vertices[topo.edges[:, 0]], axis=1)
     # the length scale lines are traced and bands judged at: the mesh's edge length, but never
     # coarser than the analysis size (a CAD export's slivers span whole faces)
@@ -173,11 +192,19 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     min_edge_angle = np.maximum(floor, params.noise_factor * noise)
     # and a bend must lift the surface out of its neighbour's plane by a micrometre at least: a
     # sliver a fraction of a millimetre across turns its normal by any wobble of its vertices, so an
-    # angle threshold alone reads a decimated plane's slivers as bent
+    # angle threshold alone reads a decimated plane's slivers as bent. On a noisy mesh, a face longer
+    # than the ball the normals were averaged over keeps most of its own normal's noise (the ball
+    # holds little besides itself: a sliver 2 mm wide and the part's length under 0.15 mm of noise
+    # turns by degrees), so across such a face a bend must lift the surface by a share of the noise
+    long_face = np.zeros(nf, dtype=bool)
+    if smoothed:
+        tri = mesh.vertices[mesh.faces]
+        long_face = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1) > 2.0 * smooth_m
     strong = (
         (np.abs(bends.curvature) >= 1.0 / params.edge_radius_max_m)
         & (abs_angle >= min_edge_angle)
         & (abs_angle * bends.across >= params.min_step_m)
+        & ((abs_angle * bends.across >= params.noise_step_factor * sigma) | ~long_face[bends.faces].any(axis=1))
     )
     is_feature_edge = np.zeros(len(topo.edges), dtype=bool)
     is_feature_edge[bends.index[strong]] = True
@@ -216,6 +243,7 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
             h,
             params,
             normals,
+            crease_angle,
         )
         edges += found
         claimed |= took
@@ -224,7 +252,9 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     edges.sort(key=lambda e: int(e.vertices.min()))
     for i, e in enumerate(edges):
         e.id = f"edge-{i}"
-    _refit_bands(mesh, edges, band_face, claimed)
+    # a crease's faces are those its line runs through: a face with a side on the line has its
+    # centroid a third of its height off it, one the line crosses closer
+    _refit_bands(mesh, edges, band_face, claimed, h / 6.0 if smoothed else None)
     face_label = np.full(nf, -1, dtype=np.int64)
     for i, e in enumerate(edges):
         face_label[e.faces] = i
@@ -246,6 +276,8 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     notes = list(mesh.notes)
     if mesh.cad is not None:
         notes += _apply_cad(mesh, topo, face_area, edges, areas)
+    if smooth_m >= params.min_smooth_m:
+        notes.append(f"vertex scatter read {sigma * 1000:.2f} mm (about 0.6 of the noise σ): normals averaged over {smooth_m * 1000:.1f} mm")
     notes.append(
         f"bends below {math.degrees(params.noise_factor * noise):.1f} deg between faces, or {params.min_dihedral_deg:.1f} deg "
         f"per {params.max_scale_m * 1000:.0f} mm across, read as noise"
@@ -279,7 +311,7 @@ def _component_border_length(topo, comp: np.ndarray, edge_len: np.ndarray) -> np
     return out
 
 
-def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, raw_normals):
+def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, params, raw_normals, crease_angle=None):
     """Group strongly bent mesh edges and band faces into outside and inside edge features.
 
     Bands are grouped regardless of sign and take the sign of their net bend: in a narrow
@@ -332,6 +364,9 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     net_all += np.bincount(strong_lab[lone], weights=(raw_angle * bends.length)[lone], minlength=nv)
     peak = np.zeros(nv)
     np.maximum.at(peak, strong_lab[strong], np.abs(bends.angle[strong]))
+    # the strong edges of each band, grouped: where the line of a crease is looked for
+    by_lab = np.flatnonzero(strong)[np.argsort(strong_lab[strong], kind="stable")]
+    lab_start = np.searchsorted(strong_lab[by_lab], np.arange(nv + 1))
     # the surface as points a scale length apart at most (large faces sampled, small ones by their
     # centroid), each with its face's normal and a share of its area: what the side bends average
     sample_pts, sample_face, sample_w = _surface_samples(mesh, face_area, max(2.0 * h, 0.004), params.seed)
@@ -400,8 +435,24 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
             continue
         width = band_area / length
         # one line of mesh edges carrying most of the turn is a crease, however wide the faces beside
-        # it (read on the filtered normals, which keep creases and drop noise)
-        sharp = width < params.sharp_width_faces * h or float(peak[c]) > 0.75 * bend
+        # it (read on the filtered normals, which keep creases and drop noise; but the filter also
+        # sharpens a coarse noisy fillet into a staircase of creases, so where the band's points lie
+        # on a circle whose arc spans more than two scale lengths it is a fillet whatever its steps)
+        # (a circle whose chord is much wider than the band is a misfit, and says nothing)
+        fits_band = 4.0 * fitted * math.sin(bend / 4.0) <= 1.5 * width + 2.0 * h
+        long_arc = fits_band and fitted * bend > 2.0 * h
+        if crease_angle is None:
+            one_line = float(peak[c]) > 0.75 * bend
+        else:
+            # normals averaged over a ball spread a crease's turn over the ball's width, so its line
+            # is looked for on the normals as the mesh has them: mesh edges each turning by about
+            # the whole bend (a dihedral well beyond it is a sliver folded by noise, not the
+            # surface's turn) along most of the edge's length
+            mine_e = by_lab[lab_start[c] : lab_start[c + 1]]
+            ca = np.abs(crease_angle[mine_e])
+            on_line = (ca >= 0.75 * bend) & (ca <= 1.25 * bend)
+            one_line = float(bends.length[mine_e][on_line].sum()) >= 0.5 * length
+        sharp = width < params.sharp_width_faces * h or (one_line and not long_arc)
         if not sharp and len(mine) == 0:
             sharp = True
         radius_m = 0.0
@@ -432,19 +483,23 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     return edges, claimed
 
 
-def _refit_bands(mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, claimed: np.ndarray) -> None:
+def _refit_bands(
+    mesh: Mesh, edges: list[EdgeFeature], band_face: np.ndarray, claimed: np.ndarray, sharp_half_m: float | None = None
+) -> None:
     """Make each fillet band the faces within half its width of its centre line.
 
     The bent-edge band found first is narrowed or widened by the normal filter and by faces that
     straddle a tangent line; radius and bend are robust, and they fix where the tangent lines are.
-    Faces the refit releases go back to the areas, faces it takes leave them.
+    Faces the refit releases go back to the areas, faces it takes leave them. With
+    ``sharp_half_m`` [m] a sharp edge's band becomes the faces within that of its line (normals
+    averaged over a ball spread a crease's turn over the ball's width, and its band with it).
     """
     centroids = mesh.vertices[mesh.faces].mean(axis=1)
     tree = cKDTree(centroids)
     for e in edges:
-        if e.sharp:
+        if e.sharp and sharp_half_m is None:
             continue
-        half = 0.5 * e.width_m
+        half = sharp_half_m if e.sharp else 0.5 * e.width_m
         pts = np.vstack([_resample(p, max(half / 4, 1e-4)) for p in e.polylines])
         faces = ball_union(tree, pts, half)
         released = e.faces[~np.isin(e.faces, faces)]
