@@ -277,7 +277,9 @@ def extract_features(mesh: Mesh, params: FeatureParams = FeatureParams()) -> Fea
     if mesh.cad is not None:
         notes += _apply_cad(mesh, topo, face_area, edges, areas)
     if smooth_m >= params.min_smooth_m:
-        notes.append(f"vertex scatter read {sigma * 1000:.2f} mm (about 0.6 of the noise σ): normals averaged over {smooth_m * 1000:.1f} mm")
+        notes.append(
+            f"vertex scatter read {sigma * 1000:.2f} mm (about 0.6 of the noise σ): normals averaged over {smooth_m * 1000:.1f} mm"
+        )
     notes.append(
         f"bends below {math.degrees(params.noise_factor * noise):.1f} deg between faces, or {params.min_dihedral_deg:.1f} deg "
         f"per {params.max_scale_m * 1000:.0f} mm across, read as noise"

@@ -61,7 +61,7 @@ def test_a_noisy_plate_is_one_flat_area_and_no_edge():
     features = extract_features(mesh)
     assert features.edges == []
     assert [a.kind for a in features.areas] == ["flat"]
-    assert any("vertex noise about" in n for n in features.notes)
+    assert any("vertex scatter read" in n for n in features.notes)
 
 
 def test_a_noisy_crease_stays_sharp_and_its_areas_keep_their_size():
