@@ -534,11 +534,14 @@ class Runtime:
         import time
 
         watch = _Watch(step=0, ids={}, seen=set(), t=0.0)
+        judged_at = [0.0]  # the last judging event's time: judging goes on beside the executing reports
 
         def report(phase: str, data: dict) -> None:
             data = {"step": watch["step"], **data}
             now = time.monotonic()
-            if phase != "judging" or data["done"] >= data["total"] or now - watch["t"] >= 1.0:
+            if phase != "judging" or data["done"] >= data["total"] or now - judged_at[0] >= 1.0:
+                if phase == "judging":
+                    judged_at[0] = now
                 watch["t"] = now
                 self._progress_event(phase, data)
             self.on_progress(phase, data)
