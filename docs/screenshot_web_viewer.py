@@ -95,7 +95,7 @@ def main() -> None:
         [
             "nice",
             "-n",
-            "5",
+            "19",  # the software rasteriser fills every core: it must yield to the cell it shows
             "chromium",
             "--headless=new",
             "--no-sandbox",
