@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .bus import Bus
-from .device_follow import Outcome, follow, send_trajectory
+from .device_follow import Outcome, follow, hold_while_paused, send_trajectory
 from .device_proxy import DeviceProxy
 from .errors import DriverError, MessageError
 from .limits import SAFETY_TIMEOUT_S
@@ -211,6 +211,10 @@ class CobotProxy(DeviceProxy):
     ) -> Outcome:
         """Run ``traj`` to its end (or to a stop); returns how it ended. Raises DriverError when refused.
         With ``start_at`` (UNIX s) the driver holds it until then, to start with another device."""
+        if start_at is None:  # a synchronised start is held by whoever set its time, for both devices
+            stopped = hold_while_paused(self, control, on_status)
+            if stopped:
+                return Outcome(Status.ABORTED, stopped, 0, len(traj.q))
         encodings = self.state.encodings if self.state is not None else ["json"]
         send_trajectory(self, self._key("execute"), trajectory_payload(traj, start_at, encodings), traj.id)
         on_status(Status.RUNNING)  # accepted: the arm is moving it now

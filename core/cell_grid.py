@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .device_follow import Outcome, follow, send_trajectory
+from .device_follow import Outcome, follow, hold_while_paused, send_trajectory
 from .device_proxy import DeviceProxy
 from .errors import DriverError
 from .messages import FRAME_ENCODING, GridState, GridTrajectory, GridTrajectoryFrame, SuctionEvent, encode_grid_trajectory_frame
@@ -51,6 +51,9 @@ class GridProxy(DeviceProxy):
     def execute(
         self, message: GridTrajectory, control: Control, on_status: Callable[..., None] = lambda status, reason="": None
     ) -> Outcome:
+        stopped = hold_while_paused(self, control, on_status)
+        if stopped:
+            return Outcome(Status.ABORTED, stopped)
         self.send(message)
         on_status(Status.RUNNING)
         return self.follow(message.id, control, on_status)

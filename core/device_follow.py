@@ -103,9 +103,25 @@ def resume_after_pause(proxy) -> None:
         proxy._command("resume")
 
 
+def hold_while_paused(proxy, control: Control, on_status: Callable[..., None] = lambda status, reason="": None) -> str | None:
+    """Before a trajectory is sent: a pause asked for between two trajectories (the last one ended
+    as the request came) holds the next one here until resume; the device has nothing to run and
+    stands still. Returns the abort reason when the run was stopped meanwhile (nothing is sent)."""
+    if control.pause_requested and not control.abort_reason:
+        on_status(Status.PAUSED, "paused on request")
+        while control.pause_requested and not control.abort_reason and not proxy.cell.lost():
+            control.wait_for_change(WAIT_SLICE_S * 10)
+    return control.abort_reason
+
+
 def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
-    """Wait for an accepted trajectory to end, honouring ``control``; returns how it ended."""
-    stop_sent = pause_sent = paused = held = False
+    """Wait for an accepted trajectory to end, honouring ``control``; returns how it ended.
+
+    A pause that reaches the driver after the trajectory ended ("nothing is executing") holds the
+    next one instead (``hold_while_paused``); a resume refused because a safety stop latched the
+    paused device (a person walked in meanwhile) waits, as any safety stop does, until the monitor
+    has said "go" for a while, then resets and resumes."""
+    stop_sent = pause_sent = paused = held = pause_missed = False
     clear_since: float | None = None
     seen_seq = -1
     last_heard = time.monotonic()
@@ -136,11 +152,26 @@ def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[...,
                 held = False
                 seen_seq = progress.seq if progress is not None else seen_seq
                 on_status(Status.RUNNING)
-        elif control.pause_requested and not pause_sent:
-            proxy._command("pause", "pause requested")
-            pause_sent = True
+        elif control.pause_requested and not pause_sent and not pause_missed:
+            try:
+                proxy._command("pause", "pause requested")
+                pause_sent = True
+            except DriverError as exc:
+                if "nothing is executing" not in str(exc):
+                    raise
+                pause_missed = True  # the trajectory ended first: its end report is on its way
         elif pause_sent and not control.pause_requested:
-            resume_after_pause(proxy)
+            try:
+                resume_after_pause(proxy)
+            except DriverError as exc:
+                if "protective stop latched (safety stop" not in str(exc):
+                    raise
+                # a safety stop latched the paused device: held until the cell is clear
+                pause_sent = paused = False
+                held, clear_since = True, None
+                proxy.held_reason = str(exc)
+                on_status(Status.PAUSED, str(exc))
+                continue
             pause_sent = False
             seen_seq = progress.seq if progress is not None else seen_seq
             if paused:
