@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import socket
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -213,11 +214,16 @@ class Bus:
     def request(self, key: str, message: Message | bytes, timeout_s: float = COMMAND_ACK_TIMEOUT_S) -> bytes:
         """Send a query and return the first reply's payload; BusError when nobody answers."""
         payload = message if isinstance(message, bytes) else encode(message)
+        sent = time.monotonic()
         replies = self._session.get(key, payload=payload, timeout=timeout_s)
         for reply in replies:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
             raise BusError(f"{key}: error reply: {reply.err.payload.to_string()}")
+        waited = time.monotonic() - sent
+        if waited < 0.5 * timeout_s:
+            # the query ended early with no answer: the one who would answer went away meanwhile
+            raise BusError(f"{key}: no reply (nobody answered after {waited:.2f} s: the driver went away, or never served this key)")
         raise BusError(f"{key}: no reply within {timeout_s:.1f} s (is the driver running and allowed to answer?)")
 
     def command(self, key: str, message: Message, timeout_s: float = COMMAND_ACK_TIMEOUT_S) -> Ack:
