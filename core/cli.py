@@ -512,6 +512,9 @@ def view(
         )
     from .bus import Bus
     from .realtime import VIEWER_NICE, defer_this_thread
+    import os
+
+    from .messages import viewer_ready_key
     from .view.live import LiveView
 
     # before the session and the recording start their threads (they inherit it): a viewer on the
@@ -520,6 +523,8 @@ def view(
     with Bus.open(_bus_settings(zenoh, connect)) as bus:
         rec = open_recording(target, f"{cell}-live", web_port=web_port, grpc_port=grpc_port, say=say)
         live = LiveView(bus, cell, rec, robot=robot, follow_record=follow_record)
+        # drawing now: a run that started this viewer waits for it before it moves
+        ready = bus.token(viewer_ready_key(cell, os.getpid()))  # noqa: F841 - held while the view runs
         say(f"view: following cell {cell!r} (Ctrl-C ends)")
 
         def serve(stop) -> None:  # closed here: a viewer whose runtime vanished leaves without closing its session

@@ -31,6 +31,7 @@ ZENOH_LEASE_S = 1.0  # link lease: a hung peer is noticed within about this long
 # deceleration is at least 2 / STOP_TIME_S, see core.motion.time_scaling); speed and separation
 # monitoring uses it as the robot's stopping time T_s.
 STOP_TIME_S = 0.5
+VIEWER_READY_TIMEOUT_S = 30.0  # how long a run started with --view waits, before it moves, for its viewer to draw
 # After a safety stop the runtime resets and resumes only once the safety state has said "no
 # stop" continuously for this long (a person who just stepped back may step in again).
 RESUME_AFTER_CLEAR_S = 1.0

@@ -42,6 +42,12 @@ def alive_key(cell: str, kind: str, name: str) -> str:
     return key(cell, "alive", kind, name)
 
 
+def viewer_ready_key(cell: str, pid: int) -> str:
+    """A live viewer's liveliness token once it is drawing the cell (outside ``alive/``: a viewer
+    that closes is no device lost)."""
+    return key(cell, "view", str(pid), "ready")
+
+
 def alive_prefix(cell: str) -> str:
     return f"drapecell/{cell}/alive/**"
 

@@ -124,6 +124,7 @@ class Runtime:
         recipe = load_recipe(self.recipe_path, host=host)
         self._plan_inputs = self._check_plan_file(recipe, host)  # a --plan made from other inputs: exit 2, nothing started
         self._stored: _Background | None = None  # the scene and a stored plan, loading while devices start
+        self._viewer: Any = None  # the live viewer's child process, with --view
         self._saving: _Background | None = None  # the planned arrays, written while the arm moves
         cell_id = recipe.model.cell.id
         remote_bus, remote_link = self._open_remote() if self.zenoh_config is not None else (None, [])
@@ -180,11 +181,13 @@ class Runtime:
                     ],
                 )
                 record.event("viewer_started", pid=child.process.pid, options=self.view)
+                self._viewer = child
             cell = Cell(bus, cell_id)
             # the plan's scene and a stored plan load while the devices start (seconds of a
             # whole mould's start); which plan runs is still decided once the arms are known
             self._stored = _Background(lambda: self._load_stored_plan(recipe, host))
             self._connect(recipe, cell, processes, record)
+            self._wait_for_viewer(bus, cell_id, record)
             for message in host.notify("drapecell_run_started", run_id=record.id, recipe=recipe, run_dir=str(record.dir)):
                 record.event("plugin_error", message=message)
             outcome.steps, outcome.status, outcome.reason = self._plan_and_execute(recipe, host, cell, processes, record)
@@ -567,6 +570,35 @@ class Runtime:
         if self.plan_dir is not None:
             check_inputs(self.plan_dir, read_manifest(self.plan_dir), inputs)
         return inputs, plan_key(inputs)
+
+    def _wait_for_viewer(self, bus, cell_id: str, record: RunRecord) -> None:
+        """With ``--view``: wait (at most VIEWER_READY_TIMEOUT_S) until the viewer is drawing the
+        cell, so that the picture has the run from its first motion (a viewer loading meshes on a
+        loaded machine took longer than a cached plan's start). A viewer that does not come is
+        recorded and the run goes on: watching is never a reason not to run."""
+        import time
+
+        from .limits import VIEWER_READY_TIMEOUT_S
+        from .messages import viewer_ready_key
+
+        if self._viewer is None:
+            return
+        ready = threading.Event()
+        handle = bus.watch_alive(viewer_ready_key(cell_id, self._viewer.process.pid), lambda _key, alive: ready.set() if alive else None)
+        started = time.monotonic()
+        try:
+            while not ready.wait(0.1):
+                if self._viewer.process.poll() is not None or time.monotonic() - started > VIEWER_READY_TIMEOUT_S:
+                    break
+        finally:
+            handle.close()
+        waited = round(time.monotonic() - started, 2)
+        if ready.is_set():
+            record.event("viewer_ready", waited_s=waited)
+        else:
+            why = "it exited" if self._viewer.process.poll() is not None else f"not drawing after {VIEWER_READY_TIMEOUT_S:.0f} s"
+            record.event("viewer_not_ready", waited_s=waited, detail=why)
+            self.say(f"view: the viewer is not drawing ({why}); the run goes on without waiting for it")
 
     def _load_stored_plan(self, recipe: Recipe, host: PluginHost):
         """(scene, stored): the plan's scene and the plan a run may execute without planning —
