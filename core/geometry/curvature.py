@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .neighbours import ball_pairs
 from .mesh import Mesh
 from .topology import Topology
 
@@ -135,10 +135,8 @@ def quadric_fits(
     """Fit z = a x² + b xy + c y² + d x + e y + f around each centre (z along its normal) to the
     ``points`` within ``radius``, and read the principal curvatures of the fitted surface."""
     tree = cKDTree(points)
-    nbrs = tree.query_ball_point(centres, radius, workers=-1)
-    counts = np.fromiter(map(len, nbrs), dtype=np.int64, count=len(nbrs))
-    owner = np.repeat(np.arange(len(centres)), counts)
-    flat = np.fromiter(chain.from_iterable(nbrs), dtype=np.int64, count=int(counts.sum()))  # C-level flattening
+    owner, flat = ball_pairs(tree, centres, radius, workers=-1)
+    counts = np.bincount(owner, minlength=len(centres))
     n = centre_normals / np.linalg.norm(centre_normals, axis=1)[:, None]
     helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
     e1 = np.cross(n, helper)
@@ -209,18 +207,16 @@ def ball_sums(
     area = np.zeros(len(centres))
     count = np.zeros(len(centres), dtype=np.int64)
     for lo in range(0, len(centres), chunk):
-        nbrs = tree.query_ball_point(centres[lo : lo + chunk], radius, workers=-1)
-        counts = np.fromiter(map(len, nbrs), dtype=np.int64, count=len(nbrs))
-        owner = np.repeat(np.arange(len(nbrs)), counts)
-        flat = np.fromiter(chain.from_iterable(nbrs), dtype=np.int64, count=int(counts.sum()))
-        d = np.linalg.norm(tree.data[flat] - centres[lo + owner], axis=1)
+        part = centres[lo : lo + chunk]
+        owner, flat = ball_pairs(tree, part, radius, workers=-1)
+        d = np.linalg.norm(tree.data[flat] - part[owner], axis=1)
         keep = d > 0 if not with_self else np.ones(len(flat), dtype=bool)
         owner, flat = owner[keep], flat[keep]
         w = areas[flat]
         for k in range(3):
-            acc[lo : lo + len(nbrs), k] = np.bincount(owner, weights=w * normals[flat, k], minlength=len(nbrs))
-        area[lo : lo + len(nbrs)] = np.bincount(owner, weights=w, minlength=len(nbrs))
-        count[lo : lo + len(nbrs)] = np.bincount(owner, minlength=len(nbrs))
+            acc[lo : lo + len(part), k] = np.bincount(owner, weights=w * normals[flat, k], minlength=len(part))
+        area[lo : lo + len(part)] = np.bincount(owner, weights=w, minlength=len(part))
+        count[lo : lo + len(part)] = np.bincount(owner, minlength=len(part))
     return acc, area, count
 
 

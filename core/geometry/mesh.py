@@ -245,9 +245,9 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
     """Join what CAD exports leave apart along face seams: vertices within ``tol_m`` of each other
     become one, and a border vertex lying on another triangle's border edge (a T-junction) splits
     that triangle, so that neighbouring faces share edges and bends across seams can be read."""
-    from itertools import chain
-
     from scipy.spatial import cKDTree
+
+    from .neighbours import ball_pairs
 
     v, f = mesh.vertices, mesh.faces
     notes = list(mesh.notes)
@@ -278,12 +278,10 @@ def repair_seams(mesh: Mesh, tol_m: float) -> Mesh:
         b = mesh.vertices[topo.edges[border, 1]]
         mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
         tree = cKDTree(mesh.vertices[bv])
-        near = tree.query_ball_point(mid, half + tol_m, return_sorted=False)
         # every (border edge, border vertex near it) pair at once: the vertex splits the edge when it
         # lies on it, strictly between its ends; the one nearest the middle is taken
-        counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
-        k = np.repeat(np.arange(len(near)), counts)
-        c = bv[np.fromiter(chain.from_iterable(near), dtype=np.int64, count=int(counts.sum()))]
+        k, near = ball_pairs(tree, mid, half + tol_m, return_sorted=False)
+        c = bv[near]
         ends = topo.edges[border[k]]
         d = b[k] - a[k]
         t = np.einsum("ij,ij->i", mesh.vertices[c] - a[k], d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)

@@ -8,10 +8,11 @@ polyline. The walk is a loop over steps along the line (hundreds), never over tr
 from __future__ import annotations
 
 import math
-from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from .neighbours import ball_pairs
 
 
 def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: int = 16) -> list[np.ndarray]:
@@ -47,11 +48,7 @@ def trace_polylines(points: np.ndarray, step: float, radius: float, max_lines: i
 
 def ball_union(tree: cKDTree, centres: np.ndarray, radius: float) -> np.ndarray:
     """Sorted indices of the tree's points within ``radius`` [m] of any of ``centres``."""
-    balls = tree.query_ball_point(centres, radius, return_sorted=False)
-    if isinstance(balls, list):  # one centre
-        return np.unique(np.asarray(balls, dtype=np.int64))
-    counts = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
-    flat = np.fromiter(chain.from_iterable(balls), dtype=np.int64, count=int(counts.sum()))
+    _, flat = ball_pairs(tree, centres, radius, return_sorted=False)
     hit = np.zeros(tree.n, dtype=bool)
     hit[flat] = True
     return np.flatnonzero(hit)
