@@ -216,7 +216,16 @@ class CobotProxy(DeviceProxy):
             if stopped:
                 return Outcome(Status.ABORTED, stopped, 0, len(traj.q))
         encodings = self.state.encodings if self.state is not None else ["json"]
-        send_trajectory(self, self._key("execute"), trajectory_payload(traj, start_at, encodings), traj.id)
+        stopped = send_trajectory(
+            self,
+            self._key("execute"),
+            trajectory_payload(traj, start_at, encodings),
+            traj.id,
+            control if start_at is None else None,  # a synchronised start cannot wait
+            on_status,
+        )
+        if stopped:
+            return Outcome(Status.ABORTED, stopped, 0, len(traj.q))
         on_status(Status.RUNNING)  # accepted: the arm is moving it now
         return follow(self, traj.id, control, on_status)
 

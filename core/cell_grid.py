@@ -38,11 +38,18 @@ class GridProxy(DeviceProxy):
                 self._changed.wait(min(left, 0.1))
             return self.state
 
-    def send(self, message: GridTrajectory) -> None:
+    def send(
+        self,
+        message: GridTrajectory,
+        control: Control | None = None,
+        on_status: Callable[..., None] = lambda status, reason="": None,
+    ) -> str | None:
         """Send a trajectory; returns once the driver accepted it (DriverError when refused). As a
-        binary frame to a driver whose last state lists ``f64le``, as JSON to any other."""
+        binary frame to a driver whose last state lists ``f64le``, as JSON to any other. With
+        ``control``, an idle grid latched by a safety stop waits for the cell to clear
+        (``device_follow.send_trajectory``); returns the abort reason if the run stopped meanwhile."""
         encodings = self.state.encodings if self.state is not None else ["json"]
-        send_trajectory(self, self._key("execute"), grid_payload(message, encodings), message.id)
+        return send_trajectory(self, self._key("execute"), grid_payload(message, encodings), message.id, control, on_status)
 
     def follow(self, trajectory_id: str, control: Control, on_status: Callable[..., None] = lambda status, reason="": None) -> Outcome:
         """Wait for ``trajectory_id`` to end, honouring ``control`` (``device_follow.follow``)."""
@@ -54,7 +61,9 @@ class GridProxy(DeviceProxy):
         stopped = hold_while_paused(self, control, on_status)
         if stopped:
             return Outcome(Status.ABORTED, stopped)
-        self.send(message)
+        stopped = self.send(message, None if message.start_at is not None else control, on_status)
+        if stopped:
+            return Outcome(Status.ABORTED, stopped)
         on_status(Status.RUNNING)
         return self.follow(message.id, control, on_status)
 

@@ -63,20 +63,76 @@ def label(proxy) -> str:
     return f"{proxy.kind} {proxy.name!r}"
 
 
-def send_trajectory(proxy, key: str, message: Message, trajectory_id: str) -> None:
-    """Send a trajectory; returns once the driver accepted it (DriverError when refused)."""
-    for attempt in (0, 1):
+def latched_by_a_safety_stop(refusal: str) -> bool:
+    """True when a device refused because the monitor's stop latched it (a person came too close),
+    as opposed to an operator's stop, a fault or a heartbeat gap."""
+    return "protective stop latched (safety stop" in refusal
+
+
+def send_trajectory(
+    proxy,
+    key: str,
+    message: Message,
+    trajectory_id: str,
+    control: Control | None = None,
+    on_status: Callable[..., None] = lambda status, reason="": None,
+) -> str | None:
+    """Send a trajectory; returns once the driver accepted it (DriverError when refused).
+
+    A device latched only by a heartbeat gap that is over is reset once and sent again. With
+    ``control``, a device latched by a safety stop while it stood idle between two trajectories
+    (a person walked in) holds the run here, as a stop during a trajectory holds that trajectory:
+    once the monitor has said "go" for ``RESUME_AFTER_CLEAR_S`` the latch is reset and the
+    trajectory sent; an abort meanwhile returns its reason (nothing was sent). Without
+    ``control`` (a start synchronised with another device at a set time) it is refused.
+    """
+    gap_reset = False
+    while True:
         try:
             ack = proxy.cell.bus.command(key, message, COMMAND_ACK_TIMEOUT_S)
         except Exception as exc:
             raise DriverError(proxy.cell.lost() or f"{label(proxy)} execute: {exc}") from exc
-        if ack.accepted or attempt or not refused_for_a_gap_that_is_over(proxy.cell, ack.reason):
-            break
-        # latched by a heartbeat gap that is over: the reset the runtime gives an idle latch
-        # before a step, then the trajectory again
-        proxy.reset()
-    if not ack.accepted:
-        raise DriverError(f"{label(proxy)} rejected trajectory {trajectory_id}: {ack.reason}")
+        if ack.accepted:
+            return None
+        if not gap_reset and refused_for_a_gap_that_is_over(proxy.cell, ack.reason):
+            # latched by a heartbeat gap that is over: the reset the runtime gives an idle latch
+            # before a step, then the trajectory again
+            gap_reset = True
+            proxy.reset()
+            continue
+        if control is None or not latched_by_a_safety_stop(ack.reason):
+            raise DriverError(f"{label(proxy)} rejected trajectory {trajectory_id}: {ack.reason}")
+        proxy.held_reason = ack.reason
+        on_status(Status.PAUSED, ack.reason)
+        stopped = reset_once_clear(proxy, control)
+        if stopped:
+            return stopped
+
+
+def reset_once_clear(proxy, control: Control) -> str | None:
+    """Wait until the monitor has said "go" for ``RESUME_AFTER_CLEAR_S``, then reset the idle
+    device's latch. Returns the abort reason if the run was stopped first; DriverError when a
+    device vanished."""
+    cell = proxy.cell
+    clear_since: float | None = None
+    while not control.abort_reason:
+        lost = cell.lost()
+        if lost:
+            raise DriverError(lost)
+        if cell.safety_problem():
+            clear_since = None
+        elif clear_since is None:
+            clear_since = time.monotonic()
+        elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S:
+            try:
+                proxy.reset()
+                return None
+            except DriverError as exc:
+                if not any(word in str(exc) for word in ("cause persists", "safety")):
+                    raise
+                clear_since = None  # the driver has not yet seen the monitor's "go"
+        control.wait_for_change(WAIT_SLICE_S)
+    return control.abort_reason
 
 
 def try_reset_and_resume(proxy) -> bool:

@@ -310,7 +310,11 @@ class ExecutedIds:
     ``COMMAND_STALE_S`` ahead (clocks of two hosts differ), so a command the previous process
     executed can carry a time after the restart; only remembering it refuses it. The newest
     ``PERSISTED_IDS`` (by command time) are written, atomically, at every acceptance: far more
-    than the staleness window holds, and small enough to write under the node's lock. A file that
+    than the staleness window holds. The write happens outside the node's lock (``persist``, then
+    ``remember`` under it): under heavy disk traffic (a multi-GB copy beside the cell) a small
+    write and rename was measured to wait up to 1.3 s, and a heartbeat waiting that long on the
+    node's lock latches the arm. An id written but then refused stays in the file: the next
+    process refuses it within the window, which is the safe side. A file that
     cannot be read (damaged, foreign) is not trusted as "nothing executed": then every command
     stamped before ``COMMAND_STALE_S`` after this start is refused (``not_before``), which no
     command of the previous process can pass. In memory the set is bounded by ``limit``.
@@ -322,6 +326,8 @@ class ExecutedIds:
         self.path = path
         self.not_before = -float("inf")  # commands stamped earlier are refused (wall clock) [s]
         self.problem = ""  # why the file was not used ('' = read, or none yet)
+        self._written: dict[str, float] = {}  # what the file holds (id → command time)
+        self._write_lock = threading.Lock()  # one writer at a time; never the node's lock
         if path is not None:
             self._load(time.time() if started is None else started)
 
@@ -337,19 +343,32 @@ class ExecutedIds:
             return
         for t, trajectory_id in entries:
             self._ids[trajectory_id] = t
+        self._written = {i: t for t, i in entries[-PERSISTED_IDS:]}
 
     def __contains__(self, trajectory_id: str) -> bool:
         return trajectory_id in self._ids
 
     def add(self, trajectory_id: str, sent: float = 0.0) -> None:
-        """Remember an accepted id and its command time ``sent``, written before it counts (OSError
-        when it cannot be: the caller refuses the trajectory rather than run it unrecorded)."""
-        if self.path is not None:
-            newest = sorted([*self._ids.items(), (trajectory_id, sent)], key=lambda item: item[1])[-PERSISTED_IDS:]
+        """``persist`` then ``remember``: for a caller that holds no lock a heartbeat needs."""
+        self.persist(trajectory_id, sent)
+        self.remember(trajectory_id, sent)
+
+    def persist(self, trajectory_id: str, sent: float = 0.0) -> None:
+        """Write an id about to be accepted, with its command time ``sent``, before it counts
+        (OSError when it cannot be: the caller refuses the trajectory rather than run it
+        unrecorded). Thread-safe on its own; call it without the node's lock (the disk may wait)."""
+        if self.path is None:
+            return
+        with self._write_lock:
+            newest = sorted([*self._written.items(), (trajectory_id, sent)], key=lambda item: item[1])[-PERSISTED_IDS:]
             self.path.parent.mkdir(parents=True, exist_ok=True)
             part = self.path.with_name(f".{self.path.name}.{os.getpid()}")
             part.write_text(json.dumps({"executed": dict(newest)}), encoding="utf-8")
             os.replace(part, self.path)  # the next process reads the old file or the new one, never half
+            self._written = dict(newest)
+
+    def remember(self, trajectory_id: str, sent: float = 0.0) -> None:
+        """Count an accepted id (under the node's lock, after ``persist``)."""
         self._ids[trajectory_id] = sent
         while len(self._ids) > self._limit:
             self._ids.popitem(last=False)
@@ -513,10 +532,17 @@ class DeviceNode:
                 refusal = "busy: another trajectory was accepted while this one was checked"
             if refusal:
                 return Ack(accepted=False, id=message.id, reason=refusal)
-            try:
-                self.executed.add(message.id, message.t)
-            except OSError as exc:
-                return Ack(accepted=False, id=message.id, reason=f"cannot record the trajectory id for the replay rule: {exc}")
+        try:
+            self.executed.persist(message.id, message.t)  # not under the lock: the disk may wait
+        except OSError as exc:
+            return Ack(accepted=False, id=message.id, reason=f"cannot record the trajectory id for the replay rule: {exc}")
+        with self._lock:
+            refusal = self._refusal(message.id, message.t)  # a stop, or this id, may have come meanwhile
+            if not refusal and self._accepted != accepted_before:
+                refusal = "busy: another trajectory was accepted while this one was checked"
+            if refusal:
+                return Ack(accepted=False, id=message.id, reason=refusal)
+            self.executed.remember(message.id, message.t)
             self._begin(message, checked)
             self._accepted += 1
             self.gate.started()

@@ -258,3 +258,47 @@ def test_a_resume_refused_for_a_safety_stop_that_latched_the_paused_arm_waits_fo
     thread2.join(timeout=30)
     assert isinstance(out2[0], DriverError) and "stop requested: operator" in str(out2[0])
     assert operator.commands.count("reset") == 0  # a person's own stop is theirs to clear
+
+
+def test_an_idle_arm_latched_by_a_safety_stop_between_trajectories_holds_the_run_until_the_cell_is_clear():
+    """A person walked in while the arm stood between two trajectories: the driver latched the
+    monitor's stop and refuses the next one. With the run's control the send waits (reported as
+    paused), resets once the monitor has said "go" for RESUME_AFTER_CLEAR_S and sends again; an
+    abort meanwhile ends it with nothing sent; without control (a synchronised start) it is refused."""
+    from drapecell.core.skill import Control, Status
+
+    cell = SafetyCell()
+    cell.bus = FakeBus([Ack(accepted=False, reason=SAFETY_LATCH), Ack(accepted=True)])
+    proxy = FakeProxy(cell)
+    proxy.held_reason = ""
+    resets_with_person: list[bool] = []
+    proxy.reset = lambda: resets_with_person.append(cell.person.is_set())
+    cell.person.set()
+    held = threading.Event()
+    statuses: list = []
+
+    def on_status(status, reason=""):
+        statuses.append((status, reason))
+        held.set()
+
+    result: list = []
+    sender = threading.Thread(target=lambda: result.append(send_trajectory(proxy, "k", Ack(accepted=True), "t2", Control(), on_status)))
+    sender.start()
+    assert held.wait(timeout=30) and statuses[0][0] is Status.PAUSED and "safety stop" in statuses[0][1]
+    assert sender.is_alive() and cell.bus.sent == 1  # held: nothing sent again while the person is there
+    cell.person.clear()
+    sender.join(timeout=30)
+    assert result == [None] and resets_with_person == [False] and cell.bus.sent == 2
+
+    aborted = SafetyCell()
+    aborted.bus = FakeBus([Ack(accepted=False, reason=SAFETY_LATCH)])
+    aborted.person.set()
+    control = Control()
+    control.abort("operator stop")
+    assert send_trajectory(FakeProxy(aborted), "k", Ack(accepted=True), "t2", control) == "operator stop"
+    assert aborted.bus.sent == 1
+
+    synchronised = SafetyCell()
+    synchronised.bus = FakeBus([Ack(accepted=False, reason=SAFETY_LATCH)])
+    with pytest.raises(DriverError, match="safety stop"):
+        send_trajectory(FakeProxy(synchronised), "k", Ack(accepted=True), "t2")
