@@ -89,19 +89,21 @@ def main() -> None:
     ap.add_argument("--wait", type=float, default=60)
     ap.add_argument("--every", type=float, default=15)
     ap.add_argument("--port", type=int, default=9333)
+    ap.add_argument("--nice", type=int, default=19, help="the browser's nice level (its rasteriser fills every core)")
+    ap.add_argument("--size", default="1400,850", help="the window, W,H pixels (the rasteriser's cost grows with it)")
     a = ap.parse_args()
     profile = tempfile.mkdtemp(prefix="chromium_")
     browser = subprocess.Popen(
         [
             "nice",
             "-n",
-            "19",  # the software rasteriser fills every core: it must yield to the cell it shows
+            str(a.nice),  # the software rasteriser fills every core: it must yield to the cell it shows
             "chromium",
             "--headless=new",
             "--no-sandbox",
             f"--remote-debugging-port={a.port}",
             f"--user-data-dir={profile}",
-            "--window-size=1400,850",
+            f"--window-size={a.size}",
             "--use-angle=swiftshader",
             "--enable-unsafe-swiftshader",
             "--ignore-gpu-blocklist",

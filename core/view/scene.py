@@ -112,6 +112,30 @@ class CellPicture:
         rr = _rr()
         self._arm = ArmModel(self.robot)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.send_layout()
+
+    def send_layout(self, look_at: np.ndarray | None = None, extent_m: float = 0.0) -> None:
+        """The viewer's layout: the cell in 3D taking most of the window, the safety verdict's
+        time series and the events beside it. Left to itself rerun tiles one small view per kind
+        of data, and its 3D view frames everything logged, the separation zones' metre-wide
+        capsules included, so the arm and the mould come out a few pixels tall. With ``look_at``
+        (the mould's centre, base frame [m]) the 3D view's eye is set behind and above the arm's
+        base looking at it, from ``extent_m`` (the mould's size) plus the arm's reach away."""
+        import rerun.blueprint as rrb
+
+        eye = None
+        if look_at is not None:
+            target = np.asarray(look_at, dtype=float)
+            away = np.array([0.9, -1.0, 0.8]) / np.linalg.norm([0.9, -1.0, 0.8])
+            eye = rrb.archetypes.EyeControls3D(position=target + (1.8 + 1.5 * extent_m) * away, look_target=target, eye_up=[0.0, 0.0, 1.0])
+        layout = rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="/world", name="cell", eye_controls=eye),
+                rrb.Vertical(rrb.TimeSeriesView(origin="/safety", name="safety verdict"), rrb.TextLogView(origin="/events", name="events")),
+                column_shares=[3, 1],
+            )
+        )
+        self.rec.send_blueprint(layout)
 
     def _time(self, t: float) -> None:
         self.rec.set_time("time", timestamp=float(t))
@@ -133,6 +157,10 @@ class CellPicture:
             ),
             static=True,
         )
+        v = np.asarray(vertices, dtype=float)
+        if len(v):
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            self.send_layout((lo + hi) / 2, float(np.linalg.norm(hi - lo)))
 
     # --- the arm ---------------------------------------------------------------------------
     def log_states(self, device: str, t, q, tcp) -> None:
