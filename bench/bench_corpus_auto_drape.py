@@ -4,7 +4,7 @@ STEP), placed in front of the arm by a rule (not by hand), run with ``drapecell 
 from the run's own record: the features the robot was given and the executed coverage of each.
 
     .venv/bin/python bench/bench_corpus_auto_drape.py [--moulds hat_1:cad z_2:decimated c_3:step]
-                                                      [--seed 0] [--out DIR] [--plan-only]
+                                                      [--seed 0] [--out DIR] [--plan-only] [--sim-speed 20]
 
 Placement rule: the mould's longer horizontal side along the base y axis, the centre of its
 footprint ``REACH_X_M`` in front of the arm (toward -x), its lowest point ``FLOOR_Z_M`` below the
@@ -66,10 +66,10 @@ def placement(path: Path, units: str) -> str:
     return f"{{position: [{p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}], rpy_deg: [0, 0, {yaw_deg:g}]}}"
 
 
-def recipe_text(name: str, mesh: Path, units: str, pose: str) -> str:
+def recipe_text(name: str, mesh: Path, units: str, pose: str, sim_speed: int) -> str:
     unit_line = f"  units: {units}\n" if mesh.suffix.lower() != ".step" else ""
     return (
-        f"version: 1\nname: corpus-{name.replace('_', '-')}\ncell:\n  id: sim\n  robot: ur10\n  tool: combined\n"
+        f"version: 1\nname: corpus-{name.replace('_', '-')}\ncell:\n  id: sim\n  robot: ur10\n  tool: combined\n  sim_speed: {sim_speed:g}\n"
         f"  drivers:\n    - {{kind: cobot, name: arm, backend: sim}}\n  initial_joints_deg: [0, -90, 90, -90, -90, 0]\n"
         f"mould:\n  mesh: {mesh}\n{unit_line}  pose: {pose}\nsteps:\n  - skill: auto_drape\n"
     )
@@ -83,7 +83,7 @@ def events(run_dir: Path) -> dict[str, dict]:
     return out
 
 
-def run_one(spec: str, seed: int, out: Path, plan_only: bool) -> dict:
+def run_one(spec: str, seed: int, out: Path, plan_only: bool, sim_speed: int) -> dict:
     name, _, form = spec.partition(":")
     form = form or "cad"
     folder = out / name
@@ -92,7 +92,7 @@ def run_one(spec: str, seed: int, out: Path, plan_only: bool) -> dict:
     mesh, units = write_mould(name, form, seed, folder)
     pose = placement(mesh, units)
     recipe = folder / "recipe.yaml"
-    recipe.write_text(recipe_text(name, mesh, units, pose))
+    recipe.write_text(recipe_text(name, mesh, units, pose, sim_speed))
     row = {"mould": name, "form": form, "pose": pose, "recipe": str(recipe)}
     cli = [str(ROOT / ".venv" / "bin" / "drapecell")]
     if plan_only:
@@ -116,7 +116,8 @@ def run_one(spec: str, seed: int, out: Path, plan_only: bool) -> dict:
     row["executed_coverage"] = finished.get("metrics", {}).get("coverage", {})
     row["other_tool"] = [o["feature"] for o in ready.get("other_tool", [])]
     row["human"] = [o["feature"] for o in ready.get("human", [])]
-    row["planned_s"] = round(seen.get("step_ready", {}).get("duration_s", float("nan")), 1)
+    row["planning_s"] = round(seen["step_ready"]["t"] - seen["step_planning"]["t"], 1) if "step_ready" in seen else None
+    row["motion_planned_s"] = round(seen.get("step_ready", {}).get("duration_s", float("nan")), 1)  # at 1×
     row["judged_after_motion_s"] = finished.get("metrics", {}).get("judged_after_motion_s")
     return row
 
@@ -127,12 +128,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="the corpus's seed")
     ap.add_argument("--out", type=Path, default=None, help="where moulds, recipes and runs go (default: a temporary folder)")
     ap.add_argument("--plan-only", action="store_true", help="plan each recipe (drapecell plan), no cell")
+    ap.add_argument("--sim-speed", type=int, default=20, help="the sim arm's speed-up over real time (the examples' 20)")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="drapecell-corpus-drape-"))
     print(f"corpus auto_drape: {', '.join(args.moulds)}; files in {out}", flush=True)
     failed = False
     for spec in args.moulds:
-        row = run_one(spec, args.seed, out, args.plan_only)
+        row = run_one(spec, args.seed, out, args.plan_only, args.sim_speed)
         if args.plan_only:
             print(
                 f"{row['mould']} ({row['form']}): plan rc {row['rc']} in {row['wall_s']} s; pose {row['pose']}; {' | '.join(row['last_lines'])}"
@@ -146,7 +148,8 @@ def main() -> None:
         failed |= not ok
         print(
             f"{row['mould']} ({row['form']}): {row.get('status', 'no record')} in {row['wall_s']} s (planning "
-            f"{row.get('planned_s')} s, verdict {row.get('judged_after_motion_s')} s after the motion); "
+            f"{row.get('planning_s')} s, motion {row.get('motion_planned_s')} s at 1×, verdict "
+            f"{row.get('judged_after_motion_s')} s after the motion); "
             f"{row.get('summary', '')}; given {len(given)}: executed coverage min "
             f"{min(cov.values(), default=float('nan')) * 100:.2f} %{' short: ' + str(short) if short else ''}; "
             f"for another tool {row.get('other_tool', [])}, for the person {row.get('human', [])}"
