@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import tempfile
@@ -27,30 +26,25 @@ import numpy as np
 
 from drapecell.core.geometry import corpus as C
 from drapecell.core.geometry.mesh import load_mesh
+from drapecell.core.robot import pose_from_xyz_rpy
+from drapecell.core.view.replay import read_events
 
-ROOT = Path(__file__).resolve().parents[1]
 REACH_X_M = -0.62  # the footprint's centre, in front of the arm (base frame) [m]
 FLOOR_Z_M = -0.3  # the mould's lowest point below the arm's base [m]
 DEFAULT = ["hat_1:cad", "z_2:decimated", "c_3:step"]
 
 
 def write_mould(name: str, form: str, seed: int, out: Path) -> tuple[Path, str]:
-    """The mould file as a user brings it, and the ``units`` its recipe must say."""
-    mould = next((m for m in C.corpus(seed) if m.name == name), None)
-    if mould is None:
+    """The mould file as a user brings it (the corpus's own writer: STL in millimetres, STEP), and
+    the ``units`` its recipe must say."""
+    if name not in {m.name for m in C.corpus(seed)}:
         raise SystemExit(f"no corpus mould {name!r} for seed {seed} (names: {', '.join(m.name for m in C.corpus(seed))})")
-    if form == "step":
-        path = out / f"{name}.step"
-        C.write_step(mould, path)
-        return path, "m"  # a STEP file says its own units
-    if form not in C.STYLES:
+    if form != "step" and form not in C.STYLES:
         raise SystemExit(f"{name}:{form}: form must be step or one of {', '.join(C.STYLES)}")
-    from drapecell.core.geometry.mesh import Mesh, save_mesh
-
-    mesh = C.tessellate(mould, form, seed=seed)
-    path = out / f"{name}.{form}.stl"
-    save_mesh(Mesh(mesh.vertices * 1000.0, mesh.faces, mesh.name), path)  # millimetres, as CAD writes STL
-    return path, "mm"
+    C.write_corpus(out, seed, [name])
+    if form == "step":
+        return out / f"{name}.step", "m"  # a STEP file says its own units
+    return out / f"{name}.{form}.stl", "mm"
 
 
 def placement(path: Path, units: str) -> str:
@@ -58,9 +52,7 @@ def placement(path: Path, units: str) -> str:
     v = np.asarray(load_mesh(path, units=units).vertices)
     lo, hi = v.min(axis=0), v.max(axis=0)
     yaw_deg = 90.0 if (hi[0] - lo[0]) > (hi[1] - lo[1]) else 0.0
-    c = math.cos(math.radians(yaw_deg))
-    s = math.sin(math.radians(yaw_deg))
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = pose_from_xyz_rpy([0.0, 0.0, 0.0], np.radians([0.0, 0.0, yaw_deg]))[:3, :3]
     anchor = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     p = np.array([REACH_X_M, 0.0, FLOOR_Z_M]) - R @ anchor
     return f"{{position: [{p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}], rpy_deg: [0, 0, {yaw_deg:g}]}}"
@@ -75,10 +67,10 @@ def recipe_text(name: str, mesh: Path, units: str, pose: str, sim_speed: int) ->
     )
 
 
-def events(run_dir: Path) -> dict[str, dict]:
+def first_events(run_dir: Path) -> dict[str, dict]:
+    """Each kind of event's first occurrence in the run record."""
     out: dict[str, dict] = {}
-    for line in (run_dir / "events.jsonl").read_text().splitlines():
-        e = json.loads(line)
+    for e in read_events(run_dir):
         out.setdefault(e["event"], e)
     return out
 
@@ -94,7 +86,7 @@ def run_one(spec: str, seed: int, out: Path, plan_only: bool, sim_speed: int) ->
     recipe = folder / "recipe.yaml"
     recipe.write_text(recipe_text(name, mesh, units, pose, sim_speed))
     row = {"mould": name, "form": form, "pose": pose, "recipe": str(recipe)}
-    cli = [str(ROOT / ".venv" / "bin" / "drapecell")]
+    cli = [sys.executable, "-m", "drapecell.core.cli"]
     if plan_only:
         cmd = [*cli, "plan", str(recipe), "--out", str(folder / "plan"), "--no-plan-cache"]
     else:
@@ -107,7 +99,7 @@ def run_one(spec: str, seed: int, out: Path, plan_only: bool, sim_speed: int) ->
     runs = sorted((folder / "runs").glob("*")) if (folder / "runs").exists() else []
     if not runs:
         return row
-    seen = events(runs[-1])
+    seen = first_events(runs[-1])
     ready = seen.get("step_ready", {}).get("metrics", {})
     finished = seen.get("step_finished", {})
     row["status"] = seen.get("run_finished", {}).get("status", "none")

@@ -109,28 +109,49 @@ def send_trajectory(
             return stopped
 
 
+class ClearFor:
+    """Whether the monitor has said "go" for ``RESUME_AFTER_CLEAR_S`` without a break: when a
+    device latched by a safety stop (held on its path, or standing idle) is reset."""
+
+    def __init__(self, cell) -> None:
+        self.cell = cell
+        self.since: float | None = None
+
+    def restart(self) -> None:
+        self.since = None
+
+    def long_enough(self) -> bool:
+        if self.cell.safety_problem():
+            self.since = None
+            return False
+        now = time.monotonic()
+        if self.since is None:
+            self.since = now
+        return now - self.since >= RESUME_AFTER_CLEAR_S
+
+
+def not_clear_yet(exc: DriverError) -> bool:
+    """A reset or resume refused only because the driver has not yet seen what the monitor says
+    (try again later), as opposed to a refusal that is the answer."""
+    return any(word in str(exc) for word in ("cause persists", "safety", "still stopping"))
+
+
 def reset_once_clear(proxy, control: Control) -> str | None:
-    """Wait until the monitor has said "go" for ``RESUME_AFTER_CLEAR_S``, then reset the idle
-    device's latch. Returns the abort reason if the run was stopped first; DriverError when a
-    device vanished."""
-    cell = proxy.cell
-    clear_since: float | None = None
+    """Wait until the cell has been clear for a while (``ClearFor``), then reset the idle device's
+    latch. Returns the abort reason if the run was stopped first; DriverError when a device
+    vanished."""
+    clear = ClearFor(proxy.cell)
     while not control.abort_reason:
-        lost = cell.lost()
+        lost = proxy.cell.lost()
         if lost:
             raise DriverError(lost)
-        if cell.safety_problem():
-            clear_since = None
-        elif clear_since is None:
-            clear_since = time.monotonic()
-        elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S:
+        if clear.long_enough():
             try:
                 proxy.reset()
                 return None
             except DriverError as exc:
-                if not any(word in str(exc) for word in ("cause persists", "safety")):
+                if not not_clear_yet(exc):
                     raise
-                clear_since = None  # the driver has not yet seen the monitor's "go"
         control.wait_for_change(WAIT_SLICE_S)
     return control.abort_reason
 
@@ -141,7 +162,7 @@ def try_reset_and_resume(proxy) -> bool:
         proxy._command("reset")
         proxy._command("resume")
     except DriverError as exc:
-        if any(word in str(exc) for word in ("cause persists", "safety", "still stopping")):
+        if not_clear_yet(exc):
             return False  # the driver has not yet seen what the monitor says; try again later
         raise
     return True
@@ -178,7 +199,7 @@ def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[...,
     paused device (a person walked in meanwhile) waits, as any safety stop does, until the monitor
     has said "go" for a while, then resets and resumes."""
     stop_sent = pause_sent = paused = held = pause_missed = False
-    clear_since: float | None = None
+    clear = ClearFor(proxy.cell)
     seen_seq = -1
     last_heard = time.monotonic()
     cell = proxy.cell
@@ -200,11 +221,7 @@ def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[...,
             pass  # waiting for the driver to report the abort
         elif held:
             # held by a safety stop: reset and resume once the monitor has said "go" for a while
-            if cell.safety_problem():
-                clear_since = None
-            elif clear_since is None:
-                clear_since = time.monotonic()
-            elif time.monotonic() - clear_since >= RESUME_AFTER_CLEAR_S and try_reset_and_resume(proxy):
+            if clear.long_enough() and try_reset_and_resume(proxy):
                 held = False
                 seen_seq = progress.seq if progress is not None else seen_seq
                 on_status(Status.RUNNING)
@@ -220,11 +237,12 @@ def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[...,
             try:
                 resume_after_pause(proxy)
             except DriverError as exc:
-                if "protective stop latched (safety stop" not in str(exc):
+                if not latched_by_a_safety_stop(str(exc)):
                     raise
                 # a safety stop latched the paused device: held until the cell is clear
                 pause_sent = paused = False
-                held, clear_since = True, None
+                held = True
+                clear.restart()
                 proxy.held_reason = str(exc)
                 on_status(Status.PAUSED, str(exc))
                 continue
@@ -239,7 +257,8 @@ def follow(proxy, trajectory_id: str, control: Control, on_status: Callable[...,
                 paused = True  # the device really stands still on its path now
                 on_status(Status.PAUSED, "paused on request")
             elif not pause_sent and not held and progress.reason != "paused on request":
-                held, clear_since = True, None  # a safety stop interrupted the trajectory
+                held = True  # a safety stop interrupted the trajectory
+                clear.restart()
                 proxy.held_reason = progress.reason
                 on_status(Status.PAUSED, progress.reason)
         with proxy._changed:

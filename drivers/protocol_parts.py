@@ -513,6 +513,14 @@ class DeviceNode:
             self.device.fault, self._active.id if self._active is not None else None
         )
 
+    def _refusal_since(self, message, accepted_before: int) -> str:
+        """``_refusal``, or busy when another trajectory was accepted since ``accepted_before``
+        (this one was checked, or its id written, without the lock); lock held."""
+        refusal = self._refusal(message.id, message.t)
+        if not refusal and self._accepted != accepted_before:
+            refusal = "busy: another trajectory was accepted while this one was checked"
+        return refusal
+
     def _on_execute(self, payload: bytes) -> Ack:
         try:
             message = self._decode(payload)
@@ -527,19 +535,15 @@ class DeviceNode:
         if reason:
             return Ack(accepted=False, id=message.id, reason=reason)
         with self._lock:
-            refusal = self._refusal(message.id, message.t)
-            if not refusal and self._accepted != accepted_before:
-                refusal = "busy: another trajectory was accepted while this one was checked"
-            if refusal:
-                return Ack(accepted=False, id=message.id, reason=refusal)
+            refusal = self._refusal_since(message, accepted_before)
+        if refusal:
+            return Ack(accepted=False, id=message.id, reason=refusal)
         try:
             self.executed.persist(message.id, message.t)  # not under the lock: the disk may wait
         except OSError as exc:
             return Ack(accepted=False, id=message.id, reason=f"cannot record the trajectory id for the replay rule: {exc}")
         with self._lock:
-            refusal = self._refusal(message.id, message.t)  # a stop, or this id, may have come meanwhile
-            if not refusal and self._accepted != accepted_before:
-                refusal = "busy: another trajectory was accepted while this one was checked"
+            refusal = self._refusal_since(message, accepted_before)  # a stop, or this id, may have come meanwhile
             if refusal:
                 return Ack(accepted=False, id=message.id, reason=refusal)
             self.executed.remember(message.id, message.t)

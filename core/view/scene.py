@@ -35,6 +35,7 @@ EXECUTED_STRIP_S = 1.0  # the executed TCP path is logged in strips this long (e
 ZONE_PERIOD_S = 0.04  # zones are redrawn at most this often [s] (the heartbeat comes at 100 Hz)
 COVERAGE_COLOURS = {True: (30, 180, 60), False: (220, 30, 30)}  # a feature sample covered / missed
 SUCTION_COLOURS = {True: (40, 120, 255), False: (150, 150, 150)}  # a cup holding / not holding
+VIEW_DISTANCE_M = 1.8  # the 3D view's eye from the mould's centre, before its size is added (about a UR10's reach and more) [m]
 
 
 def _rr():
@@ -120,14 +121,15 @@ class CellPicture:
         of data, and its 3D view frames everything logged, the separation zones' metre-wide
         capsules included, so the arm and the mould come out a few pixels tall. With ``look_at``
         (the mould's centre, base frame [m]) the 3D view's eye is set behind and above the arm's
-        base looking at it, from ``extent_m`` (the mould's size) plus the arm's reach away."""
+        base looking at it, ``VIEW_DISTANCE_M`` plus 1.5 × ``extent_m`` (the mould's diagonal) away."""
         import rerun.blueprint as rrb
 
         eye = None
         if look_at is not None:
             target = np.asarray(look_at, dtype=float)
             away = np.array([0.9, -1.0, 0.8]) / np.linalg.norm([0.9, -1.0, 0.8])
-            eye = rrb.archetypes.EyeControls3D(position=target + (1.8 + 1.5 * extent_m) * away, look_target=target, eye_up=[0.0, 0.0, 1.0])
+            distance = VIEW_DISTANCE_M + 1.5 * extent_m
+            eye = rrb.archetypes.EyeControls3D(position=target + distance * away, look_target=target, eye_up=[0.0, 0.0, 1.0])
         layout = rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Spatial3DView(origin="/world", name="cell", eye_controls=eye),
