@@ -381,21 +381,42 @@ def _edges(mesh, topo, bends, raw_curvature, strong, band_face, face_area, h, pa
     raw_in = touched[rv[:, 0]] & touched[rv[:, 1]] & (lab[rv[:, 0]] == lab[rv[:, 1]])
     raw_lab = lab[rv[raw_in, 0]]
     raw_kappa = raw_k[raw_sel][raw_in]
-    for c in np.unique(lab[touched]):
-        verts = np.flatnonzero(touched & (lab == c))
-        faces = bf[f_lab == c]
+    # each band's vertices, faces and raw curvatures, grouped once (in index order within a band)
+    # rather than looked up by a pass over the whole mesh per band: a CAD export has thousands of
+    # bands, most of them single bent sliver edges
+    tv = np.flatnonzero(touched)
+    tv = tv[np.argsort(lab[tv], kind="stable")]
+    by_face = np.argsort(f_lab, kind="stable")
+    by_raw = np.argsort(raw_lab, kind="stable")
+    bands = np.unique(lab[tv])
+    v_start = np.searchsorted(lab[tv], np.r_[bands, nv])
+    f_start = np.searchsorted(f_lab[by_face], np.r_[bands, nv])
+    r_start = np.searchsorted(raw_lab[by_raw], np.r_[bands, nv])
+    step = max(2.0 * h, 0.004)
+    # A band whose vertices span less than half a step (the bounding box's diagonal D) is a speck:
+    # every line point is a mean of band points or within D past one, a walk's second step would
+    # have to advance half a step from its start (each advances a quarter along the one before),
+    # and the first line's ball union covers every point, so tracing gives at most one line, at
+    # most 4 D long; under the shortest edge it is dropped below anyway, so it is not traced (a CAD
+    # export has thousands of these, single bent sliver edges; the result is the same)
+    corner = mesh.vertices[tv]
+    span = np.linalg.norm(np.maximum.reduceat(corner, v_start[:-1], axis=0) - np.minimum.reduceat(corner, v_start[:-1], axis=0), axis=1)
+    speck = (span < 0.5 * step) & (4.0 * span < params.min_edge_length_m)
+    for i, c in enumerate(bands):
+        if speck[i]:
+            continue
+        verts = tv[v_start[i] : v_start[i + 1]]
+        faces = bf[by_face[f_start[i] : f_start[i + 1]]]
         band_area = float(face_area[faces].sum())
         pts = mesh.vertices[verts]
-        step = max(2.0 * h, 0.004)
         tri = mesh.vertices[mesh.faces[faces]]
         longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
         big = faces[longest > step]
         if len(big):
             # faces larger than the scale (a CAD strip the length of the part) lend sample points
             pts = np.vstack([pts, _sample_faces(mesh, big, 0.5 * h, params.seed)])
-        step = max(2.0 * h, 0.004)
         radius = max(3.0 * h, step)
-        mine = raw_kappa[raw_lab == c]
+        mine = raw_kappa[by_raw[r_start[i] : r_start[i + 1]]]
         if len(mine) and len(pts) > 2:
             # a wide fillet traced at the mesh's scale gives a line along each side: trace it at
             # its own width (area over extent for a straight band, radius × a quarter turn at most)
