@@ -20,6 +20,7 @@ from functools import cached_property
 import numpy as np
 
 from ..tools import RollerSpec, SqueegeeSpec, StampSpec, is_multi_face
+from .far_field import FarField
 
 SAMPLE_SPACING_M = 0.0015  # surface sampling of working faces (resolves a 1 mm blade tip's contact)
 BODY_SPACING_M = 0.004  # sampling of the rest of the body
@@ -405,6 +406,20 @@ def _border_edges_by_face(faces: np.ndarray, vertices: np.ndarray) -> np.ndarray
     return out
 
 
+def _border_corners_by_face(faces: np.ndarray, vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Per face, those of its corners that lie on the sheet's open border (F × 3 × 3, NaN for the
+    others): a face can touch the rim at a corner only, and a point beyond the rim whose closest
+    point is that corner is beyond the rim as much as one nearest a border edge."""
+    on = np.zeros(len(vertices), bool)
+    ends = np.isfinite(edges[:, :, 0, 0])
+    edge_verts = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1)[ends]
+    on[edge_verts.ravel()] = True
+    out = np.full((len(faces), 3, 3), np.nan)
+    corner = on[faces]
+    out[corner] = vertices[faces[corner]]
+    return out
+
+
 class MouldDistance:
     """Signed distance to an open mould sheet (negative behind it) and the closest surface points.
 
@@ -427,6 +442,14 @@ class MouldDistance:
         n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         self.face_normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-18)
         self._border_edges = _border_edges_by_face(f, v)
+        self._border_corners = _border_corners_by_face(f, v, self._border_edges)
+        self._at_border = np.isfinite(self._border_edges[:, :, 0, 0]).any(axis=1) | np.isfinite(self._border_corners[:, :, 0]).any(axis=1)
+        self._bounds = (v.min(axis=0), v.max(axis=0))
+
+    @cached_property
+    def far(self) -> FarField:
+        """Exact clearances kept on a grid around the mould, to show far spheres clear at once."""
+        return FarField(*self._bounds, lambda p: self.query_border(p)[::3])
 
     def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(signed distance [m], closest points, closest face ids) for N × 3 points."""
@@ -446,7 +469,7 @@ class MouldDistance:
         dist = np.linalg.norm(delta, axis=1)
         behind = np.einsum("ij,ij->i", delta, self.face_normals[faces]) < 0.0
         on_border = np.zeros(len(p), bool)
-        at_border_face = np.isfinite(self._border_edges[faces, :, 0, 0]).any(axis=1)
+        at_border_face = self._at_border[faces]
         check = np.flatnonzero(at_border_face if all_borders else at_border_face & behind)
         if len(check):
             on_border[check] = self._on_border(closest[check], faces[check])
@@ -464,12 +487,14 @@ class MouldDistance:
         return on_border & (height <= radii)
 
     def _on_border(self, closest: np.ndarray, faces: np.ndarray, tol: float = 1e-6) -> np.ndarray:
-        """Which closest points lie on their face's border edge."""
+        """Which closest points lie on their face's border edge or border corner."""
         e = self._border_edges[faces]  # K × 3 × 2 × 3
         a, b = e[:, :, 0], e[:, :, 1]
         ab = b - a
         t = np.clip(np.einsum("kej,kej->ke", closest[:, None] - a, ab) / np.maximum(np.einsum("kej,kej->ke", ab, ab), 1e-30), 0, 1)
         d = np.linalg.norm(a + t[..., None] * ab - closest[:, None], axis=2)
+        corner = np.linalg.norm(self._border_corners[faces] - closest[:, None], axis=2)
+        d = np.concatenate([d, corner], axis=1)
         return np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1) < tol
 
     def cast_down(self, origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -549,6 +574,14 @@ def body_clearance(
         """Each (pose, cluster)'s lower bound, and whether it must be checked point by point (one
         nearest the rim only if it reaches under it, ``under_rim``)."""
         centres = np.einsum("kij,kj->ki", poses[kk, :3, :3], clusters.centres[cc]) + poses[kk, :3, 3]
+        if exact_m <= 0.0:
+            # the verdict only: a cluster the far field shows clear needs no query (whether it is
+            # nearest the rim matters only to the figure of a check that asks for one)
+            clear, lower = mould.far.clear(centres, clusters.radii[cc], 0.0)
+            bound[kk[clear], cc[clear]] = lower[clear]
+            must[kk[clear], cc[clear]] = False
+            relaxed[kk[clear], cc[clear]] = False
+            kk, cc, centres = kk[~clear], cc[~clear], centres[~clear]
         d_c, closest, faces, border = mould.query_border(centres)
         under = mould.under_rim(centres, clusters.radii[cc], closest, faces, border)
         bound[kk, cc] = d_c - clusters.radii[cc]
@@ -560,8 +593,16 @@ def body_clearance(
         rows = slice(start, start + len(P))
         if groups:
             g = np.einsum("kij,nj->kni", P[:, :3, :3], group_centres) + P[:, None, :3, 3]
-            d_g, _, _, border_g = mould.query_border(g.reshape(-1, 3))
-            bound_g = d_g.reshape(len(P), -1) - group_radii
+            radii_g = np.tile(group_radii, len(P))
+            # groups the far field shows clear by more than exact_m are skipped without a query:
+            # such a group could hold no sample behind the mould nor nearer than exact_m, as one
+            # whose exact bound says so (one nearest the rim is then inside a ball that holds none)
+            clear, lower = mould.far.clear(g.reshape(-1, 3), radii_g, max(exact_m, 0.0))
+            flat_bound, border_g = lower, np.zeros(len(clear), bool)
+            if not clear.all():
+                d_g, _, _, border_g[~clear] = mould.query_border(g.reshape(-1, 3)[~clear])
+                flat_bound[~clear] = d_g - radii_g[~clear]
+            bound_g = flat_bound.reshape(len(P), -1)
             live = ((bound_g <= max(exact_m, 0.0)) | border_g.reshape(len(P), -1))[:, group_of]
             bound[rows] = bound_g[:, group_of]
             must[rows] = False
@@ -648,9 +689,13 @@ def _verdict_pairs(
     part = _ranges(parts.first[near_c], n)
     k_of = np.repeat(near_k, n)
     centres = np.einsum("nij,nj->ni", poses[k_of, :3, :3], parts.centres[part]) + poses[k_of, :3, 3]
-    d_p, closest, faces, border = mould.query_border(centres)
-    lower = d_p - parts.radii[part]
-    live = (lower <= 0.0) | mould.under_rim(centres, parts.radii[part], closest, faces, border)
+    clear, lower = mould.far.clear(centres, parts.radii[part], 0.0)
+    live = np.zeros(len(part), bool)
+    if not clear.all():
+        near = ~clear
+        d_p, closest, faces, border = mould.query_border(centres[near])
+        lower[near] = d_p - parts.radii[part][near]
+        live[near] = (lower[near] <= 0.0) | mould.under_rim(centres[near], parts.radii[part][near], closest, faces, border)
     best = (np.inf, 0, np.zeros(3))
     if (~live).any():
         j = int(np.argmin(np.where(live, np.inf, lower)))
