@@ -102,6 +102,19 @@ class BodyClusters:
         return ClusterParts.of(self, PART_M)
 
     @cached_property
+    def probes(self) -> np.ndarray:
+        """One sample per group (the nearest its centre), indices into ``points``: where a motion
+        that swings the tool through the mould shows a sample inside it first."""
+        group_of, centres, _ = self.groups
+        if len(group_of) == 0:
+            return np.zeros(0, int)
+        of_point = np.repeat(group_of, self.sizes)
+        gap = np.linalg.norm(self.points - centres[of_point], axis=1)
+        order = np.lexsort((gap, of_point))
+        first = np.searchsorted(of_point[order], np.arange(len(centres)))
+        return order[first]
+
+    @cached_property
     def groups(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The clusters grouped once more in GROUP_M cubes: (each cluster's group, group centres,
         group radii bounding their clusters' spheres), for skipping a far part of the body at once."""
@@ -566,6 +579,14 @@ def body_clearance(
     must = np.empty((len(poses), C), bool)
     skipped = np.zeros((len(poses), C), bool)  # clusters of groups clear of the mould: not looked at yet
     step = max(chunk // max(C, 1), 1)
+    if exact_m <= 0.0:
+        # the verdict only: a free move that swings the tool through the mould usually has one of
+        # a few samples spread over the body inside it somewhere; those are looked at first, at
+        # every pose (the far field answering for the ones far from the mould), and one inside
+        # ends the check before the spheres are looked at
+        found = _probe(clusters, poses, mould)
+        if found is not None:
+            return found
     group_of, group_centres, group_radii = clusters.groups
 
     relaxed = np.zeros((len(poses), C), bool)  # nearest the rim but not reaching under it: not checked yet
@@ -654,6 +675,21 @@ def body_clearance(
         order = np.argsort(bound[open_], kind="stable")[:2048]  # the most promising first
         pairs = candidates[order]
         done[pairs[:, 0], pairs[:, 1]] = True
+
+
+def _probe(clusters: BodyClusters, poses: np.ndarray, mould: MouldDistance) -> Clearance | None:
+    """The deepest of the clusters' ``probes`` at ``poses`` if one lies behind the mould, else None."""
+    idx = clusters.probes
+    world = (np.einsum("kij,nj->kni", poses[:, :3, :3], clusters.points[idx]) + poses[:, None, :3, 3]).reshape(-1, 3)
+    clear, _ = mould.far.clear(world, np.zeros(len(world)), 0.0)
+    near = np.flatnonzero(~clear)
+    if len(near) == 0:
+        return None
+    d = mould.query(world[near])[0]
+    i = int(np.argmin(d))
+    if d[i] >= 0.0:
+        return None
+    return Clearance(float(d[i]), int(near[i] // len(idx)), world[near[i]])
 
 
 def _exact_pairs(
