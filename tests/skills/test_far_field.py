@@ -68,3 +68,42 @@ def test_each_node_is_asked_of_the_mould_once():
     assert mould.far.nodes_computed == computed
     assert np.array_equal(first[0], again[0])
     assert np.array_equal(first[1][first[0]], again[1][again[0]])
+
+
+def _swing(rng, mould_mesh, n: int) -> np.ndarray:
+    """TCP poses of a straight swing between two random points above the mould, the tool turning
+    on the way, some passing through the mould (z into the surface, roughly down)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    v = mould_mesh.vertices
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    a = rng.uniform(lo, hi) + [0, 0, rng.uniform(-0.02, 0.15)]
+    b = rng.uniform(lo, hi) + [0, 0, rng.uniform(-0.02, 0.15)]
+    down = Rotation.from_euler("x", np.pi)
+    turns = Rotation.from_rotvec(rng.normal(0, 0.4, (2, 3))) * down
+    s = np.linspace(0, 1, n)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = Slerp([0, 1], turns)(s).as_matrix()
+    poses[:, :3, 3] = a + s[:, None] * (b - a)
+    return poses
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), name=st.sampled_from(["dome", "tray"]))
+def test_a_motions_verdict_is_that_of_every_body_sample_at_every_pose(moulds, seed, name):
+    """Whatever the far field and the probes skip, the verdict of a whole motion is that of
+    querying every sample of the tool at every pose."""
+    from drapecell.core.contact.collision import body_clearance, tool_geometry
+    from drapecell.plugins.tools import combined
+
+    tool = combined()
+    whole = tool_geometry(tool, tool.face("stamp"))
+    mesh = MOULDS[name](0.02).mesh
+    poses = _swing(np.random.default_rng(seed), mesh, 60)
+    mould = moulds[name]
+    pts = np.einsum("kij,nj->kni", poses[:, :3, :3], whole.body) + poses[:, None, :3, 3]
+    exhaustive = float(mould.query(pts.reshape(-1, 3))[0].min())
+    verdict = body_clearance(whole, poses, mould, exact_m=0.0)
+    assert verdict.ok == (exhaustive >= 0.0)
+    if not verdict.ok:
+        assert verdict.min_distance_m >= exhaustive - 1e-9
