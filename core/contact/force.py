@@ -100,10 +100,15 @@ class PlannedTouch:
         self.points = points
 
 
+CLEAR_MARGIN_M = 1e-6  # a sample is left out only when its bound clears the mould by this (the queries are float32)
+ANCHOR_EVERY = 4  # along a path, every this many poses the face's near samples are all queried
+
+
 def _face_distances(geometry: ToolGeometry, P: np.ndarray, mould: MouldDistance, tolerance: float, prefilter: bool):
     """(signed distance K × N, closest mould points K × N × 3, nearest the open border K × N) of
     every working-face sample at poses ``P`` that can come within ``tolerance`` of the mould; the
-    others (their cluster's sphere farther than that in front of it) are inf, not looked at."""
+    others (their cluster's sphere farther than that in front of it, or the sample seen farther
+    at a neighbouring anchor pose than it has moved since) are inf, not looked at."""
     face = geometry.face
     clusters = geometry.face_clusters
     if prefilter:
@@ -113,13 +118,34 @@ def _face_distances(geometry: ToolGeometry, P: np.ndarray, mould: MouldDistance,
         queried = near_cl[:, clusters.of_point]  # K × N
     else:
         queried = np.ones((len(P), len(face)), bool)
-    kk, nn = np.nonzero(queried)
-    world = np.einsum("kij,kj->ki", P[kk, :3, :3], face[nn]) + P[kk, :3, 3]
     d = np.full((len(P), len(face)), np.inf)
     closest = np.zeros((len(P), len(face), 3))
     border = np.zeros((len(P), len(face)), bool)
+    anchor = np.ones(len(P), bool)
+    if prefilter and len(P) > 2:
+        # Along a path, poses follow each other a path spacing apart: every ANCHOR_EVERY-th pose
+        # (and the last) is queried first, and a sample between two anchors that one of them saw
+        # farther in front of the mould (not nearest its rim) than it has moved since, plus the
+        # tolerance, can neither press nor touch (distance is 1-Lipschitz, as for the clusters)
+        anchor[:] = False
+        anchor[::ANCHOR_EVERY] = True
+        anchor[-1] = True
+    kk, nn = np.nonzero(queried & anchor[:, None])
+    world = np.einsum("kij,kj->ki", P[kk, :3, :3], face[nn]) + P[kk, :3, 3]
     if len(world):
         d[kk, nn], closest[kk, nn], _, border[kk, nn] = mould.query_border(world)
+    if not anchor.all():
+        kk, nn = np.nonzero(queried & ~anchor[:, None])
+        world = np.einsum("kij,kj->ki", P[kk, :3, :3], face[nn]) + P[kk, :3, 3]
+        at = np.flatnonzero(anchor)
+        clear = np.zeros(len(kk), bool)
+        for a in (at[np.searchsorted(at, kk) - 1], at[np.searchsorted(at, kk)]):  # the anchors before and after
+            seen = np.isfinite(d[a, nn]) & ~border[a, nn]
+            moved = np.linalg.norm(world - (np.einsum("kij,kj->ki", P[a, :3, :3], face[nn]) + P[a, :3, 3]), axis=1)
+            clear |= seen & (d[a, nn] - moved > tolerance + CLEAR_MARGIN_M)
+        kk, nn, world = kk[~clear], nn[~clear], world[~clear]
+        if len(world):
+            d[kk, nn], closest[kk, nn], _, border[kk, nn] = mould.query_border(world)
     return d, closest, border
 
 
@@ -168,9 +194,6 @@ def _active_poses(face: np.ndarray, poses: np.ndarray, mould: MouldDistance, tol
     radius = float(np.linalg.norm(face - centre, axis=1).max()) if len(face) else 0.0
     d_c, _, _, border = mould.query_border(np.einsum("kij,j->ki", poses[:, :3, :3], centre) + poses[:, :3, 3])
     return np.flatnonzero((d_c <= radius + tolerance) | border)
-
-
-CLEAR_MARGIN_M = 1e-6  # a sample is left out only when its bound clears the mould by this (the queries are float32)
 
 
 class PressedFace:
