@@ -31,7 +31,7 @@ def _inside(xy: np.ndarray, tri: np.ndarray, margin: float) -> np.ndarray:
 @given(seed=st.integers(0, 2**16), sliver=st.floats(0.002, 1.0))
 def test_every_covered_pixel_shows_the_frontmost_face(seed, sliver):
     rng = np.random.default_rng(seed)
-    # two triangles, one a sliver as thin as `sliver` of its length, in a 100 × 80 pixel picture
+    # two triangles sharing a side, one a sliver as thin as `sliver` of its length, 1 px to the unit
     base = rng.uniform([10, 10], [90, 70], (2, 2))
     tips = []
     for a, b in ((base[0], base[1]), (base[1], base[0])):
@@ -40,10 +40,11 @@ def test_every_covered_pixel_shows_the_frontmost_face(seed, sliver):
     xy = np.vstack([base, tips])
     faces = np.array([[0, 1, 2], [0, 1, 3]])
     order = np.array([1, 0]) if rng.random() < 0.5 else np.array([0, 1])  # back to front
-    shape = (80, 100)
-    face = _painted(xy, faces, order, np.zeros(2), 1.0, shape)
+    lo = xy.min(axis=0) - 3.0  # the picture holds every vertex, as the analysis picture does
+    shape = tuple(int(n) for n in np.ceil(xy.max(axis=0) + 3.0 - lo)[::-1])
+    face = _painted(xy, faces, order, lo, 1.0, shape)
     rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]]
-    centres = np.c_[cols.ravel() + 0.5, rows.ravel() + 0.5]
+    centres = np.c_[cols.ravel() + 0.5, rows.ravel() + 0.5] + lo
     cover = [_inside(centres, xy[f], 1.0) for f in faces]
     front = order[-1]
     shown = face.ravel()
