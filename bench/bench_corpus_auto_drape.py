@@ -9,7 +9,8 @@ from the run's own record: the features the robot was given and the executed cov
 Placement rule: the mould's longer horizontal side along the base y axis, the centre of its
 footprint ``REACH_X_M`` in front of the arm (toward -x), its lowest point ``FLOOR_Z_M`` below the
 arm's base. A mould that does not fit the arm's reach there fails its row (said so), it is not
-moved by hand. Exit 1 when a run did not succeed or a given feature was not covered 100 %.
+moved by hand. Exit 1 when a run did not succeed or a given feature was not covered 100 % (with
+``--plan-only``: not planned, or not planned to cover 100 %).
 """
 
 from __future__ import annotations
@@ -67,6 +68,22 @@ def recipe_text(name: str, mesh: Path, units: str, pose: str, sim_speed: int) ->
     )
 
 
+def planned_metrics(plan_dir: Path, recipe: Path) -> dict:
+    """The auto_drape step's metrics as planned (its planned coverage of every feature the robot
+    is given, its order), read from the plan file ``drapecell plan`` wrote."""
+    import zipfile
+
+    from drapecell.core.plan_file import loads_plans, plan_file_of
+    from drapecell.core.planning import PlanScene
+    from drapecell.core.plugins import load_plugins
+    from drapecell.core.recipe import load_recipe
+
+    host = load_plugins()
+    scene = PlanScene.of(load_recipe(recipe, host=host), host)
+    with zipfile.ZipFile(plan_file_of(plan_dir)) as z:
+        return loads_plans(z.read("plans.pickle"), scene)[0].metrics
+
+
 def first_events(run_dir: Path) -> dict[str, dict]:
     """Each kind of event's first occurrence in the run record."""
     out: dict[str, dict] = {}
@@ -95,6 +112,10 @@ def run_one(spec: str, seed: int, out: Path, plan_only: bool, sim_speed: int) ->
     row["rc"], row["wall_s"] = done.returncode, round(time.monotonic() - began, 1)
     row["last_lines"] = (done.stdout + done.stderr).strip().splitlines()[-3:]
     if plan_only:
+        if done.returncode == 0:
+            metrics = planned_metrics(folder / "plan", recipe)
+            row["planned_coverage"] = metrics.get("planned_coverage", {})
+            row["human"] = [o["feature"] for o in metrics.get("human", [])]
         return row
     runs = sorted((folder / "runs").glob("*")) if (folder / "runs").exists() else []
     if not runs:
@@ -128,10 +149,15 @@ def main() -> None:
     for spec in args.moulds:
         row = run_one(spec, args.seed, out, args.plan_only, args.sim_speed)
         if args.plan_only:
+            planned = row.get("planned_coverage", {})
+            short = {f: c for f, c in planned.items() if c < 1.0}
             print(
-                f"{row['mould']} ({row['form']}): plan rc {row['rc']} in {row['wall_s']} s; pose {row['pose']}; {' | '.join(row['last_lines'])}"
+                f"{row['mould']} ({row['form']}): plan rc {row['rc']} in {row['wall_s']} s; pose {row['pose']}; "
+                f"given {len(planned)}: planned coverage min {min(planned.values(), default=float('nan')) * 100:.2f} %"
+                f"{' short: ' + str(short) if short else ''}; for the person {row.get('human', [])}; {' | '.join(row['last_lines'])}",
+                flush=True,
             )
-            failed |= row["rc"] != 0
+            failed |= row["rc"] != 0 or not planned or bool(short)
             continue
         cov = row.get("executed_coverage", {})
         given = row.get("given", [])

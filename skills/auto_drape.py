@@ -34,6 +34,8 @@ from drapecell.api import (
     relink,
     shared,
     sharing,
+    short_of_full,
+    shortfall_text,
     HUMAN,
     AreaFeature,
     ContactPlan,
@@ -412,7 +414,7 @@ class AutoDrapeSkill:
                 f"nothing draped by the robot: no feature of this mould is for {tool.name}; "
                 f"{len(other)} for another tool, {len(person)} for the person"
             )
-        return make_plan(
+        plan = make_plan(
             self.name,
             ws,
             strokes,
@@ -427,6 +429,17 @@ class AutoDrapeSkill:
                 "selection_notes": selection.notes,
             },
         )
+        # a feature given to the robot that the plan does not press whole is said to be, with what
+        # is left and beside which features (and whose), not left for the run's verdict to find
+        holders = {f: "not in this step" for f in features} | {o["feature"]: "for the robot" for o in order}
+        holders |= {p["feature"]: "for the person" for p in person} | {o["feature"]: "for another tool" for o in other}
+        short = short_of_full(ws, strokes, targets, plan.metrics["planned_coverage"], holders)
+        for entry in order:
+            if entry["feature"] in short:
+                entry["short_of_full"] = short[entry["feature"]]
+        if short:
+            plan.summary += "; " + "; ".join(shortfall_text(fid, s) for fid, s in short.items())
+        return plan
 
     def _plan_ply(self, ctx: PlanContext, tool, planner: FeaturePlanner, decisions: list[Decision], selection):
         """The whole ply with a tool that drapes it at once (the suction grid), when the selector gives it an area."""

@@ -109,24 +109,51 @@ def cross_section(ws: Workspace, p: np.ndarray, t: np.ndarray, run_in: float, ru
     return hits, normals, n_e
 
 
+def strip_run(ws: Workspace, area, on_area: np.ndarray, s: float, vs: np.ndarray, width: float, ids: np.ndarray) -> slice | None:
+    """Which of the rays of a stroke across a strip (``s`` [m] along it; ``ids``: the faces its
+    rays at ``vs`` [m] across it hit, ``on_area[ids]`` whether they are the strip's) the blade runs
+    over: from where the strip begins anywhere under the blade's width to where it ends anywhere
+    under it. A mesh's border between a strip and a neighbouring feature is jagged (the fillet's
+    band takes a facet of the floor here and leaves it to the strip there), so a stroke cut where
+    the strip ends under the blade's middle stops short of what the rest of the blade has still to
+    press — a feature given to the person beside it kept those facets out of reach of every stroke.
+    Past the middle's own stretch of the strip the stroke goes on only over surface joined to it
+    (a rim ends it). None when the middle crosses the strip at fewer than two rays."""
+    mine = np.flatnonzero(on_area[ids])
+    if mine.size < 2:
+        return None
+    a0, a1, n = area.axes[0], area.axes[1], area.normal
+    across = np.linspace(-width / 2, width / 2, max(int(np.ceil(width / PROFILE_STEP_M)), 1) + 1)
+    origins = area.centroid + (s + across)[:, None, None] * a0 + vs[None, :, None] * a1 + RAY_HEIGHT_M * n
+    _, under = ws.mould.cast_down(origins.reshape(-1, 3), -n)
+    on = np.flatnonzero(on_area[under].reshape(len(across), len(vs)).any(axis=0))
+    first, last = int(mine[0]), int(mine[-1])
+    while first > on[0] and ids[first - 1] >= 0:
+        first -= 1
+    while last < on[-1] and ids[last + 1] >= 0:
+        last += 1
+    return slice(first, last + 1)
+
+
 def strip_lines(ws: Workspace, area, width: float, overlap: float, label: str):
     """Cross-strip lines of a narrow area: (points, normals) per stroke, from its higher side down,
-    side by side along its long axis, middle first."""
+    side by side along its long axis, middle first; each as long as the strip reaches under the
+    blade's whole width (:func:`strip_run`)."""
     samples = ws.samples(area)
     a0, a1, n = area.axes[0], area.axes[1], area.normal
     rel = samples.points - area.centroid
     u, v = rel @ a0, rel @ a1
-    faces = set(np.asarray(area.faces).tolist())
+    faces = np.zeros(ws.ctx.mould.mesh.n_faces + 1, dtype=bool)  # (the last entry: a ray that hits nothing)
+    faces[np.asarray(area.faces)] = True
+    vs = np.arange(v.min() - 0.004, v.max() + 0.004 + 1e-9, PROFILE_STEP_M)
     lines = []
     for s in stations(u.max() - u.min(), width, overlap) + u.min():
-        vs = np.arange(v.min() - 0.004, v.max() + 0.004 + 1e-9, PROFILE_STEP_M)
         origins = area.centroid + s * a0 + vs[:, None] * a1 + RAY_HEIGHT_M * n
         hits, ids = ws.mould.cast_down(origins, -n)
-        on = np.array([i in faces for i in ids])
-        if on.sum() < 2:
+        run = strip_run(ws, area, faces, s, vs, width, ids)
+        if run is None:
             continue
-        idx = np.flatnonzero(on)
-        hits, ids = hits[idx[0] : idx[-1] + 1], ids[idx[0] : idx[-1] + 1]
+        hits, ids = hits[run], ids[run]
         if np.any(ids < 0):
             raise PlanningError(f"{label}: the strip has a hole at {s:.3f} m along it", position=tuple(origins[0]))
         normals = _smooth_normals(ws.mould.face_normals[ids], PROFILE_STEP_M, NORMAL_SMOOTHING_M)

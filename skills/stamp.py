@@ -13,6 +13,7 @@ area's centre outwards.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import ClassVar
 
@@ -25,6 +26,7 @@ from drapecell.api import (
     RETRACT,
     AreaFeature,
     Face,
+    FeatureSamples,
     FeaturePlanner,
     Params,
     PlanContext,
@@ -60,6 +62,8 @@ RAY_HEIGHT_M = 0.08
 APPROACH_M = 0.03
 TILES_PER_PIECE = 8  # tiles planned one after another as one piece; pieces are planned apart and joined
 MAX_TOUCH_UPS = 40  # tiles added for what the laid tiles miss (a corner, a sliver): more means the layout is wrong
+TOUCH_UP_OPTIONS = 5  # tiles tried in turn for a spot a touch-up was laid for (the first is the touch-up itself)
+MAX_OTHER_TOUCH_UPS = 12  # tiles tried in all for the spots of failed touch-ups: where more fail, the tool cannot reach
 
 
 class StampParams(Params):
@@ -190,6 +194,62 @@ def touch_up_lines(ws: Workspace, face: Face, area: AreaFeature, raster, strokes
     return [(t.roll_uv @ axes, area.centroid + t.centre_uv @ axes, None) for t in found]
 
 
+def other_touch_ups(
+    ws: Workspace,
+    face: Face,
+    area: AreaFeature,
+    params: StampParams,
+    raster,
+    strokes: list[Stroke],
+    failed: list,
+    half_roll: float,
+    skill: str,
+) -> list[Stroke]:
+    """For the spots of a flat area that touch-ups none of whose ways plans (``failed``: their
+    lines; on the combined tool the other faces hit the dome beside them) were laid for and that
+    are still missed (by the contact model), the next tiles that press each
+    (``stamp_tiles.patch_options``, up to TOUCH_UP_OPTIONS) in turn until one plans: the spot is
+    left only when none of them does (or MAX_OTHER_TOUCH_UPS have been tried in all: a tool that
+    cannot reach there costs six ways each). One after the other from where the last stroke ended."""
+    if not failed or not strokes:
+        return []
+    samples = ws.samples(area)
+    missed = samples.points[~coverage(samples, planned_touch(ws, strokes)).covered]
+    axes = np.asarray(area.axes, dtype=float)
+    uv = (missed - area.centroid) @ axes.T
+    length, width = 2 * half_roll, face.spec.width_m
+    tried = [((centre - area.centroid) @ axes.T, roll @ axes.T) for roll, centre, _ in failed]
+    near = np.zeros(len(missed), dtype=bool)  # under a failed touch-up's footprint
+    for centre, roll in tried:
+        d = uv - centre
+        near |= (np.abs(d @ roll) <= length / 2) & (np.abs(d @ np.array([-roll[1], roll[0]])) <= width / 2)
+    direction = _stamp_tiles.rows_direction(raster)
+    directions = [direction, np.array([-direction[1], direction[0]])]
+    spots = FeatureSamples(area.id, missed, np.ones(len(missed)))
+    pressed = ~near
+    out: list[Stroke] = []
+    q = strokes[-1].trajectory.q[-1]
+    budget = MAX_OTHER_TOUCH_UPS
+    for i in np.flatnonzero(near):
+        if pressed[i] or budget <= 0:
+            continue
+        options = _stamp_tiles.patch_options(raster, uv[i], directions, length, width)
+        fresh = (t for t in options if not any(np.allclose(t.centre_uv, c) and np.allclose(t.roll_uv, r) for c, r in tried))
+        for k, tile in enumerate(itertools.islice(fresh, min(TOUCH_UP_OPTIONS - 1, budget))):
+            budget -= 1
+            line = (tile.roll_uv @ axes, area.centroid + tile.centre_uv @ axes, None)
+            planned, _ = _press_tiles(
+                ws, face, area, params, [line], k, TOUCH_UP_OPTIONS - 1, half_roll, q, f"{skill} another way", False, False
+            )
+            now = coverage(spots, planned_touch(ws, planned)).covered if planned else pressed
+            if planned and now[i]:
+                out += planned
+                q = planned[-1].trajectory.q[-1]
+                pressed |= now
+                break
+    return out
+
+
 def _centre_outwards(lines: list, area: AreaFeature, ring: float) -> list:
     """Tiles in rings ``ring`` wide round the area's centre, innermost first, each ring swept round
     (alternately one way and the other) so the arm moves to a neighbour, not across the area."""
@@ -216,7 +276,13 @@ def plan_feature(
     strokes = _press(ws, face, feature, params, lines, half_roll, q_now, skill, skipped=skipped)
     patch = touch_up_lines(ws, face, feature, raster, strokes, half_roll)
     if patch:
-        strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], skill + " (touch-up)", required=False)
+        failed: list[str] = []  # the touch-ups none of whose ways plans, by label
+        touch_up = skill + " (touch-up)"
+        strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], touch_up, skipped=failed)
+        labels = [f"{touch_up}: {feature.id} tile {k + 1}/{len(patch)}: " for k in range(len(patch))]
+        left = [line for line, label in zip(patch, labels) if any(f.startswith(label) for f in failed)]
+        if not skipped:  # with tiles left out, a finisher presses whatever the stamp leaves (auto_drape)
+            strokes += other_touch_ups(ws, face, feature, params, raster, strokes, left, half_roll, touch_up)
     if not strokes:
         raise PlanningError(f"{skill}: no tile's roll line lies on {feature.id}")
     return strokes

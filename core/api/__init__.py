@@ -129,6 +129,8 @@ _WHERE: dict[str, str] = {
     "coverage": "drapecell.core.contact.coverage",
     "feature_samples": "drapecell.core.contact.coverage",
     "first_pressed_by": "drapecell.core.contact.coverage",
+    "short_of_full": "drapecell.core.contact.shortfall",
+    "shortfall_text": "drapecell.core.contact.shortfall",
     # the contact-planning library: strokes, plans, execution
     "Workspace": "drapecell.core.contact.strokes",
     "Face": "drapecell.core.contact.strokes",
@@ -254,6 +256,7 @@ if TYPE_CHECKING:
         blade_stiffness,
     )
     from drapecell.core.contact.coverage import Coverage, FeatureSamples, coverage, feature_samples, first_pressed_by
+    from drapecell.core.contact.shortfall import short_of_full, shortfall_text
     from drapecell.core.plan_parallel import map_units, shared, sharing, worker_cache
     from drapecell.core.contact.strokes import (
         Workspace,
@@ -394,6 +397,8 @@ __all__ = [
     "coverage",
     "feature_samples",
     "first_pressed_by",
+    "short_of_full",
+    "shortfall_text",
     "Workspace",
     "Face",
     "Stroke",

@@ -11,7 +11,10 @@ its footprint would cover and what it would land on:
   overhanging the mesh's open rim is allowed, there is nothing there to press;
 - tiles along the borders with other features come first (their roll direction along the
   border, their side on it), so a flange ring is followed round; then rows at the tiles' pitch
-  along the area's long side; then a fine set for the gaps (see :func:`cover`);
+  along the area's long side; then a fine set for the gaps (see :func:`cover`); then, for what
+  those layouts still leave, tiles found from the tile's own reach, any roll direction
+  (``drapecell.core.contact.stamp_reach``: a strip narrower than the tile beside a rising
+  neighbour, where every layout's tile lands on the neighbour);
 - within each round tiles are chosen greedily by how much not yet covered area each adds; the
   planner then presses them from the area's centre outwards.
 
@@ -23,6 +26,7 @@ decides the reported coverage, finds what the raster promised.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +37,7 @@ LATTICE_STEP_M = 0.012  # spacing of the fine candidates that close the gaps
 BORDER_STEP_M = 0.008  # and of the fine border-following ones
 COVER_MARGIN_M = 0.0015  # the footprint a tile is credited with is this much narrower on each side
 BLOCKED_TOLERANCE_M = 0.001  # how far a footprint may reach over a neighbouring feature
-MIN_GAIN_PIXELS = 1  # every pixel a feasible tile reaches is covered (the last are slivers at borders)
+MIN_GAIN_PIXELS = 1  # every pixel a round's feasible candidates reach is covered (the last are slivers at borders)
 
 
 @dataclass
@@ -230,7 +234,11 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
     Three rounds, each greedy over its own candidates: tiles along the borders with other features
     (kept when at least half of each is new), then a lattice of rows at the tiles' pitch (kept when
     a quarter is new), then a fine set in both directions for the gaps left. The first two give
-    the regular layout a laminator would use; the last closes what a curved border leaves.
+    the regular layout a laminator would use; the last closes what a curved border leaves. What
+    the three leave farther than a coverage sample's radius from what they press, and a feasible
+    tile can press, then gets tiles of any roll direction (:func:`.stamp_reach.what_is_left`):
+    the layouts' candidates are not every feasible tile, and a part only other tiles reach would
+    otherwise be left unpressed without a word.
     """
     rows, cols = np.nonzero(raster.well_inside)  # the area's last pixel row lies within a sample's reach of its neighbour
     index = -np.ones(raster.inside.shape, dtype=np.int64)
@@ -277,6 +285,9 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
             chosen.append(kept[k])
             covered[covers[k]] = True
             gains[k] = 0
+    from .stamp_reach import what_is_left  # (it builds on this module)
+
+    chosen += what_is_left(raster, index, covered, length, width, credited_l, credited_w, direction)
     gy, gx = np.gradient(raster.to_blocked)
     border_reach = length if border_reach is None else border_reach
     for tile in chosen:  # the direction along the nearest border, for tiles within the tool's reach of one
@@ -297,34 +308,35 @@ def feasible(raster: PlaneRaster, tile: Tile, length: float, width: float) -> bo
     return bool(raster.lookup(raster.to_blocked, foot, -1.0).min() >= -BLOCKED_TOLERANCE_M)
 
 
+def patch_options(raster: PlaneRaster, p: np.ndarray, directions: list[np.ndarray], length: float, width: float) -> Iterator[Tile]:
+    """The feasible tiles with the point ``p`` just inside one end of their roll line, on their
+    middle or near a side, rolling along one of ``directions`` either way, in that order of
+    preference: :func:`patches` takes the first, the stamp the next when that one cannot be planned."""
+    inset = 0.002
+    for d in [s * d for d in directions for s in (1.0, -1.0)]:
+        n = np.array([-d[1], d[0]])
+        for along in (length / 2 - inset, 0.0):
+            for side in (0.0, width / 2 - 3 * inset, -(width / 2 - 3 * inset)):
+                tile = Tile(p - d * along + n * side, d)
+                if feasible(raster, tile, length, width):
+                    yield tile
+
+
 def patches(
     raster: PlaneRaster, missed_uv: np.ndarray, directions: list[np.ndarray], length: float, width: float, reach: float = 0.008
 ) -> list[Tile]:
     """Tiles for what the pressed tiles missed (the contact model's verdict, not the raster's: a
     corner, a sliver between a ring and a row): for each missed point not within ``reach`` of an
-    earlier patch's middle, the first feasible tile with the point just inside one end of its roll
-    line, on its middle or near a side, rolling along one of ``directions`` either way."""
+    earlier patch's middle, the first of its :func:`patch_options`."""
     out: list[Tile] = []
-    inset = 0.002
     missed_uv = np.asarray(missed_uv, dtype=float).reshape(-1, 2)
     near_a_patch = np.zeros(len(missed_uv), dtype=bool)
     for i, p in enumerate(missed_uv):
         if near_a_patch[i]:
             continue
-        for d in [s * d for d in directions for s in (1.0, -1.0)]:
-            n = np.array([-d[1], d[0]])
-            found = None
-            for along in (length / 2 - inset, 0.0):
-                for side in (0.0, width / 2 - 3 * inset, -(width / 2 - 3 * inset)):
-                    tile = Tile(p - d * along + n * side, d)
-                    if feasible(raster, tile, length, width):
-                        found = tile
-                        break
-                if found is not None:
-                    break
-            if found is not None:
-                out.append(found)
-                line = _footprint(found.centre_uv, found.roll_uv, length, 0.0, PIXEL_M)
-                near_a_patch |= cKDTree(line).query(missed_uv, distance_upper_bound=reach)[0] < reach
-                break
+        found = next(patch_options(raster, p, directions, length, width), None)
+        if found is not None:
+            out.append(found)
+            line = _footprint(found.centre_uv, found.roll_uv, length, 0.0, PIXEL_M)
+            near_a_patch |= cKDTree(line).query(missed_uv, distance_upper_bound=reach)[0] < reach
     return out

@@ -357,3 +357,28 @@ def test_execute_contact_judges_each_stroke_while_the_arm_runs_the_next(omega_ro
     quick.wait_for_judgement = False
     with pytest.raises(RuntimeError, match="judging stroke 0 failed"):
         judging.execute_contact(plan, SimpleNamespace(cobot=lambda device: quick), control)
+
+
+def test_a_feature_the_plan_leaves_short_is_said_to_be_with_what_is_left_and_beside_what(omega_roller_plan, monkeypatch):
+    import dataclasses
+
+    from helpers import host
+
+    ctx, _ = omega_roller_plan
+    real = ctx.feature_planners["roller"]
+    assert real.plan is not None
+
+    def half_the_passes(*args, **kwargs):  # a planner that leaves part of its feature
+        strokes = real.plan(*args, **kwargs)
+        return strokes[: len(strokes) // 2]
+
+    monkeypatch.setitem(ctx.feature_planners, "roller", dataclasses.replace(real, plan=half_the_passes))
+    skill = host().skills()["auto_drape"]
+    plan = skill.plan(ctx, skill.Params(features=["edge-3"]))
+    share = plan.metrics["planned_coverage"]["edge-3"]
+    assert share < 1.0
+    (entry,) = plan.metrics["order"]
+    said = entry["short_of_full"]
+    assert said["planned"] == share and 0 < said["samples_left"] < said["samples"]
+    assert said["beside"] and all(b["holder"] == "not in this step" for b in said["beside"].values())  # the rest were left out
+    assert "edge-3 planned to " in plan.summary and "100 %" not in plan.summary.split("edge-3 planned to ")[1]
