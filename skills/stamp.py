@@ -279,7 +279,7 @@ def plan_feature(
         failed: list[str] = []  # the touch-ups none of whose ways plans, by label
         touch_up = skill + " (touch-up)"
         strokes += _press(ws, face, feature, params, patch, half_roll, strokes[-1].trajectory.q[-1], touch_up, skipped=failed)
-        labels = [f"{touch_up}: {feature.id} tile {k + 1}/{len(patch)}: " for k in range(len(patch))]
+        labels = [_tile_label(touch_up, feature.id, k, len(patch)) + ": " for k in range(len(patch))]
         left = [line for line, label in zip(patch, labels) if any(f.startswith(label) for f in failed)]
         if not skipped:  # with tiles left out, a finisher presses whatever the stamp leaves (auto_drape)
             strokes += other_touch_ups(ws, face, feature, params, raster, strokes, left, half_roll, touch_up)
@@ -408,7 +408,7 @@ def _press_tiles(
     skipped: list[str] = []
     q = q_now
     for k, (roll, centre3, border) in enumerate(lines, start=first):
-        label = f"{skill}: {feature.id} tile {k + 1}/{total}"
+        label = _tile_label(skill, feature.id, k, total)
         across = np.cross(feature.normal, roll)
         errors = []
         # rolled either way, along the nearest border, or turned a quarter (a combined tool's other
@@ -444,6 +444,12 @@ def _press_tiles(
         strokes.append(stroke)
         q = stroke.trajectory.q[-1]
     return strokes, skipped
+
+
+def _tile_label(skill: str, feature_id: str, k: int, total: int) -> str:
+    """How a tile is named in errors and in what a plan left out: tile ``k`` + 1 of ``total``
+    (one place, as the touch-ups find their failed tiles in that list by it)."""
+    return f"{skill}: {feature_id} tile {k + 1}/{total}"
 
 
 def _reach_cost(face: Face, line, q_now: np.ndarray) -> float:

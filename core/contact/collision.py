@@ -407,30 +407,23 @@ def tool_geometry(tool, face) -> ToolGeometry:
     )
 
 
-def _border_edges_by_face(faces: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+def _border_by_face(faces: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per face, the end points of its edges that lie on the sheet's open border (F × 3 × 2 × 3,
-    NaN where an edge is shared by two faces)."""
+    NaN where an edge is shared by two faces), and those of its corners that lie on it (F × 3 × 3,
+    NaN for the others): a face can touch the rim at a corner only, and a point beyond the rim
+    whose closest point is that corner is beyond the rim as much as one nearest a border edge."""
     edges = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1)  # F × 3 × 2
     key = np.sort(edges, axis=2).reshape(-1, 2)
     _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     border = (counts[inverse.ravel()] == 1).reshape(len(faces), 3)
-    out = np.full((len(faces), 3, 2, 3), np.nan)
-    out[border] = vertices[edges[border]]
-    return out
-
-
-def _border_corners_by_face(faces: np.ndarray, vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Per face, those of its corners that lie on the sheet's open border (F × 3 × 3, NaN for the
-    others): a face can touch the rim at a corner only, and a point beyond the rim whose closest
-    point is that corner is beyond the rim as much as one nearest a border edge."""
+    ends = np.full((len(faces), 3, 2, 3), np.nan)
+    ends[border] = vertices[edges[border]]
     on = np.zeros(len(vertices), bool)
-    ends = np.isfinite(edges[:, :, 0, 0])
-    edge_verts = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1)[ends]
-    on[edge_verts.ravel()] = True
-    out = np.full((len(faces), 3, 3), np.nan)
+    on[edges[border].ravel()] = True
+    corners = np.full((len(faces), 3, 3), np.nan)
     corner = on[faces]
-    out[corner] = vertices[faces[corner]]
-    return out
+    corners[corner] = vertices[faces[corner]]
+    return ends, corners
 
 
 class MouldDistance:
@@ -454,8 +447,7 @@ class MouldDistance:
         v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
         n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         self.face_normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-18)
-        self._border_edges = _border_edges_by_face(f, v)
-        self._border_corners = _border_corners_by_face(f, v, self._border_edges)
+        self._border_edges, self._border_corners = _border_by_face(f, v)
         self._at_border = np.isfinite(self._border_edges[:, :, 0, 0]).any(axis=1) | np.isfinite(self._border_corners[:, :, 0]).any(axis=1)
         self._bounds = (v.min(axis=0), v.max(axis=0))
 
@@ -569,6 +561,10 @@ def body_clearance(
     cluster bound, as without groups; asked for the verdict only, the group's bound stands).
     Clusters nearest the rim that do not reach under it are likewise checked point by point only
     then, so the figures are those of checking every cluster nearest the rim.
+
+    Spheres far from the mould are shown clear by the mould's far field (``MouldDistance.far``)
+    without a query, by the same premise as a cluster's sphere; asked for the verdict only, one
+    probe sample per group is looked at first at every pose, and one inside ends the check.
     """
     clusters = geometry.body_clusters
     poses = np.asarray(poses, dtype=float)

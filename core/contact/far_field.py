@@ -21,6 +21,7 @@ import numpy as np
 NODE_M = 0.01  # grid spacing: a centre is at most √3/2 of it from its node
 REACH_M = 0.4  # the grid covers the mould's bounding box grown by this on every side (the tool's reach over it)
 MAX_NODES = 12_000_000  # a mould too big for a grid at NODE_M gets none (every query exact)
+CLEAR_MARGIN_M = 1e-6  # a sample is left out only when its bound clears the mould by this (the queries are float32)
 
 
 class FarField:
@@ -57,8 +58,8 @@ class FarField:
         if len(unknown):
             nodes = self.origin + np.stack(np.unravel_index(unknown, self.shape), axis=1) * NODE_M
             d, on_border = self._exact(nodes)
-            # kept a micrometre short, so that single precision never rounds a ball up
-            balls[unknown] = np.where(on_border | (d <= 0.0), 0.0, np.maximum(d - 1e-6, 0.0))
+            # kept CLEAR_MARGIN_M short, so that single precision never rounds a ball up
+            balls[unknown] = np.where(on_border | (d <= 0.0), 0.0, np.maximum(d - CLEAR_MARGIN_M, 0.0))
             self.nodes_computed += len(unknown)
         node = self.origin + cell[at] * NODE_M
         lower = balls[flat].astype(float) - np.linalg.norm(centres[at] - node, axis=1) - radii[at]

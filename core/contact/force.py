@@ -32,6 +32,7 @@ from ..limits import (
     SQUEEGEE_MODULUS_PA,
 )
 from .collision import BLADE_WORKING_HEIGHT_M
+from .far_field import CLEAR_MARGIN_M
 
 
 def series_stiffness(tool_compliance_m3_n: float) -> float:
@@ -100,7 +101,6 @@ class PlannedTouch:
         self.points = points
 
 
-CLEAR_MARGIN_M = 1e-6  # a sample is left out only when its bound clears the mould by this (the queries are float32)
 ANCHOR_EVERY = 4  # along a path, every this many poses the face's near samples are all queried
 
 

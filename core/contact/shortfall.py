@@ -9,22 +9,13 @@ says plainly, before the arm moves, what the robot will not press and beside wha
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..plots import percent
+from ..geometry.mesh import Mesh
 from .collision import MouldDistance
 from .coverage import FeatureSamples, coverage
 from .strokes import Stroke, planned_touch
-
-
-@dataclass
-class _Faces:
-    """The faces of the other features, as a mesh MouldDistance can measure to."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
 
 
 def _owners(ws, n_faces: int) -> np.ndarray:
@@ -59,7 +50,7 @@ def short_of_full(
         others = np.flatnonzero((owner != fid) & (owner != ""))
         beside: dict[str, dict] = {}
         if others.size and len(points):
-            distance, _, nearest = MouldDistance(_Faces(mesh.vertices, mesh.faces[others])).query(points)
+            distance, _, nearest = MouldDistance(Mesh(mesh.vertices, mesh.faces[others])).query(points)
             for d, k in zip(np.abs(distance), nearest):
                 name = str(owner[others[k]])
                 entry = beside.setdefault(name, {"holder": holders.get(name, "not in this plan"), "nearest_m": float(d)})

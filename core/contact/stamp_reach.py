@@ -50,7 +50,7 @@ def _offsets(roll: np.ndarray, length: float, width: float, step: float) -> np.n
     point halfway between two pixels (a roll along the raster's axes puts every point of a tile an
     odd number of pixels long there) is looked up in either, as the floating point of its
     position has it: both are kept, so a centre the erosion keeps is feasible by the exact rule."""
-    points = st._footprint(np.zeros(2), roll, length, width, step) / st.PIXEL_M
+    points = st.footprint(np.zeros(2), roll, length, width, step) / st.PIXEL_M
     low, high = np.floor(points + 0.5 - TIE), np.floor(points + 0.5 + TIE)
     return np.unique(np.vstack([low, high]).astype(int)[:, ::-1], axis=0)
 
@@ -181,7 +181,7 @@ def what_is_left(
     while gains.size and gains.max() >= 1.0:
         k, row, col = np.unravel_index(int(np.argmax(gains)), gains.shape)
         tile = st.Tile(origin + np.array([col, row]) * st.PIXEL_M, found.rolls[k])
-        pixels = raster.lookup(index, st._footprint(tile.centre_uv, tile.roll_uv, credited_length, credited_width, st.PIXEL_M / 2), -1)
+        pixels = raster.lookup(index, st.footprint(tile.centre_uv, tile.roll_uv, credited_length, credited_width, st.PIXEL_M / 2), -1)
         pixels = np.unique(pixels[pixels >= 0])
         fresh = pixels[~covered[pixels]]
         useful = todo[px_rows[fresh] - box[0].start, px_cols[fresh] - box[1].start].any() if fresh.size else False

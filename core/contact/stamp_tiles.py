@@ -105,7 +105,7 @@ def plane_raster(
     return PlaneRaster(lo, inside, well_inside, blocked, np.where(blocked, -inside_blocked, outside_blocked))
 
 
-def _footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float, step: float) -> np.ndarray:
+def footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float, step: float) -> np.ndarray:
     """Points covering a length × width rectangle (roll direction along its length), every ``step``."""
     across = np.array([-roll[1], roll[0]])
     a = np.linspace(-length / 2, length / 2, max(int(math.ceil(length / step)), 1) + 1)
@@ -115,7 +115,7 @@ def _footprint(centre: np.ndarray, roll: np.ndarray, length: float, width: float
 
 
 def _footprints(centres: np.ndarray, rolls: np.ndarray, length: float, width: float, step: float) -> np.ndarray:
-    """:func:`_footprint` of T tiles at once (T × points × 2), the same figures tile by tile."""
+    """:func:`footprint` of T tiles at once (T × points × 2), the same figures tile by tile."""
     across = np.stack([-rolls[:, 1], rolls[:, 0]], axis=1)
     a = np.linspace(-length / 2, length / 2, max(int(math.ceil(length / step)), 1) + 1)
     b = np.linspace(-width / 2, width / 2, max(int(math.ceil(width / step)), 1) + 1)
@@ -301,10 +301,10 @@ def cover(raster: PlaneRaster, length: float, width: float, overlap: float, bord
 
 def feasible(raster: PlaneRaster, tile: Tile, length: float, width: float) -> bool:
     """The roll line on the area (one pixel in: its rays must all hit it) and the footprint off every other feature."""
-    line = _footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
+    line = footprint(tile.centre_uv, tile.roll_uv, length, 0.0, PIXEL_M)
     if not np.all(raster.lookup(raster.well_inside, line, False)):
         return False
-    foot = _footprint(tile.centre_uv, tile.roll_uv, length, width, PIXEL_M)
+    foot = footprint(tile.centre_uv, tile.roll_uv, length, width, PIXEL_M)
     return bool(raster.lookup(raster.to_blocked, foot, -1.0).min() >= -BLOCKED_TOLERANCE_M)
 
 
@@ -337,6 +337,6 @@ def patches(
         found = next(patch_options(raster, p, directions, length, width), None)
         if found is not None:
             out.append(found)
-            line = _footprint(found.centre_uv, found.roll_uv, length, 0.0, PIXEL_M)
+            line = footprint(found.centre_uv, found.roll_uv, length, 0.0, PIXEL_M)
             near_a_patch |= cKDTree(line).query(missed_uv, distance_upper_bound=reach)[0] < reach
     return out

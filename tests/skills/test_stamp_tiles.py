@@ -43,10 +43,10 @@ def test_the_tiles_cover_the_ring_and_none_lands_on_the_bump(laid):
     raster, chosen, share = laid
     assert share > 0.99
     for t in chosen:
-        foot = tiles._footprint(t.centre_uv, t.roll_uv, LENGTH, WIDTH, 0.001)
+        foot = tiles.footprint(t.centre_uv, t.roll_uv, LENGTH, WIDTH, 0.001)
         # faces rising less than half a millimetre above the plane are no obstacle; a pixel's slack
         assert bump_height(*foot.T).max() < 0.0007
-        line = tiles._footprint(t.centre_uv, t.roll_uv, LENGTH, 0.0, 0.001)
+        line = tiles.footprint(t.centre_uv, t.roll_uv, LENGTH, 0.0, 0.001)
         assert np.all(np.abs(line) <= HALF + 0.002)  # the roll line stays on the plate (the sides may overhang its rim)
 
 
@@ -78,7 +78,7 @@ def test_candidates_judged_together_are_judged_as_one_by_one(laid):
     r = np.array([t.roll_uv for t in cands[:5]])
     many = tiles._footprints(c, r, LENGTH, WIDTH, tiles.PIXEL_M / 2)
     for k, t in enumerate(cands[:5]):
-        assert np.array_equal(many[k], tiles._footprint(t.centre_uv, t.roll_uv, LENGTH, WIDTH, tiles.PIXEL_M / 2))
+        assert np.array_equal(many[k], tiles.footprint(t.centre_uv, t.roll_uv, LENGTH, WIDTH, tiles.PIXEL_M / 2))
 
 
 # --- a strip narrower than the tile beside a rising neighbour (a hat's wall above a fillet the
@@ -102,7 +102,7 @@ def credited_pixels(raster, chosen, length, width):
     out = np.zeros(raster.inside.shape, dtype=bool)
     h, w = out.shape
     for t in chosen:
-        rc = raster.pixel(tiles._footprint(t.centre_uv, t.roll_uv, length, width - 2 * tiles.COVER_MARGIN_M, tiles.PIXEL_M / 2))
+        rc = raster.pixel(tiles.footprint(t.centre_uv, t.roll_uv, length, width - 2 * tiles.COVER_MARGIN_M, tiles.PIXEL_M / 2))
         ok = (rc[:, 0] >= 0) & (rc[:, 0] < h) & (rc[:, 1] >= 0) & (rc[:, 1] < w)
         out[rc[ok, 0], rc[ok, 1]] = True
     return out
